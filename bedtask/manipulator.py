@@ -1,0 +1,389 @@
+"""The Manipulator interface every driver implements, and its conformance checker.
+
+A behaviour needs five things from a robot, real or simulated:
+
+1. move its base to a long side of the bed (:meth:`Manipulator.start_move_to_side`);
+2. capture an RGB-D observation from its head camera (:meth:`Manipulator.observe`);
+3. turn a pixel into a 3-D point in the bed frame (:meth:`Manipulator.deproject`);
+4. grasp the cloth at a 3-D point, pull it to a 3-D target and release
+   (:meth:`Manipulator.start_grasp_pull`);
+5. capture the top-down image used to measure coverage (:meth:`Manipulator.observe_top`).
+
+Long actions are **non-blocking**, following the py_trees_ros action-client
+pattern: ``start_*`` validates its arguments (raising at once on bad input),
+returns an :class:`ActionHandle`, and the caller ``poll()``\\ s it once per tree
+tick; ``cancel()`` pre-empts it.  :func:`wait` polls to completion for code
+that does not run in a tree.
+
+Failures are typed (:mod:`bedtask.errors`): an action that fails ends in
+``ActionState.FAILED`` and :meth:`ActionHandle.result` raises the exception.
+"""
+
+from __future__ import annotations
+
+import abc
+import time
+from collections.abc import Callable, Generator
+
+import numpy as np
+
+from .errors import DriverConformanceError, DriverError, DriverFault, DriverTimeout, InvalidTarget, TargetUnreachable
+from .geometry import Workspace, grasp_point_from_depth, project
+from .types import ActionFeedback, ActionState, BedGeometry, GraspResult, Observation, Side
+
+#: What an action generator yields on each step: (phase, progress in [0, 1], robot seconds so far).
+Step = tuple[str, float, float]
+
+
+class ActionHandle:
+    """A running driver action, advanced one step per :meth:`poll`.
+
+    Drivers write an action as a generator that performs one small piece of
+    work per ``next()`` and yields ``(phase, progress, robot_time)``; its
+    ``return`` value is the result, and any :class:`~bedtask.errors.DriverError`
+    it raises is the failure.  ``on_cancel`` is called once if the action is
+    pre-empted, to leave the robot safe (e.g. open the gripper).
+
+    ``timeout`` (robot seconds) turns an action that runs too long into a
+    :class:`~bedtask.errors.DriverTimeout`.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        steps: Generator[Step, None, object],
+        on_cancel: Callable[[], None] | None = None,
+        timeout: float | None = None,
+    ) -> None:
+        self.name = name
+        self._steps = steps
+        self._on_cancel = on_cancel
+        self._timeout = timeout
+        self._state = ActionState.RUNNING
+        self._result: object = None
+        self._error: DriverError | None = None
+        self._feedback = ActionFeedback(ActionState.RUNNING, 0.0, "start", 0.0, f"{name}: started")
+
+    @property
+    def state(self) -> ActionState:
+        """The current state; ``RUNNING`` until the action ends."""
+        return self._state
+
+    @property
+    def feedback(self) -> ActionFeedback:
+        """The feedback of the latest poll."""
+        return self._feedback
+
+    @property
+    def error(self) -> DriverError | None:
+        """The failure, once the action has ``FAILED``."""
+        return self._error
+
+    def poll(self) -> ActionFeedback:
+        """Advance the action by one step and report where it stands.
+
+        Never raises for a failure of the action itself: a failed action
+        reports ``FAILED`` and keeps its exception in :attr:`error`.  Polling a
+        finished action returns its final feedback again.
+        """
+        if self._state.done:
+            return self._feedback
+        fb = self._feedback
+        try:
+            phase, progress, robot_time = next(self._steps)
+            if self._timeout is not None and robot_time > self._timeout:
+                raise DriverTimeout(f"{self.name} did not finish within {self._timeout:.1f} s of robot time")
+            fb = ActionFeedback(ActionState.RUNNING, float(np.clip(progress, 0, 1)), phase, robot_time,
+                                f"{self.name}: {phase} {100 * progress:.0f}%")
+        except StopIteration as stop:
+            self._state = ActionState.SUCCEEDED
+            self._result = stop.value
+            fb = ActionFeedback(ActionState.SUCCEEDED, 1.0, "done", fb.robot_time, f"{self.name}: done")
+        except DriverError as exc:
+            self._fail(exc, fb)
+            fb = self._feedback
+        except Exception as exc:  # a bug or crash inside the driver: surface it typed, keep the cause
+            fault = DriverFault(f"{self.name} crashed: {type(exc).__name__}: {exc}")
+            fault.__cause__ = exc
+            self._fail(fault, fb)
+            fb = self._feedback
+        self._feedback = fb
+        return fb
+
+    def _fail(self, exc: DriverError, fb: ActionFeedback) -> None:
+        self._state = ActionState.FAILED
+        self._error = exc
+        if isinstance(exc, DriverTimeout):
+            self._steps.close()
+            if self._on_cancel is not None:
+                self._on_cancel()
+        self._feedback = ActionFeedback(ActionState.FAILED, fb.progress, fb.phase, fb.robot_time,
+                                        f"{self.name}: {exc.reason}: {exc}")
+
+    def cancel(self) -> None:
+        """Pre-empt the action (idempotent; a finished action is left as it is)."""
+        if self._state.done:
+            return
+        self._steps.close()
+        if self._on_cancel is not None:
+            self._on_cancel()
+        self._state = ActionState.CANCELLED
+        fb = self._feedback
+        self._feedback = ActionFeedback(ActionState.CANCELLED, fb.progress, fb.phase, fb.robot_time,
+                                        f"{self.name}: cancelled")
+
+    def result(self):
+        """The action's result once ``SUCCEEDED``; raises its error if ``FAILED``."""
+        if self._state is ActionState.FAILED:
+            raise self._error  # type: ignore[misc]
+        if self._state is not ActionState.SUCCEEDED:
+            raise RuntimeError(f"{self.name} has no result while {self._state.value}")
+        return self._result
+
+
+def wait(handle: ActionHandle, max_polls: int = 1_000_000):
+    """Poll ``handle`` until it ends; return its result or raise its error."""
+    for _ in range(max_polls):
+        if handle.poll().state.done:
+            break
+    else:
+        handle.cancel()
+        raise DriverTimeout(f"{handle.name} still running after {max_polls} polls")
+    return handle.result()
+
+
+class Manipulator(abc.ABC):
+    """What the bed-making task needs from a mobile manipulator with a head RGB-D camera.
+
+    Implementations: ``drivers.sim`` (MuJoCo HSR and Fetch), ``drivers.stub``
+    (scripted, for unit tests); real robots later.  All points are in the bed
+    frame (:mod:`bedtask.types`).
+    """
+
+    #: Robot name recorded in every observation and result (e.g. ``"hsr"``).
+    name: str = "robot"
+
+    def __init__(self, bed: BedGeometry | None = None) -> None:
+        self.bed = bed or BedGeometry()
+
+    # -- episode ----------------------------------------------------------
+    @abc.abstractmethod
+    def reset(self, seed: int | None = None, side: Side = Side.BOTTOM) -> None:
+        """Prepare a new rollout with the robot at ``side``.
+
+        A simulated driver tosses the blanket from ``seed`` (the same seed gives
+        the same initial state); a real driver waits for the operator to toss it.
+        """
+
+    @property
+    @abc.abstractmethod
+    def side(self) -> Side | None:
+        """The side the robot stands at, or ``None`` while it moves or before ``reset``."""
+
+    @property
+    @abc.abstractmethod
+    def robot_time(self) -> float:
+        """Robot seconds spent since the last ``reset`` (simulated time for a simulated robot)."""
+
+    # -- actions ----------------------------------------------------------
+    @abc.abstractmethod
+    def start_move_to_side(self, side: Side) -> ActionHandle:
+        """Start driving the base to ``side``; the handle's result is ``None``."""
+
+    @abc.abstractmethod
+    def observe(self) -> Observation:
+        """Capture the head camera's registered RGB and depth at the current side.
+
+        Raises :class:`~bedtask.errors.DriverFault` if the camera cannot be read.
+        """
+
+    @abc.abstractmethod
+    def start_grasp_pull(self, grasp_point, target) -> ActionHandle:
+        """Grasp the cloth at ``grasp_point``, pull it to ``target``, release.
+
+        Both are bed-frame 3-vectors.  Bad input is refused at once:
+        :class:`~bedtask.errors.InvalidTarget` for a non-finite or malformed
+        point, :class:`~bedtask.errors.TargetUnreachable` for one outside
+        :meth:`workspace`.  Outcomes arrive through the handle: the result is a
+        :class:`~bedtask.types.GraspResult`; failures are
+        :class:`~bedtask.errors.GraspMissed`, :class:`~bedtask.errors.GraspSlipped`
+        or :class:`~bedtask.errors.DriverFault`.  Cancelling opens the gripper.
+        """
+
+    @abc.abstractmethod
+    def release(self) -> None:
+        """Open the gripper now (safe to call at any time, idempotent)."""
+
+    @abc.abstractmethod
+    def observe_top(self) -> Observation:
+        """Capture the top-down camera image used to measure coverage (``side`` is ``None``)."""
+
+    # -- helpers every driver gets ----------------------------------------
+    def workspace(self, side: Side | None = None) -> Workspace:
+        """The region the gripper can reach from ``side`` (default: the current side)."""
+        side = side or self.side
+        if side is None:
+            raise TargetUnreachable("the robot is at no side of the bed: move it to a side first")
+        return Workspace(self.bed, Side.parse(side))
+
+    def deproject(self, obs: Observation, u: float, v: float) -> np.ndarray:
+        """The bed-frame 3-D point under pixel ``(u, v)`` of ``obs``: the mean valid depth
+        of a ±10 px window, the paper's rule (:func:`bedtask.geometry.grasp_point_from_depth`)."""
+        return grasp_point_from_depth(obs, u, v)
+
+    def close(self) -> None:
+        """Release resources (renderers, connections).  Idempotent."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def check_driver(driver: Manipulator, seed: int = 0, max_polls: int = 100_000,
+                 check_determinism: bool = True) -> list[str]:
+    """Check that ``driver`` honours the :class:`Manipulator` contract.
+
+    In the spirit of Gymnasium's ``check_env``: exercises every method with
+    good and bad input and raises :class:`~bedtask.errors.DriverConformanceError`
+    listing every breach.  Returns the list of checks that passed.
+    """
+    passed: list[str] = []
+    problems: list[str] = []
+
+    def check(cond: bool, what: str) -> bool:
+        (passed if cond else problems).append(what)
+        return cond
+
+    def run(handle: ActionHandle, what: str):
+        last = -1.0
+        monotone, polls = True, 0
+        while polls < max_polls:
+            fb = handle.poll()
+            polls += 1
+            if not check(isinstance(fb, ActionFeedback), f"{what}: poll() returns ActionFeedback"):
+                return None
+            monotone &= fb.progress >= last - 1e-9 and 0.0 <= fb.progress <= 1.0
+            last = fb.progress
+            if fb.state.done:
+                break
+        check(handle.state.done, f"{what}: finishes within {max_polls} polls")
+        check(monotone, f"{what}: progress stays in [0, 1] and never decreases")
+        return handle
+
+    check(isinstance(driver, Manipulator), "is a Manipulator")
+    check(isinstance(driver.name, str) and driver.name != "robot", "has its own robot name")
+    driver.reset(seed=seed, side=Side.BOTTOM)
+    check(driver.side is Side.BOTTOM, "reset(side=BOTTOM) leaves the robot at the bottom side")
+    check(abs(driver.robot_time) < 1e-9, "robot_time is 0 after reset")
+
+    obs = driver.observe()
+    try:
+        obs.validate()
+        check(True, "observe(): shapes and dtypes")
+    except ValueError as exc:
+        check(False, f"observe(): {exc}")
+    check(obs.robot == driver.name, "observe(): robot name recorded")
+    check(obs.side is Side.BOTTOM, "observe(): side recorded")
+    check(bool(np.all(np.isfinite(obs.depth)) and np.all(obs.depth >= 0)), "observe(): depth finite, >= 0")
+    check(float((obs.depth > 0).mean()) > 0.5, "observe(): depth has returns on most pixels")
+    r = obs.camera_pose.rotation
+    check(np.allclose(r.T @ r, np.eye(3), atol=1e-6) and np.linalg.det(r) > 0, "observe(): camera rotation is proper")
+
+    # deprojection round trip on the bed centre
+    centre = np.array([0.0, 0.0, driver.bed.height])
+    uv, z = project(centre, obs.intrinsics, obs.camera_pose)
+    if check(z > 0 and 0 <= uv[0] < obs.intrinsics.width and 0 <= uv[1] < obs.intrinsics.height,
+             "observe(): the bed centre is in view"):
+        p = driver.deproject(obs, float(uv[0]), float(uv[1]))
+        check(p.shape == (3,) and bool(np.all(np.isfinite(p))), "deproject(): finite 3-vector")
+        uv2, _ = project(p, obs.intrinsics, obs.camera_pose)
+        check(float(np.linalg.norm(uv2 - uv)) < 1.5, "deproject(): projects back onto its pixel")
+    try:
+        driver.deproject(obs, float("nan"), 10.0)
+        check(False, "deproject(NaN) raises InvalidTarget")
+    except InvalidTarget:
+        check(True, "deproject(NaN) raises InvalidTarget")
+
+    top = driver.observe_top()
+    try:
+        top.validate()
+        check(top.side is None, "observe_top(): side is None")
+    except ValueError as exc:
+        check(False, f"observe_top(): {exc}")
+
+    # bad targets are refused at once and leave the driver usable
+    ws = driver.workspace()
+    good_pick = np.array([0.0, -driver.bed.width / 4, driver.bed.height + 0.01])
+    good_target = driver.bed.side_corners(Side.BOTTOM)[1] + [0.0, 0.0, 0.02]
+    check(ws.contains(good_pick) and ws.contains(good_target), "workspace() contains the near half of the bed")
+    for bad, exc_type, what in [
+        ([np.nan, 0.0, 0.5], InvalidTarget, "NaN target"),
+        ([0.0, 0.0], InvalidTarget, "2-vector target"),
+        ([0.0, 5.0, 0.5], TargetUnreachable, "target 5 m away"),
+        ([0.0, driver.bed.width / 2 + 0.02, driver.bed.height], TargetUnreachable, "target on the far side"),
+    ]:
+        try:
+            driver.start_grasp_pull(good_pick, bad)
+            check(False, f"start_grasp_pull({what}) raises {exc_type.__name__}")
+        except exc_type:
+            check(True, f"start_grasp_pull({what}) raises {exc_type.__name__}")
+        except Exception as exc:  # noqa: BLE001 - reported, not swallowed
+            check(False, f"start_grasp_pull({what}) raised {type(exc).__name__} instead of {exc_type.__name__}")
+    try:
+        driver.observe().validate()
+        check(True, "driver usable after refused targets")
+    except Exception as exc:  # noqa: BLE001
+        check(False, f"driver usable after refused targets: {exc}")
+
+    # one full grasp-pull
+    t0 = driver.robot_time
+    h = run(driver.start_grasp_pull(good_pick, good_target), "grasp_pull")
+    if h is not None:
+        if h.state is ActionState.SUCCEEDED:
+            check(isinstance(h.result(), GraspResult), "grasp_pull: result is a GraspResult")
+        else:
+            check(h.state is ActionState.FAILED and isinstance(h.error, DriverError),
+                  "grasp_pull: a failure is a typed DriverError")
+    check(driver.robot_time > t0, "grasp_pull advances robot_time")
+
+    # cancellation
+    h = driver.start_grasp_pull(good_pick, good_target)
+    h.poll()
+    h.cancel()
+    check(h.state in (ActionState.CANCELLED, ActionState.FAILED, ActionState.SUCCEEDED),
+          "cancel(): the action ends")
+    check(h.poll().state.done, "cancel(): polling a cancelled action is harmless")
+    driver.release()
+    try:
+        driver.observe().validate()
+        check(True, "driver usable after cancel")
+    except Exception as exc:  # noqa: BLE001
+        check(False, f"driver usable after cancel: {exc}")
+
+    # move to the other side
+    t0 = driver.robot_time
+    h = run(driver.start_move_to_side(Side.TOP), "move_to_side")
+    if h is not None:
+        check(h.state is ActionState.SUCCEEDED and driver.side is Side.TOP, "move_to_side(TOP) arrives")
+        check(driver.robot_time > t0, "move_to_side advances robot_time")
+        check(driver.observe().side is Side.TOP, "observe() after moving reports the new side")
+
+    if check_determinism:
+        driver.reset(seed=seed, side=Side.BOTTOM)
+        a = driver.observe()
+        driver.reset(seed=seed, side=Side.BOTTOM)
+        b = driver.observe()
+        check(np.array_equal(a.depth, b.depth) and np.array_equal(a.rgb, b.rgb),
+              "reset(seed) twice gives identical observations")
+
+    if problems:
+        raise DriverConformanceError(
+            f"{type(driver).__name__} breaks the Manipulator contract:\n  - " + "\n  - ".join(problems))
+    return passed
+
+
+def wall_clock() -> float:
+    """Monotonic wall seconds (kept apart from robot time everywhere)."""
+    return time.perf_counter()

@@ -1,0 +1,1 @@
+"""Drivers: adapters that implement bedtask.manipulator.Manipulator."""
