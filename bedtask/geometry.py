@@ -22,10 +22,14 @@ def look_at(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> Pose:
     """Pose of an optical-frame camera (x right, y down, z forward) at ``eye`` looking at ``target``."""
     eye = np.asarray(eye, float)
     z = np.asarray(target, float) - eye
+    if np.linalg.norm(z) < 1e-12:
+        raise ValueError(f"look_at: eye and target are the same point {eye.tolist()}")
     z /= np.linalg.norm(z)
     x = np.cross(z, np.asarray(up, float))
-    if np.linalg.norm(x) < 1e-9:  # looking straight along ``up``: pick any right vector
-        x = np.cross(z, [0.0, 1.0, 0.0])
+    for alt in ([0.0, 1.0, 0.0], [1.0, 0.0, 0.0]):  # looking straight along ``up``: pick any right vector
+        if np.linalg.norm(x) >= 1e-9:
+            break
+        x = np.cross(z, alt)
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     return Pose(eye, np.stack([x, y, z], axis=1))
@@ -110,6 +114,9 @@ class Workspace:
     reach_beyond_centre: float = 0.05
     z_min: float = 0.30
     z_max: float = 1.00
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "side", Side.parse(self.side))  # "bottom" must not silently mean TOP
 
     def bounds(self) -> np.ndarray:
         """``[[xmin, ymin, zmin], [xmax, ymax, zmax]]`` in the bed frame."""

@@ -59,10 +59,13 @@ class Registry:
         if isinstance(entry, str):
             module, _, attr = entry.partition(":")
             try:
-                entry = getattr(importlib.import_module(module), attr)
+                mod = importlib.import_module(module)
             except ImportError as exc:
                 raise ConfigError(f"{self.kind} {name!r} needs {exc.name or module}, which is not installed: {exc}") \
                     from exc
+            entry = getattr(mod, attr, None)
+            if entry is None:
+                raise ConfigError(f"{self.kind} {name!r}: module {module!r} has no attribute {attr!r}")
             self._entries[name] = entry
         return entry
 
@@ -78,8 +81,8 @@ class Registry:
                 sig = inspect.signature(factory)
                 accepted = [p for p in sig.parameters if p not in ("self", "args", "kwargs")]
             except (TypeError, ValueError):
-                accepted = []
-            bad = [k for k in params if accepted and k not in accepted]
+                accepted = None
+            bad = [k for k in params if accepted is not None and k not in accepted]
             if bad:
                 raise ConfigError(
                     f"{self.kind} {name!r} has no parameter {', '.join(map(repr, bad))} "

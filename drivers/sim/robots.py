@@ -1,0 +1,285 @@
+"""Simulated Toyota HSR and Fetch: the MuJoCo bed world presented as a :class:`~bedtask.manipulator.Manipulator`.
+
+The two robots differ where the paper says they do: head-camera height and
+tilt (each looks at the bed from its own pose), the arm's reach, and how long
+things take (Table 1: HSR moves to a side in 32 ± 2 s and executes a grasp in
+18 ± 2 s; the Fetch in 29 ± 22 s and 88 ± 19 s).  Robot time is simulated and
+reported apart from wall time.  Base motion is imperfect: each arrival at a
+side perturbs the camera pose by a few centimetres and a degree or so, as the
+paper notes for its real robots.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bedtask.errors import DriverFault
+from bedtask.geometry import Workspace, project
+from bedtask.manipulator import ActionHandle, Manipulator
+from bedtask.types import BedGeometry, GraspResult, Observation, Pose, Side
+
+from .blankets import BlanketPreset
+from .sensor import DepthSensorModel
+from .world import BedWorld, GraspModel, PhysicsConfig, head_camera_pose
+
+
+@dataclass(frozen=True)
+class TimeModel:
+    """A positive duration with the mean and standard deviation of the paper's Table 1 (log-normal)."""
+
+    mean: float
+    std: float
+
+    def sample(self, rng: np.random.Generator) -> float:
+        """One duration in seconds."""
+        s2 = math.log(1.0 + (self.std / self.mean) ** 2)
+        return float(rng.lognormal(math.log(self.mean) - s2 / 2, math.sqrt(s2)))
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """What distinguishes one simulated robot from another."""
+
+    name: str
+    #: head camera height above the floor (m) and horizontal distance from the bed's long edge (m)
+    camera_height: float
+    camera_standoff: float
+    #: where the camera looks: this far from the bed centre line towards the robot (m), on the bed top
+    look_at_y: float
+    move_time: TimeModel
+    grasp_time: TimeModel
+    #: the arm reaches the near half of the bed, this far past the centre line (m)
+    reach_beyond_centre: float = 0.05
+    #: imperfect base motion: standard deviations of the camera's position (m) and yaw (rad)
+    base_noise_pos: float = 0.015
+    base_noise_yaw: float = math.radians(1.0)
+    sensor: DepthSensorModel = field(default_factory=DepthSensorModel)
+
+
+HSR = RobotSpec("hsr", camera_height=1.20, camera_standoff=0.60, look_at_y=0.0,
+                move_time=TimeModel(32.0, 2.0), grasp_time=TimeModel(18.0, 2.0))
+FETCH = RobotSpec("fetch", camera_height=1.30, camera_standoff=0.70, look_at_y=-0.03,
+                  move_time=TimeModel(29.0, 22.0), grasp_time=TimeModel(88.0, 19.0),
+                  reach_beyond_centre=0.08)
+
+
+class SimRobot(Manipulator):
+    """A simulated mobile manipulator at the MuJoCo bed.
+
+    Parameters
+    ----------
+    spec:
+        the robot (:data:`HSR`, :data:`FETCH` or your own :class:`RobotSpec`).
+    blanket:
+        blanket preset name (``white``, ``yb``, ``teal``) or a :class:`BlanketPreset`.
+    physics, grasp, sensor:
+        override the simulation, grasp-failure and depth-sensor models.
+    max_tosses:
+        a toss whose nearest free corner is hidden or out of reach is re-tossed, at most this often.
+    polls_per_move:
+        how many ``poll()`` calls a move to a side takes (robot time passes regardless).
+    """
+
+    def __init__(self, spec: RobotSpec, blanket: str | BlanketPreset = "white", bed: BedGeometry | None = None,
+                 physics: PhysicsConfig | None = None, grasp: GraspModel | None = None,
+                 sensor: DepthSensorModel | None = None, max_tosses: int = 30, polls_per_move: int = 8,
+                 seed: int | None = None) -> None:
+        super().__init__(bed)
+        self.spec = spec
+        self.name = spec.name
+        self.sensor = sensor or spec.sensor
+        self.intrinsics = self.sensor.intrinsics()
+        self.world = BedWorld(blanket, self.bed, physics, grasp, self.sensor.width, self.sensor.height)
+        self.max_tosses = max_tosses
+        self.polls_per_move = polls_per_move
+        self._side: Side | None = None
+        self._robot_time = 0.0
+        self._camera_pose: Pose | None = None
+        self._rng = np.random.default_rng(seed)
+        self._obs_count = 0
+        self._seed = seed
+        self.toss_count = 0
+        self.last_trace = None
+
+    # -- episode ----------------------------------------------------------
+    def reset(self, seed: int | None = None, side: Side = Side.BOTTOM) -> None:
+        """Toss the blanket from ``seed`` with the robot at ``side``; re-toss while the nearest free
+        corner is hidden from the head camera or out of the arm's reach (the authors' protocol)."""
+        side = Side.parse(side)
+        self._seed = seed
+        self._rng = np.random.default_rng(seed)
+        self._obs_count = 0
+        self._robot_time = 0.0
+        self._arrive(side)
+        for n in range(1, self.max_tosses + 1):
+            self.world.toss(self._rng)
+            self.toss_count = n
+            if self.nearest_corner_ok(side):
+                break
+        else:
+            raise DriverFault(f"no acceptable toss in {self.max_tosses} tries (seed {seed}): the nearest free "
+                              "corner stayed hidden or out of reach")
+
+    def _arrive(self, side: Side) -> None:
+        s = self.spec
+        noise = self._rng.normal(0.0, 1.0, 3)
+        offset = np.array([noise[0], noise[1], 0.0]) * s.base_noise_pos
+        self._camera_pose = head_camera_pose(self.bed, side, s.camera_height, s.camera_standoff, s.look_at_y,
+                                             offset=offset, yaw=noise[2] * s.base_noise_yaw)
+        self._side = side
+
+    @property
+    def side(self) -> Side | None:
+        return self._side
+
+    @property
+    def robot_time(self) -> float:
+        return self._robot_time
+
+    @property
+    def camera_pose(self) -> Pose:
+        """The head camera's pose in the bed frame (optical convention)."""
+        if self._camera_pose is None:
+            raise DriverFault("the robot has not been reset yet")
+        return self._camera_pose
+
+    def workspace(self, side: Side | None = None) -> Workspace:
+        side = side or self.side
+        if side is None:
+            return super().workspace(side)
+        return Workspace(self.bed, Side.parse(side), reach_beyond_centre=self.spec.reach_beyond_centre)
+
+    # -- truth (simulation only) -----------------------------------------
+    def nearest_corner(self, side: Side | None = None) -> int:
+        """Vertex id of the free blanket corner nearest to the robot at ``side``."""
+        side = Side.parse(side or self.side)
+        eye = self.camera_pose.position if side is self.side else np.array([0.0, side.sign, 1.0])
+        c = self.world.corner_positions()
+        d = np.linalg.norm(c[:, :2] - eye[:2], axis=1)
+        return self.world.free_corners[int(np.argmin(d))]
+
+    def corner_truth(self) -> dict:
+        """Where the free corners are, in the bed frame and in the head image, and whether each is visible."""
+        intr, pose = self.intrinsics, self.camera_pose
+        self.world.set_head_camera(pose, self.sensor.fovy_deg)
+        _, depth = self.world.render("head", rgb=False)
+        xyz = self.world.corner_positions()
+        uv, z = project(xyz, intr, pose)
+        visible = []
+        for (u, v), zc in zip(uv, z, strict=True):
+            inside = zc > 0 and 5 <= u < intr.width - 5 and 5 <= v < intr.height - 5
+            visible.append(bool(inside and depth[int(round(v)), int(round(u))] >= zc - 0.02))
+        near = self.world.free_corners.index(self.nearest_corner()) if self.side else 0
+        return {"xyz": xyz.tolist(), "uv": uv.tolist(), "visible": visible, "nearest": near}
+
+    def nearest_corner_ok(self, side: Side) -> bool:
+        """Whether the nearest free corner is visible from the head camera and within reach."""
+        truth = self.corner_truth()
+        k = truth["nearest"]
+        return truth["visible"][k] and self.workspace(side).contains(np.asarray(truth["xyz"][k]))
+
+    # -- actions ----------------------------------------------------------
+    def start_move_to_side(self, side: Side) -> ActionHandle:
+        side = Side.parse(side)
+        duration = self.spec.move_time.sample(self._rng) if side is not self._side else 0.5
+        start_time = self._robot_time
+
+        def steps():
+            self._side = None
+            n = self.polls_per_move
+            for i in range(1, n + 1):
+                self._robot_time = start_time + duration * i / n
+                if i < n:
+                    yield "drive", i / n, self._robot_time - start_time
+            self._arrive(side)
+            return None
+
+        def on_cancel():
+            # the base stops where it is: the robot is at no side until it moves again
+            self._side = None
+
+        return ActionHandle(f"move_to_side({side.value})", steps(), on_cancel)
+
+    def start_grasp_pull(self, grasp_point, target) -> ActionHandle:
+        ws = self.workspace()
+        p = ws.check(grasp_point, "grasp point")
+        t = ws.check(target, "pull target")
+        duration = self.spec.grasp_time.sample(self._rng)
+        start_time, wall0 = self._robot_time, time.perf_counter()
+        pull_rng = np.random.default_rng(self._rng.integers(2**63))
+
+        def steps():
+            # approach: the arm moves over the point (robot time only; the gripper does not touch the cloth)
+            approach = 0.25 * duration
+            self._robot_time = start_time + approach
+            yield "approach", 0.1, self._robot_time - start_time
+            gen = self.world.grasp_pull_steps(p, t, pull_rng)
+            try:
+                while True:
+                    phase, prog = next(gen)
+                    self._robot_time = start_time + approach + (duration - approach) * prog
+                    yield phase, 0.1 + 0.9 * prog, self._robot_time - start_time
+            except StopIteration as stop:
+                trace = stop.value
+            except Exception:
+                # a miss costs the approach and a retract; a slip what was done so far
+                self._robot_time = max(self._robot_time, start_time + 1.6 * approach)
+                raise
+            self._robot_time = start_time + duration
+            self.last_trace = trace
+            return GraspResult(grasp_point=p, target=t, release_point=trace.release_point,
+                               pulled=float(np.linalg.norm(trace.release_point[:2] - p[:2])),
+                               robot_time=duration, wall_time=time.perf_counter() - wall0, slipped=False,
+                               info={"pinched": trace.pinched, "max_force": trace.max_force,
+                                     "stopped_by_force": trace.stopped_by_force, "sim_time": trace.sim_time})
+
+        return ActionHandle("grasp_pull", steps(), on_cancel=self.release)
+
+    def release(self) -> None:
+        self.world.abort_grasp()
+
+    # -- sensing ----------------------------------------------------------
+    def _sensor_rng(self) -> np.random.Generator:
+        self._obs_count += 1
+        base = 0 if self._seed is None else int(self._seed)
+        return np.random.default_rng([base, 7919, self._obs_count])
+
+    def observe(self) -> Observation:
+        if self._side is None:
+            raise DriverFault("the head camera is pointed at the bed only when the robot stands at a side")
+        self.world.set_head_camera(self.camera_pose, self.sensor.fovy_deg)
+        rgb, depth = self.world.render("head")
+        rng = self._sensor_rng()
+        depth = self.sensor.apply(depth, rng)
+        rgb = self.sensor.apply_rgb(rgb, rng)
+        return Observation(rgb=rgb, depth=depth, intrinsics=self.intrinsics, camera_pose=self.camera_pose,
+                           robot=self.name, side=self._side, timestamp=self._robot_time,
+                           info={"sim_time": self.world.time, "blanket": self.world.blanket.name})
+
+    def observe_top(self) -> Observation:
+        rgb, depth = self.world.render("top")
+        intr, pose = self.world.top_camera()
+        rgb = self.sensor.apply_rgb(rgb, self._sensor_rng())
+        return Observation(rgb=rgb, depth=depth, intrinsics=intr, camera_pose=pose, robot=self.name, side=None,
+                           timestamp=self._robot_time, info={"camera": "top", "sim_time": self.world.time})
+
+    def close(self) -> None:
+        self.world.close()
+
+
+class SimHSR(SimRobot):
+    """The simulated Toyota HSR (registered as driver ``sim-hsr``)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(HSR, **kwargs)
+
+
+class SimFetch(SimRobot):
+    """The simulated Fetch (registered as driver ``sim-fetch``)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(FETCH, **kwargs)

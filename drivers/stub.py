@@ -1,0 +1,464 @@
+"""A scripted, physics-free :class:`~bedtask.manipulator.Manipulator` for unit tests.
+
+:class:`StubDriver` (registered as ``"stub"``) lets behaviour-tree nodes, the
+task runner and strategies be tested in milliseconds and without MuJoCo:
+
+* **Scripted grasp outcomes.**  Each accepted :meth:`StubDriver.start_grasp_pull`
+  draws the next entry of ``outcomes``; the script is consumed in order and its
+  last entry then repeats (``["miss", "success"]`` misses once, then always
+  succeeds).  Outcomes and the poll on which each one ends the action (with
+  ``n = grasp_polls``)::
+
+      outcome       ends on poll   raises               robot time charged
+      success       n + 1          -- (GraspResult)     full grasp time
+      unreachable   1              TargetUnreachable    none
+      miss          2              GraspMissed          1/n of it
+      fault         max(1, n//2)+1 DriverFault          max(1, n//2)/n of it
+      slip          max(1, n-1)+1  GraspSlipped         max(1, n-1)/n of it
+
+  That is, a successful grasp-pull reports ``RUNNING`` on its first ``n``
+  polls and ``SUCCEEDED`` on the next one; a move reports ``RUNNING`` on its
+  first ``move_polls`` polls.
+
+* **Scripted coverage.**  ``coverage[k]`` is the fraction of the bed top the
+  blanket covers after ``k`` successful grasps (the last value repeats).  The
+  default starts at 0.6 and rises by 0.1 per success up to 1.0.
+
+* **Synthetic but consistent RGB-D.**  :meth:`StubDriver.observe` ray-casts,
+  per pixel and analytically, a scene of the floor (``z = 0``, grey), the bed
+  as a box (top ``z = bed.height``, dark blue sheet) and the blanket as a
+  1 cm slab on the bed top covering ``x`` from the head (``-L/2``) to
+  ``-L/2 + coverage * L`` (white).  Depth is the optical-axis distance
+  (float32 metres), so :meth:`~bedtask.manipulator.Manipulator.deproject`
+  round-trips exactly.  ``obs.info`` carries ``coverage``, ``corner_uv`` (the
+  pixel, possibly outside the image, of the blanket's free corner on the
+  robot's side) and ``corner_xyz`` (that corner in the bed frame).
+
+* **Recorded calls.**  :attr:`StubDriver.calls` lists every public call as a
+  tuple -- ``("reset", seed, side)``, ``("move", side)``, ``("observe",)``,
+  ``("observe_top",)``, ``("grasp_pull", pick, target)`` (accepted calls only,
+  points as float tuples), ``("cancel", action_name)``, ``("release",)`` --
+  and ``reset`` clears it.
+
+Robot times default to the HSR's means in the paper's Table 1: 32 s to move
+to a side, 18 s per grasp execution.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Generator, Mapping, Sequence
+
+import numpy as np
+
+from bedtask.errors import ConfigError, DriverFault, GraspMissed, GraspSlipped, InvalidTarget, TargetUnreachable
+from bedtask.geometry import as_point, look_at, project
+from bedtask.manipulator import ActionHandle, Manipulator, Step, wall_clock
+from bedtask.types import BedGeometry, CameraIntrinsics, GraspResult, Observation, Pose, Side
+
+#: The grasp outcomes a script may contain.
+OUTCOMES = ("success", "miss", "slip", "fault", "unreachable")
+
+#: Default robot seconds per action (HSR, Table 1 of the paper).
+DEFAULT_ROBOT_TIMES = {"move": 32.0, "grasp": 18.0}
+
+#: Colours (RGB) of the synthetic scene.
+SHEET_RGB = (30, 40, 110)
+BED_SIDE_RGB = (20, 27, 75)
+BLANKET_RGB = (235, 235, 225)
+FLOOR_RGB = (128, 128, 128)
+
+#: Thickness of the blanket slab above the bed top, metres.
+BLANKET_THICKNESS = 0.01
+
+#: Head camera: this far back from the robot's long edge, at this height, looking at the bed top's centre.
+HEAD_CAMERA_BACK = 0.5
+HEAD_CAMERA_HEIGHT = 1.05
+#: Top-down camera: this far above the bed top's centre, looking straight down.
+TOP_CAMERA_ABOVE = 2.0
+CAMERA_FOVY_DEG = 45.0
+
+_LABEL_FLOOR, _LABEL_SHEET, _LABEL_BED_SIDE, _LABEL_BLANKET = 0, 1, 2, 3
+_COLOURS = np.array([FLOOR_RGB, SHEET_RGB, BED_SIDE_RGB, BLANKET_RGB], dtype=np.uint8)
+
+
+def _default_coverage() -> list[float]:
+    return [round(min(1.0, 0.6 + 0.1 * k), 6) for k in range(5)]
+
+
+def _ray_box(origin: np.ndarray, dirs: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Ray parameter where rays ``origin + t * dirs`` (..., 3) enter the box [lo, hi]; ``inf`` on a miss."""
+    tmin = np.full(dirs.shape[:-1], -np.inf)
+    tmax = np.full(dirs.shape[:-1], np.inf)
+    for i in range(3):
+        d = dirs[..., i]
+        parallel = np.abs(d) < 1e-12
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1 = (lo[i] - origin[i]) / d
+            t2 = (hi[i] - origin[i]) / d
+        inside = bool(lo[i] <= origin[i] <= hi[i])
+        ta = np.where(parallel, -np.inf if inside else np.inf, np.minimum(t1, t2))
+        tb = np.where(parallel, np.inf if inside else -np.inf, np.maximum(t1, t2))
+        tmin = np.maximum(tmin, ta)
+        tmax = np.minimum(tmax, tb)
+    hit = (tmax >= tmin) & (tmin > 0)
+    return np.where(hit, tmin, np.inf)
+
+
+def render_scene(bed: BedGeometry, coverage: float, intrinsics: CameraIntrinsics,
+                 pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+    """Ray-cast the stub's scene: ``(rgb uint8 HxWx3, depth float32 HxW)``.
+
+    Depth is the distance along the optical axis (0 where a ray hits nothing).
+    The scene is the floor ``z = 0``, the bed box ``[-L/2, L/2] x [-W/2, W/2] x
+    [0, H]`` and a blanket slab of :data:`BLANKET_THICKNESS` on its top from the
+    head ``x = -L/2`` to ``x = -L/2 + coverage * L``.
+    """
+    h, w = intrinsics.height, intrinsics.width
+    u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    rays_cam = np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy,
+                         np.ones_like(u)], axis=-1)
+    dirs = rays_cam @ pose.rotation.T  # optical z = 1, so the ray parameter is the depth
+    eye = np.asarray(pose.position, float)
+
+    hx, hy, top = bed.length / 2, bed.width / 2, bed.height
+    dz = dirs[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_floor = np.where(dz < -1e-12, -eye[2] / dz, np.inf) if eye[2] > 0 else np.full(dz.shape, np.inf)
+    t_bed = _ray_box(eye, dirs, np.array([-hx, -hy, 0.0]), np.array([hx, hy, top]))
+    if coverage > 0:
+        x_edge = -hx + coverage * bed.length
+        t_blanket = _ray_box(eye, dirs, np.array([-hx, -hy, top]), np.array([x_edge, hy, top + BLANKET_THICKNESS]))
+    else:
+        t_blanket = np.full(dz.shape, np.inf)
+
+    t = np.stack([t_floor, t_bed, t_blanket])
+    which = np.argmin(t, axis=0)
+    depth = np.min(t, axis=0)
+    hit_z = eye[2] + depth * dz
+    label = np.select(
+        [which == 2, (which == 1) & (hit_z >= top - 1e-6), which == 1],
+        [_LABEL_BLANKET, _LABEL_SHEET, _LABEL_BED_SIDE], default=_LABEL_FLOOR)
+    rgb = _COLOURS[label]
+    missed = ~np.isfinite(depth)
+    rgb[missed] = 0
+    depth = np.where(missed, 0.0, depth).astype(np.float32)
+    return np.ascontiguousarray(rgb), depth
+
+
+class StubDriver(Manipulator):
+    """A scripted robot: deterministic outcomes, synthetic images, no physics.
+
+    Parameters (all keyword):
+
+    ``outcomes``
+        grasp outcomes, each one of :data:`OUTCOMES`, consumed in order by the
+        accepted grasp-pulls; the last one then repeats.  Default ``["success"]``.
+    ``grasp_polls`` / ``move_polls``
+        how many polls a grasp-pull (default 3) / move (default 2) reports
+        ``RUNNING`` before it ends on the next poll (see the module docstring
+        for when failures end it).
+    ``coverage``
+        coverage fraction (0..1) after 0, 1, 2, ... successful grasps; the last
+        value repeats.  Default ``[0.6, 0.7, 0.8, 0.9, 1.0]``.
+    ``robot_times``
+        robot seconds per action, keys ``"move"`` and ``"grasp"`` (defaults 32 and
+        18, the HSR's in the paper); time accrues in equal parts per poll.
+    ``bed``
+        the :class:`~bedtask.types.BedGeometry`.
+    ``image_size``
+        ``(width, height)`` of both cameras, default ``(640, 480)``, 45° vertical field of view.
+    ``fail_observe``
+        if true, :meth:`observe` raises :class:`~bedtask.errors.DriverFault`
+        (a dead head camera).  A plain attribute: tests may flip it at any time.
+
+    Until :meth:`reset` the robot stands at no side.  Starting a move (other
+    than to the current side) puts the robot at no side until the move
+    finishes; a cancelled move leaves it at no side.
+    """
+
+    name = "stub"
+
+    def __init__(
+        self,
+        *,
+        outcomes: Sequence[str] | None = None,
+        grasp_polls: int = 3,
+        move_polls: int = 2,
+        coverage: Sequence[float] | None = None,
+        robot_times: Mapping[str, float] | None = None,
+        bed: BedGeometry | None = None,
+        image_size: tuple[int, int] = (640, 480),
+        fail_observe: bool = False,
+    ) -> None:
+        super().__init__(bed)
+        self.outcome_script = self._check_outcomes(outcomes)
+        self.coverage_script = self._check_coverage(coverage)
+        self.grasp_polls = self._check_polls(grasp_polls, "grasp_polls")
+        self.move_polls = self._check_polls(move_polls, "move_polls")
+        self.robot_times = self._check_times(robot_times)
+        self.image_size = self._check_size(image_size)
+        self.fail_observe = bool(fail_observe)
+        w, h = self.image_size
+        self.intrinsics = CameraIntrinsics.from_fovy(w, h, CAMERA_FOVY_DEG)
+        self._renders: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self._side: Side | None = None
+        self._last_side = Side.BOTTOM
+        self._robot_time = 0.0
+        self._epoch = 0
+        self._clear(seed=None)
+
+    # -- parameter checks ---------------------------------------------------
+    @staticmethod
+    def _check_outcomes(outcomes) -> list[str]:
+        if outcomes is None:
+            return ["success"]
+        if isinstance(outcomes, str):
+            outcomes = [outcomes]
+        script = [str(o).lower() for o in outcomes]
+        if not script:
+            raise ConfigError("stub driver: outcomes must list at least one outcome")
+        for o in script:
+            if o not in OUTCOMES:
+                raise ConfigError(f"stub driver: unknown grasp outcome {o!r}; expected one of: {', '.join(OUTCOMES)}")
+        return script
+
+    @staticmethod
+    def _check_coverage(coverage) -> list[float]:
+        if coverage is None:
+            return _default_coverage()
+        if isinstance(coverage, int | float):
+            coverage = [coverage]
+        try:
+            script = [float(c) for c in coverage]
+        except (TypeError, ValueError):
+            raise ConfigError(f"stub driver: coverage must be a list of fractions in [0, 1], got {coverage!r}") \
+                from None
+        if not script or not all(0.0 <= c <= 1.0 for c in script):
+            raise ConfigError(f"stub driver: coverage must be a non-empty list of fractions in [0, 1], got {script}")
+        return script
+
+    @staticmethod
+    def _check_polls(n, what: str) -> int:
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ConfigError(f"stub driver: {what} must be an integer >= 1, got {n!r}")
+        return n
+
+    @staticmethod
+    def _check_times(times) -> dict[str, float]:
+        out = dict(DEFAULT_ROBOT_TIMES)
+        for key, value in (times or {}).items():
+            if key not in out:
+                raise ConfigError(f"stub driver: unknown robot_times key {key!r}; expected: {', '.join(out)}")
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                value = float("nan")
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"stub driver: robot_times[{key!r}] must be a positive number of seconds")
+            out[key] = value
+        return out
+
+    @staticmethod
+    def _check_size(size) -> tuple[int, int]:
+        try:
+            w, h = (int(s) for s in size)
+        except (TypeError, ValueError):
+            raise ConfigError(f"stub driver: image_size must be (width, height), got {size!r}") from None
+        if w < 2 or h < 2:
+            raise ConfigError(f"stub driver: image_size must be at least 2x2, got {size!r}")
+        return w, h
+
+    # -- episode ------------------------------------------------------------
+    def _clear(self, seed: int | None) -> None:
+        self.seed = seed
+        self.calls: list[tuple] = []
+        self.outcomes_drawn: list[str] = []
+        self.grasps_started = 0
+        self.moves_started = 0
+        self.cancelled = 0
+        self.successes = 0
+        self.gripper_closed = False
+        self._outcome_index = 0
+        self._robot_time = 0.0
+        self._epoch += 1
+
+    def reset(self, seed: int | None = None, side: Side = Side.BOTTOM) -> None:
+        """Restart the scripts, clear :attr:`calls` and the counters, put the robot at ``side``.
+
+        ``seed`` is recorded but changes nothing: the stub is deterministic.
+        Actions started before the reset fail with :class:`DriverFault` if polled.
+        """
+        side = Side.parse(side)
+        self._clear(seed)
+        self._side = self._last_side = side
+        self.calls.append(("reset", seed, side))
+
+    @property
+    def side(self) -> Side | None:
+        """The side the robot stands at; ``None`` before :meth:`reset` and during a move."""
+        return self._side
+
+    @property
+    def robot_time(self) -> float:
+        """Scripted robot seconds since the last :meth:`reset`."""
+        return self._robot_time
+
+    @property
+    def coverage(self) -> float:
+        """The scripted coverage fraction now (after :attr:`successes` successful grasps)."""
+        return self.coverage_script[min(self.successes, len(self.coverage_script) - 1)]
+
+    def count(self, kind: str) -> int:
+        """How many recorded calls are of ``kind`` (e.g. ``"release"``)."""
+        return sum(1 for c in self.calls if c[0] == kind)
+
+    def _next_outcome(self) -> str:
+        outcome = self.outcome_script[min(self._outcome_index, len(self.outcome_script) - 1)]
+        self._outcome_index += 1
+        self.outcomes_drawn.append(outcome)
+        return outcome
+
+    def _check_epoch(self, epoch: int, what: str) -> None:
+        if epoch != self._epoch:
+            raise DriverFault(f"{what} was started before the last reset()")
+
+    # -- actions ------------------------------------------------------------
+    def start_move_to_side(self, side: Side) -> ActionHandle:
+        """Start driving to ``side``: ``move_polls`` RUNNING polls, then the robot is there.
+
+        Moving to the side the robot already stands at ends on the first poll
+        and takes no robot time.  Raises :class:`InvalidTarget` for an unknown side.
+        """
+        try:
+            side = Side.parse(side)
+        except ValueError as exc:
+            raise InvalidTarget(str(exc)) from None
+        self.calls.append(("move", side))
+        self.moves_started += 1
+        already_there = self._side is side
+        if not already_there:
+            self._side = None
+        return ActionHandle("move_to_side", self._move_steps(side, already_there, self._epoch),
+                            on_cancel=lambda: self._on_cancel("move_to_side", release=False))
+
+    def _move_steps(self, side: Side, already_there: bool, epoch: int) -> Generator[Step, None, None]:
+        if already_there:
+            return None
+        n, total = self.move_polls, self.robot_times["move"]
+        for k in range(1, n + 1):
+            self._check_epoch(epoch, "move_to_side")
+            self._robot_time += total / n
+            yield "drive", k / n, total * k / n
+        self._check_epoch(epoch, "move_to_side")
+        self._side = self._last_side = side
+        return None
+
+    def start_grasp_pull(self, grasp_point, target) -> ActionHandle:
+        """Start a grasp at ``grasp_point`` and a pull to ``target`` with the next scripted outcome.
+
+        Both points are checked at once (:class:`InvalidTarget`, then
+        :class:`TargetUnreachable` against :meth:`workspace`); a refused call
+        draws no outcome.  Cancelling the handle calls :meth:`release`.
+        """
+        pick = as_point(grasp_point, "grasp point")
+        goal = as_point(target, "pull target")
+        ws = self.workspace()
+        ws.check(pick, "grasp point")
+        ws.check(goal, "pull target")
+        outcome = self._next_outcome()
+        self.grasps_started += 1
+        self.calls.append(("grasp_pull", tuple(pick.tolist()), tuple(goal.tolist())))
+        return ActionHandle("grasp_pull", self._grasp_steps(pick, goal, outcome, self._epoch),
+                            on_cancel=lambda: self._on_cancel("grasp_pull", release=True))
+
+    def _grasp_steps(self, pick: np.ndarray, goal: np.ndarray, outcome: str,
+                     epoch: int) -> Generator[Step, None, GraspResult]:
+        n, total = self.grasp_polls, self.robot_times["grasp"]
+        wall0 = wall_clock()
+        side = self._side
+        if outcome == "unreachable":
+            raise TargetUnreachable(
+                f"scripted: no arm motion reaches grasp point {np.round(pick, 3).tolist()} from the "
+                f"{side.value if side else 'current'} side")
+        fail_after = {"miss": 1, "fault": max(1, n // 2), "slip": max(1, n - 1), "success": n}[outcome]
+        for k in range(1, fail_after + 1):
+            self._check_epoch(epoch, "grasp_pull")
+            self._robot_time += total / n
+            if k == 1:
+                self.gripper_closed = True
+            yield ("grasp" if k == 1 else "pull"), k / n, total * k / n
+        self._check_epoch(epoch, "grasp_pull")
+        self.gripper_closed = False
+        if outcome == "miss":
+            raise GraspMissed(f"scripted: the gripper closed on no cloth at {np.round(pick, 3).tolist()}")
+        if outcome == "fault":
+            raise DriverFault("scripted: arm controller fault during the grasp-pull")
+        frac = fail_after / n
+        where = pick + frac * (goal - pick)
+        if outcome == "slip":
+            raise GraspSlipped(
+                f"scripted: the cloth slipped after {100 * frac:.0f}% of the pull, at {np.round(where, 3).tolist()}")
+        self.successes += 1
+        return GraspResult(
+            grasp_point=pick.copy(), target=goal.copy(), release_point=goal.copy(),
+            pulled=float(np.linalg.norm(goal - pick)), robot_time=total, wall_time=wall_clock() - wall0,
+            info={"outcome": outcome, "coverage": self.coverage},
+        )
+
+    def _on_cancel(self, action: str, release: bool) -> None:
+        self.cancelled += 1
+        self.calls.append(("cancel", action))
+        if release:
+            self.release()
+
+    def release(self) -> None:
+        """Open the gripper (recorded as ``("release",)``; idempotent)."""
+        self.calls.append(("release",))
+        self.gripper_closed = False
+
+    # -- cameras ------------------------------------------------------------
+    def head_camera_pose(self, side: Side | None = None) -> Pose:
+        """Pose of the head camera at ``side`` (default: the current or, while moving, the last side)."""
+        side = Side.parse(side) if side is not None else (self._side or self._last_side)
+        eye = np.array([0.0, side.sign * (self.bed.width / 2 + HEAD_CAMERA_BACK), HEAD_CAMERA_HEIGHT])
+        return look_at(eye, [0.0, 0.0, self.bed.height])
+
+    def top_camera_pose(self) -> Pose:
+        """Pose of the top-down camera: above the bed top's centre, image right = foot (+x), image up = top (+y)."""
+        eye = np.array([0.0, 0.0, self.bed.height + TOP_CAMERA_ABOVE])
+        return look_at(eye, [0.0, 0.0, self.bed.height], up=(0.0, 1.0, 0.0))
+
+    def blanket_corner(self, side: Side | None = None) -> np.ndarray:
+        """The blanket's free corner on ``side`` (default: current or last side), bed frame."""
+        side = Side.parse(side) if side is not None else (self._side or self._last_side)
+        x = -self.bed.length / 2 + self.coverage * self.bed.length
+        return np.array([x, side.sign * self.bed.width / 2, self.bed.height + BLANKET_THICKNESS])
+
+    def _capture(self, view: str, pose: Pose, side: Side | None) -> Observation:
+        key = (view, self._side or self._last_side, self.coverage)
+        if key not in self._renders:
+            if len(self._renders) > 32:
+                self._renders.clear()
+            self._renders[key] = render_scene(self.bed, self.coverage, self.intrinsics, pose)
+        rgb, depth = self._renders[key]
+        corner = self.blanket_corner()
+        uv, _ = project(corner, self.intrinsics, pose)
+        return Observation(
+            rgb=rgb.copy(), depth=depth.copy(), intrinsics=self.intrinsics, camera_pose=pose, robot=self.name,
+            side=side, timestamp=self._robot_time,
+            info={"coverage": self.coverage, "corner_uv": (float(uv[0]), float(uv[1])),
+                  "corner_xyz": tuple(corner.tolist()), "camera": view},
+        )
+
+    def observe(self) -> Observation:
+        """The head camera's synthetic RGB-D from the current side (while moving: from the last side,
+        with ``side=None``).  Raises :class:`DriverFault` if ``fail_observe`` is set."""
+        self.calls.append(("observe",))
+        if self.fail_observe:
+            raise DriverFault("scripted: the head camera returned no frame")
+        return self._capture("head", self.head_camera_pose(), self._side)
+
+    def observe_top(self) -> Observation:
+        """The top-down camera's synthetic RGB-D (``side`` is ``None``; ``fail_observe`` does not apply)."""
+        self.calls.append(("observe_top",))
+        return self._capture("top", self.top_camera_pose(), None)
