@@ -74,7 +74,7 @@ class Registry:
         factory = self.get(name)
         try:
             return factory(**params)
-        except TypeError as exc:
+        except TypeError:
             import inspect
 
             try:

@@ -162,11 +162,16 @@ class SimRobot(Manipulator):
         d = np.linalg.norm(c[:, :2] - eye[:2], axis=1)
         return self.world.free_corners[int(np.argmin(d))]
 
-    def corner_truth(self) -> dict:
-        """Where the free corners are, in the bed frame and in the head image, and whether each is visible."""
+    def corner_truth(self, ideal_depth: np.ndarray | None = None) -> dict:
+        """Where the free corners are, in the bed frame and in the head image, and whether each is visible.
+
+        ``ideal_depth`` is the noise-free head depth of the current state (rendered if not given).
+        """
         intr, pose = self.intrinsics, self.camera_pose
-        self.world.set_head_camera(pose, self.sensor.fovy_deg)
-        _, depth = self.world.render("head", rgb=False)
+        if ideal_depth is None:
+            self.world.set_head_camera(pose, self.sensor.fovy_deg)
+            _, ideal_depth = self.world.render("head", rgb=False)
+        depth = ideal_depth
         xyz = self.world.corner_positions()
         uv, z = project(xyz, intr, pose)
         visible = []
@@ -252,13 +257,17 @@ class SimRobot(Manipulator):
         if self._side is None:
             raise DriverFault("the head camera is pointed at the bed only when the robot stands at a side")
         self.world.set_head_camera(self.camera_pose, self.sensor.fovy_deg)
-        rgb, depth = self.world.render("head")
+        rgb, ideal = self.world.render("head")
         rng = self._sensor_rng()
-        depth = self.sensor.apply(depth, rng)
+        depth = self.sensor.apply(ideal, rng)
         rgb = self.sensor.apply_rgb(rgb, rng)
+        # simulator truth, for oracles and for measuring labellers; strategies must not read it
+        truth = self.corner_truth(ideal)
+        truth["side_coverage"] = self.world.side_coverage(self._side)
+        truth["coverage"] = self.world.coverage()
         return Observation(rgb=rgb, depth=depth, intrinsics=self.intrinsics, camera_pose=self.camera_pose,
                            robot=self.name, side=self._side, timestamp=self._robot_time,
-                           info={"sim_time": self.world.time, "blanket": self.world.blanket.name})
+                           info={"sim_time": self.world.time, "blanket": self.world.blanket.name, "truth": truth})
 
     def observe_top(self) -> Observation:
         rgb, depth = self.world.render("top")

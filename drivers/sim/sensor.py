@@ -65,9 +65,10 @@ class DepthSensorModel:
         gz_u = cv2.Sobel(z, cv2.CV_32F, 1, 0, ksize=3) / 8.0
         gz_v = cv2.Sobel(z, cv2.CV_32F, 0, 1, ksize=3) / 8.0
         # slope of depth per metre of lateral displacement; cos(incidence) ~ 1/sqrt(1+slope^2)
-        scale = f / np.maximum(z, 1e-3)
-        slope2 = (gz_u * scale) ** 2 + (gz_v * scale) ** 2
-        invalid |= 1.0 / np.sqrt(1.0 + slope2) < self.grazing_cos
+        scale = np.float32(f) / np.maximum(z, np.float32(1e-3))
+        slope2 = (gz_u * gz_u + gz_v * gz_v) * (scale * scale)
+        # cos(incidence) < c  <=>  1 + slope^2 > 1 / c^2
+        invalid |= slope2 > np.float32(1.0 / self.grazing_cos**2 - 1.0)
 
         # projector shadow: the projector sits to the side of the IR camera, so pixels just to one
         # side of a near-to-far depth jump see no pattern
@@ -77,15 +78,18 @@ class DepthSensorModel:
         if self.shadow_px > 1:
             kernel = np.ones((1, self.shadow_px), np.uint8)
             jump = cv2.dilate(jump.astype(np.uint8), kernel, anchor=(0, 0)).astype(bool)
-        invalid |= jump & (rng.random((h, w)) < 0.8)
+        jy, jx = np.nonzero(jump)
+        keep = rng.random(jy.size) < 0.8
+        invalid[jy[keep], jx[keep]] = True
 
-        # axial noise, then disparity quantisation
-        sigma = self.noise_a + self.noise_b * (z - 0.4) ** 2
-        z = z + sigma * rng.standard_normal((h, w), dtype=np.float32)
-        bf = self.baseline * f
-        disparity = bf / np.maximum(z, 1e-3)
-        disparity = np.round(disparity / self.subpixel) * self.subpixel
-        z = (bf / np.maximum(disparity, 1e-6)).astype(np.float32)
+        # axial noise, then disparity quantisation (all in float32)
+        sigma = np.float32(self.noise_a) + np.float32(self.noise_b) * (z - np.float32(0.4)) ** 2
+        z += sigma * rng.standard_normal((h, w), dtype=np.float32)
+        bf = np.float32(self.baseline * f)
+        step = np.float32(self.subpixel)
+        disparity = np.round(bf / np.maximum(z, np.float32(1e-3)) / step) * step
+        z = bf / np.maximum(disparity, np.float32(1e-6))
+        invalid |= (z < self.near) | (z > self.far)  # the range limits apply to what the sensor measures
 
         # small random dropout blobs
         n_seeds = rng.binomial(h * w, self.dropout_rate / 9.0)
@@ -101,5 +105,8 @@ class DepthSensorModel:
         """Add the colour camera's sensor noise."""
         if not self.enabled or self.rgb_noise <= 0:
             return rgb
-        noise = rng.normal(0.0, self.rgb_noise, rgb.shape[:2] + (1,)).astype(np.float32)
-        return np.clip(rgb.astype(np.float32) + noise, 0, 255).astype(np.uint8)
+        # one noise value per pixel shared by the three channels (luminance noise), integer maths
+        noise = (rng.standard_normal(rgb.shape[:2], dtype=np.float32) * np.float32(self.rgb_noise)).astype(np.int16)
+        out = rgb.astype(np.int16)
+        out += noise[..., None]
+        return np.clip(out, 0, 255).astype(np.uint8)

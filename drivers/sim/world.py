@@ -48,10 +48,12 @@ class PhysicsConfig:
     """Simulation settings.  ``dt`` and ``iterations`` trade accuracy for speed (docs/performance.md)."""
 
     dt: float = 0.02
-    iterations: int = 30
+    iterations: int = 15
     solver: str = "CG"
     #: settle time after a toss or a release, simulated seconds
-    settle_time: float = 0.6
+    settle_time: float = 0.4
+    #: ... and longer, while the cloth's vertices still move faster than this on average (m/s)
+    rest_speed: float = 0.02
     #: pinch: at most this many cloth vertices, within this many grid spacings (rest shape) of the anchor
     pinch_vertices: int = 9
     pinch_radius: float = 1.5
@@ -61,6 +63,8 @@ class PhysicsConfig:
     grasp_depth_tolerance: float = 0.04
     #: equality softness of the pinch (MuJoCo solref time constant, s)
     pinch_solref: float = 0.04
+    #: the mattress's top edges are rounded with this radius (m), like a real mattress's
+    mattress_edge_radius: float = 0.02
     #: collision radius (half thickness) of the cloth, m
     cloth_radius: float = 0.004
     #: the fixed top-down coverage camera: height above the bed top (m) and vertical field of view (deg)
@@ -87,7 +91,7 @@ class GraspModel:
     stop_force: float = 9.0
     #: ... lift height above the grasp point during the pull (m) and pull speed (m/s)
     lift_height: float = 0.07
-    pull_speed: float = 0.35
+    pull_speed: float = 0.45
     enabled: bool = True
 
 
@@ -144,6 +148,7 @@ class BedWorld:
         b, p, bed = self.blanket, self.physics, self.bed
         nx, ny = b.count
         L, W, H = bed.length, bed.width, bed.height  # noqa: N806
+        r = p.mattress_edge_radius
         blen, _ = b.size
         # the blanket's head row is pinned (tucked) just behind the head edge of the mattress
         cx = -L / 2 - 0.005 + blen / 2
@@ -152,16 +157,15 @@ class BedWorld:
         eqs = "\n".join(
             f'<connect name="pinch{k}" body1="gripper" body2="cloth_{first_free + k}" anchor="0 0 0" '
             f'active="false" solref="{p.pinch_solref} 1"/>' for k in range(n_eq))
-        sheet = "%.3f %.3f %.3f" % tuple(c / 255 for c in SHEET_RGB)
-        floor = "%.3f %.3f %.3f" % tuple(c / 255 for c in FLOOR_RGB)
-        frame = "%.3f %.3f %.3f" % tuple(c / 255 for c in FRAME_RGB)
+        sheet, floor, frame = (" ".join(f"{c / 255:.3f}" for c in rgb) for rgb in (SHEET_RGB, FLOOR_RGB, FRAME_RGB))
         return f"""
 <mujoco model="bedtask-bed">
   <compiler autolimits="true"/>
   <option timestep="{p.dt}" integrator="discrete" solver="{p.solver}" iterations="{p.iterations}"
           tolerance="1e-6" gravity="0 0 -9.81"/>
+  <statistic extent="1" center="0 0 0.45"/>
   <visual>
-    <map znear="0.02" zfar="6"/>
+    <map znear="0.1" zfar="6"/>
     <global offwidth="{self.width}" offheight="{self.height}"/>
     <quality shadowsize="2048"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.25 0.25 0.25" specular="0 0 0"/>
@@ -179,8 +183,18 @@ class BedWorld:
     <light name="key" pos="0.6 -0.8 2.6" dir="-0.25 0.3 -1" diffuse="0.55 0.55 0.55" castshadow="false"/>
     <light name="fill" pos="-0.8 0.9 2.4" dir="0.3 -0.3 -1" diffuse="0.25 0.25 0.25" castshadow="false"/>
     <geom name="floor" type="plane" size="4 4 0.1" material="floor_mat"/>
-    <geom name="mattress" type="box" pos="0 0 {H / 2}" size="{L / 2} {W / 2} {H / 2}" material="sheet_mat"
-          friction="0.8 0.005 0.0001"/>
+    <geom name="mattress" type="box" pos="0 0 {(H - r) / 2}" size="{L / 2} {W / 2} {(H - r) / 2}"
+          material="sheet_mat" friction="0.8 0.005 0.0001"/>
+    <geom name="mattress_top" type="box" pos="0 0 {H - r / 2}" size="{L / 2 - r} {W / 2 - r} {r / 2}"
+          material="sheet_mat" friction="0.8 0.005 0.0001"/>
+    <geom name="rim_bottom" type="capsule" fromto="{-L / 2 + r} {-W / 2 + r} {H - r} {L / 2 - r} {-W / 2 + r} {H - r}"
+          size="{r}" material="sheet_mat" friction="0.8 0.005 0.0001"/>
+    <geom name="rim_top" type="capsule" fromto="{-L / 2 + r} {W / 2 - r} {H - r} {L / 2 - r} {W / 2 - r} {H - r}"
+          size="{r}" material="sheet_mat" friction="0.8 0.005 0.0001"/>
+    <geom name="rim_foot" type="capsule" fromto="{L / 2 - r} {-W / 2 + r} {H - r} {L / 2 - r} {W / 2 - r} {H - r}"
+          size="{r}" material="sheet_mat" friction="0.8 0.005 0.0001"/>
+    <geom name="rim_head" type="capsule" fromto="{-L / 2 + r} {-W / 2 + r} {H - r} {-L / 2 + r} {W / 2 - r} {H - r}"
+          size="{r}" material="sheet_mat" friction="0.8 0.005 0.0001"/>
     <geom name="headboard" type="box" pos="{-L / 2 - 0.02} 0 {H / 2 + 0.12}"
           size="0.02 {W / 2 + 0.02} {H / 2 + 0.12}" material="frame_mat"/>
     <geom name="footboard" type="box" pos="{L / 2 + 0.02} 0 {H / 2 - 0.05}"
@@ -251,6 +265,10 @@ class BedWorld:
         """Positions of the pinned head-row vertices, shape (ny, 3)."""
         return self.data.flexvert_xpos.reshape(-1, 3)[self.pinned].copy()
 
+    def mean_speed(self) -> float:
+        """Mean speed of the cloth's free vertices (m/s): near zero when the cloth is at rest."""
+        return float(np.linalg.norm(self.data.qvel.reshape(-1, 3), axis=1).mean())
+
     def coverage(self) -> float:
         """Geometric ground-truth coverage of the bed top by the cloth mesh (0-1)."""
         from bedtask.coverage import mesh_coverage
@@ -299,11 +317,22 @@ class BedWorld:
         if not np.all(np.isfinite(self.data.qpos)):
             raise DriverFault(f"simulation diverged during {where} (non-finite state); reset the world")
 
-    def settle(self, seconds: float | None = None) -> None:
-        """Let the cloth come to rest for ``seconds`` of simulated time."""
+    def _settle_steps(self, seconds: float | None = None, until_still: bool = True):
+        """Step for at least ``seconds`` and, if ``until_still``, on (up to 3x as long) until the
+        cloth is still; yields the number of steps taken after each one."""
         seconds = self.physics.settle_time if seconds is None else seconds
-        self._step(max(1, int(round(seconds / self.model.opt.timestep))))
-        self.data.qvel[:] *= 0.0
+        dt = self.model.opt.timestep
+        n_min = max(1, int(round(seconds / dt)))
+        for i in range(3 * n_min if until_still else n_min):
+            self._step()
+            yield i + 1
+            if i + 1 >= n_min and self.mean_speed() < self.physics.rest_speed:
+                return
+
+    def settle(self, seconds: float | None = None, until_still: bool = True) -> None:
+        """Let the cloth come to rest: at least ``seconds`` of simulated time, longer while it still moves."""
+        for _ in self._settle_steps(seconds, until_still):
+            pass
 
     def _release_all(self) -> None:
         for e in self.pinch_eq:
@@ -406,9 +435,10 @@ class BedWorld:
         segments = [
             ("lift", start, up, max(0.25, (lift_z - start[2]) / 0.25)),
             ("pull", up, over, max(0.3, pull_len / g.pull_speed)),
-            ("lower", over, down, 0.3),
+            ("lower", over, down, 0.2),
         ]
-        total = sum(s[3] for s in segments)
+        n_settle = max(1, int(round(self.physics.settle_time / dt)))
+        total = sum(s[3] for s in segments) + n_settle * dt
         slip_at = (segments[0][3] + u_slip_at * segments[1][3]) if (g.enabled and u_slip < g.slip_prob) else None
         elapsed, k, slipped = 0.0, 0, False
         for phase, a, b, dur in segments:
@@ -429,24 +459,22 @@ class BedWorld:
                     break
                 k += 1
                 if k % steps_per_yield == 0:
-                    yield phase, min(0.95, elapsed / total)
+                    yield phase, min(0.99, elapsed / total)
             if slipped:
                 break
             if trace.stopped_by_force and phase == "pull":
                 # lower where we stopped
                 here = d.mocap_pos[self.gripper_mocap].copy()
-                segments[2] = ("lower", here, np.array([here[0], here[1], target[2] + 0.01]), 0.3)
+                segments[2] = ("lower", here, np.array([here[0], here[1], target[2] + 0.01]), 0.2)
                 continue
 
         trace.release_point = v[verts].mean(axis=0).copy()
         self._release_all()
         d.mocap_pos[self.gripper_mocap] = d.mocap_pos[self.gripper_mocap] + [0, 0, 0.15]
         # settle in chunks so a driver stays responsive
-        n_settle = max(1, int(round(self.physics.settle_time / dt)))
-        for i in range(n_settle):
-            self._step()
-            if (i + 1) % steps_per_yield == 0:
-                yield "settle", min(0.99, (elapsed + (i + 1) * dt) / (total + n_settle * dt))
+        for i in self._settle_steps():
+            if i % steps_per_yield == 0:
+                yield "settle", min(0.99, max(elapsed / total, 1.0 - max(0, n_settle - i) * dt / total))
         d.mocap_pos[self.gripper_mocap] = self.park
         mujoco.mj_kinematics(self.model, d)
         trace.sim_time = self.time - t_start
@@ -504,7 +532,10 @@ class BedWorld:
                     self._step()
             self._release_all()
             d.mocap_pos[self.gripper_mocap] = self.park
-            self.settle(0.8 if throw < n_throws - 1 else 1.2)
+            if throw < n_throws - 1:
+                self.settle(0.5, until_still=False)  # the supervisor throws again as it lands
+            else:
+                self.settle(0.8)
         self._check_finite("toss")
 
     # ------------------------------------------------------------- cameras
@@ -548,6 +579,8 @@ class BedWorld:
         cam = self.head_cam if camera == "head" else self.top_cam
         out_rgb = out_depth = None
         r.update_scene(self.data, camera=cam, scene_option=opt)
+        if rgb and depth and self._single_pass_ok(r):
+            return self._render_rgbd(r)
         if rgb:
             out_rgb = r.render().copy()
         if depth:
@@ -555,6 +588,35 @@ class BedWorld:
             out_depth = r.render().astype(np.float32)
             r.disable_depth_rendering()
         return out_rgb, out_depth
+
+    @staticmethod
+    def _single_pass_ok(r) -> bool:
+        return all(hasattr(r, a) for a in ("_rect", "_scene", "_mjr_context", "_gl_context"))
+
+    def _render_rgbd(self, r) -> tuple[np.ndarray, np.ndarray]:
+        """Colour and depth from one render pass (half the cost of ``Renderer.render`` twice).
+
+        Reads both buffers after one ``mjr_render`` and undoes MuJoCo's reversed-Z
+        perspective mapping exactly like ``mujoco.Renderer`` does for depth.
+        """
+        h, w = self.height, self.width
+        rgb = np.empty((h, w, 3), np.uint8)
+        zbuf = np.empty((h, w), np.float32)
+        if r._gl_context:
+            r._gl_context.make_current()
+        mujoco.mjr_render(r._rect, r._scene, r._mjr_context)
+        mujoco.mjr_readPixels(rgb, zbuf, r._rect, r._mjr_context)
+        extent = self.model.stat.extent
+        znear = np.float32(self.model.vis.map.znear * extent)
+        zfar = np.float32(self.model.vis.map.zfar * extent)
+        c = -(zfar + znear) / (zfar - znear)
+        dd = -(np.float32(2) * zfar * znear) / (zfar - znear)
+        c = np.float32(-0.5) * c - np.float32(0.5)
+        dd = np.float32(-0.5) * dd
+        depth = (dd / (zbuf.astype(np.float64) + c)).astype(np.float32)
+        if r._gl_context:
+            rgb, depth = rgb[::-1], depth[::-1]
+        return np.ascontiguousarray(rgb), np.ascontiguousarray(depth)
 
     def close(self) -> None:
         """Free the renderer (idempotent)."""

@@ -1,0 +1,643 @@
+"""Blanket coverage of the bed top: the paper's metric, from an image or from a cloth mesh.
+
+The paper measures *blanket coverage* as the percentage of the bed's top surface
+covered by the blanket, by contour detection on a top-down camera image.  The
+authors clicked the bed corners by hand; here nobody has to:
+
+* :func:`image_coverage` finds the bed top in the image by projecting
+  :attr:`BedGeometry.top_corners` through the calibrated top-down camera of an
+  :class:`~bedtask.types.Observation` (or takes a polygon found once by
+  :func:`detect_bed_region` on an image of the uncovered bed), segments the
+  visible, *uncovered* bed sheet by colour (:func:`segment_sheet`), and returns
+  ``1 - uncovered / bed`` where both areas are measured on the bed plane (each
+  pixel is weighted by the bed-top area it sees, so an oblique camera gives the
+  same number as one straight above).
+* :func:`mesh_coverage` is the geometric ground truth in simulation: the area of
+  the union of the cloth's triangles projected vertically onto the bed top,
+  measured along scan lines a few millimetres apart (exact along each line).
+  :func:`side_coverage` restricts it to one long half of the bed and
+  :func:`coverage_grid` gives the covered cells as an image.
+* :func:`draw_coverage` overlays the result on the image, for reports.
+
+The sheet is dark blue; the blankets it must be told apart from include white,
+a yellow-and-sky-blue pattern and teal.  Colour thresholds are in OpenCV's HSV
+(hue 0-180, saturation and value 0-255) and are parameters: see
+:data:`SHEET_HSV`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .geometry import project
+from .types import BedGeometry, Observation, Side
+
+#: Default HSV range ``(lower, upper)`` of the uncovered sheet, OpenCV scale
+#: (H 0-180, S and V 0-255).  The sheet (RGB about (25, 35, 95)) has hue ~116,
+#: saturation ~190 and a value that shading moves between ~30 and ~190.
+#: The hue window excludes teal (hue 90); the saturation floor excludes sky blue
+#: (RGB (120, 170, 230): hue 106, saturation 122) in any lighting, and the value
+#: ceiling excludes it once more when lit; white and yellow fail on saturation
+#: and hue.
+SHEET_HSV: tuple[tuple[int, int, int], tuple[int, int, int]] = ((100, 140, 15), (135, 255, 210))
+
+_SHIFT = 8  # fixed-point bits for sub-pixel polygon coordinates in cv2 fill calls
+_CORNER_NAMES = ("head-bottom", "foot-bottom", "foot-top", "head-top")
+
+
+# --------------------------------------------------------------------------- image coverage
+
+
+@dataclass
+class CoverageResult:
+    """Coverage measured from one top-down image.
+
+    ``coverage``: fraction of the bed top covered by the blanket, in ``[0, 1]``.
+    ``bed_polygon``: the bed top in the image, (4, 2) float pixel ``(u, v)``
+    corners (for a calibrated camera in the order of :attr:`BedGeometry.top_corners`).
+    ``uncovered_contours``: boundaries of the uncovered regions, each (K, 2) int32
+    pixel coordinates; outer boundaries and the boundaries of holes in them
+    (``cv2.RETR_CCOMP``) — areas come from ``uncovered_mask``, so holes count as covered.
+    ``uncovered_mask``: H×W bool, the uncovered sheet pixels inside the bed top.
+    ``bed_mask``: H×W bool, the pixels of the bed top.
+    """
+
+    coverage: float
+    bed_polygon: np.ndarray
+    uncovered_contours: list[np.ndarray]
+    uncovered_mask: np.ndarray
+    bed_mask: np.ndarray | None = None
+
+    @property
+    def percent(self) -> float:
+        """``coverage`` in percent."""
+        return 100.0 * self.coverage
+
+    def draw(self, rgb: np.ndarray) -> np.ndarray:
+        """Shorthand for :func:`draw_coverage` ``(rgb, self)``."""
+        return draw_coverage(rgb, self)
+
+
+def _check_rgb(rgb, what: str = "rgb") -> np.ndarray:
+    if not isinstance(rgb, np.ndarray):
+        raise ValueError(f"{what} must be an HxWx3 uint8 numpy array, got {type(rgb).__name__}")
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.shape[0] < 2 or rgb.shape[1] < 2:
+        raise ValueError(f"{what} must be an HxWx3 uint8 image, got shape {rgb.shape}")
+    if rgb.dtype != np.uint8:
+        raise ValueError(f"{what} must be uint8 (0-255), got dtype {rgb.dtype}")
+    return rgb
+
+
+def _check_hsv_range(sheet_hsv) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        a = np.asarray(sheet_hsv, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"sheet_hsv must be ((h, s, v) lower, (h, s, v) upper), got {sheet_hsv!r}") from None
+    if a.shape != (2, 3) or not np.all(np.isfinite(a)):
+        raise ValueError(f"sheet_hsv must be ((h, s, v) lower, (h, s, v) upper), got {sheet_hsv!r}")
+    hi_limit = np.array([180, 255, 255])
+    if np.any(a < 0) or np.any(a > hi_limit) or np.any(a[0] > a[1]):
+        raise ValueError(
+            f"sheet_hsv {a.astype(int).tolist()} is not a valid OpenCV HSV range: need 0 <= lower <= upper "
+            "with hue <= 180 and saturation, value <= 255"
+        )
+    return a[0].astype(np.uint8), a[1].astype(np.uint8)
+
+
+def segment_sheet(
+    rgb: np.ndarray,
+    sheet_hsv=SHEET_HSV,
+    morph_kernel: int = 5,
+) -> np.ndarray:
+    """Pixels of ``rgb`` (H×W×3 uint8, RGB order) that look like the uncovered sheet: an H×W bool mask.
+
+    A pixel is sheet when its HSV colour lies in ``sheet_hsv`` = ``(lower, upper)``
+    (OpenCV scale).  The mask is then cleaned by a morphological open (removes
+    isolated sheet-coloured specks on a blanket) and close (fills pin-holes in the
+    sheet) with an elliptical kernel of ``morph_kernel`` pixels (0 or 1: no cleaning).
+    """
+    _check_rgb(rgb)
+    lower, upper = _check_hsv_range(sheet_hsv)
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    mask = cv2.inRange(hsv, lower, upper)
+    if morph_kernel and morph_kernel > 1:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(morph_kernel), int(morph_kernel)))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
+    return mask > 0
+
+
+def _order_image_corners(pts: np.ndarray) -> np.ndarray:
+    """Corners clockwise on screen (v down), starting at the one nearest the image's top-left."""
+    c = pts.mean(axis=0)
+    ang = np.arctan2(pts[:, 1] - c[1], pts[:, 0] - c[0])
+    pts = pts[np.argsort(ang)]
+    return np.roll(pts, -int(np.argmin(pts.sum(axis=1))), axis=0)
+
+
+def _line_intersection(l1: np.ndarray, l2: np.ndarray) -> np.ndarray | None:
+    """Intersection of two lines given as (vx, vy, x0, y0), or None if (nearly) parallel."""
+    d1, p1 = l1[:2], l1[2:]
+    d2, p2 = l2[:2], l2[2:]
+    den = d1[0] * d2[1] - d1[1] * d2[0]
+    if abs(den) < 1e-6:
+        return None
+    t = ((p2[0] - p1[0]) * d2[1] - (p2[1] - p1[1]) * d2[0]) / den
+    return p1 + t * d1
+
+
+def detect_bed_region(
+    rgb: np.ndarray,
+    *,
+    sheet_hsv=SHEET_HSV,
+    morph_kernel: int = 5,
+    min_area_frac: float = 0.01,
+    refine: bool = True,
+) -> np.ndarray:
+    """Find the bed top in an image of the *uncovered* bed, by contour detection.
+
+    The largest sheet-coloured contour (see :func:`segment_sheet`) is approximated
+    by a quadrilateral with ``cv2.approxPolyDP`` on its convex hull; with ``refine``
+    each side is then re-fitted to the contour points along it (``cv2.fitLine``)
+    and the corners are the intersections of adjacent sides (sub-pixel, and robust
+    to rounded or clipped corners).
+
+    Returns (4, 2) float pixel corners ``(u, v)``, clockwise on screen starting at
+    the one nearest the image's top-left corner.  Use it once, on a picture of the
+    bed without blanket, when the top-down camera is not calibrated, and pass the
+    result as ``bed_polygon`` to :func:`image_coverage`.
+
+    Raises ``ValueError`` if no sheet-coloured region covers ``min_area_frac`` of the
+    image or none is close to a quadrilateral.
+    """
+    mask = segment_sheet(rgb, sheet_hsv, morph_kernel).astype(np.uint8)
+    h, w = mask.shape
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        raise ValueError("detect_bed_region: no sheet-coloured pixels in the image (is the bed in view, uncovered?)")
+    cnt = max(contours, key=cv2.contourArea)
+    area = cv2.contourArea(cnt)
+    if area < min_area_frac * h * w:
+        raise ValueError(
+            f"detect_bed_region: the largest sheet-coloured region is {area:.0f} px, under "
+            f"{min_area_frac:.0%} of the {w}x{h} image (is the bed in view, uncovered?)"
+        )
+    hull = cv2.convexHull(cnt)
+    peri = cv2.arcLength(hull, True)
+    quad = None
+    for eps in (0.01, 0.02, 0.03, 0.05, 0.08):
+        approx = cv2.approxPolyDP(hull, eps * peri, True)
+        if len(approx) == 4:
+            quad = approx.reshape(4, 2).astype(float)
+            break
+    if quad is None:
+        raise ValueError(
+            "detect_bed_region: the largest sheet-coloured region is not a quadrilateral "
+            f"({len(approx)} sides at the coarsest approximation); is the bed fully in view and uncovered?"
+        )
+    quad = _order_image_corners(quad)
+    if not refine:
+        return quad
+    pts = cnt.reshape(-1, 2).astype(float)
+    centre = quad.mean(axis=0)
+    lines = []
+    for i in range(4):
+        a, b = quad[i], quad[(i + 1) % 4]
+        d = b - a
+        length = float(np.hypot(*d))
+        if length < 4:
+            return quad
+        n = np.array([-d[1], d[0]]) / length
+        t = (pts - a) @ d / length**2
+        off = (pts - a) @ n
+        sel = pts[(t > 0.1) & (t < 0.9) & (np.abs(off) < max(2.0, 0.01 * length))]
+        if len(sel) < 5:
+            return quad
+        line = cv2.fitLine(sel.astype(np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01).reshape(4).astype(float)
+        # contour points are the centres of the outermost sheet pixels: the edge is half a pixel further out
+        nrm = np.array([-line[1], line[0]])
+        if (centre - line[2:]) @ nrm > 0:
+            nrm = -nrm
+        line[2:] += 0.5 * nrm
+        lines.append(line)
+    refined = []
+    for i in range(4):
+        p = _line_intersection(lines[i - 1], lines[i])
+        if p is None or np.hypot(*(p - quad[i])) > 0.05 * peri:
+            return quad
+        refined.append(p)
+    return np.array(refined)
+
+
+def _bed_polygon_from_camera(obs: Observation, bed: BedGeometry, h: int, w: int, tol: float) -> np.ndarray:
+    intr = obs.intrinsics
+    if (intr.height, intr.width) != (h, w):
+        raise ValueError(
+            f"rgb is {w}x{h} but the camera intrinsics are for {intr.width}x{intr.height} images"
+        )
+    uv, z = project(bed.top_corners, intr, obs.camera_pose)
+    for name, (u, v), zi in zip(_CORNER_NAMES, uv, z, strict=True):
+        if not zi > 1e-6:
+            raise ValueError(f"bed not in view: its {name} top corner is behind the camera")
+        if not (-0.5 - tol <= u <= w - 0.5 + tol and -0.5 - tol <= v <= h - 0.5 + tol):
+            raise ValueError(
+                f"bed not in view: its {name} top corner projects to pixel ({u:.1f}, {v:.1f}), outside the "
+                f"{w}x{h} image; the whole bed top must be visible to measure coverage"
+            )
+    return uv
+
+
+def _check_polygon(poly, h: int, w: int, tol: float) -> np.ndarray:
+    try:
+        p = np.asarray(poly, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"bed_polygon must be (4, 2) pixel corners, got {poly!r}") from None
+    if p.shape != (4, 2) or not np.all(np.isfinite(p)):
+        raise ValueError(f"bed_polygon must be (4, 2) finite pixel corners, got shape {p.shape}")
+    edges = np.roll(p, -1, axis=0) - p
+    turns = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+    if not (np.all(turns > 0) or np.all(turns < 0)):
+        raise ValueError(
+            "bed_polygon must be a convex quadrilateral with its corners in cyclic order, "
+            f"got {np.round(p, 1).tolist()}"
+        )
+    bad = (p[:, 0] < -0.5 - tol) | (p[:, 0] > w - 0.5 + tol) | (p[:, 1] < -0.5 - tol) | (p[:, 1] > h - 0.5 + tol)
+    if np.any(bad):
+        u, v = p[np.argmax(bad)]
+        raise ValueError(f"bed not in view: bed_polygon corner ({u:.1f}, {v:.1f}) is outside the {w}x{h} image")
+    return p
+
+
+def _area_weights(poly: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+    """Bed-plane area seen by each pixel of ``box`` (x0, y0, x1, y1), up to one constant factor.
+
+    ``poly`` is the image of a planar rectangle; the homography image -> rectangle
+    (any rectangle: they differ by an affine map, whose Jacobian is constant) has
+    Jacobian determinant ``det(H) / (h3 . p)^3`` at pixel ``p``.
+    """
+    dst = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32)
+    hm = cv2.getPerspectiveTransform(poly.astype(np.float32), dst).astype(float)
+    x0, y0, x1, y1 = box
+    u = np.arange(x0, x1, dtype=float)
+    v = np.arange(y0, y1, dtype=float)
+    q3 = hm[2, 0] * u[None, :] + hm[2, 1] * v[:, None] + hm[2, 2]
+    return np.abs(np.linalg.det(hm)) / np.abs(q3) ** 3
+
+
+def image_coverage(
+    obs: Observation | np.ndarray,
+    bed: BedGeometry = BedGeometry(),  # noqa: B008 - frozen dataclass, immutable default
+    *,
+    bed_polygon: np.ndarray | None = None,
+    sheet_hsv=SHEET_HSV,
+    morph_kernel: int = 5,
+    edge_px: int = 3,
+    min_area: float = 5e-4,
+    view_tolerance_px: float = 1.0,
+) -> CoverageResult:
+    """Blanket coverage of the bed top from a top-down image: the paper's metric, with no clicks.
+
+    ``obs`` is an :class:`Observation` from a calibrated top-down camera (its
+    ``rgb``, ``intrinsics`` and ``camera_pose`` in the bed frame are used; depth is
+    not), or a bare H×W×3 uint8 RGB image together with ``bed_polygon``.
+
+    1. The bed top in the image is ``bed.top_corners`` projected through the camera,
+       unless ``bed_polygon`` ((4, 2) pixel corners in cyclic order, e.g. from
+       :func:`detect_bed_region`) is given.
+    2. The uncovered sheet is segmented by colour (:func:`segment_sheet` with
+       ``sheet_hsv`` and ``morph_kernel``).
+    3. Uncovered regions are kept inside the bed top.  In a band of ``edge_px``
+       pixels along the bed outline, where pixels mix sheet and floor (and where a
+       slightly-off calibration lands), a pixel is uncovered when uncovered sheet
+       lies within ``edge_px`` pixels inside the band.  Connected uncovered regions
+       smaller than ``min_area`` (a fraction of the bed top) are ignored as specks.
+    4. ``coverage = 1 - uncovered area / bed-top area``, clipped to [0, 1], where both
+       areas are on the bed plane: each pixel counts with the bed area it sees
+       (through the image -> bed-top homography), so perspective does not bias it.
+
+    Raises ``ValueError`` with the reason for a malformed image, a bed top not
+    fully in the image (within ``view_tolerance_px``), or invalid parameters.
+    """
+    if isinstance(obs, Observation):
+        rgb = _check_rgb(obs.rgb, "observation rgb")
+    elif isinstance(obs, np.ndarray):
+        rgb = _check_rgb(obs)
+        if bed_polygon is None:
+            raise ValueError(
+                "image_coverage of a bare image needs bed_polygon (e.g. detect_bed_region(image_of_uncovered_bed)); "
+                "or pass an Observation with the calibrated camera"
+            )
+    else:
+        raise ValueError(f"obs must be an Observation or an HxWx3 uint8 array, got {type(obs).__name__}")
+    if not 0 <= min_area < 1:
+        raise ValueError(f"min_area must be a fraction of the bed area in [0, 1), got {min_area}")
+    if edge_px < 0:
+        raise ValueError(f"edge_px must be >= 0, got {edge_px}")
+    h, w = rgb.shape[:2]
+    if bed_polygon is not None:
+        poly = _check_polygon(bed_polygon, h, w, view_tolerance_px)
+    else:
+        poly = _bed_polygon_from_camera(obs, bed, h, w, view_tolerance_px)
+
+    bed_mask = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(bed_mask, [np.round(poly * (1 << _SHIFT)).astype(np.int32)], 1, cv2.LINE_8, _SHIFT)
+    n_bed = int(bed_mask.sum())
+    if n_bed < 100:
+        raise ValueError(f"bed not in view: the bed top covers only {n_bed} px of the {w}x{h} image")
+
+    # work in the bed's bounding box (plus room for the morphology) for speed
+    pad = int(max(morph_kernel, 2 * edge_px + 1)) + 2
+    x0 = max(0, int(np.floor(poly[:, 0].min())) - pad)
+    y0 = max(0, int(np.floor(poly[:, 1].min())) - pad)
+    x1 = min(w, int(np.ceil(poly[:, 0].max())) + pad + 1)
+    y1 = min(h, int(np.ceil(poly[:, 1].max())) + pad + 1)
+    crop = np.ascontiguousarray(rgb[y0:y1, x0:x1])
+    sheet = segment_sheet(crop, sheet_hsv, morph_kernel).astype(np.uint8)
+    bmask = bed_mask[y0:y1, x0:x1]
+
+    if edge_px > 0:
+        k = np.ones((2 * edge_px + 1, 2 * edge_px + 1), np.uint8)
+        inner = cv2.erode(bmask, k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        unc = sheet & inner
+        unc |= cv2.dilate(unc, k) & bmask & (1 - inner)
+    else:
+        unc = sheet & bmask
+
+    weights = _area_weights(poly, (x0, y0, x1, y1))
+    bed_area = float((weights * bmask).sum())
+    n, labels, _, _ = cv2.connectedComponentsWithStats(unc, connectivity=8)
+    if n > 1:
+        comp_area = np.bincount(labels.ravel(), weights=weights.ravel(), minlength=n)
+        keep = comp_area >= min_area * bed_area
+        keep[0] = False
+        unc = keep[labels].astype(np.uint8)
+    unc_area = float((weights * unc).sum())
+    coverage = float(np.clip(1.0 - unc_area / bed_area, 0.0, 1.0))
+
+    contours, _ = cv2.findContours(unc, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE, offset=(x0, y0))
+    uncovered = np.zeros((h, w), bool)
+    uncovered[y0:y1, x0:x1] = unc > 0
+    return CoverageResult(
+        coverage=coverage,
+        bed_polygon=poly,
+        uncovered_contours=[c.reshape(-1, 2).astype(np.int32) for c in contours],
+        uncovered_mask=uncovered,
+        bed_mask=bed_mask > 0,
+    )
+
+
+def draw_coverage(rgb: np.ndarray, result: CoverageResult) -> np.ndarray:
+    """A copy of ``rgb`` (RGB order) with the bed outline in green, the uncovered regions
+    tinted and outlined in red, and the coverage percentage written in the top-left corner."""
+    out = _check_rgb(rgb).copy()
+    if result.uncovered_mask.shape != out.shape[:2]:
+        raise ValueError(
+            f"result is for a {result.uncovered_mask.shape[1]}x{result.uncovered_mask.shape[0]} image, "
+            f"rgb is {out.shape[1]}x{out.shape[0]}"
+        )
+    m = result.uncovered_mask
+    out[m] = (0.6 * out[m] + 0.4 * np.array([255, 0, 0])).astype(np.uint8)
+    if result.uncovered_contours:
+        cv2.drawContours(out, [c.reshape(-1, 1, 2) for c in result.uncovered_contours], -1, (255, 0, 0), 1)
+    poly = np.round(np.asarray(result.bed_polygon) * (1 << _SHIFT)).astype(np.int32)
+    cv2.polylines(out, [poly], True, (0, 255, 0), 2, cv2.LINE_AA, _SHIFT)
+    text = f"coverage {result.percent:.1f}%"
+    scale = max(0.5, out.shape[0] / 800)
+    (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 2)
+    cv2.rectangle(out, (4, 4), (12 + tw, 12 + th + base), (0, 0, 0), -1)
+    cv2.putText(out, text, (8, 8 + th), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 2, cv2.LINE_AA)
+    return out
+
+
+# --------------------------------------------------------------------------- mesh coverage
+
+
+def _check_mesh(vertices, triangles) -> tuple[np.ndarray, np.ndarray]:
+    v = np.asarray(vertices)
+    t = np.asarray(triangles)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ValueError(f"vertices must be an (N, 3) array, got shape {v.shape}")
+    if not np.issubdtype(v.dtype, np.number) or not np.all(np.isfinite(v)):
+        raise ValueError("vertices must be finite numbers (found NaN, inf or non-numeric values)")
+    if t.size == 0:
+        return v.astype(float), np.zeros((0, 3), np.int64)
+    if t.ndim != 2 or t.shape[1] != 3:
+        raise ValueError(f"triangles must be an (M, 3) array of vertex indices, got shape {t.shape}")
+    if not np.issubdtype(t.dtype, np.integer):
+        raise ValueError(f"triangles must be an integer array of vertex indices, got dtype {t.dtype}")
+    if t.min() < 0 or t.max() >= len(v):
+        raise ValueError(
+            f"triangles index vertices {t.min()}..{t.max()} but there are {len(v)} vertices"
+        )
+    return v.astype(float), t.astype(np.int64)
+
+
+def _grid_shape(bed: BedGeometry, resolution: float) -> tuple[int, int]:
+    if not (np.isfinite(resolution) and resolution > 0):
+        raise ValueError(f"resolution must be a positive number of metres, got {resolution}")
+    nx = max(1, int(round(bed.length / resolution)))
+    ny = 2 * max(1, int(round(bed.width / resolution / 2)))  # even, so the two long halves split cleanly
+    if nx * ny > 50_000_000:
+        raise ValueError(f"resolution {resolution} m gives a {nx}x{ny} grid; use a coarser one")
+    return nx, ny
+
+
+#: Cloth lower than this below the bed-top plane does not cover it (m): it hangs down a side, or a coarse
+#: triangle cuts through the mattress.  Cloth draped over the mattress's rounded edge (radius ~2 cm) counts.
+BELOW_TOP_TOLERANCE = 0.025
+
+
+def clip_above(vertices, triangles, z_min: float) -> tuple[np.ndarray, np.ndarray]:
+    """The part of a triangle mesh at or above the plane ``z = z_min``, as a new triangle mesh.
+
+    A triangle wholly above is kept, one wholly below dropped, and one that
+    crosses the plane is cut along it (into one or two triangles).
+    """
+    v, t = _check_mesh(vertices, triangles)
+    if len(t) == 0:
+        return v, t
+    above = v[t][:, :, 2] >= z_min
+    n_above = above.sum(1)
+    keep = t[n_above == 3]
+    out_v = [v]
+    out_t = [keep]
+    base = len(v)
+    cut = np.flatnonzero((n_above == 1) | (n_above == 2))
+    new_pts, new_tris = [], []
+    for k in cut:
+        tri = t[k]
+        ab = above[k]
+        # rotate so that the odd vertex (alone on its side of the plane) comes first
+        odd = int(np.flatnonzero(ab if n_above[k] == 1 else ~ab)[0])
+        i0, i1, i2 = tri[odd], tri[(odd + 1) % 3], tri[(odd + 2) % 3]
+        p0, p1, p2 = v[i0], v[i1], v[i2]
+
+        def cross(a, b):
+            s = (z_min - a[2]) / (b[2] - a[2])
+            return a + s * (b - a)
+
+        q1, q2 = cross(p0, p1), cross(p0, p2)
+        j = base + len(new_pts)
+        new_pts += [q1, q2]
+        if n_above[k] == 1:  # only the odd vertex is above: one small triangle
+            new_tris.append([i0, j, j + 1])
+        else:  # the odd vertex is below: a quadrilateral, two triangles
+            new_tris += [[j, i1, i2], [j, i2, j + 1]]
+    if new_pts:
+        out_v.append(np.asarray(new_pts))
+        out_t.append(np.asarray(new_tris, np.int64))
+    return np.concatenate(out_v), np.concatenate(out_t)
+
+
+def _row_spans(vertices, triangles, bed: BedGeometry, ny: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The union of the triangles' vertical shadows along each of ``ny`` scan rows over the bed top.
+
+    Row ``r`` is the line ``y = -W/2 + (r + 0.5) * W / ny``.  Each triangle is cut
+    exactly by the rows it spans, the cuts are clipped to ``|x| <= L/2`` and merged
+    per row.  Returns ``(row, x0, x1)``: disjoint covered intervals, sorted by row then x.
+    """
+    v, t = clip_above(vertices, triangles, bed.height - BELOW_TOP_TOLERANCE)
+    empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+    if len(t) == 0:
+        return empty
+    hx, y0, dy = bed.length / 2, -bed.width / 2, bed.width / ny
+    # each triangle's vertices sorted by y: a (lowest), b, c (highest)
+    tri_v = v[t][:, :, :2]
+    tri_v = np.take_along_axis(tri_v, np.argsort(tri_v[:, :, 1], axis=1)[:, :, None], axis=1)
+    (xa, ya), (xb, yb), (xc, yc) = tri_v[:, 0].T, tri_v[:, 1].T, tri_v[:, 2].T
+    r0 = np.maximum(np.ceil((ya - y0) / dy - 0.5), 0)
+    r1 = np.minimum(np.floor((yc - y0) / dy - 0.5), ny - 1)
+    xs = tri_v[:, :, 0]
+    keep = (r1 >= r0) & (yc > ya) & (xs.max(1) >= -hx) & (xs.min(1) <= hx)
+    if not np.any(keep):
+        return empty
+    xa, ya, xb, yb, xc, yc = (a[keep] for a in (xa, ya, xb, yb, xc, yc))
+    r0, r1 = r0[keep].astype(np.int64), r1[keep].astype(np.int64)
+
+    def slope(x0, y0_, x1, y1):
+        d = y1 - y0_
+        return np.where(d > 0, (x1 - x0) / np.where(d > 0, d, 1.0), 0.0)
+
+    s_ac, s_ab, s_bc = slope(xa, ya, xc, yc), slope(xa, ya, xb, yb), slope(xb, yb, xc, yc)
+    counts = r1 - r0 + 1
+    tri = np.repeat(np.arange(len(r0)), counts)
+    first = np.cumsum(counts) - counts
+    row = r0[tri] + (np.arange(tri.size) - first[tri])
+    yc_row = y0 + (row + 0.5) * dy
+    # a scan line crosses the long edge a-c and, below b, the edge a-b or, above it, b-c
+    x_long = xa[tri] + (yc_row - ya[tri]) * s_ac[tri]
+    upper = yc_row >= yb[tri]
+    x_short = np.where(upper, xb[tri] + (yc_row - yb[tri]) * s_bc[tri], xa[tri] + (yc_row - ya[tri]) * s_ab[tri])
+    lo = np.maximum(np.minimum(x_long, x_short), -hx)
+    hi = np.minimum(np.maximum(x_long, x_short), hx)
+    good = hi > lo
+    row, lo, hi = row[good], lo[good], hi[good]
+    if row.size == 0:
+        return empty
+    # merge overlapping intervals row by row: offset rows apart so one running max serves all rows
+    off = row * (4.0 * hx + 1.0)
+    order = np.argsort(lo + off, kind="stable")
+    row, lo, hi, off = row[order], lo[order], hi[order], off[order]
+    run = np.maximum.accumulate(hi + off)
+    starts = np.ones(row.size, bool)
+    starts[1:] = lo[1:] + off[1:] > run[:-1]
+    idx = np.flatnonzero(starts)
+    ends = np.append(idx[1:], row.size) - 1
+    return row[idx], lo[idx], run[ends] - off[idx]
+
+
+def coverage_grid(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    bed: BedGeometry = BedGeometry(),  # noqa: B008 - frozen dataclass, immutable default
+    resolution: float = 0.002,
+) -> np.ndarray:
+    """The cloth's vertical shadow on the bed top as a (ny, nx) bool grid, True where covered.
+
+    Row ``i`` is ``y = -W/2 + (i + 0.5) * W / ny`` and column ``j`` is
+    ``x = -L/2 + (j + 0.5) * L / nx``, cells of about ``resolution`` metres (adjusted
+    so the grid spans the bed top exactly; ``ny`` is even).  A cell is covered when
+    its centre lies under some triangle.  For pictures and debugging;
+    :func:`mesh_coverage` does not round to cells along ``x``.
+    """
+    nx, ny = _grid_shape(bed, resolution)
+    row, x0, x1 = _row_spans(vertices, triangles, bed, ny)
+    dx = bed.length / nx
+    c0 = np.ceil((x0 + bed.length / 2) / dx - 0.5).astype(np.int64)
+    c1 = np.floor((x1 + bed.length / 2) / dx - 0.5).astype(np.int64)
+    ok = c1 >= c0
+    diff = np.zeros((ny, nx + 1), np.int32)
+    np.add.at(diff, (row[ok], np.clip(c0[ok], 0, nx)), 1)
+    np.add.at(diff, (row[ok], np.clip(c1[ok] + 1, 0, nx)), -1)
+    return np.cumsum(diff, axis=1)[:, :nx] > 0
+
+
+def _row_coverage(vertices, triangles, bed: BedGeometry, resolution: float) -> np.ndarray:
+    """Covered fraction of each scan row's length over the bed top, shape (ny,)."""
+    _, ny = _grid_shape(bed, resolution)
+    row, x0, x1 = _row_spans(vertices, triangles, bed, ny)
+    return np.bincount(row, weights=x1 - x0, minlength=ny) / bed.length
+
+
+def mesh_coverage(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    bed: BedGeometry = BedGeometry(),  # noqa: B008 - frozen dataclass, immutable default
+    resolution: float = 0.002,
+) -> float:
+    """Geometric ground-truth coverage: the fraction of the bed top under the cloth mesh.
+
+    ``vertices`` (N, 3) bed-frame metres and ``triangles`` (M, 3) integer vertex
+    indices.  Each triangle is projected vertically onto the xy plane; the union of
+    the projections counts, so folds and layers count once and holes or gaps between
+    triangles count as uncovered (no convex hull); only the part over the bed top
+    counts, and only cloth on or above the top plane (within ``BELOW_TOP_TOLERANCE``):
+    cloth hanging down a side, or cutting through the mattress edge, covers nothing.
+    The union is measured by scan lines ``resolution`` metres apart across
+    the bed (see :func:`coverage_grid` for the layout): exactly along each line,
+    by the midpoint rule between lines, so there is no pixel growth along the
+    cloth's outline; the error is a fraction of ``resolution`` times the outline's
+    length at worst, and much less on average.  Returns a float in [0, 1].
+
+    Raises ``ValueError`` for malformed arrays, out-of-range indices or a bad resolution.
+    """
+    return float(np.clip(_row_coverage(vertices, triangles, bed, resolution).mean(), 0.0, 1.0))
+
+
+def side_coverage(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    bed: BedGeometry,
+    side: Side | str,
+    resolution: float = 0.002,
+) -> float:
+    """:func:`mesh_coverage` restricted to the half of the bed top on ``side``.
+
+    ``Side.BOTTOM`` is the half ``y < 0``, ``Side.TOP`` the half ``y > 0`` (the long
+    side a robot stands at); used for "is the near side covered enough" labels.
+    """
+    side = Side.parse(side)
+    return coverage_of_sides(vertices, triangles, bed, resolution)[side.value]
+
+
+def coverage_of_sides(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    bed: BedGeometry = BedGeometry(),  # noqa: B008 - frozen dataclass, immutable default
+    resolution: float = 0.002,
+) -> dict[str, float]:
+    """Whole-bed and per-side coverage from one pass:
+    ``{"total": ..., "bottom": ..., "top": ...}`` (see :func:`mesh_coverage`, :func:`side_coverage`)."""
+    rows = _row_coverage(vertices, triangles, bed, resolution)
+    half = rows.size // 2
+    out = {"total": rows.mean(), Side.BOTTOM.value: rows[:half].mean(), Side.TOP.value: rows[half:].mean()}
+    return {k: float(np.clip(x, 0.0, 1.0)) for k, x in out.items()}
+
+
+__all__ = [
+    "SHEET_HSV", "CoverageResult", "coverage_grid", "coverage_of_sides", "detect_bed_region", "draw_coverage",
+    "image_coverage", "mesh_coverage", "segment_sheet", "side_coverage",
+]
