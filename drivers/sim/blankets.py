@@ -101,7 +101,7 @@ def _register(p: BlanketPreset) -> BlanketPreset:
 WHITE = _register(BlanketPreset("white", rgb=(236, 236, 230), corner_marks=True))
 YB = _register(BlanketPreset("yb", rgb=(228, 196, 52), mass=0.22, young=2e4, thickness=0.0012,
                              damping=0.015, pattern="plaid", friction=0.5))
-TEAL = _register(BlanketPreset("teal", rgb=(0, 122, 124), mass=0.45, young=1.5e5, thickness=0.003,
+TEAL = _register(BlanketPreset("teal", rgb=(0, 122, 124), mass=0.45, young=1.0e5, thickness=0.0022,
                                damping=0.03, friction=0.7))
 
 

@@ -185,7 +185,7 @@ class BedWorld:
     <geom name="floor" type="plane" size="4 4 0.1" material="floor_mat"/>
     <geom name="mattress" type="box" pos="0 0 {(H - r) / 2}" size="{L / 2} {W / 2} {(H - r) / 2}"
           material="sheet_mat" friction="0.8 0.005 0.0001"/>
-    <geom name="mattress_top" type="box" pos="0 0 {H - r / 2}" size="{L / 2 - r} {W / 2 - r} {r / 2}"
+    <geom name="mattress_top" type="box" pos="0 0 {H / 2}" size="{L / 2 - r} {W / 2 - r} {H / 2}"
           material="sheet_mat" friction="0.8 0.005 0.0001"/>
     <geom name="rim_bottom" type="capsule" fromto="{-L / 2 + r} {-W / 2 + r} {H - r} {L / 2 - r} {-W / 2 + r} {H - r}"
           size="{r}" material="sheet_mat" friction="0.8 0.005 0.0001"/>
