@@ -144,3 +144,12 @@ class Workspace:
                 f"z in [{lo[2]:.2f}, {hi[2]:.2f}]"
             )
         return p
+
+
+def half_top_corners(bed: BedGeometry, side: Side) -> np.ndarray:
+    """The half of the bed top nearest to a robot at ``side``, as a (4, 3) polygon in the bed frame:
+    head corner and foot corner on ``side``'s edge, then foot and head on the centre line (cyclic order)."""
+    side = Side.parse(side)
+    hx, z = bed.length / 2, bed.height
+    y = side.sign * bed.width / 2
+    return np.array([[-hx, y, z], [hx, y, z], [hx, 0.0, z], [-hx, 0.0, z]])

@@ -1,0 +1,142 @@
+"""Coverage checkers: is the near side of the bed covered well enough to move on?
+
+After every grasp-and-pull the robot decides whether the half of the bed it
+stands at is done.  The paper trained a second network for this; a
+:class:`CoverageChecker` is the pluggable decision, used by the behaviour
+:class:`~bedtask.behaviours.CheckCoverage` and registered by name in
+:data:`CHECKERS`:
+
+=======  ======================================================================
+name     decision
+=======  ======================================================================
+image    the head camera's view of the near half of the bed top: blanket
+         coverage by colour (:func:`bedtask.coverage.image_coverage` with the
+         projected near-half rectangle as ``bed_polygon``) ``>= threshold``
+truth    simulator truth (``obs.info["truth"]["side_coverage"]``, or the stub
+         driver's ``obs.info["coverage"]``) ``>= threshold``; for diagnosis
+=======  ======================================================================
+
+A learned checker (the paper's success network) slots in as another entry.
+A checker never raises: a failure to measure is a failed check with a reason.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .coverage import SHEET_HSV, image_coverage
+from .errors import ConfigError
+from .geometry import half_top_corners, project
+from .registry import Registry
+from .types import BedGeometry, Observation, Side
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    """One decision: ``passed``, the measured ``value`` (a coverage fraction, or ``None``
+    if it could not be measured), the ``threshold`` it was compared with, and the ``reason``
+    when it could not be measured."""
+
+    passed: bool
+    value: float | None
+    threshold: float
+    reason: str = ""
+    info: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON-friendly form."""
+        d: dict[str, Any] = {"passed": self.passed, "value": None if self.value is None else round(self.value, 6),
+                             "threshold": self.threshold}
+        if self.reason:
+            d["reason"] = self.reason
+        if self.info:
+            d["info"] = self.info
+        return d
+
+
+def _check_threshold(threshold) -> float:
+    if isinstance(threshold, bool) or not isinstance(threshold, int | float) or not 0.0 <= threshold <= 1.0:
+        raise ConfigError(f"threshold must be a coverage fraction in [0, 1], got {threshold!r}")
+    return float(threshold)
+
+
+class CoverageChecker(abc.ABC):
+    """Decides from a head-camera observation whether the near side is covered enough."""
+
+    name = "checker"
+
+    def __init__(self, threshold: float = 0.9) -> None:
+        self.threshold = _check_threshold(threshold)
+
+    @abc.abstractmethod
+    def measure(self, obs: Observation, side: Side, bed: BedGeometry) -> float:
+        """The near side's coverage fraction; may raise ``ValueError`` with the reason it cannot."""
+
+    def check(self, obs: Observation, side: Side, bed: BedGeometry) -> CheckResult:
+        """``measure() >= threshold``; never raises."""
+        try:
+            value = float(self.measure(obs, Side.parse(side), bed))
+        except Exception as exc:  # noqa: BLE001 - a checker must never raise into the tree
+            msg = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
+            return CheckResult(False, None, self.threshold, f"cannot measure coverage: {msg}")
+        if not np.isfinite(value):
+            return CheckResult(False, None, self.threshold, "cannot measure coverage: not a number")
+        return CheckResult(value >= self.threshold, value, self.threshold)
+
+
+class ImageChecker(CoverageChecker):
+    """Coverage of the near half of the bed top in the head-camera image (registered as ``image``).
+
+    Parameters: ``threshold`` (default 0.9), ``sheet_hsv`` (the sheet's colour
+    range, :data:`bedtask.coverage.SHEET_HSV`), ``min_area`` (ignore uncovered
+    specks under this fraction of the half, default 0.002).
+    """
+
+    name = "image"
+
+    def __init__(self, threshold: float = 0.9, sheet_hsv=SHEET_HSV, min_area: float = 0.002) -> None:
+        super().__init__(threshold)
+        self.sheet_hsv = sheet_hsv
+        self.min_area = float(min_area)
+
+    def measure(self, obs: Observation, side: Side, bed: BedGeometry) -> float:
+        uv, z = project(half_top_corners(bed, side), obs.intrinsics, obs.camera_pose)
+        if not np.all(z > 0):
+            raise ValueError("the near half of the bed is behind the camera")
+        return image_coverage(obs.rgb, bed, bed_polygon=uv, sheet_hsv=self.sheet_hsv,
+                              min_area=self.min_area).coverage
+
+
+class TruthChecker(CoverageChecker):
+    """Simulator truth of the near side's coverage (registered as ``truth``; sim and stub only)."""
+
+    name = "truth"
+
+    def measure(self, obs: Observation, side: Side, bed: BedGeometry) -> float:
+        info = obs.info or {}
+        truth = info.get("truth")
+        if isinstance(truth, dict) and "side_coverage" in truth:
+            return float(truth["side_coverage"])
+        if "coverage" in info:
+            return float(info["coverage"])
+        raise ValueError("no simulator truth in the observation")
+
+
+#: Coverage checkers by name.
+CHECKERS = Registry("coverage checker")
+CHECKERS.register("image", ImageChecker)
+CHECKERS.register("truth", TruthChecker)
+
+
+def make_checker(name: str, **params: Any) -> CoverageChecker:
+    """Build the checker registered as ``name`` (``ConfigError`` for an unknown name or parameter)."""
+    try:
+        return CHECKERS.create(name, **params)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"coverage checker {name!r}: {exc}") from None

@@ -1,0 +1,54 @@
+"""Pick-point strategies: observation -> pixel to grasp, registered by name.
+
+=========  ===================================================================
+name       what it does
+=========  ===================================================================
+oracle     the nearest free blanket corner, from simulator truth (sim only)
+random     a uniformly random blanket pixel on the robot's half of the bed
+=========  ===================================================================
+
+Later issues add ``analytic`` (highest point), ``harris`` (Harris corners),
+``human`` (a click on the depth image; asynchronous) and ``learned`` (the
+paper's network).  Each is one module with one :class:`PickPointStrategy`
+subclass, registered below with a lazy ``"module:Class"`` entry.
+
+Build one with :func:`make_strategy` (``name`` and YAML parameters); unknown
+names get "did you mean", unknown parameters list the accepted ones.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..errors import ConfigError
+from ..registry import Registry
+from ..types import BedGeometry
+from .base import PickPointResult, PickPointStrategy, observation_problem
+
+#: Strategies by name.
+STRATEGIES = Registry("pick-point strategy")
+STRATEGIES.register("oracle", "bedtask.pickpoints.oracle:OracleStrategy")
+STRATEGIES.register("random", "bedtask.pickpoints.random:RandomStrategy")
+
+
+def make_strategy(name: str, params: dict[str, Any] | None = None, bed: BedGeometry | None = None) -> PickPointStrategy:
+    """Build the strategy registered as ``name`` with ``params``, for ``bed``.
+
+    Raises :class:`~bedtask.errors.ConfigError` naming the problem: an unknown
+    name, an unknown parameter (listing the accepted ones) or a bad value.
+    """
+    try:
+        strategy = STRATEGIES.create(name, **(params or {}))
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"pick-point strategy {name!r}: {exc}") from None
+    if not isinstance(strategy, PickPointStrategy):
+        raise ConfigError(f"pick-point strategy {name!r} built a {type(strategy).__name__}, not a PickPointStrategy")
+    strategy.bed = bed or BedGeometry()
+    if strategy.name == PickPointStrategy.name:
+        strategy.name = name
+    return strategy
+
+
+__all__ = ["STRATEGIES", "PickPointResult", "PickPointStrategy", "make_strategy", "observation_problem"]
