@@ -105,6 +105,10 @@ class SimRobot(Manipulator):
         self.toss_count = 0
         self.last_trace = None
 
+    #: a corner counts as visible when the rendered surface at its pixel is at most this much (m) in
+    #: front of it: the cloth's own half thickness, but not another layer lying on it
+    VISIBLE_TOLERANCE = 0.007
+
     # -- episode ----------------------------------------------------------
     def reset(self, seed: int | None = None, side: Side = Side.BOTTOM) -> None:
         """Toss the blanket from ``seed`` with the robot at ``side``; re-toss while the nearest free
@@ -177,7 +181,7 @@ class SimRobot(Manipulator):
         visible = []
         for (u, v), zc in zip(uv, z, strict=True):
             inside = zc > 0 and 5 <= u < intr.width - 5 and 5 <= v < intr.height - 5
-            visible.append(bool(inside and depth[int(round(v)), int(round(u))] >= zc - 0.02))
+            visible.append(bool(inside and depth[int(round(v)), int(round(u))] >= zc - self.VISIBLE_TOLERANCE))
         near = self.world.free_corners.index(self.nearest_corner()) if self.side else 0
         return {"xyz": xyz.tolist(), "uv": uv.tolist(), "visible": visible, "nearest": near}
 

@@ -48,7 +48,7 @@ class PhysicsConfig:
     """Simulation settings.  ``dt`` and ``iterations`` trade accuracy for speed (docs/performance.md)."""
 
     dt: float = 0.02
-    iterations: int = 15
+    iterations: int = 25
     solver: str = "CG"
     #: settle time after a toss or a release, simulated seconds
     settle_time: float = 0.4
