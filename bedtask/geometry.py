@@ -110,7 +110,7 @@ class Workspace:
 
     bed: BedGeometry
     side: Side
-    margin: float = 0.06
+    margin: float = 0.10
     reach_beyond_centre: float = 0.05
     z_min: float = 0.30
     z_max: float = 1.00

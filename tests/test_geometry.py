@@ -162,9 +162,9 @@ def test_workspace_near_half_reachable_far_edge_not(side):
             assert ws.contains([x, side.sign * y, z]), (x, y)
         assert not ws.contains([x, -side.sign * BED.width / 2, z])
         assert not ws.contains([x, -side.sign * 0.1, z])
-    assert ws.contains([0.0, side.sign * (BED.width / 2 + 0.05), z])  # within the margin
-    assert not ws.contains([0.0, side.sign * (BED.width / 2 + 0.07), z])
-    assert not ws.contains([BED.length / 2 + 0.07, 0.0, z])
+    assert ws.contains([0.0, side.sign * (BED.width / 2 + 0.09), z])  # within the margin
+    assert not ws.contains([0.0, side.sign * (BED.width / 2 + 0.11), z])
+    assert not ws.contains([BED.length / 2 + 0.11, 0.0, z])
     assert not ws.contains([0.0, 0.0, 0.1]) and not ws.contains([0.0, 0.0, 1.2])
 
 

@@ -5,6 +5,9 @@ name       what it does
 =========  ===================================================================
 oracle     the nearest free blanket corner, from simulator truth (sim only)
 random     a uniformly random blanket pixel on the robot's half of the bed
+analytic   the highest reachable blanket point, from depth (paper's baseline)
+harris     the Harris corner on the bed nearest the image's bottom right
+human      a person's click on the depth image in a web page (asynchronous)
 =========  ===================================================================
 
 Later issues add ``analytic`` (highest point), ``harris`` (Harris corners),
@@ -29,6 +32,9 @@ from .base import PickPointResult, PickPointStrategy, observation_problem
 STRATEGIES = Registry("pick-point strategy")
 STRATEGIES.register("oracle", "bedtask.pickpoints.oracle:OracleStrategy")
 STRATEGIES.register("random", "bedtask.pickpoints.random:RandomStrategy")
+STRATEGIES.register("analytic", "bedtask.pickpoints.analytic:AnalyticStrategy")
+STRATEGIES.register("harris", "bedtask.pickpoints.harris:HarrisStrategy")
+STRATEGIES.register("human", "bedtask.pickpoints.human:HumanStrategy")
 
 
 def make_strategy(name: str, params: dict[str, Any] | None = None, bed: BedGeometry | None = None) -> PickPointStrategy:

@@ -105,9 +105,10 @@ class SimRobot(Manipulator):
         self.toss_count = 0
         self.last_trace = None
 
-    #: a corner counts as visible when the rendered surface at its pixel is at most this much (m) in
-    #: front of it: the cloth's own half thickness, but not another layer lying on it
-    VISIBLE_TOLERANCE = 0.007
+    #: a corner counts as visible when the rendered surface at its pixel lies at most the cloth's half
+    #: thickness seen along the ray (r / cos of the ray's angle from vertical) plus this margin (m) in
+    #: front of it: its own surface, but not another layer lying on it (at least two thicknesses more)
+    VISIBLE_MARGIN = 0.006
 
     # -- episode ----------------------------------------------------------
     def reset(self, seed: int | None = None, side: Side = Side.BOTTOM) -> None:
@@ -179,9 +180,12 @@ class SimRobot(Manipulator):
         xyz = self.world.corner_positions()
         uv, z = project(xyz, intr, pose)
         visible = []
-        for (u, v), zc in zip(uv, z, strict=True):
+        radius = self.world.physics.cloth_radius
+        for (u, v), zc, p in zip(uv, z, xyz, strict=True):
             inside = zc > 0 and 5 <= u < intr.width - 5 and 5 <= v < intr.height - 5
-            visible.append(bool(inside and depth[int(round(v)), int(round(u))] >= zc - self.VISIBLE_TOLERANCE))
+            ray = (p - pose.position) / max(np.linalg.norm(p - pose.position), 1e-9)
+            tol = radius / max(abs(ray[2]), 0.3) + self.VISIBLE_MARGIN
+            visible.append(bool(inside and depth[int(round(v)), int(round(u))] >= zc - tol))
         near = self.world.free_corners.index(self.nearest_corner()) if self.side else 0
         return {"xyz": xyz.tolist(), "uv": uv.tolist(), "visible": visible, "nearest": near}
 

@@ -1,0 +1,127 @@
+"""Declarations a tree node type makes about itself: parameters and blackboard ports.
+
+A node type (a behaviour, composite or decorator usable from YAML) declares
+
+* ``PARAMS``: ``{name: Param(...)}`` — the keyword arguments its constructor
+  takes from YAML, with type, default, allowed values and a one-line doc;
+* ``READS`` / ``WRITES``: ``{port: default_key}`` — the blackboard keys it reads
+  and writes, by port name.  A YAML node may move a port to another key
+  (``blackboard: {port: /other/key}``); the node registers the resulting keys
+  on its blackboard client with READ or WRITE access.
+
+:mod:`bedtask.trees` validates YAML against these declarations before it builds
+anything, so a mistake is reported with its file and line, and the generated
+listing (``bedtask nodes``) and docs/yaml-format.md lists them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+
+class _Required:
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+#: Default of a parameter that must be given.
+REQUIRED: Any = _Required()
+
+#: YAML-level type names and what they accept.
+TYPES = ("int", "float", "bool", "str", "mapping", "list", "key")
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter of a node type.
+
+    ``type`` is one of :data:`TYPES` (``float`` accepts integers; ``key`` is a
+    blackboard key: a string starting with ``/``); ``choices`` restricts the
+    value; ``check`` returns an error message for a bad value (or ``None``);
+    ``nullable`` lets ``null`` through.
+    """
+
+    type: str
+    default: Any = REQUIRED
+    doc: str = ""
+    choices: tuple | None = None
+    check: Callable[[Any], str | None] | None = None
+    nullable: bool = False
+
+    def __post_init__(self) -> None:
+        if self.type not in TYPES:
+            raise ValueError(f"Param type must be one of {TYPES}, got {self.type!r}")
+
+    @property
+    def required(self) -> bool:
+        """True when the parameter has no default."""
+        return self.default is REQUIRED
+
+    def problem(self, value: Any) -> str | None:
+        """Why ``value`` is not acceptable, or ``None``."""
+        if value is None:
+            return None if self.nullable else f"must be {self.describe()}, got null"
+        ok = {
+            "int": isinstance(value, int) and not isinstance(value, bool),
+            "float": isinstance(value, int | float) and not isinstance(value, bool),
+            "bool": isinstance(value, bool),
+            "str": isinstance(value, str),
+            "mapping": isinstance(value, dict),
+            "list": isinstance(value, list),
+            "key": isinstance(value, str) and value.startswith("/") and len(value) > 1 and "." not in value,
+        }[self.type]
+        if not ok:
+            return f"must be {self.describe()}, got {_show(value)}"
+        if self.choices is not None and value not in self.choices:
+            return f"must be one of {', '.join(map(str, self.choices))}; got {_show(value)}"
+        if self.check is not None:
+            return self.check(value)
+        return None
+
+    def describe(self) -> str:
+        """The accepted values, in words."""
+        words = {"int": "an integer", "float": "a number", "bool": "true or false", "str": "a string",
+                 "mapping": "a mapping", "list": "a list",
+                 "key": "a blackboard key (a string starting with '/', no dots)"}[self.type]
+        if self.choices is not None:
+            words = "one of " + ", ".join(map(str, self.choices))
+        return words + (" or null" if self.nullable else "")
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, dict):
+        return "a mapping"
+    if isinstance(value, list):
+        return "a list"
+    return f"{value!r} ({type(value).__name__})"
+
+
+def at_least(lo: float) -> Callable[[Any], str | None]:
+    """A ``check`` that the value is ``>= lo``."""
+    return lambda v: None if v >= lo else f"must be >= {lo}, got {v}"
+
+
+def between(lo: float, hi: float) -> Callable[[Any], str | None]:
+    """A ``check`` that ``lo <= value <= hi``."""
+    return lambda v: None if lo <= v <= hi else f"must be between {lo} and {hi}, got {v}"
+
+
+@dataclass
+class NodeDecl:
+    """What a node class declares, gathered (see :func:`declarations`)."""
+
+    params: dict[str, Param] = field(default_factory=dict)
+    reads: dict[str, str] = field(default_factory=dict)
+    writes: dict[str, str] = field(default_factory=dict)
+
+
+def declarations(cls: type) -> NodeDecl:
+    """The ``PARAMS``, ``READS`` and ``WRITES`` of ``cls`` (empty where it declares none)."""
+    return NodeDecl(dict(getattr(cls, "PARAMS", {})), dict(getattr(cls, "READS", {})),
+                    dict(getattr(cls, "WRITES", {})))

@@ -1,0 +1,3 @@
+tree:
+  type: MoveToSide
+  side: left

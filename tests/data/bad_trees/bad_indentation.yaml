@@ -1,0 +1,5 @@
+tree:
+  type: Sequence
+  children:
+    - type: Success
+   - type: Failure

@@ -1,0 +1,3 @@
+tree:
+  type: MeasureCoverage
+  blackboard: {coverage: bed/coverage}

@@ -1,0 +1,6 @@
+tree:
+  type: Sequence
+  children:
+    - type: Perceive
+      children:
+        - type: Success

@@ -1,0 +1,3 @@
+tree:
+  type: Selector
+  children: []

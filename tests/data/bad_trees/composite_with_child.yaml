@@ -1,0 +1,4 @@
+tree:
+  type: Sequence
+  child:
+    type: Success

@@ -1,0 +1,4 @@
+tree:
+  type: Inverter
+  child:
+    - type: Success

@@ -1,0 +1,6 @@
+tree:
+  type: Sequence
+  children:
+    - type: Success
+    - type: FailureIsSuccess
+      name: "give up"

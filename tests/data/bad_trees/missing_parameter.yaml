@@ -1,0 +1,6 @@
+tree:
+  type: Sequence
+  children:
+    - type: Retry
+      child:
+        type: Success

@@ -1,0 +1,4 @@
+tree:
+  type: Sequence
+  children:
+    - Perceive: {}

@@ -1,0 +1,6 @@
+run:
+  strategy: random
+  strategies:
+    random: {margin: 3}
+tree:
+  type: Success

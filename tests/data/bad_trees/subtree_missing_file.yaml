@@ -1,0 +1,3 @@
+tree:
+  type: Subtree
+  file: no_such_tree.yaml

@@ -1,0 +1,6 @@
+# bad YAML: an unclosed flow mapping
+tree:
+  type: Sequence
+  children:
+    - {type: Perceive, name: "look"
+    - type: Success

@@ -1,0 +1,3 @@
+tree:
+  type: CheckCoverage
+  checker: imag

@@ -1,0 +1,4 @@
+run:
+  driver: sim-hrs
+tree:
+  type: Success

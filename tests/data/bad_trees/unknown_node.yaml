@@ -1,0 +1,5 @@
+tree:
+  type: Sequence
+  children:
+    - type: Percieve
+    - type: Success

@@ -1,0 +1,6 @@
+tree:
+  type: Sequence
+  children:
+    - type: Perceive
+      blackboard:
+        observaton: /bed/obs

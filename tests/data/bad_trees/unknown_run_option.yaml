@@ -1,0 +1,5 @@
+run:
+  driver: stub
+  rollout: 3
+tree:
+  type: Success

@@ -1,0 +1,4 @@
+run:
+  strategy: oracel
+tree:
+  type: Success

@@ -1,0 +1,2 @@
+trees:
+  type: Success

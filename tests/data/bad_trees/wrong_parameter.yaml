@@ -1,0 +1,5 @@
+tree:
+  type: Retry
+  num_failure: 4
+  child:
+    type: Success

@@ -1,0 +1,4 @@
+run:
+  rollouts: 0
+tree:
+  type: Success

@@ -1,0 +1,5 @@
+tree:
+  type: Sequence
+  memory: "yes please"
+  children:
+    - type: Success

@@ -1,0 +1,5 @@
+tree:
+  type: Sequence
+  children:
+    - type: CheckCoverage
+      threshold: high

@@ -1,0 +1,5 @@
+tree:
+  type: Retry
+  num_failures: four
+  child:
+    type: Success

@@ -1,0 +1,185 @@
+"""Pick-point strategies: the interface's guarantees, ``oracle`` and ``random``, the registry."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from bedtask.coverage import segment_sheet
+from bedtask.errors import ConfigError
+from bedtask.geometry import half_top_corners, project
+from bedtask.pickpoints import STRATEGIES, PickPointResult, PickPointStrategy, make_strategy
+from bedtask.types import PickPoint, Side
+
+
+def test_registry_has_the_simple_strategies_and_suggests_names():
+    assert {"oracle", "random"} <= set(STRATEGIES.names())
+    with pytest.raises(ConfigError, match=r"did you mean 'oracle'"):
+        make_strategy("oracel")
+    with pytest.raises(ConfigError, match=r"has no parameter 'seeds' \(accepted: seed, margin_px, min_pixels\)"):
+        make_strategy("random", {"seeds": 3})
+    with pytest.raises(ConfigError, match="hidden must be .none. or .pixel."):
+        make_strategy("oracle", {"hidden": "maybe"})
+    with pytest.raises(ConfigError, match="margin_px must be an integer"):
+        make_strategy("random", {"margin_px": "wide"})
+
+
+def test_result_constructors_and_invariants():
+    r = PickPointResult.found(10, 20, score=1.0)
+    assert r.ok and r.point == PickPoint(10.0, 20.0) and r.to_dict() == {"status": "found", "u": 10.0, "v": 20.0,
+                                                                          "info": {"score": 1.0}}
+    n = PickPointResult.none("corner hidden")
+    assert not n.ok and n.point is None and n.to_dict() == {"status": "none", "reason": "corner hidden"}
+    assert PickPointResult.pending("waiting for a click").status == "pending"
+    with pytest.raises(ValueError):
+        PickPointResult("found")
+    with pytest.raises(ValueError):
+        PickPointResult("maybe")
+
+
+class _Raises(PickPointStrategy):
+    name = "raises"
+
+    def propose(self, obs, side):
+        raise RuntimeError("boom")
+
+
+class _Outside(PickPointStrategy):
+    name = "outside"
+
+    def propose(self, obs, side):
+        return PickPoint(5000.0, 3.0)
+
+
+class _Bare(PickPointStrategy):
+    def propose(self, obs, side):
+        return PickPoint(1.0, 2.0)
+
+
+def test_a_strategy_never_raises(stub):
+    obs = stub.observe()
+    r = _Raises().select(obs, Side.BOTTOM)
+    assert r.status == "none" and r.reason == "strategy error: RuntimeError: boom"
+    r = _Outside().select(obs, "bottom")
+    assert r.status == "none" and "outside the 640x480 image" in r.reason
+    assert _Bare().select(obs, "bottom").point == PickPoint(1.0, 2.0)
+    assert _Bare().select(obs, "left").reason.startswith("bad side")
+    assert _Bare().select("not an observation", "bottom").reason == "not an Observation: str"
+
+
+@pytest.mark.parametrize("name", ["oracle", "random"])
+@pytest.mark.parametrize("bad", ["nan_depth", "zero_depth", "wrong_shape", "wrong_dtype"])
+def test_bad_input_gives_none_with_a_reason(stub, name, bad):
+    obs = stub.observe()
+    if bad == "nan_depth":
+        obs.depth[:] = np.nan
+    elif bad == "zero_depth":
+        obs.depth[:] = 0
+    elif bad == "wrong_shape":
+        obs = replace(obs, rgb=obs.rgb[:100])
+    else:
+        obs = replace(obs, depth=obs.depth.astype(np.float64))
+    strategy = make_strategy(name)
+    if name == "oracle" and bad in ("nan_depth", "zero_depth"):
+        # the oracle does not use depth: it still answers (the grasp-pull will then refuse the point)
+        assert strategy.select(obs, Side.BOTTOM).status in ("found", "none")
+        return
+    r = strategy.select(obs, Side.BOTTOM)
+    assert r.status == "none" and r.reason
+    assert any(w in r.reason for w in ("NaN", "no valid returns", "malformed"))
+
+
+def test_default_start_poll_cancel(stub):
+    s = make_strategy("oracle")
+    assert s.poll().status == "none"  # before start
+    s.start(stub.observe(), Side.BOTTOM)
+    assert s.poll().ok and s.poll().info == {"corner": 0}
+    s.cancel()
+    assert s.poll().reason == "poll() before start()"
+
+
+# ---------------------------------------------------------------- oracle
+
+
+def _truth(uv, visible, nearest=0):
+    return {"xyz": [[0, 0, 0.45]] * len(uv), "uv": uv, "visible": visible, "nearest": nearest}
+
+
+def test_oracle_reads_simulator_truth(stub):
+    obs = stub.observe()
+    obs.info = {"truth": _truth([[100.0, 200.0], [300.0, 50.0]], [True, True], nearest=1)}
+    r = make_strategy("oracle").select(obs, Side.BOTTOM)
+    assert r.ok and (r.point.u, r.point.v) == (300.0, 50.0) and r.info["corner"] == 1
+
+
+def test_oracle_hidden_corner_and_fallback(stub):
+    obs = stub.observe()
+    obs.info = {"truth": _truth([[100.0, 200.0], [300.0, 50.0]], [True, False], nearest=1)}
+    assert make_strategy("oracle", {"hidden": "none"}).select(obs, Side.BOTTOM).reason == "corner hidden"
+    r = make_strategy("oracle", {"fallback": True}).select(obs, Side.BOTTOM)
+    assert r.ok and r.point.u == 100.0 and r.info == {"corner": 0, "fallback": True}
+    r = make_strategy("oracle").select(obs, Side.BOTTOM)  # default: the hidden corner's pixel
+    assert r.ok and r.point.u == 300.0 and r.info == {"corner": 1, "hidden": True}
+    obs.info = {"truth": _truth([[100.0, 200.0]], [False])}
+    assert make_strategy("oracle", {"fallback": True, "hidden": "none"}).select(obs, Side.BOTTOM).reason == \
+        "corner hidden"
+
+
+def test_oracle_without_truth_and_with_malformed_truth(stub):
+    obs = stub.observe()
+    obs.info = {}
+    assert make_strategy("oracle").select(obs, Side.BOTTOM).reason == "no simulator truth"
+    obs.info = {"truth": {"uv": "nonsense"}}
+    assert make_strategy("oracle").select(obs, Side.BOTTOM).reason.startswith("no simulator truth (malformed")
+
+
+def test_oracle_on_the_stub_uses_its_corner_pixel(stub):
+    obs = stub.observe()
+    r = make_strategy("oracle").select(obs, Side.BOTTOM)
+    assert r.ok and (r.point.u, r.point.v) == pytest.approx(obs.info["corner_uv"])
+    stub.successes = 4  # coverage 1.0: the blanket's corner is at the foot, outside the head camera's view
+    assert make_strategy("oracle").select(stub.observe(), Side.BOTTOM).reason == "corner hidden"
+
+
+# ---------------------------------------------------------------- random
+
+
+def test_random_picks_blanket_pixels_on_the_near_half(stub):
+    obs = stub.observe()
+    s = make_strategy("random", bed=stub.bed)
+    s.reset(seed=3)
+    picks = [s.select(obs, Side.BOTTOM) for _ in range(30)]
+    assert all(p.ok for p in picks)
+    sheet = segment_sheet(obs.rgb)
+    uv, _ = project(half_top_corners(stub.bed, Side.BOTTOM), obs.intrinsics, obs.camera_pose)
+    import cv2
+
+    for p in picks:
+        u, v = p.point.as_int()
+        assert not sheet[v, u] and obs.depth[v, u] > 0
+        assert cv2.pointPolygonTest(uv.astype(np.float32), (float(u), float(v)), False) >= 0
+        x = stub.deproject(obs, u, v)
+        assert x[1] <= 0.01 and abs(x[0]) <= stub.bed.length / 2  # the bottom (near) half of the bed
+    assert len({p.point for p in picks}) > 20  # they spread
+
+
+def test_random_is_seeded(stub):
+    obs = stub.observe()
+    a, b = make_strategy("random"), make_strategy("random")
+    a.reset(7)
+    b.reset(7)
+    assert [a.select(obs, "bottom").point for _ in range(5)] == [b.select(obs, "bottom").point for _ in range(5)]
+    b.reset(8)
+    a.reset(7)
+    assert a.select(obs, "bottom").point != b.select(obs, "bottom").point
+    c = make_strategy("random", {"seed": 1})
+    c.reset(7)
+    a.reset(7)
+    assert a.select(obs, "bottom").point != c.select(obs, "bottom").point
+
+
+def test_random_without_blanket_on_the_near_half(stub):
+    obs = stub.observe()
+    obs.rgb[:] = (30, 40, 110)  # all sheet
+    r = make_strategy("random").select(obs, Side.BOTTOM)
+    assert r.status == "none" and r.reason == "no blanket pixels on this side"
