@@ -10,10 +10,9 @@ harris     the Harris corner on the bed nearest the image's bottom right
 human      a person's click on the depth image in a web page (asynchronous)
 =========  ===================================================================
 
-Later issues add ``analytic`` (highest point), ``harris`` (Harris corners),
-``human`` (a click on the depth image; asynchronous) and ``learned`` (the
-paper's network).  Each is one module with one :class:`PickPointStrategy`
-subclass, registered below with a lazy ``"module:Class"`` entry.
+The ``learned`` strategy (the paper's grasp network) is a later issue.  Each
+strategy is one module with one :class:`PickPointStrategy` subclass,
+registered below with a lazy ``"module:Class"`` entry.
 
 Build one with :func:`make_strategy` (``name`` and YAML parameters); unknown
 names get "did you mean", unknown parameters list the accepted ones.
