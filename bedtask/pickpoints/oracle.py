@@ -9,7 +9,10 @@ The oracle returns that pixel when the corner is visible.  When it is hidden
 lying over the hidden corner, which is where a supervisor who knows where the
 corner is would click — and says so in ``info["hidden"]``; with
 ``hidden: none`` it answers ``none`` with the reason ``"corner hidden"``.
-Without truth: ``"no simulator truth"``.
+A corner out of the arm's reach (on the far half, e.g. after a pull from the
+other side) is replaced by the reachable blanket point nearest to it
+(``reach: nearest``), as a supervisor would do.  Without truth: ``"no
+simulator truth"``.
 
 It is the upper bound of a corner detector (the paper's labels are exactly
 these corners) and the simple strategy for testing the task end to end.
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import Workspace, deproject_image
 from ..types import Observation, Side
 from .base import PickPointResult, PickPointStrategy
 
@@ -37,14 +41,28 @@ class OracleStrategy(PickPointStrategy):
         corner (what a supervisor who knows where the corner is would click),
         with ``info["hidden"] = True``; or ``"none"``: ``none`` with reason
         ``"corner hidden"``.
+    reach:
+        ``"nearest"`` (default): when the chosen corner lies out of the arm's
+        reach (past the near half of the bed, as after a pull from the other
+        side), grasp the blanket within reach nearest to it instead, found in
+        the depth image (blanket = more than ``min_height`` above the bed top);
+        ``info["out_of_reach"] = True``.  ``"ignore"``: the corner's pixel anyway
+        (the driver will refuse it as unreachable).
+    min_height:
+        height above the bed top (m) that separates blanket from sheet for ``reach``.
     """
 
     name = "oracle"
     needs_depth = False
     sim_only = True
 
-    def __init__(self, fallback: bool = False, hidden: str = "pixel") -> None:
+    def __init__(self, fallback: bool = False, hidden: str = "pixel", reach: str = "nearest",
+                 min_height: float = 0.008) -> None:
         super().__init__()
+        if reach not in ("nearest", "ignore"):
+            raise ValueError(f"oracle: reach must be 'nearest' or 'ignore', got {reach!r}")
+        self.reach = reach
+        self.min_height = float(min_height)
         if not isinstance(fallback, bool):
             raise ValueError(f"oracle: fallback must be true or false, got {fallback!r}")
         if hidden not in ("none", "pixel"):
@@ -66,6 +84,36 @@ class OracleStrategy(PickPointStrategy):
         return PickPointResult.none("no simulator truth")
 
     def _from_truth(self, truth: dict, obs: Observation, side: Side) -> PickPointResult:
+        result = self._corner(truth, obs, side)
+        if self.reach == "ignore" or not result.ok or "corner" not in result.info:
+            return result
+        try:
+            xyz = np.asarray(truth["xyz"], float).reshape(-1, 3)[result.info["corner"]]
+        except (KeyError, IndexError, TypeError, ValueError):
+            return result
+        ws = Workspace(self.bed, side)
+        if ws.contains(xyz):
+            return result
+        return self._nearest_reachable(obs, side, xyz, ws, result)
+
+    def _nearest_reachable(self, obs: Observation, side: Side, corner: np.ndarray, ws: Workspace,
+                           result: PickPointResult) -> PickPointResult:
+        """The blanket pixel within reach whose bed-frame point lies nearest (in plan) to ``corner``."""
+        pts = deproject_image(obs.depth, obs.intrinsics, obs.camera_pose)
+        lo, hi = ws.bounds()
+        with np.errstate(invalid="ignore"):
+            ok = np.all((pts >= lo) & (pts <= hi), axis=-1) & (pts[..., 2] > self.bed.height + self.min_height)
+            ok &= self.bed.contains_xy(pts[..., 0], pts[..., 1])
+        if not np.any(ok):
+            return PickPointResult.none("corner out of reach and no blanket within reach",
+                                        **result.info, out_of_reach=True)
+        vs, us = np.nonzero(ok)
+        d = np.linalg.norm(pts[vs, us, :2] - corner[:2], axis=1)
+        i = int(np.argmin(d))
+        return PickPointResult.found(float(us[i]), float(vs[i]), **result.info, out_of_reach=True,
+                                     distance_to_corner=round(float(d[i]), 4))
+
+    def _corner(self, truth: dict, obs: Observation, side: Side) -> PickPointResult:
         try:
             uv = np.asarray(truth["uv"], float).reshape(-1, 2)
             visible = [bool(x) for x in truth["visible"]]
