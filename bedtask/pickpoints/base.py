@@ -167,15 +167,22 @@ class PickPointStrategy(abc.ABC):
         """
 
     # -- the safe entry points the tree uses ------------------------------------
-    def select(self, obs: Observation, side: Side | str) -> PickPointResult:
-        """:meth:`propose` with every failure turned into a ``"none"`` result; never raises."""
+    def check_input(self, obs: Observation, side: Side | str) -> tuple[Side | None, PickPointResult | None]:
+        """``(side, None)`` for usable input, else ``(None, a "none" result saying why)``."""
         try:
             side = Side.parse(side)
         except ValueError as exc:
-            return PickPointResult.none(f"bad side: {exc}")
+            return None, PickPointResult.none(f"bad side: {exc}")
         problem = observation_problem(obs, need_depth=self.needs_depth)
         if problem is not None:
-            return PickPointResult.none(problem)
+            return None, PickPointResult.none(problem)
+        return side, None
+
+    def select(self, obs: Observation, side: Side | str) -> PickPointResult:
+        """:meth:`propose` with every failure turned into a ``"none"`` result; never raises."""
+        side, refused = self.check_input(obs, side)
+        if refused is not None:
+            return refused
         try:
             raw = self.propose(obs, side)
         except ValueError as exc:

@@ -48,7 +48,7 @@ from ..geometry import project
 from ..imageio import colorize_depth
 from ..types import Observation, Side
 from ._common import check_bool, check_int, check_number
-from .base import PickPointResult, PickPointStrategy, observation_problem
+from .base import PickPointResult, PickPointStrategy
 from .webclick import ClickRequest, ClickServer, encode_png
 
 log = logging.getLogger(__name__)
@@ -201,13 +201,9 @@ class HumanStrategy(PickPointStrategy):
     # -- helpers ----------------------------------------------------------------------
     def _publish(self, obs: Observation, side: Side | str) -> PickPointResult | None:
         """Publish a request; a ``none`` result if the input is unusable or the server cannot start."""
-        try:
-            side = Side.parse(side)
-        except ValueError as exc:
-            return PickPointResult.none(f"bad side: {exc}")
-        problem = observation_problem(obs, need_depth=self.needs_depth)
-        if problem is not None:
-            return PickPointResult.none(problem)
+        side, refused = self.check_input(obs, side)
+        if refused is not None:
+            return refused
         try:
             self.serve()
             images = {"depth": encode_png(colorize_depth(obs.depth, *self.depth_range(obs)))}
