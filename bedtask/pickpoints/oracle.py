@@ -100,7 +100,10 @@ class OracleStrategy(PickPointStrategy):
                            result: PickPointResult) -> PickPointResult:
         """The blanket pixel within reach whose bed-frame point lies nearest (in plan) to ``corner``."""
         pts = deproject_image(obs.depth, obs.intrinsics, obs.camera_pose)
-        lo, hi = ws.bounds()
+        # keep clear of the reach limit: the grasp point is the mean depth of a window around the pixel
+        inner = Workspace(ws.bed, ws.side, margin=ws.margin - 0.03, reach_beyond_centre=ws.reach_beyond_centre - 0.04,
+                          z_min=ws.z_min, z_max=ws.z_max)
+        lo, hi = inner.bounds()
         with np.errstate(invalid="ignore"):
             ok = np.all((pts >= lo) & (pts <= hi), axis=-1) & (pts[..., 2] > self.bed.height + self.min_height)
             ok &= self.bed.contains_xy(pts[..., 0], pts[..., 1])
