@@ -162,6 +162,8 @@ class Manipulator(abc.ABC):
 
     #: Robot name recorded in every observation and result (e.g. ``"hsr"``).
     name: str = "robot"
+    #: How far past the bed's centre line (m) the arm reaches from the near side (see :meth:`workspace`).
+    reach_beyond_centre: float = 0.05
 
     def __init__(self, bed: BedGeometry | None = None) -> None:
         self.bed = bed or BedGeometry()
@@ -224,7 +226,7 @@ class Manipulator(abc.ABC):
         side = side or self.side
         if side is None:
             raise TargetUnreachable("the robot is at no side of the bed: move it to a side first")
-        return Workspace(self.bed, Side.parse(side))
+        return Workspace(self.bed, Side.parse(side), reach_beyond_centre=self.reach_beyond_centre)
 
     def deproject(self, obs: Observation, u: float, v: float) -> np.ndarray:
         """The bed-frame 3-D point under pixel ``(u, v)`` of ``obs``: the mean valid depth

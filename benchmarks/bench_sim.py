@@ -50,8 +50,7 @@ def bench(cls, seeds: int) -> dict:
         t = time.perf_counter()
         robot.observe_top()
         tops.append(time.perf_counter() - t)
-        corner = world.vertices()[robot.nearest_corner()]
-        target = robot.bed.side_corners(robot.side)[1] + np.array([0.02, 0.02 * robot.side.sign, 0.01])
+        corner, target = robot.ideal_pull()
         t = time.perf_counter()
         try:
             wait(robot.start_grasp_pull(corner, target))

@@ -35,11 +35,7 @@ def hsr():
 
 def near_corner_pull(robot):
     """The paper's move: the nearest free corner to the nearest uncovered bed corner on this side."""
-    corner = robot.world.vertices()[robot.nearest_corner()]
-    side = robot.side
-    foot = robot.bed.side_corners(side)[1]
-    target = foot + np.array([0.02, 0.02 * side.sign, 0.01])
-    return corner, target
+    return robot.ideal_pull()
 
 
 @pytest.mark.parametrize("cls", [SimHSR, SimFetch], ids=["hsr", "fetch"])

@@ -55,11 +55,9 @@ def demo_one(robot_name: str, blanket: str, seed: int, out: Path | None, raw: bo
                          "reset_wall_s": t_reset}
     for stage in ("before", "after"):
         if stage == "after":
-            foot = robot.bed.side_corners(robot.side)[1]
-            target = foot + np.array([0.02, 0.02 * robot.side.sign, 0.01])
             outcomes, walls = [], []
             for _attempt in range(3):  # like the task: a missed or slipped grasp is tried again
-                corner = robot.world.vertices()[robot.nearest_corner()]
+                corner, target = robot.ideal_pull()
                 t0 = time.perf_counter()
                 try:
                     wait(robot.start_grasp_pull(corner, target))

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bedtask.errors import DriverFault
-from bedtask.geometry import Workspace, project
+from bedtask.geometry import project
 from bedtask.manipulator import ActionHandle, Manipulator
 from bedtask.types import BedGeometry, GraspResult, Observation, Pose, Side
 
@@ -91,6 +91,7 @@ class SimRobot(Manipulator):
         super().__init__(bed)
         self.spec = spec
         self.name = spec.name
+        self.reach_beyond_centre = spec.reach_beyond_centre
         self.sensor = sensor or spec.sensor
         self.intrinsics = self.sensor.intrinsics()
         self.world = BedWorld(blanket, self.bed, physics, grasp, self.sensor.width, self.sensor.height)
@@ -152,12 +153,6 @@ class SimRobot(Manipulator):
             raise DriverFault("the robot has not been reset yet")
         return self._camera_pose
 
-    def workspace(self, side: Side | None = None) -> Workspace:
-        side = side or self.side
-        if side is None:
-            return super().workspace(side)
-        return Workspace(self.bed, Side.parse(side), reach_beyond_centre=self.spec.reach_beyond_centre)
-
     # -- truth (simulation only) -----------------------------------------
     def nearest_corner(self, side: Side | None = None) -> int:
         """Vertex id of the free blanket corner nearest to the robot at ``side``."""
@@ -188,6 +183,16 @@ class SimRobot(Manipulator):
             visible.append(bool(inside and depth[int(round(v)), int(round(u))] >= zc - tol))
         near = self.world.free_corners.index(self.nearest_corner()) if self.side else 0
         return {"xyz": xyz.tolist(), "uv": uv.tolist(), "visible": visible, "nearest": near}
+
+    def ideal_pull(self, beyond: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+        """``(grasp point, target)`` of an ideal supervisor's move from the current side: the true
+        nearest free corner, pulled to ``beyond`` m past the foot corner of this side, 1 cm above the top."""
+        side = self.side
+        if side is None:
+            raise DriverFault("the robot is at no side of the bed")
+        corner = self.world.vertices()[self.nearest_corner()]
+        foot = self.bed.side_corners(side)[1]
+        return corner, foot + np.array([beyond, beyond * side.sign, 0.01])
 
     def nearest_corner_ok(self, side: Side) -> bool:
         """Whether the nearest free corner is visible from the head camera and within reach."""
@@ -271,8 +276,9 @@ class SimRobot(Manipulator):
         rgb = self.sensor.apply_rgb(rgb, rng)
         # simulator truth, for oracles and for measuring labellers; strategies must not read it
         truth = self.corner_truth(ideal)
-        truth["side_coverage"] = self.world.side_coverage(self._side)
-        truth["coverage"] = self.world.coverage()
+        cov = self.world.coverages()
+        truth["side_coverage"] = cov[self._side.value]
+        truth["coverage"] = cov["total"]
         return Observation(rgb=rgb, depth=depth, intrinsics=self.intrinsics, camera_pose=self.camera_pose,
                            robot=self.name, side=self._side, timestamp=self._robot_time,
                            info={"sim_time": self.world.time, "blanket": self.world.blanket.name, "truth": truth})

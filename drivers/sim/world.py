@@ -141,7 +141,6 @@ class BedWorld:
         self._build()
         self._renderer: mujoco.Renderer | None = None
         self._scene_option = mujoco.MjvOption()
-        self._rng = np.random.default_rng(0)
 
     # ------------------------------------------------------------------ model
     def _xml(self) -> str:
@@ -241,10 +240,8 @@ class BedWorld:
         self.head_cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "head")
         self.top_cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "top")
         self.park = np.array([0.0, -3.0, 1.5])
-        self.grasp_geoms = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("palm", "finger_l", "finger_r")]
         mujoco.mj_forward(m, self.data)
         self.rest = self.vertices().copy()
-        self._qpos0 = self.data.qpos.copy()
 
     # ------------------------------------------------------------- state
     @property
@@ -274,6 +271,13 @@ class BedWorld:
         from bedtask.coverage import mesh_coverage
 
         return mesh_coverage(self.vertices(), self.triangles, self.bed)
+
+    def coverages(self) -> dict[str, float]:
+        """Ground-truth coverage of the whole top and of each half, from one rasterisation:
+        ``{"total", "bottom", "top"}``."""
+        from bedtask.coverage import coverage_of_sides
+
+        return coverage_of_sides(self.vertices(), self.triangles, self.bed)
 
     def side_coverage(self, side: Side) -> float:
         """Ground-truth coverage of the half of the bed top on ``side``."""
