@@ -501,8 +501,6 @@ class CheckCoverage(BedBehaviour):
     def __init__(self, name: str = "CheckCoverage", checker: str = "image", threshold: float = 0.9,
                  params: dict | None = None, keys: dict[str, str] | None = None) -> None:
         super().__init__(name, keys)
-        if checker not in CHECKERS:
-            raise CHECKERS.unknown(checker)
         self.checker: CoverageChecker = make_checker(checker, threshold=threshold, **(params or {}))
         self.checker_name = checker
 
@@ -527,11 +525,10 @@ class CheckCoverage(BedBehaviour):
         return Status.SUCCESS if result.passed else self.fail("not_covered", self.feedback_message)
 
 
-def measure_top_coverage(driver: Manipulator) -> tuple[float, Observation, Any]:
-    """``(coverage, top observation, CoverageResult)`` from the driver's top-down camera."""
+def measure_top_coverage(driver: Manipulator) -> tuple[Observation, Any]:
+    """``(top observation, CoverageResult)`` from the driver's top-down camera (``result.coverage``)."""
     top = driver.observe_top()
-    result = image_coverage(top, driver.bed)
-    return result.coverage, top, result
+    return top, image_coverage(top, driver.bed)
 
 
 class MeasureCoverage(BedBehaviour):
@@ -553,7 +550,8 @@ class MeasureCoverage(BedBehaviour):
 
     def update(self) -> Status:
         try:
-            coverage, top, result = measure_top_coverage(self.driver)
+            top, result = measure_top_coverage(self.driver)
+            coverage = result.coverage
         except DriverError as exc:
             return self.fail(exc.reason, str(exc))
         except ValueError as exc:
@@ -637,13 +635,18 @@ class RecordAttempt(py_trees.decorators.Decorator):
         key = self.keys[port]
         return self.blackboard.get(key) if self.blackboard.exists(key) else default
 
-    def _coverage(self) -> float | None:
+    def _measure(self) -> tuple[Observation, Any] | None:
+        """The top-down observation and its coverage, or ``None`` (mode off, or the camera failed)."""
         if self.coverage_mode != "top":
             return None
         try:
-            return round(float(measure_top_coverage(self.driver)[0]), 6)
+            return measure_top_coverage(self.driver)
         except (DriverError, ValueError):
             return None
+
+    @staticmethod
+    def _value(measured: tuple[Observation, Any] | None) -> float | None:
+        return None if measured is None else round(float(measured[1].coverage), 6)
 
     def initialise(self) -> None:
         attempts = self._get("attempts") or []
@@ -654,7 +657,7 @@ class RecordAttempt(py_trees.decorators.Decorator):
             self.blackboard.set(self.keys[port], None)
         self._t0 = (self.driver.robot_time, time.perf_counter())
         self.record = {"side": side_name, "attempt": index, "robot_time_start": round(self._t0[0], 6),
-                       "coverage_before": self._coverage()}
+                       "coverage_before": self._value(self._measure())}
         self.feedback_message = f"attempt {index} on the {side_name} side"
 
     def update(self) -> Status:
@@ -679,6 +682,7 @@ class RecordAttempt(py_trees.decorators.Decorator):
         check = self._get("check")
         failure = self._get("failure")
         obs = self._get("observation")
+        after = self._measure() if status != "cancelled" else None
         outcome = "success" if grasp.get("outcome") == "success" else "failure"
         reason = detail = node = None
         if outcome == "failure":
@@ -706,7 +710,7 @@ class RecordAttempt(py_trees.decorators.Decorator):
             "grasp": {k: grasp[k] for k in ("uncovered", "release_point", "pulled", "driver_info") if k in grasp}
             or None,
             "check": check,
-            "coverage_after": self._coverage() if status != "cancelled" else None,
+            "coverage_after": self._value(after),
             "robot_time": round(self.driver.robot_time - self._t0[0], 6),
             "robot_time_end": round(self.driver.robot_time, 6),
             "wall_time": round(time.perf_counter() - self._t0[1], 6),
@@ -722,12 +726,9 @@ class RecordAttempt(py_trees.decorators.Decorator):
                     + (f", near side {100 * check['value']:.0f}%" if check and check.get("value") is not None else ""))
             img = draw_attempt(obs, rec["pick_px"], rec["target_xyz"], rec["pick_xyz"], text)
             self.images.save(f"{rec['side']}_a{rec['attempt']}_head", img)
-            if self.coverage_mode == "top":
-                try:
-                    _, top, result = measure_top_coverage(self.driver)
-                    self.images.save(f"{rec['side']}_a{rec['attempt']}_top", result.draw(top.rgb))
-                except (DriverError, ValueError):
-                    pass
+            if after is not None:  # the same top-down capture that measured coverage_after
+                top, result = after
+                self.images.save(f"{rec['side']}_a{rec['attempt']}_top", result.draw(top.rgb))
 
 
 #: Behaviour classes usable from YAML, by type name (composites and decorators are added by bedtask.trees).

@@ -7,12 +7,14 @@ otherwise, and nothing is drawn).  The drawing helpers only annotate copies.
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from .geometry import project
+from .imageio import save_rgb
 from .types import Observation
 
 
@@ -25,10 +27,17 @@ class ImageSink:
         self.prefix = "run"
         self.written: list[Path] = []
 
-    def save(self, name: str, rgb: np.ndarray) -> Path:
-        """Write the RGB image ``rgb`` (H×W×3 uint8) as ``<prefix>_<name>.png`` and return its path."""
+    def save(self, name: str, rgb: np.ndarray) -> Path | None:
+        """Write the RGB image ``rgb`` (H×W×3 uint8) as ``<prefix>_<name>.png`` and return its path.
+
+        A picture must never stop a run: a failed write is warned about and returns ``None``.
+        """
         path = self.folder / f"{self.prefix}_{name}.png"
-        cv2.imwrite(str(path), cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR))
+        try:
+            save_rgb(path, np.ascontiguousarray(rgb))
+        except (OSError, ValueError) as exc:
+            warnings.warn(f"image not saved: {exc}", RuntimeWarning, stacklevel=2)
+            return None
         self.written.append(path)
         return path
 

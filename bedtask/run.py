@@ -183,11 +183,12 @@ class TickLog(py_trees.visitors.VisitorBase):
     def tick(self, tick: int, robot_time: float) -> None:
         """Log this tick's transitions (call after ``BehaviourTree.tick``)."""
         changes, seen = [], set()
-        order = list(dict.fromkeys(self.visited)) + [i for i in range(len(self.nodes)) if i not in self.visited]
+        visited = set(self.visited)
+        order = list(dict.fromkeys(self.visited)) + [i for i in range(len(self.nodes)) if i not in visited]
         for i in order:
             n = self.nodes[i]
             s = n.status.name
-            ran_again = i in self.visited and s == self.last[i] and s in ("SUCCESS", "FAILURE")
+            ran_again = i in visited and s == self.last[i] and s in ("SUCCESS", "FAILURE")
             if (s != self.last[i] or ran_again) and i not in seen:
                 seen.add(i)
                 changes.append([i, self.last[i], s, n.feedback_message])
@@ -588,7 +589,7 @@ def _record(r: int, seed: int, spec: RunSpec, driver, strategy, blanket, status:
     end_by = "tree"
     if cov_end is None:  # the tree ended before its final measurement: measure now, and say so
         try:
-            cov_end = round(float(measure_top_coverage(driver)[0]), 6)
+            cov_end = round(float(measure_top_coverage(driver)[1].coverage), 6)
             end_by = "runner"
         except (DriverError, ValueError):
             cov_end, end_by = None, None
