@@ -166,7 +166,8 @@ class HumanStrategy(PickPointStrategy):
     def start(self, obs: Observation, side: Side | str) -> None:
         """Publish a click request for ``obs`` and return at once (bad input: the next poll says why)."""
         self.cancel()
-        self._result = self._publish(obs, side)
+        checked, refused = self.check_input(obs, side)
+        self._result = refused if refused is not None else self._publish(obs, checked)
 
     def poll(self) -> PickPointResult:
         """``pending`` until the click, the timeout or the page's closing decides."""
@@ -187,7 +188,8 @@ class HumanStrategy(PickPointStrategy):
         self._result = None
 
     def propose(self, obs: Observation, side: Side) -> PickPointResult:
-        """Synchronous use: publish, then block until the click (or timeout / closed page)."""
+        """Synchronous use (input already checked by ``select``): publish, then block until the click
+        (or timeout / closed page)."""
         problem = self._publish(obs, side)
         if problem is not None:
             return problem
@@ -199,11 +201,8 @@ class HumanStrategy(PickPointStrategy):
             self.server.wait_click(self._request.id, 0.2)
 
     # -- helpers ----------------------------------------------------------------------
-    def _publish(self, obs: Observation, side: Side | str) -> PickPointResult | None:
-        """Publish a request; a ``none`` result if the input is unusable or the server cannot start."""
-        side, refused = self.check_input(obs, side)
-        if refused is not None:
-            return refused
+    def _publish(self, obs: Observation, side: Side) -> PickPointResult | None:
+        """Publish a request for checked input; a ``none`` result if the server cannot start."""
         try:
             self.serve()
             images = {"depth": encode_png(colorize_depth(obs.depth, *self.depth_range(obs)))}

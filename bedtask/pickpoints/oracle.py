@@ -20,10 +20,13 @@ these corners) and the simple strategy for testing the task end to end.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from ..geometry import Workspace, deproject_image
+from ..geometry import Workspace
 from ..types import Observation, Side
+from ._common import check_bool, check_choice, check_number, over_bed, scene_points
 from .base import PickPointResult, PickPointStrategy
 
 
@@ -59,15 +62,11 @@ class OracleStrategy(PickPointStrategy):
     def __init__(self, fallback: bool = False, hidden: str = "pixel", reach: str = "nearest",
                  min_height: float = 0.008) -> None:
         super().__init__()
-        if reach not in ("nearest", "ignore"):
-            raise ValueError(f"oracle: reach must be 'nearest' or 'ignore', got {reach!r}")
-        self.reach = reach
-        self.min_height = float(min_height)
-        if not isinstance(fallback, bool):
-            raise ValueError(f"oracle: fallback must be true or false, got {fallback!r}")
+        self.reach = check_choice("oracle", "reach", reach, ("nearest", "ignore"))
+        self.min_height = check_number("oracle", "min_height", min_height, 0.0)
+        self.fallback = check_bool("oracle", "fallback", fallback)
         if hidden not in ("none", "pixel"):
             raise ValueError(f"oracle: hidden must be 'none' or 'pixel', got {hidden!r}")
-        self.fallback = fallback
         self.hidden = hidden
 
     def propose(self, obs: Observation, side: Side) -> PickPointResult:
@@ -94,19 +93,18 @@ class OracleStrategy(PickPointStrategy):
         ws = Workspace(self.bed, side)
         if ws.contains(xyz):
             return result
-        return self._nearest_reachable(obs, side, xyz, ws, result)
+        return self._nearest_reachable(obs, xyz, ws, result)
 
-    def _nearest_reachable(self, obs: Observation, side: Side, corner: np.ndarray, ws: Workspace,
+    def _nearest_reachable(self, obs: Observation, corner: np.ndarray, ws: Workspace,
                            result: PickPointResult) -> PickPointResult:
         """The blanket pixel within reach whose bed-frame point lies nearest (in plan) to ``corner``."""
-        pts = deproject_image(obs.depth, obs.intrinsics, obs.camera_pose)
+        pts = scene_points(obs)
         # keep clear of the reach limit: the grasp point is the mean depth of a window around the pixel
-        inner = Workspace(ws.bed, ws.side, margin=ws.margin - 0.03, reach_beyond_centre=ws.reach_beyond_centre - 0.04,
-                          z_min=ws.z_min, z_max=ws.z_max)
+        inner = replace(ws, margin=ws.margin - 0.03, reach_beyond_centre=ws.reach_beyond_centre - 0.04)
         lo, hi = inner.bounds()
         with np.errstate(invalid="ignore"):
             ok = np.all((pts >= lo) & (pts <= hi), axis=-1) & (pts[..., 2] > self.bed.height + self.min_height)
-            ok &= self.bed.contains_xy(pts[..., 0], pts[..., 1])
+            ok &= over_bed(pts, self.bed, 0.0)
         if not np.any(ok):
             return PickPointResult.none("corner out of reach and no blanket within reach",
                                         **result.info, out_of_reach=True)
