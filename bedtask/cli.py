@@ -9,6 +9,9 @@
     bedtask replay RUN_DIR|ticks.jsonl [--rollout N] [--tree]
     bedtask summary RUN_DIR|results.jsonl...
     bedtask nodes
+    bedtask collect [--out DIR] [--robots hsr,fetch] [--per-robot N] [--pulls K] [--seed S] [--blanket B]
+    bedtask train [--data DIR] [--out DIR] [--kinds grasp,success] [--folds K] [--lrs ...] [--regs ...] ...
+    bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations]
 
 Exit status: 0 on success, 2 for a user error (bad file, option or name; one
 line on stderr, never a traceback), 1 when the robot failed outside an action
@@ -72,6 +75,56 @@ def _parser() -> argparse.ArgumentParser:
     sm.add_argument("paths", nargs="+", metavar="RUN_DIR|results.jsonl")
 
     sub.add_parser("nodes", help="list node types, pick-point strategies, coverage checkers and drivers")
+
+    c = sub.add_parser("collect", help="collect labelled pick-point data on the simulated robots",
+                       description="The paper's protocol: toss, short supervisor pulls, a head RGB-D frame after "
+                                   "each, labelled from the red corner mark. Resumable: run it again to continue.")
+    c.add_argument("--out", default="data/sim", metavar="DIR", help="dataset folder (default: data/sim)")
+    c.add_argument("--robots", default="hsr,fetch", help="comma-separated: hsr, fetch (default: both)")
+    c.add_argument("--per-robot", type=int, default=1000, metavar="N", help="samples per robot (default 1000)")
+    c.add_argument("--pulls", type=int, default=5, metavar="K", help="short pulls per rollout (default 5)")
+    c.add_argument("--seed", type=int, default=0, metavar="S", help="first rollout seed (default 0)")
+    c.add_argument("--blanket", default="white", help="blanket preset (default white: the one with red marks)")
+    c.add_argument("--threshold", type=float, default=0.9,
+                   help="side coverage at which a frame is labelled 'covered' (default 0.9)")
+    c.add_argument("--quiet", action="store_true", help="no progress display")
+
+    t = sub.add_parser("train", help="train the grasp and success networks on a collected dataset",
+                       description="Hold out rollouts, cache frozen-extractor features of the 10x augmented "
+                                   "frames, choose lr and L2 regularisation by cross-validation grouped by "
+                                   "rollout, train on all folds; writes OUT/grasp.pt, OUT/success.pt, "
+                                   "cross-validation tables and learning curves.")
+    t.add_argument("--data", default="data/sim", metavar="DIR", help="dataset folder (default: data/sim)")
+    t.add_argument("--out", default="runs/train", metavar="DIR", help="output folder (default: runs/train)")
+    t.add_argument("--robots", default="hsr,fetch", help="train on these robots' frames (default: both)")
+    t.add_argument("--kinds", default="grasp,success", help="which networks (default: grasp,success)")
+    t.add_argument("--holdout", type=float, default=0.1, help="fraction of rollouts held out (default 0.1)")
+    t.add_argument("--folds", type=int, default=10, help="cross-validation folds (default 10)")
+    t.add_argument("--lrs", default="3e-4,1e-3", help="learning rates to cross-validate (default 3e-4,1e-3)")
+    t.add_argument("--regs", default="1e-5,1e-4", help="L2 regularisation to cross-validate (default 1e-5,1e-4)")
+    t.add_argument("--cv-steps", type=int, default=300, metavar="N", help="Adam steps per CV fit (default 300)")
+    t.add_argument("--steps", type=int, default=2000, metavar="N", help="Adam steps of the final fit (default 2000)")
+    t.add_argument("--batch", type=int, default=32, metavar="B", help="batch size (default 32)")
+    t.add_argument("--extractor", metavar="FILE",
+                   help="pre-trained extractor weights (bedtask extractor or torchvision ResNet-18 state_dict; "
+                        "default: the shipped bedtask/models/extractor.pt)")
+    t.add_argument("--no-augment", action="store_true", help="train without the 10x augmentation")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+
+    e = sub.add_parser("evaluate", help="evaluate trained networks on their held-out rollouts",
+                       description="L2 pixel error, per-image CSV, label scatter and error heat map, Harris on the "
+                                   "same images, success-network accuracy, data-size and frozen-extractor "
+                                   "ablations; writes OUT/report.md and PNG plots.")
+    e.add_argument("--data", default="data/sim", metavar="DIR", help="dataset folder (default: data/sim)")
+    e.add_argument("--models", default="runs/train", metavar="DIR",
+                   help="folder with grasp.pt and success.pt from `bedtask train` (default: runs/train)")
+    e.add_argument("--out", default="runs/evaluate", metavar="DIR", help="output folder (default: runs/evaluate)")
+    e.add_argument("--no-ablations", action="store_true", help="skip the data-size and frozen-extractor ablations")
+    e.add_argument("--frozen-steps", type=int, default=400, metavar="N",
+                   help="Adam steps of each arm of the frozen-vs-full ablation (default 400)")
+    e.add_argument("--frozen-batch", type=int, default=16, metavar="B", help="its batch size (default 16)")
+    e.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     return p
 
 
@@ -83,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return {"run": _run, "validate": _validate, "show": _show, "replay": _replay, "summary": _summary,
-                "nodes": _nodes}[args.command](args)
+                "nodes": _nodes, "collect": _collect,
+                "train": _train, "evaluate": _evaluate}[args.command](args)
     except ConfigError as exc:
         return _fail(str(exc))
     except DriverError as exc:
@@ -169,6 +223,75 @@ def _summary(args) -> int:
     for p in args.paths:
         records += read_results(p)
     print(format_summary(summarise(records)), end="")
+    return 0
+
+
+def _collect(args) -> int:
+    import json
+    import shlex
+
+    from .learning.collect import CollectConfig, collect, label_report
+    from .learning.dataset import Dataset
+
+    robots = tuple(r.strip() for r in args.robots.split(",") if r.strip())
+    cfg = CollectConfig(robots=robots, per_robot=args.per_robot, pulls=args.pulls, seed=args.seed,
+                        blanket=args.blanket, threshold=args.threshold)
+    command = "bedtask " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    try:
+        summary = collect(args.out, cfg, quiet=args.quiet, command=command)
+    except RuntimeError as exc:
+        return _fail(f"collection stopped: {exc}", 1)
+    print(f"{summary['samples']} samples in {args.out} ({summary['new']} new in {summary['wall_s']:.0f} s, "
+          f"{summary['rate']:.2f} samples/s): " + ", ".join(f"{r} {n}" for r, n in summary["per_robot"].items()))
+    report = label_report(Dataset.open(args.out))
+    (Path(args.out) / "labels.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    a = report["all"]
+    print(f"labels: {a['labelled']}/{a['samples']} frames have a red mark; labeller error vs the simulator's "
+          f"corner: median {a['error_px_median']:.1f} px, mean {a['error_px_mean']:.1f} px; "
+          f"{a['covered']} frames 'covered' (written to {Path(args.out) / 'labels.json'})")
+    return 0
+
+
+def _floats(text: str, what: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ConfigError(f"{what} must be comma-separated numbers, got {text!r}") from None
+    if not vals:
+        raise ConfigError(f"{what} is empty")
+    return vals
+
+
+def _train(args) -> int:
+    import shlex
+
+    from .learning.train import TrainConfig, train
+
+    kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
+    bad = [k for k in kinds if k not in ("grasp", "success")]
+    if bad or not kinds:
+        raise ConfigError(f"--kinds takes grasp and/or success, got {args.kinds!r}")
+    cfg = TrainConfig(robots=tuple(r.strip() for r in args.robots.split(",") if r.strip()), holdout=args.holdout,
+                      folds=args.folds, lrs=_floats(args.lrs, "--lrs"), regs=_floats(args.regs, "--regs"),
+                      batch=args.batch, cv_steps=args.cv_steps, steps=args.steps, augment=not args.no_augment,
+                      seed=args.seed, extractor=args.extractor, threads=args.threads)
+    summary = train(args.data, args.out, cfg, kinds=kinds, command="bedtask " + shlex.join(sys.argv[1:]))
+    for k in kinds:
+        print(f"{k}: {summary[k]['checkpoint']}  held-out {summary[k]['held_out']}")
+    print(f"wrote {Path(args.out) / 'train.json'}, cv_*.csv, learning_curve_*.png")
+    return 0
+
+
+def _evaluate(args) -> int:
+    import shlex
+
+    from .learning.evaluate import EvalConfig, evaluate
+
+    cfg = EvalConfig(ablate_size=not args.no_ablations, ablate_frozen=not args.no_ablations,
+                     frozen_steps=args.frozen_steps, frozen_batch=args.frozen_batch, threads=args.threads)
+    evaluate(args.data, args.models, args.out, cfg, command="bedtask " + shlex.join(sys.argv[1:]))
+    print((Path(args.out) / "report.md").read_text(encoding="utf-8"), end="")
+    print(f"wrote {args.out}/: report.md, evaluation.json, per_image.csv and the plots")
     return 0
 
 

@@ -255,11 +255,13 @@ class Dataset:
         path = root / MANIFEST
         if not path.is_file():
             raise ConfigError(f"{root}: no {MANIFEST} (not a dataset folder; make one with `bedtask collect`)")
-        with open(path, newline="", encoding="utf-8") as f:
-            reader = csv.DictReader(f)
-            if tuple(reader.fieldnames or ()) != COLUMNS:
-                raise ConfigError(f"{path}: not a bedtask manifest (its header has other columns)")
-            rows = [r for r in reader if r.get(COLUMNS[-1]) not in (None, "")]
+        text = path.read_text(encoding="utf-8")
+        if not text.endswith("\n"):
+            text = text[: text.rfind("\n") + 1]  # a row being written (or torn by a kill) is not a sample yet
+        reader = csv.DictReader(io.StringIO(text, newline=""))
+        if tuple(reader.fieldnames or ()) != COLUMNS:
+            raise ConfigError(f"{path}: not a bedtask manifest (its header has other columns)")
+        rows = [r for r in reader if r.get(COLUMNS[-1]) not in (None, "")]
         meta = {}
         if (root / META).is_file():
             meta = json.loads((root / META).read_text(encoding="utf-8"))

@@ -1,0 +1,428 @@
+"""``bedtask evaluate``: the paper's Section 5 on held-out rollouts.
+
+Given the checkpoints ``bedtask train`` wrote and the dataset, this reports:
+
+* the grasp network's **L2 pixel error** at 640 × 480 (mean ± std, per robot
+  and overall) on the held-out rollouts — against the RGB labels (as the
+  paper measures) and against the simulator's true corner — with a per-image
+  CSV;
+* the **scatter plot** of the training labels and the **heat map** of the
+  held-out errors over a representative image (the paper's Fig. 6);
+* the **Harris corner detector** on the same images (failure rate, and error
+  when it finds a corner: Section 5.2);
+* the **success network's** accuracy and false-"covered" rate;
+* the **data-size ablation** (Fig. 7): the head retrained on 1/9, 2/9, 4/9,
+  6/9 and all of the training rollouts, with the cross-validated setting;
+* the **frozen vs trained-everything ablation** (Section 3.2): the same data
+  (augmented training frames), the same optimiser setting, the same number of
+  steps and batch size, once with the extractor frozen and once with it
+  trained too.
+
+Everything goes to ``OUT/``: ``evaluation.json``, ``per_image.csv``,
+``scatter.png``, ``heatmap.png``, ``harris_examples.png``,
+``ablation_size.png``/``.csv``, ``ablation_frozen.png``, ``report.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..imageio import colorize_depth
+from .dataset import Dataset
+from .train import TrainConfig, _log, compute_features, evaluate_head, make_net, network_inputs, train_head
+
+SIZE_FRACTIONS = ((1, 9), (2, 9), (4, 9), (6, 9), (9, 9))
+
+
+@dataclass
+class EvalConfig:
+    """What :func:`evaluate` runs besides the held-out error."""
+
+    ablate_size: bool = True
+    ablate_frozen: bool = True
+    frozen_steps: int = 400
+    frozen_batch: int = 16
+    size_steps: int | None = None  # None: the checkpoint's own training steps
+    threads: int = 2
+
+
+def _stats(x) -> dict:
+    x = np.asarray(x, float)
+    if x.size == 0:
+        return {"n": 0, "mean": None, "std": None, "median": None}
+    return {"n": int(x.size), "mean": float(x.mean()), "std": float(x.std()), "median": float(np.median(x))}
+
+
+def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: EvalConfig | None = None,
+             stream: TextIO | None = sys.stderr, command: str = "") -> dict:
+    """Evaluate the checkpoints in ``model_dir`` (``grasp.pt``, ``success.pt``) on ``data``; write to ``out``."""
+    import torch
+
+    from ..pickpoints.harris import HarrisStrategy
+    from .model import load_model
+
+    cfg = cfg or EvalConfig()
+    torch.set_num_threads(cfg.threads)
+    model_dir, out = Path(model_dir), Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    grasp = load_model(model_dir / "grasp.pt", kind="grasp")
+    success = load_model(model_dir / "success.pt", kind="success") if (model_dir / "success.pt").is_file() else None
+    split = grasp.record.get("split") or {}
+    if not split.get("test"):
+        raise ConfigError(f"{model_dir / 'grasp.pt'} records no held-out rollouts to evaluate on")
+    ds = Dataset.open(data)
+    test = ds.filter(rollouts=split["test"])
+    train = ds.filter(rollouts=split["train"])
+    if len(test) == 0:
+        raise ConfigError(f"{data}: none of the checkpoint's held-out rollouts are in this dataset")
+    report: dict = {"command": command, "data": str(data), "models": str(model_dir),
+                    "test_rollouts": len(split["test"]), "test_frames": len(test)}
+
+    # -- grasp network and Harris on the held-out frames ----------------------------------------------
+    harris = HarrisStrategy()
+    rows, t_net = [], []
+    labelled = [s for s in test if s.label is not None]
+    for s in labelled:
+        depth = s.depth()
+        t0 = time.perf_counter()
+        (pu, pv), = grasp.predict_points([depth])
+        t_net.append(time.perf_counter() - t0)
+        lu, lv = s.label
+        tr = s.truth
+        h = harris.select(s.observation(rgb=False), s.side)
+        row = {"sample": s.id, "robot": s.robot, "rollout": s.rollout, "pull": s.pull, "side": s.side.value,
+               "label_u": lu, "label_v": lv, "pred_u": float(pu), "pred_v": float(pv),
+               "error_px": float(np.hypot(pu - lu, pv - lv)),
+               "true_u": tr[0] if tr else None, "true_v": tr[1] if tr else None,
+               "error_vs_truth_px": float(np.hypot(pu - tr[0], pv - tr[1])) if tr else None,
+               "harris_status": h.status, "harris_u": h.point.u if h.ok else None,
+               "harris_v": h.point.v if h.ok else None,
+               "harris_error_px": float(np.hypot(h.point.u - lu, h.point.v - lv)) if h.ok else None}
+        rows.append(row)
+    _write_csv(out / "per_image.csv", rows)
+    per_robot = {}
+    for robot in sorted({r["robot"] for r in rows}) + ["all"]:
+        rr = [r for r in rows if robot == "all" or r["robot"] == robot]
+        hf = [r for r in rr if r["harris_status"] == "found"]
+        per_robot[robot] = {
+            "grasp_error_px": _stats([r["error_px"] for r in rr]),
+            "grasp_error_vs_truth_px": _stats([r["error_vs_truth_px"] for r in rr
+                                               if r["error_vs_truth_px"] is not None]),
+            "harris_no_corner": f"{len(rr) - len(hf)}/{len(rr)}",
+            "harris_failure_rate": (len(rr) - len(hf)) / max(len(rr), 1),
+            "harris_error_px": _stats([r["harris_error_px"] for r in hf]),
+        }
+    report["grasp"] = per_robot
+    report["forward_ms_per_image_with_preprocessing"] = _stats(1000 * np.array(t_net[1:] or t_net))
+    g = per_robot["all"]["grasp_error_px"]
+    _log(stream, f"grasp network: {g['mean']:.1f} ± {g['std']:.1f} px on {g['n']} held-out frames; Harris: "
+                 f"{per_robot['all']['harris_no_corner']} without a corner, "
+                 f"{per_robot['all']['harris_error_px']['mean'] or float('nan'):.1f} px otherwise")
+
+    # -- success network ---------------------------------------------------------------------------------
+    if success is not None:
+        probs = success.predict_covered([s.depth() for s in test])
+        truth = np.array([s.covered for s in test])
+        pred = probs >= 0.5
+        res = {}
+        for robot in sorted({s.robot for s in test}) + ["all"]:
+            m = np.array([robot == "all" or s.robot == robot for s in test])
+            t, p = truth[m], pred[m]
+            res[robot] = {"frames": int(m.sum()), "covered_frames": int(t.sum()),
+                          "accuracy": float((t == p).mean()),
+                          "false_covered_rate": float((p & ~t).sum() / max((~t).sum(), 1)),
+                          "missed_covered_rate": float((~p & t).sum() / max(t.sum(), 1))}
+        report["success"] = res
+        a = res["all"]
+        _log(stream, f"success network: accuracy {a['accuracy']:.3f}, false 'covered' {a['false_covered_rate']:.3f} "
+                     f"on {a['frames']} held-out frames ({a['covered_frames']} covered)")
+
+    # -- plots ------------------------------------------------------------------------------------------------
+    rep = _representative(test)
+    _plot_scatter(out / "scatter.png", rep, [s.label for s in train if s.label is not None])
+    _plot_heatmap(out / "heatmap.png", rep, rows)
+    _plot_harris(out / "harris_examples.png", test, rows)
+
+    # -- ablations ---------------------------------------------------------------------------------------------
+    tcfg = TrainConfig(**{k: tuple(v) if k in ("robots", "lrs", "regs") else v
+                          for k, v in grasp.record["config"].items()})
+    best = grasp.record["metrics"]["best"]
+    if cfg.ablate_size or cfg.ablate_frozen:
+        from .nets import load_extractor
+
+        extractor = load_extractor(tcfg.extractor)
+        cache = model_dir / "cache"
+        bank = compute_features(train, extractor, grasp.prep, tcfg.augment, tcfg.seed, stream=stream, cache_dir=cache)
+        tbank = compute_features(test, extractor, grasp.prep, False, tcfg.seed, cache_dir=cache)
+        val_rows = tbank.rows(labelled=True)
+        if cfg.ablate_size:
+            report["ablation_size"] = _ablate_size(train, bank, tbank, val_rows, extractor, tcfg, best,
+                                                   cfg.size_steps or tcfg.steps, out, stream)
+        if cfg.ablate_frozen:
+            report["ablation_frozen"] = _ablate_frozen(train, test, bank, tbank, val_rows, extractor, grasp.prep,
+                                                       tcfg, best, cfg, out, stream)
+    (out / "evaluation.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    (out / "report.md").write_text(format_report(report), encoding="utf-8")
+    return report
+
+
+# ----------------------------------------------------------------------------- ablations
+
+
+def _ablate_size(train: Dataset, bank, tbank, val_rows, extractor, tcfg, best, steps, out, stream) -> list[dict]:
+    rollouts = train.rollouts()
+    perm = [rollouts[i] for i in np.random.default_rng([tcfg.seed, 9]).permutation(len(rollouts))]
+    sample_rollout = np.array([s.rollout for s in train])
+    res = []
+    for num, den in SIZE_FRACTIONS:
+        keep = set(perm[: max(1, round(len(perm) * num / den))])
+        mask = np.isin(sample_rollout, list(keep))
+        rows = bank.rows(mask, labelled=True)
+        net = make_net("grasp", extractor, tcfg.head)
+        t0 = time.perf_counter()
+        train_head(net, bank, rows, "grasp", best["lr"], best["reg"], steps, tcfg.batch, tcfg.seed)
+        m = evaluate_head(net, tbank, val_rows, "grasp")
+        r = {"fraction": f"{num}/{den}", "rollouts": len(keep), "frames": int(mask.sum()),
+             "images": int(len(rows)), "steps": steps, "error_px_mean": m["error_px_mean"],
+             "error_px_std": m["error_px_std"], "wall_s": time.perf_counter() - t0}
+        res.append(r)
+        _log(stream, f"data-size ablation {num}/{den}: {r['frames']} frames -> {r['error_px_mean']:.1f} ± "
+                     f"{r['error_px_std']:.1f} px")
+    lines = ["fraction,rollouts,frames,images,steps,error_px_mean,error_px_std"]
+    lines += [f"{r['fraction']},{r['rollouts']},{r['frames']},{r['images']},{r['steps']},{r['error_px_mean']:.2f},"
+              f"{r['error_px_std']:.2f}" for r in res]
+    (out / "ablation_size.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 3.8), dpi=100)
+    ax.errorbar([r["frames"] for r in res], [r["error_px_mean"] for r in res],
+                yerr=[r["error_px_std"] / np.sqrt(max(len(val_rows), 1)) for r in res], marker="o", capsize=3)
+    ax.set_xlabel("training frames (before 10x augmentation)")
+    ax.set_ylabel("held-out L2 error (px, 640x480)")
+    ax.set_title("grasp network: error vs training-set size")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "ablation_size.png")
+    plt.close(fig)
+    return res
+
+
+def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, best, cfg: EvalConfig, out,
+                   stream) -> dict:
+    """Frozen extractor vs training everything: same frames, setting, steps and batch size."""
+    import copy
+
+    import torch
+
+    from .nets import images_to_tensor, load_extractor
+
+    steps, batch = cfg.frozen_steps, cfg.frozen_batch
+    # frozen: the head on cached features
+    net_f = make_net("grasp", extractor, tcfg.head)
+    t0 = time.perf_counter()
+    rows = bank.rows(labelled=True)
+    curve_f = train_head(net_f, bank, rows, "grasp", best["lr"], best["reg"], steps, batch, tcfg.seed,
+                         val_fn=lambda n: evaluate_head(n, tbank, val_rows, "grasp")["error_px_mean"],
+                         curve_every=max(1, steps // 8))
+    wall_f = time.perf_counter() - t0
+    m_f = evaluate_head(net_f, tbank, val_rows, "grasp")
+    # everything trained: the same rows, drawn in the same order, as images through the whole network
+    _log(stream, "frozen-vs-full ablation: building the augmented training images ...")
+    imgs = np.empty((len(bank.sample), prep.size[1], prep.size[0]), np.uint8)
+    for j, (_, _, img, _) in enumerate(network_inputs(train, prep, tcfg.augment, tcfg.seed)):
+        imgs[j] = np.clip(np.round(img[..., 0]), 0, 255).astype(np.uint8)
+    full_ext = load_extractor(tcfg.extractor)
+    net_u = make_net("grasp", copy.deepcopy(full_ext), tcfg.head, freeze=False)
+    torch.manual_seed(tcfg.seed)
+    rng = np.random.default_rng([tcfg.seed, 11])
+    opt = torch.optim.Adam(net_u.trainable_parameters(), lr=best["lr"], weight_decay=best["reg"])
+    ys = torch.from_numpy(bank.target)
+    order, pos = rng.permutation(rows), 0
+    test_inputs = images_to_tensor(np.stack([img for _, _, img, _ in network_inputs(test, prep, False, tcfg.seed)]))
+    test_rows = tbank.rows(labelled=True)
+    curve_u = []
+    t0 = time.perf_counter()
+    every = max(1, steps // 8)
+    running = []
+    for step in range(1, steps + 1):
+        if pos + batch > len(order):
+            order, pos = rng.permutation(rows), 0
+        idx = np.sort(order[pos:pos + batch])
+        pos += batch
+        net_u.train()
+        x = torch.from_numpy(np.repeat(imgs[idx][:, None].astype(np.float32), 3, axis=1))
+        loss = ((net_u(x) - ys[idx]) ** 2).sum(dim=1).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        running.append(float(loss.detach()))
+        if step % every == 0 or step == steps:
+            err = _full_error(net_u, test_inputs[test_rows], tbank.target[test_rows])
+            curve_u.append({"step": step, "train_loss": float(np.mean(running)), "val": err})
+            running = []
+            _log(stream, f"trained-everything step {step}/{steps}: held-out {err:.1f} px")
+    wall_u = time.perf_counter() - t0
+    res = {"steps": steps, "batch": batch, "lr": best["lr"], "reg": best["reg"], "images": int(len(rows)),
+           "frozen": {"error_px_mean": m_f["error_px_mean"], "error_px_std": m_f["error_px_std"], "wall_s": wall_f,
+                      "curve": curve_f},
+           "full": {"error_px_mean": curve_u[-1]["val"], "wall_s": wall_u, "curve": curve_u}}
+    _log(stream, f"frozen extractor: {m_f['error_px_mean']:.1f} px; everything trained: {curve_u[-1]['val']:.1f} px "
+                 f"({steps} steps of batch {batch} each)")
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 3.8), dpi=100)
+    ax.plot([p["step"] for p in curve_f], [p["val"] for p in curve_f], marker="o", label="extractor frozen")
+    ax.plot([p["step"] for p in curve_u], [p["val"] for p in curve_u], marker="s", label="everything trained")
+    ax.set_xlabel(f"Adam step (batch {batch})")
+    ax.set_ylabel("held-out L2 error (px, 640x480)")
+    ax.set_title("frozen pre-trained extractor vs training everything")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "ablation_frozen.png")
+    plt.close(fig)
+    return res
+
+
+def _full_error(net, x, y, image_size=(640, 480)) -> float:
+    import torch
+
+    net.eval()
+    with torch.no_grad():
+        out = torch.cat([net(x[i:i + 64]) for i in range(0, len(x), 64)]).numpy()
+    d = (out - y) * np.array(image_size)
+    return float(np.hypot(d[:, 0], d[:, 1]).mean())
+
+
+# ----------------------------------------------------------------------------- plots
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _representative(test: Dataset):
+    """A typical held-out frame: the HSR frame (if any) taken right after a toss, of median coverage."""
+    cands = [s for s in test if s.pull == 0 and s.robot == "hsr" and s.side.value == "bottom"] or \
+        [s for s in test if s.pull == 0] or list(test)
+    cands.sort(key=lambda s: s.side_coverage)
+    return cands[len(cands) // 2]
+
+
+def _plot_scatter(path: Path, rep, labels) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=100)
+    ax.imshow(colorize_depth(rep.depth()))
+    lab = np.array(labels) if labels else np.zeros((0, 2))
+    ax.scatter(lab[:, 0], lab[:, 1], s=6, c="red", alpha=0.5, linewidths=0)
+    ax.set_title(f"{len(lab)} training labels over a representative image ({rep.id})", fontsize=9)
+    ax.set_xlim(0, 639)
+    ax.set_ylim(479, 0)
+    ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _plot_heatmap(path: Path, rep, rows: list[dict], bandwidth: float = 25.0) -> None:
+    """Held-out errors as a kernel-weighted average over the image, where labels are (Fig. 6, right)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=100)
+    ax.imshow(colorize_depth(rep.depth()))
+    if rows:
+        pts = np.array([[r["label_u"], r["label_v"]] for r in rows])
+        err = np.array([r["error_px"] for r in rows])
+        gu, gv = np.meshgrid(np.arange(0, 640, 8), np.arange(0, 480, 8))
+        d2 = (gu[..., None] - pts[:, 0]) ** 2 + (gv[..., None] - pts[:, 1]) ** 2
+        wgt = np.exp(-d2 / (2 * bandwidth ** 2))
+        tot = wgt.sum(-1)
+        grid = np.where(tot > 0.05, (wgt * err).sum(-1) / np.maximum(tot, 1e-9), np.nan)
+        im = ax.imshow(grid, extent=(0, 640, 480, 0), cmap="magma_r", alpha=0.7, vmin=0,
+                       vmax=max(40.0, float(np.nanpercentile(grid, 95))))
+        fig.colorbar(im, ax=ax, fraction=0.035, label="L2 error (px)")
+    ax.set_title(f"held-out grasp-network error by label position ({len(rows)} frames)", fontsize=9)
+    ax.set_xlim(0, 639)
+    ax.set_ylim(479, 0)
+    ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _plot_harris(path: Path, test: Dataset, rows: list[dict], n: int = 3) -> None:
+    """Three held-out frames: the label (green x), the network (red o), Harris' choice (blue x) — Fig. 8."""
+    plt = _plt()
+    by_id = {s.id: s for s in test}
+    pick = rows[:: max(1, len(rows) // n)][:n]
+    fig, axes = plt.subplots(1, max(len(pick), 1), figsize=(4.2 * max(len(pick), 1), 3.4), dpi=100)
+    axes = np.atleast_1d(axes)
+    for ax, r in zip(axes, pick, strict=False):
+        ax.imshow(colorize_depth(by_id[r["sample"]].depth()))
+        ax.plot(r["label_u"], r["label_v"], "x", color="lime", ms=10, mew=2, label="label")
+        ax.plot(r["pred_u"], r["pred_v"], "o", mfc="none", color="red", ms=12, mew=2, label="network")
+        if r["harris_u"] is not None:
+            ax.plot(r["harris_u"], r["harris_v"], "x", color="blue", ms=10, mew=2, label="Harris")
+        ax.set_title(f"{r['sample']}: net {r['error_px']:.0f} px, Harris "
+                     + (f"{r['harris_error_px']:.0f} px" if r["harris_error_px"] is not None else "none"), fontsize=8)
+        ax.axis("off")
+    axes[0].legend(loc="lower left", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    import csv
+
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        if not rows:
+            f.write("sample\n")
+            return
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.3f}" if isinstance(v, float) else ("" if v is None else v)) for k, v in r.items()})
+
+
+def format_report(rep: dict) -> str:
+    """The evaluation as Markdown."""
+    def ms(d):
+        return "—" if not d or d.get("mean") is None else f"{d['mean']:.1f} ± {d['std']:.1f}"
+
+    lines = [f"# Evaluation on {rep['test_frames']} held-out frames ({rep['test_rollouts']} rollouts)", "",
+             f"Command: `{rep.get('command', '')}`", "",
+             "| robot | frames | grasp net L2 (px) vs RGB label | vs simulator corner | Harris: no corner | "
+             "Harris L2 (px) when found |", "|---|---|---|---|---|---|"]
+    for robot, g in rep["grasp"].items():
+        lines.append(f"| {robot} | {g['grasp_error_px']['n']} | {ms(g['grasp_error_px'])} | "
+                     f"{ms(g['grasp_error_vs_truth_px'])} | {g['harris_no_corner']} | {ms(g['harris_error_px'])} |")
+    if "success" in rep:
+        lines += ["", "| robot | frames | covered | success-net accuracy | false 'covered' | missed 'covered' |",
+                  "|---|---|---|---|---|---|"]
+        for robot, s in rep["success"].items():
+            lines.append(f"| {robot} | {s['frames']} | {s['covered_frames']} | {s['accuracy']:.3f} | "
+                         f"{s['false_covered_rate']:.3f} | {s['missed_covered_rate']:.3f} |")
+    if "ablation_size" in rep:
+        lines += ["", "| training fraction | rollouts | frames | held-out L2 (px) |", "|---|---|---|---|"]
+        for r in rep["ablation_size"]:
+            lines.append(f"| {r['fraction']} | {r['rollouts']} | {r['frames']} | "
+                         f"{r['error_px_mean']:.1f} ± {r['error_px_std']:.1f} |")
+    if "ablation_frozen" in rep:
+        a = rep["ablation_frozen"]
+        lines += ["", f"Frozen extractor vs everything trained ({a['steps']} steps of batch {a['batch']}, lr "
+                      f"{a['lr']:g}, reg {a['reg']:g}, the same {a['images']} augmented images):", "",
+                  "| | held-out L2 (px) | wall time (s) |", "|---|---|---|",
+                  f"| extractor frozen | {a['frozen']['error_px_mean']:.1f} | {a['frozen']['wall_s']:.0f} |",
+                  f"| everything trained | {a['full']['error_px_mean']:.1f} | {a['full']['wall_s']:.0f} |"]
+    return "\n".join(lines) + "\n"

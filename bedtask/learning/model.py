@@ -1,0 +1,148 @@
+"""Checkpoints of the grasp and success networks, and the loaded model the task uses.
+
+A checkpoint is one ``torch.save`` file that needs nothing else to load: the
+extractor's spec and weights, the head's sizes and weights, the network's
+input size, the depth preprocessing (:class:`~bedtask.learning.preprocess.Preprocessing`),
+the image size the labels refer to, the training configuration, the
+train/test split (rollout ids) and the training metrics::
+
+    {"format": "bedtask-picknet/1", "kind": "grasp" | "success", "extractor": {"spec": ..., "state_dict": ...},
+     "head": {"kwargs": ..., "state_dict": ...}, "input_size": [w, h], "image_size": [640, 480],
+     "preprocessing": {...}, "config": {...}, "split": {"train": [...], "test": [...]}, "metrics": {...}}
+
+:func:`load_model` turns a missing, foreign or incompatible file into a
+:class:`~bedtask.errors.ConfigError` that names the file and the problem.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+from .preprocess import Preprocessing, preprocess_depth
+
+FORMAT = "bedtask-picknet/1"
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+#: The shipped default models (trained by `bedtask train` on simulated HSR + Fetch data).
+DEFAULT_MODELS = {"grasp": MODELS_DIR / "grasp.pt", "success": MODELS_DIR / "success.pt"}
+
+
+def save_model(net, path: str | Path, prep: Preprocessing, image_size: tuple[int, int] = (640, 480),
+               **record: Any) -> Path:
+    """Write ``net`` (a :class:`~bedtask.learning.nets.PickNet`) and everything needed to use it to ``path``."""
+    import torch
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ckpt = {
+        "format": FORMAT, "kind": net.kind,
+        "extractor": {"spec": net.extractor.spec.to_dict(),
+                      "state_dict": {k: v.detach().cpu() for k, v in net.extractor.state_dict().items()}},
+        "head": {"kwargs": dict(net.head_kwargs),
+                 "state_dict": {k: v.detach().cpu() for k, v in net.head.state_dict().items()}},
+        "input_size": list(net.input_size), "image_size": list(image_size), "preprocessing": prep.to_dict(),
+        **record,
+    }
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(ckpt, tmp)
+    tmp.replace(path)
+    return path
+
+
+class LoadedModel:
+    """A trained network ready to predict from depth images (see :func:`load_model`)."""
+
+    def __init__(self, net, prep: Preprocessing, image_size: tuple[int, int], ckpt: dict, path: Path) -> None:
+        self.net = net.eval()
+        self.kind = net.kind
+        self.prep = prep
+        self.image_size = (int(image_size[0]), int(image_size[1]))
+        self.record = {k: v for k, v in ckpt.items() if k not in ("extractor", "head")}
+        self.path = path
+
+    def inputs(self, depths: Sequence[np.ndarray]):
+        """Preprocessed network input ``(B, 3, H, W)`` for depth images in metres."""
+        from .nets import images_to_tensor
+
+        return images_to_tensor(np.stack([preprocess_depth(d, self.prep) for d in depths]))
+
+    def _check(self, depth: np.ndarray) -> None:
+        d = np.asarray(depth)
+        w, h = self.image_size
+        if d.shape != (h, w):
+            raise ValueError(f"the {self.kind} network was trained on {w}x{h} depth images, got shape {d.shape}")
+
+    def predict_points(self, depths: Sequence[np.ndarray]) -> np.ndarray:
+        """Grasp network: ``(N, 2)`` pick points ``(u, v)`` in pixels of the depth images."""
+        import torch
+
+        from .nets import from_target
+
+        if self.kind != "grasp":
+            raise ValueError(f"{self.path} is a {self.kind} network, not a grasp network")
+        for d in depths:
+            self._check(d)
+        with torch.no_grad():
+            t = self.net(self.inputs(depths)).numpy().astype(np.float64)
+        u, v = from_target(t, *self.image_size)
+        return np.stack([np.atleast_1d(u), np.atleast_1d(v)], axis=-1)
+
+    def predict_covered(self, depths: Sequence[np.ndarray]) -> np.ndarray:
+        """Success network: ``(N,)`` probabilities that the near side is covered enough."""
+        import torch
+
+        if self.kind != "success":
+            raise ValueError(f"{self.path} is a {self.kind} network, not a success network")
+        for d in depths:
+            self._check(d)
+        with torch.no_grad():
+            return torch.sigmoid(self.net(self.inputs(depths))[:, 0]).numpy().astype(np.float64)
+
+
+def load_model(path: str | Path | None = None, kind: str | None = None) -> LoadedModel:
+    """Load a checkpoint written by :func:`save_model` (``None``: the shipped default of ``kind``).
+
+    ``kind`` (``"grasp"`` or ``"success"``), when given, must match the file's.
+    Raises :class:`~bedtask.errors.ConfigError` naming the file for a missing,
+    unreadable, foreign or incompatible checkpoint.
+    """
+    if path is None:
+        if kind not in DEFAULT_MODELS:
+            raise ConfigError("load_model(None) needs kind='grasp' or kind='success'")
+        path = DEFAULT_MODELS[kind]
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"model checkpoint {path} does not exist"
+                          + (" (train one with `bedtask train`)" if path.suffix in (".pt", ".pth") else ""))
+    import torch
+
+    from .nets import ExtractorSpec, PickNet, build_extractor
+
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
+        raise ConfigError(f"model checkpoint {path} cannot be read as a torch file: "
+                          f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise ConfigError(f"model checkpoint {path} is not a bedtask network (format {found!r}, "
+                          f"expected {FORMAT!r})")
+    if kind is not None and ckpt.get("kind") != kind:
+        raise ConfigError(f"model checkpoint {path} is a {ckpt.get('kind')} network, not a {kind} network")
+    try:
+        extractor = build_extractor(ExtractorSpec.from_dict(ckpt["extractor"]["spec"]))
+        extractor.load_state_dict(ckpt["extractor"]["state_dict"])
+        net = PickNet(ckpt["kind"], extractor, ckpt["head"]["kwargs"], input_size=tuple(ckpt["input_size"]))
+        net.head.load_state_dict(ckpt["head"]["state_dict"])
+        prep = Preprocessing.from_dict(ckpt["preprocessing"])
+        image_size = tuple(int(x) for x in ckpt["image_size"])
+    except ConfigError as exc:
+        raise ConfigError(f"model checkpoint {path}: {exc}") from None
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ConfigError(f"model checkpoint {path} is incompatible with this bedtask: {msg}") from None
+    return LoadedModel(net, prep, image_size, ckpt, path)

@@ -1,0 +1,475 @@
+"""``bedtask train``: the grasp and success networks, trained as the paper's Section 4.
+
+1. **Split.** A fraction (``holdout``, default 10 %) of each robot's rollouts is
+   held out for evaluation; no frame of a held-out rollout is ever trained on.
+2. **Features.** Every training frame is preprocessed (Section 4.1) and
+   augmented 10× (:func:`bedtask.learning.preprocess.augment`); the frozen
+   pre-trained extractor turns each augmented image into a feature map
+   **once** (:class:`FeatureBank`).  The held-out frames are preprocessed but
+   not augmented.
+3. **Cross-validation.** The learning rate and the L2 regularisation are chosen
+   by ``folds``-fold cross-validation **grouped by rollout** (frames of one
+   rollout are never on both sides of a fold); each candidate trains the head
+   for ``cv_steps`` Adam steps on the augmented frames of the training folds and
+   is scored on the original (un-augmented) frames of the validation fold.
+4. **Deployment.** The chosen setting trains the head on all folds for
+   ``steps`` steps; the checkpoint (:mod:`bedtask.learning.model`) carries its
+   preprocessing, configuration, split and metrics.
+
+The grasp network regresses the pick point ``(x/640 - 0.5, y/480 - 0.5)`` with
+the L2 loss; L2 regularisation is Adam's weight decay.  The success network
+has the same architecture with one logit (binary cross-entropy): is the near
+side covered enough (``covered`` in the dataset).  The grasp network trains on
+frames with a label; the success network on all frames.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+from ..errors import ConfigError
+from .dataset import Dataset
+from .preprocess import Preprocessing, augment, scale_depth, to_network_input
+
+#: The head used by default: two 3×3 convolutions and two dense layers, sized for a CPU.
+DEFAULT_HEAD = {"conv_channels": [32, 32], "conv_strides": [2, 1], "fc": [128, 128]}
+
+
+@dataclass
+class TrainConfig:
+    """Everything that decides a training run (stored in the checkpoints)."""
+
+    robots: tuple[str, ...] = ("hsr", "fetch")
+    holdout: float = 0.1
+    folds: int = 10
+    lrs: tuple[float, ...] = (3e-4, 1e-3)
+    regs: tuple[float, ...] = (1e-5, 1e-4)
+    batch: int = 32
+    cv_steps: int = 300
+    steps: int = 2000
+    head: dict = field(default_factory=lambda: dict(DEFAULT_HEAD))
+    augment: bool = True
+    equalize: bool = False
+    seed: int = 0
+    extractor: str | None = None
+    threads: int = 2
+
+    def validate(self) -> None:
+        if not 0.0 <= self.holdout < 0.9:
+            raise ConfigError(f"holdout must be a fraction in [0, 0.9), got {self.holdout}")
+        if self.folds < 2:
+            raise ConfigError(f"folds must be at least 2, got {self.folds}")
+        if not self.lrs or not self.regs or any(x <= 0 for x in self.lrs) or any(x < 0 for x in self.regs):
+            raise ConfigError("lrs must be positive and regs non-negative (at least one of each)")
+        for name in ("batch", "cv_steps", "steps", "threads"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["robots"], d["lrs"], d["regs"] = list(self.robots), list(self.lrs), list(self.regs)
+        return d
+
+
+def _log(stream: TextIO | None, text: str) -> None:
+    if stream is not None:
+        stream.write(text + "\n")
+        stream.flush()
+
+
+# ----------------------------------------------------------------------------- split
+
+
+def split_rollouts(ds: Dataset, holdout: float, seed: int) -> tuple[list[str], list[str]]:
+    """``(train, test)`` rollout ids: ``holdout`` of each robot's rollouts (at least one) held out."""
+    rng = np.random.default_rng([seed, 77])
+    train, test = [], []
+    for robot in sorted({s.robot for s in ds}):
+        rids = sorted({s.rollout for s in ds if s.robot == robot})
+        perm = [rids[i] for i in rng.permutation(len(rids))]
+        n = 0 if holdout == 0 else max(1, int(round(holdout * len(rids))))
+        test += sorted(perm[:n])
+        train += sorted(perm[n:])
+    return train, test
+
+
+def grouped_folds(groups: np.ndarray, folds: int, seed: int) -> list[np.ndarray]:
+    """Split the distinct values of ``groups`` (rollout indices) into ``folds`` parts, shuffled."""
+    uniq = np.unique(groups)
+    if len(uniq) < folds:
+        raise ConfigError(f"{folds}-fold cross-validation needs at least {folds} rollouts, got {len(uniq)}")
+    perm = np.random.default_rng([seed, 101]).permutation(uniq)
+    return [np.sort(p) for p in np.array_split(perm, folds)]
+
+
+# ----------------------------------------------------------------------------- features
+
+
+@dataclass
+class FeatureBank:
+    """Frozen-extractor features of (augmented) frames, one row per image.
+
+    ``feats`` (N, C, h, w) float16; per row: ``sample`` (index into ``samples``),
+    ``aug`` (0 = the original image), ``target`` (N, 2) the normalised pick point
+    (NaN when the frame has no label), ``covered`` (N,) the success label, and
+    ``group`` the rollout index (for grouped folds).
+    """
+
+    feats: np.ndarray
+    sample: np.ndarray
+    aug: np.ndarray
+    target: np.ndarray
+    covered: np.ndarray
+    group: np.ndarray
+    sample_ids: list[str]
+    rollouts: list[str]
+
+    def rows(self, samples_mask: np.ndarray | None = None, labelled: bool = False,
+             original_only: bool = False) -> np.ndarray:
+        keep = np.ones(len(self.sample), bool)
+        if samples_mask is not None:
+            keep &= samples_mask[self.sample]
+        if labelled:
+            keep &= np.isfinite(self.target[:, 0])
+        if original_only:
+            keep &= self.aug == 0
+        return np.flatnonzero(keep)
+
+
+def network_inputs(ds: Dataset, prep: Preprocessing, augmented: bool, seed: int):
+    """Yield ``(sample index, variant index, network input H×W×3, label (u, v))`` for every frame of ``ds``:
+    10 variants per frame with ``augmented`` (:func:`~bedtask.learning.preprocess.augment`), else the
+    original only.  Deterministic in ``seed``; the label is ``(0, 0)`` for a frame without one."""
+    rng = np.random.default_rng([seed, 5])
+    for i, s in enumerate(ds):
+        scaled = scale_depth(s.depth(), prep.cutoff)
+        lab = s.label if s.label is not None else (0.0, 0.0)
+        variants = augment(scaled, lab, rng) if augmented else [("original", scaled, lab)]
+        for k, (_, img, lab_k) in enumerate(variants):
+            yield i, k, to_network_input(img, prep), lab_k
+
+
+def extractor_key(extractor, prep: Preprocessing, augmented: bool, ids: list[str], seed: int) -> str:
+    """A hash that identifies a feature bank (extractor weights, preprocessing, frames, augmentation)."""
+    h = hashlib.sha1()
+    for k, v in sorted(extractor.state_dict().items()):
+        h.update(k.encode())
+        h.update(v.detach().cpu().numpy().tobytes())
+    h.update(json.dumps([prep.to_dict(), augmented, seed, ids]).encode())
+    return h.hexdigest()[:16]
+
+
+def compute_features(ds: Dataset, extractor, prep: Preprocessing, augmented: bool, seed: int,
+                     batch: int = 8, stream: TextIO | None = None, cache_dir: Path | None = None) -> FeatureBank:
+    """The :class:`FeatureBank` of ``ds`` (10 rows per frame with ``augmented``, else 1).
+
+    With ``cache_dir``, the bank is saved there and reused when the same
+    extractor, preprocessing and frames ask for it again.
+    """
+    import torch
+
+    from .nets import images_to_tensor, to_target
+
+    ids = [s.id for s in ds]
+    key = extractor_key(extractor, prep, augmented, ids, seed)
+    if cache_dir is not None:
+        f_path, m_path = cache_dir / f"features-{key}.npy", cache_dir / f"features-{key}.npz"
+        if f_path.is_file() and m_path.is_file():
+            m = np.load(m_path, allow_pickle=False)
+            _log(stream, f"features: reusing {f_path.name} ({len(m['sample'])} images)")
+            return FeatureBank(np.load(f_path, mmap_mode="r"), m["sample"], m["aug"], m["target"], m["covered"],
+                               m["group"], ids, ds.rollouts())
+    rollouts = ds.rollouts()
+    rindex = {r: i for i, r in enumerate(rollouts)}
+    per = 10 if augmented else 1
+    n = len(ds) * per
+    extractor.eval()
+    w, h = ds.samples[0].size if len(ds) else (640, 480)
+    fw, fh = extractor.feature_size(*prep.size)
+    feats = np.empty((n, extractor.out_channels, fh, fw), np.float16)
+    sample = np.repeat(np.arange(len(ds)), per)
+    aug = np.tile(np.arange(per), len(ds))
+    target = np.full((n, 2), np.nan, np.float32)
+    covered = np.repeat(np.array([s.covered for s in ds], np.float32), per)
+    group = np.repeat(np.array([rindex[s.rollout] for s in ds], int), per)
+    pending: list[np.ndarray] = []
+    row = 0
+    t0 = time.perf_counter()
+
+    def flush():
+        nonlocal row
+        with torch.no_grad():
+            f = extractor(images_to_tensor(np.stack(pending))).numpy()
+        feats[row:row + len(f)] = f.astype(np.float16)
+        row += len(f)
+        pending.clear()
+
+    for i, k, img, lab_k in network_inputs(ds, prep, augmented, seed):
+        pending.append(img)
+        if ds.samples[i].label is not None:
+            target[i * per + k] = to_target(lab_k[0], lab_k[1], w, h)
+        if len(pending) >= batch:
+            flush()
+        if stream is not None and k == per - 1 and (i + 1) % 100 == 0:
+            el = time.perf_counter() - t0
+            _log(stream, f"features: {i + 1}/{len(ds)} frames ({row + len(pending)} images, {el:.0f} s, "
+                         f"ETA {el / (i + 1) * (len(ds) - i - 1):.0f} s)")
+    if pending:
+        flush()
+    bank = FeatureBank(feats, sample, aug, target, covered, group, ids, rollouts)
+    if cache_dir is not None:
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        np.save(f_path, feats)
+        np.savez(m_path, sample=sample, aug=aug, target=target, covered=covered, group=group)
+    return bank
+
+
+# ----------------------------------------------------------------------------- training the head
+
+
+def make_net(kind: str, extractor, head: dict, freeze: bool = True):
+    from .nets import INPUT_SIZE, PickNet
+
+    return PickNet(kind, extractor, {k: tuple(v) for k, v in head.items()}, freeze_extractor=freeze,
+                   input_size=INPUT_SIZE)
+
+
+def _loss_fn(kind: str):
+    import torch
+
+    if kind == "grasp":
+        return lambda out, y: ((out - y) ** 2).sum(dim=1).mean()
+    return lambda out, y: torch.nn.functional.binary_cross_entropy_with_logits(out[:, 0], y)
+
+
+def evaluate_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, image_size=(640, 480),
+                  batch: int = 256) -> dict:
+    """Metrics of the head of ``net`` on feature rows: pixel L2 error (grasp) or accuracy (success)."""
+    import torch
+
+    net.eval()
+    outs = []
+    with torch.no_grad():
+        for i in range(0, len(rows), batch):
+            f = torch.from_numpy(np.asarray(bank.feats[rows[i:i + batch]], np.float32))
+            outs.append(net.head_forward(f).numpy())
+    out = np.concatenate(outs) if outs else np.zeros((0, 2 if kind == "grasp" else 1))
+    return metrics_of(kind, out, bank.target[rows] if kind == "grasp" else bank.covered[rows], image_size)
+
+
+def metrics_of(kind: str, out: np.ndarray, y: np.ndarray, image_size=(640, 480)) -> dict:
+    """Grasp: pixel errors from normalised outputs; success: accuracy and false-"covered" rate from logits."""
+    w, h = image_size
+    if kind == "grasp":
+        d = (out - y) * np.array([w, h])
+        err = np.hypot(d[:, 0], d[:, 1])
+        return {"n": int(len(err)), "error_px_mean": float(err.mean()) if len(err) else float("nan"),
+                "error_px_std": float(err.std()) if len(err) else float("nan"), "errors": err}
+    p = out[:, 0] > 0
+    t = y > 0.5
+    neg = ~t
+    return {"n": int(len(t)), "accuracy": float((p == t).mean()) if len(t) else float("nan"),
+            "false_covered_rate": float((p & neg).sum() / max(neg.sum(), 1)),
+            "missed_covered_rate": float((~p & t).sum() / max(t.sum(), 1)),
+            "positives": int(t.sum())}
+
+
+def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, reg: float, steps: int, batch: int,
+               seed: int, val_fn=None, curve_every: int = 0, stream: TextIO | None = None,
+               label: str = "") -> list[dict]:
+    """Adam on the head of ``net`` over feature ``rows`` for ``steps`` steps of ``batch``.
+
+    Every ``curve_every`` steps a point of the learning curve is recorded: the
+    mean training loss since the last point and, with ``val_fn(net) -> float``,
+    a held-out figure.  Returns the curve (empty without ``curve_every``).
+    """
+    import torch
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng([seed, 11])
+    opt = torch.optim.Adam(net.trainable_parameters(), lr=lr, weight_decay=reg)
+    loss_fn = _loss_fn(kind)
+    ys = torch.from_numpy(bank.target if kind == "grasp" else bank.covered)
+    curve, running = [], []
+    order = rng.permutation(rows)
+    pos = 0
+    for step in range(1, steps + 1):
+        if pos + batch > len(order):
+            order, pos = rng.permutation(rows), 0
+        idx = np.sort(order[pos:pos + batch])
+        pos += batch
+        net.train()
+        f = torch.from_numpy(np.asarray(bank.feats[idx], np.float32))
+        loss = loss_fn(net.head_forward(f), ys[idx])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        running.append(float(loss.detach()))
+        if curve_every and (step % curve_every == 0 or step == steps):
+            point = {"step": step, "train_loss": float(np.mean(running))}
+            running = []
+            if val_fn is not None:
+                point["val"] = float(val_fn(net))
+            curve.append(point)
+            if stream is not None:
+                _log(stream, f"{label}step {step}/{steps}: loss {point['train_loss']:.4f}"
+                             + (f", held-out {point['val']:.3f}" if "val" in point else ""))
+    return curve
+
+
+def cross_validate(bank: FeatureBank, train_mask: np.ndarray, kind: str, extractor, cfg: TrainConfig,
+                   stream: TextIO | None = None) -> list[dict]:
+    """Grouped ``cfg.folds``-fold cross-validation of every (lr, reg) over the samples in ``train_mask``:
+    one row per setting.  The frames of a rollout all fall in the same fold."""
+    labelled = kind == "grasp"
+    sample_group = np.empty(len(bank.sample_ids), int)
+    sample_group[bank.sample] = bank.group
+    fold_groups = grouped_folds(sample_group[train_mask], cfg.folds, cfg.seed)
+    table = []
+    for lr in cfg.lrs:
+        for reg in cfg.regs:
+            scores, t0 = [], time.perf_counter()
+            for k, vg in enumerate(fold_groups):
+                val = train_mask & np.isin(sample_group, vg)
+                tr = bank.rows(train_mask & ~val, labelled=labelled)
+                va = bank.rows(val, labelled=labelled, original_only=True)
+                net = make_net(kind, extractor, cfg.head)
+                train_head(net, bank, tr, kind, lr, reg, cfg.cv_steps, cfg.batch, cfg.seed + k)
+                m = evaluate_head(net, bank, va, kind)
+                scores.append(m["error_px_mean"] if kind == "grasp" else m["accuracy"])
+            row = {"kind": kind, "lr": lr, "reg": reg, "folds": cfg.folds, "steps": cfg.cv_steps,
+                   "mean": float(np.mean(scores)), "std": float(np.std(scores)), "per_fold": scores,
+                   "wall_s": time.perf_counter() - t0}
+            table.append(row)
+            unit = "px" if kind == "grasp" else "accuracy"
+            _log(stream, f"cv {kind}: lr {lr:g}, reg {reg:g}: {row['mean']:.3f} ± {row['std']:.3f} {unit} "
+                         f"({row['wall_s']:.0f} s)")
+    return table
+
+
+def best_setting(table: list[dict], kind: str) -> dict:
+    """The cross-validated setting with the lowest error (grasp) or highest accuracy (success)."""
+    return min(table, key=lambda r: r["mean"]) if kind == "grasp" else max(table, key=lambda r: r["mean"])
+
+
+# ----------------------------------------------------------------------------- the whole run
+
+
+def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "success"),
+          stream: TextIO | None = sys.stderr, command: str = "") -> dict:
+    """Train ``kinds`` on the dataset ``data``; write checkpoints, CV tables and curves to ``out``."""
+    import torch
+
+    from .model import save_model
+    from .nets import load_extractor
+
+    cfg.validate()
+    torch.set_num_threads(cfg.threads)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    ds = Dataset.open(data).filter(robots=cfg.robots)
+    if len(ds) == 0:
+        raise ConfigError(f"{data}: no samples of robots {', '.join(cfg.robots)}")
+    prep = Preprocessing(size=_input_size(), equalize=cfg.equalize)
+    train_r, test_r = split_rollouts(ds, cfg.holdout, cfg.seed)
+    _log(stream, f"data: {len(ds)} frames, {len(ds.rollouts())} rollouts; {len(train_r)} rollouts for training, "
+                 f"{len(test_r)} held out")
+    extractor = load_extractor(cfg.extractor)
+    train_ds = ds.filter(rollouts=train_r)
+    t0 = time.perf_counter()
+    bank = compute_features(train_ds, extractor, prep, cfg.augment, cfg.seed, stream=stream, cache_dir=out / "cache")
+    test_ds = ds.filter(rollouts=test_r)
+    test_bank = compute_features(test_ds, extractor, prep, False, cfg.seed, cache_dir=out / "cache") \
+        if len(test_ds) else None
+    t_feat = time.perf_counter() - t0
+    everything = np.ones(len(train_ds), bool)
+    summary = {"command": command, "config": cfg.to_dict(), "frames": len(ds), "train_frames": len(train_ds),
+               "test_frames": len(test_ds), "features_s": t_feat, "split": {"train": train_r, "test": test_r}}
+    for kind in kinds:
+        t1 = time.perf_counter()
+        table = cross_validate(bank, everything, kind, extractor, cfg, stream)
+        best = best_setting(table, kind)
+        t_cv = time.perf_counter() - t1
+        net = make_net(kind, extractor, cfg.head)
+        rows = bank.rows(labelled=kind == "grasp")
+        val_rows = test_bank.rows(labelled=kind == "grasp") if test_bank is not None else None
+        t2 = time.perf_counter()
+        curve = _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows, stream)
+        t_final = time.perf_counter() - t2
+        held = evaluate_head(net, test_bank, val_rows, kind) if test_bank is not None else {}
+        held.pop("errors", None)
+        metrics = {"cv": [{k: v for k, v in r.items()} for r in table], "best": {"lr": best["lr"], "reg": best["reg"]},
+                   "held_out": held, "cv_s": t_cv, "train_s": t_final, "curve": curve}
+        path = save_model(net, out / f"{kind}.pt", prep, config=cfg.to_dict(), split={"train": train_r, "test": test_r},
+                          metrics=metrics, data=str(data), command=command)
+        _write_cv_csv(out / f"cv_{kind}.csv", table)
+        _plot_curve(out / f"learning_curve_{kind}.png", curve, kind)
+        summary[kind] = {"checkpoint": str(path), **{k: v for k, v in metrics.items() if k != "curve"}}
+        nan = float("nan")
+        if kind == "grasp":
+            res = f"{held.get('error_px_mean', nan):.1f} ± {held.get('error_px_std', nan):.1f} px"
+        else:
+            res = f"accuracy {held.get('accuracy', nan):.3f}, false-covered {held.get('false_covered_rate', nan):.3f}"
+        _log(stream, f"{kind}: best lr {best['lr']:g}, reg {best['reg']:g}; held-out {res} "
+                     f"({t_cv:.0f} s cross-validation, {t_final:.0f} s final training) -> {path}")
+    (out / "train.json").write_text(json.dumps(summary, indent=2, default=float) + "\n", encoding="utf-8")
+    return summary
+
+
+def _input_size() -> tuple[int, int]:
+    from .nets import INPUT_SIZE
+
+    return tuple(INPUT_SIZE)
+
+
+def _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows, stream):
+    """Final training on all folds, recording the training loss and the held-out figure every few steps
+    (the held-out frames are only watched, never used to choose anything)."""
+    val_fn = None
+    if test_bank is not None and len(val_rows):
+        key = "error_px_mean" if kind == "grasp" else "accuracy"
+
+        def val_fn(n):
+            return evaluate_head(n, test_bank, val_rows, kind)[key]
+
+    return train_head(net, bank, rows, kind, best["lr"], best["reg"], cfg.steps, cfg.batch, cfg.seed,
+                      val_fn=val_fn, curve_every=max(1, cfg.steps // 20), stream=stream, label=f"{kind} ")
+
+
+def _write_cv_csv(path: Path, table: list[dict]) -> None:
+    lines = ["kind,lr,reg,folds,steps,mean,std,wall_s," + ",".join(f"fold{i}" for i in range(table[0]["folds"]))]
+    for r in table:
+        lines.append(f"{r['kind']},{r['lr']:g},{r['reg']:g},{r['folds']},{r['steps']},{r['mean']:.4f},{r['std']:.4f},"
+                     f"{r['wall_s']:.1f}," + ",".join(f"{x:.4f}" for x in r["per_fold"]))
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _plot_curve(path: Path, curve: list[dict], kind: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
+    steps = [p["step"] for p in curve]
+    ax.plot(steps, [p["train_loss"] for p in curve], label="training loss", color="tab:blue")
+    ax.set_xlabel("Adam step")
+    ax.set_ylabel("training loss (L2)" if kind == "grasp" else "training loss (BCE)")
+    if any("val" in p for p in curve):
+        ax2 = ax.twinx()
+        ax2.plot(steps, [p.get("val", np.nan) for p in curve], color="tab:red",
+                 label="held-out error (px)" if kind == "grasp" else "held-out accuracy")
+        ax2.set_ylabel("held-out L2 error at 640x480 (px)" if kind == "grasp" else "held-out accuracy")
+        fig.legend(loc="upper right")
+    ax.set_title(f"{kind} network: learning curve")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,87 @@
+"""Forward-pass time of the grasp network on one CPU core.
+
+Prints, for the shipped extractor (``bedtask/models/extractor.pt``) or ``--weights``:
+the grasp network's forward at batch 1 (median and p90 over ``--runs`` runs after
+warm-up), the extractor and the head alone at batch 1, the per-image feature
+extraction at batch 32 and 8 (as training caches features), and parameter counts.  ``--resnet18 D``
+also times a ResNet-18 truncated after layer D (random weights: timing only).
+
+    .venv/bin/python benchmarks/bench_net.py [--runs 200] [--resnet18 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import numpy as np
+import torch
+
+from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, FeatureExtractor, PickNet, build_extractor, load_extractor
+
+
+def _times(fn, x: torch.Tensor, runs: int, warmup: int) -> np.ndarray:
+    with torch.inference_mode():
+        for _ in range(warmup):
+            fn(x)
+        out = np.empty(runs)
+        for i in range(runs):
+            t = time.perf_counter()
+            fn(x)
+            out[i] = time.perf_counter() - t
+    return out * 1e3
+
+
+def _count(m: torch.nn.Module) -> int:
+    return sum(p.numel() for p in m.parameters())
+
+
+def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int) -> None:
+    """Print the figures for one extractor."""
+    net = PickNet("grasp", extractor).eval()
+    w, h = INPUT_SIZE
+    x1 = torch.rand(1, 3, h, w) * 255
+    x32 = torch.rand(32, 3, h, w) * 255
+    t_net = _times(net, x1, runs, 20)
+    t_ext = _times(extractor, x1, runs, 20)
+    with torch.inference_mode():
+        feats = extractor(x1)
+    t_head = _times(net.head, feats, runs, 20)
+    t_b8 = _times(extractor, x32[:8], batch_runs * 4, 2) / 8
+    t_b32 = _times(extractor, x32, batch_runs, 2) / 32
+    fw, fh = extractor.feature_size(w, h)
+    print(f"\n{name}: {extractor.spec.arch}, widths {extractor.spec.widths}, blocks {extractor.spec.blocks}, "
+          f"stride {extractor.stride} -> features {extractor.out_channels}x{fh}x{fw}")
+    print(f"  parameters: extractor {_count(extractor):,}  head {_count(net.head):,}  total {_count(net):,}")
+    def line(label: str, t: np.ndarray, extra: str = "") -> None:
+        print(f"  {label:<32} median {np.median(t):6.2f} ms   p90 {np.percentile(t, 90):6.2f} ms{extra}")
+
+    line("grasp network forward, batch 1:", t_net, f"   ({runs} runs)")
+    line("extractor alone, batch 1:", t_ext)
+    line("head alone, batch 1:", t_head)
+    for label, t, n in (("batch 32", t_b32, batch_runs), ("batch 8", t_b8, batch_runs * 4)):
+        print(f"  {'feature extraction, ' + label + ':':<32} median {np.median(t):6.2f} ms/image   ({n} batches)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--weights", default=None, help="extractor file (default: the shipped one)")
+    ap.add_argument("--runs", type=int, default=200)
+    ap.add_argument("--batch-runs", type=int, default=10)
+    ap.add_argument("--resnet18", type=int, default=None, metavar="D", help="also time ResNet-18 up to layer D")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} thread, python {platform.python_version()}, "
+          f"input {INPUT_SIZE[0]}x{INPUT_SIZE[1]}")
+    bench("shipped extractor" if args.weights is None else args.weights, load_extractor(args.weights), args.runs,
+          args.batch_runs)
+    if args.resnet18:
+        bench(f"ResNet-18 to layer{args.resnet18} (random weights)",
+              build_extractor(ExtractorSpec.resnet18(args.resnet18)), max(20, args.runs // 4), 3)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,292 @@
+"""The network module: extractor shapes, the frozen extractor, weight files, targets."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from bedtask.errors import ConfigError
+from bedtask.learning.nets import (
+    INPUT_SIZE,
+    SHIPPED_EXTRACTOR,
+    ExtractorSpec,
+    FeatureExtractor,
+    Head,
+    PickNet,
+    build_extractor,
+    from_target,
+    images_to_tensor,
+    load_extractor,
+    save_extractor,
+    to_target,
+)
+
+SMALL = ExtractorSpec("bedtask-tiny", 2, (8, 16), (1, 1), (2, 2), 8)  # fast: stride 8, 16 channels
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def images(b: int = 2, size: tuple[int, int] = INPUT_SIZE, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    return torch.rand(b, 3, size[1], size[0], generator=g) * 255
+
+
+def randomise_bn(module: torch.nn.Module, seed: int = 0) -> None:
+    """Give every BatchNorm non-trivial statistics and affine parameters, so state round trips are tested."""
+    g = torch.Generator().manual_seed(seed)
+    for m in module.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            n = m.num_features
+            m.running_mean.copy_(torch.randn(n, generator=g) * 0.1)
+            m.running_var.copy_(torch.rand(n, generator=g) + 0.5)
+            m.weight.data.copy_(torch.rand(n, generator=g) + 0.5)
+            m.bias.data.copy_(torch.randn(n, generator=g) * 0.1)
+
+
+def torchvision_state_dict(ex: FeatureExtractor) -> dict[str, torch.Tensor]:
+    """``ex``'s state in torchvision's ResNet-18 layout, with dummy layer4 and fc entries (and layer3 if absent)."""
+    sd = dict(ex.state_dict())
+    assert "conv1.weight" in sd and "layer1.0.conv1.weight" in sd and "layer2.0.downsample.0.weight" in sd
+    widths = {2: 128, 3: 256, 4: 512}
+    for layer in range(ex.spec.depth + 1, 5):
+        c, p = widths[layer], widths[layer] // 2
+        for b in range(2):
+            cin = p if b == 0 else c
+            sd[f"layer{layer}.{b}.conv1.weight"] = torch.randn(c, cin, 3, 3)
+            sd[f"layer{layer}.{b}.conv2.weight"] = torch.randn(c, c, 3, 3)
+            for bn in ("bn1", "bn2"):
+                sd.update({f"layer{layer}.{b}.{bn}.{k}": torch.ones(c) for k in ("weight", "bias", "running_mean",
+                                                                                   "running_var")})
+                sd[f"layer{layer}.{b}.{bn}.num_batches_tracked"] = torch.tensor(0)
+        sd[f"layer{layer}.0.downsample.0.weight"] = torch.randn(c, p, 1, 1)
+        sd.update({f"layer{layer}.0.downsample.1.{k}": torch.ones(c) for k in ("weight", "bias", "running_mean",
+                                                                                 "running_var")})
+    sd["fc.weight"] = torch.randn(1000, 512)
+    sd["fc.bias"] = torch.zeros(1000)
+    return sd
+
+
+# ----------------------------------------------------------------------------- shapes
+
+@pytest.mark.parametrize("spec", [ExtractorSpec.tiny(), SMALL, ExtractorSpec.resnet18(2)],
+                         ids=["tiny", "small", "resnet18-2"])
+def test_extractor_output_matches_declared_channels_and_stride(spec):
+    ex = build_extractor(spec)
+    with torch.no_grad():
+        f = ex(images(1))
+    assert ex.out_channels == spec.out_channels and ex.stride == spec.stride
+    assert f.shape == (1, ex.out_channels, INPUT_SIZE[1] // ex.stride, INPUT_SIZE[0] // ex.stride)
+    assert ex.feature_size(*INPUT_SIZE) == (f.shape[3], f.shape[2])
+    assert ex.feature_size(200, 150) == (ex(images(1, (200, 150))).shape[3], ex(images(1, (200, 150))).shape[2])
+
+
+def test_default_specs():
+    assert ExtractorSpec.tiny().stride == 8
+    assert ExtractorSpec.resnet18(2).stride == 8 and ExtractorSpec.resnet18(2).out_channels == 128
+    assert ExtractorSpec.resnet18(3).stride == 16 and ExtractorSpec.resnet18(3).out_channels == 256
+    spec = ExtractorSpec.tiny()
+    assert ExtractorSpec.from_dict(spec.to_dict()) == spec
+    with pytest.raises(ConfigError, match="arch"):
+        ExtractorSpec("vgg")
+    with pytest.raises(ConfigError, match="widths"):
+        ExtractorSpec(depth=2)
+    with pytest.raises(ConfigError, match="resnet18"):
+        ExtractorSpec("resnet18", 2, (64, 64), (2, 2), (1, 2), 64)
+
+
+def test_head_and_picknet_output_shapes():
+    head = Head(16, (28, 28), 2)
+    assert head(torch.zeros(3, 16, 28, 28)).shape == (3, 2)
+    with pytest.raises(ValueError, match="features"):
+        head(torch.zeros(3, 16, 14, 14))
+    ex = build_extractor(SMALL)
+    grasp = PickNet("grasp", ex).eval()
+    success = PickNet("success", copy.deepcopy(ex)).eval()
+    x = images(3)
+    assert grasp(x).shape == (3, 2)
+    assert success(x).shape == (3, 1)
+    small = PickNet("grasp", copy.deepcopy(ex), head_kwargs={"conv_channels": (8, 8), "fc": (16, 16)},
+                    input_size=(128, 96))
+    assert small(images(2, (128, 96))).shape == (2, 2)
+    with pytest.raises(ValueError, match="expects"):
+        small(x)
+    with pytest.raises(ConfigError, match="kind"):
+        PickNet("segment", ex)
+
+
+# ----------------------------------------------------------------------------- frozen extractor
+
+def _step(net: PickNet, x: torch.Tensor) -> None:
+    net.train()
+    opt = torch.optim.Adam(net.trainable_parameters(), lr=1e-2)
+    opt.zero_grad()
+    net(x).square().mean().backward()
+    opt.step()
+
+
+def test_frozen_extractor_does_not_change_in_train_mode():
+    ex = build_extractor(SMALL)
+    randomise_bn(ex)
+    net = PickNet("grasp", ex)
+    before_ex = copy.deepcopy(ex.state_dict())
+    before_head = copy.deepcopy(net.head.state_dict())
+    _step(net, images(4))
+    assert net.training and not net.extractor.training
+    assert all(not p.requires_grad for p in net.extractor.parameters())
+    for k, v in net.extractor.state_dict().items():  # weights and BatchNorm running statistics
+        assert torch.equal(v, before_ex[k]), k
+    assert any(not torch.equal(v, before_head[k]) for k, v in net.head.state_dict().items())
+    assert {id(p) for p in net.trainable_parameters()} == {id(p) for p in net.head.parameters()}
+
+
+def test_unfrozen_extractor_trains():
+    ex = build_extractor(SMALL)
+    net = PickNet("success", ex, freeze_extractor=False)
+    before = copy.deepcopy(ex.state_dict())
+    _step(net, images(4))
+    assert net.extractor.training
+    changed = {k for k, v in net.extractor.state_dict().items() if not torch.equal(v, before[k])}
+    assert "conv1.weight" in changed and "bn1.running_mean" in changed
+
+
+def test_head_forward_of_features_equals_forward():
+    net = PickNet("grasp", build_extractor(SMALL)).eval()
+    x = images(2)
+    with torch.no_grad():
+        torch.testing.assert_close(net.head_forward(net.features(x)), net(x), rtol=0, atol=0)
+    assert not net.features(x).requires_grad
+
+
+# ----------------------------------------------------------------------------- weight files
+
+def test_save_load_round_trip(tmp_path):
+    ex = build_extractor(SMALL)
+    randomise_bn(ex)
+    path = save_extractor(ex, tmp_path / "sub" / "ex.pt", note="test", steps=3)
+    loaded = load_extractor(path)
+    assert loaded.spec == ex.spec and not loaded.training
+    x = images(2)
+    with torch.no_grad():
+        assert torch.equal(loaded(x), ex(x))
+    assert torch.load(path, weights_only=True)["record"] == {"note": "test", "steps": 3}
+    save_extractor(ex, path, version=torch.__version__, n=np.int64(3), shape=(1, 2))  # plain-ified
+    assert torch.load(path, weights_only=True)["record"] == {"version": str(torch.__version__), "n": 3,
+                                                            "shape": [1, 2]}
+    with pytest.raises(TypeError, match="plain"):
+        save_extractor(ex, tmp_path / "never.pt", bad=object())
+    assert not (tmp_path / "never.pt").exists()
+
+
+@pytest.mark.parametrize("depth", [2, 3])
+def test_torchvision_resnet18_state_dict_loads(tmp_path, depth):
+    ex = build_extractor(ExtractorSpec.resnet18(depth))
+    randomise_bn(ex, seed=depth)
+    path = tmp_path / "resnet18-test.pth"
+    torch.save(torchvision_state_dict(ex), path)
+    loaded = load_extractor(path, resnet_depth=depth)
+    assert loaded.spec.arch == "resnet18" and loaded.spec.depth == depth
+    x = images(1)
+    with torch.no_grad():
+        assert torch.equal(loaded(x), ex(x))
+
+
+def test_bad_files_raise_config_error_naming_the_path(tmp_path):
+    missing = tmp_path / "nope.pt"
+    with pytest.raises(ConfigError, match="no such file") as e:
+        load_extractor(missing)
+    assert str(missing) in str(e.value)
+
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"this is not a torch file\n" * 10)
+    with pytest.raises(ConfigError, match="not a torch weights file") as e:
+        load_extractor(garbage)
+    assert str(garbage) in str(e.value) and "\n" not in str(e.value)
+    empty = tmp_path / "empty.pt"
+    empty.write_bytes(b"")
+    with pytest.raises(ConfigError, match="not a torch weights file") as e:
+        load_extractor(empty)
+    assert str(empty) in str(e.value)
+
+    pickled = tmp_path / "model.pt"
+    torch.save(build_extractor(SMALL), pickled)  # a whole module, not a state_dict
+    with pytest.raises(ConfigError, match="state_dict instead") as e:
+        load_extractor(pickled)
+    assert str(pickled) in str(e.value) and "\n" not in str(e.value)
+
+    other = tmp_path / "other.pt"
+    torch.save({"weight": torch.zeros(3)}, other)
+    with pytest.raises(ConfigError, match="neither") as e:
+        load_extractor(other)
+    assert str(other) in str(e.value)
+
+    ex = build_extractor(ExtractorSpec.resnet18(2))
+    sd = torchvision_state_dict(ex)
+    sd["layer1.0.conv1.weight"] = torch.zeros(64, 64, 5, 5)
+    shapes = tmp_path / "shapes.pth"
+    torch.save(sd, shapes)
+    with pytest.raises(ConfigError, match="shape") as e:
+        load_extractor(shapes, resnet_depth=2)
+    assert str(shapes) in str(e.value) and "layer1.0.conv1.weight" in str(e.value)
+
+    sd = torchvision_state_dict(ex)
+    del sd["layer2.1.bn2.running_var"]
+    partial = tmp_path / "partial.pth"
+    torch.save(sd, partial)
+    with pytest.raises(ConfigError, match="missing keys") as e:
+        load_extractor(partial, resnet_depth=2)
+    assert str(partial) in str(e.value)
+
+    small = build_extractor(SMALL)
+    bad = tmp_path / "bad-spec.pt"
+    save_extractor(small, bad)
+    obj = torch.load(bad, weights_only=True)
+    obj["spec"]["widths"] = [8, 32]
+    torch.save(obj, bad)
+    with pytest.raises(ConfigError, match="shape") as e:
+        load_extractor(bad)
+    assert str(bad) in str(e.value)
+
+
+def test_shipped_extractor_loads_and_is_small():
+    assert SHIPPED_EXTRACTOR.is_file()
+    assert SHIPPED_EXTRACTOR.stat().st_size < 3 * 1024 * 1024
+    ex = load_extractor(None)
+    assert ex.spec.arch == "bedtask-tiny" and ex.stride == 8 and not ex.training
+    with torch.no_grad():
+        f = ex(images(1))
+    assert f.shape == (1, ex.out_channels, 28, 28) and torch.isfinite(f).all()
+    record = torch.load(SHIPPED_EXTRACTOR, weights_only=True)["record"]
+    assert record["task"].startswith("bedtask-synthetic") and record["steps"] > 0
+
+
+# ----------------------------------------------------------------------------- targets and inputs
+
+def test_target_round_trip():
+    assert np.allclose(to_target(320, 240), [0.0, 0.0])
+    assert np.allclose(to_target(0, 480), [-0.5, 0.5])
+    u, v = from_target(to_target(123.5, 401.25))
+    assert isinstance(u, float) and u == pytest.approx(123.5) and v == pytest.approx(401.25)
+    uu, vv = np.array([0.0, 100.0, 639.0]), np.array([5.0, 240.0, 479.0])
+    t = to_target(uu, vv)
+    assert t.shape == (3, 2)
+    np.testing.assert_allclose(np.stack(from_target(t), -1), np.stack([uu, vv], -1))
+    tt = to_target(torch.tensor(uu), torch.tensor(vv), width=224, height=224)
+    assert isinstance(tt, torch.Tensor) and tt.shape == (3, 2)
+    back = from_target(tt, width=224, height=224)
+    torch.testing.assert_close(torch.stack(back, -1), torch.tensor(np.stack([uu, vv], -1), dtype=torch.float32))
+
+
+def test_images_to_tensor():
+    one = np.random.default_rng(0).uniform(0, 255, (224, 224, 3)).astype(np.float32)
+    t = images_to_tensor(one)
+    assert t.shape == (1, 3, 224, 224) and torch.equal(t[0, 1], torch.from_numpy(one[..., 1]))
+    assert images_to_tensor([one, one]).shape == (2, 3, 224, 224)

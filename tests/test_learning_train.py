@@ -1,0 +1,168 @@
+"""Training and evaluation: grouped folds, the held-out split, features, learning, checkpoints, the report."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from learning_data import make_dataset
+
+from bedtask.errors import ConfigError
+from bedtask.learning.dataset import Dataset
+from bedtask.learning.model import load_model
+from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, build_extractor, save_extractor
+from bedtask.learning.preprocess import Preprocessing
+from bedtask.learning.train import (
+    TrainConfig,
+    compute_features,
+    grouped_folds,
+    network_inputs,
+    split_rollouts,
+    train,
+)
+
+SMALL = ExtractorSpec(widths=(8, 8, 8), blocks=(1, 1, 1), strides=(2, 2, 1), stem_width=8)
+HEAD = {"conv_channels": [8, 8], "conv_strides": [2, 1], "fc": [32, 32]}
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return make_dataset(tmp_path_factory.mktemp("data"), rollouts=10, frames=3)
+
+
+@pytest.fixture(scope="module")
+def extractor_file(tmp_path_factory):
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("ext") / "small.pt"
+    save_extractor(build_extractor(SMALL), path)
+    return path
+
+
+def test_grouped_folds_never_split_a_rollout():
+    groups = np.repeat(np.arange(23), 4)
+    folds = grouped_folds(groups, 10, seed=0)
+    assert len(folds) == 10
+    flat = np.concatenate(folds)
+    assert sorted(flat.tolist()) == list(range(23))  # every rollout in exactly one fold
+    with pytest.raises(ConfigError, match="at least 10 rollouts"):
+        grouped_folds(np.arange(5), 10, seed=0)
+
+
+def test_split_holds_out_rollouts_of_every_robot(data):
+    ds = Dataset.open(data)
+    train_r, test_r = split_rollouts(ds, 0.2, seed=0)
+    assert not set(train_r) & set(test_r)
+    assert set(train_r) | set(test_r) == set(ds.rollouts())
+    assert {r.split("-")[0] for r in test_r} == {"hsr", "fetch"}
+    assert split_rollouts(ds, 0.2, seed=0) == (train_r, test_r)
+
+
+def test_network_inputs_are_the_ten_augmentations_with_mirrored_labels(data):
+    ds = Dataset.open(data).filter(rollouts=["hsr-00001"])
+    prep = Preprocessing(size=INPUT_SIZE)
+    items = list(network_inputs(ds, prep, True, seed=0))
+    assert len(items) == 10 * len(ds)
+    first = [it for it in items if it[0] == 0]
+    u, v = ds.samples[0].label
+    assert first[0][3] == (u, v) and first[5][3] == (640 - 1 - u, v)  # original, then mirrored
+    assert all(img.shape == (INPUT_SIZE[1], INPUT_SIZE[0], 3) for _, _, img, _ in first)
+    again = list(network_inputs(ds, prep, True, seed=0))
+    assert all(np.array_equal(a[2], b[2]) for a, b in zip(items, again, strict=True))
+
+
+def test_feature_bank_rows_and_cache(data, extractor_file, tmp_path):
+    from bedtask.learning.nets import load_extractor
+
+    ds = Dataset.open(data).filter(rollouts=["hsr-00000", "hsr-00001"])
+    ext = load_extractor(extractor_file)
+    prep = Preprocessing(size=INPUT_SIZE)
+    bank = compute_features(ds, ext, prep, True, 0, cache_dir=tmp_path)
+    assert bank.feats.shape[0] == 10 * len(ds) and bank.feats.dtype == np.float16
+    labelled = bank.rows(labelled=True)
+    assert len(labelled) == 10 * sum(s.label is not None for s in ds)
+    assert len(bank.rows(original_only=True)) == len(ds)
+    again = compute_features(ds, ext, prep, True, 0, cache_dir=tmp_path)  # from the cache
+    assert np.array_equal(np.asarray(again.feats), bank.feats)
+    assert len(list(tmp_path.glob("features-*.npy"))) == 1
+
+
+@pytest.fixture(scope="module")
+def trained(data, extractor_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("train")
+    cfg = TrainConfig(holdout=0.2, folds=3, lrs=(1e-3,), regs=(0.0, 1e-4), cv_steps=30, steps=200, batch=16,
+                      head=HEAD, extractor=str(extractor_file), threads=1)
+    summary = train(data, out, cfg, stream=None)
+    return out, summary
+
+
+def test_train_writes_checkpoints_tables_and_curves(trained):
+    out, summary = trained
+    for name in ("grasp.pt", "success.pt", "cv_grasp.csv", "cv_success.csv", "learning_curve_grasp.png",
+                 "learning_curve_success.png", "train.json"):
+        assert (out / name).is_file(), name
+    cv = (out / "cv_grasp.csv").read_text().splitlines()
+    assert len(cv) == 1 + 2 and cv[0].startswith("kind,lr,reg,folds")
+    rec = json.loads((out / "train.json").read_text())
+    assert not set(rec["split"]["train"]) & set(rec["split"]["test"])
+    assert rec["grasp"]["best"]["reg"] in (0.0, 1e-4)
+
+
+def test_the_grasp_network_learns(trained, data):
+    out, summary = trained
+    model = load_model(out / "grasp.pt", kind="grasp")
+    split = model.record["split"]
+    seen = Dataset.open(data).filter(rollouts=split["train"], labelled=True)
+    pred = model.predict_points([s.depth() for s in seen])
+    err = np.hypot(*(pred - np.array([s.label for s in seen])).T)
+    # a constant guess at the mean label is the floor to beat on the frames it was fitted to
+    labels = np.array([s.label for s in seen])
+    base = np.hypot(*(labels.mean(0) - labels).T)
+    assert err.mean() < 0.6 * base.mean()
+    curve = model.record["metrics"]["curve"]
+    assert curve[-1]["train_loss"] < 0.5 * curve[0]["train_loss"]
+    # the held-out figure from cached features is what the checkpoint gives from depth images
+    test = Dataset.open(data).filter(rollouts=split["test"], labelled=True)
+    tp = model.predict_points([s.depth() for s in test])
+    terr = np.hypot(*(tp - np.array([s.label for s in test])).T)
+    assert abs(terr.mean() - summary["grasp"]["held_out"]["error_px_mean"]) < 1.0
+
+
+def test_checkpoint_carries_its_preprocessing_and_refuses_the_wrong_kind(trained, tmp_path):
+    out, _ = trained
+    m = load_model(out / "success.pt", kind="success")
+    assert m.prep.size == tuple(INPUT_SIZE) and m.image_size == (640, 480)
+    p = m.predict_covered([np.full((480, 640), 1.2, np.float32)])
+    assert p.shape == (1,) and 0 <= p[0] <= 1
+    with pytest.raises(ConfigError, match="success network, not a grasp"):
+        load_model(out / "success.pt", kind="grasp")
+    with pytest.raises(ValueError, match="640x480"):
+        m.predict_covered([np.ones((240, 320), np.float32)])
+    bad = tmp_path / "bad.pt"
+    torch.save({"format": "bedtask-picknet/1", "kind": "grasp"}, bad)
+    with pytest.raises(ConfigError, match="incompatible"):
+        load_model(bad)
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_model(tmp_path / "none.pt")
+
+
+def test_evaluate_reports_errors_harris_success_and_ablations(trained, data, tmp_path):
+    from bedtask.learning.evaluate import EvalConfig, evaluate
+
+    out, _ = trained
+    rep = evaluate(data, out, tmp_path, EvalConfig(frozen_steps=8, frozen_batch=4, size_steps=20, threads=1),
+                   stream=None)
+    assert rep["grasp"]["all"]["grasp_error_px"]["n"] == rep["test_frames"] - sum(
+        s.label is None for s in Dataset.open(data).filter(rollouts=load_model(out / "grasp.pt").record["split"]
+                                                           ["test"]))
+    assert 0 <= rep["grasp"]["all"]["harris_failure_rate"] <= 1
+    assert 0 <= rep["success"]["all"]["accuracy"] <= 1
+    assert [r["fraction"] for r in rep["ablation_size"]] == ["1/9", "2/9", "4/9", "6/9", "9/9"]
+    assert rep["ablation_frozen"]["frozen"]["error_px_mean"] > 0 and rep["ablation_frozen"]["full"]["wall_s"] > 0
+    for name in ("per_image.csv", "scatter.png", "heatmap.png", "harris_examples.png", "ablation_size.png",
+                 "ablation_size.csv", "ablation_frozen.png", "report.md", "evaluation.json"):
+        assert (tmp_path / name).is_file(), name
+    rows = (tmp_path / "per_image.csv").read_text().splitlines()
+    assert rows[0].startswith("sample,robot,rollout,pull")
+    assert len(rows) == 1 + rep["grasp"]["all"]["grasp_error_px"]["n"]
