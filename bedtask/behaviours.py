@@ -493,15 +493,20 @@ class CheckCoverage(BedBehaviour):
     PARAMS = {
         "checker": Param("str", "image", "the coverage checker (see bedtask.checkers)",
                          check=lambda v: None if v in CHECKERS else str(CHECKERS.unknown(v))),
-        "threshold": Param("float", 0.9, "the near side's coverage needed to pass", check=between(0.0, 1.0)),
+        "threshold": Param("float", 0.9, "what passes: the near side's coverage for image/truth, the success "
+                           "network's probability for learned (null: the checker's own default)",
+                           check=between(0.0, 1.0), nullable=True),
         "params": Param("mapping", None, "other parameters of the checker", nullable=True),
     }
     WRITES = {"check": f"{NAMESPACE}/check"}
 
-    def __init__(self, name: str = "CheckCoverage", checker: str = "image", threshold: float = 0.9,
+    def __init__(self, name: str = "CheckCoverage", checker: str = "image", threshold: float | None = 0.9,
                  params: dict | None = None, keys: dict[str, str] | None = None) -> None:
         super().__init__(name, keys)
-        self.checker: CoverageChecker = make_checker(checker, threshold=threshold, **(params or {}))
+        extra = dict(params or {})
+        if threshold is not None:
+            extra["threshold"] = threshold
+        self.checker: CoverageChecker = make_checker(checker, **extra)
         self.checker_name = checker
 
     def update(self) -> Status:

@@ -14,16 +14,20 @@ image    the head camera's view of the near half of the bed top: blanket
          projected near-half rectangle as ``bed_polygon``) ``>= threshold``
 truth    simulator truth (``obs.info["truth"]["side_coverage"]``, or the stub
          driver's ``obs.info["coverage"]``) ``>= threshold``; for diagnosis
+learned  the paper's success network: its probability, from the depth image
+         alone, that the near side is covered ``>= threshold`` (default 0.5)
 =======  ======================================================================
 
-A learned checker (the paper's success network) slots in as another entry.
 A checker never raises: a failure to measure is a failed check with a reason.
 """
 
 from __future__ import annotations
 
 import abc
-from dataclasses import dataclass, field
+import os
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -126,10 +130,64 @@ class TruthChecker(CoverageChecker):
         raise ValueError("no simulator truth in the observation")
 
 
+class LearnedChecker(CoverageChecker):
+    """The paper's success network (registered as ``learned``): is the near side covered, from depth alone?
+
+    Parameters: ``model`` (path to a success-network checkpoint written by
+    ``bedtask train``; default ``None``: the shipped ``bedtask/models/success.pt``)
+    and ``threshold`` (default 0.5: the probability from which the side counts
+    as covered).  :meth:`measure` returns the network's probability that the
+    near side is covered enough; the network was trained on views from both
+    sides, so ``side`` does not change its input.  The checkpoint is loaded when
+    the checker is built (a missing or wrong file is a ``ConfigError`` naming
+    it); torch is imported only then.
+    """
+
+    name = "learned"
+
+    def __init__(self, model: str | os.PathLike | None = None, threshold: float = 0.5) -> None:
+        super().__init__(threshold)
+        if model is not None and not isinstance(model, str | os.PathLike):
+            raise ConfigError(f"model must be the path of a success-network checkpoint, got {model!r}")
+        from .learning.model import load_model
+
+        try:
+            self.model = load_model(None if model is None else Path(model), kind="success")
+        except ConfigError as exc:
+            raise ConfigError(f"coverage checker 'learned': {exc}") from None
+        self.model_path: Path = self.model.path
+
+    def measure(self, obs: Observation, side: Side, bed: BedGeometry) -> float:
+        if not isinstance(obs, Observation):
+            raise ValueError(f"not an Observation: {type(obs).__name__}")
+        obs.validate()
+        depth = obs.depth
+        w, h = self.model.image_size
+        if depth.shape != (h, w):
+            raise ValueError(f"the success network {self.model_path.name} was trained on {w}x{h} depth images, "
+                             f"got {depth.shape[1]}x{depth.shape[0]}")
+        if not np.all(np.isfinite(depth)):
+            raise ValueError("depth has NaN or infinite values")
+        if not np.any(depth > 0):
+            raise ValueError("depth has no valid returns")
+        return float(self.model.predict_covered([depth])[0])
+
+    def check(self, obs: Observation, side: Side, bed: BedGeometry) -> CheckResult:
+        """``measure() >= threshold`` (never raises); ``info`` names the model and the inference time."""
+        t0 = time.perf_counter()
+        result = super().check(obs, side, bed)
+        info = {**result.info, "model": self.model_path.name, "ms": round(1000.0 * (time.perf_counter() - t0), 2)}
+        return replace(result, info=info)
+
+    def __repr__(self) -> str:
+        return f"LearnedChecker(model={str(self.model_path)!r}, threshold={self.threshold})"
+
+
 #: Coverage checkers by name.
 CHECKERS = Registry("coverage checker")
 CHECKERS.register("image", ImageChecker)
 CHECKERS.register("truth", TruthChecker)
+CHECKERS.register("learned", LearnedChecker)
 
 
 def make_checker(name: str, **params: Any) -> CoverageChecker:

@@ -1,4 +1,6 @@
-"""Coverage checkers: the head-camera image heuristic and simulator truth."""
+"""Coverage checkers: the head-camera image heuristic, simulator truth and the success network."""
+
+import math
 
 import numpy as np
 import pytest
@@ -53,3 +55,85 @@ def test_truth_checker():
     r = make_checker("truth").check(obs, "bottom", BED)
     assert r.value is None and "no simulator truth" in r.reason
     assert r.to_dict()["passed"] is False and np.isfinite(r.to_dict()["threshold"])
+
+
+# --------------------------------------------------------------------------- learned (the success network)
+
+def _tiny_checkpoint(path, kind: str, bias):
+    """A random-weight network (not the shipped model) whose output layer ignores its input and says ``bias``."""
+    import torch
+
+    from bedtask.learning.model import save_model
+    from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, build_extractor
+    from bedtask.learning.preprocess import Preprocessing
+    from bedtask.learning.train import DEFAULT_HEAD, make_net
+
+    torch.manual_seed(0)
+    spec = ExtractorSpec(widths=(8, 8, 8), blocks=(1, 1, 1), strides=(2, 2, 1), stem_width=8)
+    net = make_net(kind, build_extractor(spec), DEFAULT_HEAD)
+    with torch.no_grad():
+        net.head.out.weight.zero_()
+        net.head.out.bias.copy_(torch.tensor(bias, dtype=torch.float32))
+    return save_model(net, path, Preprocessing(size=INPUT_SIZE))
+
+
+@pytest.fixture(scope="module")
+def success_models(tmp_path_factory):
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    d = tmp_path_factory.mktemp("success")
+    yield {logit: _tiny_checkpoint(d / f"success_{logit:+.1f}.pt", "success", (logit,)) for logit in (-1.0, 0.0, 2.0)}
+    torch.set_num_threads(n)
+
+
+@pytest.mark.parametrize("logit", [-1.0, 0.0, 2.0])
+def test_learned_checker_reports_the_networks_probability(success_models, logit):
+    obs = _head_obs(0.6)
+    checker = make_checker("learned", model=str(success_models[logit]))
+    assert checker.threshold == 0.5 and checker.name == "learned"
+    p = 1.0 / (1.0 + math.exp(-logit))  # sigmoid(logit); 0.5 exactly counts as covered
+    for side in (Side.BOTTOM, Side.TOP):
+        r = checker.check(obs, side, BED)
+        assert r.value == pytest.approx(p, abs=1e-5) and r.reason == ""
+        assert r.passed is (p >= 0.5)
+        assert r.info["model"] == success_models[logit].name and r.info["ms"] >= 0
+    strict = make_checker("learned", model=str(success_models[logit]), threshold=0.8)
+    assert strict.check(obs, Side.BOTTOM, BED).passed is (p >= 0.8)
+    assert strict.check(obs, Side.BOTTOM, BED).to_dict()["info"]["model"].endswith(".pt")
+
+
+def test_learned_checker_bad_input_is_a_failed_check(success_models):
+    checker = make_checker("learned", model=str(success_models[2.0]))
+    obs = _head_obs(0.6)
+    obs.depth = obs.depth.copy()
+    obs.depth[5, 5] = np.nan
+    r = checker.check(obs, Side.BOTTOM, BED)
+    assert not r.passed and r.value is None and r.reason == "cannot measure coverage: depth has NaN or infinite values"
+    obs.depth = np.zeros_like(obs.depth)
+    assert checker.check(obs, Side.BOTTOM, BED).reason == "cannot measure coverage: depth has no valid returns"
+    obs.depth = np.ones((240, 320), np.float32)
+    r = checker.check(obs, Side.BOTTOM, BED)
+    assert not r.passed and r.reason.startswith("cannot measure coverage: depth must be 480x640 float32")
+    small = Observation(np.zeros((240, 320, 3), np.uint8), np.ones((240, 320), np.float32),
+                        CameraIntrinsics.from_fovy(320, 240, 45.0), obs.camera_pose, "test", Side.BOTTOM, 0.0)
+    r = checker.check(small, Side.BOTTOM, BED)
+    assert not r.passed and "trained on 640x480 depth images, got 320x240" in r.reason
+    assert checker.check(None, Side.BOTTOM, BED).reason == "cannot measure coverage: not an Observation: NoneType"
+
+
+def test_learned_checker_bad_checkpoints_name_the_file(tmp_path):
+    grasp = _tiny_checkpoint(tmp_path / "grasp.pt", "grasp", (0.0, 0.0))
+    with pytest.raises(ConfigError, match=r"grasp\.pt is a grasp network, not a success network"):
+        make_checker("learned", model=str(grasp))
+    with pytest.raises(ConfigError, match=r"missing\.pt does not exist"):
+        make_checker("learned", model=str(tmp_path / "missing.pt"))
+    (tmp_path / "junk.pt").write_text("junk")
+    with pytest.raises(ConfigError, match=r"junk\.pt cannot be read"):
+        make_checker("learned", model=str(tmp_path / "junk.pt"))
+    with pytest.raises(ConfigError, match=r"has no parameter 'modle'"):
+        make_checker("learned", modle=str(grasp))
+    with pytest.raises(ConfigError, match=r"threshold must be"):
+        make_checker("learned", model=str(grasp), threshold=2)
+    assert "learned" in CHECKERS.names()

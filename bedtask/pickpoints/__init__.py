@@ -8,10 +8,10 @@ random     a uniformly random blanket pixel on the robot's half of the bed
 analytic   the highest reachable blanket point, from depth (paper's baseline)
 harris     the Harris corner on the bed nearest the image's bottom right
 human      a person's click on the depth image in a web page (asynchronous)
+learned    the paper's grasp network: a pick point regressed from depth
 =========  ===================================================================
 
-The ``learned`` strategy (the paper's grasp network) is a later issue.  Each
-strategy is one module with one :class:`PickPointStrategy` subclass,
+Each strategy is one module with one :class:`PickPointStrategy` subclass,
 registered below with a lazy ``"module:Class"`` entry.
 
 Build one with :func:`make_strategy` (``name`` and YAML parameters); unknown
@@ -34,6 +34,7 @@ STRATEGIES.register("random", "bedtask.pickpoints.random:RandomStrategy")
 STRATEGIES.register("analytic", "bedtask.pickpoints.analytic:AnalyticStrategy")
 STRATEGIES.register("harris", "bedtask.pickpoints.harris:HarrisStrategy")
 STRATEGIES.register("human", "bedtask.pickpoints.human:HumanStrategy")
+STRATEGIES.register("learned", "bedtask.pickpoints.learned:LearnedStrategy")
 
 
 def make_strategy(name: str, params: dict[str, Any] | None = None, bed: BedGeometry | None = None) -> PickPointStrategy:

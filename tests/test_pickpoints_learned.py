@@ -1,0 +1,155 @@
+"""``learned``: the grasp network's pick point, with tiny random-weight checkpoints (not the shipped models)."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from pickpoint_scenes import BED, render
+
+from bedtask.errors import ConfigError
+from bedtask.learning.model import save_model
+from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, build_extractor
+from bedtask.learning.preprocess import Preprocessing
+from bedtask.learning.train import DEFAULT_HEAD, make_net
+from bedtask.pickpoints import STRATEGIES, make_strategy
+from bedtask.types import CameraIntrinsics, Observation, Side
+
+SMALL = ExtractorSpec(widths=(8, 8, 8), blocks=(1, 1, 1), strides=(2, 2, 1), stem_width=8)
+TARGET = (0.1, -0.2)                                           # normalised (u/640 - 0.5, v/480 - 0.5)
+TARGET_PX = ((TARGET[0] + 0.5) * 640, (TARGET[1] + 0.5) * 480)  # (384, 144)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def tiny_checkpoint(path: Path, kind: str = "grasp", bias=TARGET) -> Path:
+    """A random-weight network whose output layer ignores its input and says ``bias``."""
+    torch.manual_seed(0)
+    net = make_net(kind, build_extractor(SMALL), DEFAULT_HEAD)
+    with torch.no_grad():
+        net.head.out.weight.zero_()
+        net.head.out.bias.copy_(torch.tensor(bias, dtype=torch.float32))
+    return save_model(net, path, Preprocessing(size=INPUT_SIZE))
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("models")
+    return {
+        "grasp": tiny_checkpoint(d / "grasp.pt"),
+        "outside": tiny_checkpoint(d / "outside.pt", bias=(0.7, -0.9)),  # (768, -192): right of and above the image
+        "success": tiny_checkpoint(d / "success.pt", kind="success", bias=(0.0,)),
+    }
+
+
+@pytest.fixture(scope="module")
+def scene() -> Observation:
+    return render(Side.BOTTOM, bumps=[(0.1, -0.15, 0.08, 0.05)])
+
+
+@pytest.fixture
+def learned(models):
+    return make_strategy("learned", {"model": str(models["grasp"])}, bed=BED)
+
+
+def test_registered(learned, models):
+    assert "learned" in STRATEGIES
+    assert learned.name == "learned" and learned.clip is True and learned.threads == 1
+    assert learned.model_path == models["grasp"] and "grasp.pt" in repr(learned)
+
+
+@pytest.mark.parametrize("side", [Side.BOTTOM, Side.TOP])
+def test_the_point_is_what_the_network_says(learned, side):
+    obs = render(side)
+    r = learned.select(obs, side)
+    assert r.ok, r.reason
+    assert (r.point.u, r.point.v) == pytest.approx(TARGET_PX, abs=1e-3)  # no per-side flipping
+    assert r.info["model"] == "grasp.pt"
+    assert r.info["raw"] == pytest.approx(list(TARGET_PX), abs=0.01)
+    assert r.info["ms"] >= 0
+    assert r.to_dict()["info"]["model"] == "grasp.pt"
+
+
+def test_inference_threads_are_restored(models, scene):
+    s = make_strategy("learned", {"model": str(models["grasp"]), "threads": 2})
+    before = torch.get_num_threads()
+    assert s.select(scene, "bottom").ok
+    assert torch.get_num_threads() == before
+
+
+def test_clip(models, scene):
+    clipped = make_strategy("learned", {"model": str(models["outside"])}).select(scene, "bottom")
+    assert clipped.ok and (clipped.point.u, clipped.point.v) == (639.0, 0.0)
+    assert clipped.info["raw"] == pytest.approx([768.0, -192.0], abs=0.01)
+    raw = make_strategy("learned", {"model": str(models["outside"]), "clip": False}).select(scene, "bottom")
+    assert raw.status == "none" and "outside the 640x480 image" in raw.reason
+    assert raw.info["raw"] == pytest.approx([768.0, -192.0], abs=0.01)
+
+
+def test_bad_input_is_a_reason_never_an_exception(learned, scene):
+    nan = dataclasses.replace(scene, depth=scene.depth.copy())
+    nan.depth[100, 100] = np.nan
+    assert learned.select(nan, "bottom").reason == "depth has NaN or infinite values"
+    zero = dataclasses.replace(scene, depth=np.zeros_like(scene.depth))
+    assert learned.select(zero, "bottom").reason == "depth has no valid returns"
+    wrong = dataclasses.replace(scene, depth=scene.depth[:, :320].copy())
+    r = learned.select(wrong, "bottom")
+    assert r.status == "none" and r.reason.startswith("malformed observation: depth must be 480x640 float32")
+    assert learned.select(None, "bottom").reason == "not an Observation: NoneType"
+    assert learned.select(scene, "left").reason.startswith("bad side")
+
+
+def test_a_camera_of_another_size_is_refused(learned):
+    intr = CameraIntrinsics.from_fovy(320, 240, 45.0)
+    obs = Observation(np.zeros((240, 320, 3), np.uint8), np.full((240, 320), 1.0, np.float32), intr,
+                      render(Side.BOTTOM).camera_pose, "test", Side.BOTTOM, 0.0)
+    r = learned.select(obs, "bottom")
+    assert r.status == "none"
+    assert r.reason == "the grasp network grasp.pt was trained on 640x480 depth images, got 320x240"
+
+
+def test_bad_checkpoints_name_the_file(models, tmp_path):
+    missing = tmp_path / "nope.pt"
+    with pytest.raises(ConfigError, match=r"nope\.pt does not exist"):
+        make_strategy("learned", {"model": str(missing)})
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a torch file at all")
+    with pytest.raises(ConfigError, match=r"garbage\.pt cannot be read"):
+        make_strategy("learned", {"model": str(garbage)})
+    with pytest.raises(ConfigError, match=r"success\.pt is a success network, not a grasp network"):
+        make_strategy("learned", {"model": str(models["success"])})
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(2)}, foreign)
+    with pytest.raises(ConfigError, match=r"foreign\.pt is not a bedtask network"):
+        make_strategy("learned", {"model": str(foreign)})
+
+
+def test_parameters_are_checked(models):
+    m = str(models["grasp"])
+    with pytest.raises(ConfigError, match=r"has no parameter 'modle' \(accepted: model, clip, threads\)"):
+        make_strategy("learned", {"modle": m})
+    with pytest.raises(ConfigError, match="learned: clip must be true or false"):
+        make_strategy("learned", {"model": m, "clip": "yes"})
+    with pytest.raises(ConfigError, match="learned: threads must be an integer >= 1"):
+        make_strategy("learned", {"model": m, "threads": 0})
+    with pytest.raises(ConfigError, match="learned: model must be the path"):
+        make_strategy("learned", {"model": 3})
+    assert make_strategy("learned", {"model": models["grasp"]}).model_path == models["grasp"]
+
+
+def test_importing_the_strategies_does_not_import_torch():
+    code = ("import sys, bedtask.pickpoints, bedtask.pickpoints.learned, bedtask.checkers; "
+            "assert 'torch' not in sys.modules, 'torch was imported'")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
