@@ -18,7 +18,7 @@ def test_registry_has_the_simple_strategies_and_suggests_names():
         make_strategy("oracel")
     with pytest.raises(ConfigError, match=r"has no parameter 'seeds' \(accepted: seed, margin_px, min_pixels\)"):
         make_strategy("random", {"seeds": 3})
-    with pytest.raises(ConfigError, match="hidden must be .none. or .pixel."):
+    with pytest.raises(ConfigError, match="hidden must be .edge., .none. or .pixel."):
         make_strategy("oracle", {"hidden": "maybe"})
     with pytest.raises(ConfigError, match="margin_px must be an integer"):
         make_strategy("random", {"margin_px": "wide"})

@@ -5,10 +5,13 @@ head observation as ``obs.info["truth"]`` (``uv`` of each free corner,
 ``visible``, and ``nearest``: the index of the free corner nearest the robot);
 the stub driver puts its blanket corner's pixel in ``obs.info["corner_uv"]``.
 The oracle returns that pixel when the corner is visible.  When it is hidden
-(under a fold), by default it still returns the corner's pixel — the cloth
-lying over the hidden corner, which is where a supervisor who knows where the
-corner is would click — and says so in ``info["hidden"]``; with
-``hidden: none`` it answers ``none`` with the reason ``"corner hidden"``.
+(folded under), by default (``hidden: edge``) it returns the visible cloth
+nearest to the corner *along the cloth* (``truth["edge_uv"]``, the simulator's
+rest-shape distance): where a supervisor grasps to unfold it — grasping the
+cloth lying *over* the corner only drags the top layer.  ``hidden: pixel``
+returns the hidden corner's pixel anyway (the cloth lying over it); both say
+so in ``info["hidden"]``.  With ``hidden: none`` it answers ``none`` with the
+reason ``"corner hidden"``.
 A corner out of the arm's reach (on the far half, e.g. after a pull from the
 other side) is replaced by the reachable blanket point nearest to it
 (``reach: nearest``), as a supervisor would do.  Without truth: ``"no
@@ -39,11 +42,13 @@ class OracleStrategy(PickPointStrategy):
         if the nearest free corner is hidden, take another free corner that is
         visible (default ``False``).
     hidden:
-        what to answer when no corner qualifies: ``"pixel"`` (default): the
-        nearest corner's pixel anyway, i.e. the cloth lying over the hidden
-        corner (what a supervisor who knows where the corner is would click),
-        with ``info["hidden"] = True``; or ``"none"``: ``none`` with reason
-        ``"corner hidden"``.
+        what to answer when no corner qualifies: ``"edge"`` (default): the
+        visible cloth nearest the hidden corner along the cloth, with
+        ``info["hidden"] = info["edge"] = True`` and ``info["edge_dist"]`` (m
+        along the cloth; falls back to ``"pixel"`` without that truth);
+        ``"pixel"``: the nearest corner's pixel anyway, i.e. the cloth lying
+        over the hidden corner, with ``info["hidden"] = True``; or ``"none"``:
+        ``none`` with reason ``"corner hidden"``.
     reach:
         ``"nearest"`` (default): when the chosen corner lies out of the arm's
         reach (past the near half of the bed, as after a pull from the other
@@ -59,14 +64,14 @@ class OracleStrategy(PickPointStrategy):
     needs_depth = False
     sim_only = True
 
-    def __init__(self, fallback: bool = False, hidden: str = "pixel", reach: str = "nearest",
+    def __init__(self, fallback: bool = False, hidden: str = "edge", reach: str = "nearest",
                  min_height: float = 0.008) -> None:
         super().__init__()
         self.reach = check_choice("oracle", "reach", reach, ("nearest", "ignore"))
         self.min_height = check_number("oracle", "min_height", min_height, 0.0)
         self.fallback = check_bool("oracle", "fallback", fallback)
-        if hidden not in ("none", "pixel"):
-            raise ValueError(f"oracle: hidden must be 'none' or 'pixel', got {hidden!r}")
+        if hidden not in ("edge", "none", "pixel"):
+            raise ValueError(f"oracle: hidden must be 'edge', 'none' or 'pixel', got {hidden!r}")
         self.hidden = hidden
 
     def propose(self, obs: Observation, side: Side) -> PickPointResult:
@@ -87,7 +92,8 @@ class OracleStrategy(PickPointStrategy):
         if self.reach == "ignore" or not result.ok or "corner" not in result.info:
             return result
         try:
-            xyz = np.asarray(truth["xyz"], float).reshape(-1, 3)[result.info["corner"]]
+            key = "edge_xyz" if result.info.get("edge") else "xyz"
+            xyz = np.asarray(truth[key][result.info["corner"]], float).reshape(3)
         except (KeyError, IndexError, TypeError, ValueError):
             return result
         ws = Workspace(self.bed, side)
@@ -129,7 +135,15 @@ class OracleStrategy(PickPointStrategy):
                 info = {"corner": k, "fallback": True} if k != nearest else {"corner": k}
                 return PickPointResult.found(float(uv[k, 0]), float(uv[k, 1]), **info)
         h, w = obs.depth.shape
+        if self.hidden == "edge":
+            try:
+                eu, ev = (float(c) for c in truth["edge_uv"][nearest])
+                dist = float(truth["edge_dist"][nearest])
+            except (KeyError, IndexError, TypeError, ValueError):
+                eu = ev = float("nan")
+            if np.isfinite(eu) and np.isfinite(ev) and 0 <= eu <= w - 1 and 0 <= ev <= h - 1:
+                return PickPointResult.found(eu, ev, corner=nearest, hidden=True, edge=True, edge_dist=dist)
         u, v = uv[nearest]
-        if self.hidden == "pixel" and np.isfinite(u) and np.isfinite(v) and 0 <= u <= w - 1 and 0 <= v <= h - 1:
+        if self.hidden in ("pixel", "edge") and np.isfinite(u) and np.isfinite(v) and 0 <= u <= w - 1 and 0 <= v <= h - 1:
             return PickPointResult.found(float(u), float(v), corner=nearest, hidden=True)
         return PickPointResult.none("corner hidden", corner=nearest)

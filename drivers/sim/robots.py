@@ -182,7 +182,40 @@ class SimRobot(Manipulator):
             tol = radius / max(abs(ray[2]), 0.3) + self.VISIBLE_MARGIN
             visible.append(bool(inside and depth[int(round(v)), int(round(u))] >= zc - tol))
         near = self.world.free_corners.index(self.nearest_corner()) if self.side else 0
-        return {"xyz": xyz.tolist(), "uv": uv.tolist(), "visible": visible, "nearest": near}
+        truth = {"xyz": xyz.tolist(), "uv": uv.tolist(), "visible": visible, "nearest": near}
+        truth.update(self._visible_cloth_near_corners(depth))
+        return truth
+
+    def _visible_cloth_near_corners(self, depth: np.ndarray) -> dict:
+        """Per free corner, the visible cloth vertex nearest to it *along the cloth* (rest-shape distance):
+        where a supervisor grasps when the corner itself is folded under (``edge_uv``, ``edge_xyz``,
+        ``edge_dist`` in m; ``None`` if no vertex is visible)."""
+        intr, pose = self.intrinsics, self.camera_pose
+        verts = self.world.vertices()
+        uv, z = project(verts, intr, pose)
+        h, w = depth.shape
+        ui, vi = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
+        inside = (z > 0) & (ui >= 5) & (ui < w - 5) & (vi >= 5) & (vi < h - 5)
+        seen = np.zeros(len(verts), bool)
+        radius = self.world.physics.cloth_radius
+        ray = verts - pose.position
+        ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
+        tol = radius / np.maximum(np.abs(ray[:, 2]), 0.3) + self.VISIBLE_MARGIN
+        idx = np.flatnonzero(inside)
+        seen[idx] = depth[vi[idx], ui[idx]] >= z[idx] - tol[idx]
+        nx, ny = self.world.blanket.count
+        gi, gj = np.divmod(np.arange(len(verts)), ny)
+        out = {"edge_uv": [], "edge_xyz": [], "edge_dist": []}
+        for c in self.world.free_corners:
+            ci, cj = divmod(c, ny)
+            d = self.world.blanket.spacing * np.hypot(gi - ci, gj - cj)
+            d = np.where(seen, d, np.inf)
+            k = int(np.argmin(d))
+            ok = bool(np.isfinite(d[k]))
+            out["edge_uv"].append(uv[k].tolist() if ok else None)
+            out["edge_xyz"].append(verts[k].tolist() if ok else None)
+            out["edge_dist"].append(round(float(d[k]), 4) if ok else None)
+        return out
 
     def ideal_pull(self, beyond: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
         """``(grasp point, target)`` of an ideal supervisor's move from the current side: the true
