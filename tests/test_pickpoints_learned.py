@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from pickpoint_scenes import BED, render
+from pickpoint_scenes import BED, pixel_of, render
 
 from bedtask.errors import ConfigError
 from bedtask.learning.model import save_model
@@ -137,7 +137,7 @@ def test_bad_checkpoints_name_the_file(models, tmp_path):
 
 def test_parameters_are_checked(models):
     m = str(models["grasp"])
-    with pytest.raises(ConfigError, match=r"has no parameter 'modle' \(accepted: model, clip, threads\)"):
+    with pytest.raises(ConfigError, match=r"has no parameter 'modle' \(accepted: model, clip, threads, snap, min_height\)"):
         make_strategy("learned", {"modle": m})
     with pytest.raises(ConfigError, match="learned: clip must be true or false"):
         make_strategy("learned", {"model": m, "clip": "yes"})
@@ -153,3 +153,17 @@ def test_importing_the_strategies_does_not_import_torch():
             "assert 'torch' not in sys.modules, 'torch was imported'")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
+
+
+def test_a_prediction_off_the_blanket_snaps_to_the_nearest_blanket_pixel(tmp_path):
+    # a flap of blanket on the near half; the network answers 40 px to the left of it, on bare sheet
+    obs = render(Side.BOTTOM, flaps=[(0.05, 0.20, -0.25, -0.10, 0.04)])
+    fu, fv = pixel_of(np.array([0.05, -0.175, BED.height + 0.04]), obs)  # the flap's head-side edge
+    u, v = fu - 40.0, fv
+    ckpt = tiny_checkpoint(tmp_path / "off.pt", bias=(u / 640 - 0.5, v / 480 - 0.5))
+    snapped = make_strategy("learned", {"model": str(ckpt)}).select(obs, Side.BOTTOM)
+    assert snapped.ok and snapped.info["snapped"] > 20
+    pts = obs.depth[int(snapped.point.v), int(snapped.point.u)]
+    assert pts > 0 and abs(snapped.point.v - v) < 20 and snapped.point.u > u + 20
+    raw = make_strategy("learned", {"model": str(ckpt), "snap": 0}).select(obs, Side.BOTTOM)
+    assert raw.ok and "snapped" not in raw.info and abs(raw.point.u - u) < 0.5 and abs(raw.point.v - v) < 0.5

@@ -15,6 +15,16 @@ or incompatible file is a :class:`~bedtask.errors.ConfigError` naming the file
 before a robot moves.  The result's ``info`` records ``model`` (the file name),
 ``raw`` (the unclipped prediction ``[u, v]``, rounded to 0.01 px) and ``ms``
 (the inference time).  torch is imported only when the strategy is built.
+
+**Snapping to the cloth.**  A regression network that is unsure between two
+corners answers with a point between them, which is often bare sheet: a grasp
+there closes on nothing, and the next attempt sees the same image and repeats
+it.  So by default (``snap``, in pixels) a prediction that does not lie on the
+blanket on the robot's half of the bed is moved to the nearest blanket pixel
+within ``snap`` pixels, blanket being what stands more than ``min_height`` above
+the bed top in the depth image (the ``analytic`` strategy's height map).  The
+result's ``info`` then says ``snapped`` (the distance moved, px).  ``snap: 0``
+gives the network's point unchanged.
 """
 
 from __future__ import annotations
@@ -27,7 +37,8 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..types import Observation, Side
-from ._common import check_bool, check_int
+from ._common import check_bool, check_int, check_number
+from .analytic import AnalyticStrategy
 from .base import PickPointResult, PickPointStrategy
 
 
@@ -45,17 +56,26 @@ class LearnedStrategy(PickPointStrategy):
     threads:
         torch threads used for inference (default 1); the previous setting is
         restored afterwards.
+    snap:
+        move a prediction that is not on the blanket to the nearest blanket
+        pixel at most this many pixels away (default 120; 0: never).
+    min_height:
+        blanket = more than this above the bed top, m (default 0.01), for ``snap``.
     """
 
     name = "learned"
 
-    def __init__(self, model: str | os.PathLike | None = None, clip: bool = True, threads: int = 1) -> None:
+    def __init__(self, model: str | os.PathLike | None = None, clip: bool = True, threads: int = 1,
+                 snap: float = 120.0, min_height: float = 0.01) -> None:
         super().__init__()
         n = "learned"
         if model is not None and not isinstance(model, str | os.PathLike):
             raise ValueError(f"{n}: model must be the path of a grasp-network checkpoint, got {model!r}")
         self.clip = check_bool(n, "clip", clip)
         self.threads = check_int(n, "threads", threads, lo=1)
+        self.snap = check_number(n, "snap", snap, 0.0)
+        self.min_height = check_number(n, "min_height", min_height, 0.0)
+        self._cloth = AnalyticStrategy(min_height=self.min_height)
         from ..learning.model import load_model
 
         try:
@@ -89,7 +109,27 @@ class LearnedStrategy(PickPointStrategy):
             return PickPointResult.none("the grasp network's output is not finite", **info)
         if self.clip:
             u, v = float(np.clip(u, 0, w - 1)), float(np.clip(v, 0, h - 1))
+        if self.snap > 0 and 0 <= u <= w - 1 and 0 <= v <= h - 1:
+            u, v, moved = self._snap(obs, side, u, v)
+            if moved:
+                info["snapped"] = round(moved, 1)
         return PickPointResult.found(u, v, **info)
 
+    def _snap(self, obs: Observation, side: Side, u: float, v: float) -> tuple[float, float, float]:
+        """The nearest blanket pixel to ``(u, v)`` within ``snap`` px, and how far it moved (0: not moved)."""
+        self._cloth.bed = self.bed
+        hmap, _ = self._cloth.height_map(obs, side)
+        cloth = hmap > self.min_height
+        ui, vi = int(round(u)), int(round(v))
+        if cloth[vi, ui] or not cloth.any():
+            return u, v, 0.0
+        vs, us = np.nonzero(cloth)
+        d = np.hypot(us - u, vs - v)
+        k = int(np.argmin(d))
+        if d[k] > self.snap:
+            return u, v, 0.0
+        return float(us[k]), float(vs[k]), float(d[k])
+
     def __repr__(self) -> str:
-        return f"LearnedStrategy(model={str(self.model_path)!r}, clip={self.clip}, threads={self.threads})"
+        return (f"LearnedStrategy(model={str(self.model_path)!r}, clip={self.clip}, threads={self.threads}, "
+                f"snap={self.snap}, min_height={self.min_height})")
