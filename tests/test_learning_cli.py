@@ -1,0 +1,23 @@
+"""`bedtask collect / train / evaluate` from the command line: user errors are one line and exit status 2."""
+
+from __future__ import annotations
+
+import pytest
+
+from bedtask.cli import main
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["train", "--data", "{tmp}/nowhere"], "no manifest.csv"),
+    (["train", "--data", "{tmp}", "--kinds", "grasp,colour"], "--kinds takes grasp and/or success"),
+    (["train", "--data", "{tmp}", "--lrs", "fast"], "--lrs must be comma-separated numbers"),
+    (["train", "--data", "{tmp}", "--folds", "1"], "folds must be at least 2"),
+    (["evaluate", "--data", "{tmp}", "--models", "{tmp}/none"], "does not exist"),
+    (["collect", "--out", "{tmp}/d", "--robots", "pr2"], "unknown robot 'pr2'"),
+    (["collect", "--out", "{tmp}/d", "--per-robot", "0"], "per_robot must be at least 1"),
+])
+def test_user_errors_are_one_line(argv, message, tmp_path, capsys):
+    code = main([a.replace("{tmp}", str(tmp_path)) for a in argv])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err
