@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The strategy comparison of issue 4: the paper's tree with analytic, harris, oracle and random on the
-# simulated HSR and Fetch, the same seeds for every strategy; one robot per core.
+# The strategy comparison of issues 4 and 5: the paper's tree with analytic, harris, oracle and random on the
+# simulated HSR and Fetch, then the learned grasp network with its success-network check
+# (trees/bed_making_learned.yaml); the same seeds for every strategy; one robot per core.
 #   bash benchmarks/compare_strategies.sh [ROLLOUTS] [OUT]      (default 20 rollouts into runs/compare)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -12,6 +13,8 @@ for robot in hsr fetch; do
       .venv/bin/bedtask run trees/bed_making.yaml --driver "sim-$robot" --strategy "$s" --rollouts "$N" \
         --seed 0 --out "$OUT/$robot-$s" --quiet
     done
+    .venv/bin/bedtask run trees/bed_making_learned.yaml --driver "sim-$robot" --rollouts "$N" --seed 0 \
+      --out "$OUT/$robot-learned" --quiet
   ) &
 done
 wait
