@@ -38,6 +38,25 @@ def frame(u: float, v: float, covered: float, rng: np.random.Generator) -> tuple
     return rgb, depth
 
 
+def tiny_checkpoint(path: Path, kind: str = "grasp", bias=(0.1, -0.2)) -> Path:
+    """A random-weight network with a tiny extractor (not the shipped model) whose output layer ignores its
+    input and says ``bias``: the normalised pick point for ``grasp``, the logit for ``success``."""
+    import torch
+
+    from bedtask.learning.model import save_model
+    from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, build_extractor
+    from bedtask.learning.preprocess import Preprocessing
+    from bedtask.learning.train import DEFAULT_HEAD, make_net
+
+    torch.manual_seed(0)
+    spec = ExtractorSpec(widths=(8, 8, 8), blocks=(1, 1, 1), strides=(2, 2, 1), stem_width=8)
+    net = make_net(kind, build_extractor(spec), DEFAULT_HEAD)
+    with torch.no_grad():
+        net.head.out.weight.zero_()
+        net.head.out.bias.copy_(torch.tensor(bias, dtype=torch.float32))
+    return save_model(net, path, Preprocessing(size=INPUT_SIZE))
+
+
 def make_dataset(root: Path, rollouts: int = 12, frames: int = 3, robots=("hsr", "fetch"), seed: int = 0) -> Path:
     """A dataset folder with ``rollouts`` rollouts of ``frames`` frames per robot; labels move with the pull."""
     rng = np.random.default_rng(seed)

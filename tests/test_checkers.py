@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from learning_data import tiny_checkpoint
 
 from bedtask.checkers import CHECKERS, make_checker
 from bedtask.errors import ConfigError
@@ -59,24 +60,6 @@ def test_truth_checker():
 
 # --------------------------------------------------------------------------- learned (the success network)
 
-def _tiny_checkpoint(path, kind: str, bias):
-    """A random-weight network (not the shipped model) whose output layer ignores its input and says ``bias``."""
-    import torch
-
-    from bedtask.learning.model import save_model
-    from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, build_extractor
-    from bedtask.learning.preprocess import Preprocessing
-    from bedtask.learning.train import DEFAULT_HEAD, make_net
-
-    torch.manual_seed(0)
-    spec = ExtractorSpec(widths=(8, 8, 8), blocks=(1, 1, 1), strides=(2, 2, 1), stem_width=8)
-    net = make_net(kind, build_extractor(spec), DEFAULT_HEAD)
-    with torch.no_grad():
-        net.head.out.weight.zero_()
-        net.head.out.bias.copy_(torch.tensor(bias, dtype=torch.float32))
-    return save_model(net, path, Preprocessing(size=INPUT_SIZE))
-
-
 @pytest.fixture(scope="module")
 def success_models(tmp_path_factory):
     import torch
@@ -84,7 +67,7 @@ def success_models(tmp_path_factory):
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     d = tmp_path_factory.mktemp("success")
-    yield {logit: _tiny_checkpoint(d / f"success_{logit:+.1f}.pt", "success", (logit,)) for logit in (-1.0, 0.0, 2.0)}
+    yield {logit: tiny_checkpoint(d / f"success_{logit:+.1f}.pt", "success", (logit,)) for logit in (-1.0, 0.0, 2.0)}
     torch.set_num_threads(n)
 
 
@@ -124,7 +107,7 @@ def test_learned_checker_bad_input_is_a_failed_check(success_models):
 
 
 def test_learned_checker_bad_checkpoints_name_the_file(tmp_path):
-    grasp = _tiny_checkpoint(tmp_path / "grasp.pt", "grasp", (0.0, 0.0))
+    grasp = tiny_checkpoint(tmp_path / "grasp.pt", "grasp", (0.0, 0.0))
     with pytest.raises(ConfigError, match=r"grasp\.pt is a grasp network, not a success network"):
         make_checker("learned", model=str(grasp))
     with pytest.raises(ConfigError, match=r"missing\.pt does not exist"):

@@ -10,13 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from learning_data import tiny_checkpoint as _tiny_checkpoint
 from pickpoint_scenes import BED, pixel_of, render
 
 from bedtask.errors import ConfigError
-from bedtask.learning.model import save_model
-from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, build_extractor
-from bedtask.learning.preprocess import Preprocessing
-from bedtask.learning.train import DEFAULT_HEAD, make_net
+from bedtask.learning.nets import ExtractorSpec
 from bedtask.pickpoints import STRATEGIES, make_strategy
 from bedtask.types import CameraIntrinsics, Observation, Side
 
@@ -34,13 +32,7 @@ def one_thread():
 
 
 def tiny_checkpoint(path: Path, kind: str = "grasp", bias=TARGET) -> Path:
-    """A random-weight network whose output layer ignores its input and says ``bias``."""
-    torch.manual_seed(0)
-    net = make_net(kind, build_extractor(SMALL), DEFAULT_HEAD)
-    with torch.no_grad():
-        net.head.out.weight.zero_()
-        net.head.out.bias.copy_(torch.tensor(bias, dtype=torch.float32))
-    return save_model(net, path, Preprocessing(size=INPUT_SIZE))
+    return _tiny_checkpoint(path, kind, bias)
 
 
 @pytest.fixture(scope="module")
@@ -137,7 +129,8 @@ def test_bad_checkpoints_name_the_file(models, tmp_path):
 
 def test_parameters_are_checked(models):
     m = str(models["grasp"])
-    with pytest.raises(ConfigError, match=r"has no parameter 'modle' \(accepted: model, clip, threads, snap, min_height\)"):
+    accepted = r"\(accepted: model, clip, threads, snap, min_height\)"
+    with pytest.raises(ConfigError, match=r"has no parameter 'modle' " + accepted):
         make_strategy("learned", {"modle": m})
     with pytest.raises(ConfigError, match="learned: clip must be true or false"):
         make_strategy("learned", {"model": m, "clip": "yes"})

@@ -217,8 +217,6 @@ def _ablate_size(train: Dataset, bank, tbank, val_rows, extractor, tcfg, best, s
 def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, best, cfg: EvalConfig, out,
                    stream) -> dict:
     """Frozen extractor vs training everything: same frames, setting, steps and batch size."""
-    import copy
-
     import torch
 
     from .nets import images_to_tensor, load_extractor
@@ -238,36 +236,18 @@ def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, be
     imgs = np.empty((len(bank.sample), prep.size[1], prep.size[0]), np.uint8)
     for j, (_, _, img, _) in enumerate(network_inputs(train, prep, tcfg.augment, tcfg.seed)):
         imgs[j] = np.clip(np.round(img[..., 0]), 0, 255).astype(np.uint8)
-    full_ext = load_extractor(tcfg.extractor)
-    net_u = make_net("grasp", copy.deepcopy(full_ext), tcfg.head, freeze=False)
-    torch.manual_seed(tcfg.seed)
-    rng = np.random.default_rng([tcfg.seed, 11])
-    opt = torch.optim.Adam(net_u.trainable_parameters(), lr=best["lr"], weight_decay=best["reg"])
-    ys = torch.from_numpy(bank.target)
-    order, pos = rng.permutation(rows), 0
+    net_u = make_net("grasp", load_extractor(tcfg.extractor), tcfg.head, freeze=False)
     test_inputs = images_to_tensor(np.stack([img for _, _, img, _ in network_inputs(test, prep, False, tcfg.seed)]))
     test_rows = tbank.rows(labelled=True)
-    curve_u = []
+
+    def through_everything(net, idx):
+        return net(torch.from_numpy(np.repeat(imgs[idx][:, None].astype(np.float32), 3, axis=1)))
+
     t0 = time.perf_counter()
-    every = max(1, steps // 8)
-    running = []
-    for step in range(1, steps + 1):
-        if pos + batch > len(order):
-            order, pos = rng.permutation(rows), 0
-        idx = np.sort(order[pos:pos + batch])
-        pos += batch
-        net_u.train()
-        x = torch.from_numpy(np.repeat(imgs[idx][:, None].astype(np.float32), 3, axis=1))
-        loss = ((net_u(x) - ys[idx]) ** 2).sum(dim=1).mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        running.append(float(loss.detach()))
-        if step % every == 0 or step == steps:
-            err = _full_error(net_u, test_inputs[test_rows], tbank.target[test_rows])
-            curve_u.append({"step": step, "train_loss": float(np.mean(running)), "val": err})
-            running = []
-            _log(stream, f"trained-everything step {step}/{steps}: held-out {err:.1f} px")
+    curve_u = train_head(net_u, bank, rows, "grasp", best["lr"], best["reg"], steps, batch, tcfg.seed,
+                         val_fn=lambda n: _full_error(n, test_inputs[test_rows], tbank.target[test_rows]),
+                         curve_every=max(1, steps // 8), stream=stream, label="trained-everything ",
+                         forward=through_everything)
     wall_u = time.perf_counter() - t0
     res = {"steps": steps, "batch": batch, "lr": best["lr"], "reg": best["reg"], "images": int(len(rows)),
            "frozen": {"error_px_mean": m_f["error_px_mean"], "error_px_std": m_f["error_px_std"], "wall_s": wall_f,
@@ -320,13 +300,16 @@ def _representative(test: Dataset):
     return cands[len(cands) // 2]
 
 
-def _plot_scatter(path: Path, rep, labels) -> None:
+def _over_image(rep):
+    """A figure showing ``rep``'s depth image, ready for overlays: ``(plt, fig, ax)``."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=100)
     ax.imshow(colorize_depth(rep.depth()))
-    lab = np.array(labels) if labels else np.zeros((0, 2))
-    ax.scatter(lab[:, 0], lab[:, 1], s=6, c="red", alpha=0.5, linewidths=0)
-    ax.set_title(f"{len(lab)} training labels over a representative image ({rep.id})", fontsize=9)
+    return plt, fig, ax
+
+
+def _finish(plt, fig, ax, path: Path, title: str) -> None:
+    ax.set_title(title, fontsize=9)
     ax.set_xlim(0, 639)
     ax.set_ylim(479, 0)
     ax.axis("off")
@@ -335,11 +318,16 @@ def _plot_scatter(path: Path, rep, labels) -> None:
     plt.close(fig)
 
 
+def _plot_scatter(path: Path, rep, labels) -> None:
+    plt, fig, ax = _over_image(rep)
+    lab = np.array(labels) if labels else np.zeros((0, 2))
+    ax.scatter(lab[:, 0], lab[:, 1], s=6, c="red", alpha=0.5, linewidths=0)
+    _finish(plt, fig, ax, path, f"{len(lab)} training labels over a representative image ({rep.id})")
+
+
 def _plot_heatmap(path: Path, rep, rows: list[dict], bandwidth: float = 25.0) -> None:
     """Held-out errors as a kernel-weighted average over the image, where labels are (Fig. 6, right)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=100)
-    ax.imshow(colorize_depth(rep.depth()))
+    plt, fig, ax = _over_image(rep)
     if rows:
         pts = np.array([[r["label_u"], r["label_v"]] for r in rows])
         err = np.array([r["error_px"] for r in rows])
@@ -351,13 +339,7 @@ def _plot_heatmap(path: Path, rep, rows: list[dict], bandwidth: float = 25.0) ->
         im = ax.imshow(grid, extent=(0, 640, 480, 0), cmap="magma_r", alpha=0.7, vmin=0,
                        vmax=max(40.0, float(np.nanpercentile(grid, 95))))
         fig.colorbar(im, ax=ax, fraction=0.035, label="L2 error (px)")
-    ax.set_title(f"held-out grasp-network error by label position ({len(rows)} frames)", fontsize=9)
-    ax.set_xlim(0, 639)
-    ax.set_ylim(479, 0)
-    ax.axis("off")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _finish(plt, fig, ax, path, f"held-out grasp-network error by label position ({len(rows)} frames)")
 
 
 def _plot_harris(path: Path, test: Dataset, rows: list[dict], n: int = 3) -> None:

@@ -237,10 +237,11 @@ def compute_features(ds: Dataset, extractor, prep: Preprocessing, augmented: boo
 
 
 def make_net(kind: str, extractor, head: dict, freeze: bool = True):
+    """A :class:`~bedtask.learning.nets.PickNet` of ``kind`` on ``extractor`` with the head sizes ``head``."""
     from .nets import INPUT_SIZE, PickNet
 
-    return PickNet(kind, extractor, {k: tuple(v) if isinstance(v, list | tuple) else v for k, v in head.items()}, freeze_extractor=freeze,
-                   input_size=INPUT_SIZE)
+    kwargs = {k: tuple(v) if isinstance(v, list | tuple) else v for k, v in head.items()}
+    return PickNet(kind, extractor, kwargs, freeze_extractor=freeze, input_size=INPUT_SIZE)
 
 
 def _loss_fn(kind: str):
@@ -285,9 +286,12 @@ def metrics_of(kind: str, out: np.ndarray, y: np.ndarray, image_size=(640, 480))
 
 def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, reg: float, steps: int, batch: int,
                seed: int, val_fn=None, curve_every: int = 0, stream: TextIO | None = None,
-               label: str = "") -> list[dict]:
-    """Adam on the head of ``net`` over feature ``rows`` for ``steps`` steps of ``batch``.
+               label: str = "", forward=None) -> list[dict]:
+    """Adam on the trainable parameters of ``net`` over the bank's ``rows`` for ``steps`` steps of ``batch``.
 
+    By default a batch is the cached features of its rows through the head
+    (``net.head_forward``); ``forward(net, rows) -> outputs`` replaces that,
+    e.g. to run images through the whole network when nothing is frozen.
     Every ``curve_every`` steps a point of the learning curve is recorded: the
     mean training loss since the last point and, with ``val_fn(net) -> float``,
     a held-out figure.  Returns the curve (empty without ``curve_every``).
@@ -308,8 +312,11 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
         idx = np.sort(order[pos:pos + batch])
         pos += batch
         net.train()
-        f = torch.from_numpy(np.asarray(bank.feats[idx], np.float32))
-        loss = loss_fn(net.head_forward(f), ys[idx])
+        if forward is None:
+            out = net.head_forward(torch.from_numpy(np.asarray(bank.feats[idx], np.float32)))
+        else:
+            out = forward(net, idx)
+        loss = loss_fn(out, ys[idx])
         opt.zero_grad()
         loss.backward()
         opt.step()

@@ -144,6 +144,7 @@ class OracleStrategy(PickPointStrategy):
             if np.isfinite(eu) and np.isfinite(ev) and 0 <= eu <= w - 1 and 0 <= ev <= h - 1:
                 return PickPointResult.found(eu, ev, corner=nearest, hidden=True, edge=True, edge_dist=dist)
         u, v = uv[nearest]
-        if self.hidden in ("pixel", "edge") and np.isfinite(u) and np.isfinite(v) and 0 <= u <= w - 1 and 0 <= v <= h - 1:
+        inside = np.isfinite(u) and np.isfinite(v) and 0 <= u <= w - 1 and 0 <= v <= h - 1
+        if self.hidden in ("pixel", "edge") and inside:
             return PickPointResult.found(float(u), float(v), corner=nearest, hidden=True)
         return PickPointResult.none("corner hidden", corner=nearest)
