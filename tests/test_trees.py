@@ -42,7 +42,7 @@ EXPECTED = {
                                 "num_failures, name"),
     "missing_parameter.yaml": (4, "Retry needs parameter 'num_failures'"),
     "wrong_type_int.yaml": (3, "parameter 'num_failures' must be an integer, got 'four'"),
-    "wrong_type_float.yaml": (5, "parameter 'threshold' must be a number, got 'high'"),
+    "wrong_type_float.yaml": (5, "parameter 'threshold' must be a number or null, got 'high'"),
     "wrong_type_bool.yaml": (3, "parameter 'memory' must be true or false"),
     "bad_choice.yaml": (3, "parameter 'side' must be one of bottom, top; got 'left'"),
     "decorator_two_children.yaml": (4, "Retry is a decorator and takes exactly one child, got 2"),
