@@ -525,8 +525,7 @@ class CheckCoverage(BedBehaviour):
         self.write("check", record)
         if result.value is None:
             return self.fail("not_covered", result.reason)
-        self.feedback_message = (f"{side.value} side {100 * result.value:.1f}% "
-                                 f"{'>=' if result.passed else '<'} {100 * result.threshold:.0f}%")
+        self.feedback_message = f"{side.value} side {self.checker.describe(result.value)}"
         return Status.SUCCESS if result.passed else self.fail("not_covered", self.feedback_message)
 
 

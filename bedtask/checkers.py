@@ -72,6 +72,15 @@ class CoverageChecker(abc.ABC):
     """Decides from a head-camera observation whether the near side is covered enough."""
 
     name = "checker"
+    #: what :meth:`measure` returns: ``"coverage"`` (a fraction of the near half) or ``"probability"``
+    quantity = "coverage"
+
+    def describe(self, value: float) -> str:
+        """``value`` against the threshold, for messages: ``85.1% >= 90%`` or ``P(covered) 0.12 < 0.50``."""
+        op = ">=" if value >= self.threshold else "<"
+        if self.quantity == "probability":
+            return f"P(covered) {value:.2f} {op} {self.threshold:.2f}"
+        return f"{100 * value:.1f}% {op} {100 * self.threshold:.0f}%"
 
     def __init__(self, threshold: float = 0.9) -> None:
         self.threshold = _check_threshold(threshold)
@@ -144,6 +153,7 @@ class LearnedChecker(CoverageChecker):
     """
 
     name = "learned"
+    quantity = "probability"
 
     def __init__(self, model: str | os.PathLike | None = None, threshold: float = 0.5) -> None:
         super().__init__(threshold)

@@ -120,3 +120,9 @@ def test_learned_checker_bad_checkpoints_name_the_file(tmp_path):
     with pytest.raises(ConfigError, match=r"threshold must be"):
         make_checker("learned", model=str(grasp), threshold=2)
     assert "learned" in CHECKERS.names()
+
+
+def test_checkers_describe_their_value_against_the_threshold(success_models):
+    assert make_checker("truth", threshold=0.9).describe(0.851) == "85.1% < 90%"
+    learned = make_checker("learned", model=str(success_models[0.0]))
+    assert learned.describe(0.12) == "P(covered) 0.12 < 0.50" and learned.describe(0.5) == "P(covered) 0.50 >= 0.50"
