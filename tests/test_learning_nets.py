@@ -27,12 +27,7 @@ from bedtask.learning.nets import (
 SMALL = ExtractorSpec("bedtask-tiny", 2, (8, 16), (1, 1), (2, 2), 8)  # fast: stride 8, 16 channels
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def images(b: int = 2, size: tuple[int, int] = INPUT_SIZE, seed: int = 0) -> torch.Tensor:

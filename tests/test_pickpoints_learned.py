@@ -23,12 +23,7 @@ TARGET = (0.1, -0.2)                                           # normalised (u/6
 TARGET_PX = ((TARGET[0] + 0.5) * 640, (TARGET[1] + 0.5) * 480)  # (384, 144)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def tiny_checkpoint(path: Path, kind: str = "grasp", bias=TARGET) -> Path:
