@@ -487,7 +487,8 @@ class CheckCoverage(BedBehaviour):
     Takes a fresh head-camera observation and asks a coverage checker
     (:data:`bedtask.checkers.CHECKERS`: ``image`` by default, the head-camera
     view of the near half; ``truth`` in simulation).  Writes ``check`` =
-    ``{checker, passed, value, threshold, reason?, truth_side_coverage?}``.
+    ``{checker, passed, value, threshold, says?, reason?, truth_side_coverage?}`` (``says``: the value
+    against the threshold in words, e.g. ``85.1% < 90%`` or ``P(covered) 0.12 < 0.50``).
     """
 
     PARAMS = {
@@ -519,6 +520,8 @@ class CheckCoverage(BedBehaviour):
             return self.fail(exc.reason, str(exc))
         result = self.checker.check(obs, side, self.driver.bed)
         record = {"checker": self.checker_name, **result.to_dict()}
+        if result.value is not None:
+            record["says"] = self.checker.describe(result.value)
         truth = (obs.info or {}).get("truth")
         if isinstance(truth, dict) and "side_coverage" in truth:
             record["truth_side_coverage"] = round(float(truth["side_coverage"]), 6)
@@ -727,7 +730,7 @@ class RecordAttempt(py_trees.decorators.Decorator):
         if self.images is not None and isinstance(obs, Observation):
             text = (f"{rec['side']} #{rec['attempt']}: {rec['outcome']}"
                     + (f" ({rec['failure_reason']})" if rec["failure_reason"] else "")
-                    + (f", near side {100 * check['value']:.0f}%" if check and check.get("value") is not None else ""))
+                    + (f", near side {check['says']}" if check and check.get("says") else ""))
             img = draw_attempt(obs, rec["pick_px"], rec["target_xyz"], rec["pick_xyz"], text)
             self.images.save(f"{rec['side']}_a{rec['attempt']}_head", img)
             if after is not None:  # the same top-down capture that measured coverage_after

@@ -363,7 +363,8 @@ def test_check_coverage_truth_checker():
     c = _setup(CheckCoverage(checker="truth", threshold=0.9), d)
     c.tick_once()
     assert c.status == Status.FAILURE and BB.get("/bed/failure")["reason"] == "not_covered"
-    assert BB.get("/bed/check") == {"checker": "truth", "passed": False, "value": 0.6, "threshold": 0.9}
+    assert BB.get("/bed/check") == {"checker": "truth", "passed": False, "value": 0.6, "threshold": 0.9,
+                                   "says": "60.0% < 90%"}
     d.successes = 1
     c.tick_once()
     assert c.status == Status.SUCCESS and BB.get("/bed/check")["passed"] is True
