@@ -246,9 +246,10 @@ def _collect(args) -> int:
     report = label_report(Dataset.open(args.out))
     (Path(args.out) / "labels.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     a = report["all"]
+    err = ("no label to compare" if a["error_px_median"] is None else
+           f"median {a['error_px_median']:.1f} px, mean {a['error_px_mean']:.1f} px")
     print(f"labels: {a['labelled']}/{a['samples']} frames have a red mark; labeller error vs the simulator's "
-          f"corner: median {a['error_px_median']:.1f} px, mean {a['error_px_mean']:.1f} px; "
-          f"{a['covered']} frames 'covered' (written to {Path(args.out) / 'labels.json'})")
+          f"corner: {err}; {a['covered']} frames 'covered' (written to {Path(args.out) / 'labels.json'})")
     return 0
 
 
