@@ -21,3 +21,12 @@ def test_user_errors_are_one_line(argv, message, tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2
     assert message in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+@pytest.mark.slow
+def test_collect_prints_its_summary_and_writes_the_label_report(tmp_path, capsys):
+    out = tmp_path / "d"
+    assert main(["collect", "--out", str(out), "--robots", "hsr", "--per-robot", "1", "--pulls", "0", "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "1 samples in" in text and "labels: " in text
+    assert (out / "labels.json").is_file() and (out / "manifest.csv").is_file()
