@@ -86,6 +86,18 @@ def test_feature_bank_rows_and_cache(data, extractor_file, tmp_path):
     again = compute_features(ds, ext, prep, True, 0, cache_dir=tmp_path)  # from the cache
     assert np.array_equal(np.asarray(again.feats), bank.feats)
     assert len(list(tmp_path.glob("features-*.npy"))) == 1
+    # another dataset with the same sample ids (same seeds) does not reuse those features
+    other = make_dataset(tmp_path / "other", rollouts=10, frames=3, seed=1)
+    ds2 = Dataset.open(other).filter(rollouts=["hsr-00000", "hsr-00001"])
+    assert [s.id for s in ds2] == [s.id for s in ds]
+    bank2 = compute_features(ds2, ext, prep, True, 0, cache_dir=tmp_path)
+    assert len(list(tmp_path.glob("features-*.npy"))) == 2 and not np.allclose(bank2.target, bank.target,
+                                                                               equal_nan=True)
+    # a torn cache (metadata missing) is recomputed, not trusted
+    for f in tmp_path.glob("features-*.npz"):
+        f.write_bytes(b"torn")
+    again = compute_features(ds, ext, prep, True, 0, cache_dir=tmp_path)
+    assert np.array_equal(np.asarray(again.feats), bank.feats)
 
 
 @pytest.fixture(scope="module")

@@ -42,7 +42,7 @@ from typing import TextIO
 
 import numpy as np
 
-from ..errors import ConfigError, DriverError, GraspMissed, GraspSlipped
+from ..errors import ConfigError, DriverError, DriverFault, GraspMissed, GraspSlipped
 from ..types import Side
 from .dataset import META, Dataset, ManifestWriter, make_row, sample_id, write_images
 from .labels import label_from_rgb
@@ -112,7 +112,10 @@ def run_rollout(driver, robot: str, seed: int, cfg: CollectConfig, skip: set[str
 
     side = rollout_side(seed)
     rid = rollout_id(robot, seed)
-    driver.reset(seed=seed, side=side)
+    try:
+        driver.reset(seed=seed, side=side)
+    except DriverFault:
+        return 0  # no acceptable toss for this seed (the corner stayed hidden): the seed gives no frames
     sup = np.random.default_rng([int(seed), 1000003])
     frames = 0
     for pull in range(cfg.pulls + 1):
@@ -225,7 +228,7 @@ def _existing(ds: Dataset | None, cfg: CollectConfig) -> dict[str, dict]:
         if max(pulls) >= cfg.pulls:
             out[robot]["complete"].append(rid)
     for d in out.values():
-        rids = sorted({i.rsplit("_p", 1)[0] for i in d["ids"]})
+        rids = sorted({i.rsplit("_p", 1)[0] for i in d["ids"]}, key=lambda r: int(r.rsplit("-", 1)[1]))
         d["complete"] = sorted(set(d["complete"]) | set(rids[:-1]))  # all but the newest are finished
     return out
 
@@ -297,27 +300,36 @@ def collect(root: str | Path, cfg: CollectConfig, quiet: bool = False, stream: T
             p.start()
         running = set(todo)
         error = None
+        def handle(kind, robot, payload):
+            nonlocal error
+            if kind == "row":
+                if counts[robot] < cfg.per_robot:
+                    writer.append(payload)
+                    counts[robot] += 1
+                prog.update(counts)
+            elif kind == "done":
+                running.discard(robot)
+            else:
+                error = f"the {robot} worker failed: {payload}"
+                running.discard(robot)
+
         try:
             while running:
                 try:
-                    kind, robot, payload = q.get(timeout=1.0)
+                    handle(*q.get(timeout=1.0))
                 except queue.Empty:
-                    for r in list(running):
-                        if not procs[r].is_alive():
+                    dead = [r for r in running if not procs[r].is_alive()]
+                    if dead:  # what a worker sent before it ended may still be in the queue
+                        try:
+                            while True:
+                                handle(*q.get(timeout=0.5))
+                        except queue.Empty:
+                            pass
+                    for r in dead:
+                        if r in running:
                             error = error or f"the {r} worker died (exit code {procs[r].exitcode})"
                             running.discard(r)
                     prog.update(counts)
-                    continue
-                if kind == "row":
-                    if counts[robot] < cfg.per_robot:
-                        writer.append(payload)
-                        counts[robot] += 1
-                    prog.update(counts)
-                elif kind == "done":
-                    running.discard(robot)
-                else:
-                    error = f"the {robot} worker failed: {payload}"
-                    running.discard(robot)
         finally:
             for p in procs.values():
                 if p.is_alive():

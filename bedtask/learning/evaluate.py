@@ -233,9 +233,9 @@ def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, be
     m_f = evaluate_head(net_f, tbank, val_rows, "grasp")
     # everything trained: the same rows, drawn in the same order, as images through the whole network
     _log(stream, "frozen-vs-full ablation: building the augmented training images ...")
-    imgs = np.empty((len(bank.sample), prep.size[1], prep.size[0]), np.uint8)
+    imgs = np.empty((len(bank.sample), prep.size[1], prep.size[0]), np.float16)  # the very images of the bank
     for j, (_, _, img, _) in enumerate(network_inputs(train, prep, tcfg.augment, tcfg.seed)):
-        imgs[j] = np.clip(np.round(img[..., 0]), 0, 255).astype(np.uint8)
+        imgs[j] = img[..., 0]
     net_u = make_net("grasp", load_extractor(tcfg.extractor), tcfg.head, freeze=False)
     test_inputs = images_to_tensor(np.stack([img for _, _, img, _ in network_inputs(test, prep, False, tcfg.seed)]))
     test_rows = tbank.rows(labelled=True)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -114,6 +115,14 @@ def grouped_folds(groups: np.ndarray, folds: int, seed: int) -> list[np.ndarray]
 # ----------------------------------------------------------------------------- features
 
 
+def image_size_of(ds: Dataset) -> tuple[int, int]:
+    """The ``(width, height)`` all of the dataset's images share (``ConfigError`` if they differ)."""
+    sizes = {s.size for s in ds}
+    if len(sizes) > 1:
+        raise ConfigError(f"{ds.root}: the images have different sizes {sorted(sizes)}; train on one size")
+    return sizes.pop() if sizes else (640, 480)
+
+
 @dataclass
 class FeatureBank:
     """Frozen-extractor features of (augmented) frames, one row per image.
@@ -158,14 +167,31 @@ def network_inputs(ds: Dataset, prep: Preprocessing, augmented: bool, seed: int)
             yield i, k, to_network_input(img, prep), lab_k
 
 
-def extractor_key(extractor, prep: Preprocessing, augmented: bool, ids: list[str], seed: int) -> str:
-    """A hash that identifies a feature bank (extractor weights, preprocessing, frames, augmentation)."""
+def extractor_key(extractor, prep: Preprocessing, augmented: bool, ds: Dataset, seed: int) -> str:
+    """A hash that identifies a feature bank: the extractor's weights, the preprocessing, the augmentation
+    and seed, and the frames themselves (the dataset folder and every manifest row used, labels included:
+    two datasets collected with the same seeds have the same sample ids)."""
     h = hashlib.sha1()
     for k, v in sorted(extractor.state_dict().items()):
         h.update(k.encode())
         h.update(v.detach().cpu().numpy().tobytes())
-    h.update(json.dumps([prep.to_dict(), augmented, seed, ids]).encode())
+    rows = [s.row for s in ds]
+    h.update(json.dumps([prep.to_dict(), augmented, seed, str(Path(ds.root).resolve()), rows]).encode())
     return h.hexdigest()[:16]
+
+
+def _load_cached(f_path: Path, m_path: Path, n: int):
+    """A cached bank's ``(features, metadata)``, or ``None`` if it is missing, torn or of the wrong length."""
+    if not (f_path.is_file() and m_path.is_file()):
+        return None
+    try:
+        m = dict(np.load(m_path, allow_pickle=False))
+        feats = np.load(f_path, mmap_mode="r")
+    except (OSError, ValueError, EOFError):
+        return None
+    if feats.shape[0] != n or any(len(m.get(k, ())) != n for k in ("sample", "aug", "target", "covered", "group")):
+        return None
+    return feats, m
 
 
 def compute_features(ds: Dataset, extractor, prep: Preprocessing, augmented: bool, seed: int,
@@ -180,20 +206,21 @@ def compute_features(ds: Dataset, extractor, prep: Preprocessing, augmented: boo
     from .nets import images_to_tensor, to_target
 
     ids = [s.id for s in ds]
-    key = extractor_key(extractor, prep, augmented, ids, seed)
+    per = 10 if augmented else 1
+    key = extractor_key(extractor, prep, augmented, ds, seed)
     if cache_dir is not None:
         f_path, m_path = cache_dir / f"features-{key}.npy", cache_dir / f"features-{key}.npz"
-        if f_path.is_file() and m_path.is_file():
-            m = np.load(m_path, allow_pickle=False)
+        cached = _load_cached(f_path, m_path, len(ds) * per)
+        if cached is not None:
+            feats, m = cached
             _log(stream, f"features: reusing {f_path.name} ({len(m['sample'])} images)")
-            return FeatureBank(np.load(f_path, mmap_mode="r"), m["sample"], m["aug"], m["target"], m["covered"],
-                               m["group"], ids, ds.rollouts())
+            return FeatureBank(feats, m["sample"], m["aug"], m["target"], m["covered"], m["group"], ids,
+                               ds.rollouts())
     rollouts = ds.rollouts()
     rindex = {r: i for i, r in enumerate(rollouts)}
-    per = 10 if augmented else 1
     n = len(ds) * per
     extractor.eval()
-    w, h = ds.samples[0].size if len(ds) else (640, 480)
+    w, h = image_size_of(ds)
     fw, fh = extractor.feature_size(*prep.size)
     feats = np.empty((n, extractor.out_channels, fh, fw), np.float16)
     sample = np.repeat(np.arange(len(ds)), per)
@@ -228,8 +255,12 @@ def compute_features(ds: Dataset, extractor, prep: Preprocessing, augmented: boo
     bank = FeatureBank(feats, sample, aug, target, covered, group, ids, rollouts)
     if cache_dir is not None:
         cache_dir.mkdir(parents=True, exist_ok=True)
-        np.save(f_path, feats)
-        np.savez(m_path, sample=sample, aug=aug, target=target, covered=covered, group=group)
+        # temporary names, then renamed into place (the metadata last): a kill never leaves a torn cache
+        tmp_f, tmp_m = f_path.with_suffix(".tmp.npy"), m_path.with_suffix(".tmp.npz")
+        np.save(tmp_f, feats)
+        np.savez(tmp_m, sample=sample, aug=aug, target=target, covered=covered, group=group)
+        os.replace(tmp_f, f_path)
+        os.replace(tmp_m, m_path)
     return bank
 
 
@@ -416,7 +447,8 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
         held.pop("errors", None)
         metrics = {"cv": [{k: v for k, v in r.items()} for r in table], "best": {"lr": best["lr"], "reg": best["reg"]},
                    "held_out": held, "cv_s": t_cv, "train_s": t_final, "curve": curve}
-        path = save_model(net, out / f"{kind}.pt", prep, config=cfg.to_dict(), split={"train": train_r, "test": test_r},
+        path = save_model(net, out / f"{kind}.pt", prep, image_size=image_size_of(ds), config=cfg.to_dict(),
+                          split={"train": train_r, "test": test_r},
                           metrics=metrics, data=str(data), command=command)
         _write_cv_csv(out / f"cv_{kind}.csv", table)
         _plot_curve(out / f"learning_curve_{kind}.png", curve, kind)
