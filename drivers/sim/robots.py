@@ -106,7 +106,7 @@ class SimRobot(Manipulator):
         self.toss_count = 0
         self.last_trace = None
 
-    #: a corner counts as visible when the rendered surface at its pixel lies at most the cloth's half
+    #: a cloth point counts as visible when the rendered surface at its pixel lies at most the cloth's half
     #: thickness seen along the ray (r / cos of the ray's angle from vertical) plus this margin (m) in
     #: front of it: its own surface, but not another layer lying on it (at least two thicknesses more)
     VISIBLE_MARGIN = 0.006
@@ -163,53 +163,51 @@ class SimRobot(Manipulator):
         return self.world.free_corners[int(np.argmin(d))]
 
     def corner_truth(self, ideal_depth: np.ndarray | None = None) -> dict:
-        """Where the free corners are, in the bed frame and in the head image, and whether each is visible.
+        """Where the free corners are, in the bed frame and in the head image, and whether each is visible;
+        and per free corner the visible cloth nearest to it along the cloth (``edge_*``, see
+        :meth:`_nearest_visible_cloth`).
 
         ``ideal_depth`` is the noise-free head depth of the current state (rendered if not given).
         """
-        intr, pose = self.intrinsics, self.camera_pose
         if ideal_depth is None:
-            self.world.set_head_camera(pose, self.sensor.fovy_deg)
+            self.world.set_head_camera(self.camera_pose, self.sensor.fovy_deg)
             _, ideal_depth = self.world.render("head", rgb=False)
-        depth = ideal_depth
-        xyz = self.world.corner_positions()
-        uv, z = project(xyz, intr, pose)
-        visible = []
-        radius = self.world.physics.cloth_radius
-        for (u, v), zc, p in zip(uv, z, xyz, strict=True):
-            inside = zc > 0 and 5 <= u < intr.width - 5 and 5 <= v < intr.height - 5
-            ray = (p - pose.position) / max(np.linalg.norm(p - pose.position), 1e-9)
-            tol = radius / max(abs(ray[2]), 0.3) + self.VISIBLE_MARGIN
-            visible.append(bool(inside and depth[int(round(v)), int(round(u))] >= zc - tol))
+        verts = self.world.vertices()
+        uv, seen = self._visible(verts, ideal_depth)
+        corners = list(self.world.free_corners)
         near = self.world.free_corners.index(self.nearest_corner()) if self.side else 0
-        truth = {"xyz": xyz.tolist(), "uv": uv.tolist(), "visible": visible, "nearest": near}
-        truth.update(self._visible_cloth_near_corners(depth))
+        truth = {"xyz": verts[corners].tolist(), "uv": uv[corners].tolist(),
+                 "visible": [bool(x) for x in seen[corners]], "nearest": near}
+        truth.update(self._nearest_visible_cloth(verts, uv, seen))
         return truth
 
-    def _visible_cloth_near_corners(self, depth: np.ndarray) -> dict:
+    def _visible(self, points: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(uv, seen)`` of cloth points in the head image: a point is seen when it projects at least 5 px
+        inside the image and the rendered surface there lies no more than the cloth's half thickness seen
+        along the ray (r / cos of the ray's angle from vertical) plus :data:`VISIBLE_MARGIN` in front of it."""
+        intr, pose = self.intrinsics, self.camera_pose
+        uv, z = project(points, intr, pose)
+        inside = ((z > 0) & (uv[:, 0] >= 5) & (uv[:, 0] < intr.width - 5)
+                  & (uv[:, 1] >= 5) & (uv[:, 1] < intr.height - 5))
+        ray = points - pose.position
+        ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
+        tol = self.world.physics.cloth_radius / np.maximum(np.abs(ray[:, 2]), 0.3) + self.VISIBLE_MARGIN
+        seen = np.zeros(len(points), bool)
+        idx = np.flatnonzero(inside)
+        vi, ui = np.round(uv[idx, 1]).astype(int), np.round(uv[idx, 0]).astype(int)
+        seen[idx] = depth[vi, ui] >= z[idx] - tol[idx]
+        return uv, seen
+
+    def _nearest_visible_cloth(self, verts: np.ndarray, uv: np.ndarray, seen: np.ndarray) -> dict:
         """Per free corner, the visible cloth vertex nearest to it *along the cloth* (rest-shape distance):
         where a supervisor grasps when the corner itself is folded under (``edge_uv``, ``edge_xyz``,
         ``edge_dist`` in m; ``None`` if no vertex is visible)."""
-        intr, pose = self.intrinsics, self.camera_pose
-        verts = self.world.vertices()
-        uv, z = project(verts, intr, pose)
-        h, w = depth.shape
-        ui, vi = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
-        inside = (z > 0) & (ui >= 5) & (ui < w - 5) & (vi >= 5) & (vi < h - 5)
-        seen = np.zeros(len(verts), bool)
-        radius = self.world.physics.cloth_radius
-        ray = verts - pose.position
-        ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
-        tol = radius / np.maximum(np.abs(ray[:, 2]), 0.3) + self.VISIBLE_MARGIN
-        idx = np.flatnonzero(inside)
-        seen[idx] = depth[vi[idx], ui[idx]] >= z[idx] - tol[idx]
-        nx, ny = self.world.blanket.count
+        ny = self.world.blanket.count[1]
         gi, gj = np.divmod(np.arange(len(verts)), ny)
         out = {"edge_uv": [], "edge_xyz": [], "edge_dist": []}
         for c in self.world.free_corners:
             ci, cj = divmod(c, ny)
-            d = self.world.blanket.spacing * np.hypot(gi - ci, gj - cj)
-            d = np.where(seen, d, np.inf)
+            d = np.where(seen, self.world.blanket.spacing * np.hypot(gi - ci, gj - cj), np.inf)
             k = int(np.argmin(d))
             ok = bool(np.isfinite(d[k]))
             out["edge_uv"].append(uv[k].tolist() if ok else None)
