@@ -35,6 +35,7 @@ import numpy as np
 from .coverage import SHEET_HSV, image_coverage
 from .errors import ConfigError
 from .geometry import half_top_corners, project
+from .pickpoints.base import depth_problem
 from .registry import Registry
 from .types import BedGeometry, Observation, Side
 
@@ -171,16 +172,10 @@ class LearnedChecker(CoverageChecker):
         if not isinstance(obs, Observation):
             raise ValueError(f"not an Observation: {type(obs).__name__}")
         obs.validate()
-        depth = obs.depth
-        w, h = self.model.image_size
-        if depth.shape != (h, w):
-            raise ValueError(f"the success network {self.model_path.name} was trained on {w}x{h} depth images, "
-                             f"got {depth.shape[1]}x{depth.shape[0]}")
-        if not np.all(np.isfinite(depth)):
-            raise ValueError("depth has NaN or infinite values")
-        if not np.any(depth > 0):
-            raise ValueError("depth has no valid returns")
-        return float(self.model.predict_covered([depth])[0])
+        problem = depth_problem(obs.depth)
+        if problem:
+            raise ValueError(problem)
+        return float(self.model.predict_covered([obs.depth])[0])  # refuses a size it was not trained on
 
     def check(self, obs: Observation, side: Side, bed: BedGeometry) -> CheckResult:
         """``measure() >= threshold`` (never raises); ``info`` names the model and the inference time."""

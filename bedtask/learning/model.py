@@ -70,37 +70,32 @@ class LoadedModel:
 
         return images_to_tensor(np.stack([preprocess_depth(d, self.prep) for d in depths]))
 
-    def _check(self, depth: np.ndarray) -> None:
-        d = np.asarray(depth)
+    def _forward(self, depths: Sequence[np.ndarray], kind: str) -> np.ndarray:
+        """The raw network output for depth images (metres) of the size it was trained on."""
+        import torch
+
+        if self.kind != kind:
+            raise ValueError(f"{self.path} is a {self.kind} network, not a {kind} network")
         w, h = self.image_size
-        if d.shape != (h, w):
-            raise ValueError(f"the {self.kind} network was trained on {w}x{h} depth images, got shape {d.shape}")
+        for d in depths:
+            shape = np.shape(d)
+            if shape != (h, w):
+                got = f"{shape[1]}x{shape[0]}" if len(shape) == 2 else f"shape {shape}"
+                raise ValueError(f"the {self.kind} network {self.path.name} was trained on {w}x{h} depth images, "
+                                 f"got {got}")
+        with torch.no_grad():
+            return self.net(self.inputs(depths)).numpy().astype(np.float64)
 
     def predict_points(self, depths: Sequence[np.ndarray]) -> np.ndarray:
         """Grasp network: ``(N, 2)`` pick points ``(u, v)`` in pixels of the depth images."""
-        import torch
-
         from .nets import from_target
 
-        if self.kind != "grasp":
-            raise ValueError(f"{self.path} is a {self.kind} network, not a grasp network")
-        for d in depths:
-            self._check(d)
-        with torch.no_grad():
-            t = self.net(self.inputs(depths)).numpy().astype(np.float64)
-        u, v = from_target(t, *self.image_size)
+        u, v = from_target(self._forward(depths, "grasp"), *self.image_size)
         return np.stack([np.atleast_1d(u), np.atleast_1d(v)], axis=-1)
 
     def predict_covered(self, depths: Sequence[np.ndarray]) -> np.ndarray:
         """Success network: ``(N,)`` probabilities that the near side is covered enough."""
-        import torch
-
-        if self.kind != "success":
-            raise ValueError(f"{self.path} is a {self.kind} network, not a success network")
-        for d in depths:
-            self._check(d)
-        with torch.no_grad():
-            return torch.sigmoid(self.net(self.inputs(depths))[:, 0]).numpy().astype(np.float64)
+        return 1.0 / (1.0 + np.exp(-self._forward(depths, "success")[:, 0]))
 
 
 def load_model(path: str | Path | None = None, kind: str | None = None) -> LoadedModel:

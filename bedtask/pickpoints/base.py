@@ -126,12 +126,15 @@ def observation_problem(obs: object, need_depth: bool = True) -> str | None:
         return f"malformed observation: {exc}"
     except Exception as exc:  # noqa: BLE001 - e.g. an rgb that is not an array
         return f"malformed observation: {type(exc).__name__}: {exc}"
-    if need_depth:
-        d = obs.depth
-        if not np.all(np.isfinite(d)):
-            return "depth has NaN or infinite values"
-        if not np.any(d > 0):
-            return "depth has no valid returns"
+    return depth_problem(obs.depth) if need_depth else None
+
+
+def depth_problem(depth: np.ndarray) -> str | None:
+    """Why a (well-shaped) depth image cannot be used — NaN/inf values or no return at all — or ``None``."""
+    if not np.all(np.isfinite(depth)):
+        return "depth has NaN or infinite values"
+    if not np.any(depth > 0):
+        return "depth has no valid returns"
     return None
 
 

@@ -100,10 +100,7 @@ class LearnedStrategy(PickPointStrategy):
 
     def propose(self, obs: Observation, side: Side) -> PickPointResult:
         w, h = self.model.image_size
-        if obs.depth.shape != (h, w):
-            raise ValueError(f"the grasp network {self.model_path.name} was trained on {w}x{h} depth images, "
-                             f"got {obs.depth.shape[1]}x{obs.depth.shape[0]}")
-        u, v, ms = self.predict(obs.depth)
+        u, v, ms = self.predict(obs.depth)  # ValueError for a depth size the network was not trained on
         info = {"model": self.model_path.name, "raw": [round(u, 2), round(v, 2)], "ms": round(ms, 2)}
         if not (np.isfinite(u) and np.isfinite(v)):
             return PickPointResult.none("the grasp network's output is not finite", **info)
