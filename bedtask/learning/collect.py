@@ -104,10 +104,11 @@ def _make_robot(robot: str, blanket: str):
     return DRIVERS.create(ROBOT_DRIVERS[robot], blanket=blanket)
 
 
-def run_rollout(driver, robot: str, seed: int, cfg: CollectConfig, skip: set[str], root: Path, emit) -> int:
+def run_rollout(driver, robot: str, seed: int, cfg: CollectConfig, skip: set[str], root: Path, emit,
+                limit: int | None = None) -> int:
     """One rollout of the protocol on ``driver``; ``emit(row)`` for every new sample (images already
-    written under ``root``); samples whose id is in ``skip`` are not written again.  Returns the number
-    of frames the rollout had."""
+    written under ``root``); samples whose id is in ``skip`` are not written again, and the rollout
+    stops after ``limit`` new samples (the last one a robot needs).  Returns the number of new samples."""
     from ..manipulator import wait
 
     side = rollout_side(seed)
@@ -117,8 +118,10 @@ def run_rollout(driver, robot: str, seed: int, cfg: CollectConfig, skip: set[str
     except DriverFault:
         return 0  # no acceptable toss for this seed (the corner stayed hidden): the seed gives no frames
     sup = np.random.default_rng([int(seed), 1000003])
-    frames = 0
+    new = 0
     for pull in range(cfg.pulls + 1):
+        if limit is not None and new >= limit:
+            break
         if pull > 0:
             corner, target = driver.ideal_pull()
             f = sup.uniform(*cfg.fraction)
@@ -134,7 +137,6 @@ def run_rollout(driver, robot: str, seed: int, cfg: CollectConfig, skip: set[str
             except DriverError:
                 break  # the corner went out of reach: this rollout is over
         sid = sample_id(rid, pull)
-        frames += 1
         obs = driver.observe()  # also for a skipped sample: the sensor noise follows the observation count
         if sid in skip:
             continue
@@ -146,7 +148,8 @@ def run_rollout(driver, robot: str, seed: int, cfg: CollectConfig, skip: set[str
                        side_coverage=truth["side_coverage"], coverage=truth["coverage"], threshold=cfg.threshold)
         write_images(root, row, obs.rgb, obs.depth)
         emit(row)
-    return frames
+        new += 1
+    return new
 
 
 class _ParentGone(Exception):
@@ -174,42 +177,19 @@ def _worker(robot: str, cfg_dict: dict, root: str, have: dict, out_q, parent: in
             rid = rollout_id(robot, seed)
             if rid not in complete:
                 skip = {s for s in done_ids if s.startswith(rid + "_")}
-                left = cfg.per_robot - count
-                new: list[dict] = []
 
-                def emit(row, new=new):
+                def emit(row):
                     check_parent()
-                    new.append(row)
                     out_q.put(("row", robot, row))
 
                 check_parent()
-                _run_limited(driver, robot, seed, cfg, skip, Path(root), emit, left)
-                count += len(new)
+                count += run_rollout(driver, robot, seed, cfg, skip, Path(root), emit, limit=cfg.per_robot - count)
             seed += 1
         out_q.put(("done", robot, None))
     except _ParentGone:
         return
     except BaseException as exc:  # noqa: BLE001 - reported to the parent, which stops cleanly
         out_q.put(("error", robot, f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
-
-
-def _run_limited(driver, robot, seed, cfg, skip, root, emit, left) -> None:
-    """:func:`run_rollout`, emitting at most ``left`` new samples (the last rollout may be cut short)."""
-    n = [0]
-
-    class _Enough(Exception):
-        pass
-
-    def limited(row):
-        emit(row)
-        n[0] += 1
-        if n[0] >= left:
-            raise _Enough
-
-    try:
-        run_rollout(driver, robot, seed, cfg, skip, root, limited)
-    except _Enough:
-        pass
 
 
 def _existing(ds: Dataset | None, cfg: CollectConfig) -> dict[str, dict]:
