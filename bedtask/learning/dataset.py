@@ -231,9 +231,10 @@ class Sample:
         rot = np.array([[float(r[f"r{i}{j}"]) for j in range(3)] for i in range(3)])
         return Pose(pos, rot)
 
-    def observation(self, rgb: bool = True) -> Observation:
-        """The sample as the head-camera observation it was (``rgb=False``: a grey image instead)."""
-        depth = self.depth()
+    def observation(self, rgb: bool = True, depth: np.ndarray | None = None) -> Observation:
+        """The sample as the head-camera observation it was (``rgb=False``: a black image instead;
+        ``depth``: the sample's depth image if already loaded)."""
+        depth = self.depth() if depth is None else depth
         img = self.rgb() if rgb else np.zeros((*depth.shape, 3), np.uint8)
         return Observation(rgb=img, depth=depth, intrinsics=self.intrinsics(), camera_pose=self.camera_pose(),
                            robot=self.robot, side=self.side, timestamp=0.0,

@@ -25,6 +25,7 @@ Everything goes to ``OUT/``: ``evaluation.json``, ``per_image.csv``,
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -89,15 +90,16 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     # -- grasp network and Harris on the held-out frames ----------------------------------------------
     harris = HarrisStrategy()
     rows, t_net = [], []
+    depths = {s.id: s.depth() for s in test}  # each held-out image is read once
     labelled = [s for s in test if s.label is not None]
     for s in labelled:
-        depth = s.depth()
+        obs = s.observation(rgb=False, depth=depths[s.id])
         t0 = time.perf_counter()
-        (pu, pv), = grasp.predict_points([depth])
+        (pu, pv), = grasp.predict_points([obs.depth])
         t_net.append(time.perf_counter() - t0)
         lu, lv = s.label
         tr = s.truth
-        h = harris.select(s.observation(rgb=False), s.side)
+        h = harris.select(obs, s.side)
         row = {"sample": s.id, "robot": s.robot, "rollout": s.rollout, "pull": s.pull, "side": s.side.value,
                "label_u": lu, "label_v": lv, "pred_u": float(pu), "pred_v": float(pv),
                "error_px": float(np.hypot(pu - lu, pv - lv)),
@@ -129,7 +131,7 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
 
     # -- success network ---------------------------------------------------------------------------------
     if success is not None:
-        probs = success.predict_covered([s.depth() for s in test])
+        probs = success.predict_covered([depths[s.id] for s in test])
         truth = np.array([s.covered for s in test])
         pred = probs >= 0.5
         res = {}
@@ -200,17 +202,10 @@ def _ablate_size(train: Dataset, bank, tbank, val_rows, extractor, tcfg, best, s
     lines += [f"{r['fraction']},{r['rollouts']},{r['frames']},{r['images']},{r['steps']},{r['error_px_mean']:.2f},"
               f"{r['error_px_std']:.2f}" for r in res]
     (out / "ablation_size.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.5, 3.8), dpi=100)
-    ax.errorbar([r["frames"] for r in res], [r["error_px_mean"] for r in res],
-                yerr=[r["error_px_std"] / np.sqrt(max(len(val_rows), 1)) for r in res], marker="o", capsize=3)
-    ax.set_xlabel("training frames (before 10x augmentation)")
-    ax.set_ylabel("held-out L2 error (px, 640x480)")
-    ax.set_title("grasp network: error vs training-set size")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "ablation_size.png")
-    plt.close(fig)
+    with _error_plot(out / "ablation_size.png", "training frames (before 10x augmentation)",
+                     "grasp network: error vs training-set size") as ax:
+        ax.errorbar([r["frames"] for r in res], [r["error_px_mean"] for r in res],
+                    yerr=[r["error_px_std"] / np.sqrt(max(len(val_rows), 1)) for r in res], marker="o", capsize=3)
     return res
 
 
@@ -255,18 +250,11 @@ def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, be
            "full": {"error_px_mean": curve_u[-1]["val"], "wall_s": wall_u, "curve": curve_u}}
     _log(stream, f"frozen extractor: {m_f['error_px_mean']:.1f} px; everything trained: {curve_u[-1]['val']:.1f} px "
                  f"({steps} steps of batch {batch} each)")
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.5, 3.8), dpi=100)
-    ax.plot([p["step"] for p in curve_f], [p["val"] for p in curve_f], marker="o", label="extractor frozen")
-    ax.plot([p["step"] for p in curve_u], [p["val"] for p in curve_u], marker="s", label="everything trained")
-    ax.set_xlabel(f"Adam step (batch {batch})")
-    ax.set_ylabel("held-out L2 error (px, 640x480)")
-    ax.set_title("frozen pre-trained extractor vs training everything")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "ablation_frozen.png")
-    plt.close(fig)
+    with _error_plot(out / "ablation_frozen.png", f"Adam step (batch {batch})",
+                     "frozen pre-trained extractor vs training everything") as ax:
+        ax.plot([p["step"] for p in curve_f], [p["val"] for p in curve_f], marker="o", label="extractor frozen")
+        ax.plot([p["step"] for p in curve_u], [p["val"] for p in curve_u], marker="s", label="everything trained")
+        ax.legend()
     return res
 
 
@@ -298,6 +286,23 @@ def _representative(test: Dataset):
         [s for s in test if s.pull == 0] or list(test)
     cands.sort(key=lambda s: s.side_coverage)
     return cands[len(cands) // 2]
+
+
+@contextlib.contextmanager
+def _error_plot(path: Path, xlabel: str, title: str):
+    """Axes for a held-out-error plot; saved to ``path`` when the block ends."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 3.8), dpi=100)
+    try:
+        yield ax
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("held-out L2 error (px, 640x480)")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(path)
+    finally:
+        plt.close(fig)
 
 
 def _over_image(rep):
