@@ -149,3 +149,29 @@ def sim_observations() -> tuple[tuple[Observation, ...], Observation]:
         return tuple(out), empty
     finally:
         robot.close()
+
+
+def check_on_sim_tosses(strategy, check, record_property) -> list[float]:
+    """Run ``strategy`` on every simulated toss: it must find a point, ``check(result, obs)`` asserts what
+    else must hold; the pixel errors to the nearest free corner are recorded, printed and returned."""
+    observations, _ = sim_observations()
+    errors = []
+    for obs in observations:
+        r = strategy.select(obs, obs.side)
+        assert r.ok, r.reason
+        check(r, obs)
+        errors.append(truth_error(r, obs))
+    record_property(f"{strategy.name}_pixel_errors", [round(e, 1) for e in errors])
+    print(f"{strategy.name}: pixel error to the nearest free corner {np.round(errors, 1).tolist()} "
+          f"(mean {np.mean(errors):.0f} px)")
+    return errors
+
+
+def empty_bed_observation() -> Observation:
+    """The simulated bed with the blanket hidden (skips the test if the simulator cannot hide it)."""
+    import pytest
+
+    _, empty = sim_observations()
+    if empty is None:
+        pytest.skip("the simulator offers no way to hide the blanket")
+    return empty

@@ -6,7 +6,13 @@ import dataclasses
 
 import numpy as np
 import pytest
-from pickpoint_scenes import BED, pixel_of, render, sim_observations, truth_error
+from pickpoint_scenes import (
+    BED,
+    check_on_sim_tosses,
+    empty_bed_observation,
+    pixel_of,
+    render,
+)
 
 from bedtask.coverage import segment_sheet
 from bedtask.errors import ConfigError
@@ -136,12 +142,9 @@ def test_bad_parameters_are_config_errors(params, message):
 
 
 def test_on_simulated_tosses_the_point_is_on_the_blanket_and_the_robots_half(record_property):
-    observations, _ = sim_observations()
     analytic = make_strategy("analytic")
-    errors = []
-    for obs in observations:
-        r = analytic.select(obs, obs.side)
-        assert r.ok, r.reason
+
+    def check(r, obs):
         u, v = r.point.as_int()
         assert not segment_sheet(obs.rgb)[v, u], "the pick point shows the bare sheet, not the blanket"
         assert Workspace(BED, obs.side, margin=0.0, reach_beyond_centre=0.0).contains(r.info["xyz"])
@@ -149,15 +152,11 @@ def test_on_simulated_tosses_the_point_is_on_the_blanket_and_the_robots_half(rec
         # the highest filtered point is at least as high as (almost) every blanket pixel on the half
         hmap, _ = analytic.height_map(obs, obs.side)
         assert r.info["height"] >= np.percentile(hmap[hmap > 0.01], 99)
-        errors.append(truth_error(r, obs))
-    record_property("analytic_pixel_errors", [round(e, 1) for e in errors])
-    print(f"analytic: pixel error to the nearest free corner {np.round(errors, 1).tolist()} "
-          f"(mean {np.mean(errors):.0f} px)")
+
+    check_on_sim_tosses(analytic, check, record_property)
 
 
 def test_on_the_simulated_empty_bed_there_is_no_blanket():
-    _, empty = sim_observations()
-    if empty is None:
-        pytest.skip("the simulator offers no way to hide the blanket")
+    empty = empty_bed_observation()
     r = make_strategy("analytic").select(empty, empty.side)
     assert r.status == "none" and r.reason.startswith("no blanket points on this side")

@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from pickpoint_scenes import BED, render, sim_observations, truth_error
+from pickpoint_scenes import BED, check_on_sim_tosses, empty_bed_observation, render
 
 from bedtask.errors import ConfigError
 from bedtask.geometry import deproject_pixel, look_at
@@ -130,24 +130,15 @@ def test_bad_parameters_are_config_errors(params, message):
 
 
 def test_on_simulated_tosses_corners_lie_on_the_bed_surface(record_property):
-    observations, _ = sim_observations()
-    harris = make_strategy("harris")
-    errors = []
-    for obs in observations:
-        r = harris.select(obs, obs.side)
-        assert r.ok, r.reason
+    def check(r, obs):
         x, y, z = chosen_point(r, obs)
         assert BED.contains_xy(x, y, -0.03) and z >= BED.height - 0.01
-        errors.append(truth_error(r, obs))
-    record_property("harris_pixel_errors", [round(e, 1) for e in errors])
-    print(f"harris: pixel error to the nearest free corner {np.round(errors, 1).tolist()} "
-          f"(mean {np.mean(errors):.0f} px)")
+
+    check_on_sim_tosses(make_strategy("harris"), check, record_property)
 
 
 def test_no_corner_on_the_simulated_empty_bed():
-    _, empty = sim_observations()
-    if empty is None:
-        pytest.skip("the simulator offers no way to hide the blanket")
+    empty = empty_bed_observation()
     r = make_strategy("harris").select(empty, empty.side)
     assert r.status == "none" and r.reason == "no corner"
     # the bed's own outline and the headboard are corners, but not corners *on* the bed surface
