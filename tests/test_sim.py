@@ -112,6 +112,22 @@ def test_pulling_the_near_corner_raises_coverage_in_most_trials():
     assert rises >= 6, f"coverage rose in only {rises}/{trials} trials"
 
 
+def test_the_pinched_cloth_follows_the_fingers_to_the_target():
+    """The pinch holds the cloth at the fingers under load: a pull that is not stopped early (blanket taut)
+    leaves the pinched cloth at the target, not the 12 cm behind it that a soft pinch gave."""
+    robot = SimHSR(grasp=NO_FAILURES)
+    gaps = []
+    for seed in range(100, 106):
+        robot.reset(seed=seed)
+        corner, target = near_corner_pull(robot)
+        result = wait(robot.start_grasp_pull(corner, target))
+        if not result.info["stopped_by_force"]:
+            gaps.append(float(np.linalg.norm(result.release_point[:2] - np.asarray(target)[:2])))
+    robot.close()
+    assert len(gaps) >= 3, "most ideal pulls should run to the end"
+    assert max(gaps) < 0.02, f"the pinched cloth ended {max(gaps):.3f} m from the target"
+
+
 def test_same_seed_bit_identical_observations_and_state():
     a, b = SimHSR(), SimFetch()
     a2 = SimHSR()

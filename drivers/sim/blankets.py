@@ -41,7 +41,8 @@ class BlanketPreset:
     poisson: float = 0.2
     thickness: float = 0.002
     damping: float = 0.02
-    friction: float = 0.6
+    #: sliding friction (cloth on cloth; cloth on the sheet slides with the larger of this and the sheet's)
+    friction: float = 0.5
     #: cloth grid: points along the bed's length and width, and their spacing
     count: tuple[int, int] = (25, 19)
     spacing: float = 0.04
@@ -100,9 +101,9 @@ def _register(p: BlanketPreset) -> BlanketPreset:
 
 WHITE = _register(BlanketPreset("white", rgb=(236, 236, 230), corner_marks=True))
 YB = _register(BlanketPreset("yb", rgb=(228, 196, 52), mass=0.22, young=2e4, thickness=0.0012,
-                             damping=0.015, pattern="plaid", friction=0.5))
+                             damping=0.015, pattern="plaid", friction=0.4))
 TEAL = _register(BlanketPreset("teal", rgb=(0, 122, 124), mass=0.45, young=1.0e5, thickness=0.0022,
-                               damping=0.03, friction=0.7))
+                               damping=0.03, friction=0.6))
 
 
 def get_blanket(name_or_preset: str | BlanketPreset, **overrides) -> BlanketPreset:

@@ -61,8 +61,14 @@ class PhysicsConfig:
     grasp_radius: float = 0.03
     #: ... and no lower than this below the commanded grasp height (m)
     grasp_depth_tolerance: float = 0.04
-    #: equality softness of the pinch (MuJoCo solref time constant, s)
+    #: equality softness of the pinch (MuJoCo solref time constant, s; at least 2 dt)
     pinch_solref: float = 0.04
+    #: ... and its impedance (MuJoCo solimp d0, d_width, width): near 1 holds the pinched cloth close to
+    #: the fingers under load, as real fingers do (MuJoCo's default 0.9 0.95 let it lag 12 cm; docs/comparison.md)
+    pinch_solimp: tuple[float, float, float] = (0.99, 0.999, 0.001)
+    #: sliding friction of the bottom sheet (MuJoCo takes the larger of two touching geoms' values, so
+    #: cloth on sheet slides with max(this, the blanket's friction), cloth on cloth with the blanket's own)
+    sheet_friction: float = 0.5
     #: the mattress's top edges are rounded with this radius (m), like a real mattress's
     mattress_edge_radius: float = 0.02
     #: collision radius (half thickness) of the cloth, m
@@ -155,7 +161,9 @@ class BedWorld:
         first_free = ny  # vertex ny is the first unpinned one (row ix = 1)
         eqs = "\n".join(
             f'<connect name="pinch{k}" body1="gripper" body2="cloth_{first_free + k}" anchor="0 0 0" '
-            f'active="false" solref="{p.pinch_solref} 1"/>' for k in range(n_eq))
+            f'active="false" solref="{p.pinch_solref} 1" solimp="{" ".join(str(x) for x in p.pinch_solimp)}"/>'
+            for k in range(n_eq))
+        mu = f"{p.sheet_friction} 0.005 0.0001"
         sheet, floor, frame = (" ".join(f"{c / 255:.3f}" for c in rgb) for rgb in (SHEET_RGB, FLOOR_RGB, FRAME_RGB))
         return f"""
 <mujoco model="bedtask-bed">
@@ -183,17 +191,17 @@ class BedWorld:
     <light name="fill" pos="-0.8 0.9 2.4" dir="0.3 -0.3 -1" diffuse="0.25 0.25 0.25" castshadow="false"/>
     <geom name="floor" type="plane" size="4 4 0.1" material="floor_mat"/>
     <geom name="mattress" type="box" pos="0 0 {(H - r) / 2}" size="{L / 2} {W / 2} {(H - r) / 2}"
-          material="sheet_mat" friction="0.8 0.005 0.0001"/>
+          material="sheet_mat" friction="{mu}"/>
     <geom name="mattress_top" type="box" pos="0 0 {H / 2}" size="{L / 2 - r} {W / 2 - r} {H / 2}"
-          material="sheet_mat" friction="0.8 0.005 0.0001"/>
+          material="sheet_mat" friction="{mu}"/>
     <geom name="rim_bottom" type="capsule" fromto="{-L / 2 + r} {-W / 2 + r} {H - r} {L / 2 - r} {-W / 2 + r} {H - r}"
-          size="{r}" material="sheet_mat" friction="0.8 0.005 0.0001"/>
+          size="{r}" material="sheet_mat" friction="{mu}"/>
     <geom name="rim_top" type="capsule" fromto="{-L / 2 + r} {W / 2 - r} {H - r} {L / 2 - r} {W / 2 - r} {H - r}"
-          size="{r}" material="sheet_mat" friction="0.8 0.005 0.0001"/>
+          size="{r}" material="sheet_mat" friction="{mu}"/>
     <geom name="rim_foot" type="capsule" fromto="{L / 2 - r} {-W / 2 + r} {H - r} {L / 2 - r} {W / 2 - r} {H - r}"
-          size="{r}" material="sheet_mat" friction="0.8 0.005 0.0001"/>
+          size="{r}" material="sheet_mat" friction="{mu}"/>
     <geom name="rim_head" type="capsule" fromto="{-L / 2 + r} {-W / 2 + r} {H - r} {-L / 2 + r} {W / 2 - r} {H - r}"
-          size="{r}" material="sheet_mat" friction="0.8 0.005 0.0001"/>
+          size="{r}" material="sheet_mat" friction="{mu}"/>
     <geom name="headboard" type="box" pos="{-L / 2 - 0.02} 0 {H / 2 + 0.12}"
           size="0.02 {W / 2 + 0.02} {H / 2 + 0.12}" material="frame_mat"/>
     <geom name="footboard" type="box" pos="{L / 2 + 0.02} 0 {H / 2 - 0.05}"
