@@ -353,7 +353,7 @@ class GraspPull(DriverAction):
     """Grasp the blanket at the pick point and pull it to the nearest uncovered bed corner on this side.
 
     The grasp point is ``driver.deproject(obs, u, v)`` (the paper's mean depth
-    of a ±10 px window).  The pull target is chosen from the two bed-top
+    of a ±10 px window, of the surface seen at the pixel).  The pull target is chosen from the two bed-top
     corners on the robot's side, (head, foot): a corner is *uncovered* when the
     sheet (:func:`~bedtask.coverage.segment_sheet`) fills more than
     ``uncovered_fraction`` of a ``window_px`` window around the image of a point

@@ -3,7 +3,8 @@
 * :func:`project` / :func:`deproject_pixel` convert between bed-frame points and
   pixels for a pinhole camera whose pose is given in the bed frame.
 * :func:`grasp_point_from_depth` is the paper's rule for turning a pick point
-  into a 3-D grasp point: the mean valid depth in a window of +-10 px around it.
+  into a 3-D grasp point: the mean valid depth in a window of +-10 px around it
+  (of the surface seen at the pixel).
 * :class:`Workspace` is the reachable region of a robot standing at one side:
   the half of the bed nearest to it (the paper's assumption), grown by a margin.
 """
@@ -65,9 +66,18 @@ def deproject_image(depth: np.ndarray, intrinsics: CameraIntrinsics, pose: Pose)
     return pc @ pose.rotation.T.astype(np.float32) + pose.position.astype(np.float32)
 
 
-def grasp_point_from_depth(obs: Observation, u: float, v: float, window: int = 10) -> np.ndarray:
+def grasp_point_from_depth(obs: Observation, u: float, v: float, window: int = 10,
+                           surface_tol: float | None = 0.03) -> np.ndarray:
     """The paper's grasp point: the mean valid depth in a (2*window+1)² box around
     ``(u, v)``, deprojected through that pixel.
+
+    With ``surface_tol`` (metres, the default), only the window's pixels on the
+    surface seen at the pick point count: those within ``surface_tol`` of the
+    median depth of the 5 valid pixels nearest ``(u, v)``.  A window straddling a
+    depth edge (a blanket corner over the bed or the floor, often with sensor
+    holes on the corner itself) would otherwise average the cloth with what lies
+    behind it and give a point in mid-air, past the cloth, often out of reach.
+    ``surface_tol=None`` is the plain rule.
 
     Raises :class:`InvalidTarget` if the pixel is outside the image, not finite,
     or has no valid depth in its window.
@@ -78,10 +88,17 @@ def grasp_point_from_depth(obs: Observation, u: float, v: float, window: int = 1
     if not (0 <= u <= w - 1 and 0 <= v <= h - 1):
         raise InvalidTarget(f"pick point ({u:.1f}, {v:.1f}) lies outside the {w}x{h} image")
     iu, iv = int(round(u)), int(round(v))
-    patch = obs.depth[max(0, iv - window): iv + window + 1, max(0, iu - window): iu + window + 1]
-    valid = patch[np.isfinite(patch) & (patch > 0)]
-    if valid.size == 0:
+    v0, u0 = max(0, iv - window), max(0, iu - window)
+    patch = obs.depth[v0: iv + window + 1, u0: iu + window + 1]
+    ok = np.isfinite(patch) & (patch > 0)
+    if not np.any(ok):
         raise InvalidTarget(f"no valid depth within {window} px of pick point ({u:.1f}, {v:.1f})")
+    valid = patch[ok]
+    if surface_tol is not None:
+        rows, cols = np.nonzero(ok)
+        near = np.argsort((rows + v0 - iv) ** 2 + (cols + u0 - iu) ** 2, kind="stable")[:5]
+        ref = float(np.median(valid[near]))
+        valid = valid[np.abs(valid - ref) <= surface_tol]
     return deproject_pixel(u, v, float(valid.mean()), obs.intrinsics, obs.camera_pose)
 
 

@@ -230,7 +230,8 @@ class Manipulator(abc.ABC):
 
     def deproject(self, obs: Observation, u: float, v: float) -> np.ndarray:
         """The bed-frame 3-D point under pixel ``(u, v)`` of ``obs``: the mean valid depth
-        of a ±10 px window, the paper's rule (:func:`bedtask.geometry.grasp_point_from_depth`)."""
+        of a ±10 px window, the paper's rule, restricted to the surface seen at the pixel
+        (:func:`bedtask.geometry.grasp_point_from_depth`)."""
         return grasp_point_from_depth(obs, u, v)
 
     def close(self) -> None:

@@ -108,7 +108,7 @@ def make_obs(depth):
                        Side.BOTTOM, 0.0)
 
 
-def test_grasp_point_averages_valid_depth_in_window():
+def test_grasp_point_plain_rule_averages_valid_depth_in_window():
     depth = np.zeros((480, 640), np.float32)
     depth[90:111, 90:101] = 1.0  # the 21x21 window around (100, 100): left part 1.0 ...
     depth[90:111, 101:111] = 2.0  # ... right part 2.0
@@ -119,8 +119,25 @@ def test_grasp_point_averages_valid_depth_in_window():
     window = depth[90:111, 90:111]
     expected = window[np.isfinite(window) & (window > 0)].mean()
     assert 1.0 < expected < 2.0
-    p = grasp_point_from_depth(obs, 100.0, 100.0)
+    p = grasp_point_from_depth(obs, 100.0, 100.0, surface_tol=None)
     np.testing.assert_allclose(p, deproject_pixel(100.0, 100.0, expected, obs.intrinsics, obs.camera_pose))
+
+
+def test_grasp_point_keeps_to_the_surface_at_the_pick_point():
+    """Across a depth edge (cloth at 1.0 m, what lies behind at 1.3 m; a hole on the pick pixel itself) the
+    default averages only the surface nearest the pixel, not a point in mid-air between the two."""
+    depth = np.full((480, 640), 1.3, np.float32)
+    rng = np.random.default_rng(0)
+    depth[80:103, 80:103] = 1.0 + rng.uniform(-0.01, 0.01, (23, 23))  # the cloth, ending just past the pixel
+    depth[99:102, 99:102] = 0.0  # sensor holes on the corner
+    obs = make_obs(depth)
+    window = depth[90:111, 90:111]
+    cloth = window[(window > 0) & (window < 1.1)]
+    p = grasp_point_from_depth(obs, 100.0, 100.0)
+    np.testing.assert_allclose(p, deproject_pixel(100.0, 100.0, cloth.mean(), obs.intrinsics, obs.camera_pose),
+                               atol=1e-6)
+    mixed = grasp_point_from_depth(obs, 100.0, 100.0, surface_tol=None)
+    assert np.linalg.norm(mixed - p) > 0.1  # the plain rule lands 10+ cm behind the cloth
 
 
 def test_grasp_point_window_clipped_at_image_border():
