@@ -101,26 +101,44 @@ def test_default_start_poll_cancel(stub):
 # ---------------------------------------------------------------- oracle
 
 
-def _truth(uv, visible, nearest=0):
-    return {"xyz": [[0, 0, 0.45]] * len(uv), "uv": uv, "visible": visible, "nearest": nearest}
+#: two points on the bottom half of the bed top, within the bottom side's reach
+NEAR_POINTS = [[-0.2, -0.25, 0.45], [0.25, -0.15, 0.45]]
+
+
+def _truth(obs, visible, nearest=0, points=NEAR_POINTS):
+    """Simulator-like truth for the stub's image: corners at ``points`` and the pixels they project to."""
+    uv = [[round(float(c), 1) for c in project(np.array(p), obs.intrinsics, obs.camera_pose)[0]] for p in points]
+    return {"xyz": [list(p) for p in points], "uv": uv, "visible": visible, "nearest": nearest}
 
 
 def test_oracle_reads_simulator_truth(stub):
     obs = stub.observe()
-    obs.info = {"truth": _truth([[100.0, 200.0], [300.0, 50.0]], [True, True], nearest=1)}
+    obs.info = {"truth": _truth(obs, [True, True], nearest=1)}
     r = make_strategy("oracle").select(obs, Side.BOTTOM)
-    assert r.ok and (r.point.u, r.point.v) == (300.0, 50.0) and r.info["corner"] == 1
+    assert r.ok and [r.point.u, r.point.v] == obs.info["truth"]["uv"][1] and r.info["corner"] == 1
+
+
+def test_oracle_refuses_a_pixel_whose_grasp_point_is_out_of_reach(stub):
+    """A corner within reach whose pixel the depth rule turns into a point out of reach (it sees what lies
+    behind the corner) gives way to the reachable blanket nearest it."""
+    obs = stub.observe()
+    obs.info = {"truth": _truth(obs, [True, True], nearest=1)}
+    u, v = (int(round(c)) for c in obs.info["truth"]["uv"][1])
+    obs.depth[v - 10: v + 11, u - 10: u + 11] = 3.0  # the floor far behind
+    r = make_strategy("oracle").select(obs, Side.BOTTOM)
+    assert r.ok and r.info["out_of_reach"] and (r.point.u, r.point.v) != (u, v)
 
 
 def test_oracle_hidden_corner_and_fallback(stub):
     obs = stub.observe()
-    obs.info = {"truth": _truth([[100.0, 200.0], [300.0, 50.0]], [True, False], nearest=1)}
+    obs.info = {"truth": _truth(obs, [True, False], nearest=1)}
+    uv = obs.info["truth"]["uv"]
     assert make_strategy("oracle", {"hidden": "none"}).select(obs, Side.BOTTOM).reason == "corner hidden"
     r = make_strategy("oracle", {"fallback": True}).select(obs, Side.BOTTOM)
-    assert r.ok and r.point.u == 100.0 and r.info == {"corner": 0, "fallback": True}
+    assert r.ok and r.point.u == uv[0][0] and r.info == {"corner": 0, "fallback": True}
     r = make_strategy("oracle").select(obs, Side.BOTTOM)  # default: the hidden corner's pixel
-    assert r.ok and r.point.u == 300.0 and r.info == {"corner": 1, "hidden": True}
-    obs.info = {"truth": _truth([[100.0, 200.0]], [False])}
+    assert r.ok and r.point.u == uv[1][0] and r.info == {"corner": 1, "hidden": True}
+    obs.info = {"truth": _truth(obs, [False], points=NEAR_POINTS[:1])}
     assert make_strategy("oracle", {"fallback": True, "hidden": "none"}).select(obs, Side.BOTTOM).reason == \
         "corner hidden"
 

@@ -13,7 +13,8 @@ returns the hidden corner's pixel anyway (the cloth lying over it); both say
 so in ``info["hidden"]``.  With ``hidden: none`` it answers ``none`` with the
 reason ``"corner hidden"``.
 A corner out of the arm's reach (on the far half, e.g. after a pull from the
-other side) is replaced by the reachable blanket point nearest to it
+other side, or hanging off the foot), or one whose pixel the robot's depth rule
+would turn into a grasp point out of reach, is replaced by the reachable blanket point nearest to it
 (``reach: nearest``), as a supervisor would do.  Without truth: ``"no
 simulator truth"``.
 
@@ -27,7 +28,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..geometry import Workspace
+from ..errors import InvalidTarget
+from ..geometry import Workspace, grasp_point_from_depth
 from ..types import Observation, Side
 from ._common import check_bool, check_choice, check_number, over_bed, scene_points
 from .base import PickPointResult, PickPointStrategy
@@ -97,9 +99,19 @@ class OracleStrategy(PickPointStrategy):
         except (KeyError, IndexError, TypeError, ValueError):
             return result
         ws = Workspace(self.bed, side)
-        if ws.contains(xyz):
+        if ws.contains(xyz) and self._grasp_reachable(obs, result, ws):
             return result
         return self._nearest_reachable(obs, xyz, ws, result)
+
+    @staticmethod
+    def _grasp_reachable(obs: Observation, result: PickPointResult, ws: Workspace) -> bool:
+        """Whether the grasp point the robot will make of this pixel (the depth rule of
+        :func:`~bedtask.geometry.grasp_point_from_depth`) is within reach: a corner can be within reach
+        while its pixel sees only sensor holes or what lies behind it."""
+        try:
+            return ws.contains(grasp_point_from_depth(obs, result.point.u, result.point.v))
+        except InvalidTarget:
+            return False
 
     def _nearest_reachable(self, obs: Observation, corner: np.ndarray, ws: Workspace,
                            result: PickPointResult) -> PickPointResult:
