@@ -5,7 +5,8 @@
 
 Reads ``DIR/<robot>-<strategy>/results.jsonl`` (as written by ``benchmarks/compare_strategies.sh``),
 matches rollouts by seed, and prints, per robot and pair ``A-B``, the mean ± standard error of
-``coverage_end(A) - coverage_end(B)`` in percentage points and on how many seeds A was better.
+``coverage_end(A) - coverage_end(B)`` in percentage points, on how many seeds A was better, and the
+two-sided exact p-value of the Wilcoxon signed-rank test (seeds with no difference dropped).
 """
 
 from __future__ import annotations
@@ -34,16 +35,45 @@ def load(root: Path) -> dict[tuple[str, str], dict[int, float]]:
     return runs
 
 
-def paired(a: dict[int, float], b: dict[int, float]) -> tuple[int, float, float, int]:
-    """``(n, mean, standard error, seeds where a > b)`` of ``a - b`` in percentage points, on common seeds."""
+def paired(a: dict[int, float], b: dict[int, float]) -> tuple[int, float, float, int, float]:
+    """``(n, mean, standard error, seeds where a > b, Wilcoxon p)`` of ``a - b`` in percentage points, on common seeds."""
     seeds = sorted(set(a) & set(b))
     d = [100.0 * (a[s] - b[s]) for s in seeds]
     n = len(d)
     if n == 0:
-        return 0, math.nan, math.nan, 0
+        return 0, math.nan, math.nan, 0, math.nan
     mean = sum(d) / n
     se = math.sqrt(sum((x - mean) ** 2 for x in d) / (n - 1) / n) if n > 1 else math.nan
-    return n, mean, se, sum(x > 0 for x in d)
+    return n, mean, se, sum(x > 0 for x in d), wilcoxon_p(d)
+
+
+def wilcoxon_p(d: list[float]) -> float:
+    """Two-sided exact p-value of the Wilcoxon signed-rank test of the differences ``d`` (zeros dropped,
+    tied magnitudes given their mean rank), by counting every sign assignment's rank sum."""
+    d = [x for x in d if x != 0]
+    n = len(d)
+    if n == 0:
+        return 1.0
+    order = sorted(range(n), key=lambda i: abs(d[i]))
+    ranks2 = [0] * n  # twice the (mean) rank, an integer
+    i = 0
+    while i < n:
+        j = i
+        while j + 1 < n and abs(d[order[j + 1]]) == abs(d[order[i]]):
+            j += 1
+        for k in range(i, j + 1):
+            ranks2[order[k]] = i + j + 2
+        i = j + 1
+    total = sum(ranks2)
+    counts = [0] * (total + 1)  # counts[s]: sign assignments whose positive ranks sum to s (doubled)
+    counts[0] = 1
+    for r in ranks2:
+        for s_ in range(total, r - 1, -1):
+            counts[s_] += counts[s_ - r]
+    w = sum(r for r, x in zip(ranks2, d, strict=True) if x > 0)
+    lo = min(w, total - w)
+    tail = sum(counts[: lo + 1])
+    return min(1.0, 2.0 * tail / 2 ** n)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -56,15 +86,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     runs = load(args.root)
     robots = sorted({r for r, _ in runs})
-    print("| robot | pair | seeds | mean ± s.e. (pp) | A better on |")
-    print("|---|---|---|---|---|")
+    print("| robot | pair | seeds | mean ± s.e. (pp) | A better on | Wilcoxon p |")
+    print("|---|---|---|---|---|---|")
     for robot in robots:
         for pair in args.pairs:
             a, _, b = pair.partition("-")
             if (robot, a) not in runs or (robot, b) not in runs:
                 continue
-            n, mean, se, wins = paired(runs[(robot, a)], runs[(robot, b)])
-            print(f"| {robot} | {a} − {b} | {n} | {mean:+.1f} ± {se:.1f} | {wins}/{n} |")
+            n, mean, se, wins, p = paired(runs[(robot, a)], runs[(robot, b)])
+            print(f"| {robot} | {a} − {b} | {n} | {mean:+.1f} ± {se:.1f} | {wins}/{n} | {p:.3g} |")
     return 0
 
 
