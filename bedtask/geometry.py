@@ -73,7 +73,8 @@ def grasp_point_from_depth(obs: Observation, u: float, v: float, window: int = 1
 
     With ``surface_tol`` (metres, the default), only the window's pixels on the
     surface seen at the pick point count: those within ``surface_tol`` of the
-    median depth of the 5 valid pixels nearest ``(u, v)``.  A window straddling a
+    median depth of the 5 valid pixels nearest ``(u, v)`` (the lower median when
+    fewer than 5 are valid, so the reference is a real pixel's depth).  A window straddling a
     depth edge (a blanket corner over the bed or the floor, often with sensor
     holes on the corner itself) would otherwise average the cloth with what lies
     behind it and give a point in mid-air, past the cloth, often out of reach.
@@ -97,8 +98,8 @@ def grasp_point_from_depth(obs: Observation, u: float, v: float, window: int = 1
     if surface_tol is not None:
         rows, cols = np.nonzero(ok)
         near = np.argsort((rows + v0 - iv) ** 2 + (cols + u0 - iu) ** 2, kind="stable")[:5]
-        ref = float(np.median(valid[near]))
-        valid = valid[np.abs(valid - ref) <= surface_tol]
+        ref = float(np.sort(valid[near])[(near.size - 1) // 2])  # a median that is a pixel's own depth
+        valid = valid[np.abs(valid - ref) <= surface_tol]  # never empty: the reference pixel itself stays
     return deproject_pixel(u, v, float(valid.mean()), obs.intrinsics, obs.camera_pose)
 
 

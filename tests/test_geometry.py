@@ -140,6 +140,25 @@ def test_grasp_point_keeps_to_the_surface_at_the_pick_point():
     assert np.linalg.norm(mixed - p) > 0.1  # the plain rule lands 10+ cm behind the cloth
 
 
+def test_grasp_point_with_few_valid_pixels_on_two_surfaces_is_on_one_of_them():
+    """Two valid pixels, 30 cm apart in depth: the reference is one of them, never the mid-air mean."""
+    depth = np.zeros((480, 640), np.float32)
+    depth[100, 101] = 1.0
+    depth[100, 98] = 1.3
+    obs = make_obs(depth)
+    p = grasp_point_from_depth(obs, 100.0, 100.0)
+    assert np.all(np.isfinite(p))
+    np.testing.assert_allclose(p, deproject_pixel(100.0, 100.0, 1.0, obs.intrinsics, obs.camera_pose), atol=1e-6)
+
+
+def test_grasp_point_keeps_to_the_surface_next_to_the_image_border():
+    depth = np.full((480, 640), 1.3, np.float32)
+    depth[470:480, 0:6] = 1.0  # cloth in the bottom-left corner of the image, background elsewhere
+    obs = make_obs(depth)
+    p = grasp_point_from_depth(obs, 2.0, 477.0)
+    np.testing.assert_allclose(p, deproject_pixel(2.0, 477.0, 1.0, obs.intrinsics, obs.camera_pose), atol=1e-6)
+
+
 def test_grasp_point_window_clipped_at_image_border():
     depth = np.full((480, 640), 1.5, np.float32)
     p = grasp_point_from_depth(make_obs(depth), 0.0, 479.0)
