@@ -81,8 +81,8 @@ def test_bad_input_gives_none_with_a_reason(stub, name, bad):
         obs = replace(obs, depth=obs.depth.astype(np.float64))
     strategy = make_strategy(name)
     if name == "oracle" and bad in ("nan_depth", "zero_depth"):
-        # the oracle does not use depth: it still answers (the grasp-pull will then refuse the point)
-        assert strategy.select(obs, Side.BOTTOM).status in ("found", "none")
+        # the oracle answers from the stub's corner pixel whatever the depth (the grasp-pull then refuses it)
+        assert strategy.select(obs, Side.BOTTOM).status == "found"
         return
     r = strategy.select(obs, Side.BOTTOM)
     assert r.status == "none" and r.reason
@@ -127,6 +127,18 @@ def test_oracle_refuses_a_pixel_whose_grasp_point_is_out_of_reach(stub):
     obs.depth[v - 10: v + 11, u - 10: u + 11] = 3.0  # the floor far behind
     r = make_strategy("oracle").select(obs, Side.BOTTOM)
     assert r.ok and r.info["out_of_reach"] and (r.point.u, r.point.v) != (u, v)
+    assert stub.workspace(Side.BOTTOM).contains(stub.deproject(obs, r.point.u, r.point.v))
+
+
+def test_oracle_leaves_a_pixel_without_depth_to_the_grasp_pull(stub):
+    """No valid depth around the corner's pixel: the oracle still answers the corner (the grasp-pull then
+    refuses it with "no valid depth"), instead of calling a corner within reach out of reach."""
+    obs = stub.observe()
+    obs.info = {"truth": _truth(obs, [True, True], nearest=1)}
+    u, v = (int(round(c)) for c in obs.info["truth"]["uv"][1])
+    obs.depth[v - 10: v + 11, u - 10: u + 11] = 0.0
+    r = make_strategy("oracle").select(obs, Side.BOTTOM)
+    assert r.ok and [r.point.u, r.point.v] == obs.info["truth"]["uv"][1] and "out_of_reach" not in r.info
 
 
 def test_oracle_hidden_corner_and_fallback(stub):

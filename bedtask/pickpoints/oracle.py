@@ -107,17 +107,19 @@ class OracleStrategy(PickPointStrategy):
     def _grasp_reachable(obs: Observation, result: PickPointResult, ws: Workspace) -> bool:
         """Whether the grasp point the robot will make of this pixel (the depth rule of
         :func:`~bedtask.geometry.grasp_point_from_depth`) is within reach: a corner can be within reach
-        while its pixel sees only sensor holes or what lies behind it."""
+        while its pixel sees what lies behind it.  A pixel with no valid depth around it is left to the
+        grasp-pull, which refuses it with that reason."""
         try:
             return ws.contains(grasp_point_from_depth(obs, result.point.u, result.point.v))
         except InvalidTarget:
-            return False
+            return True
 
     def _nearest_reachable(self, obs: Observation, corner: np.ndarray, ws: Workspace,
                            result: PickPointResult) -> PickPointResult:
         """The blanket pixel within reach whose bed-frame point lies nearest (in plan) to ``corner``."""
         pts = scene_points(obs)
         # keep clear of the reach limit: the grasp point is the mean depth of a window around the pixel
+        # (of the surface at the pixel, so it stays on this cloth)
         inner = replace(ws, margin=ws.margin - 0.03, reach_beyond_centre=ws.reach_beyond_centre - 0.04)
         lo, hi = inner.bounds()
         with np.errstate(invalid="ignore"):
