@@ -1,10 +1,10 @@
 """Paired differences of end coverage between strategies run on the same seeds.
 
     .venv/bin/python benchmarks/paired_differences.py runs/compare            # every robot, every pair
-    .venv/bin/python benchmarks/paired_differences.py runs/compare --pairs oracle-analytic learned-oracle
+    .venv/bin/python benchmarks/paired_differences.py runs/compare --pairs oracle:analytic learned:oracle
 
 Reads ``DIR/<robot>-<strategy>/results.jsonl`` (as written by ``benchmarks/compare_strategies.sh``),
-matches rollouts by seed, and prints, per robot and pair ``A-B``, the mean ± standard error of
+matches rollouts by seed, and prints, per robot and pair ``A:B``, the mean ± standard error of
 ``coverage_end(A) - coverage_end(B)`` in percentage points, on how many seeds A was better, and the
 two-sided exact p-value of the Wilcoxon signed-rank test (seeds with no difference dropped).
 """
@@ -17,8 +17,8 @@ import math
 import sys
 from pathlib import Path
 
-DEFAULT_PAIRS = ("oracle-analytic", "oracle-harris", "oracle-random", "analytic-random",
-                 "learned-analytic", "learned-oracle", "learned-random")
+DEFAULT_PAIRS = ("oracle:analytic", "oracle:harris", "oracle:random", "analytic:random",
+                 "learned:analytic", "learned:oracle", "learned:random")
 
 
 def load(root: Path) -> dict[tuple[str, str], dict[int, float]]:
@@ -38,7 +38,7 @@ def load(root: Path) -> dict[tuple[str, str], dict[int, float]]:
 def paired(a: dict[int, float], b: dict[int, float]) -> tuple[int, float, float, int, float]:
     """``(n, mean, standard error, seeds where a > b, Wilcoxon p)`` of ``a - b`` in percentage points, on common seeds."""
     seeds = sorted(set(a) & set(b))
-    d = [100.0 * (a[s] - b[s]) for s in seeds]
+    d = [round(100.0 * (a[s] - b[s]), 9) for s in seeds]  # rounded: equal differences tie exactly
     n = len(d)
     if n == 0:
         return 0, math.nan, math.nan, 0, math.nan
@@ -79,7 +79,7 @@ def wilcoxon_p(d: list[float]) -> float:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("root", type=Path)
-    ap.add_argument("--pairs", nargs="+", default=list(DEFAULT_PAIRS), help="A-B strategy pairs")
+    ap.add_argument("--pairs", nargs="+", default=list(DEFAULT_PAIRS), help="A:B strategy pairs (strategy names may contain '-')")
     args = ap.parse_args(argv)
     if not args.root.is_dir():
         print(f"{args.root}: no such folder", file=sys.stderr)
@@ -90,7 +90,10 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|")
     for robot in robots:
         for pair in args.pairs:
-            a, _, b = pair.partition("-")
+            a, sep, b = pair.partition(":")
+            if not sep:
+                print(f"pair {pair!r}: write it as A:B", file=sys.stderr)
+                return 2
             if (robot, a) not in runs or (robot, b) not in runs:
                 continue
             n, mean, se, wins, p = paired(runs[(robot, a)], runs[(robot, b)])
