@@ -268,7 +268,7 @@ def test_grasp_pull_status_sequence_and_record():
     (_, pick, target), = [c for c in d.calls if c[0] == "grasp_pull"]
     assert np.allclose(pick, rec["grasp_point"]) and np.allclose(target, rec["target"])
     assert rec["uncovered"]["foot"] > 0.9 and rec["uncovered"]["head"] < 0.1  # the stub's blanket covers the head
-    # the grasp point is the deprojected pick point (mean depth of the +-10 px window)
+    # the grasp point is the deprojected pick point (mean depth of the +-10 px window, one surface)
     obs, pick_r = BB.get("/bed/observation"), BB.get("/bed/pick")
     assert np.allclose(rec["grasp_point"], d.deproject(obs, pick_r.point.u, pick_r.point.v))
 

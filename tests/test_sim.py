@@ -125,7 +125,7 @@ def test_the_pinched_cloth_follows_the_fingers_to_the_target():
             gaps.append(float(np.linalg.norm(result.release_point[:2] - np.asarray(target)[:2])))
     robot.close()
     assert len(gaps) >= 3, "most ideal pulls should run to the end"
-    assert max(gaps) < 0.02, f"the pinched cloth ended {max(gaps):.3f} m from the target"
+    assert max(gaps) < 0.005, f"the pinched cloth ended {max(gaps):.3f} m from the target"
 
 
 def test_same_seed_bit_identical_observations_and_state():
