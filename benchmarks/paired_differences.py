@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import sys
 from pathlib import Path
 
@@ -36,15 +37,15 @@ def load(root: Path) -> dict[tuple[str, str], dict[int, float]]:
 
 
 def paired(a: dict[int, float], b: dict[int, float]) -> tuple[int, float, float, int, float]:
-    """``(n, mean, standard error, seeds where a > b, Wilcoxon p)`` of ``a - b`` in percentage points, on common seeds."""
+    """``(n, mean, standard error, seeds where a > b, Wilcoxon p)`` of ``a - b`` in percentage points,
+    on the seeds both have."""
     seeds = sorted(set(a) & set(b))
     d = [round(100.0 * (a[s] - b[s]), 9) for s in seeds]  # rounded: equal differences tie exactly
     n = len(d)
     if n == 0:
         return 0, math.nan, math.nan, 0, math.nan
-    mean = sum(d) / n
-    se = math.sqrt(sum((x - mean) ** 2 for x in d) / (n - 1) / n) if n > 1 else math.nan
-    return n, mean, se, sum(x > 0 for x in d), wilcoxon_p(d)
+    se = statistics.stdev(d) / math.sqrt(n) if n > 1 else math.nan
+    return n, statistics.fmean(d), se, sum(x > 0 for x in d), wilcoxon_p(d)
 
 
 def wilcoxon_p(d: list[float]) -> float:
@@ -79,7 +80,8 @@ def wilcoxon_p(d: list[float]) -> float:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("root", type=Path)
-    ap.add_argument("--pairs", nargs="+", default=list(DEFAULT_PAIRS), help="A:B strategy pairs (strategy names may contain '-')")
+    ap.add_argument("--pairs", nargs="+", default=list(DEFAULT_PAIRS),
+                    help="A:B strategy pairs (strategy names may contain '-')")
     args = ap.parse_args(argv)
     if not args.root.is_dir():
         print(f"{args.root}: no such folder", file=sys.stderr)
