@@ -108,6 +108,9 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--extractor", metavar="FILE",
                    help="pre-trained extractor weights (bedtask extractor or torchvision ResNet-18 state_dict; "
                         "default: the shipped bedtask/models/extractor.pt)")
+    t.add_argument("--grasp-head", choices=("heatmap", "regression"), default="heatmap",
+                   help="the grasp network's head: a score per feature cell (heatmap, the default) or the "
+                        "paper's two convolutions and two dense layers regressing (x, y) (regression)")
     t.add_argument("--no-augment", action="store_true", help="train without the 10x augmentation")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
@@ -266,7 +269,7 @@ def _floats(text: str, what: str) -> tuple[float, ...]:
 def _train(args) -> int:
     import shlex
 
-    from .learning.train import TrainConfig, train
+    from .learning.train import GRASP_HEADS, TrainConfig, train
 
     kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
     bad = [k for k in kinds if k not in ("grasp", "success")]
@@ -275,7 +278,8 @@ def _train(args) -> int:
     cfg = TrainConfig(robots=tuple(r.strip() for r in args.robots.split(",") if r.strip()), holdout=args.holdout,
                       folds=args.folds, lrs=_floats(args.lrs, "--lrs"), regs=_floats(args.regs, "--regs"),
                       batch=args.batch, cv_steps=args.cv_steps, steps=args.steps, augment=not args.no_augment,
-                      seed=args.seed, extractor=args.extractor, threads=args.threads)
+                      seed=args.seed, extractor=args.extractor, threads=args.threads,
+                      grasp_head=dict(GRASP_HEADS[args.grasp_head]))
     summary = train(args.data, args.out, cfg, kinds=kinds, command="bedtask " + shlex.join(sys.argv[1:]))
     for k in kinds:
         print(f"{k}: {summary[k]['checkpoint']}  held-out {summary[k]['held_out']}")

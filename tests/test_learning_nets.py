@@ -15,6 +15,7 @@ from bedtask.learning.nets import (
     ExtractorSpec,
     FeatureExtractor,
     Head,
+    HeatmapHead,
     PickNet,
     build_extractor,
     from_target,
@@ -116,6 +117,72 @@ def test_head_and_picknet_output_shapes():
         small(x)
     with pytest.raises(ConfigError, match="kind"):
         PickNet("segment", ex)
+
+
+# ----------------------------------------------------------------------------- heatmap head
+
+def _peak(h: int, w: int, cells: dict[tuple[int, int], float]) -> torch.Tensor:
+    s = torch.full((1, h, w), -30.0)
+    for (r, c), v in cells.items():
+        s[0, r, c] = v
+    return s
+
+
+def test_heatmap_head_decodes_the_best_cell_and_refines_between_neighbours():
+    head = HeatmapHead(16, (28, 28))
+    assert head(torch.zeros(3, 16, 28, 28)).shape == (3, 28, 28)
+    with pytest.raises(ValueError, match="features"):
+        head(torch.zeros(1, 16, 14, 14))
+    # one peak: the centre of its cell, (c + 0.5) / w - 0.5
+    p = head.decode(_peak(28, 28, {(5, 20): 10.0}))
+    torch.testing.assert_close(p, torch.tensor([[20.5 / 28 - 0.5, 5.5 / 28 - 0.5]]))
+    # two equal neighbours: half-way between their centres
+    p = head.decode(_peak(28, 28, {(5, 20): 10.0, (5, 21): 10.0}))
+    torch.testing.assert_close(p, torch.tensor([[21.0 / 28 - 0.5, 5.5 / 28 - 0.5]]))
+    # a far second mode does not pull the point towards it (unlike an average)
+    p = head.decode(_peak(28, 28, {(5, 20): 10.0, (25, 2): 9.0}))
+    torch.testing.assert_close(p, torch.tensor([[20.5 / 28 - 0.5, 5.5 / 28 - 0.5]]))
+    # at the border the clamped window does not count the edge cell twice
+    p = head.decode(_peak(28, 28, {(0, 0): 10.0}))
+    torch.testing.assert_close(p, torch.tensor([[0.5 / 28 - 0.5, 0.5 / 28 - 0.5]]))
+    p = head.decode(_peak(28, 28, {(27, 27): 10.0, (27, 26): 10.0}))
+    torch.testing.assert_close(p, torch.tensor([[27.0 / 28 - 0.5, 27.5 / 28 - 0.5]]))
+
+
+def test_heatmap_target_and_loss():
+    head = HeatmapHead(4, (12, 16), sigma=1.0)
+    y = torch.tensor([[3.5 / 16 - 0.5, 7.5 / 12 - 0.5]])  # the centre of cell (row 7, column 3)
+    t = head.target(y)
+    assert t.shape == (1, 12 * 16) and float(t.sum()) == pytest.approx(1.0)
+    assert int(t.argmax()) == 7 * 16 + 3
+    # the loss is a divergence: zero for scores that are the target's log, positive otherwise
+    assert float(head.loss(torch.log(t).reshape(1, 12, 16), y)) == pytest.approx(0.0, abs=1e-5)
+    assert float(head.loss(torch.zeros(1, 12, 16), y)) > 1.0
+    # decoding the target itself gives the label back (the Gaussian is symmetric about it)
+    torch.testing.assert_close(head.decode(torch.log(t).reshape(1, 12, 16)), y, atol=1e-4, rtol=0)
+
+
+def test_picknet_with_a_heatmap_head():
+    ex = build_extractor(SMALL)
+    net = PickNet("grasp", ex, head_kwargs={"type": "heatmap", "width": 8, "dilations": (1, 2)}).eval()
+    x = images(2)
+    out = net(x)
+    assert out.shape == (2, 2) and bool((out.abs() <= 0.5).all())
+    with torch.no_grad():
+        raw = net.head_forward(net.features(x))
+        assert raw.shape == (2, 28, 28)
+        torch.testing.assert_close(net.decode(raw), out, rtol=0, atol=0)
+    loss = net.loss(net.head_forward(net.features(x)), torch.zeros(2, 2))
+    loss.backward()
+    assert all(p.grad is not None for p in net.head.parameters())
+    with pytest.raises(ConfigError, match="regression head"):
+        PickNet("success", ex, head_kwargs={"type": "heatmap"})
+    with pytest.raises(ConfigError, match="head type"):
+        PickNet("grasp", ex, head_kwargs={"type": "mixture"})
+    with pytest.raises(ConfigError, match="heatmap head"):
+        PickNet("grasp", ex, head_kwargs={"type": "heatmap", "fc": (16, 16)})
+    with pytest.raises(ConfigError, match="dilations"):
+        PickNet("grasp", ex, head_kwargs={"type": "heatmap", "dilations": ()})
 
 
 # ----------------------------------------------------------------------------- frozen extractor

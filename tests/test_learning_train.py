@@ -178,3 +178,21 @@ def test_evaluate_reports_errors_harris_success_and_ablations(trained, data, tmp
     rows = (tmp_path / "per_image.csv").read_text().splitlines()
     assert rows[0].startswith("sample,robot,rollout,pull")
     assert len(rows) == 1 + rep["grasp"]["all"]["grasp_error_px"]["n"]
+
+
+def test_a_heatmap_checkpoint_round_trips(tmp_path):
+    from bedtask.learning.model import save_model
+    from bedtask.learning.nets import from_target
+    from bedtask.learning.preprocess import preprocess_depth
+    from bedtask.learning.train import GRASP_HEADS, make_net
+
+    torch.manual_seed(0)
+    net = make_net("grasp", build_extractor(SMALL), GRASP_HEADS["heatmap"]).eval()
+    path = save_model(net, tmp_path / "grasp.pt", Preprocessing(size=INPUT_SIZE))
+    m = load_model(path, kind="grasp")
+    assert m.net.head_type == "heatmap" and tuple(m.net.head_kwargs["dilations"]) == (1, 2, 4, 1)
+    depth = np.random.default_rng(0).uniform(0.9, 1.4, (480, 640)).astype(np.float32)
+    x = torch.from_numpy(preprocess_depth(depth, m.prep).transpose(2, 0, 1)[None].copy())
+    with torch.no_grad():
+        want = np.array(from_target(net(x)[0].numpy()))
+    np.testing.assert_allclose(m.predict_points([depth])[0], want, atol=1e-3)

@@ -85,7 +85,8 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     if len(test) == 0:
         raise ConfigError(f"{data}: none of the checkpoint's held-out rollouts are in this dataset")
     report: dict = {"command": command, "data": str(data), "models": str(model_dir),
-                    "test_rollouts": len(split["test"]), "test_frames": len(test)}
+                    "test_rollouts": len(split["test"]), "test_frames": len(test),
+                    "grasp_head": dict(grasp.net.head_kwargs) or {"type": "regression"}}
 
     # -- grasp network and Harris on the held-out frames ----------------------------------------------
     harris = HarrisStrategy()
@@ -155,7 +156,8 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
 
     # -- ablations ---------------------------------------------------------------------------------------------
     tcfg = TrainConfig(**{k: tuple(v) if k in ("robots", "lrs", "regs") else v
-                          for k, v in grasp.record["config"].items()})
+                          for k, v in grasp.record["config"].items() if k in TrainConfig.__dataclass_fields__})
+    tcfg.grasp_head = dict(grasp.net.head_kwargs)  # the ablations retrain the evaluated network's own head
     best = grasp.record["metrics"]["best"]
     if cfg.ablate_size or cfg.ablate_frozen:
         from .nets import load_extractor
@@ -188,7 +190,7 @@ def _ablate_size(train: Dataset, bank, tbank, val_rows, extractor, tcfg, best, s
         keep = set(perm[: max(1, round(len(perm) * num / den))])
         mask = np.isin(sample_rollout, list(keep))
         rows = bank.rows(mask, labelled=True)
-        net = make_net("grasp", extractor, tcfg.head)
+        net = make_net("grasp", extractor, tcfg.head_for("grasp"))
         t0 = time.perf_counter()
         train_head(net, bank, rows, "grasp", best["lr"], best["reg"], steps, tcfg.batch, tcfg.seed)
         m = evaluate_head(net, tbank, val_rows, "grasp")
@@ -218,7 +220,7 @@ def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, be
 
     steps, batch = cfg.frozen_steps, cfg.frozen_batch
     # frozen: the head on cached features
-    net_f = make_net("grasp", extractor, tcfg.head)
+    net_f = make_net("grasp", extractor, tcfg.head_for("grasp"))
     t0 = time.perf_counter()
     rows = bank.rows(labelled=True)
     curve_f = train_head(net_f, bank, rows, "grasp", best["lr"], best["reg"], steps, batch, tcfg.seed,
@@ -231,12 +233,13 @@ def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, be
     imgs = np.empty((len(bank.sample), prep.size[1], prep.size[0]), np.float16)  # the very images of the bank
     for j, (_, _, img, _) in enumerate(network_inputs(train, prep, tcfg.augment, tcfg.seed)):
         imgs[j] = img[..., 0]
-    net_u = make_net("grasp", load_extractor(tcfg.extractor), tcfg.head, freeze=False)
+    net_u = make_net("grasp", load_extractor(tcfg.extractor), tcfg.head_for("grasp"), freeze=False)
     test_inputs = images_to_tensor(np.stack([img for _, _, img, _ in network_inputs(test, prep, False, tcfg.seed)]))
     test_rows = tbank.rows(labelled=True)
 
     def through_everything(net, idx):
-        return net(torch.from_numpy(np.repeat(imgs[idx][:, None].astype(np.float32), 3, axis=1)))
+        return net.head_forward(net.features(torch.from_numpy(np.repeat(imgs[idx][:, None].astype(np.float32), 3,
+                                                                           axis=1))))
 
     t0 = time.perf_counter()
     curve_u = train_head(net_u, bank, rows, "grasp", best["lr"], best["reg"], steps, batch, tcfg.seed,
@@ -388,11 +391,17 @@ def format_report(rep: dict) -> str:
         return "—" if not d or d.get("mean") is None else f"{d['mean']:.1f} ± {d['std']:.1f}"
 
     lines = [f"# Evaluation on {rep['test_frames']} held-out frames ({rep['test_rollouts']} rollouts)", "",
-             f"Command: `{rep.get('command', '')}`", "",
-             "| robot | frames | grasp net L2 (px) vs RGB label | vs simulator corner | Harris: no corner | "
-             "Harris L2 (px) when found |", "|---|---|---|---|---|---|"]
+             f"Command: `{rep.get('command', '')}`", ""]
+    head = rep.get("grasp_head")
+    if head:
+        lines += [f"Grasp network head: {head.get('type', 'regression')} "
+                  f"({', '.join(f'{k} {v}' for k, v in head.items() if k != 'type') or 'defaults'}).", ""]
+    lines += ["| robot | frames | grasp net L2 (px) vs RGB label | median | vs simulator corner | Harris: no corner | "
+              "Harris L2 (px) when found |", "|---|---|---|---|---|---|---|"]
     for robot, g in rep["grasp"].items():
+        med = g["grasp_error_px"].get("median")
         lines.append(f"| {robot} | {g['grasp_error_px']['n']} | {ms(g['grasp_error_px'])} | "
+                     f"{'—' if med is None else f'{med:.1f}'} | "
                      f"{ms(g['grasp_error_vs_truth_px'])} | {g['harris_no_corner']} | {ms(g['harris_error_px'])} |")
     if "success" in rep:
         lines += ["", "| robot | frames | covered | success-net accuracy | false 'covered' | missed 'covered' |",

@@ -440,6 +440,100 @@ class Head(nn.Module):
         return self.out(self.fc(torch.flatten(self.conv(features), 1)))
 
 
+class HeatmapHead(nn.Module):
+    """A fully convolutional pick-point head: a score for every feature cell, the pick point at the best one.
+
+    ``conv(in_channels -> width, 3×3)`` then one 3×3 convolution of ``width`` channels per entry of
+    ``dilations`` after the first (dilated, so that the last layer sees the context that tells one
+    corner from another), leaky ReLU (slope 0.1) after each, and a 1×1 convolution to one score per
+    cell.  The output of :meth:`forward` is the ``(B, h, w)`` score map; :meth:`decode` turns it into
+    the normalised pick point ``(x/W - 0.5, y/H - 0.5)`` of the best-scoring cell, refined by a
+    soft-argmax over its 3×3 neighbourhood (sub-cell precision), and :meth:`loss` is the Kullback-Leibler
+    divergence of the softmax over all cells from a Gaussian of ``sigma`` cells around the label (the
+    cross-entropy less the target's own entropy, so that a perfect score map has loss 0).
+
+    Unlike regressing ``(x, y)`` with dense layers, which answers the *mean* of the places a label
+    can be (between two corners, often on bare sheet), the score map picks the most likely one.
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        in_hw: tuple[int, int],
+        out_dim: int = 2,
+        width: int = 32,
+        dilations: Sequence[int] = (1, 2, 4, 1),
+        sigma: float = 1.0,
+        negative_slope: float = LEAKY_SLOPE,
+    ) -> None:
+        super().__init__()
+        if int(out_dim) != 2:
+            raise ConfigError("a heatmap head predicts a pick point (out_dim 2); the success network needs "
+                              "the regression head")
+        if not dilations or not all(isinstance(d, int) and d >= 1 for d in dilations):
+            raise ConfigError(f"heatmap head dilations must be positive integers, got {tuple(dilations)}")
+        if int(width) < 1 or not float(sigma) > 0:
+            raise ConfigError(f"heatmap head width must be positive and sigma > 0, got {width}, {sigma}")
+        self.in_channels, self.in_hw, self.out_dim = int(in_channels), tuple(int(v) for v in in_hw), 2
+        self.sigma = float(sigma)
+        layers: list[nn.Module] = []
+        ch = self.in_channels
+        for d in dilations:
+            layers += [nn.Conv2d(ch, int(width), 3, 1, int(d), dilation=int(d)),
+                       nn.LeakyReLU(negative_slope, inplace=True)]
+            ch = int(width)
+        self.body = nn.Sequential(*layers)
+        self.score = nn.Conv2d(ch, 1, 1)
+        h, w = self.in_hw
+        self.register_buffer("_xs", (torch.arange(w, dtype=torch.float32) + 0.5) / w - 0.5, persistent=False)
+        self.register_buffer("_ys", (torch.arange(h, dtype=torch.float32) + 0.5) / h - 0.5, persistent=False)
+
+    def forward(self, features: Tensor) -> Tensor:
+        """``(B, in_channels, h, w)`` features -> ``(B, h, w)`` scores (logits of the softmax over cells)."""
+        if tuple(features.shape[-2:]) != self.in_hw or features.shape[1] != self.in_channels:
+            raise ValueError(f"HeatmapHead expects (B, {self.in_channels}, {self.in_hw[0]}, {self.in_hw[1]}) "
+                             f"features, got {tuple(features.shape)}")
+        return self.score(self.body(features))[:, 0]
+
+    def decode(self, scores: Tensor) -> Tensor:
+        """``(B, h, w)`` scores -> ``(B, 2)`` normalised pick points: the best cell, refined over its 3×3."""
+        b, h, w = scores.shape
+        best = scores.reshape(b, -1).argmax(dim=1)
+        cy, cx = best // w, best % w
+        offs = torch.arange(-1, 2, device=scores.device)
+        yy = (cy[:, None] + offs[None]).clamp(0, h - 1)  # (B, 3)
+        xx = (cx[:, None] + offs[None]).clamp(0, w - 1)
+        rows = torch.arange(b, device=scores.device)[:, None, None]
+        win = scores[rows, yy[:, :, None], xx[:, None, :]]  # (B, 3, 3)
+        # a clamped (repeated) border cell must not count twice
+        valid = ((cy[:, None] + offs[None]) == yy)[:, :, None] & ((cx[:, None] + offs[None]) == xx)[:, None, :]
+        p = torch.softmax(win.masked_fill(~valid, float("-inf")).reshape(b, 9), dim=1).reshape(b, 3, 3)
+        x = (p * self._xs[xx][:, None, :]).sum(dim=(1, 2))
+        y = (p * self._ys[yy][:, :, None]).sum(dim=(1, 2))
+        return torch.stack([x, y], dim=1)
+
+    def target(self, y: Tensor) -> Tensor:
+        """``(B, 2)`` normalised labels -> ``(B, h·w)`` target distributions (a Gaussian of ``sigma`` cells)."""
+        h, w = self.in_hw
+        gx = (y[:, 0] + 0.5) * w - 0.5  # the label in cell units (cell centres at integers)
+        gy = (y[:, 1] + 0.5) * h - 0.5
+        cx = torch.arange(w, dtype=y.dtype, device=y.device)
+        cy = torch.arange(h, dtype=y.dtype, device=y.device)
+        g = torch.exp(-((cx[None, None, :] - gx[:, None, None]) ** 2 + (cy[None, :, None] - gy[:, None, None]) ** 2)
+                      / (2 * self.sigma ** 2))
+        g = g.reshape(len(y), -1)
+        return g / g.sum(dim=1, keepdim=True).clamp_min(1e-12)
+
+    def loss(self, scores: Tensor, y: Tensor) -> Tensor:
+        """KL divergence of the softmax over cells from :meth:`target` (mean over the batch; 0 is perfect)."""
+        logp = torch.log_softmax(scores.reshape(len(scores), -1), dim=1)
+        t = self.target(y)
+        return (torch.special.xlogy(t, t) - t * logp).sum(dim=1).mean()
+
+
+#: Head types of the grasp network (the success network always uses :class:`Head`).
+HEAD_TYPES = {"regression": Head, "heatmap": HeatmapHead}
+
 KINDS = {"grasp": 2, "success": 1}
 
 
@@ -448,7 +542,11 @@ class PickNet(nn.Module):
 
     The grasp network outputs ``(B, 2)``: the pick point normalised as
     ``(x/W - 0.5, y/H - 0.5)`` (see :func:`to_target` / :func:`from_target`);
-    the success network outputs ``(B, 1)`` logits.  With ``freeze_extractor``
+    the success network outputs ``(B, 1)`` logits.  ``head_kwargs["type"]`` picks the grasp
+    network's head: ``"regression"`` (the default and the paper's: :class:`Head`) or
+    ``"heatmap"`` (:class:`HeatmapHead`); the other keys are that head's arguments.  Training works
+    on the raw :meth:`head_forward` output with :meth:`loss`; :meth:`decode` (applied by
+    :meth:`forward`) turns it into points or logits.  With ``freeze_extractor``
     (the default) the extractor's parameters do not require gradients and it
     stays in eval mode even when the network is put in train mode, so its
     BatchNorm statistics do not drift.  ``input_size`` is the ``(width, height)``
@@ -472,7 +570,17 @@ class PickNet(nn.Module):
         self.freeze_extractor = bool(freeze_extractor)
         fw, fh = extractor.feature_size(*self.input_size)
         self.head_kwargs = dict(head_kwargs or {})
-        self.head = Head(extractor.out_channels, (fh, fw), KINDS[kind], **self.head_kwargs)
+        kwargs = dict(self.head_kwargs)
+        head_type = kwargs.pop("type", "regression")
+        if head_type not in HEAD_TYPES:
+            raise ConfigError(f"head type must be one of {', '.join(HEAD_TYPES)}, got {head_type!r}")
+        if head_type == "heatmap" and kind != "grasp":
+            raise ConfigError(f"the {kind} network needs the regression head, not a heatmap head")
+        self.head_type = head_type
+        try:
+            self.head = HEAD_TYPES[head_type](extractor.out_channels, (fh, fw), KINDS[kind], **kwargs)
+        except TypeError as e:  # an unknown or missing keyword
+            raise ConfigError(f"{head_type} head: {e}") from None
         if self.freeze_extractor:
             for p in self.extractor.parameters():
                 p.requires_grad_(False)
@@ -493,15 +601,29 @@ class PickNet(nn.Module):
         return self.extractor(x)
 
     def head_forward(self, features: Tensor) -> Tensor:
-        """The head alone, on features from :meth:`features` (e.g. cached once per augmented image)."""
+        """The head's raw output on features from :meth:`features` (e.g. cached once per augmented image):
+        what :meth:`loss` takes — points or logits, or a heatmap head's ``(B, h, w)`` scores."""
         return self.head(features)
+
+    def decode(self, out: Tensor) -> Tensor:
+        """Raw head output -> ``(B, 2)`` normalised pick points (grasp) or ``(B, 1)`` logits (success)."""
+        return self.head.decode(out) if self.head_type == "heatmap" else out
+
+    def loss(self, out: Tensor, y: Tensor) -> Tensor:
+        """The training loss of raw head output ``out`` against the targets ``y``: the paper's L2 on the
+        normalised point (regression head), the heatmap head's cross-entropy, or binary cross-entropy (success)."""
+        if self.head_type == "heatmap":
+            return self.head.loss(out, y)
+        if self.kind == "grasp":
+            return ((out - y) ** 2).sum(dim=1).mean()
+        return nn.functional.binary_cross_entropy_with_logits(out[:, 0], y)
 
     def forward(self, x: Tensor) -> Tensor:
         """``(B, 3, H, W)`` images in [0, 255] -> ``(B, 2)`` normalised pick points or ``(B, 1)`` logits."""
         if tuple(x.shape[-2:]) != (self.input_size[1], self.input_size[0]):
             raise ValueError(f"PickNet expects (B, 3, {self.input_size[1]}, {self.input_size[0]}) images, "
                              f"got {tuple(x.shape)}")
-        return self.head_forward(self.features(x))
+        return self.decode(self.head_forward(self.features(x)))
 
     def trainable_parameters(self) -> list[nn.Parameter]:
         """The parameters an optimiser should update (the head's only, when the extractor is frozen)."""

@@ -44,6 +44,14 @@ from .preprocess import Preprocessing, augment, scale_depth, to_network_input
 #: the dense layers (held-out error 52 vs 58 px without, on a first 800-frame collection).
 DEFAULT_HEAD = {"conv_channels": [32, 32], "conv_strides": [2, 1], "fc": [128, 128], "dropout": 0.5}
 
+#: The grasp network's heads: ``heatmap`` (the default; a score per feature cell, see
+#: :class:`~bedtask.learning.nets.HeatmapHead`) and ``regression`` (the paper's: :data:`DEFAULT_HEAD`
+#: regressing ``(x, y)``).  The success network always uses :data:`DEFAULT_HEAD`'s form (``TrainConfig.head``).
+GRASP_HEADS = {
+    "heatmap": {"type": "heatmap", "width": 32, "dilations": [1, 2, 4, 1], "sigma": 1.0},
+    "regression": {"type": "regression", **DEFAULT_HEAD},
+}
+
 
 @dataclass
 class TrainConfig:
@@ -58,6 +66,7 @@ class TrainConfig:
     cv_steps: int = 300
     steps: int = 2000
     head: dict = field(default_factory=lambda: dict(DEFAULT_HEAD))
+    grasp_head: dict = field(default_factory=lambda: dict(GRASP_HEADS["heatmap"]))
     augment: bool = True
     equalize: bool = False
     seed: int = 0
@@ -74,6 +83,10 @@ class TrainConfig:
         for name in ("batch", "cv_steps", "steps", "threads"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
+
+    def head_for(self, kind: str) -> dict:
+        """The head arguments of the ``kind`` network: ``grasp_head`` for the grasp network, ``head`` otherwise."""
+        return dict(self.grasp_head) if kind == "grasp" else dict(self.head)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -275,14 +288,6 @@ def make_net(kind: str, extractor, head: dict, freeze: bool = True):
     return PickNet(kind, extractor, kwargs, freeze_extractor=freeze, input_size=INPUT_SIZE)
 
 
-def _loss_fn(kind: str):
-    import torch
-
-    if kind == "grasp":
-        return lambda out, y: ((out - y) ** 2).sum(dim=1).mean()
-    return lambda out, y: torch.nn.functional.binary_cross_entropy_with_logits(out[:, 0], y)
-
-
 def evaluate_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, image_size=(640, 480),
                   batch: int = 256) -> dict:
     """Metrics of the head of ``net`` on feature rows: pixel L2 error (grasp) or accuracy (success)."""
@@ -293,7 +298,7 @@ def evaluate_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, image_siz
     with torch.no_grad():
         for i in range(0, len(rows), batch):
             f = torch.from_numpy(np.asarray(bank.feats[rows[i:i + batch]], np.float32))
-            outs.append(net.head_forward(f).numpy())
+            outs.append(net.decode(net.head_forward(f)).numpy())
     out = np.concatenate(outs) if outs else np.zeros((0, 2 if kind == "grasp" else 1))
     return metrics_of(kind, out, bank.target[rows] if kind == "grasp" else bank.covered[rows], image_size)
 
@@ -321,8 +326,8 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
     """Adam on the trainable parameters of ``net`` over the bank's ``rows`` for ``steps`` steps of ``batch``.
 
     By default a batch is the cached features of its rows through the head
-    (``net.head_forward``); ``forward(net, rows) -> outputs`` replaces that,
-    e.g. to run images through the whole network when nothing is frozen.
+    (``net.head_forward``); ``forward(net, rows) -> raw head outputs`` replaces that,
+    e.g. to run images through the whole network when nothing is frozen.  The loss is ``net.loss``.
     Every ``curve_every`` steps a point of the learning curve is recorded: the
     mean training loss since the last point and, with ``val_fn(net) -> float``,
     a held-out figure.  Returns the curve (empty without ``curve_every``).
@@ -332,7 +337,6 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
     torch.manual_seed(seed)
     rng = np.random.default_rng([seed, 11])
     opt = torch.optim.Adam(net.trainable_parameters(), lr=lr, weight_decay=reg)
-    loss_fn = _loss_fn(kind)
     ys = torch.from_numpy(bank.target if kind == "grasp" else bank.covered)
     curve, running = [], []
     order = rng.permutation(rows)
@@ -347,7 +351,7 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
             out = net.head_forward(torch.from_numpy(np.asarray(bank.feats[idx], np.float32)))
         else:
             out = forward(net, idx)
-        loss = loss_fn(out, ys[idx])
+        loss = net.loss(out, ys[idx])
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -380,7 +384,7 @@ def cross_validate(bank: FeatureBank, train_mask: np.ndarray, kind: str, extract
                 val = train_mask & np.isin(sample_group, vg)
                 tr = bank.rows(train_mask & ~val, labelled=labelled)
                 va = bank.rows(val, labelled=labelled, original_only=True)
-                net = make_net(kind, extractor, cfg.head)
+                net = make_net(kind, extractor, cfg.head_for(kind))
                 train_head(net, bank, tr, kind, lr, reg, cfg.cv_steps, cfg.batch, cfg.seed + k)
                 m = evaluate_head(net, bank, va, kind)
                 scores.append(m["error_px_mean"] if kind == "grasp" else m["accuracy"])
@@ -437,7 +441,7 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
         table = cross_validate(bank, everything, kind, extractor, cfg, stream)
         best = best_setting(table, kind)
         t_cv = time.perf_counter() - t1
-        net = make_net(kind, extractor, cfg.head)
+        net = make_net(kind, extractor, cfg.head_for(kind))
         rows = bank.rows(labelled=kind == "grasp")
         val_rows = test_bank.rows(labelled=kind == "grasp") if test_bank is not None else None
         t2 = time.perf_counter()
@@ -451,7 +455,7 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
                           split={"train": train_r, "test": test_r},
                           metrics=metrics, data=str(data), command=command)
         _write_cv_csv(out / f"cv_{kind}.csv", table)
-        _plot_curve(out / f"learning_curve_{kind}.png", curve, kind)
+        _plot_curve(out / f"learning_curve_{kind}.png", curve, kind, _LOSS_NAMES[kind, net.head_type])
         summary[kind] = {"checkpoint": str(path), **{k: v for k, v in metrics.items() if k != "curve"}}
         nan = float("nan")
         if kind == "grasp":
@@ -484,6 +488,10 @@ def _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows, str
                       val_fn=val_fn, curve_every=max(1, cfg.steps // 20), stream=stream, label=f"{kind} ")
 
 
+_LOSS_NAMES = {("grasp", "regression"): "L2", ("grasp", "heatmap"): "KL divergence over cells",
+               ("success", "regression"): "BCE"}
+
+
 def _write_cv_csv(path: Path, table: list[dict]) -> None:
     lines = ["kind,lr,reg,folds,steps,mean,std,wall_s," + ",".join(f"fold{i}" for i in range(table[0]["folds"]))]
     for r in table:
@@ -492,7 +500,7 @@ def _write_cv_csv(path: Path, table: list[dict]) -> None:
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
-def _plot_curve(path: Path, curve: list[dict], kind: str) -> None:
+def _plot_curve(path: Path, curve: list[dict], kind: str, loss_name: str = "L2") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -502,7 +510,7 @@ def _plot_curve(path: Path, curve: list[dict], kind: str) -> None:
     steps = [p["step"] for p in curve]
     ax.plot(steps, [p["train_loss"] for p in curve], label="training loss", color="tab:blue")
     ax.set_xlabel("Adam step")
-    ax.set_ylabel("training loss (L2)" if kind == "grasp" else "training loss (BCE)")
+    ax.set_ylabel(f"training loss ({loss_name})")
     if any("val" in p for p in curve):
         ax2 = ax.twinx()
         ax2.plot(steps, [p.get("val", np.nan) for p in curve], color="tab:red",
