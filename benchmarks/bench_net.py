@@ -6,7 +6,10 @@ warm-up), the extractor and the head alone at batch 1, the per-image feature
 extraction at batch 32 and 8 (as training caches features), and parameter counts.  ``--resnet18 D``
 also times a ResNet-18 truncated after layer D (random weights: timing only).
 
-    .venv/bin/python benchmarks/bench_net.py [--runs 200] [--resnet18 3]
+The head is the one of the shipped grasp network (``bedtask/models/grasp.pt``) unless ``--head`` names
+one of ``bedtask train``'s (``heatmap``, ``regression``).
+
+    .venv/bin/python benchmarks/bench_net.py [--runs 200] [--head heatmap] [--resnet18 3]
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import numpy as np
 import torch
 
 from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, FeatureExtractor, PickNet, build_extractor, load_extractor
+from bedtask.learning.train import GRASP_HEADS
 
 
 def _times(fn, x: torch.Tensor, runs: int, warmup: int) -> np.ndarray:
@@ -37,9 +41,9 @@ def _count(m: torch.nn.Module) -> int:
     return sum(p.numel() for p in m.parameters())
 
 
-def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int) -> None:
-    """Print the figures for one extractor."""
-    net = PickNet("grasp", extractor).eval()
+def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int, head: dict) -> None:
+    """Print the figures for one extractor with the grasp head ``head`` (its keyword arguments)."""
+    net = PickNet("grasp", extractor, head).eval()
     w, h = INPUT_SIZE
     x1 = torch.rand(1, 3, h, w) * 255
     x32 = torch.rand(32, 3, h, w) * 255
@@ -53,6 +57,7 @@ def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int) ->
     fw, fh = extractor.feature_size(w, h)
     print(f"\n{name}: {extractor.spec.arch}, widths {extractor.spec.widths}, blocks {extractor.spec.blocks}, "
           f"stride {extractor.stride} -> features {extractor.out_channels}x{fh}x{fw}")
+    print(f"  head: {net.head_type} {head}")
     print(f"  parameters: extractor {_count(extractor):,}  head {_count(net.head):,}  total {_count(net):,}")
     def line(label: str, t: np.ndarray, extra: str = "") -> None:
         print(f"  {label:<32} median {np.median(t):6.2f} ms   p90 {np.percentile(t, 90):6.2f} ms{extra}")
@@ -70,16 +75,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--weights", default=None, help="extractor file (default: the shipped one)")
     ap.add_argument("--runs", type=int, default=200)
     ap.add_argument("--batch-runs", type=int, default=10)
+    ap.add_argument("--head", choices=sorted(GRASP_HEADS), default=None,
+                    help="time this head of `bedtask train` (default: the shipped grasp network's)")
     ap.add_argument("--resnet18", type=int, default=None, metavar="D", help="also time ResNet-18 up to layer D")
     args = ap.parse_args(argv)
+    if args.head:
+        head = dict(GRASP_HEADS[args.head])
+    else:
+        from bedtask.learning.model import load_model
+
+        head = dict(load_model(kind="grasp").net.head_kwargs)
     torch.set_num_threads(1)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} thread, python {platform.python_version()}, "
           f"input {INPUT_SIZE[0]}x{INPUT_SIZE[1]}")
     bench("shipped extractor" if args.weights is None else args.weights, load_extractor(args.weights), args.runs,
-          args.batch_runs)
+          args.batch_runs, head)
     if args.resnet18:
         bench(f"ResNet-18 to layer{args.resnet18} (random weights)",
-              build_extractor(ExtractorSpec.resnet18(args.resnet18)), max(20, args.runs // 4), 3)
+              build_extractor(ExtractorSpec.resnet18(args.resnet18)), max(20, args.runs // 4), 3, head)
     return 0
 
 

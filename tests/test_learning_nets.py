@@ -175,6 +175,8 @@ def test_picknet_with_a_heatmap_head():
     loss = net.loss(net.head_forward(net.features(x)), torch.zeros(2, 2))
     loss.backward()
     assert all(p.grad is not None for p in net.head.parameters())
+    with_xy = PickNet("grasp", ex, head_kwargs={"type": "heatmap", "width": 8, "coords": True}).eval()
+    assert with_xy.head.body[0].in_channels == ex.out_channels + 2 and with_xy(x).shape == (2, 2)
     with pytest.raises(ConfigError, match="regression head"):
         PickNet("success", ex, head_kwargs={"type": "heatmap"})
     with pytest.raises(ConfigError, match="head type"):

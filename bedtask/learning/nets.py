@@ -451,6 +451,8 @@ class HeatmapHead(nn.Module):
     soft-argmax over its 3×3 neighbourhood (sub-cell precision), and :meth:`loss` is the Kullback-Leibler
     divergence of the softmax over all cells from a Gaussian of ``sigma`` cells around the label (the
     cross-entropy less the target's own entropy, so that a perfect score map has loss 0).
+    With ``coords`` two channels holding each cell's x and y (in [-1, 1]) are appended to the features
+    (CoordConv), so that the scores can depend on where a cell is in the image, not only on what it sees.
 
     Unlike regressing ``(x, y)`` with dense layers, which answers the *mean* of the places a label
     can be (between two corners, often on bare sheet), the score map picks the most likely one.
@@ -464,6 +466,7 @@ class HeatmapHead(nn.Module):
         width: int = 32,
         dilations: Sequence[int] = (1, 2, 4, 1),
         sigma: float = 1.0,
+        coords: bool = False,
         negative_slope: float = LEAKY_SLOPE,
     ) -> None:
         super().__init__()
@@ -475,9 +478,9 @@ class HeatmapHead(nn.Module):
         if int(width) < 1 or not float(sigma) > 0:
             raise ConfigError(f"heatmap head width must be positive and sigma > 0, got {width}, {sigma}")
         self.in_channels, self.in_hw, self.out_dim = int(in_channels), tuple(int(v) for v in in_hw), 2
-        self.sigma = float(sigma)
+        self.sigma, self.coords = float(sigma), bool(coords)
         layers: list[nn.Module] = []
-        ch = self.in_channels
+        ch = self.in_channels + 2 * self.coords
         for d in dilations:
             layers += [nn.Conv2d(ch, int(width), 3, 1, int(d), dilation=int(d)),
                        nn.LeakyReLU(negative_slope, inplace=True)]
@@ -487,12 +490,16 @@ class HeatmapHead(nn.Module):
         h, w = self.in_hw
         self.register_buffer("_xs", (torch.arange(w, dtype=torch.float32) + 0.5) / w - 0.5, persistent=False)
         self.register_buffer("_ys", (torch.arange(h, dtype=torch.float32) + 0.5) / h - 0.5, persistent=False)
+        grid = torch.stack([(2 * self._xs)[None, :].expand(h, w), (2 * self._ys)[:, None].expand(h, w)])
+        self.register_buffer("_grid", grid[None].contiguous(), persistent=False)
 
     def forward(self, features: Tensor) -> Tensor:
         """``(B, in_channels, h, w)`` features -> ``(B, h, w)`` scores (logits of the softmax over cells)."""
         if tuple(features.shape[-2:]) != self.in_hw or features.shape[1] != self.in_channels:
             raise ValueError(f"HeatmapHead expects (B, {self.in_channels}, {self.in_hw[0]}, {self.in_hw[1]}) "
                              f"features, got {tuple(features.shape)}")
+        if self.coords:
+            features = torch.cat([features, self._grid.expand(len(features), -1, -1, -1)], dim=1)
         return self.score(self.body(features))[:, 0]
 
     def decode(self, scores: Tensor) -> Tensor:
