@@ -103,7 +103,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--lrs", default="3e-4,1e-3", help="learning rates to cross-validate (default 3e-4,1e-3)")
     t.add_argument("--regs", default="1e-5,1e-4", help="L2 regularisation to cross-validate (default 1e-5,1e-4)")
     t.add_argument("--cv-steps", type=int, default=300, metavar="N", help="Adam steps per CV fit (default 300)")
-    t.add_argument("--steps", type=int, default=2000, metavar="N", help="Adam steps of the final fit (default 2000)")
+    t.add_argument("--steps", type=int, default=3000, metavar="N", help="Adam steps of the final fit (default 3000)")
     t.add_argument("--batch", type=int, default=32, metavar="B", help="batch size (default 32)")
     t.add_argument("--extractor", metavar="FILE",
                    help="pre-trained extractor weights (bedtask extractor or torchvision ResNet-18 state_dict; "

@@ -64,7 +64,7 @@ class TrainConfig:
     regs: tuple[float, ...] = (1e-5, 1e-4)
     batch: int = 32
     cv_steps: int = 300
-    steps: int = 2000
+    steps: int = 3000
     head: dict = field(default_factory=lambda: dict(DEFAULT_HEAD))
     grasp_head: dict = field(default_factory=lambda: dict(GRASP_HEADS["heatmap"]))
     augment: bool = True
