@@ -196,3 +196,19 @@ def test_a_heatmap_checkpoint_round_trips(tmp_path):
     with torch.no_grad():
         want = np.array(from_target(net(x)[0].numpy()))
     np.testing.assert_allclose(m.predict_points([depth])[0], want, atol=1e-3)
+
+
+def test_the_paper_regression_head_can_still_be_trained(data, extractor_file, tmp_path):
+    cfg = TrainConfig(holdout=0.2, folds=2, lrs=(1e-3,), regs=(0.0,), cv_steps=5, steps=20, batch=8, head=HEAD,
+                      grasp_head={"type": "regression", **HEAD}, extractor=str(extractor_file), threads=1)
+    summary = train(data, tmp_path, cfg, kinds=("grasp",), stream=None)
+    m = load_model(tmp_path / "grasp.pt", kind="grasp")
+    assert m.net.head_type == "regression" and summary["config"]["grasp_head"]["type"] == "regression"
+    assert m.predict_points([np.full((480, 640), 1.2, np.float32)]).shape == (1, 2)
+
+
+def test_the_default_grasp_network_is_the_heatmap_head(trained):
+    out, summary = trained
+    assert load_model(out / "grasp.pt").net.head_type == "heatmap"
+    assert load_model(out / "success.pt").net.head_type == "regression"
+    assert summary["config"]["grasp_head"]["type"] == "heatmap"
