@@ -172,8 +172,8 @@ def test_evaluate_reports_errors_harris_success_and_ablations(trained, data, tmp
     assert 0 <= rep["success"]["all"]["accuracy"] <= 1
     assert [r["fraction"] for r in rep["ablation_size"]] == ["1/9", "2/9", "4/9", "6/9", "9/9"]
     assert rep["ablation_frozen"]["frozen"]["error_px_mean"] > 0 and rep["ablation_frozen"]["full"]["wall_s"] > 0
-    for name in ("per_image.csv", "scatter.png", "heatmap.png", "harris_examples.png", "ablation_size.png",
-                 "ablation_size.csv", "ablation_frozen.png", "report.md", "evaluation.json"):
+    for name in ("per_image.csv", "scatter.png", "heatmap.png", "harris_examples.png", "scores.png",
+                 "ablation_size.png", "ablation_size.csv", "ablation_frozen.png", "report.md", "evaluation.json"):
         assert (tmp_path / name).is_file(), name
     rows = (tmp_path / "per_image.csv").read_text().splitlines()
     assert rows[0].startswith("sample,robot,rollout,pull")
@@ -196,6 +196,10 @@ def test_a_heatmap_checkpoint_round_trips(tmp_path):
     with torch.no_grad():
         want = np.array(from_target(net(x)[0].numpy()))
     np.testing.assert_allclose(m.predict_points([depth])[0], want, atol=1e-3)
+    p = m.predict_scores([depth, depth])
+    assert p.shape == (2, 28, 28) and np.allclose(p.sum(axis=(1, 2)), 1.0)
+    i, j = np.unravel_index(p[0].argmax(), p[0].shape)  # the point is refined within the best cell's 3x3
+    assert abs(want[0] / (640 / 28) - (j + 0.5)) <= 1 and abs(want[1] / (480 / 28) - (i + 0.5)) <= 1
 
 
 def test_the_paper_regression_head_can_still_be_trained(data, extractor_file, tmp_path):
@@ -205,6 +209,8 @@ def test_the_paper_regression_head_can_still_be_trained(data, extractor_file, tm
     m = load_model(tmp_path / "grasp.pt", kind="grasp")
     assert m.net.head_type == "regression" and summary["config"]["grasp_head"]["type"] == "regression"
     assert m.predict_points([np.full((480, 640), 1.2, np.float32)]).shape == (1, 2)
+    with pytest.raises(ValueError, match="no score map"):
+        m.predict_scores([np.full((480, 640), 1.2, np.float32)])
 
 
 def test_the_default_grasp_network_is_the_heatmap_head(trained):

@@ -153,6 +153,8 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     _plot_scatter(out / "scatter.png", rep, [s.label for s in train if s.label is not None])
     _plot_heatmap(out / "heatmap.png", rep, rows)
     _plot_harris(out / "harris_examples.png", test, rows)
+    if getattr(grasp.net, "head_type", "regression") == "heatmap" and rows:
+        _plot_scores(out / "scores.png", test, rows, grasp)
 
     # -- ablations ---------------------------------------------------------------------------------------------
     tcfg = TrainConfig(**{k: tuple(v) if k in ("robots", "lrs", "regs") else v
@@ -367,6 +369,34 @@ def _plot_harris(path: Path, test: Dataset, rows: list[dict], n: int = 3) -> Non
                      + (f"{r['harris_error_px']:.0f} px" if r["harris_error_px"] is not None else "none"), fontsize=8)
         ax.axis("off")
     axes[0].legend(loc="lower left", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _plot_scores(path: Path, test: Dataset, rows: list[dict], grasp, n: int = 4) -> None:
+    """A heatmap grasp network's score map over held-out frames: two of its best and two of its worst."""
+    import cv2
+
+    plt = _plt()
+    by_id = {s.id: s for s in test}
+    ranked = sorted(rows, key=lambda r: r["error_px"])
+    pick = ranked[: n // 2] + ranked[len(ranked) - (n - n // 2):] if len(ranked) > n else ranked
+    fig, axes = plt.subplots(1, len(pick), figsize=(4.2 * len(pick), 3.4), dpi=100)
+    axes = np.atleast_1d(axes)
+    for ax, r in zip(axes, pick, strict=False):
+        depth = by_id[r["sample"]].depth()
+        p = grasp.predict_scores([depth])[0]
+        big = cv2.resize((p / max(p.max(), 1e-12)).astype(np.float32), depth.shape[::-1],
+                         interpolation=cv2.INTER_NEAREST)
+        ax.imshow(colorize_depth(depth))
+        ax.imshow(big, cmap="magma", alpha=0.55 * (big > 0.02), vmin=0, vmax=1)
+        ax.plot(r["label_u"], r["label_v"], "x", color="lime", ms=10, mew=2, label="label")
+        ax.plot(r["pred_u"], r["pred_v"], "o", mfc="none", color="cyan", ms=12, mew=2, label="network")
+        ax.set_title(f"{r['sample']}: {r['error_px']:.0f} px (best cell p = {p.max():.2f})", fontsize=8)
+        ax.axis("off")
+    axes[0].legend(loc="lower left", fontsize=7)
+    fig.suptitle("heatmap head: probability of each feature cell (brighter = likelier)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -70,8 +70,9 @@ class LoadedModel:
 
         return images_to_tensor(np.stack([preprocess_depth(d, self.prep) for d in depths]))
 
-    def _forward(self, depths: Sequence[np.ndarray], kind: str) -> np.ndarray:
-        """The raw network output for depth images (metres) of the size it was trained on."""
+    def _forward(self, depths: Sequence[np.ndarray], kind: str, raw: bool = False) -> np.ndarray:
+        """The network output for depth images (metres) of the size it was trained on (``raw``: the head's
+        undecoded output, e.g. a heatmap head's score map)."""
         import torch
 
         if self.kind != kind:
@@ -84,7 +85,9 @@ class LoadedModel:
                 raise ValueError(f"the {self.kind} network {self.path.name} was trained on {w}x{h} depth images, "
                                  f"got {got}")
         with torch.no_grad():
-            return self.net(self.inputs(depths)).numpy().astype(np.float64)
+            x = self.inputs(depths)
+            out = self.net.head_forward(self.net.features(x)) if raw else self.net(x)
+            return out.numpy().astype(np.float64)
 
     def predict_points(self, depths: Sequence[np.ndarray]) -> np.ndarray:
         """Grasp network: ``(N, 2)`` pick points ``(u, v)`` in pixels of the depth images."""
@@ -92,6 +95,16 @@ class LoadedModel:
 
         u, v = from_target(self._forward(depths, "grasp"), *self.image_size)
         return np.stack([np.atleast_1d(u), np.atleast_1d(v)], axis=-1)
+
+    def predict_scores(self, depths: Sequence[np.ndarray]) -> np.ndarray:
+        """Heatmap grasp network: ``(N, h, w)`` probabilities over its feature cells (the softmax of the score
+        map; cell ``(i, j)`` covers rows ``i·H/h …`` and columns ``j·W/w …`` of the depth image)."""
+        if getattr(self.net, "head_type", "regression") != "heatmap":
+            raise ValueError(f"{self.path.name} has a {getattr(self.net, 'head_type', 'regression')} head: "
+                             "no score map (only heatmap grasp networks have one)")
+        s = self._forward(depths, "grasp", raw=True)
+        p = np.exp(s - s.max(axis=(1, 2), keepdims=True))
+        return p / p.sum(axis=(1, 2), keepdims=True)
 
     def predict_covered(self, depths: Sequence[np.ndarray]) -> np.ndarray:
         """Success network: ``(N,)`` probabilities that the near side is covered enough."""
