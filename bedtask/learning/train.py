@@ -16,10 +16,13 @@
    ``steps`` steps; the checkpoint (:mod:`bedtask.learning.model`) carries its
    preprocessing, configuration, split and metrics.
 
-The grasp network regresses the pick point ``(x/640 - 0.5, y/480 - 0.5)`` with
-the L2 loss; L2 regularisation is Adam's weight decay.  The success network
-has the same architecture with one logit (binary cross-entropy): is the near
-side covered enough (``covered`` in the dataset).  The grasp network trains on
+The grasp network's head is ``grasp_head`` (:data:`GRASP_HEADS`): by default a
+heatmap head, a score per feature cell trained with the KL divergence to a
+Gaussian at the label (:class:`~bedtask.learning.nets.HeatmapHead`); or the
+paper's head, regressing the pick point ``(x/640 - 0.5, y/480 - 0.5)`` with the
+L2 loss.  L2 regularisation is Adam's weight decay.  The success network has
+the paper's head with one logit (binary cross-entropy): is the near side
+covered enough (``covered`` in the dataset).  The grasp network trains on
 frames with a label; the success network on all frames.
 """
 
