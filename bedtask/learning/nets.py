@@ -5,7 +5,8 @@ Pascal VOC, 14×14×1024 features) followed by two convolution layers and two
 dense layers (conv 3×3/256 stride 2, conv 3×3/256, FC 1024, FC 1024, leaky ReLU
 0.1).  The *grasp network* regresses the pick point as ``(x/640 - 0.5, y/480 - 0.5)``;
 the *success network*, of the same architecture, outputs one logit (is the side
-covered enough).
+covered enough).  Here the grasp network can also have a :class:`HeatmapHead`
+(the default of ``bedtask train``): a score per feature cell, the best one taken.
 
 No weights can be downloaded here, so the extractor is either
 

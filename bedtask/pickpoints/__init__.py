@@ -8,7 +8,7 @@ random     a uniformly random blanket pixel on the robot's half of the bed
 analytic   the highest reachable blanket point, from depth (paper's baseline)
 harris     the Harris corner on the bed nearest the image's bottom right
 human      a person's click on the depth image in a web page (asynchronous)
-learned    the paper's grasp network: a pick point regressed from depth
+learned    the paper's grasp network: a pick point found in the depth image
 =========  ===================================================================
 
 Each strategy is one module with one :class:`PickPointStrategy` subclass,

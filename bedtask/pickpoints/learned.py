@@ -1,11 +1,12 @@
-"""``learned``: the paper's grasp network — a pick point regressed from the depth image.
+"""``learned``: the paper's grasp network — a pick point found in the depth image.
 
 The network (:mod:`bedtask.learning.nets`: a frozen pre-trained feature
-extractor plus two convolution and two dense layers) sees only the depth image,
-preprocessed as it was in training (the checkpoint carries its own
-:class:`~bedtask.learning.preprocess.Preprocessing`: the 1.4 m cut-off, scaling
-to 0-255, triplication, resizing).  It regresses the pick point as
-``(u/640 - 0.5, v/480 - 0.5)``; that is turned back into pixels.  The network
+extractor plus a head — the shipped one scores every feature cell and takes the
+best, the paper's regresses with two convolution and two dense layers) sees
+only the depth image, preprocessed as it was in training (the checkpoint
+carries its own :class:`~bedtask.learning.preprocess.Preprocessing`: the 1.4 m
+cut-off, scaling to 0-255, triplication, resizing).  It outputs the pick point
+as ``(u/640 - 0.5, v/480 - 0.5)``; that is turned back into pixels.  The network
 was trained on images from both sides of the bed (and their mirror images), so
 no per-side flipping is done here.
 
