@@ -86,7 +86,7 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
         raise ConfigError(f"{data}: none of the checkpoint's held-out rollouts are in this dataset")
     report: dict = {"command": command, "data": str(data), "models": str(model_dir),
                     "test_rollouts": len(split["test"]), "test_frames": len(test),
-                    "grasp_head": dict(grasp.net.head_kwargs) or {"type": "regression"}}
+                    "grasp_head": {"type": grasp.net.head_type, **grasp.net.head_kwargs}}
 
     # -- grasp network and Harris on the held-out frames ----------------------------------------------
     harris = HarrisStrategy()
@@ -153,7 +153,7 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     _plot_scatter(out / "scatter.png", rep, [s.label for s in train if s.label is not None])
     _plot_heatmap(out / "heatmap.png", rep, rows)
     _plot_harris(out / "harris_examples.png", test, rows)
-    if getattr(grasp.net, "head_type", "regression") == "heatmap" and rows:
+    if grasp.net.head_type == "heatmap" and rows:
         _plot_scores(out / "scores.png", test, rows, grasp)
 
     # -- ablations ---------------------------------------------------------------------------------------------

@@ -99,8 +99,8 @@ class LoadedModel:
     def predict_scores(self, depths: Sequence[np.ndarray]) -> np.ndarray:
         """Heatmap grasp network: ``(N, h, w)`` probabilities over its feature cells (the softmax of the score
         map; cell ``(i, j)`` covers rows ``i·H/h …`` and columns ``j·W/w …`` of the depth image)."""
-        if getattr(self.net, "head_type", "regression") != "heatmap":
-            raise ValueError(f"{self.path.name} has a {getattr(self.net, 'head_type', 'regression')} head: "
+        if self.net.head_type != "heatmap":
+            raise ValueError(f"{self.path.name} has a {self.net.head_type} head: "
                              "no score map (only heatmap grasp networks have one)")
         s = self._forward(depths, "grasp", raw=True)
         p = np.exp(s - s.max(axis=(1, 2), keepdims=True))
