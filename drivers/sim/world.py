@@ -186,22 +186,25 @@ class BedWorld:
     <material name="sheet_mat" rgba="{sheet} 1" specular="0.02" shininess="0.05"/>
     <material name="frame_mat" rgba="{frame} 1" specular="0.1"/>
   </asset>
+  <default>
+    <default class="sheet"><geom material="sheet_mat" friction="{mu}"/></default>
+  </default>
   <worldbody>
     <light name="key" pos="0.6 -0.8 2.6" dir="-0.25 0.3 -1" diffuse="0.55 0.55 0.55" castshadow="false"/>
     <light name="fill" pos="-0.8 0.9 2.4" dir="0.3 -0.3 -1" diffuse="0.25 0.25 0.25" castshadow="false"/>
     <geom name="floor" type="plane" size="4 4 0.1" material="floor_mat"/>
     <geom name="mattress" type="box" pos="0 0 {(H - r) / 2}" size="{L / 2} {W / 2} {(H - r) / 2}"
-          material="sheet_mat" friction="{mu}"/>
+          class="sheet"/>
     <geom name="mattress_top" type="box" pos="0 0 {H / 2}" size="{L / 2 - r} {W / 2 - r} {H / 2}"
-          material="sheet_mat" friction="{mu}"/>
+          class="sheet"/>
     <geom name="rim_bottom" type="capsule" fromto="{-L / 2 + r} {-W / 2 + r} {H - r} {L / 2 - r} {-W / 2 + r} {H - r}"
-          size="{r}" material="sheet_mat" friction="{mu}"/>
+          size="{r}" class="sheet"/>
     <geom name="rim_top" type="capsule" fromto="{-L / 2 + r} {W / 2 - r} {H - r} {L / 2 - r} {W / 2 - r} {H - r}"
-          size="{r}" material="sheet_mat" friction="{mu}"/>
+          size="{r}" class="sheet"/>
     <geom name="rim_foot" type="capsule" fromto="{L / 2 - r} {-W / 2 + r} {H - r} {L / 2 - r} {W / 2 - r} {H - r}"
-          size="{r}" material="sheet_mat" friction="{mu}"/>
+          size="{r}" class="sheet"/>
     <geom name="rim_head" type="capsule" fromto="{-L / 2 + r} {-W / 2 + r} {H - r} {-L / 2 + r} {W / 2 - r} {H - r}"
-          size="{r}" material="sheet_mat" friction="{mu}"/>
+          size="{r}" class="sheet"/>
     <geom name="headboard" type="box" pos="{-L / 2 - 0.02} 0 {H / 2 + 0.12}"
           size="0.02 {W / 2 + 0.02} {H / 2 + 0.12}" material="frame_mat"/>
     <geom name="footboard" type="box" pos="{L / 2 + 0.02} 0 {H / 2 - 0.05}"
