@@ -619,7 +619,7 @@ class PickNet(nn.Module):
 
     def loss(self, out: Tensor, y: Tensor) -> Tensor:
         """The training loss of raw head output ``out`` against the targets ``y``: the paper's L2 on the
-        normalised point (regression head), the heatmap head's cross-entropy, or binary cross-entropy (success)."""
+        normalised point (regression head), the heatmap head's KL divergence, or binary cross-entropy (success)."""
         if self.head_type == "heatmap":
             return self.head.loss(out, y)
         if self.kind == "grasp":
