@@ -10,6 +10,7 @@
     bedtask summary RUN_DIR|results.jsonl...
     bedtask nodes
     bedtask collect [--out DIR] [--robots hsr,fetch] [--per-robot N] [--pulls K] [--seed S] [--blanket B]
+    bedtask relabel DATA [--dry-run]
     bedtask train [--data DIR] [--out DIR] [--kinds grasp,success] [--folds K] [--lrs ...] [--regs ...] ...
     bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations]
 
@@ -89,6 +90,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="side coverage at which a frame is labelled 'covered' (default 0.9)")
     c.add_argument("--quiet", action="store_true", help="no progress display")
 
+    rl = sub.add_parser("relabel", help="label a collected dataset again with the current labeller",
+                        description="Find the red mark in every frame's RGB image again (e.g. after the "
+                                    "labeller changed) and rewrite the manifest's label columns; the old "
+                                    "manifest is kept beside it. Not while `bedtask collect` writes there.")
+    rl.add_argument("data", metavar="DATA", help="dataset folder")
+    rl.add_argument("--dry-run", action="store_true", help="only count what would change")
+
     t = sub.add_parser("train", help="train the grasp and success networks on a collected dataset",
                        description="Hold out rollouts, cache frozen-extractor features of the 10x augmented "
                                    "frames, choose lr and L2 regularisation by cross-validation grouped by "
@@ -139,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return {"run": _run, "validate": _validate, "show": _show, "replay": _replay, "summary": _summary,
-                "nodes": _nodes, "collect": _collect,
+                "nodes": _nodes, "collect": _collect, "relabel": _relabel,
                 "train": _train, "evaluate": _evaluate}[args.command](args)
     except ConfigError as exc:
         return _fail(str(exc))
@@ -253,6 +261,20 @@ def _collect(args) -> int:
            f"median {a['error_px_median']:.1f} px, mean {a['error_px_mean']:.1f} px")
     print(f"labels: {a['labelled']}/{a['samples']} frames have a red mark; labeller error vs the simulator's "
           f"corner: {err}; {a['covered']} frames 'covered' (written to {Path(args.out) / 'labels.json'})")
+    return 0
+
+
+def _relabel(args) -> int:
+    from .learning.collect import relabel
+
+    s = relabel(args.data, dry_run=args.dry_run)
+    b, a = s["before"], s["after"]
+    verb = "would change" if args.dry_run else "changed"
+    print(f"{args.data}: {s['frames']} frames, {s['changed']} labels {verb} ({s['wall_s']:.0f} s); "
+          f"labelled {b['found']} -> {a['found']}, more than 20 px from the true corner {b['over_20px']} -> "
+          f"{a['over_20px']} (labeller {s['labeller']})")
+    if not args.dry_run:
+        print(f"the old manifest is {s['backup']}; {Path(args.data) / 'labels.json'} rewritten")
     return 0
 
 

@@ -30,3 +30,16 @@ def test_collect_prints_its_summary_and_writes_the_label_report(tmp_path, capsys
     text = capsys.readouterr().out
     assert "1 samples in" in text and "labels: " in text
     assert (out / "labels.json").is_file() and (out / "manifest.csv").is_file()
+
+
+def test_relabel_prints_what_changed(tmp_path, capsys):
+    from learning_data import make_dataset
+
+    make_dataset(tmp_path, rollouts=2, frames=2, robots=("hsr",))
+    assert main(["relabel", str(tmp_path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "1 labels would change" in out and "labelled 3 -> 4" in out
+    assert main(["relabel", str(tmp_path)]) == 0
+    assert "the old manifest is" in capsys.readouterr().out
+    assert main(["relabel", str(tmp_path / "missing")]) == 2
+    assert "no manifest.csv" in capsys.readouterr().err

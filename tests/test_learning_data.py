@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -194,3 +195,47 @@ def test_killing_collect_loses_at_most_the_sample_being_written(tmp_path):
     out = collect(root, CollectConfig(robots=("hsr",), per_robot=n + 2, pulls=3), quiet=True)
     ids = [s.id for s in Dataset.open(root)]
     assert out["samples"] == n + 2 and len(set(ids)) == len(ids)
+
+
+# ----------------------------------------------------------------------------- relabelling
+
+
+def test_relabel_rewrites_only_the_labels_and_keeps_the_old_manifest(tmp_path):
+    from bedtask.learning.collect import relabel
+
+    make_dataset(tmp_path, rollouts=4, frames=2, robots=("hsr",))
+    old_text = (tmp_path / MANIFEST).read_text()
+    before = Dataset.open(tmp_path)
+    assert before.samples[1].label is None  # written without a label, though its mark is in the image
+
+    dry = relabel(tmp_path, dry_run=True)
+    assert dry["changed"] == 1 and dry["before"]["found"] == 7 and dry["after"]["found"] == 8
+    assert (tmp_path / MANIFEST).read_text() == old_text and not list(tmp_path.glob("manifest-before-*"))
+
+    out = relabel(tmp_path)
+    after = Dataset.open(tmp_path)
+    assert [s.id for s in after] == [s.id for s in before]
+    lab = after.samples[1].label
+    tu, tv = before.samples[1].truth  # the fixture's truth is the mark's centre + (1, -1) px
+    assert lab is not None and np.hypot(lab[0] - tu + 1, lab[1] - tv - 1) < 1.5
+    for a, b in zip(before, after, strict=True):  # everything but the label columns is kept
+        keep = [k for k in COLUMNS if not k.startswith("label_")]
+        assert [a.row[k] for k in keep] == [b.row[k] for k in keep]
+    assert Path(out["backup"]).read_text() == old_text
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert meta["labeller"]["margin"] == 0.10 and meta["relabelled"][0]["changed"] == 1
+    assert json.loads((tmp_path / "labels.json").read_text())["all"]["labelled"] == 8
+    assert relabel(tmp_path)["changed"] == 0  # the same labeller again changes nothing
+
+
+def test_label_counts_a_corner_draped_over_the_beds_edge_but_not_one_far_beyond_it():
+    bed = BedGeometry()
+    rgb, depth = frame(400.0, 300.0, 0.7, np.random.default_rng(0))
+    obs = _obs(rgb, depth)
+    y = label_from_rgb(obs, Side.BOTTOM, bed, reach_beyond_centre=1.0, margin=1.0).candidates[0]["xyz"][1]
+    # shift the bed so that the mark lies 6 cm beyond its near edge: inside the 10 cm margin, not inside 3 cm
+    shifted = BedGeometry(width=2 * (abs(y) - 0.06), length=bed.length, height=bed.height)
+    assert label_from_rgb(obs, Side.BOTTOM, shifted, reach_beyond_centre=1.0).found
+    assert not label_from_rgb(obs, Side.BOTTOM, shifted, reach_beyond_centre=1.0, margin=0.03).found
+    far = BedGeometry(width=2 * (abs(y) - 0.15), length=bed.length, height=bed.height)
+    assert not label_from_rgb(obs, Side.BOTTOM, far, reach_beyond_centre=1.0).found

@@ -29,10 +29,13 @@ missing samples are written.
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import multiprocessing as mp
 import os
 import queue
+import shutil
 import sys
 import time
 import traceback
@@ -44,8 +47,8 @@ import numpy as np
 
 from ..errors import ConfigError, DriverError, DriverFault, GraspMissed, GraspSlipped
 from ..types import Side
-from .dataset import META, Dataset, ManifestWriter, make_row, sample_id, write_images
-from .labels import label_from_rgb
+from .dataset import COLUMNS, MANIFEST, META, Dataset, ManifestWriter, make_row, sample_id, with_label, write_images
+from .labels import LABELLER, label_from_rgb
 
 #: Simulated robots collection knows, by the name used in sample rows.
 ROBOT_DRIVERS = {"hsr": "sim-hsr", "fetch": "sim-fetch"}
@@ -265,7 +268,16 @@ def collect(root: str | Path, cfg: CollectConfig, quiet: bool = False, stream: T
         ds = Dataset.open(root)
         have = _existing(ds, cfg)
         counts = {r: len(have[r]["ids"]) for r in cfg.robots}
-        meta = {"config": cfg.to_dict(), "command": command or "", "format": "bedtask-dataset/1"}
+        meta = {"config": cfg.to_dict(), "command": command or "", "format": "bedtask-dataset/1",
+                "labeller": dict(LABELLER)}
+        if meta_path.exists():
+            old = json.loads(meta_path.read_text(encoding="utf-8"))
+            if old.get("labeller") != meta["labeller"]:
+                was = old.get("labeller", "the labeller before 2026-12-13")
+                stream.write(f"note: {root} was labelled by another labeller ({was}); new frames get "
+                             f"{meta['labeller']}: run `bedtask relabel {root}` afterwards\n")
+            if old.get("relabelled"):
+                meta["relabelled"] = old["relabelled"]
         meta_path.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
         start = sum(counts.values())
         prog = _Progress(stream, cfg.per_robot * len(cfg.robots), start, quiet)
@@ -344,3 +356,94 @@ def label_report(ds: Dataset) -> dict:
             "covered": sum(1 for s in ss if s.covered),
         }
     return out
+
+
+def robot_reach(robot: str) -> float:
+    """How far past the bed's centre line the simulated ``robot`` reaches (m): the labeller's half."""
+    from drivers.sim.robots import FETCH, HSR
+
+    specs = {"hsr": HSR, "fetch": FETCH}
+    if robot not in specs:
+        raise ConfigError(f"unknown robot {robot!r} in the dataset; expected one of: {', '.join(specs)}")
+    return specs[robot].reach_beyond_centre
+
+
+def _label_moved(a: dict, b: dict, tol_px: float = 0.5) -> bool:
+    """Whether two manifest rows' labels differ: found in one only, or more than ``tol_px`` apart."""
+    if a["label_found"] != b["label_found"]:
+        return True
+    if a["label_found"] != "1":
+        return False
+    du = float(a["label_u"]) - float(b["label_u"])
+    dv = float(a["label_v"]) - float(b["label_v"])
+    return float(np.hypot(du, dv)) > tol_px
+
+
+def relabel(root: str | Path, dry_run: bool = False, stream: TextIO | None = None) -> dict:
+    """Label every frame of the dataset at ``root`` again, from its RGB and depth images, with the current
+    labeller (:data:`~bedtask.learning.labels.LABELLER`), e.g. after the labeller changed.
+
+    The truth columns, images and every other column are kept.  The manifest is
+    rewritten whole: the old one is first copied to ``manifest-before-relabel-TIME.csv``
+    beside it, the new one written to a temporary file and renamed into place,
+    so a kill at any moment leaves one complete manifest.  ``meta.json`` records
+    the run and ``labels.json`` is recomputed.  Do not run it while ``bedtask
+    collect`` writes to the same folder.  ``dry_run`` only counts.  Returns a
+    summary: frames, labels changed, found / more than 20 px from the truth before and after.
+    """
+    root = Path(root)
+    stream = stream or sys.stderr
+    ds = Dataset.open(root)
+    t0 = time.perf_counter()
+    rows, changed = [], 0
+    before = {"found": 0, "over_20px": 0}
+    after = {"found": 0, "over_20px": 0}
+    for i, s in enumerate(ds):
+        label = label_from_rgb(s.observation(), s.side, reach_beyond_centre=robot_reach(s.robot))
+        row = dict(s.row)
+        truth = s.truth
+        err = None if not (label.found and truth is not None) else float(np.hypot(label.u - truth[0],
+                                                                                  label.v - truth[1]))
+        new = with_label(row, label, err)
+        for tally, r in ((before, row), (after, new)):
+            tally["found"] += r["label_found"] == "1"
+            tally["over_20px"] += r["label_error_px"] not in ("", None) and float(r["label_error_px"]) > 20
+        changed += _label_moved(row, new)
+        rows.append(new)
+        if (i + 1) % 500 == 0:
+            el = time.perf_counter() - t0
+            stream.write(f"relabel: {i + 1}/{len(ds)} frames, {changed} changed ({el:.0f} s, "
+                         f"ETA {el / (i + 1) * (len(ds) - i - 1):.0f} s)\n")
+            stream.flush()
+    summary = {"frames": len(ds), "changed": changed, "before": before, "after": after,
+               "labeller": dict(LABELLER), "wall_s": round(time.perf_counter() - t0, 1)}
+    if dry_run:
+        return summary
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    backup = root / f"manifest-before-relabel-{stamp}.csv"
+    n = 1
+    while backup.exists():
+        n += 1
+        backup = root / f"manifest-before-relabel-{stamp}-{n}.csv"
+    shutil.copyfile(root / MANIFEST, backup)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLUMNS)
+    for r in rows:
+        w.writerow([r[k] for k in COLUMNS])
+    tmp = root / (MANIFEST + ".tmp")
+    with open(tmp, "w", newline="", encoding="utf-8") as f:
+        f.write(buf.getvalue())
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, root / MANIFEST)
+    meta_path = root / META
+    meta = json.loads(meta_path.read_text(encoding="utf-8")) if meta_path.is_file() else {}
+    meta.setdefault("relabelled", []).append({"time": stamp, "labeller_before": meta.get("labeller"),
+                                             "changed": changed, "backup": backup.name})
+    meta["labeller"] = dict(LABELLER)
+    meta_path.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+    (root / "labels.json").write_text(json.dumps(label_report(Dataset.open(root)), indent=2) + "\n",
+                                      encoding="utf-8")
+    summary["backup"] = str(backup)
+    return summary

@@ -95,6 +95,15 @@ def make_row(*, robot: str, blanket: str, seed: int, rollout: str, pull: int, ob
     return {k: _fmt(row[k]) for k in COLUMNS}
 
 
+def with_label(row: dict, label, error_px: float | None) -> dict:
+    """A copy of manifest ``row`` with its label columns replaced by ``label`` (a
+    :class:`~bedtask.learning.labels.Label`) and its error ``error_px`` against the true corner."""
+    new = dict(row)
+    new.update({"label_found": _fmt(bool(label.found)), "label_u": _fmt(label.u), "label_v": _fmt(label.v),
+                "label_reason": _fmt(label.reason), "label_error_px": _fmt(error_px)})
+    return new
+
+
 def write_images(root: str | Path, row: dict, rgb: np.ndarray, depth: np.ndarray) -> None:
     """Write a sample's images atomically (temporary name, then rename) to the paths its row names."""
     root = Path(root)

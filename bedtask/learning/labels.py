@@ -10,7 +10,9 @@ the colour.  :func:`label_from_rgb` does the same with OpenCV:
    blobs smaller than ``min_area`` pixels are specks;
 3. deproject each blob with the depth image and the camera pose (the median
    of its pixels' bed-frame points) and keep the blobs over the robot's half
-   of the bed top — the corner the robot could pull;
+   of the bed top, grown by ``margin`` (10 cm, the margin of
+   :class:`~bedtask.geometry.Workspace`) so that a corner draped over the
+   bed's edge counts — the corner the robot could pull;
 4. the label is the centroid of the kept blob nearest to the robot
    (horizontal distance to the camera), the same rule that defines the
    "nearest free corner" in the simulator.
@@ -33,6 +35,13 @@ from ..types import BedGeometry, Observation, Side
 
 #: HSV ranges (OpenCV: hue 0-180) of the red mark: both ends of the hue circle.
 RED_HSV = (((0, 110, 60), (8, 255, 255)), ((170, 110, 60), (180, 255, 255)))
+
+#: The labeller's settings (:func:`label_from_rgb`'s keywords besides the robot's reach), recorded with a
+#: dataset so that ``bedtask relabel`` can tell labels made by another labeller.  ``margin`` was 0.03 m
+#: before 2026-12-13, which missed corners hanging over the bed's edge (or took the other corner's mark):
+#: on ``data/sim-v2`` the 10 cm margin labels 1787 frames instead of 1675 and has 115 labels more than
+#: 20 px from the true corner instead of 146.
+LABELLER = {"min_area": 6, "margin": 0.10}
 
 
 @dataclass(frozen=True)
@@ -68,12 +77,14 @@ def red_mask(rgb: np.ndarray, hsv_ranges=RED_HSV) -> np.ndarray:
 
 
 def label_from_rgb(obs: Observation, side: Side | str, bed: BedGeometry | None = None,
-                   reach_beyond_centre: float = 0.05, min_area: int = 6, margin: float = 0.03) -> Label:
+                   reach_beyond_centre: float = 0.05, min_area: int = LABELLER["min_area"],
+                   margin: float = LABELLER["margin"]) -> Label:
     """The pick-point label of ``obs``: the red mark nearest the robot on its half of the bed.
 
     ``reach_beyond_centre`` (m) extends the robot's half past the centre line
     as :class:`~bedtask.geometry.Workspace` does; ``margin`` (m) lets a blob
-    hang that far over the bed's edge (a corner draped over the side).
+    hang that far over the bed's edge (a corner draped over the side), as far
+    as the robot's workspace reaches.
     Never raises for a well-formed observation; a mark that is not there is
     ``Label(found=False, reason=...)``.
     """
