@@ -119,6 +119,10 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--grasp-head", choices=("heatmap", "regression"), default="heatmap",
                    help="the grasp network's head: a score per feature cell (heatmap, the default) or the "
                         "paper's two convolutions and two dense layers regressing (x, y) (regression)")
+    t.add_argument("--members", type=int, default=None, metavar="K",
+                   help="heads in the heatmap ensemble, their score maps averaged (default 5; 1: a single head)")
+    t.add_argument("--no-mirror", action="store_true",
+                   help="the deployed grasp network does not average with the mirrored image")
     t.add_argument("--no-augment", action="store_true", help="train without the 10x augmentation")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
@@ -301,7 +305,11 @@ def _train(args) -> int:
                       folds=args.folds, lrs=_floats(args.lrs, "--lrs"), regs=_floats(args.regs, "--regs"),
                       batch=args.batch, cv_steps=args.cv_steps, steps=args.steps, augment=not args.no_augment,
                       seed=args.seed, extractor=args.extractor, threads=args.threads,
-                      grasp_head=dict(GRASP_HEADS[args.grasp_head]))
+                      grasp_head=dict(GRASP_HEADS[args.grasp_head]), grasp_mirror=not args.no_mirror)
+    if args.members is not None:
+        if cfg.grasp_head["type"] != "heatmap":
+            raise ConfigError("--members needs the heatmap grasp head")
+        cfg.grasp_head["members"] = args.members
     summary = train(args.data, args.out, cfg, kinds=kinds, command="bedtask " + shlex.join(sys.argv[1:]))
     for k in kinds:
         print(f"{k}: {summary[k]['checkpoint']}  held-out {summary[k]['held_out']}")

@@ -187,6 +187,52 @@ def test_picknet_with_a_heatmap_head():
         PickNet("grasp", ex, head_kwargs={"type": "heatmap", "dilations": ()})
 
 
+def test_heatmap_ensemble_averages_its_members_and_trains_each_alone():
+    torch.manual_seed(0)
+    single = HeatmapHead(16, (28, 28), width=8, dilations=(1, 2))
+    ens = HeatmapHead(16, (28, 28), width=8, dilations=(1, 2), members=3)
+    # the first member has a single head's names: checkpoints of single heads load as before
+    assert set(single.state_dict()) < set(ens.state_dict())
+    f = torch.randn(2, 16, 28, 28)
+    raw = ens(f)
+    assert raw.shape == (2, 3, 28, 28)
+    assert not torch.allclose(raw[:, 0], raw[:, 1])  # initialised differently
+    torch.testing.assert_close(ens.combine(raw), raw.mean(dim=1))
+    torch.testing.assert_close(ens.decode(raw), ens.decode(raw.mean(dim=1)))
+    assert ens.combine(raw[:, 0]).shape == (2, 28, 28)  # one map is left alone
+    y = torch.tensor([[0.1, -0.2], [-0.3, 0.25]])
+    # the loss is the sum of the members' own losses, so each member's gradient is its own
+    parts = sum(ens.loss(raw[:, k], y) for k in range(3))
+    torch.testing.assert_close(ens.loss(raw, y), parts)
+    ens.loss(raw, y).backward()
+    assert all(p.grad is not None for p in ens.parameters())
+    with pytest.raises(ConfigError, match="members"):
+        HeatmapHead(16, (28, 28), members=0)
+
+
+def test_picknet_mirror_averages_with_the_mirrored_image():
+    ex = build_extractor(SMALL)
+    for head in ({"type": "heatmap", "width": 8, "dilations": (1, 2), "members": 2}, None):
+        net = PickNet("grasp", ex, head_kwargs=head).eval()
+        x = images(2)
+        with torch.no_grad():
+            plain = net.outputs(x)
+            flipped = net.head_forward(net.features(torch.flip(x, dims=[3])))
+            net.mirror = True
+            both = net.outputs(x)
+            if net.head_type == "heatmap":
+                torch.testing.assert_close(both, (plain + torch.flip(flipped, dims=[-1])) / 2)
+                assert net.score_map(both).shape == (2, 28, 28)
+            else:
+                torch.testing.assert_close(both, (plain + flipped * torch.tensor([-1.0, 1.0])) / 2)
+                with pytest.raises(ValueError, match="no score map"):
+                    net.score_map(both)
+            torch.testing.assert_close(net(x), net.decode(both))
+            # an image and its mirror give mirrored points
+            a, b = net(x), net(torch.flip(x, dims=[3]))
+            torch.testing.assert_close(a * torch.tensor([-1.0, 1.0]), b, atol=1e-5, rtol=0)
+
+
 # ----------------------------------------------------------------------------- frozen extractor
 
 def _step(net: PickNet, x: torch.Tensor) -> None:

@@ -134,8 +134,11 @@ def test_the_grasp_network_learns(trained, data):
     assert err.mean() < 0.6 * base.mean()
     curve = model.record["metrics"]["curve"]
     assert curve[-1]["train_loss"] < 0.5 * curve[0]["train_loss"]
-    # the held-out figure from cached features is what the checkpoint gives from depth images
+    # the held-out figure from cached features is what the checkpoint gives from depth images (without the
+    # mirror averaging, which the cached features do not have)
     test = Dataset.open(data).filter(rollouts=split["test"], labelled=True)
+    assert model.net.mirror
+    model.net.mirror = False
     tp = model.predict_points([s.depth() for s in test])
     terr = np.hypot(*(tp - np.array([s.label for s in test])).T)
     assert abs(terr.mean() - summary["grasp"]["held_out"]["error_px_mean"]) < 1.0
@@ -175,6 +178,12 @@ def test_evaluate_reports_errors_harris_success_and_ablations(trained, data, tmp
     for name in ("per_image.csv", "scatter.png", "heatmap.png", "harris_examples.png", "scores.png",
                  "ablation_size.png", "ablation_size.csv", "ablation_frozen.png", "report.md", "evaluation.json"):
         assert (tmp_path / name).is_file(), name
+    parts = {p["variant"]: p for p in rep["grasp_parts"]}
+    assert list(parts) == ["deployed (5 members, with the mirror)", "without the mirror",
+                           "one member, without the mirror", "one member, with the mirror"]
+    deployed = next(iter(parts.values()))
+    assert deployed["mean"] == pytest.approx(rep["grasp"]["all"]["grasp_error_px"]["mean"], abs=1e-3)
+    assert "| without the mirror |" in (tmp_path / "report.md").read_text()
     rows = (tmp_path / "per_image.csv").read_text().splitlines()
     assert rows[0].startswith("sample,robot,rollout,pull")
     assert len(rows) == 1 + rep["grasp"]["all"]["grasp_error_px"]["n"]
@@ -188,9 +197,11 @@ def test_a_heatmap_checkpoint_round_trips(tmp_path):
 
     torch.manual_seed(0)
     net = make_net("grasp", build_extractor(SMALL), GRASP_HEADS["heatmap"]).eval()
+    net.mirror = True
     path = save_model(net, tmp_path / "grasp.pt", Preprocessing(size=INPUT_SIZE))
     m = load_model(path, kind="grasp")
     assert m.net.head_type == "heatmap" and tuple(m.net.head_kwargs["dilations"]) == (1, 2, 4, 1)
+    assert m.net.mirror and m.net.members == 5
     depth = np.random.default_rng(0).uniform(0.9, 1.4, (480, 640)).astype(np.float32)
     x = torch.from_numpy(preprocess_depth(depth, m.prep).transpose(2, 0, 1)[None].copy())
     with torch.no_grad():
@@ -200,6 +211,11 @@ def test_a_heatmap_checkpoint_round_trips(tmp_path):
     assert p.shape == (2, 28, 28) and np.allclose(p.sum(axis=(1, 2)), 1.0)
     i, j = np.unravel_index(p[0].argmax(), p[0].shape)  # the point is refined within the best cell's 3x3
     assert abs(want[0] / (640 / 28) - (j + 0.5)) <= 1 and abs(want[1] / (480 / 28) - (i + 0.5)) <= 1
+    # a checkpoint from before the mirror option loads without it
+    ckpt = torch.load(path, weights_only=True)
+    del ckpt["mirror"]
+    torch.save(ckpt, tmp_path / "old.pt")
+    assert not load_model(tmp_path / "old.pt").net.mirror
 
 
 def test_the_paper_regression_head_can_still_be_trained(data, extractor_file, tmp_path):
@@ -218,3 +234,7 @@ def test_the_default_grasp_network_is_the_heatmap_head(trained):
     assert load_model(out / "grasp.pt").net.head_type == "heatmap"
     assert load_model(out / "success.pt").net.head_type == "regression"
     assert summary["config"]["grasp_head"]["type"] == "heatmap"
+    grasp = load_model(out / "grasp.pt").net
+    assert grasp.members == 5 and grasp.mirror and not load_model(out / "success.pt").net.mirror
+    # cross-validation trains one member per fit
+    assert summary["config"]["grasp_head"]["members"] == 5

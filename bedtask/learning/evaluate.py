@@ -124,6 +124,7 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
             "harris_error_px": _stats([r["harris_error_px"] for r in hf]),
         }
     report["grasp"] = per_robot
+    report["grasp_parts"] = _parts(grasp, [depths[s.id] for s in labelled], [s.label for s in labelled])
     report["forward_ms_per_image_with_preprocessing"] = _stats(1000 * np.array(t_net[1:] or t_net))
     g = per_robot["all"]["grasp_error_px"]
     _log(stream, f"grasp network: {g['mean']:.1f} ± {g['std']:.1f} px on {g['n']} held-out frames; Harris: "
@@ -159,7 +160,9 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     # -- ablations ---------------------------------------------------------------------------------------------
     tcfg = TrainConfig(**{k: tuple(v) if k in ("robots", "lrs", "regs") else v
                           for k, v in grasp.record["config"].items() if k in TrainConfig.__dataclass_fields__})
-    tcfg.grasp_head = dict(grasp.net.head_kwargs)  # the ablations retrain the evaluated network's own head
+    # the ablations retrain the evaluated network's own head (one member of an ensemble), on cached features
+    tcfg.grasp_head = dict(grasp.net.head_kwargs)
+    tcfg.grasp_head = tcfg.head_for("grasp", single=True)
     best = grasp.record["metrics"]["best"]
     if cfg.ablate_size or cfg.ablate_frozen:
         from .nets import load_extractor
@@ -178,6 +181,42 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     (out / "evaluation.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     (out / "report.md").write_text(format_report(report), encoding="utf-8")
     return report
+
+
+def _parts(grasp, depths: list, labels: list, batch: int = 16) -> list[dict]:
+    """Held-out error of the deployed grasp network and of its parts: without the mirror averaging, and
+    one member of an ensemble head alone (with and without the mirror)."""
+    import torch
+
+    from .nets import from_target
+
+    net = grasp.net
+    if not depths:
+        return []
+    y = np.asarray(labels, float)
+    outs, mirrored = [], []
+    with torch.no_grad():
+        for i in range(0, len(depths), batch):
+            x = grasp.inputs(depths[i:i + batch])
+            outs.append(net.head_forward(net.features(x)))
+            m = net.head_forward(net.features(torch.flip(x, dims=[3])))
+            mirrored.append(torch.flip(m, dims=[-1]) if net.head_type == "heatmap" else
+                            m * torch.tensor([-1.0, 1.0]))
+    out, mir = torch.cat(outs), torch.cat(mirrored)
+    both = (out + mir) / 2
+    variants = [(f"deployed ({net.members} member{'s' if net.members > 1 else ''}, "
+                 f"{'with' if net.mirror else 'without'} the mirror)", both if net.mirror else out),
+                ("without the mirror" if net.mirror else "with the mirror", out if net.mirror else both)]
+    if net.members > 1:
+        variants += [("one member, without the mirror", out[:, 0]), ("one member, with the mirror", both[:, 0])]
+    res = []
+    w, h = grasp.image_size
+    for name, o in variants:
+        u, v = from_target(net.decode(o).numpy(), w, h)
+        e = np.hypot(np.atleast_1d(u) - y[:, 0], np.atleast_1d(v) - y[:, 1])
+        res.append({"variant": name, **_stats(e), "within_20px": float(np.mean(e <= 20)),
+                    "over_50px": float(np.mean(e > 50))})
+    return res
 
 
 # ----------------------------------------------------------------------------- ablations
@@ -433,6 +472,12 @@ def format_report(rep: dict) -> str:
         lines.append(f"| {robot} | {g['grasp_error_px']['n']} | {ms(g['grasp_error_px'])} | "
                      f"{'—' if med is None else f'{med:.1f}'} | "
                      f"{ms(g['grasp_error_vs_truth_px'])} | {g['harris_no_corner']} | {ms(g['harris_error_px'])} |")
+    if rep.get("grasp_parts"):
+        lines += ["", "| grasp network (all held-out frames) | L2 (px) | median | within 20 px | over 50 px |",
+                  "|---|---|---|---|---|"]
+        for p in rep["grasp_parts"]:
+            lines.append(f"| {p['variant']} | {ms(p)} | {p['median']:.1f} | {100 * p['within_20px']:.0f} % | "
+                         f"{100 * p['over_50px']:.0f} % |")
     if "success" in rep:
         lines += ["", "| robot | frames | covered | success-net accuracy | false 'covered' | missed 'covered' |",
                   "|---|---|---|---|---|---|"]

@@ -8,7 +8,11 @@ train/test split (rollout ids) and the training metrics::
 
     {"format": "bedtask-picknet/1", "kind": "grasp" | "success", "extractor": {"spec": ..., "state_dict": ...},
      "head": {"kwargs": ..., "state_dict": ...}, "input_size": [w, h], "image_size": [640, 480],
-     "preprocessing": {...}, "config": {...}, "split": {"train": [...], "test": [...]}, "metrics": {...}}
+     "preprocessing": {...}, "mirror": bool, "config": {...}, "split": {"train": [...], "test": [...]},
+     "metrics": {...}}
+
+``mirror`` (absent before 2026-12-13: false) makes the network average its output with the mirrored
+image's (:class:`~bedtask.learning.nets.PickNet`).
 
 :func:`load_model` turns a missing, foreign or incompatible file into a
 :class:`~bedtask.errors.ConfigError` that names the file and the problem.
@@ -45,6 +49,7 @@ def save_model(net, path: str | Path, prep: Preprocessing, image_size: tuple[int
         "head": {"kwargs": dict(net.head_kwargs),
                  "state_dict": {k: v.detach().cpu() for k, v in net.head.state_dict().items()}},
         "input_size": list(net.input_size), "image_size": list(image_size), "preprocessing": prep.to_dict(),
+        "mirror": bool(net.mirror),
         **record,
     }
     tmp = path.with_name(path.name + ".tmp")
@@ -86,7 +91,7 @@ class LoadedModel:
                                  f"got {got}")
         with torch.no_grad():
             x = self.inputs(depths)
-            out = self.net.head_forward(self.net.features(x)) if raw else self.net(x)
+            out = self.net.score_map(self.net.outputs(x)) if raw else self.net(x)
             return out.numpy().astype(np.float64)
 
     def predict_points(self, depths: Sequence[np.ndarray]) -> np.ndarray:
@@ -144,7 +149,8 @@ def load_model(path: str | Path | None = None, kind: str | None = None) -> Loade
     try:
         extractor = build_extractor(ExtractorSpec.from_dict(ckpt["extractor"]["spec"]))
         extractor.load_state_dict(ckpt["extractor"]["state_dict"])
-        net = PickNet(ckpt["kind"], extractor, ckpt["head"]["kwargs"], input_size=tuple(ckpt["input_size"]))
+        net = PickNet(ckpt["kind"], extractor, ckpt["head"]["kwargs"], input_size=tuple(ckpt["input_size"]),
+                      mirror=bool(ckpt.get("mirror", False)))
         net.head.load_state_dict(ckpt["head"]["state_dict"])
         prep = Preprocessing.from_dict(ckpt["preprocessing"])
         image_size = tuple(int(x) for x in ckpt["image_size"])

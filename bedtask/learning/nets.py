@@ -457,6 +457,11 @@ class HeatmapHead(nn.Module):
 
     Unlike regressing ``(x, y)`` with dense layers, which answers the *mean* of the places a label
     can be (between two corners, often on bare sheet), the score map picks the most likely one.
+
+    With ``members`` K > 1 the head is an ensemble of K such score heads, initialised differently:
+    :meth:`forward` returns their ``(B, K, h, w)`` score maps, :meth:`combine` averages them (the
+    logits) into one ``(B, h, w)`` map, which :meth:`decode` decodes, and :meth:`loss` is the *sum*
+    of the members' losses, so that each member trains exactly as it would alone on the same batches.
     """
 
     def __init__(
@@ -468,6 +473,7 @@ class HeatmapHead(nn.Module):
         dilations: Sequence[int] = (1, 2, 4, 1),
         sigma: float = 1.0,
         coords: bool = False,
+        members: int = 1,
         negative_slope: float = LEAKY_SLOPE,
     ) -> None:
         super().__init__()
@@ -478,16 +484,24 @@ class HeatmapHead(nn.Module):
             raise ConfigError(f"heatmap head dilations must be positive integers, got {tuple(dilations)}")
         if int(width) < 1 or not float(sigma) > 0:
             raise ConfigError(f"heatmap head width must be positive and sigma > 0, got {width}, {sigma}")
+        if not isinstance(members, int) or members < 1:
+            raise ConfigError(f"heatmap head members must be a positive integer, got {members!r}")
         self.in_channels, self.in_hw, self.out_dim = int(in_channels), tuple(int(v) for v in in_hw), 2
-        self.sigma, self.coords = float(sigma), bool(coords)
-        layers: list[nn.Module] = []
-        ch = self.in_channels + 2 * self.coords
-        for d in dilations:
-            layers += [nn.Conv2d(ch, int(width), 3, 1, int(d), dilation=int(d)),
-                       nn.LeakyReLU(negative_slope, inplace=True)]
-            ch = int(width)
-        self.body = nn.Sequential(*layers)
-        self.score = nn.Conv2d(ch, 1, 1)
+        self.sigma, self.coords, self.members = float(sigma), bool(coords), int(members)
+
+        def member() -> tuple[nn.Sequential, nn.Conv2d]:
+            layers: list[nn.Module] = []
+            ch = self.in_channels + 2 * self.coords
+            for d in dilations:
+                layers += [nn.Conv2d(ch, int(width), 3, 1, int(d), dilation=int(d)),
+                           nn.LeakyReLU(negative_slope, inplace=True)]
+                ch = int(width)
+            return nn.Sequential(*layers), nn.Conv2d(ch, 1, 1)
+
+        # the first member keeps the names of a single head (``body``, ``score``): old checkpoints load
+        self.body, self.score = member()
+        self.more = nn.ModuleList(nn.ModuleDict(dict(zip(("body", "score"), member(), strict=True)))
+                                  for _ in range(self.members - 1))
         h, w = self.in_hw
         self.register_buffer("_xs", (torch.arange(w, dtype=torch.float32) + 0.5) / w - 0.5, persistent=False)
         self.register_buffer("_ys", (torch.arange(h, dtype=torch.float32) + 0.5) / h - 0.5, persistent=False)
@@ -495,16 +509,26 @@ class HeatmapHead(nn.Module):
         self.register_buffer("_grid", grid[None].contiguous(), persistent=False)
 
     def forward(self, features: Tensor) -> Tensor:
-        """``(B, in_channels, h, w)`` features -> ``(B, h, w)`` scores (logits of the softmax over cells)."""
+        """``(B, in_channels, h, w)`` features -> ``(B, h, w)`` scores (logits of the softmax over cells), or
+        ``(B, members, h, w)``, one map per member, for an ensemble."""
         if tuple(features.shape[-2:]) != self.in_hw or features.shape[1] != self.in_channels:
             raise ValueError(f"HeatmapHead expects (B, {self.in_channels}, {self.in_hw[0]}, {self.in_hw[1]}) "
                              f"features, got {tuple(features.shape)}")
         if self.coords:
             features = torch.cat([features, self._grid.expand(len(features), -1, -1, -1)], dim=1)
-        return self.score(self.body(features))[:, 0]
+        first = self.score(self.body(features))[:, 0]
+        if not len(self.more):
+            return first
+        return torch.stack([first] + [m["score"](m["body"](features))[:, 0] for m in self.more], dim=1)
+
+    def combine(self, scores: Tensor) -> Tensor:
+        """The one ``(B, h, w)`` score map of :meth:`forward`'s output: an ensemble's members' logits averaged."""
+        return scores.mean(dim=1) if scores.dim() == 4 else scores
 
     def decode(self, scores: Tensor) -> Tensor:
-        """``(B, h, w)`` scores -> ``(B, 2)`` normalised pick points: the best cell, refined over its 3×3."""
+        """``(B, h, w)`` scores (or an ensemble's ``(B, K, h, w)``, see :meth:`combine`) -> ``(B, 2)``
+        normalised pick points: the best cell, refined over its 3×3."""
+        scores = self.combine(scores)
         b, h, w = scores.shape
         best = scores.reshape(b, -1).argmax(dim=1)
         cy, cx = best // w, best % w
@@ -533,9 +557,13 @@ class HeatmapHead(nn.Module):
         return g / g.sum(dim=1, keepdim=True).clamp_min(1e-12)
 
     def loss(self, scores: Tensor, y: Tensor) -> Tensor:
-        """KL divergence of the softmax over cells from :meth:`target` (mean over the batch; 0 is perfect)."""
-        logp = torch.log_softmax(scores.reshape(len(scores), -1), dim=1)
+        """KL divergence of the softmax over cells from :meth:`target` (mean over the batch; 0 is perfect);
+        for an ensemble's ``(B, K, h, w)`` scores, the sum of the K members' divergences."""
         t = self.target(y)
+        if scores.dim() == 4:
+            logp = torch.log_softmax(scores.reshape(len(scores), scores.shape[1], -1), dim=2)
+            return (torch.special.xlogy(t, t)[:, None] - t[:, None] * logp).sum(dim=2).mean(dim=0).sum()
+        logp = torch.log_softmax(scores.reshape(len(scores), -1), dim=1)
         return (torch.special.xlogy(t, t) - t * logp).sum(dim=1).mean()
 
 
@@ -559,6 +587,11 @@ class PickNet(nn.Module):
     stays in eval mode even when the network is put in train mode, so its
     BatchNorm statistics do not drift.  ``input_size`` is the ``(width, height)``
     the head's dense layer is sized for.
+
+    With ``mirror``, :meth:`outputs` (and so :meth:`forward`) also runs the image mirrored about its
+    vertical axis — the mirror is one of the training augmentations, a view of the bed from its
+    other side — maps that output back (a score map flipped left-right, a point's ``x`` negated) and
+    averages the two: test-time augmentation, at twice the extractor's cost.
     """
 
     def __init__(
@@ -568,6 +601,7 @@ class PickNet(nn.Module):
         head_kwargs: Mapping[str, Any] | None = None,
         freeze_extractor: bool = True,
         input_size: tuple[int, int] = INPUT_SIZE,
+        mirror: bool = False,
     ) -> None:
         super().__init__()
         if kind not in KINDS:
@@ -585,6 +619,7 @@ class PickNet(nn.Module):
         if head_type == "heatmap" and kind != "grasp":
             raise ConfigError(f"the {kind} network needs the regression head, not a heatmap head")
         self.head_type = head_type
+        self.mirror = bool(mirror)
         try:
             self.head = HEAD_TYPES[head_type](extractor.out_channels, (fh, fw), KINDS[kind], **kwargs)
         except TypeError as e:  # an unknown or missing keyword
@@ -613,9 +648,33 @@ class PickNet(nn.Module):
         what :meth:`loss` takes — points or logits, or a heatmap head's ``(B, h, w)`` scores."""
         return self.head(features)
 
+    @property
+    def members(self) -> int:
+        """How many heads the output averages (a heatmap ensemble's members; else 1)."""
+        return getattr(self.head, "members", 1)
+
+    def outputs(self, x: Tensor) -> Tensor:
+        """The raw head output for ``(B, 3, H, W)`` images: :meth:`head_forward` of their :meth:`features`,
+        averaged with the mirrored image's when ``mirror`` is set."""
+        if not self.mirror:
+            return self.head_forward(self.features(x))
+        out = self.head_forward(self.features(torch.cat([x, torch.flip(x, dims=[3])])))
+        a, b = out[: len(x)], out[len(x):]
+        if self.head_type == "heatmap":
+            b = torch.flip(b, dims=[-1])  # the score map's columns are the image's
+        elif self.kind == "grasp":
+            b = b * torch.tensor([-1.0, 1.0], dtype=b.dtype, device=b.device)  # x = u/W - 0.5 changes sign
+        return (a + b) / 2
+
     def decode(self, out: Tensor) -> Tensor:
         """Raw head output -> ``(B, 2)`` normalised pick points (grasp) or ``(B, 1)`` logits (success)."""
         return self.head.decode(out) if self.head_type == "heatmap" else out
+
+    def score_map(self, out: Tensor) -> Tensor:
+        """A heatmap head's raw output -> its one ``(B, h, w)`` score map (an ensemble's members averaged)."""
+        if self.head_type != "heatmap":
+            raise ValueError(f"a {self.head_type} head has no score map")
+        return self.head.combine(out)
 
     def loss(self, out: Tensor, y: Tensor) -> Tensor:
         """The training loss of raw head output ``out`` against the targets ``y``: the paper's L2 on the
@@ -631,7 +690,7 @@ class PickNet(nn.Module):
         if tuple(x.shape[-2:]) != (self.input_size[1], self.input_size[0]):
             raise ValueError(f"PickNet expects (B, 3, {self.input_size[1]}, {self.input_size[0]}) images, "
                              f"got {tuple(x.shape)}")
-        return self.decode(self.head_forward(self.features(x)))
+        return self.decode(self.outputs(x))
 
     def trainable_parameters(self) -> list[nn.Parameter]:
         """The parameters an optimiser should update (the head's only, when the extractor is frozen)."""

@@ -10,8 +10,9 @@
 3. **Cross-validation.** The learning rate and the L2 regularisation are chosen
    by ``folds``-fold cross-validation **grouped by rollout** (frames of one
    rollout are never on both sides of a fold); each candidate trains the head
-   for ``cv_steps`` Adam steps on the augmented frames of the training folds and
-   is scored on the original (un-augmented) frames of the validation fold.
+   (one member of an ensemble head) for ``cv_steps`` Adam steps on the
+   augmented frames of the training folds and is scored on the original
+   (un-augmented) frames of the validation fold.
 4. **Deployment.** The chosen setting trains the head on all folds for
    ``steps`` steps; the checkpoint (:mod:`bedtask.learning.model`) carries its
    preprocessing, configuration, split and metrics.
@@ -20,7 +21,11 @@ The grasp network's head is ``grasp_head`` (:data:`GRASP_HEADS`): by default a
 heatmap head, a score per feature cell trained with the KL divergence to a
 Gaussian at the label (:class:`~bedtask.learning.nets.HeatmapHead`); or the
 paper's head, regressing the pick point ``(x/640 - 0.5, y/480 - 0.5)`` with the
-L2 loss.  L2 regularisation is Adam's weight decay.  The success network has
+L2 loss.  The default heatmap head is an ensemble of 5 such heads (``members``)
+whose score maps are averaged, and the deployed grasp network also averages
+with the mirrored image (``grasp_mirror``); the held-out figures ``train``
+prints are the head's on cached features, without the mirror (``bedtask
+evaluate`` measures the deployed network).  L2 regularisation is Adam's weight decay.  The success network has
 the paper's head with one logit (binary cross-entropy): is the near side
 covered enough (``covered`` in the dataset).  The grasp network trains on
 frames with a label; the success network on all frames.
@@ -51,7 +56,7 @@ DEFAULT_HEAD = {"conv_channels": [32, 32], "conv_strides": [2, 1], "fc": [128, 1
 #: :class:`~bedtask.learning.nets.HeatmapHead`) and ``regression`` (the paper's: :data:`DEFAULT_HEAD`
 #: regressing ``(x, y)``).  The success network always uses :data:`DEFAULT_HEAD`'s form (``TrainConfig.head``).
 GRASP_HEADS = {
-    "heatmap": {"type": "heatmap", "width": 32, "dilations": [1, 2, 4, 1], "sigma": 1.0},
+    "heatmap": {"type": "heatmap", "width": 32, "dilations": [1, 2, 4, 1], "sigma": 1.0, "members": 5},
     "regression": {"type": "regression", **DEFAULT_HEAD},
 }
 
@@ -70,6 +75,8 @@ class TrainConfig:
     steps: int = 3000
     head: dict = field(default_factory=lambda: dict(DEFAULT_HEAD))
     grasp_head: dict = field(default_factory=lambda: dict(GRASP_HEADS["heatmap"]))
+    #: the deployed grasp network averages its output with the mirrored image's (``PickNet(mirror=...)``)
+    grasp_mirror: bool = True
     augment: bool = True
     equalize: bool = False
     seed: int = 0
@@ -87,9 +94,13 @@ class TrainConfig:
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
 
-    def head_for(self, kind: str) -> dict:
-        """The head arguments of the ``kind`` network: ``grasp_head`` for the grasp network, ``head`` otherwise."""
-        return dict(self.grasp_head) if kind == "grasp" else dict(self.head)
+    def head_for(self, kind: str, single: bool = False) -> dict:
+        """The head arguments of the ``kind`` network: ``grasp_head`` for the grasp network, ``head`` otherwise;
+        ``single``: one member of an ensemble head (what cross-validation and the ablations train)."""
+        head = dict(self.grasp_head) if kind == "grasp" else dict(self.head)
+        if single and "members" in head:
+            head["members"] = 1
+        return head
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -358,7 +369,7 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
         opt.zero_grad()
         loss.backward()
         opt.step()
-        running.append(float(loss.detach()))
+        running.append(float(loss.detach()) / net.members)  # an ensemble's loss is its members' sum
         if curve_every and (step % curve_every == 0 or step == steps):
             point = {"step": step, "train_loss": float(np.mean(running))}
             running = []
@@ -387,7 +398,7 @@ def cross_validate(bank: FeatureBank, train_mask: np.ndarray, kind: str, extract
                 val = train_mask & np.isin(sample_group, vg)
                 tr = bank.rows(train_mask & ~val, labelled=labelled)
                 va = bank.rows(val, labelled=labelled, original_only=True)
-                net = make_net(kind, extractor, cfg.head_for(kind))
+                net = make_net(kind, extractor, cfg.head_for(kind, single=True))
                 train_head(net, bank, tr, kind, lr, reg, cfg.cv_steps, cfg.batch, cfg.seed + k)
                 m = evaluate_head(net, bank, va, kind)
                 scores.append(m["error_px_mean"] if kind == "grasp" else m["accuracy"])
@@ -452,6 +463,7 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
         t_final = time.perf_counter() - t2
         held = evaluate_head(net, test_bank, val_rows, kind) if test_bank is not None else {}
         held.pop("errors", None)
+        net.mirror = kind == "grasp" and cfg.grasp_mirror  # at inference; the cached features are unmirrored
         metrics = {"cv": [{k: v for k, v in r.items()} for r in table], "best": {"lr": best["lr"], "reg": best["reg"]},
                    "held_out": held, "cv_s": t_cv, "train_s": t_final, "curve": curve}
         path = save_model(net, out / f"{kind}.pt", prep, image_size=image_size_of(ds), config=cfg.to_dict(),
