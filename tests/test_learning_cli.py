@@ -12,6 +12,8 @@ from bedtask.cli import main
     (["train", "--data", "{tmp}", "--kinds", "grasp,colour"], "--kinds takes grasp and/or success"),
     (["train", "--data", "{tmp}", "--lrs", "fast"], "--lrs must be comma-separated numbers"),
     (["train", "--data", "{tmp}", "--folds", "1"], "folds must be at least 2"),
+    (["train", "--data", "{tmp}", "--grasp-head", "regression", "--members", "3"],
+     "--members needs the heatmap grasp head"),
     (["evaluate", "--data", "{tmp}", "--models", "{tmp}/none"], "does not exist"),
     (["collect", "--out", "{tmp}/d", "--robots", "pr2"], "unknown robot 'pr2'"),
     (["collect", "--out", "{tmp}/d", "--per-robot", "0"], "per_robot must be at least 1"),

@@ -191,8 +191,8 @@ def test_heatmap_ensemble_averages_its_members_and_trains_each_alone():
     torch.manual_seed(0)
     single = HeatmapHead(16, (28, 28), width=8, dilations=(1, 2))
     ens = HeatmapHead(16, (28, 28), width=8, dilations=(1, 2), members=3)
-    # the first member has a single head's names: checkpoints of single heads load as before
-    assert set(single.state_dict()) < set(ens.state_dict())
+    # the members are grouped convolutions with a single head's names: single heads' checkpoints load as before
+    assert set(single.state_dict()) == set(ens.state_dict())
     f = torch.randn(2, 16, 28, 28)
     raw = ens(f)
     assert raw.shape == (2, 3, 28, 28)
@@ -208,6 +208,15 @@ def test_heatmap_ensemble_averages_its_members_and_trains_each_alone():
     assert all(p.grad is not None for p in ens.parameters())
     with pytest.raises(ConfigError, match="members"):
         HeatmapHead(16, (28, 28), members=0)
+    # member k alone is a single head: copy its slices of the grouped weights into one and compare
+    k, w = 2, 8
+    alone = HeatmapHead(16, (28, 28), width=8, dilations=(1, 2))
+    sd = {}
+    for name, v in ens.state_dict().items():  # output channels k·w ... (k+1)·w of each layer, score k
+        sd[name] = v[slice(k, k + 1) if name.startswith("score.") else slice(k * w, (k + 1) * w)]
+    alone.load_state_dict(sd)
+    with torch.no_grad():
+        torch.testing.assert_close(alone(f), ens(f)[:, k], atol=1e-5, rtol=0)
 
 
 def test_picknet_mirror_averages_with_the_mirrored_image():

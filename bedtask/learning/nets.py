@@ -489,19 +489,17 @@ class HeatmapHead(nn.Module):
         self.in_channels, self.in_hw, self.out_dim = int(in_channels), tuple(int(v) for v in in_hw), 2
         self.sigma, self.coords, self.members = float(sigma), bool(coords), int(members)
 
-        def member() -> tuple[nn.Sequential, nn.Conv2d]:
-            layers: list[nn.Module] = []
-            ch = self.in_channels + 2 * self.coords
-            for d in dilations:
-                layers += [nn.Conv2d(ch, int(width), 3, 1, int(d), dilation=int(d)),
-                           nn.LeakyReLU(negative_slope, inplace=True)]
-                ch = int(width)
-            return nn.Sequential(*layers), nn.Conv2d(ch, 1, 1)
-
-        # the first member keeps the names of a single head (``body``, ``score``): old checkpoints load
-        self.body, self.score = member()
-        self.more = nn.ModuleList(nn.ModuleDict(dict(zip(("body", "score"), member(), strict=True)))
-                                  for _ in range(self.members - 1))
+        # the K members run as one network of grouped convolutions: member k owns channels k·width ...
+        # (k+1)·width of every layer and score k, so the members never mix and each is initialised and trained
+        # exactly as a head of its own.  With K = 1 these are a single head's layers (old checkpoints load).
+        k, ch = self.members, self.in_channels + 2 * self.coords
+        layers: list[nn.Module] = []
+        for i, d in enumerate(dilations):
+            layers += [nn.Conv2d(ch, k * int(width), 3, 1, int(d), dilation=int(d), groups=1 if i == 0 else k),
+                       nn.LeakyReLU(negative_slope, inplace=True)]
+            ch = k * int(width)
+        self.body = nn.Sequential(*layers)
+        self.score = nn.Conv2d(ch, k, 1, groups=k)
         h, w = self.in_hw
         self.register_buffer("_xs", (torch.arange(w, dtype=torch.float32) + 0.5) / w - 0.5, persistent=False)
         self.register_buffer("_ys", (torch.arange(h, dtype=torch.float32) + 0.5) / h - 0.5, persistent=False)
@@ -516,10 +514,8 @@ class HeatmapHead(nn.Module):
                              f"features, got {tuple(features.shape)}")
         if self.coords:
             features = torch.cat([features, self._grid.expand(len(features), -1, -1, -1)], dim=1)
-        first = self.score(self.body(features))[:, 0]
-        if not len(self.more):
-            return first
-        return torch.stack([first] + [m["score"](m["body"](features))[:, 0] for m in self.more], dim=1)
+        scores = self.score(self.body(features))
+        return scores[:, 0] if self.members == 1 else scores
 
     def combine(self, scores: Tensor) -> Tensor:
         """The one ``(B, h, w)`` score map of :meth:`forward`'s output: an ensemble's members' logits averaged."""
