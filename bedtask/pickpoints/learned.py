@@ -1,8 +1,9 @@
 """``learned``: the paper's grasp network — a pick point found in the depth image.
 
 The network (:mod:`bedtask.learning.nets`: a frozen pre-trained feature
-extractor plus a head — the shipped one scores every feature cell and takes the
-best, the paper's regresses with two convolution and two dense layers) sees
+extractor plus a head — the shipped one is an ensemble of heads that score every
+feature cell, averaged, also over the mirrored image, and takes the best cell;
+the paper's regresses with two convolution and two dense layers) sees
 only the depth image, preprocessed as it was in training (the checkpoint
 carries its own :class:`~bedtask.learning.preprocess.Preprocessing`: the 1.4 m
 cut-off, scaling to 0-255, triplication, resizing).  It outputs the pick point
