@@ -160,9 +160,8 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     # -- ablations ---------------------------------------------------------------------------------------------
     tcfg = TrainConfig(**{k: tuple(v) if k in ("robots", "lrs", "regs") else v
                           for k, v in grasp.record["config"].items() if k in TrainConfig.__dataclass_fields__})
-    # the ablations retrain the evaluated network's own head (one member of an ensemble), on cached features
-    tcfg.grasp_head = dict(grasp.net.head_kwargs)
-    tcfg.grasp_head = tcfg.head_for("grasp", single=True)
+    # the ablations retrain the evaluated network's own head on cached features: one member of an ensemble
+    tcfg.grasp_head = {**grasp.net.head_kwargs, **({"members": 1} if "members" in grasp.net.head_kwargs else {})}
     best = grasp.record["metrics"]["best"]
     if cfg.ablate_size or cfg.ablate_frozen:
         from .nets import load_extractor
@@ -199,9 +198,7 @@ def _parts(grasp, depths: list, labels: list, batch: int = 16) -> list[dict]:
         for i in range(0, len(depths), batch):
             x = grasp.inputs(depths[i:i + batch])
             outs.append(net.head_forward(net.features(x)))
-            m = net.head_forward(net.features(torch.flip(x, dims=[3])))
-            mirrored.append(torch.flip(m, dims=[-1]) if net.head_type == "heatmap" else
-                            m * torch.tensor([-1.0, 1.0]))
+            mirrored.append(net.unmirror(net.head_forward(net.features(torch.flip(x, dims=[3])))))
     out, mir = torch.cat(outs), torch.cat(mirrored)
     both = (out + mir) / 2
     variants = [(f"deployed ({net.members} member{'s' if net.members > 1 else ''}, "

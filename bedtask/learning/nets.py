@@ -655,12 +655,16 @@ class PickNet(nn.Module):
         if not self.mirror:
             return self.head_forward(self.features(x))
         out = self.head_forward(self.features(torch.cat([x, torch.flip(x, dims=[3])])))
-        a, b = out[: len(x)], out[len(x):]
+        return (out[: len(x)] + self.unmirror(out[len(x):])) / 2
+
+    def unmirror(self, out: Tensor) -> Tensor:
+        """The raw head output of a mirrored image, mapped back to the image: a score map flipped left-right,
+        a point's ``x`` (``u/W - 0.5``) negated; a success logit is unchanged."""
         if self.head_type == "heatmap":
-            b = torch.flip(b, dims=[-1])  # the score map's columns are the image's
-        elif self.kind == "grasp":
-            b = b * torch.tensor([-1.0, 1.0], dtype=b.dtype, device=b.device)  # x = u/W - 0.5 changes sign
-        return (a + b) / 2
+            return torch.flip(out, dims=[-1])  # the score map's columns are the image's
+        if self.kind == "grasp":
+            return out * torch.tensor([-1.0, 1.0], dtype=out.dtype, device=out.device)
+        return out
 
     def decode(self, out: Tensor) -> Tensor:
         """Raw head output -> ``(B, 2)`` normalised pick points (grasp) or ``(B, 1)`` logits (success)."""

@@ -23,10 +23,10 @@ Gaussian at the label (:class:`~bedtask.learning.nets.HeatmapHead`); or the
 paper's head, regressing the pick point ``(x/640 - 0.5, y/480 - 0.5)`` with the
 L2 loss.  The default heatmap head is an ensemble of 5 such heads (``members``)
 whose score maps are averaged, and the deployed grasp network also averages
-with the mirrored image (``grasp_mirror``); the held-out figures ``train``
-prints are the head's on cached features, without the mirror (``bedtask
-evaluate`` measures the deployed network).  L2 regularisation is Adam's weight decay.  The success network has
-the paper's head with one logit (binary cross-entropy): is the near side
+with the mirrored image (``grasp_mirror``).  The held-out figures ``train``
+prints are the head's on cached features, without the mirror; ``bedtask
+evaluate`` measures the deployed network.  L2 regularisation is Adam's weight
+decay.  The success network has the paper's head with one logit (binary cross-entropy): is the near side
 covered enough (``covered`` in the dataset).  The grasp network trains on
 frames with a label; the success network on all frames.
 """
