@@ -82,6 +82,22 @@ class Overrides:
     max_ticks: int | None = None
 
 
+def source_version() -> dict:
+    """The git commit of the bedtask source that runs, and whether it has uncommitted changes (``None``
+    values outside a git checkout or without git): recorded in ``run.json`` so a result names its code."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                                timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return {"git_commit": None, "git_dirty": None}
+    return {"git_commit": commit or None, "git_dirty": bool(dirty)}
+
+
 def resolve(task: TaskFile, overrides: Overrides | None = None) -> RunSpec:
     """The run options: the file's, with ``overrides`` applied and checked.
 
@@ -496,7 +512,7 @@ def _run(task, spec, progress, driver, out, on_rollout) -> RunResult:
         "images": spec.images, "driver_params": spec.drivers.get(spec.driver, {}),
         "strategy_params": strategy_params, "bedtask_version": __version__,
         "py_trees_version": py_trees.version.__version__,
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "argv": sys.argv,
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "argv": sys.argv, **source_version(),
     }, indent=2) + "\n")
     wiring_keys = list(task.wiring())
     records: list[dict] = []

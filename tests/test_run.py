@@ -70,6 +70,8 @@ def test_stub_run_writes_every_file(tmp_path):
         assert ATTEMPT_KEYS <= set(a)
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["driver"] == "stub" and run["rollouts"] == 2
+    # the code that ran: a commit id in a git checkout (None outside one)
+    assert run["git_commit"] is None or (len(run["git_commit"]) == 40 and isinstance(run["git_dirty"], bool))
 
 
 def test_same_seed_same_results(tmp_path):
