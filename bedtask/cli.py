@@ -121,8 +121,9 @@ def _parser() -> argparse.ArgumentParser:
                         "paper's two convolutions and two dense layers regressing (x, y) (regression)")
     t.add_argument("--members", type=int, default=None, metavar="K",
                    help="heads in the heatmap ensemble, their score maps averaged (default 5; 1: a single head)")
-    t.add_argument("--no-mirror", action="store_true",
-                   help="the deployed grasp network does not average with the mirrored image")
+    t.add_argument("--mirror", action="store_true",
+                   help="the deployed grasp network also averages with the mirrored image (about 2.4 px better "
+                        "held-out, twice the extractor's time: 25 instead of 13 ms per image)")
     t.add_argument("--no-augment", action="store_true", help="train without the 10x augmentation")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
@@ -305,7 +306,7 @@ def _train(args) -> int:
                       folds=args.folds, lrs=_floats(args.lrs, "--lrs"), regs=_floats(args.regs, "--regs"),
                       batch=args.batch, cv_steps=args.cv_steps, steps=args.steps, augment=not args.no_augment,
                       seed=args.seed, extractor=args.extractor, threads=args.threads,
-                      grasp_head=dict(GRASP_HEADS[args.grasp_head]), grasp_mirror=not args.no_mirror)
+                      grasp_head=dict(GRASP_HEADS[args.grasp_head]), grasp_mirror=args.mirror)
     if args.members is not None:
         if cfg.grasp_head["type"] != "heatmap":
             raise ConfigError("--members needs the heatmap grasp head")

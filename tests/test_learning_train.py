@@ -134,11 +134,9 @@ def test_the_grasp_network_learns(trained, data):
     assert err.mean() < 0.6 * base.mean()
     curve = model.record["metrics"]["curve"]
     assert curve[-1]["train_loss"] < 0.5 * curve[0]["train_loss"]
-    # the held-out figure from cached features is what the checkpoint gives from depth images (without the
-    # mirror averaging, which the cached features do not have)
+    # the held-out figure from cached features is what the checkpoint gives from depth images
     test = Dataset.open(data).filter(rollouts=split["test"], labelled=True)
-    assert model.net.mirror
-    model.net.mirror = False
+    assert not model.net.mirror  # the mirror averaging is off by default
     tp = model.predict_points([s.depth() for s in test])
     terr = np.hypot(*(tp - np.array([s.label for s in test])).T)
     assert abs(terr.mean() - summary["grasp"]["held_out"]["error_px_mean"]) < 1.0
@@ -179,11 +177,11 @@ def test_evaluate_reports_errors_harris_success_and_ablations(trained, data, tmp
                  "ablation_size.png", "ablation_size.csv", "ablation_frozen.png", "report.md", "evaluation.json"):
         assert (tmp_path / name).is_file(), name
     parts = {p["variant"]: p for p in rep["grasp_parts"]}
-    assert list(parts) == ["deployed (5 members, with the mirror)", "without the mirror",
+    assert list(parts) == ["deployed (5 members, without the mirror)", "with the mirror",
                            "one member, without the mirror", "one member, with the mirror"]
     deployed = next(iter(parts.values()))
     assert deployed["mean"] == pytest.approx(rep["grasp"]["all"]["grasp_error_px"]["mean"], abs=1e-3)
-    assert "| without the mirror |" in (tmp_path / "report.md").read_text()
+    assert "| with the mirror |" in (tmp_path / "report.md").read_text()
     rows = (tmp_path / "per_image.csv").read_text().splitlines()
     assert rows[0].startswith("sample,robot,rollout,pull")
     assert len(rows) == 1 + rep["grasp"]["all"]["grasp_error_px"]["n"]
@@ -235,6 +233,5 @@ def test_the_default_grasp_network_is_the_heatmap_head(trained):
     assert load_model(out / "success.pt").net.head_type == "regression"
     assert summary["config"]["grasp_head"]["type"] == "heatmap"
     grasp = load_model(out / "grasp.pt").net
-    assert grasp.members == 5 and grasp.mirror and not load_model(out / "success.pt").net.mirror
-    # cross-validation trains one member per fit
-    assert summary["config"]["grasp_head"]["members"] == 5
+    assert grasp.members == 5 and not grasp.mirror and not load_model(out / "success.pt").net.mirror
+    assert summary["config"]["grasp_head"]["members"] == 5 and summary["config"]["grasp_mirror"] is False

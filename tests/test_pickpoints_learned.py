@@ -124,7 +124,7 @@ def test_bad_checkpoints_name_the_file(models, tmp_path):
 
 def test_parameters_are_checked(models):
     m = str(models["grasp"])
-    accepted = r"\(accepted: model, clip, threads, snap, min_height\)"
+    accepted = r"\(accepted: model, clip, threads, snap, min_height, mirror\)"
     with pytest.raises(ConfigError, match=r"has no parameter 'modle' " + accepted):
         make_strategy("learned", {"modle": m})
     with pytest.raises(ConfigError, match="learned: clip must be true or false"):
@@ -133,7 +133,21 @@ def test_parameters_are_checked(models):
         make_strategy("learned", {"model": m, "threads": 0})
     with pytest.raises(ConfigError, match="learned: model must be the path"):
         make_strategy("learned", {"model": 3})
+    with pytest.raises(ConfigError, match="learned: mirror must be true or false"):
+        make_strategy("learned", {"model": m, "mirror": "on"})
     assert make_strategy("learned", {"model": models["grasp"]}).model_path == models["grasp"]
+
+
+def test_mirror_averages_with_the_mirrored_image(models):
+    # the tiny network always says TARGET; from the mirrored image that is (-x, y) in this image, and the
+    # average of the two is the centre column
+    obs = render(Side.BOTTOM)
+    plain = make_strategy("learned", {"model": str(models["grasp"])}, bed=BED)
+    assert plain.mirror is False  # as the checkpoint says
+    both = make_strategy("learned", {"model": str(models["grasp"]), "mirror": True, "snap": 0}, bed=BED)
+    assert both.mirror and "mirror=True" in repr(both)
+    r = both.select(obs, Side.BOTTOM)
+    assert r.ok and r.point.u == pytest.approx(320.0, abs=1e-3) and r.point.v == pytest.approx(TARGET_PX[1], abs=1e-3)
 
 
 def test_importing_the_strategies_does_not_import_torch():

@@ -22,8 +22,8 @@ heatmap head, a score per feature cell trained with the KL divergence to a
 Gaussian at the label (:class:`~bedtask.learning.nets.HeatmapHead`); or the
 paper's head, regressing the pick point ``(x/640 - 0.5, y/480 - 0.5)`` with the
 L2 loss.  The default heatmap head is an ensemble of 5 such heads (``members``)
-whose score maps are averaged, and the deployed grasp network also averages
-with the mirrored image (``grasp_mirror``).  The held-out figures ``train``
+whose score maps are averaged; with ``grasp_mirror`` the deployed grasp
+network also averages with the mirrored image.  The held-out figures ``train``
 prints are the head's on cached features, without the mirror; ``bedtask
 evaluate`` measures the deployed network.  L2 regularisation is Adam's weight
 decay.  The success network has the paper's head with one logit (binary cross-entropy): is the near side
@@ -75,8 +75,9 @@ class TrainConfig:
     steps: int = 3000
     head: dict = field(default_factory=lambda: dict(DEFAULT_HEAD))
     grasp_head: dict = field(default_factory=lambda: dict(GRASP_HEADS["heatmap"]))
-    #: the deployed grasp network averages its output with the mirrored image's (``PickNet(mirror=...)``)
-    grasp_mirror: bool = True
+    #: the deployed grasp network averages its output with the mirrored image's (``PickNet(mirror=...)``);
+    #: off by default: it doubles the extractor's time (25 ms per image on one core, over the 20 ms target)
+    grasp_mirror: bool = False
     augment: bool = True
     equalize: bool = False
     seed: int = 0

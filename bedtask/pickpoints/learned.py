@@ -2,7 +2,8 @@
 
 The network (:mod:`bedtask.learning.nets`: a frozen pre-trained feature
 extractor plus a head — the shipped one is an ensemble of heads that score every
-feature cell, averaged, also over the mirrored image, and takes the best cell;
+feature cell, averaged, and takes the best cell (``mirror`` also averages over
+the mirrored image);
 the paper's regresses with two convolution and two dense layers) sees
 only the depth image, preprocessed as it was in training (the checkpoint
 carries its own :class:`~bedtask.learning.preprocess.Preprocessing`: the 1.4 m
@@ -63,12 +64,15 @@ class LearnedStrategy(PickPointStrategy):
         pixel at most this many pixels away (default 120; 0: never).
     min_height:
         blanket = more than this above the bed top, m (default 0.01), for ``snap``.
+    mirror:
+        average the network's output with the mirrored image's (test-time augmentation, twice the
+        extractor's time); default ``None``: as the checkpoint says (the shipped one: off).
     """
 
     name = "learned"
 
     def __init__(self, model: str | os.PathLike | None = None, clip: bool = True, threads: int = 1,
-                 snap: float = 120.0, min_height: float = 0.01) -> None:
+                 snap: float = 120.0, min_height: float = 0.01, mirror: bool | None = None) -> None:
         super().__init__()
         n = "learned"
         if model is not None and not isinstance(model, str | os.PathLike):
@@ -85,6 +89,9 @@ class LearnedStrategy(PickPointStrategy):
         except ConfigError as exc:
             raise ConfigError(f"pick-point strategy 'learned': {exc}") from None
         self.model_path: Path = self.model.path
+        if mirror is not None:
+            self.model.net.mirror = check_bool(n, "mirror", mirror)
+        self.mirror = self.model.net.mirror
 
     def predict(self, depth: np.ndarray) -> tuple[float, float, float]:
         """``(u, v, ms)``: the network's raw pick point for one depth image and the inference time."""
@@ -131,4 +138,4 @@ class LearnedStrategy(PickPointStrategy):
 
     def __repr__(self) -> str:
         return (f"LearnedStrategy(model={str(self.model_path)!r}, clip={self.clip}, threads={self.threads}, "
-                f"snap={self.snap}, min_height={self.min_height})")
+                f"snap={self.snap}, min_height={self.min_height}, mirror={self.mirror})")
