@@ -29,13 +29,10 @@ missing samples are written.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import multiprocessing as mp
 import os
 import queue
-import shutil
 import sys
 import time
 import traceback
@@ -47,7 +44,7 @@ import numpy as np
 
 from ..errors import ConfigError, DriverError, DriverFault, GraspMissed, GraspSlipped
 from ..types import Side
-from .dataset import COLUMNS, MANIFEST, META, Dataset, ManifestWriter, make_row, sample_id, with_label, write_images
+from .dataset import META, Dataset, ManifestWriter, make_row, rewrite_manifest, sample_id, with_label, write_images
 from .labels import LABELLER, label_from_rgb
 
 #: Simulated robots collection knows, by the name used in sample rows.
@@ -401,10 +398,7 @@ def relabel(root: str | Path, dry_run: bool = False, stream: TextIO | None = Non
     for i, s in enumerate(ds):
         label = label_from_rgb(s.observation(), s.side, reach_beyond_centre=robot_reach(s.robot))
         row = dict(s.row)
-        truth = s.truth
-        err = None if not (label.found and truth is not None) else float(np.hypot(label.u - truth[0],
-                                                                                  label.v - truth[1]))
-        new = with_label(row, label, err)
+        new = with_label(row, label)
         for tally, r in ((before, row), (after, new)):
             tally["found"] += r["label_found"] == "1"
             tally["over_20px"] += r["label_error_px"] not in ("", None) and float(r["label_error_px"]) > 20
@@ -419,28 +413,12 @@ def relabel(root: str | Path, dry_run: bool = False, stream: TextIO | None = Non
                "labeller": dict(LABELLER), "wall_s": round(time.perf_counter() - t0, 1)}
     if dry_run:
         return summary
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    backup = root / f"manifest-before-relabel-{stamp}.csv"
-    n = 1
-    while backup.exists():
-        n += 1
-        backup = root / f"manifest-before-relabel-{stamp}-{n}.csv"
-    shutil.copyfile(root / MANIFEST, backup)
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(COLUMNS)
-    for r in rows:
-        w.writerow([r[k] for k in COLUMNS])
-    tmp = root / (MANIFEST + ".tmp")
-    with open(tmp, "w", newline="", encoding="utf-8") as f:
-        f.write(buf.getvalue())
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, root / MANIFEST)
+    backup = rewrite_manifest(root, rows, "manifest-before-relabel")
     meta_path = root / META
     meta = json.loads(meta_path.read_text(encoding="utf-8")) if meta_path.is_file() else {}
-    meta.setdefault("relabelled", []).append({"time": stamp, "labeller_before": meta.get("labeller"),
-                                             "changed": changed, "backup": backup.name})
+    meta.setdefault("relabelled", []).append({"time": time.strftime("%Y%m%d-%H%M%S"),
+                                             "labeller_before": meta.get("labeller"), "changed": changed,
+                                             "backup": backup.name})
     meta["labeller"] = dict(LABELLER)
     meta_path.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
     (root / "labels.json").write_text(json.dumps(label_report(Dataset.open(root)), indent=2) + "\n",

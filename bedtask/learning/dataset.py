@@ -73,9 +73,7 @@ def make_row(*, robot: str, blanket: str, seed: int, rollout: str, pull: int, ob
     """A manifest row (all values as strings) for one sample; ``label`` is a :class:`~bedtask.learning.labels.Label`."""
     sid = sample_id(rollout, pull)
     intr, pose = obs.intrinsics, obs.camera_pose
-    err = None
-    if label.found and truth_uv is not None:
-        err = float(np.hypot(label.u - truth_uv[0], label.v - truth_uv[1]))
+    err = _label_error(label, truth_uv)
     row = {
         "sample": sid, "robot": robot, "blanket": blanket, "seed": seed, "rollout": rollout, "pull": pull,
         "side": Side.parse(obs.side).value, "rgb": f"images/{robot}/{sid}_rgb.png",
@@ -95,13 +93,50 @@ def make_row(*, robot: str, blanket: str, seed: int, rollout: str, pull: int, ob
     return {k: _fmt(row[k]) for k in COLUMNS}
 
 
-def with_label(row: dict, label, error_px: float | None) -> dict:
+def _label_error(label, truth_uv) -> float | None:
+    """Pixel distance of a found label from the true corner (``None`` without either)."""
+    if not label.found or truth_uv is None:
+        return None
+    return float(np.hypot(label.u - truth_uv[0], label.v - truth_uv[1]))
+
+
+def with_label(row: dict, label) -> dict:
     """A copy of manifest ``row`` with its label columns replaced by ``label`` (a
-    :class:`~bedtask.learning.labels.Label`) and its error ``error_px`` against the true corner."""
+    :class:`~bedtask.learning.labels.Label`), the error against the row's true corner included."""
+    u, v = _float(row["true_u"]), _float(row["true_v"])
     new = dict(row)
     new.update({"label_found": _fmt(bool(label.found)), "label_u": _fmt(label.u), "label_v": _fmt(label.v),
-                "label_reason": _fmt(label.reason), "label_error_px": _fmt(error_px)})
+                "label_reason": _fmt(label.reason),
+                "label_error_px": _fmt(_label_error(label, None if u is None or v is None else (u, v)))})
     return new
+
+
+def rewrite_manifest(root: str | Path, rows: list[dict], backup_stem: str) -> Path:
+    """Replace ``root``'s whole manifest with ``rows`` (dicts with the :data:`COLUMNS`), keeping the old one
+    as ``BACKUP_STEM-TIME.csv`` beside it; returns that path.  The new manifest is written to a temporary
+    file, fsynced and renamed into place, so a kill at any moment leaves one complete manifest."""
+    import shutil
+    import time
+
+    root = Path(root)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    backup, n = root / f"{backup_stem}-{stamp}.csv", 1
+    while backup.exists():
+        n += 1
+        backup = root / f"{backup_stem}-{stamp}-{n}.csv"
+    shutil.copyfile(root / MANIFEST, backup)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLUMNS)
+    for r in rows:
+        w.writerow([r[k] for k in COLUMNS])
+    tmp = root / (MANIFEST + ".tmp")
+    with open(tmp, "w", newline="", encoding="utf-8") as f:
+        f.write(buf.getvalue())
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, root / MANIFEST)
+    return backup
 
 
 def write_images(root: str | Path, row: dict, rgb: np.ndarray, depth: np.ndarray) -> None:
