@@ -44,7 +44,17 @@ import numpy as np
 
 from ..errors import ConfigError, DriverError, DriverFault, GraspMissed, GraspSlipped
 from ..types import Side
-from .dataset import META, Dataset, ManifestWriter, make_row, rewrite_manifest, sample_id, with_label, write_images
+from .dataset import (
+    META,
+    Dataset,
+    ManifestWriter,
+    Sample,
+    make_row,
+    rewrite_manifest,
+    sample_id,
+    with_label,
+    write_images,
+)
 from .labels import LABELLER, label_from_rgb
 
 #: Simulated robots collection knows, by the name used in sample rows.
@@ -254,8 +264,8 @@ def collect(root: str | Path, cfg: CollectConfig, quiet: bool = False, stream: T
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     meta_path = root / META
-    if meta_path.exists():
-        old = json.loads(meta_path.read_text(encoding="utf-8"))
+    old = json.loads(meta_path.read_text(encoding="utf-8")) if meta_path.exists() else {}
+    if old:
         oc = old.get("config", {})
         for key in ("pulls", "fraction", "scatter", "seed", "blanket", "threshold"):
             if key in oc and oc[key] != cfg.to_dict()[key]:
@@ -267,8 +277,7 @@ def collect(root: str | Path, cfg: CollectConfig, quiet: bool = False, stream: T
         counts = {r: len(have[r]["ids"]) for r in cfg.robots}
         meta = {"config": cfg.to_dict(), "command": command or "", "format": "bedtask-dataset/1",
                 "labeller": dict(LABELLER)}
-        if meta_path.exists():
-            old = json.loads(meta_path.read_text(encoding="utf-8"))
+        if old:
             if old.get("labeller") != meta["labeller"]:
                 was = old.get("labeller", "the labeller before 2026-12-13")
                 stream.write(f"note: {root} was labelled by another labeller ({was}); new frames get "
@@ -393,23 +402,21 @@ def relabel(root: str | Path, dry_run: bool = False, stream: TextIO | None = Non
     ds = Dataset.open(root)
     t0 = time.perf_counter()
     rows, changed = [], 0
-    before = {"found": 0, "over_20px": 0}
-    after = {"found": 0, "over_20px": 0}
     for i, s in enumerate(ds):
         label = label_from_rgb(s.observation(), s.side, reach_beyond_centre=robot_reach(s.robot))
-        row = dict(s.row)
-        new = with_label(row, label)
-        for tally, r in ((before, row), (after, new)):
-            tally["found"] += r["label_found"] == "1"
-            tally["over_20px"] += r["label_error_px"] not in ("", None) and float(r["label_error_px"]) > 20
-        changed += _label_moved(row, new)
+        new = with_label(s.row, label)
+        changed += _label_moved(s.row, new)
         rows.append(new)
         if (i + 1) % 500 == 0:
             el = time.perf_counter() - t0
             stream.write(f"relabel: {i + 1}/{len(ds)} frames, {changed} changed ({el:.0f} s, "
                          f"ETA {el / (i + 1) * (len(ds) - i - 1):.0f} s)\n")
             stream.flush()
-    summary = {"frames": len(ds), "changed": changed, "before": before, "after": after,
+    report = label_report(Dataset(root, [Sample(root, r) for r in rows], ds.meta))
+    before = label_report(ds)["all"]
+    summary = {"frames": len(ds), "changed": changed,
+               "before": {"found": before["labelled"], "over_20px": before["over_20px"]},
+               "after": {"found": report["all"]["labelled"], "over_20px": report["all"]["over_20px"]},
                "labeller": dict(LABELLER), "wall_s": round(time.perf_counter() - t0, 1)}
     if dry_run:
         return summary
@@ -421,7 +428,6 @@ def relabel(root: str | Path, dry_run: bool = False, stream: TextIO | None = Non
                                              "backup": backup.name})
     meta["labeller"] = dict(LABELLER)
     meta_path.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
-    (root / "labels.json").write_text(json.dumps(label_report(Dataset.open(root)), indent=2) + "\n",
-                                      encoding="utf-8")
+    (root / "labels.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     summary["backup"] = str(backup)
     return summary

@@ -160,8 +160,7 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     # -- ablations ---------------------------------------------------------------------------------------------
     tcfg = TrainConfig(**{k: tuple(v) if k in ("robots", "lrs", "regs") else v
                           for k, v in grasp.record["config"].items() if k in TrainConfig.__dataclass_fields__})
-    # the ablations retrain the evaluated network's own head on cached features: one member of an ensemble
-    tcfg.grasp_head = {**grasp.net.head_kwargs, **({"members": 1} if "members" in grasp.net.head_kwargs else {})}
+    tcfg.grasp_head = dict(grasp.net.head_kwargs)  # the ablations retrain one member of the network's own head
     best = grasp.record["metrics"]["best"]
     if cfg.ablate_size or cfg.ablate_frozen:
         from .nets import load_extractor
@@ -228,7 +227,7 @@ def _ablate_size(train: Dataset, bank, tbank, val_rows, extractor, tcfg, best, s
         keep = set(perm[: max(1, round(len(perm) * num / den))])
         mask = np.isin(sample_rollout, list(keep))
         rows = bank.rows(mask, labelled=True)
-        net = make_net("grasp", extractor, tcfg.head_for("grasp"))
+        net = make_net("grasp", extractor, tcfg.head_for("grasp", single=True))
         t0 = time.perf_counter()
         train_head(net, bank, rows, "grasp", best["lr"], best["reg"], steps, tcfg.batch, tcfg.seed)
         m = evaluate_head(net, tbank, val_rows, "grasp")
@@ -258,7 +257,7 @@ def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, be
 
     steps, batch = cfg.frozen_steps, cfg.frozen_batch
     # frozen: the head on cached features
-    net_f = make_net("grasp", extractor, tcfg.head_for("grasp"))
+    net_f = make_net("grasp", extractor, tcfg.head_for("grasp", single=True))
     t0 = time.perf_counter()
     rows = bank.rows(labelled=True)
     curve_f = train_head(net_f, bank, rows, "grasp", best["lr"], best["reg"], steps, batch, tcfg.seed,
@@ -271,7 +270,7 @@ def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, be
     imgs = np.empty((len(bank.sample), prep.size[1], prep.size[0]), np.float16)  # the very images of the bank
     for j, (_, _, img, _) in enumerate(network_inputs(train, prep, tcfg.augment, tcfg.seed)):
         imgs[j] = img[..., 0]
-    net_u = make_net("grasp", load_extractor(tcfg.extractor), tcfg.head_for("grasp"), freeze=False)
+    net_u = make_net("grasp", load_extractor(tcfg.extractor), tcfg.head_for("grasp", single=True), freeze=False)
     test_inputs = images_to_tensor(np.stack([img for _, _, img, _ in network_inputs(test, prep, False, tcfg.seed)]))
     test_rows = tbank.rows(labelled=True)
 
