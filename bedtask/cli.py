@@ -113,6 +113,8 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--cv-steps", type=int, default=300, metavar="N", help="Adam steps per CV fit (default 300)")
     t.add_argument("--steps", type=int, default=3000, metavar="N", help="Adam steps of the final fit (default 3000)")
     t.add_argument("--batch", type=int, default=32, metavar="B", help="batch size (default 32)")
+    t.add_argument("--schedule", choices=("constant", "cosine"), default="constant",
+                   help="the learning rate over each fit: constant, or cosine (decayed to 0 at the last step)")
     t.add_argument("--extractor", metavar="FILE",
                    help="pre-trained extractor weights (bedtask extractor or torchvision ResNet-18 state_dict; "
                         "default: the shipped bedtask/models/extractor.pt)")
@@ -304,7 +306,8 @@ def _train(args) -> int:
         raise ConfigError(f"--kinds takes grasp and/or success, got {args.kinds!r}")
     cfg = TrainConfig(robots=tuple(r.strip() for r in args.robots.split(",") if r.strip()), holdout=args.holdout,
                       folds=args.folds, lrs=_floats(args.lrs, "--lrs"), regs=_floats(args.regs, "--regs"),
-                      batch=args.batch, cv_steps=args.cv_steps, steps=args.steps, augment=not args.no_augment,
+                      batch=args.batch, cv_steps=args.cv_steps, steps=args.steps, schedule=args.schedule,
+                      augment=not args.no_augment,
                       seed=args.seed, extractor=args.extractor, threads=args.threads,
                       grasp_head=dict(GRASP_HEADS[args.grasp_head]), grasp_mirror=args.mirror)
     if args.members is not None:

@@ -235,3 +235,22 @@ def test_the_default_grasp_network_is_the_heatmap_head(trained):
     grasp = load_model(out / "grasp.pt").net
     assert grasp.members == 5 and not grasp.mirror and not load_model(out / "success.pt").net.mirror
     assert summary["config"]["grasp_head"]["members"] == 5 and summary["config"]["grasp_mirror"] is False
+
+
+def test_the_cosine_schedule_decays_to_nearly_zero_and_a_bad_one_is_refused(data, extractor_file, tmp_path):
+    from bedtask.learning.train import scheduled_lr
+
+    assert [scheduled_lr("constant", 1e-3, s, 10) for s in (1, 5, 10)] == [1e-3] * 3
+    lrs = [scheduled_lr("cosine", 1e-3, s, 100) for s in range(1, 101)]
+    assert lrs[0] == pytest.approx(1e-3) and lrs[50] == pytest.approx(5e-4, rel=0.05)
+    assert all(a > b for a, b in zip(lrs, lrs[1:], strict=False)) and 0 < lrs[-1] < 1e-5
+    with pytest.raises(ConfigError, match="schedule"):
+        scheduled_lr("linear", 1e-3, 1, 10)
+    with pytest.raises(ConfigError, match="schedule"):
+        TrainConfig(schedule="step").validate()
+    # a cosine run is recorded as one
+    cfg = TrainConfig(holdout=0.2, folds=2, lrs=(1e-3,), regs=(0.0,), cv_steps=5, steps=20, batch=8, head=HEAD,
+                      schedule="cosine", extractor=str(extractor_file), threads=1)
+    summary = train(data, tmp_path, cfg, kinds=("grasp",), stream=None)
+    assert summary["config"]["schedule"] == "cosine"
+    assert load_model(tmp_path / "grasp.pt").record["config"]["schedule"] == "cosine"

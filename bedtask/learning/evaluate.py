@@ -229,7 +229,8 @@ def _ablate_size(train: Dataset, bank, tbank, val_rows, extractor, tcfg, best, s
         rows = bank.rows(mask, labelled=True)
         net = make_net("grasp", extractor, tcfg.head_for("grasp", single=True))
         t0 = time.perf_counter()
-        train_head(net, bank, rows, "grasp", best["lr"], best["reg"], steps, tcfg.batch, tcfg.seed)
+        train_head(net, bank, rows, "grasp", best["lr"], best["reg"], steps, tcfg.batch, tcfg.seed,
+                   schedule=tcfg.schedule)
         m = evaluate_head(net, tbank, val_rows, "grasp")
         r = {"fraction": f"{num}/{den}", "rollouts": len(keep), "frames": int(mask.sum()),
              "images": int(len(rows)), "steps": steps, "error_px_mean": m["error_px_mean"],
@@ -262,7 +263,7 @@ def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, be
     rows = bank.rows(labelled=True)
     curve_f = train_head(net_f, bank, rows, "grasp", best["lr"], best["reg"], steps, batch, tcfg.seed,
                          val_fn=lambda n: evaluate_head(n, tbank, val_rows, "grasp")["error_px_mean"],
-                         curve_every=max(1, steps // 8))
+                         curve_every=max(1, steps // 8), schedule=tcfg.schedule)
     wall_f = time.perf_counter() - t0
     m_f = evaluate_head(net_f, tbank, val_rows, "grasp")
     # everything trained: the same rows, drawn in the same order, as images through the whole network
@@ -282,7 +283,7 @@ def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, be
     curve_u = train_head(net_u, bank, rows, "grasp", best["lr"], best["reg"], steps, batch, tcfg.seed,
                          val_fn=lambda n: _full_error(n, test_inputs[test_rows], tbank.target[test_rows]),
                          curve_every=max(1, steps // 8), stream=stream, label="trained-everything ",
-                         forward=through_everything)
+                         forward=through_everything, schedule=tcfg.schedule)
     wall_u = time.perf_counter() - t0
     res = {"steps": steps, "batch": batch, "lr": best["lr"], "reg": best["reg"], "images": int(len(rows)),
            "frozen": {"error_px_mean": m_f["error_px_mean"], "error_px_std": m_f["error_px_std"], "wall_s": wall_f,

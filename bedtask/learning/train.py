@@ -61,6 +61,10 @@ GRASP_HEADS = {
 }
 
 
+#: How the learning rate runs over a training run (``train_head``'s ``schedule``, ``TrainConfig.schedule``).
+LR_SCHEDULES = ("constant", "cosine")
+
+
 @dataclass
 class TrainConfig:
     """Everything that decides a training run (stored in the checkpoints)."""
@@ -73,6 +77,8 @@ class TrainConfig:
     batch: int = 32
     cv_steps: int = 300
     steps: int = 3000
+    #: the learning rate's course in every fit (CV, final, ablations): :data:`LR_SCHEDULES`
+    schedule: str = "constant"
     head: dict = field(default_factory=lambda: dict(DEFAULT_HEAD))
     grasp_head: dict = field(default_factory=lambda: dict(GRASP_HEADS["heatmap"]))
     #: the deployed grasp network averages its output with the mirrored image's (``PickNet(mirror=...)``);
@@ -91,6 +97,8 @@ class TrainConfig:
             raise ConfigError(f"folds must be at least 2, got {self.folds}")
         if not self.lrs or not self.regs or any(x <= 0 for x in self.lrs) or any(x < 0 for x in self.regs):
             raise ConfigError("lrs must be positive and regs non-negative (at least one of each)")
+        if self.schedule not in LR_SCHEDULES:
+            raise ConfigError(f"schedule must be one of {', '.join(LR_SCHEDULES)}, got {self.schedule!r}")
         for name in ("batch", "cv_steps", "steps", "threads"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
@@ -335,10 +343,24 @@ def metrics_of(kind: str, out: np.ndarray, y: np.ndarray, image_size=(640, 480))
             "positives": int(t.sum())}
 
 
+def scheduled_lr(schedule: str, lr: float, step: int, steps: int) -> float:
+    """The learning rate of Adam step ``step`` (1 … ``steps``) under ``schedule`` (:data:`LR_SCHEDULES`):
+    ``lr`` throughout; or, for ``cosine``, ``lr`` at the first step, then along half a cosine to nearly 0 at
+    the last (``lr·(1 - cos(π/steps))/2``)."""
+    if schedule == "constant":
+        return float(lr)
+    if schedule == "cosine":
+        return float(lr * 0.5 * (1.0 + np.cos(np.pi * (step - 1) / steps)))
+    raise ConfigError(f"unknown learning-rate schedule {schedule!r}; choose one of {', '.join(LR_SCHEDULES)}")
+
+
 def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, reg: float, steps: int, batch: int,
                seed: int, val_fn=None, curve_every: int = 0, stream: TextIO | None = None,
-               label: str = "", forward=None) -> list[dict]:
+               label: str = "", forward=None, schedule: str = "constant") -> list[dict]:
     """Adam on the trainable parameters of ``net`` over the bank's ``rows`` for ``steps`` steps of ``batch``.
+
+    ``schedule`` is the learning rate's course (:data:`LR_SCHEDULES`): ``constant`` ``lr``, or ``cosine``,
+    ``lr`` decayed along half a cosine to 0 at the last step.
 
     By default a batch is the cached features of its rows through the head
     (``net.head_forward``); ``forward(net, rows) -> raw head outputs`` replaces that,
@@ -352,6 +374,7 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
     torch.manual_seed(seed)
     rng = np.random.default_rng([seed, 11])
     opt = torch.optim.Adam(net.trainable_parameters(), lr=lr, weight_decay=reg)
+    scheduled_lr(schedule, lr, 1, steps)  # an unknown schedule fails before any work
     ys = torch.from_numpy(bank.target if kind == "grasp" else bank.covered)
     curve, running = [], []
     order = rng.permutation(rows)
@@ -369,6 +392,8 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
         loss = net.loss(out, ys[idx])
         opt.zero_grad()
         loss.backward()
+        for g in opt.param_groups:
+            g["lr"] = scheduled_lr(schedule, lr, step, steps)
         opt.step()
         running.append(float(loss.detach()) / net.members)  # an ensemble's loss is its members' sum
         if curve_every and (step % curve_every == 0 or step == steps):
@@ -400,7 +425,8 @@ def cross_validate(bank: FeatureBank, train_mask: np.ndarray, kind: str, extract
                 tr = bank.rows(train_mask & ~val, labelled=labelled)
                 va = bank.rows(val, labelled=labelled, original_only=True)
                 net = make_net(kind, extractor, cfg.head_for(kind, single=True))
-                train_head(net, bank, tr, kind, lr, reg, cfg.cv_steps, cfg.batch, cfg.seed + k)
+                train_head(net, bank, tr, kind, lr, reg, cfg.cv_steps, cfg.batch, cfg.seed + k,
+                           schedule=cfg.schedule)
                 m = evaluate_head(net, bank, va, kind)
                 scores.append(m["error_px_mean"] if kind == "grasp" else m["accuracy"])
             row = {"kind": kind, "lr": lr, "reg": reg, "folds": cfg.folds, "steps": cfg.cv_steps,
@@ -501,7 +527,8 @@ def _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows, str
             return evaluate_head(n, test_bank, val_rows, kind)[key]
 
     return train_head(net, bank, rows, kind, best["lr"], best["reg"], cfg.steps, cfg.batch, cfg.seed,
-                      val_fn=val_fn, curve_every=max(1, cfg.steps // 20), stream=stream, label=f"{kind} ")
+                      val_fn=val_fn, curve_every=max(1, cfg.steps // 20), stream=stream, label=f"{kind} ",
+                      schedule=cfg.schedule)
 
 
 _LOSS_NAMES = {("grasp", "regression"): "L2", ("grasp", "heatmap"): "KL divergence over cells",
