@@ -126,9 +126,26 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--mirror", action="store_true",
                    help="the deployed grasp network also averages with the mirrored image (about 2.4 px better "
                         "held-out, twice the extractor's time: 25 instead of 13 ms per image)")
+    t.add_argument("--finetune", type=int, default=0, metavar="N",
+                   help="after the final fit, fine-tune the whole grasp network (extractor included) for N steps "
+                        "on the augmented images (default 0: the extractor stays frozen, as in the paper)")
+    t.add_argument("--finetune-lr", type=float, default=1e-4, metavar="LR",
+                   help="its starting learning rate, decayed along a cosine (default 1e-4)")
     t.add_argument("--no-augment", action="store_true", help="train without the 10x augmentation")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+
+    f = sub.add_parser("finetune", help="fine-tune a trained grasp network whole, extractor included",
+                       description="What `bedtask train --finetune N` does after its final fit, for a checkpoint "
+                                   "trained with the frozen extractor: the extractor (BatchNorm statistics kept) "
+                                   "and the head train on the augmented images of the checkpoint's own training "
+                                   "rollouts; the held-out rollouts stay held out.")
+    f.add_argument("--model", required=True, metavar="FILE", help="grasp checkpoint from `bedtask train`")
+    f.add_argument("--data", required=True, metavar="DIR", help="the dataset it was trained on")
+    f.add_argument("--out", required=True, metavar="DIR", help="output folder (writes grasp.pt there)")
+    f.add_argument("--steps", type=int, default=1500, metavar="N", help="Adam steps (default 1500)")
+    f.add_argument("--lr", type=float, default=1e-4, help="starting learning rate, cosine decay (default 1e-4)")
+    f.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
 
     e = sub.add_parser("evaluate", help="evaluate trained networks on their held-out rollouts",
                        description="L2 pixel error, per-image CSV, label scatter and error heat map, Harris on the "
@@ -155,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return {"run": _run, "validate": _validate, "show": _show, "replay": _replay, "summary": _summary,
                 "nodes": _nodes, "collect": _collect, "relabel": _relabel,
-                "train": _train, "evaluate": _evaluate}[args.command](args)
+                "train": _train, "finetune": _finetune, "evaluate": _evaluate}[args.command](args)
     except ConfigError as exc:
         return _fail(str(exc))
     except DriverError as exc:
@@ -307,7 +324,7 @@ def _train(args) -> int:
     cfg = TrainConfig(robots=tuple(r.strip() for r in args.robots.split(",") if r.strip()), holdout=args.holdout,
                       folds=args.folds, lrs=_floats(args.lrs, "--lrs"), regs=_floats(args.regs, "--regs"),
                       batch=args.batch, cv_steps=args.cv_steps, steps=args.steps, schedule=args.schedule,
-                      augment=not args.no_augment,
+                      finetune_steps=args.finetune, finetune_lr=args.finetune_lr, augment=not args.no_augment,
                       seed=args.seed, extractor=args.extractor, threads=args.threads,
                       grasp_head=dict(GRASP_HEADS[args.grasp_head]), grasp_mirror=args.mirror)
     if args.members is not None:
@@ -318,6 +335,20 @@ def _train(args) -> int:
     for k in kinds:
         print(f"{k}: {summary[k]['checkpoint']}  held-out {summary[k]['held_out']}")
     print(f"wrote {Path(args.out) / 'train.json'}, cv_*.csv, learning_curve_*.png")
+    return 0
+
+
+def _finetune(args) -> int:
+    import shlex
+
+    from .learning.train import finetune_checkpoint
+
+    s = finetune_checkpoint(args.model, args.data, args.out, steps=args.steps, lr=args.lr, threads=args.threads,
+                            command="bedtask " + shlex.join(sys.argv[1:]))
+    before, after = s["held_out_before"], s["held_out"]
+    print(f"grasp: {s['checkpoint']}  held-out {before.get('error_px_mean', float('nan')):.1f} -> "
+          f"{after.get('error_px_mean', float('nan')):.1f} px ({s['steps']} steps, {s['s']:.0f} s)")
+    print(f"wrote {Path(args.out) / 'finetune.json'}, learning_curve_grasp_finetune.png")
     return 0
 
 

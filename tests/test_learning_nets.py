@@ -277,6 +277,20 @@ def test_unfrozen_extractor_trains():
     assert "conv1.weight" in changed and "bn1.running_mean" in changed
 
 
+def test_unfreeze_trains_the_extractor_weights_but_keeps_its_batchnorm_statistics():
+    ex = build_extractor(SMALL)
+    randomise_bn(ex)
+    net = PickNet("grasp", ex).unfreeze()
+    before = copy.deepcopy(ex.state_dict())
+    _step(net, images(4))
+    assert net.training and not net.extractor.training and net.features(images(1)).requires_grad
+    changed = {k for k, v in net.extractor.state_dict().items() if not torch.equal(v, before[k])}
+    assert "conv1.weight" in changed and "bn1.weight" in changed
+    assert not any("running" in k for k in changed)
+    assert {id(p) for p in net.trainable_parameters()} == {id(p) for p in net.parameters()}
+    assert PickNet("grasp", build_extractor(SMALL)).unfreeze(fixed_bn=False).train().extractor.training
+
+
 def test_head_forward_of_features_equals_forward():
     net = PickNet("grasp", build_extractor(SMALL)).eval()
     x = images(2)

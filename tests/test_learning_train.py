@@ -254,3 +254,51 @@ def test_the_cosine_schedule_decays_to_nearly_zero_and_a_bad_one_is_refused(data
     summary = train(data, tmp_path, cfg, kinds=("grasp",), stream=None)
     assert summary["config"]["schedule"] == "cosine"
     assert load_model(tmp_path / "grasp.pt").record["config"]["schedule"] == "cosine"
+
+
+def test_finetuning_trains_the_extractor_of_the_grasp_network_only(data, extractor_file, tmp_path):
+    from bedtask.learning.nets import load_extractor
+
+    cfg = TrainConfig(holdout=0.2, folds=2, lrs=(1e-3,), regs=(0.0,), cv_steps=5, steps=20, batch=8, head=HEAD,
+                      grasp_head={"type": "heatmap", "width": 8, "dilations": [1, 2], "members": 2},
+                      finetune_steps=6, finetune_lr=1e-3, extractor=str(extractor_file), threads=1)
+    summary = train(data, tmp_path, cfg, stream=None)
+    pre = load_extractor(extractor_file).state_dict()
+    grasp, success = load_model(tmp_path / "grasp.pt"), load_model(tmp_path / "success.pt")
+    tuned = grasp.net.extractor.state_dict()
+    assert any(not torch.equal(tuned[k], v) for k, v in pre.items() if "running" not in k)
+    assert all(torch.equal(tuned[k], v) for k, v in pre.items() if "running" in k)  # BatchNorm statistics kept
+    # the success network, trained after on the same cached features, keeps the pre-trained extractor
+    assert all(torch.equal(success.net.extractor.state_dict()[k], v) for k, v in pre.items())
+    ft = summary["grasp"]["finetune"]
+    assert ft["steps"] == 6 and ft["images"] > 0 and len(ft["curve"]) >= 2
+    after, before = summary["grasp"]["held_out"], ft["held_out_before"]  # the whole network's, and the head's
+    assert np.isfinite(after["error_px_mean"]) and after["n"] == before["n"] and after != before
+    assert grasp.record["config"]["finetune_steps"] == 6 and not grasp.net.extractor.training
+    assert (tmp_path / "learning_curve_grasp_finetune.png").is_file()
+    with pytest.raises(ConfigError, match="finetune"):
+        TrainConfig(finetune_steps=-1).validate()
+
+
+def test_bedtask_finetune_tunes_a_checkpoint_on_its_own_split(trained, data, tmp_path, capsys):
+    from bedtask.cli import main
+
+    out, _ = trained
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path),
+                 "--steps", "4", "--lr", "1e-3", "--threads", "1"]) == 0
+    assert "held-out" in capsys.readouterr().out
+    src, tuned = load_model(out / "grasp.pt"), load_model(tmp_path / "grasp.pt", kind="grasp")
+    assert tuned.record["split"] == src.record["split"] and tuned.record["finetuned_from"] == str(out / "grasp.pt")
+    assert tuned.record["config"]["finetune_steps"] == 4 and tuned.record["metrics"]["finetune"]["steps"] == 4
+    assert any(not torch.equal(a, b) for a, b in zip(tuned.net.extractor.state_dict().values(),
+                                                     src.net.extractor.state_dict().values(), strict=True))
+    rec = json.loads((tmp_path / "finetune.json").read_text())
+    assert rec["held_out"]["n"] == src.record["metrics"]["held_out"]["n"]
+    # a fine-tuned checkpoint is not fine-tuned twice; a dataset without its rollouts is refused
+    assert main(["finetune", "--model", str(tmp_path / "grasp.pt"), "--data", str(data), "--out",
+                 str(tmp_path / "again")]) == 2
+    assert "already fine-tuned" in capsys.readouterr().err
+    other = make_dataset(tmp_path / "other", rollouts=2, frames=1, robots=("hsr",))
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(other), "--out",
+                 str(tmp_path / "o")]) == 2
+    assert "does not hold the rollouts" in capsys.readouterr().err

@@ -38,7 +38,16 @@ import numpy as np
 from ..errors import ConfigError
 from ..imageio import colorize_depth
 from .dataset import Dataset
-from .train import TrainConfig, _log, compute_features, evaluate_head, make_net, network_inputs, train_head
+from .train import (
+    ImageBank,
+    TrainConfig,
+    _log,
+    compute_features,
+    evaluate_head,
+    evaluate_images,
+    make_net,
+    train_head,
+)
 
 SIZE_FRACTIONS = ((1, 9), (2, 9), (4, 9), (6, 9), (9, 9))
 
@@ -86,7 +95,8 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
         raise ConfigError(f"{data}: none of the checkpoint's held-out rollouts are in this dataset")
     report: dict = {"command": command, "data": str(data), "models": str(model_dir),
                     "test_rollouts": len(split["test"]), "test_frames": len(test),
-                    "grasp_head": {"type": grasp.net.head_type, **grasp.net.head_kwargs}}
+                    "grasp_head": {"type": grasp.net.head_type, **grasp.net.head_kwargs},
+                    "grasp_finetune_steps": int(grasp.record.get("config", {}).get("finetune_steps", 0))}
 
     # -- grasp network and Harris on the held-out frames ----------------------------------------------
     harris = HarrisStrategy()
@@ -158,8 +168,7 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
         _plot_scores(out / "scores.png", test, rows, grasp)
 
     # -- ablations ---------------------------------------------------------------------------------------------
-    tcfg = TrainConfig(**{k: tuple(v) if k in ("robots", "lrs", "regs") else v
-                          for k, v in grasp.record["config"].items() if k in TrainConfig.__dataclass_fields__})
+    tcfg = TrainConfig.from_dict(grasp.record["config"])
     tcfg.grasp_head = dict(grasp.net.head_kwargs)  # the ablations retrain one member of the network's own head
     best = grasp.record["metrics"]["best"]
     if cfg.ablate_size or cfg.ablate_frozen:
@@ -252,9 +261,7 @@ def _ablate_size(train: Dataset, bank, tbank, val_rows, extractor, tcfg, best, s
 def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, best, cfg: EvalConfig, out,
                    stream) -> dict:
     """Frozen extractor vs training everything: same frames, setting, steps and batch size."""
-    import torch
-
-    from .nets import images_to_tensor, load_extractor
+    from .nets import load_extractor
 
     steps, batch = cfg.frozen_steps, cfg.frozen_batch
     # frozen: the head on cached features
@@ -268,22 +275,15 @@ def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, be
     m_f = evaluate_head(net_f, tbank, val_rows, "grasp")
     # everything trained: the same rows, drawn in the same order, as images through the whole network
     _log(stream, "frozen-vs-full ablation: building the augmented training images ...")
-    imgs = np.empty((len(bank.sample), prep.size[1], prep.size[0]), np.float16)  # the very images of the bank
-    for j, (_, _, img, _) in enumerate(network_inputs(train, prep, tcfg.augment, tcfg.seed)):
-        imgs[j] = img[..., 0]
+    images = ImageBank.build(train, prep, tcfg.augment, tcfg.seed)  # the very images of the bank, row for row
     net_u = make_net("grasp", load_extractor(tcfg.extractor), tcfg.head_for("grasp", single=True), freeze=False)
-    test_inputs = images_to_tensor(np.stack([img for _, _, img, _ in network_inputs(test, prep, False, tcfg.seed)]))
-    test_rows = tbank.rows(labelled=True)
-
-    def through_everything(net, idx):
-        return net.head_forward(net.features(torch.from_numpy(np.repeat(imgs[idx][:, None].astype(np.float32), 3,
-                                                                           axis=1))))
-
+    test_images = ImageBank.build(test, prep, False, tcfg.seed)
+    test_rows = test_images.rows(labelled=True)
     t0 = time.perf_counter()
     curve_u = train_head(net_u, bank, rows, "grasp", best["lr"], best["reg"], steps, batch, tcfg.seed,
-                         val_fn=lambda n: _full_error(n, test_inputs[test_rows], tbank.target[test_rows]),
+                         val_fn=lambda n: evaluate_images(n, test_images, test_rows)["error_px_mean"],
                          curve_every=max(1, steps // 8), stream=stream, label="trained-everything ",
-                         forward=through_everything, schedule=tcfg.schedule)
+                         forward=images.through_network, schedule=tcfg.schedule)
     wall_u = time.perf_counter() - t0
     res = {"steps": steps, "batch": batch, "lr": best["lr"], "reg": best["reg"], "images": int(len(rows)),
            "frozen": {"error_px_mean": m_f["error_px_mean"], "error_px_std": m_f["error_px_std"], "wall_s": wall_f,
@@ -297,16 +297,6 @@ def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, be
         ax.plot([p["step"] for p in curve_u], [p["val"] for p in curve_u], marker="s", label="everything trained")
         ax.legend()
     return res
-
-
-def _full_error(net, x, y, image_size=(640, 480)) -> float:
-    import torch
-
-    net.eval()
-    with torch.no_grad():
-        out = torch.cat([net(x[i:i + 64]) for i in range(0, len(x), 64)]).numpy()
-    d = (out - y) * np.array(image_size)
-    return float(np.hypot(d[:, 0], d[:, 1]).mean())
 
 
 # ----------------------------------------------------------------------------- plots
@@ -460,8 +450,11 @@ def format_report(rep: dict) -> str:
              f"Command: `{rep.get('command', '')}`", ""]
     head = rep.get("grasp_head")
     if head:
+        tuned = rep.get("grasp_finetune_steps")
         lines += [f"Grasp network head: {head.get('type', 'regression')} "
-                  f"({', '.join(f'{k} {v}' for k, v in head.items() if k != 'type') or 'defaults'}).", ""]
+                  f"({', '.join(f'{k} {v}' for k, v in head.items() if k != 'type') or 'defaults'}); "
+                  + (f"then fine-tuned whole, extractor included, for {tuned} steps." if tuned
+                     else "extractor frozen."), ""]
     lines += ["| robot | frames | grasp net L2 (px) vs RGB label | median | vs simulator corner | Harris: no corner | "
               "Harris L2 (px) when found |", "|---|---|---|---|---|---|---|"]
     for robot, g in rep["grasp"].items():

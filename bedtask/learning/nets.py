@@ -606,6 +606,7 @@ class PickNet(nn.Module):
         self.input_size = (int(input_size[0]), int(input_size[1]))
         self.extractor = extractor
         self.freeze_extractor = bool(freeze_extractor)
+        self.fixed_bn = False  # see unfreeze()
         fw, fh = extractor.feature_size(*self.input_size)
         self.head_kwargs = dict(head_kwargs or {})
         kwargs = dict(self.head_kwargs)
@@ -626,11 +627,20 @@ class PickNet(nn.Module):
             self.extractor.eval()
 
     def train(self, mode: bool = True) -> PickNet:
-        """Set train/eval mode; a frozen extractor stays in eval mode."""
+        """Set train/eval mode; a frozen extractor (or one with ``fixed_bn``) stays in eval mode."""
         super().train(mode)
-        if self.freeze_extractor:
+        if self.freeze_extractor or self.fixed_bn:
             self.extractor.eval()
         return self
+
+    def unfreeze(self, fixed_bn: bool = True) -> PickNet:
+        """Let the extractor's parameters train too (fine-tuning).  With ``fixed_bn`` (the default) its
+        BatchNorm layers keep their pre-trained running statistics, i.e. the extractor stays in eval mode,
+        so that small batches of one task's images do not re-estimate them; their scales and shifts train."""
+        self.freeze_extractor, self.fixed_bn = False, bool(fixed_bn)
+        for p in self.extractor.parameters():
+            p.requires_grad_(True)
+        return self.train(self.training)
 
     def features(self, x: Tensor) -> Tensor:
         """Extractor features of ``(B, 3, H, W)`` images in [0, 255] (under ``no_grad`` when frozen)."""

@@ -81,6 +81,10 @@ class TrainConfig:
     schedule: str = "constant"
     head: dict = field(default_factory=lambda: dict(DEFAULT_HEAD))
     grasp_head: dict = field(default_factory=lambda: dict(GRASP_HEADS["heatmap"]))
+    #: after its final fit on cached features, fine-tune the whole grasp network (extractor included) for
+    #: this many steps on the augmented images (:func:`finetune`; 0: the extractor stays the pre-trained one)
+    finetune_steps: int = 0
+    finetune_lr: float = 1e-4
     #: the deployed grasp network averages its output with the mirrored image's (``PickNet(mirror=...)``);
     #: off by default: it doubles the extractor's time (25 ms per image on one core, over the 20 ms target)
     grasp_mirror: bool = False
@@ -99,6 +103,9 @@ class TrainConfig:
             raise ConfigError("lrs must be positive and regs non-negative (at least one of each)")
         if self.schedule not in LR_SCHEDULES:
             raise ConfigError(f"schedule must be one of {', '.join(LR_SCHEDULES)}, got {self.schedule!r}")
+        if self.finetune_steps < 0 or not self.finetune_lr > 0:
+            raise ConfigError(f"finetune_steps must be >= 0 and finetune_lr > 0, got {self.finetune_steps}, "
+                              f"{self.finetune_lr}")
         for name in ("batch", "cv_steps", "steps", "threads"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
@@ -110,6 +117,13 @@ class TrainConfig:
         if single and "members" in head:
             head["members"] = 1
         return head
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        """The configuration a checkpoint records (``to_dict``); keys this version does not know are dropped
+        and keys an older file lacks take their defaults."""
+        return cls(**{k: tuple(v) if k in ("robots", "lrs", "regs") else v
+                      for k, v in d.items() if k in cls.__dataclass_fields__})
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -201,6 +215,101 @@ def network_inputs(ds: Dataset, prep: Preprocessing, augmented: bool, seed: int)
         variants = augment(scaled, lab, rng) if augmented else [("original", scaled, lab)]
         for k, (_, img, lab_k) in enumerate(variants):
             yield i, k, to_network_input(img, prep), lab_k
+
+
+@dataclass
+class ImageBank:
+    """Network inputs held in memory, one row per (augmented) image, in the order of :func:`compute_features`'
+    rows: what training *through* the extractor needs (fine-tuning, the frozen-vs-full ablation).
+
+    ``images`` (N, H, W) float16, one channel of the three identical ones; ``target`` (N, 2) the normalised
+    pick point (NaN without a label) and ``covered`` (N,) the success label, as in :class:`FeatureBank`.
+    36,000 images at 224 × 224 take 3.6 GB.
+    """
+
+    images: np.ndarray
+    target: np.ndarray
+    covered: np.ndarray
+
+    @classmethod
+    def build(cls, ds: Dataset, prep: Preprocessing, augmented: bool, seed: int,
+              stream: TextIO | None = None) -> ImageBank:
+        from .nets import to_target
+
+        per = 10 if augmented else 1
+        n = len(ds) * per
+        images = np.empty((n, prep.size[1], prep.size[0]), np.float16)
+        target = np.full((n, 2), np.nan, np.float32)
+        covered = np.repeat(np.array([s.covered for s in ds], np.float32), per)
+        w, h = image_size_of(ds)
+        t0 = time.perf_counter()
+        for j, (i, _, img, lab) in enumerate(network_inputs(ds, prep, augmented, seed)):
+            images[j] = img[..., 0]
+            if ds.samples[i].label is not None:
+                target[j] = to_target(lab[0], lab[1], w, h)
+        _log(stream, f"images: {n} network inputs in memory ({images.nbytes / 1e9:.1f} GB, "
+                     f"{time.perf_counter() - t0:.0f} s)")
+        return cls(images, target, covered)
+
+    def rows(self, labelled: bool = False) -> np.ndarray:
+        return np.flatnonzero(np.isfinite(self.target[:, 0])) if labelled else np.arange(len(self.images))
+
+    def inputs(self, idx):
+        """``(B, 3, H, W)`` float32 tensor of rows ``idx``."""
+        import torch
+
+        return torch.from_numpy(np.repeat(self.images[idx][:, None].astype(np.float32), 3, axis=1))
+
+    def through_network(self, net, idx):
+        """The raw head output of rows ``idx`` through the whole network (``train_head``'s ``forward``)."""
+        return net.head_forward(net.features(self.inputs(idx)))
+
+
+def evaluate_images(net, bank: ImageBank, rows: np.ndarray, image_size=(640, 480), batch: int = 64) -> dict:
+    """Held-out pixel L2 error of the grasp network ``net`` run whole (extractor included) on image rows."""
+    import torch
+
+    from .nets import from_target
+
+    net.eval()
+    with torch.no_grad():
+        out = [net(bank.inputs(rows[i:i + batch])).numpy() for i in range(0, len(rows), batch)]
+    pred = np.concatenate(out) if out else np.zeros((0, 2), np.float32)
+    pu, pv = from_target(pred, *image_size)
+    tu, tv = from_target(bank.target[rows], *image_size)
+    e = np.hypot(pu - tu, pv - tv)
+    return {"n": int(len(e)), "error_px_mean": float(e.mean()) if len(e) else float("nan"),
+            "error_px_std": float(e.std()) if len(e) else float("nan"), "errors": e}
+
+
+def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig, reg: float,
+             stream: TextIO | None = None) -> list[dict]:
+    """Fine-tune the trained grasp network ``net`` whole: its extractor (BatchNorm statistics kept, see
+    :meth:`~bedtask.learning.nets.PickNet.unfreeze`) and its head, on the augmented training images of
+    ``bank``, for ``cfg.finetune_steps`` Adam steps from ``cfg.finetune_lr`` along a cosine, with L2 ``reg``.
+    The extractor is first copied, so an extractor shared with another network is not changed.  Returns the
+    learning curve (the held-out figure of ``test_bank`` run through the whole network, only watched).
+    The network is left frozen again."""
+    import copy
+
+    net.extractor = copy.deepcopy(net.extractor)
+    net.unfreeze(fixed_bn=True)
+    val_fn = None
+    if test_bank is not None and len(test_bank.rows(labelled=True)):
+        test_rows = test_bank.rows(labelled=True)
+
+        def val_fn(n):
+            return evaluate_images(n, test_bank, test_rows)["error_px_mean"]
+
+    steps = cfg.finetune_steps
+    curve = train_head(net, bank, bank.rows(labelled=True), "grasp", cfg.finetune_lr, reg, steps, cfg.batch,
+                       cfg.seed + 1, val_fn=val_fn, curve_every=max(1, steps // 10), stream=stream,
+                       label="fine-tune ", forward=bank.through_network, schedule="cosine")
+    net.freeze_extractor, net.fixed_bn = True, False
+    for p in net.extractor.parameters():
+        p.requires_grad_(False)
+    net.eval()
+    return curve
 
 
 def extractor_key(extractor, prep: Preprocessing, augmented: bool, ds: Dataset, seed: int) -> str:
@@ -490,9 +599,17 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
         t_final = time.perf_counter() - t2
         held = evaluate_head(net, test_bank, val_rows, kind) if test_bank is not None else {}
         held.pop("errors", None)
+        tuned = None
+        if kind == "grasp" and cfg.finetune_steps:
+            tuned = _finetune_stage(net, train_ds, test_ds, prep, cfg, best["reg"], held, stream)
+            held = tuned.pop("held_out")
+            _plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], kind,
+                        _LOSS_NAMES[kind, net.head_type])
         net.mirror = kind == "grasp" and cfg.grasp_mirror  # at inference; the cached features are unmirrored
         metrics = {"cv": [{k: v for k, v in r.items()} for r in table], "best": {"lr": best["lr"], "reg": best["reg"]},
                    "held_out": held, "cv_s": t_cv, "train_s": t_final, "curve": curve}
+        if tuned is not None:
+            metrics["finetune"] = tuned
         path = save_model(net, out / f"{kind}.pt", prep, image_size=image_size_of(ds), config=cfg.to_dict(),
                           split={"train": train_r, "test": test_r},
                           metrics=metrics, data=str(data), command=command)
@@ -507,6 +624,74 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
         _log(stream, f"{kind}: best lr {best['lr']:g}, reg {best['reg']:g}; held-out {res} "
                      f"({t_cv:.0f} s cross-validation, {t_final:.0f} s final training) -> {path}")
     (out / "train.json").write_text(json.dumps(summary, indent=2, default=float) + "\n", encoding="utf-8")
+    return summary
+
+
+def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessing, cfg: TrainConfig, reg: float,
+                    held_before: dict, stream: TextIO | None) -> dict:
+    """:func:`finetune` on the augmented training images; the record of it, with the held-out figure after
+    (``held_out``, the whole network on the held-out images) and before (the head on cached features)."""
+    _log(stream, f"fine-tuning the whole grasp network for {cfg.finetune_steps} steps from lr {cfg.finetune_lr:g} ...")
+    t0 = time.perf_counter()
+    bank = ImageBank.build(train_ds.filter(labelled=True), prep, cfg.augment, cfg.seed, stream)
+    test_bank = ImageBank.build(test_ds.filter(labelled=True), prep, False, cfg.seed) if len(test_ds) else None
+    curve = finetune(net, bank, test_bank, cfg, reg, stream)
+    held = {}
+    if test_bank is not None:
+        held = evaluate_images(net, test_bank, test_bank.rows(labelled=True))
+        held.pop("errors")
+    rec = {"steps": cfg.finetune_steps, "lr": cfg.finetune_lr, "reg": reg, "schedule": "cosine",
+           "images": int(len(bank.rows(labelled=True))), "s": time.perf_counter() - t0,
+           "held_out_before": held_before, "held_out": held, "curve": curve}
+    _log(stream, f"fine-tuned: held-out {held_before.get('error_px_mean', float('nan')):.1f} -> "
+                 f"{held.get('error_px_mean', float('nan')):.1f} px ({rec['s']:.0f} s)")
+    return rec
+
+
+def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, steps: int = 1500, lr: float = 1e-4,
+                        threads: int = 2, stream: TextIO | None = sys.stderr, command: str = "") -> dict:
+    """``bedtask finetune``: fine-tune the grasp checkpoint ``model`` (trained by :func:`train` with a frozen
+    extractor) as ``bedtask train --finetune`` would have, on the training rollouts of its own split of
+    ``data``, and write ``out/grasp.pt`` (and the fine-tuning curve).  Returns the fine-tuning record."""
+    import torch
+
+    from .model import load_model, save_model
+
+    src = load_model(model, kind="grasp")
+    rec = src.record
+    cfg = TrainConfig.from_dict(rec.get("config", {}))
+    if rec.get("config", {}).get("finetune_steps"):
+        raise ConfigError(f"{model} is already fine-tuned ({rec['config']['finetune_steps']} steps)")
+    cfg.finetune_steps, cfg.finetune_lr, cfg.threads = int(steps), float(lr), int(threads)
+    cfg.validate()
+    if not cfg.finetune_steps:
+        raise ConfigError("fine-tuning needs at least one step")
+    torch.set_num_threads(cfg.threads)
+    split = rec.get("split") or {}
+    ds = Dataset.open(data).filter(robots=cfg.robots)
+    known = set(ds.rollouts())
+    missing = [r for r in split.get("train", []) + split.get("test", []) if r not in known]
+    if not split.get("train") or missing:
+        raise ConfigError(f"{data} does not hold the rollouts {model} was trained on "
+                          f"({len(missing)} of its split missing, e.g. {missing[:3]})")
+    net, prep = src.net, src.prep
+    mirror, net.mirror = net.mirror, False  # the checkpoint's own mirror setting, kept
+    held_before = rec.get("metrics", {}).get("held_out", {})
+    tuned = _finetune_stage(net, ds.filter(rollouts=split["train"]), ds.filter(rollouts=split["test"]), prep, cfg,
+                            float(rec.get("metrics", {}).get("best", {}).get("reg", 0.0)), held_before, stream)
+    net.mirror = mirror
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = dict(rec.get("metrics", {}), held_out=tuned.pop("held_out"), finetune=tuned)
+    keep = {k: v for k, v in rec.items() if k not in ("format", "kind", "extractor", "head", "input_size",
+                                                       "image_size", "preprocessing", "mirror", "config",
+                                                       "metrics", "command")}
+    path = save_model(net, out / "grasp.pt", prep, image_size=src.image_size, **keep, config=cfg.to_dict(),
+                      metrics=metrics, command=command, finetuned_from=str(model))
+    _plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], "grasp", _LOSS_NAMES["grasp", net.head_type])
+    summary = {"command": command, "from": str(model), "checkpoint": str(path), "held_out": metrics["held_out"],
+               **{k: v for k, v in tuned.items() if k != "curve"}}
+    (out / "finetune.json").write_text(json.dumps(summary, indent=2, default=float) + "\n", encoding="utf-8")
     return summary
 
 
