@@ -142,8 +142,9 @@ def _parser() -> argparse.ArgumentParser:
                                    "rollouts; the held-out rollouts stay held out.")
     f.add_argument("--model", required=True, metavar="FILE", help="grasp checkpoint from `bedtask train`")
     f.add_argument("--data", required=True, metavar="DIR", help="the dataset it was trained on")
-    f.add_argument("--out", required=True, metavar="DIR", help="output folder (writes grasp.pt there)")
-    f.add_argument("--steps", type=int, default=1500, metavar="N", help="Adam steps (default 1500)")
+    f.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder: writes grasp.pt there, and copies the success.pt beside --model")
+    f.add_argument("--steps", type=int, default=2000, metavar="N", help="Adam steps (default 2000)")
     f.add_argument("--lr", type=float, default=1e-4, help="starting learning rate, cosine decay (default 1e-4)")
     f.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
 

@@ -292,6 +292,7 @@ def test_bedtask_finetune_tunes_a_checkpoint_on_its_own_split(trained, data, tmp
     assert tuned.record["config"]["finetune_steps"] == 4 and tuned.record["metrics"]["finetune"]["steps"] == 4
     assert any(not torch.equal(a, b) for a, b in zip(tuned.net.extractor.state_dict().values(),
                                                      src.net.extractor.state_dict().values(), strict=True))
+    assert load_model(tmp_path / "success.pt", kind="success").record == load_model(out / "success.pt").record
     rec = json.loads((tmp_path / "finetune.json").read_text())
     assert rec["held_out"]["n"] == src.record["metrics"]["held_out"]["n"]
     # a fine-tuned checkpoint is not fine-tuned twice; a dataset without its rollouts is refused

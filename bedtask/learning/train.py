@@ -604,7 +604,7 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
             tuned = _finetune_stage(net, train_ds, test_ds, prep, cfg, best["reg"], held, stream)
             held = tuned.pop("held_out")
             _plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], kind,
-                        _LOSS_NAMES[kind, net.head_type])
+                        _LOSS_NAMES[kind, net.head_type], "fine-tuning everything (extractor included)")
         net.mirror = kind == "grasp" and cfg.grasp_mirror  # at inference; the cached features are unmirrored
         metrics = {"cv": [{k: v for k, v in r.items()} for r in table], "best": {"lr": best["lr"], "reg": best["reg"]},
                    "held_out": held, "cv_s": t_cv, "train_s": t_final, "curve": curve}
@@ -648,11 +648,13 @@ def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessin
     return rec
 
 
-def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, steps: int = 1500, lr: float = 1e-4,
+def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, steps: int = 2000, lr: float = 1e-4,
                         threads: int = 2, stream: TextIO | None = sys.stderr, command: str = "") -> dict:
     """``bedtask finetune``: fine-tune the grasp checkpoint ``model`` (trained by :func:`train` with a frozen
     extractor) as ``bedtask train --finetune`` would have, on the training rollouts of its own split of
-    ``data``, and write ``out/grasp.pt`` (and the fine-tuning curve).  Returns the fine-tuning record."""
+    ``data``, and write ``out/grasp.pt`` and the fine-tuning curve; the ``success.pt`` beside ``model`` is
+    copied to ``out`` when ``out`` has none, so that ``out`` is a models folder for ``bedtask evaluate``.
+    Returns the fine-tuning record."""
     import torch
 
     from .model import load_model, save_model
@@ -688,7 +690,14 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
                                                        "metrics", "command")}
     path = save_model(net, out / "grasp.pt", prep, image_size=src.image_size, **keep, config=cfg.to_dict(),
                       metrics=metrics, command=command, finetuned_from=str(model))
-    _plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], "grasp", _LOSS_NAMES["grasp", net.head_type])
+    _plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], "grasp", _LOSS_NAMES["grasp", net.head_type],
+                "fine-tuning everything (extractor included)")
+    success = Path(model).parent / "success.pt"
+    if success.is_file() and not (out / "success.pt").exists():  # so that OUT is a models folder for `evaluate`
+        import shutil
+
+        shutil.copy2(success, out / "success.pt")
+        _log(stream, f"copied {success} beside it (the success network is not fine-tuned)")
     summary = {"command": command, "from": str(model), "checkpoint": str(path), "held_out": metrics["held_out"],
                **{k: v for k, v in tuned.items() if k != "curve"}}
     (out / "finetune.json").write_text(json.dumps(summary, indent=2, default=float) + "\n", encoding="utf-8")
@@ -728,7 +737,7 @@ def _write_cv_csv(path: Path, table: list[dict]) -> None:
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
-def _plot_curve(path: Path, curve: list[dict], kind: str, loss_name: str = "L2") -> None:
+def _plot_curve(path: Path, curve: list[dict], kind: str, loss_name: str = "L2", stage: str = "learning curve") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -745,7 +754,7 @@ def _plot_curve(path: Path, curve: list[dict], kind: str, loss_name: str = "L2")
                  label="held-out error (px)" if kind == "grasp" else "held-out accuracy")
         ax2.set_ylabel("held-out L2 error at 640x480 (px)" if kind == "grasp" else "held-out accuracy")
         fig.legend(loc="upper right", bbox_to_anchor=(0.86, 0.86), fontsize=8)
-    ax.set_title(f"{kind} network: learning curve")
+    ax.set_title(f"{kind} network: {stage}")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
