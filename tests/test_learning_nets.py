@@ -289,6 +289,8 @@ def test_unfreeze_trains_the_extractor_weights_but_keeps_its_batchnorm_statistic
     assert not any("running" in k for k in changed)
     assert {id(p) for p in net.trainable_parameters()} == {id(p) for p in net.parameters()}
     assert PickNet("grasp", build_extractor(SMALL)).unfreeze(fixed_bn=False).train().extractor.training
+    net.freeze().train()  # and back
+    assert not net.extractor.training and not any(p.requires_grad for p in net.extractor.parameters())
 
 
 def test_head_forward_of_features_equals_forward():

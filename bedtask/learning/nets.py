@@ -622,15 +622,21 @@ class PickNet(nn.Module):
         except TypeError as e:  # an unknown or missing keyword
             raise ConfigError(f"{head_type} head: {e}") from None
         if self.freeze_extractor:
-            for p in self.extractor.parameters():
-                p.requires_grad_(False)
-            self.extractor.eval()
+            self.freeze()
 
     def train(self, mode: bool = True) -> PickNet:
         """Set train/eval mode; a frozen extractor (or one with ``fixed_bn``) stays in eval mode."""
         super().train(mode)
         if self.freeze_extractor or self.fixed_bn:
             self.extractor.eval()
+        return self
+
+    def freeze(self) -> PickNet:
+        """Freeze the extractor (the default state): no gradients, and eval mode even in :meth:`train`."""
+        self.freeze_extractor, self.fixed_bn = True, False
+        for p in self.extractor.parameters():
+            p.requires_grad_(False)
+        self.extractor.eval()
         return self
 
     def unfreeze(self, fixed_bn: bool = True) -> PickNet:

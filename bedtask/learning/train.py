@@ -265,21 +265,16 @@ class ImageBank:
         return net.head_forward(net.features(self.inputs(idx)))
 
 
-def evaluate_images(net, bank: ImageBank, rows: np.ndarray, image_size=(640, 480), batch: int = 64) -> dict:
-    """Held-out pixel L2 error of the grasp network ``net`` run whole (extractor included) on image rows."""
+def evaluate_images(net, bank: ImageBank, rows: np.ndarray, kind: str = "grasp", image_size=(640, 480),
+                    batch: int = 64) -> dict:
+    """:func:`evaluate_head`'s metrics for ``net`` run whole (extractor included) on image rows."""
     import torch
-
-    from .nets import from_target
 
     net.eval()
     with torch.no_grad():
-        out = [net(bank.inputs(rows[i:i + batch])).numpy() for i in range(0, len(rows), batch)]
-    pred = np.concatenate(out) if out else np.zeros((0, 2), np.float32)
-    pu, pv = from_target(pred, *image_size)
-    tu, tv = from_target(bank.target[rows], *image_size)
-    e = np.hypot(pu - tu, pv - tv)
-    return {"n": int(len(e)), "error_px_mean": float(e.mean()) if len(e) else float("nan"),
-            "error_px_std": float(e.std()) if len(e) else float("nan"), "errors": e}
+        outs = [net(bank.inputs(rows[i:i + batch])).numpy() for i in range(0, len(rows), batch)]
+    out = np.concatenate(outs) if outs else np.zeros((0, 2 if kind == "grasp" else 1))
+    return metrics_of(kind, out, bank.target[rows] if kind == "grasp" else bank.covered[rows], image_size)
 
 
 def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig, reg: float,
@@ -305,10 +300,7 @@ def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig
     curve = train_head(net, bank, bank.rows(labelled=True), "grasp", cfg.finetune_lr, reg, steps, cfg.batch,
                        cfg.seed + 1, val_fn=val_fn, curve_every=max(1, steps // 10), stream=stream,
                        label="fine-tune ", forward=bank.through_network, schedule="cosine")
-    net.freeze_extractor, net.fixed_bn = True, False
-    for p in net.extractor.parameters():
-        p.requires_grad_(False)
-    net.eval()
+    net.freeze().eval()
     return curve
 
 
