@@ -460,8 +460,7 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
                label: str = "", forward=None, schedule: str = "constant") -> list[dict]:
     """Adam on the trainable parameters of ``net`` over the bank's ``rows`` for ``steps`` steps of ``batch``.
 
-    ``schedule`` is the learning rate's course (:data:`LR_SCHEDULES`): ``constant`` ``lr``, or ``cosine``,
-    ``lr`` decayed along half a cosine to 0 at the last step.
+    ``schedule`` is the learning rate's course, one of :data:`LR_SCHEDULES` (see :func:`scheduled_lr`).
 
     By default a batch is the cached features of its rows through the head
     (``net.head_forward``); ``forward(net, rows) -> raw head outputs`` replaces that,
@@ -654,8 +653,8 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
     src = load_model(model, kind="grasp")
     rec = src.record
     cfg = TrainConfig.from_dict(rec.get("config", {}))
-    if rec.get("config", {}).get("finetune_steps"):
-        raise ConfigError(f"{model} is already fine-tuned ({rec['config']['finetune_steps']} steps)")
+    if cfg.finetune_steps:
+        raise ConfigError(f"{model} is already fine-tuned ({cfg.finetune_steps} steps)")
     cfg.finetune_steps, cfg.finetune_lr, cfg.threads = int(steps), float(lr), int(threads)
     cfg.validate()
     if not cfg.finetune_steps:
@@ -679,9 +678,9 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
     metrics = dict(rec.get("metrics", {}), held_out=tuned.pop("held_out"), finetune=tuned)
     keep = {k: v for k, v in rec.items() if k not in ("format", "kind", "extractor", "head", "input_size",
                                                        "image_size", "preprocessing", "mirror", "config",
-                                                       "metrics", "command")}
+                                                       "metrics", "command", "data")}
     path = save_model(net, out / "grasp.pt", prep, image_size=src.image_size, **keep, config=cfg.to_dict(),
-                      metrics=metrics, command=command, finetuned_from=str(model))
+                      metrics=metrics, data=str(data), command=command, finetuned_from=str(model))
     _plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], "grasp", _LOSS_NAMES["grasp", net.head_type],
                 "fine-tuning everything (extractor included)")
     success = Path(model).parent / "success.pt"

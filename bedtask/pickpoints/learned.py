@@ -1,9 +1,10 @@
 """``learned``: the paper's grasp network — a pick point found in the depth image.
 
-The network (:mod:`bedtask.learning.nets`: a frozen pre-trained feature
-extractor plus a head — the shipped one is an ensemble of heads that score every
-feature cell, averaged, and takes the best cell (``mirror`` also averages over
-the mirrored image);
+The network (:mod:`bedtask.learning.nets`: a pre-trained feature extractor
+plus a head — the shipped one is an ensemble of heads that score every feature
+cell, averaged, and takes the best cell (``mirror`` also averages over the
+mirrored image), trained on the frozen extractor's features and then fine-tuned
+whole;
 the paper's regresses with two convolution and two dense layers) sees
 only the depth image, preprocessed as it was in training (the checkpoint
 carries its own :class:`~bedtask.learning.preprocess.Preprocessing`: the 1.4 m
