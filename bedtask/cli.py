@@ -146,6 +146,18 @@ def _parser() -> argparse.ArgumentParser:
                    help="output folder: writes grasp.pt there, and copies the success.pt beside --model")
     f.add_argument("--steps", type=int, default=2000, metavar="N", help="Adam steps (default 2000)")
     f.add_argument("--lr", type=float, default=1e-4, help="starting learning rate, cosine decay (default 1e-4)")
+    f.add_argument("--select-lr", default=None, metavar="LRS",
+                   help="instead of --lr, choose among these comma-separated learning rates (e.g. "
+                        "1e-4,3e-4,1e-3) on a validation split of the training rollouts, never the held-out "
+                        "ones: the head is refitted without them and each lr fine-tunes a copy for --steps; "
+                        "writes OUT/finetune_selection.{json,csv} and OUT/lr-<lr>/, then fine-tunes the "
+                        "checkpoint on all its training rollouts with the winner into OUT/")
+    f.add_argument("--val-fraction", type=float, default=0.1, metavar="F",
+                   help="with --select-lr: the fraction of each robot's training rollouts to validate on "
+                        "(default 0.1)")
+    f.add_argument("--select-only", action="store_true",
+                   help="with --select-lr: stop after the selection (the winner of OUT/lr-<lr>/ is trained "
+                        "on the fit rollouts only)")
     f.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
 
     e = sub.add_parser("evaluate", help="evaluate trained networks on their held-out rollouts",
@@ -342,10 +354,25 @@ def _train(args) -> int:
 def _finetune(args) -> int:
     import shlex
 
-    from .learning.train import finetune_checkpoint
+    from .learning.train import finetune_checkpoint, select_finetune_lr
 
-    s = finetune_checkpoint(args.model, args.data, args.out, steps=args.steps, lr=args.lr, threads=args.threads,
-                            command="bedtask " + shlex.join(sys.argv[1:]))
+    command = "bedtask " + shlex.join(sys.argv[1:])
+    lr, selection = args.lr, None
+    if args.select_lr is not None:
+        selection = select_finetune_lr(args.model, args.data, args.out, lrs=_floats(args.select_lr, "--select-lr"),
+                                       steps=args.steps, val=args.val_fraction, threads=args.threads,
+                                       command=command)
+        for r in selection["table"]:
+            print(f"lr {r['lr']:g}: validation {r['error_px_mean']:.1f} ± {r['error_px_std']:.1f} px "
+                  f"(median {r['error_px_median']:.1f})")
+        print(f"chose lr {selection['best_lr']:g}; wrote {Path(args.out) / 'finetune_selection.json'}, .csv")
+        if args.select_only:
+            return 0
+        lr = selection["best_lr"]
+    elif args.select_only:
+        raise ConfigError("--select-only needs --select-lr")
+    s = finetune_checkpoint(args.model, args.data, args.out, steps=args.steps, lr=lr, threads=args.threads,
+                            command=command, selection=selection)
     before, after = s["held_out_before"], s["held_out"]
     print(f"grasp: {s['checkpoint']}  held-out {before.get('error_px_mean', float('nan')):.1f} -> "
           f"{after.get('error_px_mean', float('nan')):.1f} px ({s['steps']} steps, {s['s']:.0f} s)")

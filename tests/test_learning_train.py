@@ -303,3 +303,38 @@ def test_bedtask_finetune_tunes_a_checkpoint_on_its_own_split(trained, data, tmp
     assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(other), "--out",
                  str(tmp_path / "o")]) == 2
     assert "does not hold the rollouts" in capsys.readouterr().err
+
+
+def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data, tmp_path, capsys):
+    from bedtask.cli import main
+
+    out, _ = trained
+    src = load_model(out / "grasp.pt")
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path),
+                 "--steps", "3", "--select-lr", "1e-3,1e-2", "--val-fraction", "0.25", "--threads", "1"]) == 0
+    assert "chose lr" in capsys.readouterr().out
+    sel = json.loads((tmp_path / "finetune_selection.json").read_text())
+    train_r, test_r = src.record["split"]["train"], src.record["split"]["test"]
+    # validation rollouts come from the training rollouts, never the held-out ones, and are never fitted on
+    assert sel["validation_rollouts"] and set(sel["validation_rollouts"]) <= set(train_r)
+    assert set(sel["fit_rollouts"]) | set(sel["validation_rollouts"]) == set(train_r)
+    assert not set(sel["fit_rollouts"]) & set(sel["validation_rollouts"])
+    assert [r["lr"] for r in sel["table"]] == [1e-3, 1e-2]
+    assert sel["best_lr"] == min(sel["table"], key=lambda r: r["error_px_mean"])["lr"]
+    assert len((tmp_path / "finetune_selection.csv").read_text().splitlines()) == 3
+    for lr in ("0.001", "0.01"):
+        cand = load_model(tmp_path / f"lr-{lr}" / "grasp.pt", kind="grasp")
+        assert cand.record["split"] == {"train": sel["fit_rollouts"], "test": test_r}
+        assert cand.record["validation"] == sel["validation_rollouts"]
+        assert (tmp_path / f"lr-{lr}" / "success.pt").is_file()
+    # then the winner fine-tunes the checkpoint on all of its training rollouts
+    final = load_model(tmp_path / "grasp.pt", kind="grasp")
+    assert final.record["split"] == src.record["split"]
+    assert final.record["metrics"]["finetune"]["lr"] == sel["best_lr"]
+    assert final.record["metrics"]["finetune"]["selection"]["table"] == sel["table"]
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "x"),
+                 "--select-only"]) == 2
+    assert "--select-only needs --select-lr" in capsys.readouterr().err
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "y"),
+                 "--select-lr", "1e-3", "--val-fraction", "0"]) == 2
+    assert "validation fraction" in capsys.readouterr().err

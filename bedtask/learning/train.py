@@ -640,12 +640,14 @@ def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessin
 
 
 def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, steps: int = 2000, lr: float = 1e-4,
-                        threads: int = 2, stream: TextIO | None = sys.stderr, command: str = "") -> dict:
+                        threads: int = 2, stream: TextIO | None = sys.stderr, command: str = "",
+                        selection: dict | None = None) -> dict:
     """``bedtask finetune``: fine-tune the grasp checkpoint ``model`` (trained by :func:`train` with a frozen
     extractor) as ``bedtask train --finetune`` would have, on the training rollouts of its own split of
     ``data``, and write ``out/grasp.pt`` and the fine-tuning curve; the ``success.pt`` beside ``model`` is
     copied to ``out`` when ``out`` has none, so that ``out`` is a models folder for ``bedtask evaluate``.
-    Returns the fine-tuning record."""
+    ``selection``: the record of :func:`select_finetune_lr` that chose ``lr``, kept in the checkpoint's
+    fine-tuning record.  Returns the fine-tuning record."""
     import torch
 
     from .model import load_model, save_model
@@ -660,13 +662,7 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
     if not cfg.finetune_steps:
         raise ConfigError("fine-tuning needs at least one step")
     torch.set_num_threads(cfg.threads)
-    split = rec.get("split") or {}
-    ds = Dataset.open(data).filter(robots=cfg.robots)
-    known = set(ds.rollouts())
-    missing = [r for r in split.get("train", []) + split.get("test", []) if r not in known]
-    if not split.get("train") or missing:
-        raise ConfigError(f"{data} does not hold the rollouts {model} was trained on "
-                          f"({len(missing)} of its split missing, e.g. {missing[:3]})")
+    ds, split = _checkpoint_data(model, data, rec, cfg)
     net, prep = src.net, src.prep
     mirror, net.mirror = net.mirror, False  # the checkpoint's own mirror setting, kept
     held_before = rec.get("metrics", {}).get("held_out", {})
@@ -675,6 +671,9 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
     net.mirror = mirror
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    if selection is not None:
+        tuned["selection"] = {k: selection[k] for k in ("steps", "val", "validation_rollouts", "head_validation",
+                                                        "table", "best_lr")}
     metrics = dict(rec.get("metrics", {}), held_out=tuned.pop("held_out"), finetune=tuned)
     keep = {k: v for k, v in rec.items() if k not in ("format", "kind", "extractor", "head", "input_size",
                                                        "image_size", "preprocessing", "mirror", "config",
@@ -683,16 +682,136 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
                       metrics=metrics, data=str(data), command=command, finetuned_from=str(model))
     _plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], "grasp", _LOSS_NAMES["grasp", net.head_type],
                 "fine-tuning everything (extractor included)")
-    success = Path(model).parent / "success.pt"
-    if success.is_file() and not (out / "success.pt").exists():  # so that OUT is a models folder for `evaluate`
-        import shutil
-
-        shutil.copy2(success, out / "success.pt")
-        _log(stream, f"copied {success} beside it (the success network is not fine-tuned)")
+    _copy_success(model, out, stream)
     summary = {"command": command, "from": str(model), "checkpoint": str(path), "held_out": metrics["held_out"],
                **{k: v for k, v in tuned.items() if k != "curve"}}
     (out / "finetune.json").write_text(json.dumps(summary, indent=2, default=float) + "\n", encoding="utf-8")
     return summary
+
+
+def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs=(1e-4, 3e-4, 1e-3),
+                       steps: int = 2000, val: float = 0.1, threads: int = 2, stream: TextIO | None = sys.stderr,
+                       command: str = "") -> dict:
+    """``bedtask finetune --select-lr``: choose the fine-tuning learning rate of the grasp checkpoint ``model``
+    without looking at its held-out rollouts.
+
+    A fraction ``val`` of each robot's *training* rollouts (of the checkpoint's own split) becomes a
+    validation set.  The head is trained again, as :func:`train`'s final fit did (the checkpoint's
+    configuration, its cross-validated lr and reg, the pre-trained extractor), on the rest (``fit``), so
+    that no validation frame has been trained on; then each ``lr`` fine-tunes a copy of it for ``steps``
+    steps on the fit rollouts' augmented images, and is scored on the validation frames.  The lowest mean
+    error wins.  Writes ``out/finetune_selection.json``, ``.csv`` and every candidate as
+    ``out/lr-<lr>/grasp.pt`` (a models folder for ``bedtask evaluate``, whose held-out rollouts are the
+    checkpoint's, untouched).  Returns the selection record (``best_lr``, ``table``)."""
+    import copy
+    from dataclasses import replace
+
+    import torch
+
+    from .model import load_model, save_model
+
+    lrs = tuple(float(x) for x in lrs)
+    if not lrs or any(not x > 0 for x in lrs):
+        raise ConfigError(f"the learning rates to choose from must be positive, got {lrs}")
+    if not 0.0 < val < 0.9:
+        raise ConfigError(f"the validation fraction must be in (0, 0.9), got {val}")
+    src = load_model(model, kind="grasp")
+    rec = src.record
+    cfg = TrainConfig.from_dict(rec.get("config", {}))
+    if cfg.finetune_steps:
+        raise ConfigError(f"{model} is already fine-tuned ({cfg.finetune_steps} steps); select from the "
+                          "checkpoint it was fine-tuned from")
+    cfg = replace(cfg, finetune_steps=int(steps), threads=int(threads))
+    cfg.validate()
+    if not cfg.finetune_steps:
+        raise ConfigError("fine-tuning needs at least one step")
+    torch.set_num_threads(cfg.threads)
+    ds, split = _checkpoint_data(model, data, rec, cfg)
+    train_ds = ds.filter(rollouts=split["train"])
+    fit_r, val_r = split_rollouts(train_ds, val, cfg.seed + 1)
+    _log(stream, f"selection: {len(fit_r)} training rollouts to fit, {len(val_r)} to validate on; "
+                 f"the {len(split['test'])} held-out rollouts are not touched")
+    best = rec.get("metrics", {}).get("best", {})
+    head_lr, reg = float(best.get("lr", cfg.lrs[0])), float(best.get("reg", 0.0))
+    extractor, prep = src.net.extractor, src.prep
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    bank = compute_features(train_ds, extractor, prep, cfg.augment, cfg.seed, stream=stream,
+                            cache_dir=Path(model).parent / "cache")
+    fit_mask = np.isin(np.array([s.rollout for s in train_ds]), fit_r)
+    net = make_net("grasp", extractor, cfg.head_for("grasp"))
+    train_head(net, bank, bank.rows(fit_mask, labelled=True), "grasp", head_lr, reg, cfg.steps, cfg.batch,
+               cfg.seed, curve_every=max(1, cfg.steps // 10), stream=stream, label="head (fit rollouts) ",
+               schedule=cfg.schedule)
+    head_val = evaluate_head(net, bank, bank.rows(~fit_mask, labelled=True, original_only=True), "grasp")
+    head_val.pop("errors")
+    del bank
+    t_head = time.perf_counter() - t0
+    _log(stream, f"selection: head on the fit rollouts, validation {head_val['error_px_mean']:.1f} px "
+                 f"({t_head:.0f} s)")
+    fit_bank = ImageBank.build(train_ds.filter(rollouts=fit_r, labelled=True), prep, cfg.augment, cfg.seed, stream)
+    val_bank = ImageBank.build(train_ds.filter(rollouts=val_r, labelled=True), prep, False, cfg.seed)
+    table = []
+    for lr in lrs:
+        t1 = time.perf_counter()
+        cand = copy.deepcopy(net)
+        c_cfg = replace(cfg, finetune_lr=lr)
+        _log(stream, f"selection: fine-tuning from lr {lr:g} for {steps} steps ...")
+        curve = finetune(cand, fit_bank, val_bank, c_cfg, reg, stream)
+        m = evaluate_images(cand, val_bank, val_bank.rows(labelled=True))
+        errors = m.pop("errors")
+        row = {"lr": lr, "steps": int(steps), **m, "error_px_median": float(np.median(errors)),
+               "within_20px": float(np.mean(errors <= 20)), "s": time.perf_counter() - t1}
+        table.append(row)
+        folder = out / f"lr-{lr:g}"
+        folder.mkdir(exist_ok=True)
+        cand.mirror = src.net.mirror
+        save_model(cand, folder / "grasp.pt", prep, image_size=src.image_size, config=c_cfg.to_dict(),
+                   split={"train": fit_r, "test": split["test"]}, validation=val_r, data=str(data),
+                   metrics={"best": {"lr": head_lr, "reg": reg}, "validation": row,
+                            "finetune": {"steps": int(steps), "lr": lr, "reg": reg, "schedule": "cosine",
+                                         "curve": curve, "validation_before": head_val}},
+                   command=command, finetuned_from=str(model))
+        _copy_success(model, folder, stream)
+        _log(stream, f"selection: lr {lr:g}: validation {m['error_px_mean']:.1f} ± {m['error_px_std']:.1f} px, "
+                     f"median {row['error_px_median']:.1f} ({row['s']:.0f} s) -> {folder / 'grasp.pt'}")
+    winner = min(table, key=lambda r: r["error_px_mean"])
+    summary = {"command": command, "from": str(model), "data": str(data), "steps": int(steps), "val": val,
+               "fit_rollouts": fit_r, "validation_rollouts": val_r, "head_s": t_head, "head_validation": head_val,
+               "table": table, "best_lr": winner["lr"],
+               "best_checkpoint": str(out / f"lr-{winner['lr']:g}" / "grasp.pt")}
+    (out / "finetune_selection.json").write_text(json.dumps(summary, indent=2, default=float) + "\n",
+                                                 encoding="utf-8")
+    lines = ["lr,steps,val_mean_px,val_std_px,val_median_px,within_20px,s"]
+    lines += [f"{r['lr']:g},{r['steps']},{r['error_px_mean']:.2f},{r['error_px_std']:.2f},{r['error_px_median']:.2f},"
+              f"{r['within_20px']:.3f},{r['s']:.0f}" for r in table]
+    (out / "finetune_selection.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    _log(stream, f"selection: lr {winner['lr']:g} wins ({winner['error_px_mean']:.1f} px on validation)")
+    return summary
+
+
+def _checkpoint_data(model, data, rec: dict, cfg: TrainConfig) -> tuple[Dataset, dict]:
+    """The dataset ``data`` (the checkpoint's robots) and the checkpoint's split, checked to be in it."""
+    split = rec.get("split") or {}
+    ds = Dataset.open(data).filter(robots=cfg.robots)
+    known = set(ds.rollouts())
+    missing = [r for r in split.get("train", []) + split.get("test", []) if r not in known]
+    if not split.get("train") or missing:
+        raise ConfigError(f"{data} does not hold the rollouts {model} was trained on "
+                          f"({len(missing)} of its split missing, e.g. {missing[:3]})")
+    return ds, split
+
+
+def _copy_success(model, out: Path, stream: TextIO | None) -> None:
+    """Copy the ``success.pt`` beside ``model`` to ``out`` (when it has none), so that ``out`` is a models
+    folder for ``bedtask evaluate``."""
+    success = Path(model).parent / "success.pt"
+    if success.is_file() and not (out / "success.pt").exists():
+        import shutil
+
+        shutil.copy2(success, out / "success.pt")
+        _log(stream, f"copied {success} beside it (the success network is not fine-tuned)")
 
 
 def _input_size() -> tuple[int, int]:
