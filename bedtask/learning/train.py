@@ -278,13 +278,13 @@ def evaluate_images(net, bank: ImageBank, rows: np.ndarray, kind: str = "grasp",
 
 
 def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig, reg: float,
-             stream: TextIO | None = None) -> list[dict]:
+             stream: TextIO | None = None, val_name: str = "held-out") -> list[dict]:
     """Fine-tune the trained grasp network ``net`` whole: its extractor (BatchNorm statistics kept, see
     :meth:`~bedtask.learning.nets.PickNet.unfreeze`) and its head, on the augmented training images of
     ``bank``, for ``cfg.finetune_steps`` Adam steps from ``cfg.finetune_lr`` along a cosine, with L2 ``reg``.
     The extractor is first copied, so an extractor shared with another network is not changed.  Returns the
-    learning curve (the held-out figure of ``test_bank`` run through the whole network, only watched).
-    The network is left frozen again."""
+    learning curve (the error on ``test_bank`` run through the whole network, only watched; ``val_name``
+    names it in the log: the held-out rollouts, or a validation split).  The network is left frozen again."""
     import copy
 
     net.extractor = copy.deepcopy(net.extractor)
@@ -299,7 +299,7 @@ def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig
     steps = cfg.finetune_steps
     curve = train_head(net, bank, bank.rows(labelled=True), "grasp", cfg.finetune_lr, reg, steps, cfg.batch,
                        cfg.seed + 1, val_fn=val_fn, curve_every=max(1, steps // 10), stream=stream,
-                       label="fine-tune ", forward=bank.through_network, schedule="cosine")
+                       label="fine-tune ", forward=bank.through_network, schedule="cosine", val_name=val_name)
     net.freeze().eval()
     return curve
 
@@ -457,7 +457,7 @@ def scheduled_lr(schedule: str, lr: float, step: int, steps: int) -> float:
 
 def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, reg: float, steps: int, batch: int,
                seed: int, val_fn=None, curve_every: int = 0, stream: TextIO | None = None,
-               label: str = "", forward=None, schedule: str = "constant") -> list[dict]:
+               label: str = "", forward=None, schedule: str = "constant", val_name: str = "held-out") -> list[dict]:
     """Adam on the trainable parameters of ``net`` over the bank's ``rows`` for ``steps`` steps of ``batch``.
 
     ``schedule`` is the learning rate's course, one of :data:`LR_SCHEDULES` (see :func:`scheduled_lr`).
@@ -504,7 +504,7 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
             curve.append(point)
             if stream is not None:
                 _log(stream, f"{label}step {step}/{steps}: loss {point['train_loss']:.4f}"
-                             + (f", held-out {point['val']:.3f}" if "val" in point else ""))
+                             + (f", {val_name} {point['val']:.3f}" if "val" in point else ""))
     return curve
 
 
@@ -758,7 +758,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
         cand = copy.deepcopy(net)
         c_cfg = replace(cfg, finetune_lr=lr)
         _log(stream, f"selection: fine-tuning from lr {lr:g} for {steps} steps ...")
-        curve = finetune(cand, fit_bank, val_bank, c_cfg, reg, stream)
+        curve = finetune(cand, fit_bank, val_bank, c_cfg, reg, stream, val_name="validation")
         m = evaluate_images(cand, val_bank, val_bank.rows(labelled=True))
         errors = m.pop("errors")
         row = {"lr": lr, "steps": int(steps), **m, "error_px_median": float(np.median(errors)),
