@@ -327,6 +327,7 @@ def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data
         assert cand.record["split"] == {"train": sel["fit_rollouts"], "test": test_r}
         assert cand.record["validation"] == sel["validation_rollouts"]
         assert (tmp_path / f"lr-{lr}" / "success.pt").is_file()
+        assert (tmp_path / f"lr-{lr}" / "learning_curve_grasp_finetune.png").is_file()
     # then the winner fine-tunes the checkpoint on all of its training rollouts
     final = load_model(tmp_path / "grasp.pt", kind="grasp")
     assert final.record["split"] == src.record["split"]

@@ -773,6 +773,8 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
                             "finetune": {"steps": int(steps), "lr": lr, "reg": reg, "schedule": "cosine",
                                          "curve": curve, "validation_before": head_val}},
                    command=command, finetuned_from=str(model))
+        _plot_curve(folder / "learning_curve_grasp_finetune.png", curve, "grasp", _LOSS_NAMES["grasp", cand.head_type],
+                    f"fine-tuning from lr {lr:g}", val_name="validation")
         _copy_success(model, folder, stream)
         _log(stream, f"selection: lr {lr:g}: validation {m['error_px_mean']:.1f} ± {m['error_px_std']:.1f} px, "
                      f"median {row['error_px_median']:.1f} ({row['s']:.0f} s) -> {folder / 'grasp.pt'}")
@@ -847,7 +849,8 @@ def _write_cv_csv(path: Path, table: list[dict]) -> None:
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
-def _plot_curve(path: Path, curve: list[dict], kind: str, loss_name: str = "L2", stage: str = "learning curve") -> None:
+def _plot_curve(path: Path, curve: list[dict], kind: str, loss_name: str = "L2", stage: str = "learning curve",
+                val_name: str = "held-out") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -861,8 +864,8 @@ def _plot_curve(path: Path, curve: list[dict], kind: str, loss_name: str = "L2",
     if any("val" in p for p in curve):
         ax2 = ax.twinx()
         ax2.plot(steps, [p.get("val", np.nan) for p in curve], color="tab:red",
-                 label="held-out error (px)" if kind == "grasp" else "held-out accuracy")
-        ax2.set_ylabel("held-out L2 error at 640x480 (px)" if kind == "grasp" else "held-out accuracy")
+                 label=f"{val_name} error (px)" if kind == "grasp" else f"{val_name} accuracy")
+        ax2.set_ylabel(f"{val_name} L2 error at 640x480 (px)" if kind == "grasp" else f"{val_name} accuracy")
         fig.legend(loc="upper right", bbox_to_anchor=(0.86, 0.86), fontsize=8)
     ax.set_title(f"{kind} network: {stage}")
     fig.tight_layout()
