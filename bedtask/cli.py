@@ -129,8 +129,9 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--finetune", type=int, default=0, metavar="N",
                    help="after the final fit, fine-tune the whole grasp network (extractor included) for N steps "
                         "on the augmented images (default 0: the extractor stays frozen, as in the paper)")
-    t.add_argument("--finetune-lr", type=float, default=1e-4, metavar="LR",
-                   help="its starting learning rate, decayed along a cosine (default 1e-4)")
+    t.add_argument("--finetune-lr", type=float, default=1e-3, metavar="LR",
+                   help="its starting learning rate, decayed along a cosine (default 1e-3, chosen by "
+                        "`bedtask finetune --select-lr` on a validation split, docs/learning.md)")
     t.add_argument("--no-augment", action="store_true", help="train without the 10x augmentation")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
@@ -145,7 +146,9 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--out", required=True, metavar="DIR",
                    help="output folder: writes grasp.pt there, and copies the success.pt beside --model")
     f.add_argument("--steps", type=int, default=2000, metavar="N", help="Adam steps (default 2000)")
-    f.add_argument("--lr", type=float, default=1e-4, help="starting learning rate, cosine decay (default 1e-4)")
+    f.add_argument("--lr", type=float, default=1e-3,
+                   help="starting learning rate, cosine decay (default 1e-3, as chosen by --select-lr for the "
+                        "shipped network)")
     f.add_argument("--select-lr", default=None, metavar="LRS",
                    help="instead of --lr, choose among these comma-separated learning rates (e.g. "
                         "1e-4,3e-4,1e-3) on a validation split of the training rollouts, never the held-out "

@@ -84,7 +84,8 @@ class TrainConfig:
     #: after its final fit on cached features, fine-tune the whole grasp network (extractor included) for
     #: this many steps on the augmented images (:func:`finetune`; 0: the extractor stays the pre-trained one)
     finetune_steps: int = 0
-    finetune_lr: float = 1e-4
+    #: chosen among 1e-4, 3e-4 and 1e-3 on a validation split of the training rollouts (:func:`select_finetune_lr`)
+    finetune_lr: float = 1e-3
     #: the deployed grasp network averages its output with the mirrored image's (``PickNet(mirror=...)``);
     #: off by default: it doubles the extractor's time (25 ms per image on one core, over the 20 ms target)
     grasp_mirror: bool = False
@@ -639,7 +640,7 @@ def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessin
     return rec
 
 
-def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, steps: int = 2000, lr: float = 1e-4,
+def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, steps: int = 2000, lr: float = 1e-3,
                         threads: int = 2, stream: TextIO | None = sys.stderr, command: str = "",
                         selection: dict | None = None) -> dict:
     """``bedtask finetune``: fine-tune the grasp checkpoint ``model`` (trained by :func:`train` with a frozen
