@@ -124,8 +124,9 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--members", type=int, default=None, metavar="K",
                    help="heads in the heatmap ensemble, their score maps averaged (default 5; 1: a single head)")
     t.add_argument("--mirror", action="store_true",
-                   help="the deployed grasp network also averages with the mirrored image (about 2.4 px better "
-                        "held-out, twice the extractor's time: 25 instead of 13 ms per image)")
+                   help="the deployed grasp network also averages with the mirrored image (2.4 px better "
+                        "held-out with the frozen extractor, 0.8 px worse once fine-tuned; twice the extractor's "
+                        "time: 25 instead of 14 ms per image)")
     t.add_argument("--finetune", type=int, default=0, metavar="N",
                    help="after the final fit, fine-tune the whole grasp network (extractor included) for N steps "
                         "on the augmented images (default 0: the extractor stays frozen, as in the paper)")
