@@ -320,7 +320,8 @@ def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data
     assert set(sel["fit_rollouts"]) | set(sel["validation_rollouts"]) == set(train_r)
     assert not set(sel["fit_rollouts"]) & set(sel["validation_rollouts"])
     assert [r["lr"] for r in sel["table"]] == [1e-3, 1e-2]
-    assert sel["best_lr"] == min(sel["table"], key=lambda r: r["error_px_mean"])["lr"]
+    winner = min(sel["table"], key=lambda r: r["error_px_mean"])
+    assert sel["best_lr"] == winner["lr"] and sel["best_checkpoint"] == winner["checkpoint"]
     assert len((tmp_path / "finetune_selection.csv").read_text().splitlines()) == 3
     for lr in ("0.001", "0.01"):
         cand = load_model(tmp_path / f"lr-{lr}" / "grasp.pt", kind="grasp")

@@ -762,10 +762,11 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
         curve = finetune(cand, fit_bank, val_bank, c_cfg, reg, stream, val_name="validation")
         m = evaluate_images(cand, val_bank, val_bank.rows(labelled=True))
         errors = m.pop("errors")
-        row = {"lr": lr, "steps": int(steps), **m, "error_px_median": float(np.median(errors)),
-               "within_20px": float(np.mean(errors <= 20)), "s": time.perf_counter() - t1}
-        table.append(row)
         folder = out / f"lr-{lr:g}"
+        row = {"lr": lr, "steps": int(steps), **m, "error_px_median": float(np.median(errors)),
+               "within_20px": float(np.mean(errors <= 20)), "s": time.perf_counter() - t1,
+               "checkpoint": str(folder / "grasp.pt")}
+        table.append(row)
         folder.mkdir(exist_ok=True)
         cand.mirror = src.net.mirror
         save_model(cand, folder / "grasp.pt", prep, image_size=src.image_size, config=c_cfg.to_dict(),
@@ -778,12 +779,11 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
                     f"fine-tuning from lr {lr:g}", val_name="validation")
         _copy_success(model, folder, stream)
         _log(stream, f"selection: lr {lr:g}: validation {m['error_px_mean']:.1f} ± {m['error_px_std']:.1f} px, "
-                     f"median {row['error_px_median']:.1f} ({row['s']:.0f} s) -> {folder / 'grasp.pt'}")
+                     f"median {row['error_px_median']:.1f} ({row['s']:.0f} s) -> {row['checkpoint']}")
     winner = min(table, key=lambda r: r["error_px_mean"])
     summary = {"command": command, "from": str(model), "data": str(data), "steps": int(steps), "val": val,
                "fit_rollouts": fit_r, "validation_rollouts": val_r, "head_s": t_head, "head_validation": head_val,
-               "table": table, "best_lr": winner["lr"],
-               "best_checkpoint": str(out / f"lr-{winner['lr']:g}" / "grasp.pt")}
+               "table": table, "best_lr": winner["lr"], "best_checkpoint": winner["checkpoint"]}
     (out / "finetune_selection.json").write_text(json.dumps(summary, indent=2, default=float) + "\n",
                                                  encoding="utf-8")
     lines = ["lr,steps,val_mean_px,val_std_px,val_median_px,within_20px,s"]
