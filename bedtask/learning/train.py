@@ -649,21 +649,10 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
     copied to ``out`` when ``out`` has none, so that ``out`` is a models folder for ``bedtask evaluate``.
     ``selection``: the record of :func:`select_finetune_lr` that chose ``lr``, kept in the checkpoint's
     fine-tuning record.  Returns the fine-tuning record."""
-    import torch
+    from .model import save_model
 
-    from .model import load_model, save_model
-
-    src = load_model(model, kind="grasp")
+    src, cfg, ds, split = _finetune_source(model, data, steps, threads, lr)
     rec = src.record
-    cfg = TrainConfig.from_dict(rec.get("config", {}))
-    if cfg.finetune_steps:
-        raise ConfigError(f"{model} is already fine-tuned ({cfg.finetune_steps} steps)")
-    cfg.finetune_steps, cfg.finetune_lr, cfg.threads = int(steps), float(lr), int(threads)
-    cfg.validate()
-    if not cfg.finetune_steps:
-        raise ConfigError("fine-tuning needs at least one step")
-    torch.set_num_threads(cfg.threads)
-    ds, split = _checkpoint_data(model, data, rec, cfg)
     net, prep = src.net, src.prep
     mirror, net.mirror = net.mirror, False  # the checkpoint's own mirror setting, kept
     held_before = rec.get("metrics", {}).get("held_out", {})
@@ -707,33 +696,22 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     import copy
     from dataclasses import replace
 
-    import torch
-
-    from .model import load_model, save_model
+    from .model import save_model
 
     lrs = tuple(float(x) for x in lrs)
     if not lrs or any(not x > 0 for x in lrs):
         raise ConfigError(f"the learning rates to choose from must be positive, got {lrs}")
     if not 0.0 < val < 0.9:
         raise ConfigError(f"the validation fraction must be in (0, 0.9), got {val}")
-    src = load_model(model, kind="grasp")
+    src, cfg, ds, split = _finetune_source(model, data, steps, threads)
     rec = src.record
-    cfg = TrainConfig.from_dict(rec.get("config", {}))
-    if cfg.finetune_steps:
-        raise ConfigError(f"{model} is already fine-tuned ({cfg.finetune_steps} steps); select from the "
-                          "checkpoint it was fine-tuned from")
-    cfg = replace(cfg, finetune_steps=int(steps), threads=int(threads))
-    cfg.validate()
-    if not cfg.finetune_steps:
-        raise ConfigError("fine-tuning needs at least one step")
-    torch.set_num_threads(cfg.threads)
-    ds, split = _checkpoint_data(model, data, rec, cfg)
     train_ds = ds.filter(rollouts=split["train"])
     fit_r, val_r = split_rollouts(train_ds, val, cfg.seed + 1)
     _log(stream, f"selection: {len(fit_r)} training rollouts to fit, {len(val_r)} to validate on; "
                  f"the {len(split['test'])} held-out rollouts are not touched")
     best = rec.get("metrics", {}).get("best", {})
-    head_lr, reg = float(best.get("lr", cfg.lrs[0])), float(best.get("reg", 0.0))
+    best = {"lr": float(best.get("lr", cfg.lrs[0])), "reg": float(best.get("reg", 0.0))}
+    reg = best["reg"]
     extractor, prep = src.net.extractor, src.prep
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -742,9 +720,8 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
                             cache_dir=Path(model).parent / "cache")
     fit_mask = np.isin(np.array([s.rollout for s in train_ds]), fit_r)
     net = make_net("grasp", extractor, cfg.head_for("grasp"))
-    train_head(net, bank, bank.rows(fit_mask, labelled=True), "grasp", head_lr, reg, cfg.steps, cfg.batch,
-               cfg.seed, curve_every=max(1, cfg.steps // 10), stream=stream, label="head (fit rollouts) ",
-               schedule=cfg.schedule)
+    _log(stream, "selection: training the head on the fit rollouts, as the checkpoint's final fit ...")
+    _train_with_curve(net, bank, bank.rows(fit_mask, labelled=True), "grasp", best, cfg, None, None, stream)
     head_val = evaluate_head(net, bank, bank.rows(~fit_mask, labelled=True, original_only=True), "grasp")
     head_val.pop("errors")
     del bank
@@ -771,7 +748,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
         cand.mirror = src.net.mirror
         save_model(cand, folder / "grasp.pt", prep, image_size=src.image_size, config=c_cfg.to_dict(),
                    split={"train": fit_r, "test": split["test"]}, validation=val_r, data=str(data),
-                   metrics={"best": {"lr": head_lr, "reg": reg}, "validation": row,
+                   metrics={"best": best, "validation": row,
                             "finetune": {"steps": int(steps), "lr": lr, "reg": reg, "schedule": "cosine",
                                          "curve": curve, "validation_before": head_val}},
                    command=command, finetuned_from=str(model))
@@ -792,6 +769,30 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     (out / "finetune_selection.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
     _log(stream, f"selection: lr {winner['lr']:g} wins ({winner['error_px_mean']:.1f} px on validation)")
     return summary
+
+
+def _finetune_source(model, data, steps: int, threads: int, lr: float | None = None):
+    """``(checkpoint, config, dataset, split)`` for fine-tuning the grasp checkpoint ``model`` on ``data``:
+    the checkpoint's configuration with ``steps`` fine-tuning steps (and ``lr``, if given), checked; a
+    checkpoint already fine-tuned is refused (fine-tune the one it came from)."""
+    import torch
+
+    from .model import load_model
+
+    src = load_model(model, kind="grasp")
+    cfg = TrainConfig.from_dict(src.record.get("config", {}))
+    if cfg.finetune_steps:
+        raise ConfigError(f"{model} is already fine-tuned ({cfg.finetune_steps} steps); fine-tune the "
+                          "checkpoint it was fine-tuned from")
+    cfg.finetune_steps, cfg.threads = int(steps), int(threads)
+    if lr is not None:
+        cfg.finetune_lr = float(lr)
+    cfg.validate()
+    if not cfg.finetune_steps:
+        raise ConfigError("fine-tuning needs at least one step")
+    torch.set_num_threads(cfg.threads)
+    ds, split = _checkpoint_data(model, data, src.record, cfg)
+    return src, cfg, ds, split
 
 
 def _checkpoint_data(model, data, rec: dict, cfg: TrainConfig) -> tuple[Dataset, dict]:
