@@ -35,6 +35,7 @@ import numpy as np
 from .coverage import SHEET_HSV, image_coverage
 from .errors import ConfigError
 from .geometry import half_top_corners, project
+from .pickpoints._common import check_int
 from .pickpoints.base import depth_problem
 from .registry import Registry
 from .types import BedGeometry, Observation, Side
@@ -143,23 +144,25 @@ class TruthChecker(CoverageChecker):
 class LearnedChecker(CoverageChecker):
     """The paper's success network (registered as ``learned``): is the near side covered, from depth alone?
 
-    Parameters: ``model`` (path to a success-network checkpoint written by
-    ``bedtask train``; default ``None``: the shipped ``bedtask/models/success.pt``)
-    and ``threshold`` (default 0.5: the probability from which the side counts
-    as covered).  :meth:`measure` returns the network's probability that the
-    near side is covered enough; the network was trained on views from both
-    sides, so ``side`` does not change its input.  The checkpoint is loaded when
-    the checker is built (a missing or wrong file is a ``ConfigError`` naming
-    it); torch is imported only then.
+    Parameters: ``model`` (path to a success-network checkpoint written by ``bedtask
+    train``; default ``None``: the shipped ``bedtask/models/success.pt``),
+    ``threshold`` (default 0.5: the probability from which the side counts as
+    covered) and ``threads`` (torch threads for inference, default 1, as the
+    ``learned`` pick-point strategy; the previous setting is restored).
+    :meth:`measure` returns the network's probability that the near side is covered
+    enough; the network was trained on views from both sides, so ``side`` does not
+    change its input. The checkpoint is loaded when the checker is built (a missing
+    or wrong file is a ``ConfigError`` naming it); torch is imported only then.
     """
 
     name = "learned"
     quantity = "probability"
 
-    def __init__(self, model: str | os.PathLike | None = None, threshold: float = 0.5) -> None:
+    def __init__(self, model: str | os.PathLike | None = None, threshold: float = 0.5, threads: int = 1) -> None:
         super().__init__(threshold)
         if model is not None and not isinstance(model, str | os.PathLike):
             raise ConfigError(f"model must be the path of a success-network checkpoint, got {model!r}")
+        self.threads = check_int("learned", "threads", threads, lo=1)
         from .learning.model import load_model
 
         try:
@@ -175,7 +178,10 @@ class LearnedChecker(CoverageChecker):
         problem = depth_problem(obs.depth)
         if problem:
             raise ValueError(problem)
-        return float(self.model.predict_covered([obs.depth])[0])  # refuses a size it was not trained on
+        from .learning.model import torch_threads
+
+        with torch_threads(self.threads):
+            return float(self.model.predict_covered([obs.depth])[0])  # refuses a size it was not trained on
 
     def check(self, obs: Observation, side: Side, bed: BedGeometry) -> CheckResult:
         """``measure() >= threshold`` (never raises); ``info`` names the model and the inference time."""
@@ -185,7 +191,7 @@ class LearnedChecker(CoverageChecker):
         return replace(result, info=info)
 
     def __repr__(self) -> str:
-        return f"LearnedChecker(model={str(self.model_path)!r}, threshold={self.threshold})"
+        return f"LearnedChecker(model={str(self.model_path)!r}, threshold={self.threshold}, threads={self.threads})"
 
 
 #: Coverage checkers by name.

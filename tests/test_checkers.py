@@ -119,7 +119,27 @@ def test_learned_checker_bad_checkpoints_name_the_file(tmp_path):
         make_checker("learned", modle=str(grasp))
     with pytest.raises(ConfigError, match=r"threshold must be"):
         make_checker("learned", model=str(grasp), threshold=2)
+    with pytest.raises(ConfigError, match=r"coverage checker 'learned': learned: threads must be an integer >= 1"):
+        make_checker("learned", model=str(grasp), threads=0)
     assert "learned" in CHECKERS.names()
+
+
+def test_learned_checker_infers_on_its_own_threads_and_restores_them(success_models, monkeypatch):
+    import torch
+
+    checker = make_checker("learned", model=str(success_models[2.0]))
+    assert checker.threads == 1 and "threads=1" in repr(checker)
+    seen = []
+    forward = checker.model.predict_covered
+    monkeypatch.setattr(checker.model, "predict_covered",
+                        lambda d: (seen.append(torch.get_num_threads()), forward(d))[1])
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        assert checker.check(_head_obs(0.6), Side.BOTTOM, BED).passed
+        assert seen == [1] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_checkers_describe_their_value_against_the_threshold(success_models):

@@ -20,7 +20,8 @@ image's (:class:`~bedtask.learning.nets.PickNet`).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +57,22 @@ def save_model(net, path: str | Path, prep: Preprocessing, image_size: tuple[int
     torch.save(ckpt, tmp)
     tmp.replace(path)
     return path
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run the body with ``n`` torch CPU threads, restoring the previous setting afterwards.
+
+    Inference inside a task run uses one thread (the simulator and, often, a second run share the cores;
+    with torch's default of one thread per core a forward pass that should take ~15 ms can take 600 ms)."""
+    import torch
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 class LoadedModel:

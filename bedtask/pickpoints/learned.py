@@ -96,16 +96,12 @@ class LearnedStrategy(PickPointStrategy):
 
     def predict(self, depth: np.ndarray) -> tuple[float, float, float]:
         """``(u, v, ms)``: the network's raw pick point for one depth image and the inference time."""
-        import torch
+        from ..learning.model import torch_threads
 
-        previous = torch.get_num_threads()
-        torch.set_num_threads(self.threads)
-        try:
+        with torch_threads(self.threads):
             t0 = time.perf_counter()
             uv = self.model.predict_points([depth])[0]
             ms = 1000.0 * (time.perf_counter() - t0)
-        finally:
-            torch.set_num_threads(previous)
         return float(uv[0]), float(uv[1]), ms
 
     def propose(self, obs: Observation, side: Side) -> PickPointResult:
