@@ -119,7 +119,7 @@ def test_learned_checker_bad_checkpoints_name_the_file(tmp_path):
         make_checker("learned", modle=str(grasp))
     with pytest.raises(ConfigError, match=r"threshold must be"):
         make_checker("learned", model=str(grasp), threshold=2)
-    with pytest.raises(ConfigError, match=r"coverage checker 'learned': learned: threads must be an integer >= 1"):
+    with pytest.raises(ConfigError, match=r"^coverage checker 'learned': threads must be an integer >= 1, got 0$"):
         make_checker("learned", model=str(grasp), threads=0)
     assert "learned" in CHECKERS.names()
 
