@@ -24,14 +24,11 @@ these corners) and the simple strategy for testing the task end to end.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
-from ..errors import InvalidTarget
-from ..geometry import Workspace, grasp_point_from_depth
+from ..geometry import Workspace
 from ..types import Observation, Side
-from ._common import check_bool, check_choice, check_number, over_bed, scene_points
+from ._common import check_bool, check_choice, check_number, grasp_within_reach, nearest_reachable_blanket
 from .base import PickPointResult, PickPointStrategy
 
 
@@ -99,40 +96,19 @@ class OracleStrategy(PickPointStrategy):
         except (KeyError, IndexError, TypeError, ValueError):
             return result
         ws = Workspace(self.bed, side)
-        if ws.contains(xyz) and self._grasp_reachable(obs, result, ws):
+        if ws.contains(xyz) and grasp_within_reach(obs, result.point.u, result.point.v, ws):
             return result
         return self._nearest_reachable(obs, xyz, ws, result)
-
-    @staticmethod
-    def _grasp_reachable(obs: Observation, result: PickPointResult, ws: Workspace) -> bool:
-        """Whether the grasp point the robot will make of this pixel (the depth rule of
-        :func:`~bedtask.geometry.grasp_point_from_depth`) is within reach: a corner can be within reach
-        while its pixel sees what lies behind it.  A pixel with no valid depth around it is left to the
-        grasp-pull, which refuses it with that reason."""
-        try:
-            return ws.contains(grasp_point_from_depth(obs, result.point.u, result.point.v))
-        except InvalidTarget:
-            return True
 
     def _nearest_reachable(self, obs: Observation, corner: np.ndarray, ws: Workspace,
                            result: PickPointResult) -> PickPointResult:
         """The blanket pixel within reach whose bed-frame point lies nearest (in plan) to ``corner``."""
-        pts = scene_points(obs)
-        # keep clear of the reach limit: the grasp point is the mean depth of a window around the pixel
-        # (of the surface at the pixel, so it stays on this cloth)
-        inner = replace(ws, margin=ws.margin - 0.03, reach_beyond_centre=ws.reach_beyond_centre - 0.04)
-        lo, hi = inner.bounds()
-        with np.errstate(invalid="ignore"):
-            ok = np.all((pts >= lo) & (pts <= hi), axis=-1) & (pts[..., 2] > self.bed.height + self.min_height)
-            ok &= over_bed(pts, self.bed, 0.0)
-        if not np.any(ok):
+        near = nearest_reachable_blanket(obs, corner, ws, self.bed, self.min_height)
+        if near is None:
             return PickPointResult.none("corner out of reach and no blanket within reach",
                                         **result.info, out_of_reach=True)
-        vs, us = np.nonzero(ok)
-        d = np.linalg.norm(pts[vs, us, :2] - corner[:2], axis=1)
-        i = int(np.argmin(d))
-        return PickPointResult.found(float(us[i]), float(vs[i]), **result.info, out_of_reach=True,
-                                     distance_to_corner=round(float(d[i]), 4))
+        u, v, d = near
+        return PickPointResult.found(u, v, **result.info, out_of_reach=True, distance_to_corner=round(d, 4))
 
     def _corner(self, truth: dict, obs: Observation, side: Side) -> PickPointResult:
         try:
