@@ -14,6 +14,7 @@ from learning_data import tiny_checkpoint as _tiny_checkpoint
 from pickpoint_scenes import BED, pixel_of, render
 
 from bedtask.errors import ConfigError
+from bedtask.geometry import Workspace, grasp_point_from_depth
 from bedtask.learning.nets import ExtractorSpec
 from bedtask.pickpoints import STRATEGIES, make_strategy
 from bedtask.types import CameraIntrinsics, Observation, Side
@@ -53,13 +54,14 @@ def learned(models):
 def test_registered(learned, models):
     assert "learned" in STRATEGIES
     assert learned.name == "learned" and learned.clip is True and learned.threads == 1
+    assert learned.reach == "nearest" and learned.snap == 120.0
     assert learned.model_path == models["grasp"] and "grasp.pt" in repr(learned)
 
 
 @pytest.mark.parametrize("side", [Side.BOTTOM, Side.TOP])
-def test_the_point_is_what_the_network_says(learned, side):
-    obs = render(side)
-    r = learned.select(obs, side)
+def test_the_point_is_what_the_network_says(models, side):
+    obs = render(side)  # an empty bed; the point lies on its far half, which reach: ignore leaves alone
+    r = make_strategy("learned", {"model": str(models["grasp"]), "reach": "ignore"}, bed=BED).select(obs, side)
     assert r.ok, r.reason
     assert (r.point.u, r.point.v) == pytest.approx(TARGET_PX, abs=1e-3)  # no per-side flipping
     assert r.info["model"] == "grasp.pt"
@@ -76,7 +78,7 @@ def test_inference_threads_are_restored(models, scene):
 
 
 def test_clip(models, scene):
-    clipped = make_strategy("learned", {"model": str(models["outside"])}).select(scene, "bottom")
+    clipped = make_strategy("learned", {"model": str(models["outside"]), "reach": "ignore"}).select(scene, "bottom")
     assert clipped.ok and (clipped.point.u, clipped.point.v) == (639.0, 0.0)
     assert clipped.info["raw"] == pytest.approx([768.0, -192.0], abs=0.01)
     raw = make_strategy("learned", {"model": str(models["outside"]), "clip": False}).select(scene, "bottom")
@@ -124,7 +126,7 @@ def test_bad_checkpoints_name_the_file(models, tmp_path):
 
 def test_parameters_are_checked(models):
     m = str(models["grasp"])
-    accepted = r"\(accepted: model, clip, threads, snap, min_height, mirror\)"
+    accepted = r"\(accepted: model, clip, threads, snap, min_height, mirror, reach\)"
     with pytest.raises(ConfigError, match=r"has no parameter 'modle' " + accepted):
         make_strategy("learned", {"modle": m})
     with pytest.raises(ConfigError, match="learned: clip must be true or false"):
@@ -135,6 +137,8 @@ def test_parameters_are_checked(models):
         make_strategy("learned", {"model": 3})
     with pytest.raises(ConfigError, match="learned: mirror must be true or false"):
         make_strategy("learned", {"model": m, "mirror": "on"})
+    with pytest.raises(ConfigError, match="learned: reach must be one of nearest, ignore"):
+        make_strategy("learned", {"model": m, "reach": "closest"})
     assert make_strategy("learned", {"model": models["grasp"]}).model_path == models["grasp"]
 
 
@@ -144,7 +148,8 @@ def test_mirror_averages_with_the_mirrored_image(models):
     obs = render(Side.BOTTOM)
     plain = make_strategy("learned", {"model": str(models["grasp"])}, bed=BED)
     assert plain.mirror is False  # as the checkpoint says
-    both = make_strategy("learned", {"model": str(models["grasp"]), "mirror": True, "snap": 0}, bed=BED)
+    both = make_strategy("learned", {"model": str(models["grasp"]), "mirror": True, "snap": 0, "reach": "ignore"},
+                         bed=BED)
     assert both.mirror and "mirror=True" in repr(both)
     r = both.select(obs, Side.BOTTOM)
     assert r.ok and r.point.u == pytest.approx(320.0, abs=1e-3) and r.point.v == pytest.approx(TARGET_PX[1], abs=1e-3)
@@ -169,3 +174,43 @@ def test_a_prediction_off_the_blanket_snaps_to_the_nearest_blanket_pixel(tmp_pat
     assert pts > 0 and abs(snapped.point.v - v) < 20 and snapped.point.u > u + 20
     raw = make_strategy("learned", {"model": str(ckpt), "snap": 0}).select(obs, Side.BOTTOM)
     assert raw.ok and "snapped" not in raw.info and abs(raw.point.u - u) < 0.5 and abs(raw.point.v - v) < 0.5
+
+
+def _answering(tmp_path, uv) -> str:
+    """A tiny checkpoint whose network answers the pixel ``uv``."""
+    u, v = uv
+    return str(tiny_checkpoint(tmp_path / "at.pt", bias=(u / 640 - 0.5, v / 480 - 0.5)))
+
+
+def test_a_point_out_of_reach_becomes_the_nearest_blanket_within_reach(tmp_path):
+    """From the bottom side (reach: y up to 5 cm past the centre line) the network answers a point on the far
+    half, on a flap of blanket that crosses the centre line: the grasp goes to the reachable part of the flap
+    nearest to it, not to the driver, which would refuse it (and the next attempt would repeat it)."""
+    obs = render(Side.BOTTOM, flaps=[(-0.10, 0.10, -0.15, 0.30, 0.04)])
+    far = np.array([0.0, 0.25, BED.height + 0.04])
+    ckpt = _answering(tmp_path, pixel_of(far, obs))
+    ws = Workspace(BED, Side.BOTTOM)
+    r = make_strategy("learned", {"model": ckpt, "snap": 0}, bed=BED).select(obs, Side.BOTTOM)
+    assert r.ok and r.info["out_of_reach"] is True
+    grasp = grasp_point_from_depth(obs, r.point.u, r.point.v)
+    assert ws.contains(grasp) and grasp[2] > BED.height + 0.03  # on the flap, within reach
+    assert 0.20 < r.info["distance_to_point"] < 0.30 and abs(grasp[0]) < 0.1
+    left = make_strategy("learned", {"model": ckpt, "snap": 0, "reach": "ignore"}, bed=BED).select(obs, Side.BOTTOM)
+    assert left.ok and "out_of_reach" not in left.info
+    assert not ws.contains(grasp_point_from_depth(obs, left.point.u, left.point.v))
+
+
+def test_a_point_within_reach_is_left_alone(tmp_path):
+    obs = render(Side.BOTTOM, flaps=[(-0.10, 0.10, -0.15, 0.30, 0.04)])
+    uv = pixel_of(np.array([0.0, -0.10, BED.height + 0.04]), obs)
+    r = make_strategy("learned", {"model": _answering(tmp_path, uv)}, bed=BED).select(obs, Side.BOTTOM)
+    assert r.ok and "out_of_reach" not in r.info and "snapped" not in r.info
+    assert abs(r.point.u - uv[0]) < 0.5 and abs(r.point.v - uv[1]) < 0.5
+
+
+def test_out_of_reach_with_no_blanket_within_reach_is_none(tmp_path):
+    obs = render(Side.BOTTOM, flaps=[(-0.10, 0.10, 0.15, 0.30, 0.04)])  # all the blanket on the far half
+    ckpt = _answering(tmp_path, pixel_of(np.array([0.0, 0.25, BED.height + 0.04]), obs))
+    r = make_strategy("learned", {"model": ckpt}, bed=BED).select(obs, Side.BOTTOM)
+    assert r.status == "none" and r.reason == "the network's point is out of reach and no blanket is within reach"
+    assert r.info["out_of_reach"] is True

@@ -29,6 +29,19 @@ within ``snap`` pixels, blanket being what stands more than ``min_height`` above
 the bed top in the depth image (the ``analytic`` strategy's height map).  The
 result's ``info`` then says ``snapped`` (the distance moved, px).  ``snap: 0``
 gives the network's point unchanged.
+
+**Out of reach.**  The network was trained on the corner a supervisor would pull,
+which after pulls from the other side can lie on the far half of the bed.  The
+driver refuses such a grasp, and since the next attempt sees the same image, the
+network answers the same point again: a side's attempts run out without a
+grasp.  So by default (``reach: nearest``, as the ``oracle`` does) a point whose
+grasp point (the depth rule) lies out of the arm's reach is replaced by the
+blanket within reach whose bed-frame point lies nearest to it; the result's
+``info`` then says ``out_of_reach`` and ``distance_to_point`` (m, in plan).  With
+no blanket within reach the answer is ``none``.  ``reach: ignore`` leaves the
+point to the driver.  The reach is :class:`~bedtask.geometry.Workspace`'s
+default, the robot's half of the bed up to 5 cm past the centre line (the HSR's;
+the Fetch reaches 8 cm).
 """
 
 from __future__ import annotations
@@ -39,9 +52,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, InvalidTarget
+from ..geometry import Workspace, grasp_point_from_depth
 from ..types import Observation, Side
-from ._common import check_bool, check_int, check_number
+from ._common import check_bool, check_choice, check_int, check_number, nearest_reachable_blanket
 from .analytic import AnalyticStrategy
 from .base import PickPointResult, PickPointStrategy
 
@@ -64,7 +78,10 @@ class LearnedStrategy(PickPointStrategy):
         move a prediction that is not on the blanket to the nearest blanket
         pixel at most this many pixels away (default 120; 0: never).
     min_height:
-        blanket = more than this above the bed top, m (default 0.01), for ``snap``.
+        blanket = more than this above the bed top, m (default 0.01), for ``snap`` and ``reach``.
+    reach:
+        ``"nearest"`` (default): a point whose grasp point is out of the arm's reach becomes the blanket
+        within reach nearest to it; ``"ignore"``: the point is left to the driver (which refuses it).
     mirror:
         average the network's output with the mirrored image's (test-time augmentation, twice the
         extractor's time); default ``None``: as the checkpoint says (the shipped one: off).
@@ -73,7 +90,8 @@ class LearnedStrategy(PickPointStrategy):
     name = "learned"
 
     def __init__(self, model: str | os.PathLike | None = None, clip: bool = True, threads: int = 1,
-                 snap: float = 120.0, min_height: float = 0.01, mirror: bool | None = None) -> None:
+                 snap: float = 120.0, min_height: float = 0.01, mirror: bool | None = None,
+                 reach: str = "nearest") -> None:
         super().__init__()
         n = "learned"
         if model is not None and not isinstance(model, str | os.PathLike):
@@ -82,6 +100,7 @@ class LearnedStrategy(PickPointStrategy):
         self.threads = check_int(n, "threads", threads, lo=1)
         self.snap = check_number(n, "snap", snap, 0.0)
         self.min_height = check_number(n, "min_height", min_height, 0.0)
+        self.reach = check_choice(n, "reach", reach, ("nearest", "ignore"))
         self._cloth = AnalyticStrategy(min_height=self.min_height)
         from ..learning.model import load_model
 
@@ -116,6 +135,20 @@ class LearnedStrategy(PickPointStrategy):
             u, v, moved = self._snap(obs, side, u, v)
             if moved:
                 info["snapped"] = round(moved, 1)
+        if self.reach == "nearest" and 0 <= u <= w - 1 and 0 <= v <= h - 1:
+            ws = Workspace(self.bed, side)
+            try:
+                point = grasp_point_from_depth(obs, u, v)
+            except InvalidTarget:  # no valid depth around the pixel: the grasp-pull refuses it with that reason
+                point = None
+            if point is not None and not ws.contains(point):
+                near = nearest_reachable_blanket(obs, point, ws, self.bed, self.min_height)
+                info["out_of_reach"] = True
+                if near is None:
+                    return PickPointResult.none("the network's point is out of reach and no blanket is within "
+                                                "reach", **info)
+                u, v, d = near
+                info["distance_to_point"] = round(d, 4)
         return PickPointResult.found(u, v, **info)
 
     def _snap(self, obs: Observation, side: Side, u: float, v: float) -> tuple[float, float, float]:
@@ -135,4 +168,4 @@ class LearnedStrategy(PickPointStrategy):
 
     def __repr__(self) -> str:
         return (f"LearnedStrategy(model={str(self.model_path)!r}, clip={self.clip}, threads={self.threads}, "
-                f"snap={self.snap}, min_height={self.min_height}, mirror={self.mirror})")
+                f"snap={self.snap}, min_height={self.min_height}, mirror={self.mirror}, reach={self.reach!r})")
