@@ -56,6 +56,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", metavar="DIR", help="output folder (default: the file's run.out, or runs/<file name>)")
     r.add_argument("--images", action="store_true", default=None, help="save images of every attempt")
     r.add_argument("--max-ticks", type=int, metavar="N", help="give a rollout up after N ticks")
+    r.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                   help="a parameter of the run's strategy, over the file's run.strategies entry; repeatable; "
+                        "VALUE is read as YAML (e.g. --param model=runs/train/grasp.pt --param snap=0)")
     r.add_argument("--quiet", action="store_true", help="no progress display")
 
     v = sub.add_parser("validate", help="check task files without running them")
@@ -203,6 +206,24 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
 
+def _key_values(items: list[str], option: str) -> dict | None:
+    """``["k=v", ...]`` as a dict, each value read as YAML (``snap=0`` is a number, ``mirror=true`` a bool);
+    ``None`` for none."""
+    import yaml
+
+    out = {}
+    for item in items:
+        key, eq, text = item.partition("=")
+        if not eq or not key.strip():
+            raise ConfigError(f"{option} expects KEY=VALUE, got {item!r}")
+        try:
+            out[key.strip()] = yaml.safe_load(text) if text.strip() else None
+        except yaml.YAMLError as exc:
+            why = getattr(exc, "problem", None) or exc
+            raise ConfigError(f"{option} {key.strip()}: the value {text!r} is not YAML ({why})") from None
+    return out or None
+
+
 def _run(args) -> int:
     from .run import Overrides, Progress, is_sim, resolve, run_task
     from .trees import load
@@ -212,7 +233,7 @@ def _run(args) -> int:
         raise ConfigError(f"{args.file}: has no 'tree:' to run (only sub-trees)")
     spec = resolve(task, Overrides(driver=args.driver, strategy=args.strategy, blanket=args.blanket,
                                    rollouts=args.rollouts, seed=args.seed, out=args.out, images=args.images,
-                                   max_ticks=args.max_ticks))
+                                   max_ticks=args.max_ticks, params=_key_values(args.param, "--param")))
     progress = Progress(quiet=args.quiet)
     if args.blanket is not None and not is_sim(spec.driver):
         progress.message(f"note: --blanket applies to simulated drivers only; {spec.driver} ignores it")

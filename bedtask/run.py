@@ -80,6 +80,8 @@ class Overrides:
     out: str | None = None
     images: bool | None = None
     max_ticks: int | None = None
+    #: parameters of the run's strategy (``--param KEY=VALUE``), over the file's ``strategies:`` entry
+    params: dict | None = None
 
 
 def source_version() -> dict:
@@ -104,8 +106,9 @@ def resolve(task: TaskFile, overrides: Overrides | None = None) -> RunSpec:
     An overridden field loses its file line (errors then name the option, not the file).
     """
     spec = replace(task.run, lines=dict(task.run.lines))
-    for key, value in asdict(overrides or Overrides()).items():
-        if value is None:
+    overrides = overrides or Overrides()
+    for key, value in asdict(overrides).items():
+        if value is None or key == "params":
             continue
         problem = RUN_FIELDS[key].problem(value)
         if problem:
@@ -118,6 +121,15 @@ def resolve(task: TaskFile, overrides: Overrides | None = None) -> RunSpec:
 
     if spec.strategy not in STRATEGIES:
         raise _option_error(spec, "strategy", str(STRATEGIES.unknown(spec.strategy)))
+    if overrides.params:
+        from .trees import check_strategy
+
+        try:
+            check_strategy(replace(spec, file=None, lines={}), spec.strategy, overrides.params)
+        except TreeError as exc:
+            raise ConfigError(f"--param: {exc.message}") from None
+        spec.strategies = {**spec.strategies,
+                           spec.strategy: {**spec.strategies.get(spec.strategy, {}), **overrides.params}}
     if spec.out is None:
         spec.out = str(Path("runs") / Path(task.path).stem)
     return spec

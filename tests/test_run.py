@@ -160,6 +160,24 @@ def test_overrides_are_checked():
         resolve(task, Overrides(driver="stb"))
 
 
+def test_params_override_the_run_strategy_parameters():
+    task = load(PAPER)
+    task.run.strategies = {"analytic": {"min_height": 0.02, "filter_px": 5}}
+    spec = resolve(task, Overrides(strategy="analytic", params={"min_height": 0.03}))
+    assert spec.strategies["analytic"] == {"min_height": 0.03, "filter_px": 5}
+    assert task.run.strategies["analytic"] == {"min_height": 0.02, "filter_px": 5}  # the file's, unchanged
+    with pytest.raises(Exception, match=r"--param: strategy 'analytic' has no parameter 'min_hieght'; did you "
+                                        r"mean 'min_height'\?"):
+        resolve(task, Overrides(strategy="analytic", params={"min_hieght": 0.03}))
+
+
+def test_cli_param_reaches_the_strategy(tmp_path):
+    p = _cli("run", str(STUB), "--rollouts", "1", "--out", str(tmp_path), "--strategy", "random",
+             "--param", "margin_px=7", "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert json.loads((tmp_path / "run.json").read_text())["strategy_params"] == {"margin_px": 7}
+
+
 # ---------------------------------------------------------------- the command line
 
 
@@ -181,6 +199,8 @@ def test_cli_run_on_the_stub(tmp_path):
     (["run", "trees/bed_making.yaml", "--rollouts", "x"], "argument --rollouts: invalid int value: 'x'"),
     (["run", "no/such.yaml"], "error: no/such.yaml: no such file"),
     (["run", "trees/bed_making.yaml", "--blanket", "tea", "--rollouts", "1"], "did you mean 'teal'"),
+    (["run", "trees/bed_making.yaml", "--param", "snap"], "error: --param expects KEY=VALUE, got 'snap'"),
+    (["run", "trees/bed_making.yaml", "--param", "hidden=[x"], "error: --param hidden: the value '[x' is not YAML"),
 ])
 def test_cli_user_errors_are_one_line_with_exit_status_2(args, message):
     p = _cli(*args)
