@@ -125,7 +125,7 @@ def resolve(task: TaskFile, overrides: Overrides | None = None) -> RunSpec:
         from .trees import check_strategy
 
         try:
-            check_strategy(replace(spec, file=None, lines={}), spec.strategy, overrides.params)
+            check_strategy(spec, spec.strategy, overrides.params)
         except TreeError as exc:
             raise ConfigError(f"--param: {exc.message}") from None
         spec.strategies = {**spec.strategies,
