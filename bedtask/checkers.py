@@ -35,6 +35,7 @@ import numpy as np
 from .coverage import SHEET_HSV, image_coverage
 from .errors import ConfigError
 from .geometry import half_top_corners, project
+from .pickpoints._common import check_int
 from .pickpoints.base import depth_problem
 from .registry import Registry
 from .types import BedGeometry, Observation, Side
@@ -161,9 +162,7 @@ class LearnedChecker(CoverageChecker):
         super().__init__(threshold)
         if model is not None and not isinstance(model, str | os.PathLike):
             raise ConfigError(f"model must be the path of a success-network checkpoint, got {model!r}")
-        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-            raise ValueError(f"threads must be an integer >= 1, got {threads!r}")  # make_checker names the checker
-        self.threads = threads
+        self.threads = check_int("", "threads", threads, lo=1)  # make_checker names the checker
         from .learning.model import load_model
 
         try:

@@ -31,10 +31,11 @@ def check_number(strategy: str, what: str, value, lo: float | None = None, hi: f
 
 
 def check_int(strategy: str, what: str, value, lo: int = 0, choices: tuple[int, ...] | None = None) -> int:
-    """``value`` as an int >= ``lo`` (and in ``choices`` if given), else ``ValueError`` naming it."""
+    """``value`` as an int >= ``lo`` (and in ``choices`` if given), else ``ValueError`` naming it (prefixed with
+    ``strategy``, unless that is empty: a caller that names the owner itself, as ``make_checker`` does)."""
     if isinstance(value, bool) or not isinstance(value, int) or value < lo or (choices and value not in choices):
         want = f"one of {', '.join(map(str, choices))}" if choices else f"an integer >= {lo}"
-        raise ValueError(f"{strategy}: {what} must be {want}, got {value!r}")
+        raise ValueError(f"{strategy + ': ' if strategy else ''}{what} must be {want}, got {value!r}")
     return value
 
 
