@@ -136,6 +136,11 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--finetune-lr", type=float, default=1e-3, metavar="LR",
                    help="its starting learning rate, decayed along a cosine (default 1e-3, chosen by "
                         "`bedtask finetune --select-lr` on a validation split, docs/learning.md)")
+    t.add_argument("--finetune-shift", type=float, default=0.0, metavar="F",
+                   help="fine-tuning moves each image and its label by up to F of the image's width and height "
+                        "(default 0: not at all)")
+    t.add_argument("--finetune-scale", type=float, default=0.0, metavar="F",
+                   help="fine-tuning zooms each image and its label by a factor in [1 - F, 1 + F] (default 0)")
     t.add_argument("--no-augment", action="store_true", help="train without the 10x augmentation")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
@@ -165,6 +170,11 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--select-only", action="store_true",
                    help="with --select-lr: stop after the selection (the winner of OUT/lr-<lr>/ is trained "
                         "on the fit rollouts only)")
+    f.add_argument("--shift", type=float, default=0.0, metavar="F",
+                   help="move each training image and its label by up to F of the image's width and height "
+                        "(default 0: not at all)")
+    f.add_argument("--scale", type=float, default=0.0, metavar="F",
+                   help="zoom each training image and its label by a factor in [1 - F, 1 + F] (default 0)")
     f.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
 
     e = sub.add_parser("evaluate", help="evaluate trained networks on their held-out rollouts",
@@ -362,7 +372,9 @@ def _train(args) -> int:
     cfg = TrainConfig(robots=tuple(r.strip() for r in args.robots.split(",") if r.strip()), holdout=args.holdout,
                       folds=args.folds, lrs=_floats(args.lrs, "--lrs"), regs=_floats(args.regs, "--regs"),
                       batch=args.batch, cv_steps=args.cv_steps, steps=args.steps, schedule=args.schedule,
-                      finetune_steps=args.finetune, finetune_lr=args.finetune_lr, augment=not args.no_augment,
+                      finetune_steps=args.finetune, finetune_lr=args.finetune_lr,
+                      finetune_shift=args.finetune_shift, finetune_scale=args.finetune_scale,
+                      augment=not args.no_augment,
                       seed=args.seed, extractor=args.extractor, threads=args.threads,
                       grasp_head=dict(GRASP_HEADS[args.grasp_head]), grasp_mirror=args.mirror)
     if args.members is not None:
@@ -386,7 +398,7 @@ def _finetune(args) -> int:
     if args.select_lr is not None:
         selection = select_finetune_lr(args.model, args.data, args.out, lrs=_floats(args.select_lr, "--select-lr"),
                                        steps=args.steps, val=args.val_fraction, threads=args.threads,
-                                       command=command)
+                                       command=command, shift=args.shift, scale=args.scale)
         for r in selection["table"]:
             print(f"lr {r['lr']:g}: validation {r['error_px_mean']:.1f} ± {r['error_px_std']:.1f} px "
                   f"(median {r['error_px_median']:.1f})")
@@ -397,7 +409,7 @@ def _finetune(args) -> int:
     elif args.select_only:
         raise ConfigError("--select-only needs --select-lr")
     s = finetune_checkpoint(args.model, args.data, args.out, steps=args.steps, lr=lr, threads=args.threads,
-                            command=command, selection=selection)
+                            command=command, selection=selection, shift=args.shift, scale=args.scale)
     before, after = s["held_out_before"], s["held_out"]
     print(f"grasp: {s['checkpoint']}  held-out {before.get('error_px_mean', float('nan')):.1f} -> "
           f"{after.get('error_px_mean', float('nan')):.1f} px ({s['steps']} steps, {s['s']:.0f} s)")

@@ -86,6 +86,11 @@ class TrainConfig:
     finetune_steps: int = 0
     #: chosen among 1e-4, 3e-4 and 1e-3 on a validation split of the training rollouts (:func:`select_finetune_lr`)
     finetune_lr: float = 1e-3
+    #: fine-tuning's geometric augmentation, drawn afresh for every image of every batch
+    #: (:func:`random_shift_scale`): a shift of up to this fraction of the image's width and height ...
+    finetune_shift: float = 0.0
+    #: ... and a zoom by a factor in [1 - finetune_scale, 1 + finetune_scale] (0 and 0: none, as before 2026-12-15)
+    finetune_scale: float = 0.0
     #: the deployed grasp network averages its output with the mirrored image's (``PickNet(mirror=...)``);
     #: off by default: it doubles the extractor's time (25 ms per image on one core, over the 20 ms target)
     grasp_mirror: bool = False
@@ -107,6 +112,10 @@ class TrainConfig:
         if self.finetune_steps < 0 or not self.finetune_lr > 0:
             raise ConfigError(f"finetune_steps must be >= 0 and finetune_lr > 0, got {self.finetune_steps}, "
                               f"{self.finetune_lr}")
+        for name in ("finetune_shift", "finetune_scale"):
+            value = getattr(self, name)
+            if not 0.0 <= value < 0.5:
+                raise ConfigError(f"{name} must be a fraction in [0, 0.5), got {value}")
         for name in ("batch", "cv_steps", "steps", "threads"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
@@ -265,6 +274,48 @@ class ImageBank:
         """The raw head output of rows ``idx`` through the whole network (``train_head``'s ``forward``)."""
         return net.head_forward(net.features(self.inputs(idx)))
 
+    def shifted_through_network(self, shift: float, scale: float, seed: int):
+        """A ``train_head`` ``forward`` that runs rows through the whole network after
+        :func:`random_shift_scale` (``shift``, ``scale``; its own generator, from ``seed``) and returns the
+        outputs with the moved targets."""
+        import torch
+
+        rng = np.random.default_rng([seed, 13])
+
+        def forward(net, idx):
+            x, y = random_shift_scale(self.inputs(idx), torch.from_numpy(self.target[idx]), rng, shift, scale)
+            return net.head_forward(net.features(x)), y
+
+        return forward
+
+
+def random_shift_scale(images, targets, rng: np.random.Generator, shift: float, scale: float):
+    """Move and zoom each image of a ``(B, C, H, W)`` batch and its ``(B, 2)`` normalised pick point with it.
+
+    Per image: a zoom by a factor uniform in ``[1 - scale, 1 + scale]`` about the image's centre, then a
+    shift uniform in ``±shift`` of the width and of the height.  Pixels brought in from outside the image are
+    0, what the preprocessing makes of depth beyond its cut-off.  An image whose point would leave the
+    image, or that has no point (NaN), is left as it is.  Bilinear resampling.  Returns ``(images,
+    targets)``, new tensors."""
+    import torch
+    from torch.nn import functional
+
+    b = len(images)
+    s = 1.0 + rng.uniform(-scale, scale, b) if scale > 0 else np.ones(b)
+    d = rng.uniform(-shift, shift, (b, 2)) if shift > 0 else np.zeros((b, 2))
+    t = targets.numpy().astype(np.float64)
+    moved = s[:, None] * t + d  # normalised points are (u/W - 0.5, v/H - 0.5): zoom about the centre, then shift
+    keep = np.all(np.isfinite(moved) & (np.abs(moved) < 0.5), axis=1)
+    s, d = np.where(keep, s, 1.0), np.where(keep[:, None], d, 0.0)
+    # affine_grid maps output coordinates (in [-1, 1]) to where to sample the input: p_in = (p_out - 2d) / s
+    theta = np.zeros((b, 2, 3))
+    theta[:, 0, 0] = theta[:, 1, 1] = 1.0 / s
+    theta[:, :, 2] = -2.0 * d / s[:, None]
+    grid = functional.affine_grid(torch.from_numpy(theta).to(images.dtype), list(images.shape), align_corners=False)
+    out = functional.grid_sample(images, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+    new_t = torch.from_numpy(np.where(keep[:, None], s[:, None] * t + d, t).astype(np.float32))
+    return out, new_t
+
 
 def evaluate_images(net, bank: ImageBank, rows: np.ndarray, kind: str = "grasp", image_size=(640, 480),
                     batch: int = 64) -> dict:
@@ -282,10 +333,11 @@ def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig
              stream: TextIO | None = None, val_name: str = "held-out") -> list[dict]:
     """Fine-tune the trained grasp network ``net`` whole: its extractor (BatchNorm statistics kept, see
     :meth:`~bedtask.learning.nets.PickNet.unfreeze`) and its head, on the augmented training images of
-    ``bank``, for ``cfg.finetune_steps`` Adam steps from ``cfg.finetune_lr`` along a cosine, with L2 ``reg``.
-    The extractor is first copied, so an extractor shared with another network is not changed.  Returns the
-    learning curve (the error on ``test_bank`` run through the whole network, only watched; ``val_name``
-    names it in the log: the held-out rollouts, or a validation split).  The network is left frozen again."""
+    ``bank``, for ``cfg.finetune_steps`` Adam steps from ``cfg.finetune_lr`` along a cosine, with L2 ``reg``,
+    each batch moved and zoomed by :func:`random_shift_scale` when ``cfg.finetune_shift`` or
+    ``cfg.finetune_scale`` is set.  The extractor is first copied, so an extractor shared with another network
+    is not changed.  Returns the learning curve (the error on ``test_bank`` run through the whole network,
+    only watched; ``val_name`` names it in the log: the held-out rollouts, or a validation split).  The network is left frozen again."""
     import copy
 
     net.extractor = copy.deepcopy(net.extractor)
@@ -298,9 +350,12 @@ def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig
             return evaluate_images(n, test_bank, test_rows)["error_px_mean"]
 
     steps = cfg.finetune_steps
+    forward = bank.through_network
+    if cfg.finetune_shift or cfg.finetune_scale:
+        forward = bank.shifted_through_network(cfg.finetune_shift, cfg.finetune_scale, cfg.seed + 1)
     curve = train_head(net, bank, bank.rows(labelled=True), "grasp", cfg.finetune_lr, reg, steps, cfg.batch,
                        cfg.seed + 1, val_fn=val_fn, curve_every=max(1, steps // 10), stream=stream,
-                       label="fine-tune ", forward=bank.through_network, schedule="cosine", val_name=val_name)
+                       label="fine-tune ", forward=forward, schedule="cosine", val_name=val_name)
     net.freeze().eval()
     return curve
 
@@ -465,7 +520,8 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
 
     By default a batch is the cached features of its rows through the head
     (``net.head_forward``); ``forward(net, rows) -> raw head outputs`` replaces that,
-    e.g. to run images through the whole network when nothing is frozen.  The loss is ``net.loss``.
+    e.g. to run images through the whole network when nothing is frozen; a ``forward`` that
+    transforms the images as well returns ``(outputs, targets)``.  The loss is ``net.loss``.
     Every ``curve_every`` steps a point of the learning curve is recorded: the
     mean training loss since the last point and, with ``val_fn(net) -> float``,
     a held-out figure.  Returns the curve (empty without ``curve_every``).
@@ -486,11 +542,14 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
         idx = np.sort(order[pos:pos + batch])
         pos += batch
         net.train()
+        y = ys[idx]
         if forward is None:
             out = net.head_forward(torch.from_numpy(np.asarray(bank.feats[idx], np.float32)))
         else:
             out = forward(net, idx)
-        loss = net.loss(out, ys[idx])
+            if isinstance(out, tuple):  # the batch's targets changed with its images (an augmentation)
+                out, y = out
+        loss = net.loss(out, y)
         opt.zero_grad()
         loss.backward()
         for g in opt.param_groups:
@@ -633,6 +692,7 @@ def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessin
         held = evaluate_images(net, test_bank, test_bank.rows(labelled=True))
         held.pop("errors")
     rec = {"steps": cfg.finetune_steps, "lr": cfg.finetune_lr, "reg": reg, "schedule": "cosine",
+           "shift": cfg.finetune_shift, "scale": cfg.finetune_scale,
            "images": int(len(bank.rows(labelled=True))), "s": time.perf_counter() - t0,
            "held_out_before": held_before, "held_out": held, "curve": curve}
     _log(stream, f"fine-tuned: held-out {held_before.get('error_px_mean', float('nan')):.1f} -> "
@@ -642,16 +702,17 @@ def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessin
 
 def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, steps: int = 2000, lr: float = 1e-3,
                         threads: int = 2, stream: TextIO | None = sys.stderr, command: str = "",
-                        selection: dict | None = None) -> dict:
+                        selection: dict | None = None, shift: float = 0.0, scale: float = 0.0) -> dict:
     """``bedtask finetune``: fine-tune the grasp checkpoint ``model`` (trained by :func:`train` with a frozen
     extractor) as ``bedtask train --finetune`` would have, on the training rollouts of its own split of
     ``data``, and write ``out/grasp.pt`` and the fine-tuning curve; the ``success.pt`` beside ``model`` is
     copied to ``out`` when ``out`` has none, so that ``out`` is a models folder for ``bedtask evaluate``.
     ``selection``: the record of :func:`select_finetune_lr` that chose ``lr``, kept in the checkpoint's
-    fine-tuning record.  Returns the fine-tuning record."""
+    fine-tuning record.  ``shift`` and ``scale``: the fine-tuning's geometric augmentation
+    (:attr:`TrainConfig.finetune_shift`, ``finetune_scale``).  Returns the fine-tuning record."""
     from .model import save_model
 
-    src, cfg, ds, split = _finetune_source(model, data, steps, threads, lr)
+    src, cfg, ds, split = _finetune_source(model, data, steps, threads, lr, shift, scale)
     rec = src.record
     net, prep = src.net, src.prep
     mirror, net.mirror = net.mirror, False  # the checkpoint's own mirror setting, kept
@@ -681,7 +742,7 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
 
 def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs=(1e-4, 3e-4, 1e-3),
                        steps: int = 2000, val: float = 0.1, threads: int = 2, stream: TextIO | None = sys.stderr,
-                       command: str = "") -> dict:
+                       command: str = "", shift: float = 0.0, scale: float = 0.0) -> dict:
     """``bedtask finetune --select-lr``: choose the fine-tuning learning rate of the grasp checkpoint ``model``
     without looking at its held-out rollouts.
 
@@ -690,7 +751,8 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     configuration, its cross-validated lr and reg, the pre-trained extractor), on the rest (``fit``), so
     that no validation frame has been trained on; then each ``lr`` fine-tunes a copy of it for ``steps``
     steps on the fit rollouts' augmented images, and is scored on the validation frames.  The lowest mean
-    error wins.  Writes ``out/finetune_selection.json``, ``.csv`` and every candidate as
+    error wins; every candidate fine-tunes with the same ``shift`` and ``scale`` (as
+    :func:`finetune_checkpoint`).  Writes ``out/finetune_selection.json``, ``.csv`` and every candidate as
     ``out/lr-<lr>/grasp.pt`` (a models folder for ``bedtask evaluate``, whose held-out rollouts are the
     checkpoint's, untouched).  Returns the selection record (``best_lr``, ``table``)."""
     import copy
@@ -703,7 +765,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
         raise ConfigError(f"the learning rates to choose from must be positive, got {lrs}")
     if not 0.0 < val < 0.9:
         raise ConfigError(f"the validation fraction must be in (0, 0.9), got {val}")
-    src, cfg, ds, split = _finetune_source(model, data, steps, threads)
+    src, cfg, ds, split = _finetune_source(model, data, steps, threads, None, shift, scale)
     rec = src.record
     train_ds = ds.filter(rollouts=split["train"])
     fit_r, val_r = split_rollouts(train_ds, val, cfg.seed + 1)
@@ -750,6 +812,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
                    split={"train": fit_r, "test": split["test"]}, validation=val_r, data=str(data),
                    metrics={"best": best, "validation": row,
                             "finetune": {"steps": int(steps), "lr": lr, "reg": reg, "schedule": "cosine",
+                                         "shift": c_cfg.finetune_shift, "scale": c_cfg.finetune_scale,
                                          "curve": curve, "validation_before": head_val}},
                    command=command, finetuned_from=str(model))
         _plot_curve(folder / "learning_curve_grasp_finetune.png", curve, "grasp", _LOSS_NAMES["grasp", cand.head_type],
@@ -759,6 +822,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
                      f"median {row['error_px_median']:.1f} ({row['s']:.0f} s) -> {row['checkpoint']}")
     winner = min(table, key=lambda r: r["error_px_mean"])
     summary = {"command": command, "from": str(model), "data": str(data), "steps": int(steps), "val": val,
+               "shift": cfg.finetune_shift, "scale": cfg.finetune_scale,
                "fit_rollouts": fit_r, "validation_rollouts": val_r, "head_s": t_head, "head_validation": head_val,
                "table": table, "best_lr": winner["lr"], "best_checkpoint": winner["checkpoint"]}
     (out / "finetune_selection.json").write_text(json.dumps(summary, indent=2, default=float) + "\n",
@@ -771,9 +835,11 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     return summary
 
 
-def _finetune_source(model, data, steps: int, threads: int, lr: float | None = None):
+def _finetune_source(model, data, steps: int, threads: int, lr: float | None = None, shift: float = 0.0,
+                     scale: float = 0.0):
     """``(checkpoint, config, dataset, split)`` for fine-tuning the grasp checkpoint ``model`` on ``data``:
-    the checkpoint's configuration with ``steps`` fine-tuning steps (and ``lr``, if given), checked; a
+    the checkpoint's configuration with ``steps`` fine-tuning steps (and ``lr``, if given) and the geometric
+    augmentation ``shift`` and ``scale``, checked; a
     checkpoint already fine-tuned is refused (fine-tune the one it came from)."""
     import torch
 
@@ -785,6 +851,7 @@ def _finetune_source(model, data, steps: int, threads: int, lr: float | None = N
         raise ConfigError(f"{model} is already fine-tuned ({cfg.finetune_steps} steps); fine-tune the "
                           "checkpoint it was fine-tuned from")
     cfg.finetune_steps, cfg.threads = int(steps), int(threads)
+    cfg.finetune_shift, cfg.finetune_scale = float(shift), float(scale)
     if lr is not None:
         cfg.finetune_lr = float(lr)
     cfg.validate()
