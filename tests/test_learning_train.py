@@ -19,6 +19,7 @@ from bedtask.learning.train import (
     compute_features,
     grouped_folds,
     network_inputs,
+    random_shift_scale,
     split_rollouts,
     train,
 )
@@ -305,15 +306,71 @@ def test_bedtask_finetune_tunes_a_checkpoint_on_its_own_split(trained, data, tmp
     assert "does not hold the rollouts" in capsys.readouterr().err
 
 
+def _dots(targets: np.ndarray, size: int = 64) -> torch.Tensor:
+    """``(B, 3, size, size)`` images, each a small bright Gaussian at its normalised target."""
+    c = torch.arange(size, dtype=torch.float32) + 0.5
+    yy, xx = torch.meshgrid(c, c, indexing="ij")
+    t = torch.from_numpy(np.nan_to_num(targets).astype(np.float32))
+    u, v = (t[:, 0, None, None] + 0.5) * size, (t[:, 1, None, None] + 0.5) * size
+    img = 255 * torch.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * 2.0 ** 2))
+    return img[:, None].repeat(1, 3, 1, 1)
+
+
+def test_random_shift_scale_moves_the_label_with_the_image():
+    rng = np.random.default_rng(0)
+    t = rng.uniform(-0.25, 0.25, (32, 2)).astype(np.float32)  # moved, still 4 dot widths inside the image
+    t[0] = np.nan  # a frame without a label is left as it is
+    t[1] = (0.49, 0.0)  # a label at the border would leave the image under most moves
+    images = _dots(t)
+    out, moved = random_shift_scale(images, torch.from_numpy(t), np.random.default_rng(1), 0.1, 0.1)
+    assert out.shape == images.shape and moved.shape == (32, 2)
+    assert torch.equal(out[0], images[0]) and torch.isnan(moved[0]).all()
+    c = torch.arange(64, dtype=torch.float32) + 0.5
+    centroid = torch.stack([(out[:, 0] * c[None, None, :]).sum((1, 2)), (out[:, 0] * c[None, :, None]).sum((1, 2))],
+                           1) / out[:, 0].sum((1, 2))[:, None]
+    where = (moved[2:] + 0.5) * 64  # the dot is where its moved label says, to a tenth of a pixel
+    assert torch.allclose(centroid[2:], where, atol=0.1)
+    assert (moved[2:] - torch.from_numpy(t[2:])).abs().max() > 0.05  # and it did move
+    assert (moved[2:].abs() < 0.5).all() and (moved[1].abs() < 0.5).all()
+    # no shift and no zoom change nothing
+    same, kept = random_shift_scale(images, torch.from_numpy(t), np.random.default_rng(1), 0.0, 0.0)
+    assert torch.equal(same, images) and torch.equal(kept[2:], torch.from_numpy(t[2:]))
+
+
+def test_bedtask_finetune_with_shift_and_scale_records_them(trained, data, tmp_path, capsys):
+    from bedtask.cli import main
+
+    out, _ = trained
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "a"),
+                 "--steps", "3", "--threads", "1"]) == 0
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "b"),
+                 "--steps", "3", "--shift", "0.1", "--scale", "0.2", "--threads", "1"]) == 0
+    plain, moved = load_model(tmp_path / "a" / "grasp.pt"), load_model(tmp_path / "b" / "grasp.pt")
+    assert plain.record["config"]["finetune_shift"] == 0.0 and plain.record["metrics"]["finetune"]["shift"] == 0.0
+    assert moved.record["config"]["finetune_shift"] == 0.1 and moved.record["config"]["finetune_scale"] == 0.2
+    assert moved.record["metrics"]["finetune"]["scale"] == 0.2
+    # the same seed and steps, so only the moved images make the weights differ
+    assert any(not torch.equal(a, b) for a, b in zip(plain.net.extractor.state_dict().values(),
+                                                     moved.net.extractor.state_dict().values(), strict=True))
+    capsys.readouterr()
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "c"),
+                 "--steps", "3", "--shift", "0.6"]) == 2
+    assert "finetune_shift must be a fraction in [0, 0.5), got 0.6" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="finetune_scale must be a fraction"):
+        TrainConfig(finetune_scale=-0.1).validate()
+
+
 def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data, tmp_path, capsys):
     from bedtask.cli import main
 
     out, _ = trained
     src = load_model(out / "grasp.pt")
     assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path),
-                 "--steps", "3", "--select-lr", "1e-3,1e-2", "--val-fraction", "0.25", "--threads", "1"]) == 0
+                 "--steps", "3", "--select-lr", "1e-3,1e-2", "--val-fraction", "0.25", "--shift", "0.05",
+                 "--threads", "1"]) == 0
     assert "chose lr" in capsys.readouterr().out
     sel = json.loads((tmp_path / "finetune_selection.json").read_text())
+    assert sel["shift"] == 0.05 and sel["scale"] == 0.0
     train_r, test_r = src.record["split"]["train"], src.record["split"]["test"]
     # validation rollouts come from the training rollouts, never the held-out ones, and are never fitted on
     assert sel["validation_rollouts"] and set(sel["validation_rollouts"]) <= set(train_r)
@@ -327,12 +384,14 @@ def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data
         cand = load_model(tmp_path / f"lr-{lr}" / "grasp.pt", kind="grasp")
         assert cand.record["split"] == {"train": sel["fit_rollouts"], "test": test_r}
         assert cand.record["validation"] == sel["validation_rollouts"]
+        assert cand.record["config"]["finetune_shift"] == 0.05 and cand.record["metrics"]["finetune"]["shift"] == 0.05
         assert (tmp_path / f"lr-{lr}" / "success.pt").is_file()
         assert (tmp_path / f"lr-{lr}" / "learning_curve_grasp_finetune.png").is_file()
     # then the winner fine-tunes the checkpoint on all of its training rollouts
     final = load_model(tmp_path / "grasp.pt", kind="grasp")
     assert final.record["split"] == src.record["split"]
     assert final.record["metrics"]["finetune"]["lr"] == sel["best_lr"]
+    assert final.record["config"]["finetune_shift"] == 0.05
     assert final.record["metrics"]["finetune"]["selection"]["table"] == sel["table"]
     assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "x"),
                  "--select-only"]) == 2

@@ -306,14 +306,19 @@ def random_shift_scale(images, targets, rng: np.random.Generator, shift: float, 
     t = targets.numpy().astype(np.float64)
     moved = s[:, None] * t + d  # normalised points are (u/W - 0.5, v/H - 0.5): zoom about the centre, then shift
     keep = np.all(np.isfinite(moved) & (np.abs(moved) < 0.5), axis=1)
-    s, d = np.where(keep, s, 1.0), np.where(keep[:, None], d, 0.0)
-    # affine_grid maps output coordinates (in [-1, 1]) to where to sample the input: p_in = (p_out - 2d) / s
-    theta = np.zeros((b, 2, 3))
-    theta[:, 0, 0] = theta[:, 1, 1] = 1.0 / s
-    theta[:, :, 2] = -2.0 * d / s[:, None]
-    grid = functional.affine_grid(torch.from_numpy(theta).to(images.dtype), list(images.shape), align_corners=False)
-    out = functional.grid_sample(images, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
-    new_t = torch.from_numpy(np.where(keep[:, None], s[:, None] * t + d, t).astype(np.float32))
+    out, new_t = images.clone(), targets.clone()
+    if (shift > 0 or scale > 0) and keep.any():
+        s, d = s[keep], d[keep]
+        # affine_grid maps output coordinates (in [-1, 1]) to where to sample the input: p_in = (p_out - 2d) / s
+        theta = np.zeros((len(s), 2, 3))
+        theta[:, 0, 0] = theta[:, 1, 1] = 1.0 / s
+        theta[:, :, 2] = -2.0 * d / s[:, None]
+        rows = torch.from_numpy(np.flatnonzero(keep))
+        grid = functional.affine_grid(torch.from_numpy(theta).to(images.dtype), [len(s), *images.shape[1:]],
+                                      align_corners=False)
+        out[rows] = functional.grid_sample(images[rows], grid, mode="bilinear", padding_mode="zeros",
+                                           align_corners=False)
+        new_t[rows] = torch.from_numpy(moved[keep]).to(targets.dtype)
     return out, new_t
 
 
@@ -337,7 +342,8 @@ def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig
     each batch moved and zoomed by :func:`random_shift_scale` when ``cfg.finetune_shift`` or
     ``cfg.finetune_scale`` is set.  The extractor is first copied, so an extractor shared with another network
     is not changed.  Returns the learning curve (the error on ``test_bank`` run through the whole network,
-    only watched; ``val_name`` names it in the log: the held-out rollouts, or a validation split).  The network is left frozen again."""
+    only watched; ``val_name`` names it in the log: the held-out rollouts, or a validation split).  The network
+    is left frozen again."""
     import copy
 
     net.extractor = copy.deepcopy(net.extractor)
