@@ -296,7 +296,8 @@ class SelectPickPoint(BedBehaviour):
         """Take the driver and the run's ``strategy``, or build the node's own."""
         super().setup(**kwargs)
         if self.strategy_name is not None:
-            self.strategy = make_strategy(self.strategy_name, self.strategy_params, bed=self.driver.bed)
+            self.strategy = make_strategy(self.strategy_name, self.strategy_params, bed=self.driver.bed,
+                                          robot_reach=self.driver.reach_beyond_centre)
         else:
             strategy = kwargs.get("strategy")
             if not isinstance(strategy, PickPointStrategy):

@@ -506,7 +506,8 @@ def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, dr
 def _run(task, spec, progress, driver, out, on_rollout) -> RunResult:
     strategy_params = spec.strategies.get(spec.strategy, {})
     try:
-        strategy = make_strategy(spec.strategy, strategy_params, bed=driver.bed)
+        strategy = make_strategy(spec.strategy, strategy_params, bed=driver.bed,
+                                 robot_reach=driver.reach_beyond_centre)
     except ConfigError as exc:
         raise _option_error(spec, "strategy", str(exc)) from None
     root = task.build()

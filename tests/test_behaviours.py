@@ -240,6 +240,11 @@ def test_select_pick_point_with_its_own_strategy():
     s.setup(driver=d)  # no run strategy needed
     s.tick_once()
     assert s.status == Status.SUCCESS and s.strategy.name == "random"
+    assert s.strategy.robot_reach == d.reach_beyond_centre == 0.05
+    d.reach_beyond_centre = 0.08  # a robot that reaches further (the Fetch): its own strategy knows it
+    s = SelectPickPoint(strategy="random")
+    s.setup(driver=d)
+    assert s.strategy.robot_reach == 0.08 and s.strategy.workspace(Side.TOP).bounds()[0, 1] == -0.08
     with pytest.raises(ConfigError, match="did you mean 'random'"):
         SelectPickPoint(strategy="randm")
     with pytest.raises(ConfigError, match="'params' needs 'strategy'"):

@@ -208,6 +208,19 @@ def test_a_point_within_reach_is_left_alone(tmp_path):
     assert abs(r.point.u - uv[0]) < 0.5 and abs(r.point.v - uv[1]) < 0.5
 
 
+def test_reach_is_the_robots(tmp_path):
+    """A point 6.5 cm past the centre line: out of the HSR's reach (5 cm, the default), within the Fetch's
+    (8 cm, the driver's ``reach_beyond_centre``, which the run passes to its strategy)."""
+    obs = render(Side.BOTTOM, flaps=[(-0.10, 0.10, -0.15, 0.30, 0.04)])
+    uv = pixel_of(np.array([0.0, 0.065, BED.height + 0.04]), obs)
+    ckpt = _answering(tmp_path, uv)
+    hsr = make_strategy("learned", {"model": ckpt, "snap": 0}, bed=BED).select(obs, Side.BOTTOM)
+    assert hsr.ok and hsr.info["out_of_reach"] is True
+    fetch = make_strategy("learned", {"model": ckpt, "snap": 0}, bed=BED, robot_reach=0.08).select(obs, Side.BOTTOM)
+    assert fetch.ok and "out_of_reach" not in fetch.info
+    assert abs(fetch.point.u - uv[0]) < 0.5 and abs(fetch.point.v - uv[1]) < 0.5
+
+
 def test_out_of_reach_with_no_blanket_within_reach_is_none(tmp_path):
     obs = render(Side.BOTTOM, flaps=[(-0.10, 0.10, 0.15, 0.30, 0.04)])  # all the blanket on the far half
     ckpt = _answering(tmp_path, pixel_of(np.array([0.0, 0.25, BED.height + 0.04]), obs))

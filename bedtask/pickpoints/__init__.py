@@ -37,8 +37,11 @@ STRATEGIES.register("human", "bedtask.pickpoints.human:HumanStrategy")
 STRATEGIES.register("learned", "bedtask.pickpoints.learned:LearnedStrategy")
 
 
-def make_strategy(name: str, params: dict[str, Any] | None = None, bed: BedGeometry | None = None) -> PickPointStrategy:
-    """Build the strategy registered as ``name`` with ``params``, for ``bed``.
+def make_strategy(name: str, params: dict[str, Any] | None = None, bed: BedGeometry | None = None,
+                  robot_reach: float | None = None) -> PickPointStrategy:
+    """Build the strategy registered as ``name`` with ``params``, for ``bed`` and a robot whose gripper
+    reaches ``robot_reach`` m past the bed's centre line (a driver's ``reach_beyond_centre``; ``None``: the
+    :class:`~bedtask.geometry.Workspace` default, the HSR's 5 cm).
 
     Raises :class:`~bedtask.errors.ConfigError` naming the problem: an unknown
     name, an unknown parameter (listing the accepted ones) or a bad value.
@@ -52,6 +55,8 @@ def make_strategy(name: str, params: dict[str, Any] | None = None, bed: BedGeome
     if not isinstance(strategy, PickPointStrategy):
         raise ConfigError(f"pick-point strategy {name!r} built a {type(strategy).__name__}, not a PickPointStrategy")
     strategy.bed = bed or BedGeometry()
+    if robot_reach is not None:
+        strategy.robot_reach = float(robot_reach)
     if strategy.name == PickPointStrategy.name:
         strategy.name = name
     return strategy

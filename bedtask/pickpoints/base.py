@@ -52,6 +52,7 @@ from typing import Literal
 
 import numpy as np
 
+from ..geometry import Workspace
 from ..types import BedGeometry, Observation, PickPoint, Side
 
 #: The three answers a strategy can give.
@@ -153,7 +154,14 @@ class PickPointStrategy(abc.ABC):
     def __init__(self) -> None:
         #: the bed the strategy works on (set by :func:`bedtask.pickpoints.make_strategy`)
         self.bed = BedGeometry()
+        #: how far past the bed's centre line the robot's gripper reaches, m (the driver's, set by
+        #: :func:`bedtask.pickpoints.make_strategy`; by default the :class:`~bedtask.geometry.Workspace`'s)
+        self.robot_reach = Workspace.reach_beyond_centre
         self._result: PickPointResult | None = None
+
+    def workspace(self, side: Side) -> Workspace:
+        """What the robot can reach from ``side``: the driver's workspace, as far as a strategy knows it."""
+        return Workspace(self.bed, side, reach_beyond_centre=self.robot_reach)
 
     # -- per rollout --------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:

@@ -53,7 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, InvalidTarget
-from ..geometry import Workspace, grasp_point_from_depth
+from ..geometry import grasp_point_from_depth
 from ..types import Observation, Side
 from ._common import check_bool, check_choice, check_int, check_number, nearest_reachable_blanket
 from .analytic import AnalyticStrategy
@@ -136,7 +136,7 @@ class LearnedStrategy(PickPointStrategy):
             if moved:
                 info["snapped"] = round(moved, 1)
         if self.reach == "nearest" and 0 <= u <= w - 1 and 0 <= v <= h - 1:
-            ws = Workspace(self.bed, side)
+            ws = self.workspace(side)
             try:
                 point = grasp_point_from_depth(obs, u, v)
             except InvalidTarget:  # no valid depth around the pixel: the grasp-pull refuses it with that reason

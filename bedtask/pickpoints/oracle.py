@@ -95,7 +95,7 @@ class OracleStrategy(PickPointStrategy):
             xyz = np.asarray(truth[key][result.info["corner"]], float).reshape(3)
         except (KeyError, IndexError, TypeError, ValueError):
             return result
-        ws = Workspace(self.bed, side)
+        ws = self.workspace(side)
         if ws.contains(xyz) and grasp_within_reach(obs, result.point.u, result.point.v, ws):
             return result
         return self._nearest_reachable(obs, xyz, ws, result)
