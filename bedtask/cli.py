@@ -170,6 +170,9 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--select-only", action="store_true",
                    help="with --select-lr: stop after the selection (the winner of OUT/lr-<lr>/ is trained "
                         "on the fit rollouts only)")
+    f.add_argument("--fit-head", default=None, metavar="FILE",
+                   help="with --select-lr: the OUT/fit-head.pt of an earlier selection of the same checkpoint, "
+                        "instead of refitting the head on the fit rollouts (most of an hour on two cores)")
     f.add_argument("--shift", type=float, default=0.0, metavar="F",
                    help="move each training image and its label by up to F of the image's width and height "
                         "(default 0: not at all)")
@@ -398,7 +401,8 @@ def _finetune(args) -> int:
     if args.select_lr is not None:
         selection = select_finetune_lr(args.model, args.data, args.out, lrs=_floats(args.select_lr, "--select-lr"),
                                        steps=args.steps, val=args.val_fraction, threads=args.threads,
-                                       command=command, shift=args.shift, scale=args.scale)
+                                       command=command, shift=args.shift, scale=args.scale,
+                                       fit_head=args.fit_head)
         for r in selection["table"]:
             print(f"lr {r['lr']:g}: validation {r['error_px_mean']:.1f} ± {r['error_px_std']:.1f} px "
                   f"(median {r['error_px_median']:.1f})")
@@ -406,8 +410,8 @@ def _finetune(args) -> int:
         if args.select_only:
             return 0
         lr = selection["best_lr"]
-    elif args.select_only:
-        raise ConfigError("--select-only needs --select-lr")
+    elif args.select_only or args.fit_head:
+        raise ConfigError(f"{'--select-only' if args.select_only else '--fit-head'} needs --select-lr")
     s = finetune_checkpoint(args.model, args.data, args.out, steps=args.steps, lr=lr, threads=args.threads,
                             command=command, selection=selection, shift=args.shift, scale=args.scale)
     before, after = s["held_out_before"], s["held_out"]

@@ -396,6 +396,25 @@ def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data
     assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "x"),
                  "--select-only"]) == 2
     assert "--select-only needs --select-lr" in capsys.readouterr().err
+    # the refitted head is kept; a second selection of the same checkpoint starts from it instead of refitting
+    head = load_model(tmp_path / "fit-head.pt", kind="grasp")
+    assert head.record["split"]["train"] == sel["fit_rollouts"] and head.record["fit_head_of"] == str(out / "grasp.pt")
+    assert head.record["metrics"]["validation"] == sel["head_validation"]
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "again"),
+                 "--steps", "3", "--select-lr", "1e-3", "--val-fraction", "0.25", "--shift", "0.05",
+                 "--fit-head", str(tmp_path / "fit-head.pt"), "--select-only", "--threads", "1"]) == 0
+    again = json.loads((tmp_path / "again" / "finetune_selection.json").read_text())
+    assert again["head_validation"] == sel["head_validation"]
+    assert again["table"][0]["error_px_mean"] == pytest.approx(sel["table"][0]["error_px_mean"])  # the same start
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "z"),
+                 "--select-lr", "1e-3", "--val-fraction", "0.5", "--fit-head", str(tmp_path / "fit-head.pt")]) == 2
+    assert "fitted on other rollouts than this selection's" in capsys.readouterr().err
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "w"),
+                 "--select-lr", "1e-3", "--fit-head", str(out / "grasp.pt")]) == 2
+    assert "is not the head of a fine-tuning selection" in capsys.readouterr().err
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "v"),
+                 "--fit-head", str(tmp_path / "fit-head.pt")]) == 2
+    assert "--fit-head needs --select-lr" in capsys.readouterr().err
     assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "y"),
                  "--select-lr", "1e-3", "--val-fraction", "0"]) == 2
     assert "validation fraction" in capsys.readouterr().err

@@ -748,7 +748,8 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
 
 def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs=(1e-4, 3e-4, 1e-3),
                        steps: int = 2000, val: float = 0.1, threads: int = 2, stream: TextIO | None = sys.stderr,
-                       command: str = "", shift: float = 0.0, scale: float = 0.0) -> dict:
+                       command: str = "", shift: float = 0.0, scale: float = 0.0,
+                       fit_head: str | Path | None = None) -> dict:
     """``bedtask finetune --select-lr``: choose the fine-tuning learning rate of the grasp checkpoint ``model``
     without looking at its held-out rollouts.
 
@@ -758,9 +759,13 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     that no validation frame has been trained on; then each ``lr`` fine-tunes a copy of it for ``steps``
     steps on the fit rollouts' augmented images, and is scored on the validation frames.  The lowest mean
     error wins; every candidate fine-tunes with the same ``shift`` and ``scale`` (as
-    :func:`finetune_checkpoint`).  Writes ``out/finetune_selection.json``, ``.csv`` and every candidate as
+    :func:`finetune_checkpoint`).  Writes ``out/finetune_selection.json``, ``.csv``, every candidate as
     ``out/lr-<lr>/grasp.pt`` (a models folder for ``bedtask evaluate``, whose held-out rollouts are the
-    checkpoint's, untouched).  Returns the selection record (``best_lr``, ``table``)."""
+    checkpoint's, untouched) and the refitted head before any fine-tuning as ``out/fit-head.pt``.
+    ``fit_head``: such a ``fit-head.pt`` of an earlier selection of the same checkpoint, used instead of
+    refitting the head (the refit is most of an hour on two cores); it must have been fitted on exactly
+    this selection's fit rollouts with this configuration's head.  Returns the selection record
+    (``best_lr``, ``table``)."""
     import copy
     from dataclasses import replace
 
@@ -784,15 +789,23 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    bank = compute_features(train_ds, extractor, prep, cfg.augment, cfg.seed, stream=stream,
-                            cache_dir=Path(model).parent / "cache")
-    fit_mask = np.isin(np.array([s.rollout for s in train_ds]), fit_r)
-    net = make_net("grasp", extractor, cfg.head_for("grasp"))
-    _log(stream, "selection: training the head on the fit rollouts, as the checkpoint's final fit ...")
-    _train_with_curve(net, bank, bank.rows(fit_mask, labelled=True), "grasp", best, cfg, None, None, stream)
-    head_val = evaluate_head(net, bank, bank.rows(~fit_mask, labelled=True, original_only=True), "grasp")
-    head_val.pop("errors")
-    del bank
+    if fit_head is not None:
+        net, head_val = _fit_head(fit_head, model, fit_r, cfg)
+        _log(stream, f"selection: the head fitted on the fit rollouts is {fit_head}")
+    else:
+        bank = compute_features(train_ds, extractor, prep, cfg.augment, cfg.seed, stream=stream,
+                                cache_dir=Path(model).parent / "cache")
+        fit_mask = np.isin(np.array([s.rollout for s in train_ds]), fit_r)
+        net = make_net("grasp", extractor, cfg.head_for("grasp"))
+        _log(stream, "selection: training the head on the fit rollouts, as the checkpoint's final fit ...")
+        _train_with_curve(net, bank, bank.rows(fit_mask, labelled=True), "grasp", best, cfg, None, None, stream)
+        head_val = evaluate_head(net, bank, bank.rows(~fit_mask, labelled=True, original_only=True), "grasp")
+        head_val.pop("errors")
+        del bank
+    save_model(net, out / "fit-head.pt", prep, image_size=src.image_size,
+               config=replace(cfg, finetune_steps=0).to_dict(), split={"train": fit_r, "test": split["test"]},
+               validation=val_r, data=str(data), metrics={"best": best, "validation": head_val},
+               command=command, fit_head_of=str(model))
     t_head = time.perf_counter() - t0
     _log(stream, f"selection: head on the fit rollouts, validation {head_val['error_px_mean']:.1f} px "
                  f"({t_head:.0f} s)")
@@ -839,6 +852,28 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     (out / "finetune_selection.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
     _log(stream, f"selection: lr {winner['lr']:g} wins ({winner['error_px_mean']:.1f} px on validation)")
     return summary
+
+
+def _fit_head(path, model, fit_r: list[str], cfg: TrainConfig):
+    """The network and validation record of an earlier selection's ``fit-head.pt`` (:func:`select_finetune_lr`),
+    checked to be a head of ``cfg``'s kind fitted on exactly the rollouts ``fit_r``."""
+    from .model import load_model
+
+    head = load_model(path, kind="grasp")
+    rec = head.record
+    if "fit_head_of" not in rec:
+        raise ConfigError(f"{path} is not the head of a fine-tuning selection (no fit_head_of record; "
+                          "give the fit-head.pt of an earlier `bedtask finetune --select-lr`)")
+    if sorted(rec.get("split", {}).get("train", [])) != sorted(fit_r):
+        raise ConfigError(f"{path} was fitted on other rollouts than this selection's {len(fit_r)} fit rollouts "
+                          f"(it is {rec['fit_head_of']}'s; this selection is {model}'s, or its validation "
+                          "fraction differs)")
+    def plain(d) -> dict:
+        return json.loads(json.dumps(dict(d)))  # tuples and lists alike
+
+    if plain(head.net.head_kwargs) != plain(cfg.head_for("grasp")):
+        raise ConfigError(f"{path} has another head than {model}'s configuration")
+    return head.net, dict(rec.get("metrics", {}).get("validation", {}))
 
 
 def _finetune_source(model, data, steps: int, threads: int, lr: float | None = None, shift: float = 0.0,
