@@ -803,7 +803,8 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
         head_val.pop("errors")
         del bank
     save_model(net, out / "fit-head.pt", prep, image_size=src.image_size,
-               config=replace(cfg, finetune_steps=0).to_dict(), split={"train": fit_r, "test": split["test"]},
+               config=replace(cfg, finetune_steps=0, finetune_shift=0.0, finetune_scale=0.0).to_dict(),
+               split={"train": fit_r, "test": split["test"]},
                validation=val_r, data=str(data), metrics={"best": best, "validation": head_val},
                command=command, fit_head_of=str(model))
     t_head = time.perf_counter() - t0
@@ -868,6 +869,7 @@ def _fit_head(path, model, fit_r: list[str], cfg: TrainConfig):
         raise ConfigError(f"{path} was fitted on other rollouts than this selection's {len(fit_r)} fit rollouts "
                           f"(it is {rec['fit_head_of']}'s; this selection is {model}'s, or its validation "
                           "fraction differs)")
+
     def plain(d) -> dict:
         return json.loads(json.dumps(dict(d)))  # tuples and lists alike
 
@@ -880,8 +882,8 @@ def _finetune_source(model, data, steps: int, threads: int, lr: float | None = N
                      scale: float = 0.0):
     """``(checkpoint, config, dataset, split)`` for fine-tuning the grasp checkpoint ``model`` on ``data``:
     the checkpoint's configuration with ``steps`` fine-tuning steps (and ``lr``, if given) and the geometric
-    augmentation ``shift`` and ``scale``, checked; a
-    checkpoint already fine-tuned is refused (fine-tune the one it came from)."""
+    augmentation ``shift`` and ``scale``, checked; a checkpoint already fine-tuned is refused (fine-tune the
+    one it came from)."""
     import torch
 
     from .model import load_model
