@@ -136,11 +136,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--finetune-lr", type=float, default=1e-3, metavar="LR",
                    help="its starting learning rate, decayed along a cosine (default 1e-3, chosen by "
                         "`bedtask finetune --select-lr` on a validation split, docs/learning.md)")
-    t.add_argument("--finetune-shift", type=float, default=0.0, metavar="F",
-                   help="fine-tuning moves each image and its label by up to F of the image's width and height "
-                        "(default 0: not at all)")
-    t.add_argument("--finetune-scale", type=float, default=0.0, metavar="F",
-                   help="fine-tuning zooms each image and its label by a factor in [1 - F, 1 + F] (default 0)")
+    _shift_scale_options(t, "--finetune-")
     t.add_argument("--no-augment", action="store_true", help="train without the 10x augmentation")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
@@ -173,11 +169,7 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--fit-head", default=None, metavar="FILE",
                    help="with --select-lr: the OUT/fit-head.pt of an earlier selection of the same checkpoint, "
                         "instead of refitting the head on the fit rollouts (most of an hour on two cores)")
-    f.add_argument("--shift", type=float, default=0.0, metavar="F",
-                   help="move each training image and its label by up to F of the image's width and height "
-                        "(default 0: not at all)")
-    f.add_argument("--scale", type=float, default=0.0, metavar="F",
-                   help="zoom each training image and its label by a factor in [1 - F, 1 + F] (default 0)")
+    _shift_scale_options(f, "--")
     f.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
 
     e = sub.add_parser("evaluate", help="evaluate trained networks on their held-out rollouts",
@@ -389,6 +381,15 @@ def _train(args) -> int:
         print(f"{k}: {summary[k]['checkpoint']}  held-out {summary[k]['held_out']}")
     print(f"wrote {Path(args.out) / 'train.json'}, cv_*.csv, learning_curve_*.png")
     return 0
+
+
+def _shift_scale_options(parser: argparse.ArgumentParser, prefix: str) -> None:
+    """The fine-tuning's geometric augmentation: ``PREFIXshift`` and ``PREFIXscale`` (``TrainConfig.finetune_*``)."""
+    parser.add_argument(prefix + "shift", type=float, default=0.0, metavar="F",
+                        help="fine-tuning moves each image and its label by up to F of the image's width and "
+                             "height (default 0: not at all)")
+    parser.add_argument(prefix + "scale", type=float, default=0.0, metavar="F",
+                        help="fine-tuning zooms each image and its label by a factor in [1 - F, 1 + F] (default 0)")
 
 
 def _finetune(args) -> int:
