@@ -39,9 +39,9 @@ grasp point (the depth rule) lies out of the arm's reach is replaced by the
 blanket within reach whose bed-frame point lies nearest to it; the result's
 ``info`` then says ``out_of_reach`` and ``distance_to_point`` (m, in plan).  With
 no blanket within reach the answer is ``none``.  ``reach: ignore`` leaves the
-point to the driver.  The reach is :class:`~bedtask.geometry.Workspace`'s
-default, the robot's half of the bed up to 5 cm past the centre line (the HSR's;
-the Fetch reaches 8 cm).
+point to the driver.  The reach is the robot's (:meth:`PickPointStrategy.workspace`):
+its half of the bed up to its driver's ``reach_beyond_centre`` past the centre
+line (HSR 5 cm, Fetch 8 cm; 5 cm for a strategy built without a driver).
 """
 
 from __future__ import annotations
