@@ -168,7 +168,7 @@ def _parser() -> argparse.ArgumentParser:
                         "on the fit rollouts only)")
     f.add_argument("--fit-head", default=None, metavar="FILE",
                    help="with --select-lr: the OUT/fit-head.pt of an earlier selection of the same checkpoint, "
-                        "instead of refitting the head on the fit rollouts (most of an hour on two cores)")
+                        "instead of refitting the head on the fit rollouts (15-30 min on two cores)")
     _shift_scale_options(f, "--")
     f.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
 

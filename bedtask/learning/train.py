@@ -763,7 +763,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     ``out/lr-<lr>/grasp.pt`` (a models folder for ``bedtask evaluate``, whose held-out rollouts are the
     checkpoint's, untouched) and the refitted head before any fine-tuning as ``out/fit-head.pt``.
     ``fit_head``: such a ``fit-head.pt`` of an earlier selection of the same checkpoint, used instead of
-    refitting the head (the refit is most of an hour on two cores); it must have been fitted on exactly
+    refitting the head (the refit took 15–30 min on two cores); it must have been fitted on exactly
     this selection's fit rollouts with this configuration's head.  Returns the selection record
     (``best_lr``, ``table``)."""
     import copy
