@@ -136,7 +136,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--finetune-lr", type=float, default=1e-3, metavar="LR",
                    help="its starting learning rate, decayed along a cosine (default 1e-3, chosen by "
                         "`bedtask finetune --select-lr` on a validation split, docs/learning.md)")
-    _shift_scale_options(t, "--finetune-")
+    _finetune_options(t, "--finetune-")
     t.add_argument("--no-augment", action="store_true", help="train without the 10x augmentation")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
@@ -169,7 +169,7 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--fit-head", default=None, metavar="FILE",
                    help="with --select-lr: the OUT/fit-head.pt of an earlier selection of the same checkpoint, "
                         "instead of refitting the head on the fit rollouts (15-30 min on two cores)")
-    _shift_scale_options(f, "--")
+    _finetune_options(f, "--")
     f.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
 
     e = sub.add_parser("evaluate", help="evaluate trained networks on their held-out rollouts",
@@ -355,6 +355,11 @@ def _floats(text: str, what: str) -> tuple[float, ...]:
     return vals
 
 
+def _pull_weights(text: str | None, what: str) -> tuple[float, ...]:
+    """``W0,W1,...`` of a pull-weights option (:attr:`TrainConfig.finetune_pull_weights`); none given: ``()``."""
+    return () if text is None else _floats(text, what)
+
+
 def _train(args) -> int:
     import shlex
 
@@ -369,6 +374,7 @@ def _train(args) -> int:
                       batch=args.batch, cv_steps=args.cv_steps, steps=args.steps, schedule=args.schedule,
                       finetune_steps=args.finetune, finetune_lr=args.finetune_lr,
                       finetune_shift=args.finetune_shift, finetune_scale=args.finetune_scale,
+                      finetune_pull_weights=_pull_weights(args.finetune_pull_weights, "--finetune-pull-weights"),
                       augment=not args.no_augment,
                       seed=args.seed, extractor=args.extractor, threads=args.threads,
                       grasp_head=dict(GRASP_HEADS[args.grasp_head]), grasp_mirror=args.mirror)
@@ -383,13 +389,17 @@ def _train(args) -> int:
     return 0
 
 
-def _shift_scale_options(parser: argparse.ArgumentParser, prefix: str) -> None:
-    """The fine-tuning's geometric augmentation: ``PREFIXshift`` and ``PREFIXscale`` (``TrainConfig.finetune_*``)."""
+def _finetune_options(parser: argparse.ArgumentParser, prefix: str) -> None:
+    """The fine-tuning's geometric augmentation, ``PREFIXshift`` and ``PREFIXscale``, and its sampling,
+    ``PREFIXpull-weights`` (``TrainConfig.finetune_*``)."""
     parser.add_argument(prefix + "shift", type=float, default=0.0, metavar="F",
                         help="fine-tuning moves each image and its label by up to F of the image's width and "
                              "height (default 0: not at all)")
     parser.add_argument(prefix + "scale", type=float, default=0.0, metavar="F",
                         help="fine-tuning zooms each image and its label by a factor in [1 - F, 1 + F] (default 0)")
+    parser.add_argument(prefix + "pull-weights", default=None, metavar="W0,W1,...",
+                        help="fine-tuning draws the frames of pull 0, 1, ... W0, W1, ... times as often as those of "
+                             "later pulls (e.g. 3,2: the just-tossed blanket's three times; default: all alike)")
 
 
 def _finetune(args) -> int:
@@ -399,11 +409,12 @@ def _finetune(args) -> int:
 
     command = "bedtask " + shlex.join(sys.argv[1:])
     lr, selection = args.lr, None
+    pull_weights = _pull_weights(args.pull_weights, "--pull-weights")
     if args.select_lr is not None:
         selection = select_finetune_lr(args.model, args.data, args.out, lrs=_floats(args.select_lr, "--select-lr"),
                                        steps=args.steps, val=args.val_fraction, threads=args.threads,
                                        command=command, shift=args.shift, scale=args.scale,
-                                       fit_head=args.fit_head)
+                                       fit_head=args.fit_head, pull_weights=pull_weights)
         for r in selection["table"]:
             print(f"lr {r['lr']:g}: validation {r['error_px_mean']:.1f} ± {r['error_px_std']:.1f} px "
                   f"(median {r['error_px_median']:.1f})")
@@ -414,7 +425,8 @@ def _finetune(args) -> int:
     elif args.select_only or args.fit_head:
         raise ConfigError(f"{'--select-only' if args.select_only else '--fit-head'} needs --select-lr")
     s = finetune_checkpoint(args.model, args.data, args.out, steps=args.steps, lr=lr, threads=args.threads,
-                            command=command, selection=selection, shift=args.shift, scale=args.scale)
+                            command=command, selection=selection, shift=args.shift, scale=args.scale,
+                            pull_weights=pull_weights)
     before, after = s["held_out_before"], s["held_out"]
     print(f"grasp: {s['checkpoint']}  held-out {before.get('error_px_mean', float('nan')):.1f} -> "
           f"{after.get('error_px_mean', float('nan')):.1f} px ({s['steps']} steps, {s['s']:.0f} s)")

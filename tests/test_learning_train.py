@@ -19,9 +19,11 @@ from bedtask.learning.train import (
     compute_features,
     grouped_folds,
     network_inputs,
+    pull_weights_of,
     random_shift_scale,
     split_rollouts,
     train,
+    train_head,
 )
 
 SMALL = ExtractorSpec(widths=(8, 8, 8), blocks=(1, 1, 1), strides=(2, 2, 1), stem_width=8)
@@ -358,6 +360,80 @@ def test_bedtask_finetune_with_shift_and_scale_records_them(trained, data, tmp_p
     assert "finetune_shift must be a fraction in [0, 0.5), got 0.6" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="finetune_scale must be a fraction"):
         TrainConfig(finetune_scale=-0.1).validate()
+
+
+class _Counting(torch.nn.Module):
+    """The least network ``train_head`` trains: one parameter, and a ``forward`` that counts the rows drawn."""
+
+    members = 1
+
+    def __init__(self):
+        super().__init__()
+        self.w = torch.nn.Parameter(torch.zeros(2))
+
+    def trainable_parameters(self):
+        return [self.w]
+
+    def loss(self, out, y):
+        return ((out - y) ** 2).mean()
+
+
+def test_pull_weights_draw_the_first_pulls_more_often():
+    assert pull_weights_of(np.array([0, 1, 2, 5, 0]), (3, 2)).tolist() == [3, 2, 1, 1, 3]
+    assert pull_weights_of(np.array([0, 4]), ()).tolist() == [1, 1]
+
+    class Bank:
+        target = np.zeros((60, 2), np.float32)
+
+    rows = np.arange(60)
+    pulls = np.repeat([0, 1, 2], 20)  # 20 frames of each of three pulls
+    drawn = []
+
+    def forward(net, idx):
+        drawn.append(idx)
+        return net.w.expand(len(idx), 2)
+
+    train_head(_Counting(), Bank, rows, "grasp", 1e-3, 0.0, 400, 8, 0, forward=forward,
+               weights=pull_weights_of(pulls, (3, 2)))
+    counts = np.bincount(pulls[np.concatenate(drawn)], minlength=3)
+    assert all(len(np.unique(i)) == len(i) == 8 for i in drawn)  # no frame twice in a batch
+    assert counts[0] / counts[2] == pytest.approx(3, rel=0.15) and counts[1] / counts[2] == pytest.approx(2, rel=0.15)
+    # without weights: every frame once per epoch, as before
+    drawn.clear()
+    train_head(_Counting(), Bank, rows, "grasp", 1e-3, 0.0, 7, 8, 0, forward=forward)
+    assert len(np.unique(np.concatenate(drawn))) == 56  # 7 batches of 8 from one permutation: no frame twice
+    with pytest.raises(ConfigError, match="one positive number per row"):
+        train_head(_Counting(), Bank, rows, "grasp", 1e-3, 0.0, 1, 8, 0, forward=forward, weights=np.ones(3))
+
+
+def test_bedtask_finetune_with_pull_weights_records_them(trained, data, tmp_path, capsys):
+    from bedtask.cli import main
+
+    out, _ = trained
+    args = ["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--steps", "3", "--threads", "1"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert main([*args, "--out", str(tmp_path / "b"), "--pull-weights", "3,2"]) == 0
+    plain, weighted = load_model(tmp_path / "a" / "grasp.pt"), load_model(tmp_path / "b" / "grasp.pt")
+    assert plain.record["config"]["finetune_pull_weights"] == []
+    assert plain.record["metrics"]["finetune"]["pull_weights"] == []
+    assert weighted.record["config"]["finetune_pull_weights"] == [3.0, 2.0]
+    assert weighted.record["metrics"]["finetune"]["pull_weights"] == [3.0, 2.0]
+    assert TrainConfig.from_dict(weighted.record["config"]).finetune_pull_weights == (3.0, 2.0)
+    # the same seed and steps, so only the frames drawn make the weights differ
+    assert any(not torch.equal(a, b) for a, b in zip(plain.net.extractor.state_dict().values(),
+                                                     weighted.net.extractor.state_dict().values(), strict=True))
+    capsys.readouterr()
+    assert main([*args, "--out", str(tmp_path / "c"), "--pull-weights", "3,0"]) == 2
+    assert "finetune_pull_weights must be positive and finite (one per pull from pull 0), got 3, 0" in \
+        capsys.readouterr().err
+    assert main([*args, "--out", str(tmp_path / "d"), "--pull-weights", "three"]) == 2
+    assert "--pull-weights must be comma-separated numbers, got 'three'" in capsys.readouterr().err
+    assert main([*args, "--out", str(tmp_path / "e"), "--select-lr", "1e-3", "--select-only", "--val-fraction", "0.25",
+                 "--pull-weights", "2"]) == 0
+    sel = json.loads((tmp_path / "e" / "finetune_selection.json").read_text())
+    cand = load_model(tmp_path / "e" / "lr-0.001" / "grasp.pt")
+    assert sel["pull_weights"] == [2.0] and cand.record["metrics"]["finetune"]["pull_weights"] == [2.0]
+    assert load_model(tmp_path / "e" / "fit-head.pt").record["config"]["finetune_pull_weights"] == []
 
 
 def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data, tmp_path, capsys):

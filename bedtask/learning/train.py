@@ -91,6 +91,10 @@ class TrainConfig:
     finetune_shift: float = 0.0
     #: ... and a zoom by a factor in [1 - finetune_scale, 1 + finetune_scale] (0 and 0: none, as before 2026-12-15)
     finetune_scale: float = 0.0
+    #: fine-tuning draws the frames of pull 0, 1, ... these many times as often as the rest (the frames of later
+    #: pulls weigh 1); e.g. ``(3, 2)``: the just-tossed blanket's frames three times, pull 1's twice
+    #: (:func:`pull_weights_of`; empty: every frame alike, as before 2026-12-15)
+    finetune_pull_weights: tuple[float, ...] = ()
     #: the deployed grasp network averages its output with the mirrored image's (``PickNet(mirror=...)``);
     #: off by default: it doubles the extractor's time (25 ms per image on one core, over the 20 ms target)
     grasp_mirror: bool = False
@@ -116,6 +120,9 @@ class TrainConfig:
             value = getattr(self, name)
             if not 0.0 <= value < 0.5:
                 raise ConfigError(f"{name} must be a fraction in [0, 0.5), got {value}")
+        if any(not (np.isfinite(w) and w > 0) for w in self.finetune_pull_weights):
+            raise ConfigError("finetune_pull_weights must be positive and finite (one per pull from pull 0), got "
+                              + ", ".join(f"{w:g}" for w in self.finetune_pull_weights))
         for name in ("batch", "cv_steps", "steps", "threads"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
@@ -132,13 +139,28 @@ class TrainConfig:
     def from_dict(cls, d: dict) -> TrainConfig:
         """The configuration a checkpoint records (``to_dict``); keys this version does not know are dropped
         and keys an older file lacks take their defaults."""
-        return cls(**{k: tuple(v) if k in ("robots", "lrs", "regs") else v
+        return cls(**{k: tuple(v) if k in _TUPLE_FIELDS else v
                       for k, v in d.items() if k in cls.__dataclass_fields__})
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        d["robots"], d["lrs"], d["regs"] = list(self.robots), list(self.lrs), list(self.regs)
+        for k in _TUPLE_FIELDS:
+            d[k] = list(getattr(self, k))
         return d
+
+
+_TUPLE_FIELDS = ("robots", "lrs", "regs", "finetune_pull_weights")
+
+
+def pull_weights_of(pulls: np.ndarray, weights) -> np.ndarray:
+    """Each frame's weight in the fine-tuning's sampling: ``weights[p]`` for a frame of pull ``p`` within the
+    given weights, 1 for later pulls (:attr:`TrainConfig.finetune_pull_weights`)."""
+    pulls = np.asarray(pulls, int)
+    table = np.asarray(tuple(weights), float)
+    out = np.ones(len(pulls))
+    early = pulls < len(table)
+    out[early] = table[pulls[early]]
+    return out
 
 
 def _log(stream: TextIO | None, text: str) -> None:
@@ -240,6 +262,8 @@ class ImageBank:
     images: np.ndarray
     target: np.ndarray
     covered: np.ndarray
+    #: (N,) the pull index of each row's frame (0: just after the toss)
+    pull: np.ndarray | None = None
 
     @classmethod
     def build(cls, ds: Dataset, prep: Preprocessing, augmented: bool, seed: int,
@@ -251,6 +275,7 @@ class ImageBank:
         images = np.empty((n, prep.size[1], prep.size[0]), np.float16)
         target = np.full((n, 2), np.nan, np.float32)
         covered = np.repeat(np.array([s.covered for s in ds], np.float32), per)
+        pull = np.repeat(np.array([s.pull for s in ds], int), per)
         w, h = image_size_of(ds)
         t0 = time.perf_counter()
         for j, (i, _, img, lab) in enumerate(network_inputs(ds, prep, augmented, seed)):
@@ -259,7 +284,7 @@ class ImageBank:
                 target[j] = to_target(lab[0], lab[1], w, h)
         _log(stream, f"images: {n} network inputs in memory ({images.nbytes / 1e9:.1f} GB, "
                      f"{time.perf_counter() - t0:.0f} s)")
-        return cls(images, target, covered)
+        return cls(images, target, covered, pull)
 
     def rows(self, labelled: bool = False) -> np.ndarray:
         return np.flatnonzero(np.isfinite(self.target[:, 0])) if labelled else np.arange(len(self.images))
@@ -340,7 +365,8 @@ def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig
     :meth:`~bedtask.learning.nets.PickNet.unfreeze`) and its head, on the augmented training images of
     ``bank``, for ``cfg.finetune_steps`` Adam steps from ``cfg.finetune_lr`` along a cosine, with L2 ``reg``,
     each batch moved and zoomed by :func:`random_shift_scale` when ``cfg.finetune_shift`` or
-    ``cfg.finetune_scale`` is set.  The extractor is first copied, so an extractor shared with another network
+    ``cfg.finetune_scale`` is set, and its frames drawn by ``cfg.finetune_pull_weights`` when that is set.
+    The extractor is first copied, so an extractor shared with another network
     is not changed.  Returns the learning curve (the error on ``test_bank`` run through the whole network,
     only watched; ``val_name`` names it in the log: the held-out rollouts, or a validation split).  The network
     is left frozen again."""
@@ -359,9 +385,15 @@ def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig
     forward = bank.through_network
     if cfg.finetune_shift or cfg.finetune_scale:
         forward = bank.shifted_through_network(cfg.finetune_shift, cfg.finetune_scale, cfg.seed + 1)
-    curve = train_head(net, bank, bank.rows(labelled=True), "grasp", cfg.finetune_lr, reg, steps, cfg.batch,
+    rows = bank.rows(labelled=True)
+    weights = None
+    if cfg.finetune_pull_weights:
+        if bank.pull is None:
+            raise ConfigError("fine-tuning with pull weights needs the pull index of every image")
+        weights = pull_weights_of(bank.pull[rows], cfg.finetune_pull_weights)
+    curve = train_head(net, bank, rows, "grasp", cfg.finetune_lr, reg, steps, cfg.batch,
                        cfg.seed + 1, val_fn=val_fn, curve_every=max(1, steps // 10), stream=stream,
-                       label="fine-tune ", forward=forward, schedule="cosine", val_name=val_name)
+                       label="fine-tune ", forward=forward, schedule="cosine", val_name=val_name, weights=weights)
     net.freeze().eval()
     return curve
 
@@ -519,10 +551,14 @@ def scheduled_lr(schedule: str, lr: float, step: int, steps: int) -> float:
 
 def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, reg: float, steps: int, batch: int,
                seed: int, val_fn=None, curve_every: int = 0, stream: TextIO | None = None,
-               label: str = "", forward=None, schedule: str = "constant", val_name: str = "held-out") -> list[dict]:
+               label: str = "", forward=None, schedule: str = "constant", val_name: str = "held-out",
+               weights: np.ndarray | None = None) -> list[dict]:
     """Adam on the trainable parameters of ``net`` over the bank's ``rows`` for ``steps`` steps of ``batch``.
 
     ``schedule`` is the learning rate's course, one of :data:`LR_SCHEDULES` (see :func:`scheduled_lr`).
+
+    Without ``weights`` the batches run through the rows in a fresh random order each epoch; with a weight
+    per row, each batch is drawn afresh, without repeats within it, a row as likely as its weight.
 
     By default a batch is the cached features of its rows through the head
     (``net.head_forward``); ``forward(net, rows) -> raw head outputs`` replaces that,
@@ -540,13 +576,23 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
     scheduled_lr(schedule, lr, 1, steps)  # an unknown schedule fails before any work
     ys = torch.from_numpy(bank.target if kind == "grasp" else bank.covered)
     curve, running = [], []
+    p = None
+    if weights is not None:
+        p = np.asarray(weights, float)
+        if p.shape != (len(rows),) or not np.all(np.isfinite(p) & (p > 0)):
+            raise ConfigError(f"train_head: weights must be one positive number per row ({len(rows)}), "
+                              f"got shape {p.shape}")
+        p = p / p.sum()
     order = rng.permutation(rows)
     pos = 0
     for step in range(1, steps + 1):
-        if pos + batch > len(order):
-            order, pos = rng.permutation(rows), 0
-        idx = np.sort(order[pos:pos + batch])
-        pos += batch
+        if p is not None:
+            idx = np.sort(rng.choice(rows, min(batch, len(rows)), replace=False, p=p))
+        else:
+            if pos + batch > len(order):
+                order, pos = rng.permutation(rows), 0
+            idx = np.sort(order[pos:pos + batch])
+            pos += batch
         net.train()
         y = ys[idx]
         if forward is None:
@@ -699,6 +745,7 @@ def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessin
         held.pop("errors")
     rec = {"steps": cfg.finetune_steps, "lr": cfg.finetune_lr, "reg": reg, "schedule": "cosine",
            "shift": cfg.finetune_shift, "scale": cfg.finetune_scale,
+           "pull_weights": list(cfg.finetune_pull_weights),
            "images": int(len(bank.rows(labelled=True))), "s": time.perf_counter() - t0,
            "held_out_before": held_before, "held_out": held, "curve": curve}
     _log(stream, f"fine-tuned: held-out {held_before.get('error_px_mean', float('nan')):.1f} -> "
@@ -708,17 +755,19 @@ def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessin
 
 def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, steps: int = 2000, lr: float = 1e-3,
                         threads: int = 2, stream: TextIO | None = sys.stderr, command: str = "",
-                        selection: dict | None = None, shift: float = 0.0, scale: float = 0.0) -> dict:
+                        selection: dict | None = None, shift: float = 0.0, scale: float = 0.0,
+                        pull_weights=()) -> dict:
     """``bedtask finetune``: fine-tune the grasp checkpoint ``model`` (trained by :func:`train` with a frozen
     extractor) as ``bedtask train --finetune`` would have, on the training rollouts of its own split of
     ``data``, and write ``out/grasp.pt`` and the fine-tuning curve; the ``success.pt`` beside ``model`` is
     copied to ``out`` when ``out`` has none, so that ``out`` is a models folder for ``bedtask evaluate``.
     ``selection``: the record of :func:`select_finetune_lr` that chose ``lr``, kept in the checkpoint's
     fine-tuning record.  ``shift`` and ``scale``: the fine-tuning's geometric augmentation
-    (:attr:`TrainConfig.finetune_shift`, ``finetune_scale``).  Returns the fine-tuning record."""
+    (:attr:`TrainConfig.finetune_shift`, ``finetune_scale``); ``pull_weights``: how much more often the frames
+    of the first pulls are drawn (:attr:`TrainConfig.finetune_pull_weights`).  Returns the fine-tuning record."""
     from .model import save_model
 
-    src, cfg, ds, split = _finetune_source(model, data, steps, threads, lr, shift, scale)
+    src, cfg, ds, split = _finetune_source(model, data, steps, threads, lr, shift, scale, pull_weights)
     rec = src.record
     net, prep = src.net, src.prep
     mirror, net.mirror = net.mirror, False  # the checkpoint's own mirror setting, kept
@@ -749,7 +798,7 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
 def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs=(1e-4, 3e-4, 1e-3),
                        steps: int = 2000, val: float = 0.1, threads: int = 2, stream: TextIO | None = sys.stderr,
                        command: str = "", shift: float = 0.0, scale: float = 0.0,
-                       fit_head: str | Path | None = None) -> dict:
+                       fit_head: str | Path | None = None, pull_weights=()) -> dict:
     """``bedtask finetune --select-lr``: choose the fine-tuning learning rate of the grasp checkpoint ``model``
     without looking at its held-out rollouts.
 
@@ -758,7 +807,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     configuration, its cross-validated lr and reg, the pre-trained extractor), on the rest (``fit``), so
     that no validation frame has been trained on; then each ``lr`` fine-tunes a copy of it for ``steps``
     steps on the fit rollouts' augmented images, and is scored on the validation frames.  The lowest mean
-    error wins; every candidate fine-tunes with the same ``shift`` and ``scale`` (as
+    error wins; every candidate fine-tunes with the same ``shift``, ``scale`` and ``pull_weights`` (as
     :func:`finetune_checkpoint`).  Writes ``out/finetune_selection.json``, ``.csv``, every candidate as
     ``out/lr-<lr>/grasp.pt`` (a models folder for ``bedtask evaluate``, whose held-out rollouts are the
     checkpoint's, untouched) and the refitted head before any fine-tuning as ``out/fit-head.pt``.
@@ -776,7 +825,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
         raise ConfigError(f"the learning rates to choose from must be positive, got {lrs}")
     if not 0.0 < val < 0.9:
         raise ConfigError(f"the validation fraction must be in (0, 0.9), got {val}")
-    src, cfg, ds, split = _finetune_source(model, data, steps, threads, None, shift, scale)
+    src, cfg, ds, split = _finetune_source(model, data, steps, threads, None, shift, scale, pull_weights)
     rec = src.record
     train_ds = ds.filter(rollouts=split["train"])
     fit_r, val_r = split_rollouts(train_ds, val, cfg.seed + 1)
@@ -803,7 +852,8 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
         head_val.pop("errors")
         del bank
     save_model(net, out / "fit-head.pt", prep, image_size=src.image_size,
-               config=replace(cfg, finetune_steps=0, finetune_shift=0.0, finetune_scale=0.0).to_dict(),
+               config=replace(cfg, finetune_steps=0, finetune_shift=0.0, finetune_scale=0.0,
+                              finetune_pull_weights=()).to_dict(),
                split={"train": fit_r, "test": split["test"]},
                validation=val_r, data=str(data), metrics={"best": best, "validation": head_val},
                command=command, fit_head_of=str(model))
@@ -833,6 +883,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
                    metrics={"best": best, "validation": row,
                             "finetune": {"steps": int(steps), "lr": lr, "reg": reg, "schedule": "cosine",
                                          "shift": c_cfg.finetune_shift, "scale": c_cfg.finetune_scale,
+                                         "pull_weights": list(c_cfg.finetune_pull_weights),
                                          "curve": curve, "validation_before": head_val}},
                    command=command, finetuned_from=str(model))
         _plot_curve(folder / "learning_curve_grasp_finetune.png", curve, "grasp", _LOSS_NAMES["grasp", cand.head_type],
@@ -843,6 +894,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     winner = min(table, key=lambda r: r["error_px_mean"])
     summary = {"command": command, "from": str(model), "data": str(data), "steps": int(steps), "val": val,
                "shift": cfg.finetune_shift, "scale": cfg.finetune_scale,
+               "pull_weights": list(cfg.finetune_pull_weights),
                "fit_rollouts": fit_r, "validation_rollouts": val_r, "head_s": t_head, "head_validation": head_val,
                "table": table, "best_lr": winner["lr"], "best_checkpoint": winner["checkpoint"]}
     (out / "finetune_selection.json").write_text(json.dumps(summary, indent=2, default=float) + "\n",
@@ -879,11 +931,11 @@ def _fit_head(path, model, fit_r: list[str], cfg: TrainConfig):
 
 
 def _finetune_source(model, data, steps: int, threads: int, lr: float | None = None, shift: float = 0.0,
-                     scale: float = 0.0):
+                     scale: float = 0.0, pull_weights=()):
     """``(checkpoint, config, dataset, split)`` for fine-tuning the grasp checkpoint ``model`` on ``data``:
-    the checkpoint's configuration with ``steps`` fine-tuning steps (and ``lr``, if given) and the geometric
-    augmentation ``shift`` and ``scale``, checked; a checkpoint already fine-tuned is refused (fine-tune the
-    one it came from)."""
+    the checkpoint's configuration with ``steps`` fine-tuning steps (and ``lr``, if given), the geometric
+    augmentation ``shift`` and ``scale`` and the ``pull_weights``, checked; a checkpoint already fine-tuned is
+    refused (fine-tune the one it came from)."""
     import torch
 
     from .model import load_model
@@ -895,6 +947,7 @@ def _finetune_source(model, data, steps: int, threads: int, lr: float | None = N
                           "checkpoint it was fine-tuned from")
     cfg.finetune_steps, cfg.threads = int(steps), int(threads)
     cfg.finetune_shift, cfg.finetune_scale = float(shift), float(scale)
+    cfg.finetune_pull_weights = tuple(float(w) for w in pull_weights)
     if lr is not None:
         cfg.finetune_lr = float(lr)
     cfg.validate()
