@@ -48,9 +48,15 @@ def paired(a: dict[int, float], b: dict[int, float]) -> tuple[int, float, float,
     return n, statistics.fmean(d), se, sum(x > 0 for x in d), wilcoxon_p(d)
 
 
+#: up to this many non-zero differences :func:`wilcoxon_p` is exact; above, the normal approximation
+EXACT_MAX = 50
+
+
 def wilcoxon_p(d: list[float]) -> float:
-    """Two-sided exact p-value of the Wilcoxon signed-rank test of the differences ``d`` (zeros dropped,
-    tied magnitudes given their mean rank), by counting every sign assignment's rank sum."""
+    """Two-sided p-value of the Wilcoxon signed-rank test of the differences ``d`` (zeros dropped, tied
+    magnitudes given their mean rank): exact, by counting every sign assignment's rank sum, for at most
+    :data:`EXACT_MAX` differences; above, the normal approximation with the tie and continuity corrections
+    (the 345 frames of a pick-point evaluation)."""
     d = [x for x in d if x != 0]
     n = len(d)
     if n == 0:
@@ -65,13 +71,21 @@ def wilcoxon_p(d: list[float]) -> float:
         for k in range(i, j + 1):
             ranks2[order[k]] = i + j + 2
         i = j + 1
+    w = sum(r for r, x in zip(ranks2, d, strict=True) if x > 0)
+    if n > EXACT_MAX:
+        mean = n * (n + 1) / 4
+        tie_counts = {}
+        for r in ranks2:
+            tie_counts[r] = tie_counts.get(r, 0) + 1
+        var = n * (n + 1) * (2 * n + 1) / 24 - sum(t ** 3 - t for t in tie_counts.values()) / 48
+        z = max(0.0, abs(w / 2 - mean) - 0.5) / math.sqrt(var)
+        return min(1.0, math.erfc(z / math.sqrt(2)))
     total = sum(ranks2)
     counts = [0] * (total + 1)  # counts[s]: sign assignments whose positive ranks sum to s (doubled)
     counts[0] = 1
     for r in ranks2:
         for s_ in range(total, r - 1, -1):
             counts[s_] += counts[s_ - r]
-    w = sum(r for r, x in zip(ranks2, d, strict=True) if x > 0)
     lo = min(w, total - w)
     tail = sum(counts[: lo + 1])
     return min(1.0, 2.0 * tail / 2 ** n)

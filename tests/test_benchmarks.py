@@ -56,3 +56,52 @@ def test_paired_matches_seeds_and_cli_reads_results(tmp_path, capsys):
     assert pd.main([str(tmp_path), "--pairs", "oracle:analytic"]) == 0
     assert "| hsr | oracle − analytic | 3 | +11.7" in capsys.readouterr().out
     assert pd.main([str(tmp_path), "--pairs", "oracle-analytic"]) == 2
+
+
+def test_wilcoxon_p_is_the_normal_approximation_for_many_differences(monkeypatch):
+    import random
+
+    rng = random.Random(0)
+    d = [round(rng.gauss(0.4, 1.0), 1) for _ in range(80)]  # rounded: ties among the magnitudes
+    approx = pd.wilcoxon_p(d)
+    monkeypatch.setattr(pd, "EXACT_MAX", 1000)
+    exact = pd.wilcoxon_p(d)
+    assert 0.0 < exact < 0.05 and approx == pytest.approx(exact, abs=0.005)
+    assert pd.wilcoxon_p([float(x) for x in range(1, 200)]) < 1e-30
+
+
+_PE_PATH = _PATH.with_name("paired_errors.py")
+_pe_spec = importlib.util.spec_from_file_location("paired_errors", _PE_PATH)
+pe = importlib.util.module_from_spec(_pe_spec)
+_pe_spec.loader.exec_module(pe)
+
+
+def _per_image(folder: Path, rows) -> Path:
+    folder.mkdir()
+    lines = ["sample,robot,rollout,pull,error_px"]
+    lines += [f"{robot}-{r:05d}_p{pull:02d},{robot},{robot}-{r:05d},{pull},{err}" for robot, r, pull, err in rows]
+    (folder / "per_image.csv").write_text("\n".join(lines) + "\n")
+    return folder
+
+
+def test_paired_errors_match_frames_and_break_them_down(tmp_path, capsys):
+    a = _per_image(tmp_path / "a", [("hsr", 1, 0, 10.0), ("hsr", 1, 1, 100.0), ("fetch", 2, 0, 5.0),
+                                    ("fetch", 2, 4, 7.0), ("hsr", 3, 0, 1.0)])
+    b = _per_image(tmp_path / "b", [("hsr", 1, 0, 40.0), ("hsr", 1, 1, 60.0), ("fetch", 2, 0, 5.0),
+                                    ("fetch", 2, 4, 8.0)])
+    fa, fb = pe.load(a), pe.load(b)
+    common = sorted(set(fa) & set(fb))
+    r = pe.compare(fa, fb, common)
+    assert r["frames"] == 4 and r["diff"] == pytest.approx((-30 + 40 + 0 - 1) / 4)
+    assert (r["better"], r["worse"]) == (1, 1)
+    names = [name for name, _ in pe.groups({s: fa[s] for s in common})]
+    assert names == ["all", "fetch", "hsr", "pull 0", "pull 1", "pulls 3+"]  # no pull-2 frame: no row
+    assert pe.main([str(a), str(b)]) == 0
+    out, err = capsys.readouterr()
+    assert "| all | 4 | 30.5 | 28.2 | +2.2 ±" in out and "| pull 0 | 2 | 7.5 | 22.5 | -15.0 ±" in out
+    assert "left out: 1 frames only in" in err
+    c = _per_image(tmp_path / "c", [("hsr", 9, 0, 1.0)])
+    assert pe.main([str(a), str(c)]) == 2
+    assert "no frame in common" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="no such file"):
+        pe.main([str(a), str(tmp_path / "missing")])
