@@ -494,3 +494,32 @@ def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data
     assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "y"),
                  "--select-lr", "1e-3", "--val-fraction", "0"]) == 2
     assert "validation fraction" in capsys.readouterr().err
+
+
+def test_the_finetuning_data_size_benchmark_uses_a_fraction_of_the_fit_rollouts(trained, data, tmp_path, capsys):
+    import importlib.util
+    from pathlib import Path
+
+    from bedtask.cli import main
+
+    out, _ = trained
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "sel"),
+                 "--steps", "2", "--select-lr", "1e-3", "--select-only", "--val-fraction", "0.25",
+                 "--threads", "1"]) == 0
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "finetune_data_size.py"
+    spec = importlib.util.spec_from_file_location("finetune_data_size", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    head = load_model(tmp_path / "sel" / "fit-head.pt")
+    fit_r, val_r = head.record["split"]["train"], head.record["validation"]
+    assert bench.main(["--fit-head", str(tmp_path / "sel" / "fit-head.pt"), "--data", str(data), "--fraction", "0.5",
+                       "--steps", "2", "--threads", "1", "--out", str(tmp_path / "half")]) == 0
+    res = json.loads((tmp_path / "half" / "result.json").read_text())
+    assert set(res["used_rollouts"]) < set(fit_r) and not set(res["used_rollouts"]) & set(val_r)
+    assert res["rollouts"] == len(res["used_rollouts"]) and 0 < res["rollouts"] < len(fit_r)
+    assert res["validation"]["n"] > 0 and "| fit rollouts |" in capsys.readouterr().out
+    assert load_model(tmp_path / "half" / "grasp.pt").record["split"]["train"] == res["used_rollouts"]
+    assert bench.main(["--fit-head", str(out / "grasp.pt"), "--data", str(data), "--fraction", "0.5",
+                       "--out", str(tmp_path / "x")]) == 2
+    assert bench.main(["--fit-head", str(tmp_path / "sel" / "fit-head.pt"), "--data", str(data), "--fraction", "0",
+                       "--out", str(tmp_path / "y")]) == 2
