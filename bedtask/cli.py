@@ -163,6 +163,9 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--val-fraction", type=float, default=0.1, metavar="F",
                    help="with --select-lr: the fraction of each robot's training rollouts to validate on "
                         "(default 0.1)")
+    f.add_argument("--blind", action="store_true",
+                   help="show no held-out figure while and after fine-tuning (they are still written to "
+                        "OUT/finetune.json): for a network trained beside a selection whose decision is pending")
     f.add_argument("--select-only", action="store_true",
                    help="with --select-lr: stop after the selection (the winner of OUT/lr-<lr>/ is trained "
                         "on the fit rollouts only)")
@@ -414,7 +417,7 @@ def _finetune(args) -> int:
         selection = select_finetune_lr(args.model, args.data, args.out, lrs=_floats(args.select_lr, "--select-lr"),
                                        steps=args.steps, val=args.val_fraction, threads=args.threads,
                                        command=command, shift=args.shift, scale=args.scale,
-                                       fit_head=args.fit_head, pull_weights=pull_weights)
+                                       fit_head=args.fit_head, pull_weights=pull_weights, stream=sys.stderr)
         for r in selection["table"]:
             print(f"lr {r['lr']:g}: validation {r['error_px_mean']:.1f} ± {r['error_px_std']:.1f} px "
                   f"(median {r['error_px_median']:.1f})")
@@ -426,10 +429,14 @@ def _finetune(args) -> int:
         raise ConfigError(f"{'--select-only' if args.select_only else '--fit-head'} needs --select-lr")
     s = finetune_checkpoint(args.model, args.data, args.out, steps=args.steps, lr=lr, threads=args.threads,
                             command=command, selection=selection, shift=args.shift, scale=args.scale,
-                            pull_weights=pull_weights)
+                            pull_weights=pull_weights, blind=args.blind, stream=sys.stderr)
     before, after = s["held_out_before"], s["held_out"]
-    print(f"grasp: {s['checkpoint']}  held-out {before.get('error_px_mean', float('nan')):.1f} -> "
-          f"{after.get('error_px_mean', float('nan')):.1f} px ({s['steps']} steps, {s['s']:.0f} s)")
+    if args.blind:
+        print(f"grasp: {s['checkpoint']} ({s['steps']} steps, {s['s']:.0f} s); held-out figures not shown "
+              f"(--blind): they are in {Path(args.out) / 'finetune.json'}")
+    else:
+        print(f"grasp: {s['checkpoint']}  held-out {before.get('error_px_mean', float('nan')):.1f} -> "
+              f"{after.get('error_px_mean', float('nan')):.1f} px ({s['steps']} steps, {s['s']:.0f} s)")
     print(f"wrote {Path(args.out) / 'finetune.json'}, learning_curve_grasp_finetune.png")
     return 0
 

@@ -436,6 +436,29 @@ def test_bedtask_finetune_with_pull_weights_records_them(trained, data, tmp_path
     assert load_model(tmp_path / "e" / "fit-head.pt").record["config"]["finetune_pull_weights"] == []
 
 
+def test_bedtask_finetune_blind_shows_no_held_out_figure_but_keeps_it(trained, data, tmp_path, capfd):
+    import re
+
+    from bedtask.cli import main
+
+    out, _ = trained
+    capfd.readouterr()
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path),
+                 "--steps", "3", "--threads", "1", "--blind"]) == 0
+    printed = "".join(capfd.readouterr())  # capfd: the log goes to the sys.stderr bound at import
+    assert "held-out figures not shown (--blind)" in printed and "fine-tune step 3/3: loss" in printed
+    assert not re.search(r"held-out \d", printed)  # no figure, during or after
+    summary = json.loads((tmp_path / "finetune.json").read_text())
+    assert summary["held_out"]["error_px_mean"] > 0  # but it is written, to be read after the decision
+    assert all("val" not in p for p in load_model(tmp_path / "grasp.pt").record["metrics"]["finetune"]["curve"])
+    assert (tmp_path / "learning_curve_grasp_finetune.png").is_file()
+    # without --blind the same run shows them, during and after
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "seen"),
+                 "--steps", "3", "--threads", "1"]) == 0
+    seen = "".join(capfd.readouterr())
+    assert re.search(r"step 3/3: loss [\d.]+, held-out \d", seen) and re.search(r"held-out [\d.]+ -> \d", seen)
+
+
 def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data, tmp_path, capsys):
     from bedtask.cli import main
 

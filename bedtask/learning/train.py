@@ -731,14 +731,15 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
 
 
 def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessing, cfg: TrainConfig, reg: float,
-                    held_before: dict, stream: TextIO | None) -> dict:
+                    held_before: dict, stream: TextIO | None, blind: bool = False) -> dict:
     """:func:`finetune` on the augmented training images; the record of it, with the held-out figure after
-    (``held_out``, the whole network on the held-out images) and before (the head on cached features)."""
+    (``held_out``, the whole network on the held-out images) and before (the head on cached features).
+    ``blind``: no held-out curve, and no held-out figure in the log (the record still has the final one)."""
     _log(stream, f"fine-tuning the whole grasp network for {cfg.finetune_steps} steps from lr {cfg.finetune_lr:g} ...")
     t0 = time.perf_counter()
     bank = ImageBank.build(train_ds.filter(labelled=True), prep, cfg.augment, cfg.seed, stream)
     test_bank = ImageBank.build(test_ds.filter(labelled=True), prep, False, cfg.seed) if len(test_ds) else None
-    curve = finetune(net, bank, test_bank, cfg, reg, stream)
+    curve = finetune(net, bank, None if blind else test_bank, cfg, reg, stream)
     held = {}
     if test_bank is not None:
         held = evaluate_images(net, test_bank, test_bank.rows(labelled=True))
@@ -748,15 +749,18 @@ def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessin
            "pull_weights": list(cfg.finetune_pull_weights),
            "images": int(len(bank.rows(labelled=True))), "s": time.perf_counter() - t0,
            "held_out_before": held_before, "held_out": held, "curve": curve}
-    _log(stream, f"fine-tuned: held-out {held_before.get('error_px_mean', float('nan')):.1f} -> "
-                 f"{held.get('error_px_mean', float('nan')):.1f} px ({rec['s']:.0f} s)")
+    if blind:
+        _log(stream, f"fine-tuned ({rec['s']:.0f} s); the held-out figures are not shown (blind)")
+    else:
+        _log(stream, f"fine-tuned: held-out {held_before.get('error_px_mean', float('nan')):.1f} -> "
+                     f"{held.get('error_px_mean', float('nan')):.1f} px ({rec['s']:.0f} s)")
     return rec
 
 
 def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, steps: int = 2000, lr: float = 1e-3,
                         threads: int = 2, stream: TextIO | None = sys.stderr, command: str = "",
                         selection: dict | None = None, shift: float = 0.0, scale: float = 0.0,
-                        pull_weights=()) -> dict:
+                        pull_weights=(), blind: bool = False) -> dict:
     """``bedtask finetune``: fine-tune the grasp checkpoint ``model`` (trained by :func:`train` with a frozen
     extractor) as ``bedtask train --finetune`` would have, on the training rollouts of its own split of
     ``data``, and write ``out/grasp.pt`` and the fine-tuning curve; the ``success.pt`` beside ``model`` is
@@ -764,7 +768,10 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
     ``selection``: the record of :func:`select_finetune_lr` that chose ``lr``, kept in the checkpoint's
     fine-tuning record.  ``shift`` and ``scale``: the fine-tuning's geometric augmentation
     (:attr:`TrainConfig.finetune_shift`, ``finetune_scale``); ``pull_weights``: how much more often the frames
-    of the first pulls are drawn (:attr:`TrainConfig.finetune_pull_weights`).  Returns the fine-tuning record."""
+    of the first pulls are drawn (:attr:`TrainConfig.finetune_pull_weights`).  ``blind``: no held-out figure
+    in the log and no held-out learning curve, for a network made beside a validation decision still to be
+    taken; the final held-out figure is still written to ``finetune.json`` and the checkpoint, to be read after
+    the decision.  Returns the fine-tuning record."""
     from .model import save_model
 
     src, cfg, ds, split = _finetune_source(model, data, steps, threads, lr, shift, scale, pull_weights)
@@ -773,7 +780,8 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
     mirror, net.mirror = net.mirror, False  # the checkpoint's own mirror setting, kept
     held_before = rec.get("metrics", {}).get("held_out", {})
     tuned = _finetune_stage(net, ds.filter(rollouts=split["train"]), ds.filter(rollouts=split["test"]), prep, cfg,
-                            float(rec.get("metrics", {}).get("best", {}).get("reg", 0.0)), held_before, stream)
+                            float(rec.get("metrics", {}).get("best", {}).get("reg", 0.0)), held_before, stream,
+                            blind)
     net.mirror = mirror
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
