@@ -263,7 +263,7 @@ class ImageBank:
     target: np.ndarray
     covered: np.ndarray
     #: (N,) the pull index of each row's frame (0: just after the toss)
-    pull: np.ndarray | None = None
+    pull: np.ndarray
 
     @classmethod
     def build(cls, ds: Dataset, prep: Preprocessing, augmented: bool, seed: int,
@@ -388,8 +388,6 @@ def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig
     rows = bank.rows(labelled=True)
     weights = None
     if cfg.finetune_pull_weights:
-        if bank.pull is None:
-            raise ConfigError("fine-tuning with pull weights needs the pull index of every image")
         weights = pull_weights_of(bank.pull[rows], cfg.finetune_pull_weights)
     curve = train_head(net, bank, rows, "grasp", cfg.finetune_lr, reg, steps, cfg.batch,
                        cfg.seed + 1, val_fn=val_fn, curve_every=max(1, steps // 10), stream=stream,
@@ -730,6 +728,13 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
     return summary
 
 
+def _finetune_options_record(cfg: TrainConfig) -> dict:
+    """The fine-tuning's augmentation and sampling as its records give them (``shift``, ``scale``,
+    ``pull_weights``)."""
+    return {"shift": cfg.finetune_shift, "scale": cfg.finetune_scale,
+            "pull_weights": list(cfg.finetune_pull_weights)}
+
+
 def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessing, cfg: TrainConfig, reg: float,
                     held_before: dict, stream: TextIO | None, blind: bool = False) -> dict:
     """:func:`finetune` on the augmented training images; the record of it, with the held-out figure after
@@ -745,8 +750,7 @@ def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessin
         held = evaluate_images(net, test_bank, test_bank.rows(labelled=True))
         held.pop("errors")
     rec = {"steps": cfg.finetune_steps, "lr": cfg.finetune_lr, "reg": reg, "schedule": "cosine",
-           "shift": cfg.finetune_shift, "scale": cfg.finetune_scale,
-           "pull_weights": list(cfg.finetune_pull_weights),
+           **_finetune_options_record(cfg),
            "images": int(len(bank.rows(labelled=True))), "s": time.perf_counter() - t0,
            "held_out_before": held_before, "held_out": held, "curve": curve}
     if blind:
@@ -890,8 +894,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
                    split={"train": fit_r, "test": split["test"]}, validation=val_r, data=str(data),
                    metrics={"best": best, "validation": row,
                             "finetune": {"steps": int(steps), "lr": lr, "reg": reg, "schedule": "cosine",
-                                         "shift": c_cfg.finetune_shift, "scale": c_cfg.finetune_scale,
-                                         "pull_weights": list(c_cfg.finetune_pull_weights),
+                                         **_finetune_options_record(c_cfg),
                                          "curve": curve, "validation_before": head_val}},
                    command=command, finetuned_from=str(model))
         _plot_curve(folder / "learning_curve_grasp_finetune.png", curve, "grasp", _LOSS_NAMES["grasp", cand.head_type],
@@ -901,8 +904,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
                      f"median {row['error_px_median']:.1f} ({row['s']:.0f} s) -> {row['checkpoint']}")
     winner = min(table, key=lambda r: r["error_px_mean"])
     summary = {"command": command, "from": str(model), "data": str(data), "steps": int(steps), "val": val,
-               "shift": cfg.finetune_shift, "scale": cfg.finetune_scale,
-               "pull_weights": list(cfg.finetune_pull_weights),
+               **_finetune_options_record(cfg),
                "fit_rollouts": fit_r, "validation_rollouts": val_r, "head_s": t_head, "head_validation": head_val,
                "table": table, "best_lr": winner["lr"], "best_checkpoint": winner["checkpoint"]}
     (out / "finetune_selection.json").write_text(json.dumps(summary, indent=2, default=float) + "\n",
