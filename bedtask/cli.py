@@ -12,7 +12,7 @@
     bedtask collect [--out DIR] [--robots hsr,fetch] [--per-robot N] [--pulls K] [--seed S] [--blanket B]
     bedtask relabel DATA [--dry-run]
     bedtask train [--data DIR] [--out DIR] [--kinds grasp,success] [--folds K] [--lrs ...] [--regs ...] ...
-    bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations]
+    bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations] [--frames held-out|validation]
 
 Exit status: 0 on success, 2 for a user error (bad file, option or name; one
 line on stderr, never a traceback), 1 when the robot failed outside an action
@@ -184,6 +184,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="folder with grasp.pt and success.pt from `bedtask train` (default: runs/train)")
     e.add_argument("--out", default="runs/evaluate", metavar="DIR", help="output folder (default: runs/evaluate)")
     e.add_argument("--no-ablations", action="store_true", help="skip the data-size and frozen-extractor ablations")
+    e.add_argument("--frames", choices=("held-out", "validation"), default="held-out",
+                   help="score the checkpoint's held-out rollouts (default) or, for a candidate of `bedtask "
+                        "finetune --select-lr`, its validation rollouts (no ablations then), e.g. to pair two "
+                        "candidates with benchmarks/paired_errors.py without touching the held-out rollouts")
     e.add_argument("--frozen-steps", type=int, default=400, metavar="N",
                    help="Adam steps of each arm of the frozen-vs-full ablation (default 400)")
     e.add_argument("--frozen-batch", type=int, default=16, metavar="B", help="its batch size (default 16)")
@@ -447,7 +451,8 @@ def _evaluate(args) -> int:
     from .learning.evaluate import EvalConfig, evaluate
 
     cfg = EvalConfig(ablate_size=not args.no_ablations, ablate_frozen=not args.no_ablations,
-                     frozen_steps=args.frozen_steps, frozen_batch=args.frozen_batch, threads=args.threads)
+                     frozen_steps=args.frozen_steps, frozen_batch=args.frozen_batch, threads=args.threads,
+                     frames=args.frames)
     evaluate(args.data, args.models, args.out, cfg, command="bedtask " + shlex.join(sys.argv[1:]))
     print((Path(args.out) / "report.md").read_text(encoding="utf-8"), end="")
     print(f"wrote {args.out}/: report.md, evaluation.json, per_image.csv and the plots")

@@ -2,6 +2,9 @@
 
     .venv/bin/python benchmarks/paired_errors.py runs/evaluate-v10 runs/evaluate-v6   # A then B
 
+Two candidates of ``bedtask finetune --select-lr`` with the same validation rollouts are paired the same way
+on those, after ``bedtask evaluate --frames validation`` of each (the held-out rollouts stay untouched).
+
 Reads ``A/per_image.csv`` and ``B/per_image.csv`` (as written by ``bedtask evaluate``), matches the frames
 by sample id and prints, for all of them, each robot and the frames after pull 0, 1, 2 and 3 or later,
 both means, the mean ± standard error of ``error(A) - error(B)`` in pixels (negative: A is better), on how

@@ -546,3 +546,30 @@ def test_the_finetuning_data_size_benchmark_uses_a_fraction_of_the_fit_rollouts(
                        "--out", str(tmp_path / "x")]) == 2
     assert bench.main(["--fit-head", str(tmp_path / "sel" / "fit-head.pt"), "--data", str(data), "--fraction", "0",
                        "--out", str(tmp_path / "y")]) == 2
+
+
+def test_evaluate_scores_a_selection_candidate_on_its_validation_rollouts(trained, data, tmp_path, capsys):
+    from bedtask.cli import main
+
+    out, _ = trained
+    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "sel"),
+                 "--steps", "2", "--select-lr", "1e-3", "--select-only", "--val-fraction", "0.25",
+                 "--threads", "1"]) == 0
+    cand = tmp_path / "sel" / "lr-0.001"
+    sel = json.loads((tmp_path / "sel" / "finetune_selection.json").read_text())
+    assert main(["evaluate", "--data", str(data), "--models", str(cand), "--out", str(tmp_path / "val"),
+                 "--frames", "validation", "--threads", "1"]) == 0  # no --no-ablations needed: none are run
+    assert "validation frames" in capsys.readouterr().out
+    rep = json.loads((tmp_path / "val" / "evaluation.json").read_text())
+    assert rep["frames"] == "validation" and "ablation_size" not in rep and "ablation_frozen" not in rep
+    rows = (tmp_path / "val" / "per_image.csv").read_text().splitlines()[1:]
+    scored = {r.split(",")[2] for r in rows}
+    assert scored == {s.rollout for s in Dataset.open(data).filter(rollouts=sel["validation_rollouts"],
+                                                                  labelled=True)}
+    assert not scored & set(load_model(cand / "grasp.pt").record["split"]["test"])  # held-out untouched
+    # the same figure the selection recorded for the candidate
+    assert rep["grasp"]["all"]["grasp_error_px"]["mean"] == pytest.approx(sel["table"][0]["error_px_mean"], rel=0.05)
+    # a network that is not a selection's candidate records no validation rollouts
+    assert main(["evaluate", "--data", str(data), "--models", str(out), "--out", str(tmp_path / "no"),
+                 "--frames", "validation"]) == 2
+    assert "records no validation rollouts" in capsys.readouterr().err

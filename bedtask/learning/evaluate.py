@@ -21,6 +21,11 @@ Given the checkpoints ``bedtask train`` wrote and the dataset, this reports:
 Everything goes to ``OUT/``: ``evaluation.json``, ``per_image.csv``,
 ``scatter.png``, ``heatmap.png``, ``harris_examples.png``,
 ``ablation_size.png``/``.csv``, ``ablation_frozen.png``, ``report.md``.
+
+``EvalConfig(frames="validation")`` (``bedtask evaluate --frames validation``) scores a candidate of
+``bedtask finetune --select-lr`` on the validation rollouts it records instead, without the ablations: two
+candidates' ``per_image.csv`` can then be paired frame by frame (``benchmarks/paired_errors.py``) while the
+held-out rollouts stay untouched.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import contextlib
 import json
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TextIO
 
@@ -51,6 +56,9 @@ from .train import (
 
 SIZE_FRACTIONS = ((1, 9), (2, 9), (4, 9), (6, 9), (9, 9))
 
+#: The rollouts :func:`evaluate` can score (``EvalConfig.frames``).
+FRAMES = ("held-out", "validation")
+
 
 @dataclass
 class EvalConfig:
@@ -62,6 +70,10 @@ class EvalConfig:
     frozen_batch: int = 16
     size_steps: int | None = None  # None: the checkpoint's own training steps
     threads: int = 2
+    #: which rollouts to score: ``"held-out"`` (the checkpoint's split) or ``"validation"`` (the validation
+    #: rollouts a ``bedtask finetune --select-lr`` candidate records, so that two candidates can be compared
+    #: frame by frame without touching the held-out rollouts; no ablations then)
+    frames: str = "held-out"
 
 
 def _stats(x) -> dict:
@@ -80,21 +92,34 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     from .model import load_model
 
     cfg = cfg or EvalConfig()
-    torch.set_num_threads(cfg.threads)
+    if cfg.frames not in FRAMES:
+        raise ConfigError(f"frames must be one of {', '.join(FRAMES)}, got {cfg.frames!r}")
     model_dir, out = Path(model_dir), Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     grasp = load_model(model_dir / "grasp.pt", kind="grasp")
-    success = load_model(model_dir / "success.pt", kind="success") if (model_dir / "success.pt").is_file() else None
     split = grasp.record.get("split") or {}
-    if not split.get("test"):
-        raise ConfigError(f"{model_dir / 'grasp.pt'} records no held-out rollouts to evaluate on")
+    if cfg.frames == "validation":
+        scored = list(grasp.record.get("validation") or [])
+        if not scored:
+            raise ConfigError(f"{model_dir / 'grasp.pt'} records no validation rollouts (only the candidates of "
+                              "`bedtask finetune --select-lr` do); evaluate it on its held-out rollouts")
+        if cfg.ablate_size or cfg.ablate_frozen:
+            _log(stream, "validation frames: no ablations (they score on the held-out rollouts)")
+            cfg = replace(cfg, ablate_size=False, ablate_frozen=False)
+    else:
+        scored = list(split.get("test") or [])
+        if not scored:
+            raise ConfigError(f"{model_dir / 'grasp.pt'} records no held-out rollouts to evaluate on")
+    what = cfg.frames
+    torch.set_num_threads(cfg.threads)
+    out.mkdir(parents=True, exist_ok=True)
+    success = load_model(model_dir / "success.pt", kind="success") if (model_dir / "success.pt").is_file() else None
     ds = Dataset.open(data)
-    test = ds.filter(rollouts=split["test"])
+    test = ds.filter(rollouts=scored)
     train = ds.filter(rollouts=split["train"])
     if len(test) == 0:
-        raise ConfigError(f"{data}: none of the checkpoint's held-out rollouts are in this dataset")
-    report: dict = {"command": command, "data": str(data), "models": str(model_dir),
-                    "test_rollouts": len(split["test"]), "test_frames": len(test),
+        raise ConfigError(f"{data}: none of the checkpoint's {what} rollouts are in this dataset")
+    report: dict = {"command": command, "data": str(data), "models": str(model_dir), "frames": what,
+                    "test_rollouts": len(scored), "test_frames": len(test),
                     "grasp_head": {"type": grasp.net.head_type, **grasp.net.head_kwargs},
                     "grasp_finetune_steps": int(grasp.record.get("config", {}).get("finetune_steps", 0))}
 
@@ -137,7 +162,7 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     report["grasp_parts"] = _parts(grasp, [depths[s.id] for s in labelled], [s.label for s in labelled])
     report["forward_ms_per_image_with_preprocessing"] = _stats(1000 * np.array(t_net[1:] or t_net))
     g = per_robot["all"]["grasp_error_px"]
-    _log(stream, f"grasp network: {g['mean']:.1f} ± {g['std']:.1f} px on {g['n']} held-out frames; Harris: "
+    _log(stream, f"grasp network: {g['mean']:.1f} ± {g['std']:.1f} px on {g['n']} {what} frames; Harris: "
                  f"{per_robot['all']['harris_no_corner']} without a corner, "
                  f"{per_robot['all']['harris_error_px']['mean'] or float('nan'):.1f} px otherwise")
 
@@ -157,12 +182,12 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
         report["success"] = res
         a = res["all"]
         _log(stream, f"success network: accuracy {a['accuracy']:.3f}, false 'covered' {a['false_covered_rate']:.3f} "
-                     f"on {a['frames']} held-out frames ({a['covered_frames']} covered)")
+                     f"on {a['frames']} {what} frames ({a['covered_frames']} covered)")
 
     # -- plots ------------------------------------------------------------------------------------------------
     rep = _representative(test)
     _plot_scatter(out / "scatter.png", rep, [s.label for s in train if s.label is not None])
-    _plot_heatmap(out / "heatmap.png", rep, rows)
+    _plot_heatmap(out / "heatmap.png", rep, rows, what)
     _plot_harris(out / "harris_examples.png", test, rows)
     if grasp.net.head_type == "heatmap" and rows:
         _plot_scores(out / "scores.png", test, rows, grasp)
@@ -361,8 +386,9 @@ def _plot_scatter(path: Path, rep, labels) -> None:
     _finish(plt, fig, ax, path, f"{len(lab)} training labels over a representative image ({rep.id})")
 
 
-def _plot_heatmap(path: Path, rep, rows: list[dict], bandwidth: float = 25.0) -> None:
-    """Held-out errors as a kernel-weighted average over the image, where labels are (Fig. 6, right)."""
+def _plot_heatmap(path: Path, rep, rows: list[dict], what: str = "held-out", bandwidth: float = 25.0) -> None:
+    """The errors on the ``what`` frames as a kernel-weighted average over the image, where labels are (Fig. 6,
+    right)."""
     plt, fig, ax = _over_image(rep)
     if rows:
         pts = np.array([[r["label_u"], r["label_v"]] for r in rows])
@@ -375,7 +401,7 @@ def _plot_heatmap(path: Path, rep, rows: list[dict], bandwidth: float = 25.0) ->
         im = ax.imshow(grid, extent=(0, 640, 480, 0), cmap="magma_r", alpha=0.7, vmin=0,
                        vmax=max(40.0, float(np.nanpercentile(grid, 95))))
         fig.colorbar(im, ax=ax, fraction=0.035, label="L2 error (px)")
-    _finish(plt, fig, ax, path, f"held-out grasp-network error by label position ({len(rows)} frames)")
+    _finish(plt, fig, ax, path, f"{what} grasp-network error by label position ({len(rows)} frames)")
 
 
 def _plot_harris(path: Path, test: Dataset, rows: list[dict], n: int = 3) -> None:
@@ -446,7 +472,8 @@ def format_report(rep: dict) -> str:
     def ms(d):
         return "—" if not d or d.get("mean") is None else f"{d['mean']:.1f} ± {d['std']:.1f}"
 
-    lines = [f"# Evaluation on {rep['test_frames']} held-out frames ({rep['test_rollouts']} rollouts)", "",
+    what = rep.get("frames", "held-out")
+    lines = [f"# Evaluation on {rep['test_frames']} {what} frames ({rep['test_rollouts']} rollouts)", "",
              f"Command: `{rep.get('command', '')}`", ""]
     head = rep.get("grasp_head")
     if head:
@@ -463,7 +490,7 @@ def format_report(rep: dict) -> str:
                      f"{'—' if med is None else f'{med:.1f}'} | "
                      f"{ms(g['grasp_error_vs_truth_px'])} | {g['harris_no_corner']} | {ms(g['harris_error_px'])} |")
     if rep.get("grasp_parts"):
-        lines += ["", "| grasp network (all held-out frames) | L2 (px) | median | within 20 px | over 50 px |",
+        lines += ["", f"| grasp network (all {what} frames) | L2 (px) | median | within 20 px | over 50 px |",
                   "|---|---|---|---|---|"]
         for p in rep["grasp_parts"]:
             lines.append(f"| {p['variant']} | {ms(p)} | {p['median']:.1f} | {100 * p['within_20px']:.0f} % | "
