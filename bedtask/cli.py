@@ -186,8 +186,9 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--no-ablations", action="store_true", help="skip the data-size and frozen-extractor ablations")
     e.add_argument("--frames", choices=("held-out", "validation"), default="held-out",
                    help="score the checkpoint's held-out rollouts (default) or, for a candidate of `bedtask "
-                        "finetune --select-lr`, its validation rollouts (no ablations then), e.g. to pair two "
-                        "candidates with benchmarks/paired_errors.py without touching the held-out rollouts")
+                        "finetune --select-lr`, its validation rollouts (no ablations or success network then), "
+                        "e.g. to pair two candidates with benchmarks/paired_errors.py without touching the "
+                        "held-out rollouts")
     e.add_argument("--frozen-steps", type=int, default=400, metavar="N",
                    help="Adam steps of each arm of the frozen-vs-full ablation (default 400)")
     e.add_argument("--frozen-batch", type=int, default=16, metavar="B", help="its batch size (default 16)")

@@ -562,6 +562,7 @@ def test_evaluate_scores_a_selection_candidate_on_its_validation_rollouts(traine
     assert "validation frames" in capsys.readouterr().out
     rep = json.loads((tmp_path / "val" / "evaluation.json").read_text())
     assert rep["frames"] == "validation" and "ablation_size" not in rep and "ablation_frozen" not in rep
+    assert "success" not in rep  # the candidate's success network was trained on the validation rollouts
     rows = (tmp_path / "val" / "per_image.csv").read_text().splitlines()[1:]
     scored = {r.split(",")[2] for r in rows}
     assert scored == {s.rollout for s in Dataset.open(data).filter(rollouts=sel["validation_rollouts"],

@@ -23,7 +23,8 @@ Everything goes to ``OUT/``: ``evaluation.json``, ``per_image.csv``,
 ``ablation_size.png``/``.csv``, ``ablation_frozen.png``, ``report.md``.
 
 ``EvalConfig(frames="validation")`` (``bedtask evaluate --frames validation``) scores a candidate of
-``bedtask finetune --select-lr`` on the validation rollouts it records instead, without the ablations: two
+``bedtask finetune --select-lr`` on the validation rollouts it records instead, without the ablations and the
+success network (the candidate's ``success.pt`` was trained on those rollouts): two
 candidates' ``per_image.csv`` can then be paired frame by frame (``benchmarks/paired_errors.py``) while the
 held-out rollouts stay untouched.
 """
@@ -72,7 +73,7 @@ class EvalConfig:
     threads: int = 2
     #: which rollouts to score: ``"held-out"`` (the checkpoint's split) or ``"validation"`` (the validation
     #: rollouts a ``bedtask finetune --select-lr`` candidate records, so that two candidates can be compared
-    #: frame by frame without touching the held-out rollouts; no ablations then)
+    #: frame by frame without touching the held-out rollouts; no ablations and no success network then)
     frames: str = "held-out"
 
 
@@ -113,6 +114,10 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     torch.set_num_threads(cfg.threads)
     out.mkdir(parents=True, exist_ok=True)
     success = load_model(model_dir / "success.pt", kind="success") if (model_dir / "success.pt").is_file() else None
+    if success is not None and cfg.frames == "validation":
+        # a candidate's success.pt is its source checkpoint's, trained on all training rollouts, these included
+        _log(stream, "validation frames: the success network is not scored (it was trained on them)")
+        success = None
     ds = Dataset.open(data)
     test = ds.filter(rollouts=scored)
     train = ds.filter(rollouts=split["train"])
