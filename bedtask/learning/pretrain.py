@@ -24,7 +24,9 @@ only; they are discarded and only the extractor is saved (with
 
 Run::
 
-    .venv/bin/python -m bedtask.learning.pretrain --out bedtask/models/extractor.pt --minutes 10 --seed 0
+    .venv/bin/python -m bedtask.learning.pretrain --out bedtask/models/extractor.pt --minutes 35 --seed 0 --threads 2
+
+(the shipped file's run, 14,800 steps; until 15 December it was ``--minutes 10`` on one thread, 2,134 steps).
 
 Training uses one thread by default (``--threads``).  Given the seed it is
 deterministic except for the number of steps, which is fitted to ``--minutes``
