@@ -113,11 +113,13 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     what = cfg.frames
     torch.set_num_threads(cfg.threads)
     out.mkdir(parents=True, exist_ok=True)
-    success = load_model(model_dir / "success.pt", kind="success") if (model_dir / "success.pt").is_file() else None
-    if success is not None and cfg.frames == "validation":
-        # a candidate's success.pt is its source checkpoint's, trained on all training rollouts, these included
-        _log(stream, "validation frames: the success network is not scored (it was trained on them)")
-        success = None
+    success = None
+    if (model_dir / "success.pt").is_file():
+        if cfg.frames == "validation":
+            # a candidate's success.pt is its source checkpoint's, trained on all training rollouts, these included
+            _log(stream, "validation frames: the success network is not scored (it was trained on them)")
+        else:
+            success = load_model(model_dir / "success.pt", kind="success")
     ds = Dataset.open(data)
     test = ds.filter(rollouts=scored)
     train = ds.filter(rollouts=split["train"])
