@@ -454,7 +454,7 @@ def _evaluate(args) -> int:
     cfg = EvalConfig(ablate_size=not args.no_ablations, ablate_frozen=not args.no_ablations,
                      frozen_steps=args.frozen_steps, frozen_batch=args.frozen_batch, threads=args.threads,
                      frames=args.frames)
-    evaluate(args.data, args.models, args.out, cfg, command="bedtask " + shlex.join(sys.argv[1:]))
+    evaluate(args.data, args.models, args.out, cfg, stream=sys.stderr, command="bedtask " + shlex.join(sys.argv[1:]))
     print((Path(args.out) / "report.md").read_text(encoding="utf-8"), end="")
     print(f"wrote {args.out}/: report.md, evaluation.json, per_image.csv and the plots")
     return 0
