@@ -422,7 +422,7 @@ def _finetune(args) -> int:
         selection = select_finetune_lr(args.model, args.data, args.out, lrs=_floats(args.select_lr, "--select-lr"),
                                        steps=args.steps, val=args.val_fraction, threads=args.threads,
                                        command=command, shift=args.shift, scale=args.scale,
-                                       fit_head=args.fit_head, pull_weights=pull_weights, stream=sys.stderr)
+                                       fit_head=args.fit_head, pull_weights=pull_weights)
         for r in selection["table"]:
             print(f"lr {r['lr']:g}: validation {r['error_px_mean']:.1f} ± {r['error_px_std']:.1f} px "
                   f"(median {r['error_px_median']:.1f})")
@@ -434,7 +434,7 @@ def _finetune(args) -> int:
         raise ConfigError(f"{'--select-only' if args.select_only else '--fit-head'} needs --select-lr")
     s = finetune_checkpoint(args.model, args.data, args.out, steps=args.steps, lr=lr, threads=args.threads,
                             command=command, selection=selection, shift=args.shift, scale=args.scale,
-                            pull_weights=pull_weights, blind=args.blind, stream=sys.stderr)
+                            pull_weights=pull_weights, blind=args.blind)
     before, after = s["held_out_before"], s["held_out"]
     if args.blind:
         print(f"grasp: {s['checkpoint']} ({s['steps']} steps, {s['s']:.0f} s); held-out figures not shown "
@@ -454,7 +454,7 @@ def _evaluate(args) -> int:
     cfg = EvalConfig(ablate_size=not args.no_ablations, ablate_frozen=not args.no_ablations,
                      frozen_steps=args.frozen_steps, frozen_batch=args.frozen_batch, threads=args.threads,
                      frames=args.frames)
-    evaluate(args.data, args.models, args.out, cfg, stream=sys.stderr, command="bedtask " + shlex.join(sys.argv[1:]))
+    evaluate(args.data, args.models, args.out, cfg, command="bedtask " + shlex.join(sys.argv[1:]))
     print((Path(args.out) / "report.md").read_text(encoding="utf-8"), end="")
     print(f"wrote {args.out}/: report.md, evaluation.json, per_image.csv and the plots")
     return 0

@@ -574,3 +574,16 @@ def test_evaluate_scores_a_selection_candidate_on_its_validation_rollouts(traine
     assert main(["evaluate", "--data", str(data), "--models", str(out), "--out", str(tmp_path / "no"),
                  "--frames", "validation"]) == 2
     assert "records no validation rollouts" in capsys.readouterr().err
+
+
+def test_the_default_log_stream_is_the_stderr_of_the_moment(monkeypatch, capsys):
+    import io
+
+    from bedtask.learning.train import STDERR, _log
+
+    first, second = io.StringIO(), io.StringIO()
+    monkeypatch.setattr("sys.stderr", first)
+    _log(STDERR, "one")
+    monkeypatch.setattr("sys.stderr", second)  # e.g. a new test capture after the module was imported
+    _log(STDERR, "two")
+    assert first.getvalue() == "one\n" and second.getvalue() == "two\n"

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -45,6 +44,7 @@ from ..errors import ConfigError
 from ..imageio import colorize_depth
 from .dataset import Dataset
 from .train import (
+    STDERR,
     ImageBank,
     TrainConfig,
     _log,
@@ -85,7 +85,7 @@ def _stats(x) -> dict:
 
 
 def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: EvalConfig | None = None,
-             stream: TextIO | None = sys.stderr, command: str = "") -> dict:
+             stream: TextIO | None = STDERR, command: str = "") -> dict:
     """Evaluate the checkpoints in ``model_dir`` (``grasp.pt``, ``success.pt``) on ``data``; write to ``out``."""
     import torch
 

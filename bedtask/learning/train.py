@@ -163,6 +163,23 @@ def pull_weights_of(pulls: np.ndarray, weights) -> np.ndarray:
     return out
 
 
+class _CurrentStderr:
+    """The default log stream of training and evaluation: it writes to whatever ``sys.stderr`` is *when it writes*.
+    A default of ``sys.stderr`` itself is bound once, at import, and keeps writing to a stream that was replaced
+    since (a closed test capture, a redirected CLI)."""
+
+    def write(self, text: str) -> int:
+        return sys.stderr.write(text)
+
+    def flush(self) -> None:
+        sys.stderr.flush()
+
+
+#: The default ``stream`` of :func:`train`, :func:`finetune_checkpoint`, :func:`select_finetune_lr` and
+#: ``evaluate``; ``None`` is silent.
+STDERR = _CurrentStderr()
+
+
 def _log(stream: TextIO | None, text: str) -> None:
     if stream is not None:
         stream.write(text + "\n")
@@ -658,7 +675,7 @@ def best_setting(table: list[dict], kind: str) -> dict:
 
 
 def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "success"),
-          stream: TextIO | None = sys.stderr, command: str = "") -> dict:
+          stream: TextIO | None = STDERR, command: str = "") -> dict:
     """Train ``kinds`` on the dataset ``data``; write checkpoints, CV tables and curves to ``out``."""
     import torch
 
@@ -762,7 +779,7 @@ def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessin
 
 
 def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, steps: int = 2000, lr: float = 1e-3,
-                        threads: int = 2, stream: TextIO | None = sys.stderr, command: str = "",
+                        threads: int = 2, stream: TextIO | None = STDERR, command: str = "",
                         selection: dict | None = None, shift: float = 0.0, scale: float = 0.0,
                         pull_weights=(), blind: bool = False) -> dict:
     """``bedtask finetune``: fine-tune the grasp checkpoint ``model`` (trained by :func:`train` with a frozen
@@ -808,7 +825,7 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
 
 
 def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs=(1e-4, 3e-4, 1e-3),
-                       steps: int = 2000, val: float = 0.1, threads: int = 2, stream: TextIO | None = sys.stderr,
+                       steps: int = 2000, val: float = 0.1, threads: int = 2, stream: TextIO | None = STDERR,
                        command: str = "", shift: float = 0.0, scale: float = 0.0,
                        fit_head: str | Path | None = None, pull_weights=()) -> dict:
     """``bedtask finetune --select-lr``: choose the fine-tuning learning rate of the grasp checkpoint ``model``
