@@ -576,7 +576,7 @@ def test_evaluate_scores_a_selection_candidate_on_its_validation_rollouts(traine
     assert "records no validation rollouts" in capsys.readouterr().err
 
 
-def test_the_default_log_stream_is_the_stderr_of_the_moment(monkeypatch, capsys):
+def test_the_default_log_stream_is_the_stderr_of_the_moment(monkeypatch):
     import io
 
     from bedtask.learning.train import STDERR, _log
