@@ -403,6 +403,45 @@ def test_shipped_extractor_loads_and_is_small():
     assert record["task"].startswith("bedtask-synthetic") and record["steps"] > 0
 
 
+
+def _conv_weights(ex) -> dict:
+    return {k: v.clone() for k, v in ex.state_dict().items() if k.endswith("weight") and v.dim() == 4}
+
+
+def test_pretraining_continues_from_an_extractor_file(tmp_path):
+    from bedtask.learning.pretrain import pretrain
+
+    first = pretrain(tmp_path / "a.pt", steps=2, batch_size=2, val_images=2, spec=SMALL, log=lambda _: None)
+    start = _conv_weights(load_extractor(tmp_path / "a.pt"))
+    # a vanishing learning rate: the continued run starts from, and stays at, the first run's weights
+    rec = pretrain(tmp_path / "b.pt", steps=2, batch_size=2, lr=1e-12, val_images=2, init=tmp_path / "a.pt",
+                   log=lambda _: None)
+    after = _conv_weights(load_extractor(tmp_path / "b.pt"))
+    assert all(torch.allclose(start[k], after[k], atol=1e-6) for k in start)
+    assert rec["spec"] == first["spec"]
+    assert rec["init"]["file_sha256"] == first["file_sha256"] and rec["init"]["steps"] == 2
+    assert rec["images_seen_total"] == rec["images_seen"] + first["images_seen"] == 8
+    # from scratch with the same seed, the weights are not the first run's
+    pretrain(tmp_path / "c.pt", steps=2, batch_size=2, lr=1e-12, val_images=2, spec=SMALL, seed=1,
+             log=lambda _: None)
+    fresh = _conv_weights(load_extractor(tmp_path / "c.pt"))
+    assert not all(torch.allclose(start[k], fresh[k], atol=1e-6) for k in start)
+
+
+def test_pretraining_refuses_an_init_of_another_spec_or_a_resnet_file(tmp_path):
+    from bedtask.learning.pretrain import pretrain
+
+    pretrain(tmp_path / "a.pt", steps=1, batch_size=2, val_images=2, spec=SMALL, log=lambda _: None)
+    with pytest.raises(ConfigError, match="not the requested"):
+        pretrain(tmp_path / "b.pt", steps=1, batch_size=2, val_images=2, spec=ExtractorSpec.tiny(),
+                 init=tmp_path / "a.pt", log=lambda _: None)
+    resnet = tmp_path / "resnet.pth"
+    torch.save(torchvision_state_dict(build_extractor(ExtractorSpec.resnet18(3))), resnet)
+    with pytest.raises(ConfigError, match="not a torchvision state_dict"):
+        pretrain(tmp_path / "b.pt", steps=1, batch_size=2, val_images=2, init=resnet, log=lambda _: None)
+    assert not (tmp_path / "b.pt").exists()
+
+
 # ----------------------------------------------------------------------------- targets and inputs
 
 def test_target_round_trip():

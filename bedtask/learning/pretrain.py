@@ -28,6 +28,10 @@ Run::
 
 (the shipped file's run, 14,800 steps; until 15 December it was ``--minutes 10`` on one thread, 2,134 steps).
 
+``--init FILE`` continues from an earlier run's extractor file instead of random weights (a warm restart:
+the same recipe on scenes that run did not see, with fresh pre-training heads); the record keeps the earlier
+run's and counts the images of both.
+
 Training uses one thread by default (``--threads``).  Given the seed it is
 deterministic except for the number of steps, which is fitted to ``--minutes``
 from the timing of the first steps; ``--steps N`` fixes it (the record says how
@@ -52,7 +56,16 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
-from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, FeatureExtractor, build_extractor, save_extractor
+from bedtask.errors import ConfigError
+from bedtask.learning.nets import (
+    FILE_FORMAT,
+    INPUT_SIZE,
+    ExtractorSpec,
+    FeatureExtractor,
+    build_extractor,
+    load_extractor,
+    save_extractor,
+)
 
 #: The element types of the scene-classification target, in label order.
 ELEMENTS = ("ramp", "table", "box", "bump", "sheet", "fold", "holes")
@@ -388,17 +401,29 @@ def pretrain(
     val_images: int = 96,
     spec: ExtractorSpec | None = None,
     log=print,
+    init: str | Path | None = None,
 ) -> dict:
     """Train, save the extractor to ``out`` and its record to ``out.with_suffix('.json')``; return the record.
 
     The first :data:`SMALL_FRACTION` of the steps use 160×160 scenes (about half the cost of a step), the rest
     the real 224×224 input; BatchNorm statistics are re-estimated at 224×224 with the final weights.
+
+    ``init``: a bedtask extractor file (an earlier run's) to continue from, a warm restart of the same recipe:
+    its weights and spec (``spec`` must then be None or the same), fresh pre-training heads (they are not
+    saved), the same warm-up and cosine, and training scenes the earlier run did not see (drawn from
+    ``[seed, 4]`` instead of ``seed``); the validation scenes are the same.  The record keeps the earlier
+    run's (``init``), and ``images_seen_total`` counts both.
     """
     t_start = time.perf_counter()
-    spec = spec or ExtractorSpec.tiny()
     torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
-    extractor = build_extractor(spec)
+    if init is not None:
+        extractor, init_record = _initial_extractor(init, spec)
+        spec = extractor.spec
+        rng = np.random.default_rng([seed, 4])
+    else:
+        spec = spec or ExtractorSpec.tiny()
+        extractor, init_record = build_extractor(spec), None
+        rng = np.random.default_rng(seed)
     heads = PretrainHeads(extractor.out_channels)
     params = list(extractor.parameters()) + list(heads.parameters())
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=1e-4)
@@ -471,6 +496,8 @@ def pretrain(
         "steps_at_size": {str(small): n_small, str(full): step - n_small},
         "batch_size": batch_size,
         "images_seen": step * batch_size,
+        "images_seen_total": step * batch_size + (init_record["images_seen_total"] if init_record else 0),
+        "init": init_record,
         "optimizer": f"AdamW lr {lr} (linear warm-up {warmup} steps, cosine to 2%), weight decay 1e-4",
         "batchnorm": "statistics re-estimated after training on 8 batches of 16 scenes at 224x224",
         "minutes_budget": minutes,
@@ -496,6 +523,24 @@ def pretrain(
     return record
 
 
+def _initial_extractor(path: str | Path, spec: ExtractorSpec | None) -> tuple[FeatureExtractor, dict]:
+    """The extractor of the bedtask extractor file ``path`` and the record of how it was made (for ``init``)."""
+    path = Path(path)
+    extractor = load_extractor(path)
+    obj = torch.load(path, map_location="cpu", weights_only=True)
+    if obj.get("format") != FILE_FORMAT:
+        raise ConfigError(f"{path}: a pre-training can only continue from a bedtask extractor file, "
+                          f"not a torchvision state_dict")
+    if spec is not None and spec.to_dict() != extractor.spec.to_dict():
+        raise ConfigError(f"{path}: its extractor is {extractor.spec.to_dict()}, not the requested {spec.to_dict()}")
+    rec = obj.get("record", {})
+    seen = rec.get("images_seen", 0)
+    return extractor, {"file": str(path), "file_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+                       "command": rec.get("command", ""), "steps": rec.get("steps", 0), "images_seen": seen,
+                       "images_seen_total": rec.get("images_seen_total", seen), "validation": rec.get("validation"),
+                       "date": rec.get("date", "")}
+
+
 def save_preview(path: Path, seed: int = 0, n: int = 8) -> None:
     """Write a PNG grid of ``n`` scenes (top: image, then corner/peak heat, edge, depth targets) for inspection."""
     rng = np.random.default_rng(seed)
@@ -518,6 +563,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    ap.add_argument("--init", type=Path, default=None,
+                    help="continue from this bedtask extractor file (a warm restart: new scenes, fresh heads)")
     ap.add_argument("--preview", type=Path, default=None, help="only write a PNG of sample scenes and targets")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -526,7 +573,11 @@ def main(argv: list[str] | None = None) -> int:
         save_preview(args.preview, args.seed)
         print(f"wrote {args.preview}")
         return 0
-    pretrain(args.out, args.minutes, args.seed, args.steps, args.batch, args.lr)
+    try:
+        pretrain(args.out, args.minutes, args.seed, args.steps, args.batch, args.lr, init=args.init)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     return 0
 
 
