@@ -138,6 +138,9 @@ def _parser() -> argparse.ArgumentParser:
                         "`bedtask finetune --select-lr` on a validation split, docs/learning.md)")
     _finetune_options(t, "--finetune-")
     t.add_argument("--no-augment", action="store_true", help="train without the 10x augmentation")
+    t.add_argument("--blind", action="store_true",
+                   help="show no held-out figure, neither during training nor after (they are still written to "
+                        "OUT/train.json): for a network trained beside a decision its figure must not sway")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
 
@@ -390,9 +393,11 @@ def _train(args) -> int:
         if cfg.grasp_head["type"] != "heatmap":
             raise ConfigError("--members needs the heatmap grasp head")
         cfg.grasp_head["members"] = args.members
-    summary = train(args.data, args.out, cfg, kinds=kinds, command="bedtask " + shlex.join(sys.argv[1:]))
+    summary = train(args.data, args.out, cfg, kinds=kinds, command="bedtask " + shlex.join(sys.argv[1:]),
+                    blind=args.blind)
     for k in kinds:
-        print(f"{k}: {summary[k]['checkpoint']}  held-out {summary[k]['held_out']}")
+        held = "not shown (--blind)" if args.blind else summary[k]["held_out"]
+        print(f"{k}: {summary[k]['checkpoint']}  held-out {held}")
     print(f"wrote {Path(args.out) / 'train.json'}, cv_*.csv, learning_curve_*.png")
     return 0
 

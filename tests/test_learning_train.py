@@ -459,6 +459,29 @@ def test_bedtask_finetune_blind_shows_no_held_out_figure_but_keeps_it(trained, d
     assert re.search(r"step 3/3: loss [\d.]+, held-out \d", seen) and re.search(r"held-out [\d.]+ -> \d", seen)
 
 
+def test_bedtask_train_blind_shows_no_held_out_figure_but_keeps_it(data, extractor_file, tmp_path, capfd):
+    import re
+
+    from bedtask.cli import main
+
+    args = ["train", "--data", str(data), "--holdout", "0.2", "--folds", "2", "--lrs", "1e-3", "--regs", "1e-4",
+            "--cv-steps", "2", "--steps", "20", "--members", "1", "--extractor", str(extractor_file),
+            "--threads", "1", "--finetune", "2"]
+    capfd.readouterr()
+    assert main([*args, "--out", str(tmp_path / "blind"), "--blind"]) == 0
+    printed = "".join(capfd.readouterr())
+    assert "held-out not shown (--blind)" in printed and "grasp step 20/20: loss" in printed
+    assert not re.search(r"held-out \d|held-out accuracy|-> \d", printed)  # no figure, during or after
+    rec = json.loads((tmp_path / "blind" / "train.json").read_text())
+    assert rec["grasp"]["held_out"]["error_px_mean"] > 0 and "accuracy" in rec["success"]["held_out"]
+    assert all("val" not in p for p in load_model(tmp_path / "blind" / "grasp.pt").record["metrics"]["curve"])
+    # without --blind the same run shows them, during and after
+    assert main([*args, "--out", str(tmp_path / "seen")]) == 0
+    seen = "".join(capfd.readouterr())
+    assert re.search(r"step 20/20: loss [\d.]+, held-out \d", seen) and re.search(r"held-out [\d.]+ ±", seen)
+    assert re.search(r"held-out accuracy \d", seen)
+
+
 def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data, tmp_path, capsys):
     from bedtask.cli import main
 

@@ -675,8 +675,12 @@ def best_setting(table: list[dict], kind: str) -> dict:
 
 
 def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "success"),
-          stream: TextIO | None = STDERR, command: str = "") -> dict:
-    """Train ``kinds`` on the dataset ``data``; write checkpoints, CV tables and curves to ``out``."""
+          stream: TextIO | None = STDERR, command: str = "", blind: bool = False) -> dict:
+    """Train ``kinds`` on the dataset ``data``; write checkpoints, CV tables and curves to ``out``.
+
+    ``blind``: no held-out figure in the log, neither the learning curves' nor the final ones (they are still
+    computed and written to ``out/train.json`` and the checkpoints; the curves then have no held-out line):
+    for a network trained beside a decision that its held-out figure must not sway."""
     import torch
 
     from .model import save_model
@@ -713,13 +717,14 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
         rows = bank.rows(labelled=kind == "grasp")
         val_rows = test_bank.rows(labelled=kind == "grasp") if test_bank is not None else None
         t2 = time.perf_counter()
-        curve = _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows, stream)
+        curve = _train_with_curve(net, bank, rows, kind, best, cfg, None if blind else test_bank, val_rows,
+                                  stream)
         t_final = time.perf_counter() - t2
         held = evaluate_head(net, test_bank, val_rows, kind) if test_bank is not None else {}
         held.pop("errors", None)
         tuned = None
         if kind == "grasp" and cfg.finetune_steps:
-            tuned = _finetune_stage(net, train_ds, test_ds, prep, cfg, best["reg"], held, stream)
+            tuned = _finetune_stage(net, train_ds, test_ds, prep, cfg, best["reg"], held, stream, blind)
             held = tuned.pop("held_out")
             _plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], kind,
                         _LOSS_NAMES[kind, net.head_type], "fine-tuning everything (extractor included)")
@@ -735,7 +740,9 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
         _plot_curve(out / f"learning_curve_{kind}.png", curve, kind, _LOSS_NAMES[kind, net.head_type])
         summary[kind] = {"checkpoint": str(path), **{k: v for k, v in metrics.items() if k != "curve"}}
         nan = float("nan")
-        if kind == "grasp":
+        if blind:
+            res = f"not shown (blind; in {out / 'train.json'})"
+        elif kind == "grasp":
             res = f"{held.get('error_px_mean', nan):.1f} ± {held.get('error_px_std', nan):.1f} px"
         else:
             res = f"accuracy {held.get('accuracy', nan):.3f}, false-covered {held.get('false_covered_rate', nan):.3f}"
