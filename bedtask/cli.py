@@ -12,7 +12,7 @@
     bedtask collect [--out DIR] [--robots hsr,fetch] [--per-robot N] [--pulls K] [--seed S] [--blanket B]
     bedtask relabel DATA [--dry-run]
     bedtask train [--data DIR] [--out DIR] [--kinds grasp,success] [--folds K] [--lrs ...] [--regs ...] ...
-    bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations] [--frames held-out|validation]
+    bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations] [--frames held-out|validation|unseen]
 
 Exit status: 0 on success, 2 for a user error (bad file, option or name; one
 line on stderr, never a traceback), 1 when the robot failed outside an action
@@ -187,11 +187,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="folder with grasp.pt and success.pt from `bedtask train` (default: runs/train)")
     e.add_argument("--out", default="runs/evaluate", metavar="DIR", help="output folder (default: runs/evaluate)")
     e.add_argument("--no-ablations", action="store_true", help="skip the data-size and frozen-extractor ablations")
-    e.add_argument("--frames", choices=("held-out", "validation"), default="held-out",
-                   help="score the checkpoint's held-out rollouts (default) or, for a candidate of `bedtask "
+    e.add_argument("--frames", choices=("held-out", "validation", "unseen"), default="held-out",
+                   help="score the checkpoint's held-out rollouts (default); or, for a candidate of `bedtask "
                         "finetune --select-lr`, its validation rollouts (no ablations or success network then), "
                         "e.g. to pair two candidates with benchmarks/paired_errors.py without touching the "
-                        "held-out rollouts")
+                        "held-out rollouts; or every rollout of --data, a test set collected apart (`bedtask "
+                        "collect --seed` past the training data's seeds; refused if the networks trained or "
+                        "validated on any of its rollouts; no ablations then)")
     e.add_argument("--frozen-steps", type=int, default=400, metavar="N",
                    help="Adam steps of each arm of the frozen-vs-full ablation (default 400)")
     e.add_argument("--frozen-batch", type=int, default=16, metavar="B", help="its batch size (default 16)")

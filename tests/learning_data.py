@@ -57,8 +57,10 @@ def tiny_checkpoint(path: Path, kind: str = "grasp", bias=(0.1, -0.2)) -> Path:
     return save_model(net, path, Preprocessing(size=INPUT_SIZE))
 
 
-def make_dataset(root: Path, rollouts: int = 12, frames: int = 3, robots=("hsr", "fetch"), seed: int = 0) -> Path:
-    """A dataset folder with ``rollouts`` rollouts of ``frames`` frames per robot; labels move with the pull."""
+def make_dataset(root: Path, rollouts: int = 12, frames: int = 3, robots=("hsr", "fetch"), seed: int = 0,
+                 first: int = 0) -> Path:
+    """A dataset folder with ``rollouts`` rollouts of ``frames`` frames per robot; labels move with the pull.
+    The rollouts are numbered from ``first``."""
     rng = np.random.default_rng(seed)
     with ManifestWriter(root) as w:
         for robot in robots:
@@ -71,7 +73,8 @@ def make_dataset(root: Path, rollouts: int = 12, frames: int = 3, robots=("hsr",
                     obs = Observation(rgb=rgb, depth=depth, intrinsics=INTR, camera_pose=POSE, robot=robot,
                                       side=Side.BOTTOM, timestamp=0.0)
                     label = Label(True, u, v) if p < frames - 1 or r % 4 else Label(False, reason="hidden")
-                    row = make_row(robot=robot, blanket="white", seed=r, rollout=f"{robot}-{r:05d}", pull=p, obs=obs,
+                    row = make_row(robot=robot, blanket="white", seed=first + r, rollout=f"{robot}-{first + r:05d}",
+                                   pull=p, obs=obs,
                                    label=label, truth_uv=(u + 1.0, v - 1.0), truth_visible=True, side_coverage=cov,
                                    coverage=cov, threshold=0.9)
                     write_images(root, row, rgb, depth)

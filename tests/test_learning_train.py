@@ -599,6 +599,28 @@ def test_evaluate_scores_a_selection_candidate_on_its_validation_rollouts(traine
     assert "records no validation rollouts" in capsys.readouterr().err
 
 
+def test_evaluate_scores_every_frame_of_an_unseen_test_set_and_refuses_a_seen_one(trained, data, tmp_path,
+                                                                                  capsys):
+    from bedtask.cli import main
+
+    out, _ = trained
+    fresh = make_dataset(tmp_path / "fresh", rollouts=3, frames=3, seed=7, first=100)
+    assert main(["evaluate", "--data", str(fresh), "--models", str(out), "--out", str(tmp_path / "e"),
+                 "--frames", "unseen", "--threads", "1"]) == 0  # no --no-ablations needed: none are run
+    assert "unseen frames" in capsys.readouterr().out
+    rep = json.loads((tmp_path / "e" / "evaluation.json").read_text())
+    assert rep["frames"] == "unseen" and "ablation_size" not in rep and "ablation_frozen" not in rep
+    rows = (tmp_path / "e" / "per_image.csv").read_text().splitlines()[1:]
+    assert {r.split(",")[2] for r in rows} == set(Dataset.open(fresh).rollouts())  # every rollout
+    assert len(rows) == len(Dataset.open(fresh).filter(labelled=True)) == rep["grasp"]["all"]["grasp_error_px"]["n"]
+    assert rep["success"]["all"]["frames"] == len(Dataset.open(fresh))  # the success network is scored too
+    # the training data itself, or a set sharing a rollout with it, is not unseen
+    assert main(["evaluate", "--data", str(data), "--models", str(out), "--out", str(tmp_path / "no"),
+                 "--frames", "unseen"]) == 2
+    assert "rollouts" in (err := capsys.readouterr().err) and "trained or validated on" in err
+    assert not (tmp_path / "no" / "per_image.csv").exists()
+
+
 def test_the_default_log_stream_is_the_stderr_of_the_moment(monkeypatch):
     import io
 

@@ -58,7 +58,7 @@ from .train import (
 SIZE_FRACTIONS = ((1, 9), (2, 9), (4, 9), (6, 9), (9, 9))
 
 #: The rollouts :func:`evaluate` can score (``EvalConfig.frames``).
-FRAMES = ("held-out", "validation")
+FRAMES = ("held-out", "validation", "unseen")
 
 
 @dataclass
@@ -73,7 +73,9 @@ class EvalConfig:
     threads: int = 2
     #: which rollouts to score: ``"held-out"`` (the checkpoint's split) or ``"validation"`` (the validation
     #: rollouts a ``bedtask finetune --select-lr`` candidate records, so that two candidates can be compared
-    #: frame by frame without touching the held-out rollouts; no ablations and no success network then)
+    #: frame by frame without touching the held-out rollouts; no ablations and no success network then) or
+    #: ``"unseen"``: every rollout of the dataset, one collected apart from the checkpoint's (a fresh test set
+    #: from new seeds), none of whose rollouts either network trained or was validated on (no ablations then)
     frames: str = "held-out"
 
 
@@ -106,6 +108,11 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
         if cfg.ablate_size or cfg.ablate_frozen:
             _log(stream, "validation frames: no ablations (they score on the held-out rollouts)")
             cfg = replace(cfg, ablate_size=False, ablate_frozen=False)
+    elif cfg.frames == "unseen":
+        scored = None  # every rollout of the dataset, checked below
+        if cfg.ablate_size or cfg.ablate_frozen:
+            _log(stream, "unseen frames: no ablations (they retrain on the checkpoint's own dataset)")
+            cfg = replace(cfg, ablate_size=False, ablate_frozen=False)
     else:
         scored = list(split.get("test") or [])
         if not scored:
@@ -121,6 +128,10 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
         else:
             success = load_model(model_dir / "success.pt", kind="success")
     ds = Dataset.open(data)
+    if scored is None:
+        scored = ds.rollouts()
+        _refuse_seen(scored, [(model_dir / "grasp.pt", grasp.record)]
+                     + ([(model_dir / "success.pt", success.record)] if success is not None else []), data)
     test = ds.filter(rollouts=scored)
     train = ds.filter(rollouts=split["train"])
     if len(test) == 0:
@@ -193,7 +204,10 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
 
     # -- plots ------------------------------------------------------------------------------------------------
     rep = _representative(test)
-    _plot_scatter(out / "scatter.png", rep, [s.label for s in train if s.label is not None])
+    if what == "unseen":  # the checkpoint's training frames are in another dataset
+        _plot_scatter(out / "scatter.png", rep, [s.label for s in labelled], "unseen")
+    else:
+        _plot_scatter(out / "scatter.png", rep, [s.label for s in train if s.label is not None])
     _plot_heatmap(out / "heatmap.png", rep, rows, what)
     _plot_harris(out / "harris_examples.png", test, rows)
     if grasp.net.head_type == "heatmap" and rows:
@@ -220,6 +234,19 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     (out / "evaluation.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     (out / "report.md").write_text(format_report(report), encoding="utf-8")
     return report
+
+
+def _refuse_seen(rollouts: list[str], records: list[tuple[Path, dict]], data) -> None:
+    """ConfigError unless none of ``rollouts`` is a training or validation rollout of the checkpoints."""
+    for path, rec in records:
+        split = rec.get("split") or {}
+        seen = set(split.get("train") or []) | set(rec.get("validation") or [])
+        both = sorted(seen & set(rollouts))
+        if both:
+            raise ConfigError(f"{data}: {len(both)} of its {len(rollouts)} rollouts ({', '.join(both[:3])}"
+                              f"{', ...' if len(both) > 3 else ''}) are rollouts {path} was trained or validated "
+                              f"on, so its frames are not unseen (collect the test set from other seeds, "
+                              f"`bedtask collect --seed`; or use --frames held-out)")
 
 
 def _parts(grasp, depths: list, labels: list, batch: int = 16) -> list[dict]:
@@ -386,11 +413,11 @@ def _finish(plt, fig, ax, path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def _plot_scatter(path: Path, rep, labels) -> None:
+def _plot_scatter(path: Path, rep, labels, what: str = "training") -> None:
     plt, fig, ax = _over_image(rep)
     lab = np.array(labels) if labels else np.zeros((0, 2))
     ax.scatter(lab[:, 0], lab[:, 1], s=6, c="red", alpha=0.5, linewidths=0)
-    _finish(plt, fig, ax, path, f"{len(lab)} training labels over a representative image ({rep.id})")
+    _finish(plt, fig, ax, path, f"{len(lab)} {what} labels over a representative image ({rep.id})")
 
 
 def _plot_heatmap(path: Path, rep, rows: list[dict], what: str = "held-out", bandwidth: float = 25.0) -> None:
