@@ -105,3 +105,27 @@ def test_paired_errors_match_frames_and_break_them_down(tmp_path, capsys):
     assert "no frame in common" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="no such file"):
         pe.main([str(a), str(tmp_path / "missing")])
+
+
+_PO_PATH = _PATH.with_name("pooled_errors.py")
+_po_spec = importlib.util.spec_from_file_location("pooled_errors", _PO_PATH)
+po = importlib.util.module_from_spec(_po_spec)
+_po_spec.loader.exec_module(po)
+
+
+def test_pooled_errors_weigh_every_frame_alike_and_refuse_a_frame_twice(tmp_path, capsys):
+    a = _per_image(tmp_path / "a", [("hsr", 1, 0, 10.0), ("hsr", 1, 1, 30.0)])
+    b = _per_image(tmp_path / "b", [("fetch", 7, 0, 60.0), ("fetch", 7, 1, 0.0), ("fetch", 7, 3, 20.0),
+                                    ("hsr", 8, 0, 2.0)])
+    pooled, parts = po.pool([a, b])
+    assert len(pooled) == 6 and [len(rows) for _, rows in parts] == [2, 4]
+    s = po.summary([r["error"] for r in pooled.values()])
+    assert s["mean"] == pytest.approx(122 / 6)  # frame by frame, not the mean of the two means (20 and 20.5)
+    assert s["within_20px"] == pytest.approx(4 / 6) and s["over_50px"] == pytest.approx(1 / 6)
+    assert s["median"] == pytest.approx(15.0)
+    assert po.main([str(a), str(b)]) == 0
+    out = capsys.readouterr().out
+    assert f"| pooled, all | 6 | {122 / 6:.1f} ±" in out and "| pooled, fetch | 3 | 26.7 ±" in out
+    assert f"| {a} | 2 | 20.0 ±" in out and "| pooled, pulls 3+ | 1 |" in out
+    with pytest.raises(SystemExit, match="counted twice|count them twice"):
+        po.main([str(a), str(b), str(a)])
