@@ -32,7 +32,8 @@ MARGIN_PX = 20.0
 
 
 def load(folder: Path) -> dict[str, dict]:
-    """``{sample id: {"robot", "pull", "error"}}`` of ``folder/per_image.csv`` (frames with an error)."""
+    """``{sample id: {"robot", "pull", "error", "rollout"}}`` of ``folder/per_image.csv`` (frames with an
+    error)."""
     path = folder / "per_image.csv"
     if not path.is_file():
         raise SystemExit(f"{path}: no such file (give the OUT folder of `bedtask evaluate`)")
@@ -40,7 +41,8 @@ def load(folder: Path) -> dict[str, dict]:
     with path.open(newline="", encoding="utf-8") as f:
         for r in csv.DictReader(f):
             if r.get("error_px") not in (None, ""):
-                rows[r["sample"]] = {"robot": r["robot"], "pull": int(r["pull"]), "error": float(r["error_px"])}
+                rows[r["sample"]] = {"robot": r["robot"], "pull": int(r["pull"]), "error": float(r["error_px"]),
+                                     "rollout": r.get("rollout") or r["sample"]}
     return rows
 
 

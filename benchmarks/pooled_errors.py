@@ -7,8 +7,11 @@ on, for instance its held-out rollouts (``bedtask evaluate``) and a test set col
 (``bedtask evaluate --frames unseen``): every frame weighs the same, wherever it comes from.
 
 Reads each ``FOLDER/per_image.csv`` and prints, for each folder and for all of them pooled, the frames, the
-mean L2 error ± its standard error, the standard deviation, the median, and the fractions within 20 px and
-more than 50 px off; then the pooled frames by robot and by pull (0, 1, 2, 3 or later).  A frame (sample id)
+mean L2 error ± its standard error, the standard error by rollout, the standard deviation, the median, and
+the fractions within 20 px and more than 50 px off; then the pooled frames by robot and by pull (0, 1, 2,
+3 or later).  The frames of one rollout are not independent (the same toss, a few pulls apart), so the
+standard error by rollout (cluster-robust: the rollouts' summed deviations from the mean, with the
+``R / (R - 1)`` correction) is the honest one; the plain one treats every frame as independent.  A frame (sample id)
 in two folders is an error: it would be counted twice.
 """
 
@@ -26,13 +29,22 @@ _pe = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_pe)
 
 
-def summary(errors: list[float]) -> dict:
-    """n, mean, standard error, std, median, within 20 px, over 50 px of ``errors``."""
+def summary(errors: list[float], rollouts: list[str] | None = None) -> dict:
+    """n, mean, standard error, standard error by rollout (``se_rollout``, when ``rollouts`` gives each
+    error's), std, median, within 20 px, over 50 px of ``errors``."""
     n = len(errors)
-    sd = statistics.pstdev(errors) if n else math.nan
-    return {"frames": n, "mean": statistics.fmean(errors), "se": statistics.stdev(errors) / math.sqrt(n)
-            if n > 1 else math.nan, "std": sd, "median": statistics.median(errors),
-            "within_20px": sum(e <= 20 for e in errors) / n, "over_50px": sum(e > 50 for e in errors) / n}
+    mean = statistics.fmean(errors)
+    out = {"frames": n, "mean": mean, "se": statistics.stdev(errors) / math.sqrt(n) if n > 1 else math.nan,
+           "se_rollout": math.nan, "std": statistics.pstdev(errors), "median": statistics.median(errors),
+           "within_20px": sum(e <= 20 for e in errors) / n, "over_50px": sum(e > 50 for e in errors) / n}
+    if rollouts is not None:
+        sums: dict[str, float] = {}
+        for e, r in zip(errors, rollouts, strict=True):
+            sums[r] = sums.get(r, 0.0) + e - mean
+        k = len(sums)
+        if k > 1:
+            out["se_rollout"] = math.sqrt(k / (k - 1) * sum(v * v for v in sums.values())) / n
+    return out
 
 
 def pool(folders: list[Path]) -> tuple[dict[str, dict], list[tuple[str, dict[str, dict]]]]:
@@ -51,7 +63,8 @@ def pool(folders: list[Path]) -> tuple[dict[str, dict], list[tuple[str, dict[str
 
 
 def _line(name: str, s: dict) -> str:
-    return (f"| {name} | {s['frames']} | {s['mean']:.1f} ± {s['se']:.1f} | {s['std']:.1f} | {s['median']:.1f} "
+    return (f"| {name} | {s['frames']} | {s['mean']:.1f} ± {s['se']:.1f} | {s['se_rollout']:.1f} | {s['std']:.1f} "
+            f"| {s['median']:.1f} "
             f"| {100 * s['within_20px']:.0f} % | {100 * s['over_50px']:.0f} % |")
 
 
@@ -64,13 +77,14 @@ def main(argv: list[str] | None = None) -> int:
         print("no frame with an error in these folders", file=sys.stderr)
         return 2
     print("L2 pick-point error at 640 × 480, px")
-    print("| frames | n | mean ± s.e. | std | median | within 20 px | over 50 px |")
-    print("|---|---|---|---|---|---|---|")
+    print("| frames | n | mean ± s.e. | s.e. by rollout | std | median | within 20 px | over 50 px |")
+    print("|---|---|---|---|---|---|---|---|")
     for name, rows in parts:
         if rows:
-            print(_line(name, summary([r["error"] for r in rows.values()])))
+            print(_line(name, summary([r["error"] for r in rows.values()], [r["rollout"] for r in rows.values()])))
     for name, ids in _pe.groups(pooled):
-        print(_line(f"pooled, {name}", summary([pooled[s]["error"] for s in ids])))
+        print(_line(f"pooled, {name}", summary([pooled[s]["error"] for s in ids],
+                                               [pooled[s]["rollout"] for s in ids])))
     return 0
 
 

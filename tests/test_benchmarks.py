@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import itertools
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -123,6 +124,13 @@ def test_pooled_errors_weigh_every_frame_alike_and_refuse_a_frame_twice(tmp_path
     assert s["mean"] == pytest.approx(122 / 6)  # frame by frame, not the mean of the two means (20 and 20.5)
     assert s["within_20px"] == pytest.approx(4 / 6) and s["over_50px"] == pytest.approx(1 / 6)
     assert s["median"] == pytest.approx(15.0)
+    # by rollout: three rollouts (hsr 1, fetch 7, hsr 8) whose summed deviations from the mean are
+    # 40 - 2m, 80 - 3m and 2 - m; cluster-robust, with the 3/2 correction
+    m = 122 / 6
+    dev = [40 - 2 * m, 80 - 3 * m, 2 - m]
+    c = po.summary([r["error"] for r in pooled.values()], [r["rollout"] for r in pooled.values()])
+    assert c["se_rollout"] == pytest.approx((1.5 * sum(d * d for d in dev)) ** 0.5 / 6)
+    assert math.isnan(po.summary([1.0, 3.0], ["x", "x"])["se_rollout"])  # one rollout: no standard error
     assert po.main([str(a), str(b)]) == 0
     out = capsys.readouterr().out
     assert f"| pooled, all | 6 | {122 / 6:.1f} ±" in out and "| pooled, fetch | 3 | 26.7 ±" in out
