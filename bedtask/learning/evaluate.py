@@ -100,26 +100,25 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     model_dir, out = Path(model_dir), Path(out)
     grasp = load_model(model_dir / "grasp.pt", kind="grasp")
     split = grasp.record.get("split") or {}
+    ds = Dataset.open(data)
     if cfg.frames == "validation":
         scored = list(grasp.record.get("validation") or [])
         if not scored:
             raise ConfigError(f"{model_dir / 'grasp.pt'} records no validation rollouts (only the candidates of "
                               "`bedtask finetune --select-lr` do); evaluate it on its held-out rollouts")
-        if cfg.ablate_size or cfg.ablate_frozen:
-            _log(stream, "validation frames: no ablations (they score on the held-out rollouts)")
-            cfg = replace(cfg, ablate_size=False, ablate_frozen=False)
     elif cfg.frames == "unseen":
-        scored = None  # every rollout of the dataset, checked below
-        if cfg.ablate_size or cfg.ablate_frozen:
-            _log(stream, "unseen frames: no ablations (they retrain on the checkpoint's own dataset)")
-            cfg = replace(cfg, ablate_size=False, ablate_frozen=False)
+        scored = ds.rollouts()  # every rollout of the dataset, checked against both networks below
     else:
         scored = list(split.get("test") or [])
         if not scored:
             raise ConfigError(f"{model_dir / 'grasp.pt'} records no held-out rollouts to evaluate on")
     what = cfg.frames
+    if what != "held-out" and (cfg.ablate_size or cfg.ablate_frozen):
+        why = "they score on the held-out rollouts" if what == "validation" else \
+            "they retrain on the checkpoint's own dataset"
+        _log(stream, f"{what} frames: no ablations ({why})")
+        cfg = replace(cfg, ablate_size=False, ablate_frozen=False)
     torch.set_num_threads(cfg.threads)
-    out.mkdir(parents=True, exist_ok=True)
     success = None
     if (model_dir / "success.pt").is_file():
         if cfg.frames == "validation":
@@ -127,11 +126,10 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
             _log(stream, "validation frames: the success network is not scored (it was trained on them)")
         else:
             success = load_model(model_dir / "success.pt", kind="success")
-    ds = Dataset.open(data)
-    if scored is None:
-        scored = ds.rollouts()
+    if what == "unseen":
         _refuse_seen(scored, [(model_dir / "grasp.pt", grasp.record)]
                      + ([(model_dir / "success.pt", success.record)] if success is not None else []), data)
+    out.mkdir(parents=True, exist_ok=True)
     test = ds.filter(rollouts=scored)
     train = ds.filter(rollouts=split["train"])
     if len(test) == 0:
