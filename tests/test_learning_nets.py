@@ -329,6 +329,7 @@ def test_torchvision_resnet18_state_dict_loads(tmp_path, depth):
     torch.save(torchvision_state_dict(ex), path)
     loaded = load_extractor(path, resnet_depth=depth)
     assert loaded.spec.arch == "resnet18" and loaded.spec.depth == depth
+    assert loaded.record is None  # a torchvision state_dict records nothing
     x = images(1)
     with torch.no_grad():
         assert torch.equal(loaded(x), ex(x))
@@ -401,6 +402,7 @@ def test_shipped_extractor_loads_and_is_small():
     assert f.shape == (1, ex.out_channels, 28, 28) and torch.isfinite(f).all()
     record = torch.load(SHIPPED_EXTRACTOR, weights_only=True)["record"]
     assert record["task"].startswith("bedtask-synthetic") and record["steps"] > 0
+    assert ex.record == record  # load_extractor keeps how the weights were made
 
 
 

@@ -197,6 +197,9 @@ class FeatureExtractor(nn.Module):
         self.spec = spec
         self.out_channels = spec.out_channels
         self.stride = spec.stride
+        #: how the weights were made, as :func:`load_extractor` read it from a bedtask extractor file (``None``
+        #: for random weights or a torchvision state_dict)
+        self.record: dict | None = None
         mean = torch.tensor(spec.mean, dtype=torch.float32).view(1, 3, 1, 1) * 255.0
         std = torch.tensor(spec.std, dtype=torch.float32).view(1, 3, 1, 1) * 255.0
         # not persistent: a torchvision state_dict has no such entries
@@ -321,7 +324,8 @@ def load_extractor(path: str | Path | None = None, *, resnet_depth: int = 3) -> 
     or a torchvision ResNet-18 ``state_dict`` saved with ``torch.save`` (such as
     ``resnet18-f37072fd.pth``), which is truncated after ``layer{resnet_depth}``
     (2 or 3 are the useful choices); its ``layer4``/``fc`` entries beyond the kept
-    stages are ignored.  A missing file, a file that is not a torch file, or
+    stages are ignored.  The extractor's ``record`` is the bedtask file's record
+    (``None`` for torchvision).  A missing file, a file that is not a torch file, or
     wrong keys or shapes raise :class:`ConfigError` naming the path.
     """
     path = SHIPPED_EXTRACTOR if path is None else Path(path)
@@ -343,6 +347,7 @@ def load_extractor(path: str | Path | None = None, *, resnet_depth: int = 3) -> 
         if not isinstance(state, Mapping):
             raise ConfigError(f"{where}: no state_dict in the bedtask extractor file")
         ignore: tuple[str, ...] = ()
+        record = dict(obj.get("record") or {})
     elif _is_torchvision_resnet(obj):
         try:
             spec = ExtractorSpec.resnet18(resnet_depth)
@@ -350,12 +355,14 @@ def load_extractor(path: str | Path | None = None, *, resnet_depth: int = 3) -> 
             raise ConfigError(f"{where}: {e}") from None
         state = obj
         ignore = ("fc.",) + tuple(f"layer{i}." for i in range(resnet_depth + 1, 5))
+        record = None
     else:
         keys = ", ".join(list(map(str, obj.keys()))[:4])
         raise ConfigError(f"{where}: neither a bedtask extractor file nor a torchvision ResNet-18 state_dict "
                           f"(keys: {keys}{', ...' if len(obj) > 4 else ''})")
     extractor = FeatureExtractor(spec)
     _load_state(extractor, state, ignore, where)
+    extractor.record = record
     return extractor.eval()
 
 

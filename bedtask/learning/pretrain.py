@@ -58,7 +58,6 @@ from torch import Tensor, nn
 
 from bedtask.errors import ConfigError
 from bedtask.learning.nets import (
-    FILE_FORMAT,
     INPUT_SIZE,
     ExtractorSpec,
     FeatureExtractor,
@@ -527,13 +526,12 @@ def _initial_extractor(path: str | Path, spec: ExtractorSpec | None) -> tuple[Fe
     """The extractor of the bedtask extractor file ``path`` and the record of how it was made (for ``init``)."""
     path = Path(path)
     extractor = load_extractor(path)
-    obj = torch.load(path, map_location="cpu", weights_only=True)
-    if obj.get("format") != FILE_FORMAT:
+    rec = extractor.record
+    if rec is None:
         raise ConfigError(f"{path}: a pre-training can only continue from a bedtask extractor file, "
                           f"not a torchvision state_dict")
     if spec is not None and spec.to_dict() != extractor.spec.to_dict():
         raise ConfigError(f"{path}: its extractor is {extractor.spec.to_dict()}, not the requested {spec.to_dict()}")
-    rec = obj.get("record", {})
     seen = rec.get("images_seen", 0)
     return extractor, {"file": str(path), "file_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
                        "command": rec.get("command", ""), "steps": rec.get("steps", 0), "images_seen": seen,
