@@ -138,6 +138,9 @@ def _parser() -> argparse.ArgumentParser:
                         "`bedtask finetune --select-lr` on a validation split, docs/learning.md)")
     _finetune_options(t, "--finetune-")
     t.add_argument("--no-augment", action="store_true", help="train without the 10x augmentation")
+    t.add_argument("--equalize", action="store_true",
+                   help="equalise each network input's histogram after scaling (and after the augmentation's noise), "
+                        "as the authors' code did; the checkpoint carries it, so the learned strategy does it too")
     t.add_argument("--blind", action="store_true",
                    help="show no held-out figure, neither during training nor after (they are still written to "
                         "OUT/train.json): for a network trained beside a decision its figure must not sway")
@@ -388,7 +391,7 @@ def _train(args) -> int:
                       finetune_steps=args.finetune, finetune_lr=args.finetune_lr,
                       finetune_shift=args.finetune_shift, finetune_scale=args.finetune_scale,
                       finetune_pull_weights=_pull_weights(args.finetune_pull_weights, "--finetune-pull-weights"),
-                      augment=not args.no_augment,
+                      augment=not args.no_augment, equalize=args.equalize,
                       seed=args.seed, extractor=args.extractor, threads=args.threads,
                       grasp_head=dict(GRASP_HEADS[args.grasp_head]), grasp_mirror=args.mirror)
     if args.members is not None:

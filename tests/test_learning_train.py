@@ -482,6 +482,23 @@ def test_bedtask_train_blind_shows_no_held_out_figure_but_keeps_it(data, extract
     assert re.search(r"held-out accuracy \d", seen)
 
 
+def test_bedtask_train_equalize_is_carried_by_the_checkpoint_to_its_inputs(data, extractor_file, tmp_path):
+    from bedtask.cli import main
+
+    args = ["train", "--data", str(data), "--holdout", "0.2", "--folds", "2", "--lrs", "1e-3", "--regs", "1e-4",
+            "--cv-steps", "2", "--steps", "5", "--members", "1", "--extractor", str(extractor_file),
+            "--threads", "1", "--kinds", "grasp"]
+    assert main([*args, "--out", str(tmp_path / "eq"), "--equalize"]) == 0
+    assert main([*args, "--out", str(tmp_path / "plain")]) == 0
+    eq, plain = load_model(tmp_path / "eq" / "grasp.pt"), load_model(tmp_path / "plain" / "grasp.pt")
+    assert eq.prep.equalize and not plain.prep.equalize
+    assert eq.record["config"]["equalize"] is True
+    depth = next(iter(Dataset.open(data))).depth()
+    x_eq, x_plain = eq.inputs([depth]), plain.inputs([depth])  # what the learned strategy feeds the network
+    assert x_eq.shape == x_plain.shape and not np.allclose(x_eq, x_plain)
+    assert float(x_eq.std()) > float(x_plain.std())  # equalised inputs use more of the range
+
+
 def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data, tmp_path, capsys):
     from bedtask.cli import main
 
