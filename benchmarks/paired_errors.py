@@ -7,9 +7,11 @@ on those, after ``bedtask evaluate --frames validation`` of each (the held-out r
 
 Reads ``A/per_image.csv`` and ``B/per_image.csv`` (as written by ``bedtask evaluate``), matches the frames
 by sample id and prints, for all of them, each robot and the frames after pull 0, 1, 2 and 3 or later,
-both means, the mean ± standard error of ``error(A) - error(B)`` in pixels (negative: A is better), on how
-many frames A was more than 20 px better and more than 20 px worse, and the two-sided Wilcoxon
-signed-rank p (``paired_differences.wilcoxon_p``).  Frames that only one evaluation has are counted and
+both means, the mean ± standard error of ``error(A) - error(B)`` in pixels (negative: A is better), that
+standard error again clustered by rollout (:func:`se_by_rollout`: a rollout's frames, a few pulls of one toss
+apart, are not independent), on how many frames A was more than 20 px better and more than 20 px worse, and
+the two-sided Wilcoxon signed-rank p (``paired_differences.wilcoxon_p``, which also treats frames as
+independent).  Frames that only one evaluation has are counted and
 left out; two evaluations with no frame in common are an error.
 """
 
@@ -46,6 +48,18 @@ def load(folder: Path) -> dict[str, dict]:
     return rows
 
 
+def se_by_rollout(values: list[float], rollouts: list[str]) -> float:
+    """The cluster-robust standard error of ``mean(values)``, clustered by rollout: the rollouts' summed
+    deviations from the mean, with the ``R / (R - 1)`` correction (NaN with fewer than two rollouts)."""
+    n = len(values)
+    mean = statistics.fmean(values)
+    sums: dict[str, float] = {}
+    for v, r in zip(values, rollouts, strict=True):
+        sums[r] = sums.get(r, 0.0) + v - mean
+    k = len(sums)
+    return math.sqrt(k / (k - 1) * sum(x * x for x in sums.values())) / n if k > 1 else math.nan
+
+
 def groups(frames: dict[str, dict]) -> list[tuple[str, list[str]]]:
     """The rows of the table: all frames, each robot, then by pull (0, 1, 2, 3 or later)."""
     ids = sorted(frames)
@@ -65,6 +79,7 @@ def compare(a: dict[str, dict], b: dict[str, dict], ids: list[str]) -> dict:
     return {"frames": n, "mean_a": statistics.fmean(a[s]["error"] for s in ids),
             "mean_b": statistics.fmean(b[s]["error"] for s in ids), "diff": statistics.fmean(d),
             "se": statistics.stdev(d) / math.sqrt(n) if n > 1 else math.nan,
+            "se_rollout": se_by_rollout(d, [a[s]["rollout"] for s in ids]),
             "better": sum(x < -MARGIN_PX for x in d), "worse": sum(x > MARGIN_PX for x in d),
             "p": _pd.wilcoxon_p([round(x, 6) for x in d])}
 
@@ -84,13 +99,13 @@ def main(argv: list[str] | None = None) -> int:
     if any(only):
         print(f"left out: {only[0]} frames only in {args.a}, {only[1]} only in {args.b}", file=sys.stderr)
     print(f"A = {args.a}, B = {args.b}; L2 pick-point error at 640 × 480, px")
-    print(f"| frames | n | A | B | A − B (mean ± s.e.) | A > {MARGIN_PX:g} px better | A > {MARGIN_PX:g} px worse "
-          "| Wilcoxon p |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(f"| frames | n | A | B | A − B (mean ± s.e.) | s.e. by rollout | A > {MARGIN_PX:g} px better "
+          f"| A > {MARGIN_PX:g} px worse | Wilcoxon p |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, ids in groups(common):
         r = compare(a, b, ids)
         print(f"| {name} | {r['frames']} | {r['mean_a']:.1f} | {r['mean_b']:.1f} | {r['diff']:+.1f} ± {r['se']:.1f} "
-              f"| {r['better']} | {r['worse']} | {r['p']:.3g} |")
+              f"| {r['se_rollout']:.1f} | {r['better']} | {r['worse']} | {r['p']:.3g} |")
     return 0
 
 

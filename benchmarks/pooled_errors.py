@@ -38,12 +38,7 @@ def summary(errors: list[float], rollouts: list[str] | None = None) -> dict:
            "se_rollout": math.nan, "std": statistics.pstdev(errors), "median": statistics.median(errors),
            "within_20px": sum(e <= 20 for e in errors) / n, "over_50px": sum(e > 50 for e in errors) / n}
     if rollouts is not None:
-        sums: dict[str, float] = {}
-        for e, r in zip(errors, rollouts, strict=True):
-            sums[r] = sums.get(r, 0.0) + e - mean
-        k = len(sums)
-        if k > 1:
-            out["se_rollout"] = math.sqrt(k / (k - 1) * sum(v * v for v in sums.values())) / n
+        out["se_rollout"] = _pe.se_by_rollout(errors, rollouts)
     return out
 
 

@@ -95,11 +95,13 @@ def test_paired_errors_match_frames_and_break_them_down(tmp_path, capsys):
     r = pe.compare(fa, fb, common)
     assert r["frames"] == 4 and r["diff"] == pytest.approx((-30 + 40 + 0 - 1) / 4)
     assert (r["better"], r["worse"]) == (1, 1)
+    # clustered by rollout: rollout 1's deviations sum to (-30 - 2.25) + (40 - 2.25) = 5.5, rollout 2's to -5.5
+    assert r["se_rollout"] == pytest.approx(math.sqrt(2 / 1 * (5.5**2 + 5.5**2)) / 4)
     names = [name for name, _ in pe.groups({s: fa[s] for s in common})]
     assert names == ["all", "fetch", "hsr", "pull 0", "pull 1", "pulls 3+"]  # no pull-2 frame: no row
     assert pe.main([str(a), str(b)]) == 0
     out, err = capsys.readouterr()
-    assert "| all | 4 | 30.5 | 28.2 | +2.2 ±" in out and "| pull 0 | 2 | 7.5 | 22.5 | -15.0 ±" in out
+    assert "| all | 4 | 30.5 | 28.2 | +2.2 ± 14.4 | 2.8 |" in out and "| pull 0 | 2 | 7.5 | 22.5 | -15.0 ±" in out
     assert "left out: 1 frames only in" in err
     c = _per_image(tmp_path / "c", [("hsr", 9, 0, 1.0)])
     assert pe.main([str(a), str(c)]) == 2
