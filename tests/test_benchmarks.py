@@ -139,3 +139,43 @@ def test_pooled_errors_weigh_every_frame_alike_and_refuse_a_frame_twice(tmp_path
     assert f"| {a} | 2 | 20.0 ±" in out and "| pooled, pulls 3+ | 1 |" in out
     with pytest.raises(SystemExit, match="counted twice|count them twice"):
         po.main([str(a), str(b), str(a)])
+
+
+_CV_PATH = _PATH.with_name("paired_cv.py")
+_cv_spec = importlib.util.spec_from_file_location("paired_cv", _CV_PATH)
+pcv = importlib.util.module_from_spec(_cv_spec)
+_cv_spec.loader.exec_module(pcv)
+
+
+def _train_json(folder: Path, settings: list[tuple[float, float, list[float]]], train=("hsr-00000", "hsr-00001"),
+                seed: int = 0) -> Path:
+    folder.mkdir(parents=True)
+    cv = [{"kind": "success", "lr": lr, "reg": reg, "folds": len(f), "mean": sum(f) / len(f), "std": 0.01,
+           "per_fold": f} for lr, reg, f in settings]
+    rec = {"config": {"folds": len(settings[0][2]), "seed": seed}, "split": {"train": list(train), "test": []},
+           "success": {"cv": cv, "held_out": {"accuracy": 0.5}}}
+    (folder / "train.json").write_text(json.dumps(rec))
+    return folder
+
+
+def test_paired_cv_pairs_the_winners_fold_by_fold_and_refuses_other_folds(tmp_path, capsys):
+    a = _train_json(tmp_path / "a", [(1e-3, 1e-4, [0.90, 0.95, 0.92]), (3e-4, 1e-4, [0.80, 0.80, 0.80])])
+    b = _train_json(tmp_path / "b", [(1e-3, 1e-5, [0.89, 0.93, 0.92])])
+    r = pcv.compare(pcv.load(a, "success"), pcv.load(b, "success"), "success")
+    assert r["a"]["lr"] == 1e-3 and r["b"]["reg"] == 1e-5  # the better mean wins, as in `bedtask train`
+    # per fold +0.01, +0.02 and 0
+    assert r["diff"] == pytest.approx(0.01) and r["se"] == pytest.approx(0.01 / math.sqrt(3))
+    assert r["a_better"] == 2 and r["folds"] == 3
+    # for the grasp network a lower CV error wins and a negative difference is A's gain
+    assert pcv.winner([{"mean": 30.0}, {"mean": 25.0}], "grasp")["mean"] == 25.0
+    assert pcv.main([str(a), str(b)]) == 0
+    out = capsys.readouterr().out
+    assert "A - B over the 3 folds: +0.0100 ± 0.0058 (+1.7 s.e.; higher is better); A better on 2 of 3" in out
+    assert "held" not in out and "0.5" not in out  # the held-out accuracy is neither read nor shown
+    other = _train_json(tmp_path / "c", [(1e-3, 1e-5, [0.9, 0.9, 0.9])], train=("hsr-00000", "hsr-00002"))
+    with pytest.raises(SystemExit, match="folds differ"):
+        pcv.compare(pcv.load(a, "success"), pcv.load(other, "success"), "success")
+    with pytest.raises(SystemExit, match="no grasp network"):
+        pcv.load(a, "grasp")
+    with pytest.raises(SystemExit, match="no such file"):
+        pcv.load(tmp_path / "missing", "success")
