@@ -28,7 +28,8 @@ if [ ! -x .venv/bin/python ]; then
 fi
 extras=""
 [ "${1:-}" = "--test" ] && extras="[test]"
-echo "[setup] pip install -e .${extras}"
-.venv/bin/python -m pip install -q --disable-pip-version-check -e ".${extras}"
+# -c: the exact versions the figures in docs/ were measured with (scripts/constraints.txt)
+echo "[setup] pip install -e .${extras} -c scripts/constraints.txt"
+.venv/bin/python -m pip install -q --disable-pip-version-check -c scripts/constraints.txt -e ".${extras}"
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 .venv/bin/python -c "import mujoco, bedtask; print('[setup] ok: bedtask', bedtask.__version__, '| mujoco', mujoco.__version__)"
