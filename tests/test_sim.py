@@ -347,3 +347,21 @@ def test_blanket_presets_differ():
     assert textures[1].reshape(-1, 3).std(0).max() > 20  # a pattern, not a plain colour
     with pytest.raises(ConfigError, match="did you mean 'teal'"):
         get_blanket("tael")
+
+
+def test_the_mujoco_version_is_the_calibrated_one_pinned_and_checked():
+    from pathlib import Path
+
+    import mujoco
+
+    from drivers.sim.world import CALIBRATED_MUJOCO, check_mujoco_version
+
+    root = Path(__file__).resolve().parents[1]
+    assert f'"mujoco=={CALIBRATED_MUJOCO}"' in (root / "pyproject.toml").read_text(encoding="utf-8")
+    assert f"\nmujoco=={CALIBRATED_MUJOCO}\n" in (root / "scripts" / "constraints.txt").read_text(encoding="utf-8")
+    assert mujoco.__version__ == CALIBRATED_MUJOCO, (
+        f"MuJoCo {mujoco.__version__} installed, the simulation is calibrated for {CALIBRATED_MUJOCO}: "
+        "run bash scripts/setup.sh")
+    assert check_mujoco_version()
+    with pytest.warns(RuntimeWarning, match=r"MuJoCo 4\.1\.0 is not the 4\.0\.1 .* will not reproduce"):
+        assert not check_mujoco_version("4.1.0")

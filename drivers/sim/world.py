@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,6 +36,23 @@ from bedtask.types import BedGeometry, CameraIntrinsics, Pose, Side  # noqa: E40
 from .blankets import BlanketPreset, get_blanket  # noqa: E402
 
 #: Converts an optical camera frame (x right, y down, z forward) to MuJoCo's (x right, y up, -z forward).
+#: The MuJoCo the world was calibrated with and every dataset collected with (pinned in pyproject.toml).
+#: Another version steps the cloth differently: 4.1.0 tosses the blanket elsewhere from the same seed.
+CALIBRATED_MUJOCO = "4.0.1"
+
+
+def check_mujoco_version(version: str | None = None) -> bool:
+    """Warn (once per call site) when the running MuJoCo is not :data:`CALIBRATED_MUJOCO`; True when it is."""
+    version = mujoco.__version__ if version is None else version
+    if version == CALIBRATED_MUJOCO:
+        return True
+    warnings.warn(f"MuJoCo {version} is not the {CALIBRATED_MUJOCO} bedtask's simulation was calibrated with: "
+                  "the same seeds will toss and pull the blanket differently, so coverages, datasets and the "
+                  "figures in docs/ will not reproduce (bash scripts/setup.sh installs the pinned version)",
+                  RuntimeWarning, stacklevel=3)
+    return False
+
+
 _OPTICAL_TO_MJ = np.diag([1.0, -1.0, -1.0])
 
 #: Colours (RGB 0-255) of the scene.
@@ -139,6 +157,7 @@ class BedWorld:
     def __init__(self, blanket: str | BlanketPreset = "white", bed: BedGeometry | None = None,
                  physics: PhysicsConfig | None = None, grasp: GraspModel | None = None,
                  width: int = 640, height: int = 480) -> None:
+        check_mujoco_version()
         self.blanket = get_blanket(blanket)
         self.bed = bed or BedGeometry()
         self.physics = physics or PhysicsConfig()
