@@ -51,16 +51,13 @@ def load(path: Path, kind: str) -> dict:
             "seed": int(rec["config"]["seed"])}
 
 
-def winner(cv: list[dict], kind: str) -> dict:
-    """The setting ``bedtask train`` picks: the best mean over the folds."""
-    return (max if HIGHER_IS_BETTER[kind] else min)(cv, key=lambda c: c["mean"])
-
-
 def compare(a: dict, b: dict, kind: str) -> dict:
     """The winners' per-fold ``A - B``: mean, standard error, in s.e., folds where A is better."""
     if (a["train"], a["folds"], a["seed"]) != (b["train"], b["folds"], b["seed"]):
         raise SystemExit("the two trainings' folds differ (training rollouts, fold count or seed): not paired")
-    wa, wb = winner(a["cv"], kind), winner(b["cv"], kind)
+    from bedtask.learning.train import best_setting  # the setting `bedtask train` itself picks
+
+    wa, wb = best_setting(a["cv"], kind), best_setting(b["cv"], kind)
     d = [x - y for x, y in zip(wa["per_fold"], wb["per_fold"], strict=True)]
     mean, se = statistics.fmean(d), statistics.stdev(d) / math.sqrt(len(d))
     sign = 1 if HIGHER_IS_BETTER[kind] else -1

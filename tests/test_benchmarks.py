@@ -167,7 +167,9 @@ def test_paired_cv_pairs_the_winners_fold_by_fold_and_refuses_other_folds(tmp_pa
     assert r["diff"] == pytest.approx(0.01) and r["se"] == pytest.approx(0.01 / math.sqrt(3))
     assert r["a_better"] == 2 and r["folds"] == 3
     # for the grasp network a lower CV error wins and a negative difference is A's gain
-    assert pcv.winner([{"mean": 30.0}, {"mean": 25.0}], "grasp")["mean"] == 25.0
+    from bedtask.learning.train import best_setting
+
+    assert best_setting([{"mean": 30.0}, {"mean": 25.0}], "grasp")["mean"] == 25.0
     assert pcv.main([str(a), str(b)]) == 0
     out = capsys.readouterr().out
     assert "A - B over the 3 folds: +0.0100 ± 0.0058 (+1.7 s.e.; higher is better); A better on 2 of 3" in out

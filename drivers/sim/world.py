@@ -35,7 +35,6 @@ from bedtask.types import BedGeometry, CameraIntrinsics, Pose, Side  # noqa: E40
 
 from .blankets import BlanketPreset, get_blanket  # noqa: E402
 
-#: Converts an optical camera frame (x right, y down, z forward) to MuJoCo's (x right, y up, -z forward).
 #: The MuJoCo the world was calibrated with and every dataset collected with (pinned in pyproject.toml).
 #: Another version steps the cloth differently: 4.1.0 tosses the blanket elsewhere from the same seed.
 CALIBRATED_MUJOCO = "4.0.1"
@@ -53,6 +52,7 @@ def check_mujoco_version(version: str | None = None) -> bool:
     return False
 
 
+#: Converts an optical camera frame (x right, y down, z forward) to MuJoCo's (x right, y up, -z forward).
 _OPTICAL_TO_MJ = np.diag([1.0, -1.0, -1.0])
 
 #: Colours (RGB 0-255) of the scene.
