@@ -2,7 +2,8 @@
 
 Prints, for the shipped extractor (``bedtask/models/extractor.pt``) or ``--weights``:
 the grasp network's forward at batch 1 (median and p90 over ``--runs`` runs after
-warm-up), the extractor and the head alone at batch 1, the per-image feature
+warm-up) as bedtask's predictions run it (``PickNet.for_inference``: BatchNorm folded,
+channels-last) and as the trainable network itself, the extractor and the head alone at batch 1, the per-image feature
 extraction at batch 32 and 8 (as training caches features), and parameter counts.  ``--resnet18 D``
 also times a ResNet-18 truncated after layer D (random weights: timing only).
 
@@ -47,18 +48,21 @@ def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int, he
           mirror: bool = False) -> None:
     """Print the figures for one extractor with the grasp head ``head`` (its keyword arguments)."""
     net = PickNet("grasp", extractor, head, mirror=mirror).eval()
+    fast = net.for_inference()  # what bedtask's predictions run (LoadedModel.inference_net)
     w, h = INPUT_SIZE
     x1 = torch.rand(1, 3, h, w) * 255
     x32 = torch.rand(32, 3, h, w) * 255
-    t_net = _times(net, x1, runs, 20)
+    t_net = _times(fast, x1, runs, 20)
+    t_eager = _times(net, x1, runs, 20)
     if mirror:
-        net.mirror = False
-        t_plain = _times(net, x1, runs, 20)
-        net.mirror = True
-    t_ext = _times(extractor, x1, runs, 20)
+        fast.mirror = False
+        t_plain = _times(fast, x1, runs, 20)
+        fast.mirror = True
+    x1c = x1.contiguous(memory_format=torch.channels_last)
+    t_ext = _times(fast.extractor, x1c, runs, 20)
     with torch.inference_mode():
-        feats = extractor(x1)
-    t_head = _times(net.head, feats, runs, 20)
+        feats = fast.extractor(x1c)
+    t_head = _times(fast.head, feats, runs, 20)
     t_b8 = _times(extractor, x32[:8], batch_runs * 4, 2) / 8
     t_b32 = _times(extractor, x32, batch_runs, 2) / 32
     fw, fh = extractor.feature_size(w, h)
@@ -69,9 +73,10 @@ def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int, he
     def line(label: str, t: np.ndarray, extra: str = "") -> None:
         print(f"  {label:<32} median {np.median(t):6.2f} ms   p90 {np.percentile(t, 90):6.2f} ms{extra}")
 
-    line("grasp network forward, batch 1:", t_net, f"   ({runs} runs)")
+    line("grasp network forward, batch 1:", t_net, f"   ({runs} runs; the inference copy, as bedtask runs it)")
+    line("  the trainable network itself:", t_eager, "   (eager: BatchNorm unfolded, NCHW)")
     if mirror:
-        line("  the same without the mirror:", t_plain)
+        line("  the inference copy, no mirror:", t_plain)
     line("extractor alone, batch 1:", t_ext)
     line("head alone, batch 1:", t_head)
     for label, t, n in (("batch 32", t_b32, batch_runs), ("batch 8", t_b8, batch_runs * 4)):

@@ -242,6 +242,44 @@ def test_picknet_mirror_averages_with_the_mirrored_image():
             torch.testing.assert_close(a * torch.tensor([-1.0, 1.0]), b, atol=1e-5, rtol=0)
 
 
+@pytest.mark.parametrize("spec", [SMALL, ExtractorSpec.resnet18(2)], ids=["small", "resnet18-2"])
+def test_folded_extractor_computes_the_same_features_without_batchnorm(spec):
+    ex = build_extractor(spec)
+    randomise_bn(ex, seed=3)
+    folded = ex.folded()
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in ex.modules())  # the original is untouched
+    assert not any(p.requires_grad for p in folded.parameters())
+    x = images(2)
+    with torch.no_grad():
+        ref, out = ex(x), folded(x)
+    assert ref.abs().max() > 0.1
+    torch.testing.assert_close(out, ref, rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("kind,head", [("grasp", {"type": "heatmap", "width": 8, "dilations": (1, 2), "members": 3}),
+                                       ("grasp", None), ("success", None)],
+                         ids=["heatmap-ensemble", "regression", "success"])
+def test_picknet_for_inference_gives_the_same_outputs(kind, head):
+    ex = build_extractor(SMALL)
+    randomise_bn(ex, seed=1)
+    net = PickNet(kind, ex, head_kwargs=head).eval()
+    before = copy.deepcopy(net.state_dict())
+    x = images(3)
+    for mirror in (False, True):
+        net.mirror = mirror
+        fast = net.for_inference()
+        assert fast.mirror is mirror and fast.channels_last and not fast.training
+        assert not any(p.requires_grad for p in fast.parameters())
+        with torch.no_grad():
+            torch.testing.assert_close(fast.outputs(x), net.outputs(x), rtol=1e-4, atol=1e-4)
+            torch.testing.assert_close(fast(x), net(x), rtol=1e-4, atol=1e-5)
+    # the original keeps its BatchNorm, its weights and its gradients' switch
+    assert all(torch.equal(v, before[k]) for k, v in net.state_dict().items())
+    net.unfreeze()
+    assert all(p.requires_grad for p in net.parameters())
+
+
 # ----------------------------------------------------------------------------- frozen extractor
 
 def _step(net: PickNet, x: torch.Tensor) -> None:

@@ -219,6 +219,34 @@ def test_a_heatmap_checkpoint_round_trips(tmp_path):
     assert not load_model(tmp_path / "old.pt").net.mirror
 
 
+def test_predictions_run_the_inference_copy_and_follow_the_network(tmp_path):
+    from bedtask.learning.model import save_model
+    from bedtask.learning.nets import from_target
+    from bedtask.learning.train import GRASP_HEADS, make_net
+
+    torch.manual_seed(0)
+    net = make_net("grasp", build_extractor(SMALL), GRASP_HEADS["heatmap"]).eval()
+    m = load_model(save_model(net, tmp_path / "grasp.pt", Preprocessing(size=INPUT_SIZE)), kind="grasp")
+    depth = np.random.default_rng(1).uniform(0.9, 1.4, (480, 640)).astype(np.float32)
+
+    def eager() -> np.ndarray:  # what the trainable network itself says
+        with torch.no_grad():
+            return np.array(from_target(m.net(m.inputs([depth]))[0].numpy()))
+
+    first = m.predict_points([depth])[0]
+    np.testing.assert_allclose(first, eager(), atol=1e-3)
+    fast = m.inference_net()
+    assert fast is not m.net and fast.channels_last and m.inference_net() is fast  # made once
+    m.net.mirror = True  # as the learned strategy's `mirror` parameter sets it
+    np.testing.assert_allclose(m.predict_points([depth])[0], eager(), atol=1e-3)
+    assert m.inference_net() is fast and fast.mirror
+    with torch.no_grad():  # new weights (an optimiser step, a load) make a new copy
+        m.net.head.score.bias.add_(torch.arange(5.0))
+        m.net.extractor.bn1.running_mean.add_(1.0)
+    np.testing.assert_allclose(m.predict_points([depth])[0], eager(), atol=1e-3)
+    assert m.inference_net() is not fast
+
+
 def test_the_paper_regression_head_can_still_be_trained(data, extractor_file, tmp_path):
     cfg = TrainConfig(holdout=0.2, folds=2, lrs=(1e-3,), regs=(0.0,), cv_steps=5, steps=20, batch=8, head=HEAD,
                       grasp_head={"type": "regression", **HEAD}, extractor=str(extractor_file), threads=1)

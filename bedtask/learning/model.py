@@ -85,6 +85,19 @@ class LoadedModel:
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.record = {k: v for k, v in ckpt.items() if k not in ("extractor", "head")}
         self.path = path
+        self._fast = None  # (net.for_inference(), the version of net's weights it was made from)
+
+    def inference_net(self):
+        """What the predictions run: :meth:`~bedtask.learning.nets.PickNet.for_inference` of :attr:`net`,
+        made on first use and again whenever :attr:`net`'s weights have changed since, with
+        :attr:`net`'s current ``mirror``.  :attr:`net` itself stays the trainable, saveable network."""
+        # every in-place change of a tensor (an optimiser step, load_state_dict) bumps its _version
+        version = tuple(t._version for t in (*self.net.parameters(), *self.net.buffers()))
+        if self._fast is None or self._fast[1] != version:
+            self._fast = (self.net.for_inference(), version)
+        fast = self._fast[0]
+        fast.mirror = self.net.mirror
+        return fast
 
     def inputs(self, depths: Sequence[np.ndarray]):
         """Preprocessed network input ``(B, 3, H, W)`` for depth images in metres."""
@@ -108,7 +121,8 @@ class LoadedModel:
                                  f"got {got}")
         with torch.no_grad():
             x = self.inputs(depths)
-            out = self.net.score_map(self.net.outputs(x)) if raw else self.net(x)
+            net = self.inference_net()
+            out = net.score_map(net.outputs(x)) if raw else net(x)
             return out.numpy().astype(np.float64)
 
     def predict_points(self, depths: Sequence[np.ndarray]) -> np.ndarray:
