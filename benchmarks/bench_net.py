@@ -40,6 +40,22 @@ def _times(fn, x: torch.Tensor, runs: int, warmup: int) -> np.ndarray:
     return out * 1e3
 
 
+def _interleaved(fns: dict, x: torch.Tensor, runs: int, warmup: int) -> dict[str, np.ndarray]:
+    """:func:`_times` of several functions of ``x``, run in turn (one call of each per round), so that a
+    machine whose speed drifts (a shared host) slows them all alike and their ratios hold."""
+    with torch.inference_mode():
+        for _ in range(warmup):
+            for fn in fns.values():
+                fn(x)
+        out = {k: np.empty(runs) for k in fns}
+        for i in range(runs):
+            for k, fn in fns.items():
+                t = time.perf_counter()
+                fn(x)
+                out[k][i] = time.perf_counter() - t
+    return {k: v * 1e3 for k, v in out.items()}
+
+
 def _count(m: torch.nn.Module) -> int:
     return sum(p.numel() for p in m.parameters())
 
@@ -52,12 +68,13 @@ def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int, he
     w, h = INPUT_SIZE
     x1 = torch.rand(1, 3, h, w) * 255
     x32 = torch.rand(32, 3, h, w) * 255
-    t_net = _times(fast, x1, runs, 20)
-    t_eager = _times(net, x1, runs, 20)
+    fns = {"fast": fast, "eager": net}
     if mirror:
-        fast.mirror = False
-        t_plain = _times(fast, x1, runs, 20)
-        fast.mirror = True
+        plain = net.for_inference()
+        plain.mirror = False
+        fns["plain"] = plain
+    t = _interleaved(fns, x1, runs, 20)
+    t_net, t_eager, t_plain = t["fast"], t["eager"], t.get("plain")
     x1c = x1.contiguous(memory_format=torch.channels_last)
     t_ext = _times(fast.extractor, x1c, runs, 20)
     with torch.inference_mode():
@@ -74,9 +91,12 @@ def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int, he
         print(f"  {label:<32} median {np.median(t):6.2f} ms   p90 {np.percentile(t, 90):6.2f} ms{extra}")
 
     line("grasp network forward, batch 1:", t_net, f"   ({runs} runs; the inference copy, as bedtask runs it)")
-    line("  the trainable network itself:", t_eager, "   (eager: BatchNorm unfolded, NCHW)")
+    line("  the trainable network itself:", t_eager,
+         f"   (BatchNorm unfolded, NCHW; median ratio {np.median(t_net / t_eager):.2f})")
     if mirror:
-        line("  the inference copy, no mirror:", t_plain)
+        line("  the inference copy, no mirror:", t_plain,
+             f"   (the mirror costs {np.median(t_net / t_plain):.2f}x; {np.median(t_net / t_eager):.2f}x the "
+             "eager network with it)")
     line("extractor alone, batch 1:", t_ext)
     line("head alone, batch 1:", t_head)
     for label, t, n in (("batch 32", t_b32, batch_runs), ("batch 8", t_b8, batch_runs * 4)):
