@@ -129,7 +129,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--mirror", action="store_true",
                    help="the deployed grasp network also averages with the mirrored image (2.4 px better "
                         "held-out with the frozen extractor; once fine-tuned, from 0.8 px worse to 0.7 px better; "
-                        "twice the extractor's time: 25 instead of 14 ms per image)")
+                        "1.9x the time of the network without it: about 18 instead of 10 ms per image)")
     t.add_argument("--finetune", type=int, default=0, metavar="N",
                    help="after the final fit, fine-tune the whole grasp network (extractor included) for N steps "
                         "on the augmented images (default 0: the extractor stays frozen, as in the paper)")
