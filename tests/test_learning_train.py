@@ -245,6 +245,9 @@ def test_predictions_run_the_inference_copy_and_follow_the_network(tmp_path):
         m.net.extractor.bn1.running_mean.add_(1.0)
     np.testing.assert_allclose(m.predict_points([depth])[0], eager(), atol=1e-3)
     assert m.inference_net() is not fast
+    with pytest.raises(ValueError, match="cannot be saved"):
+        save_model(m.inference_net(), tmp_path / "fast.pt", m.prep)
+    assert not (tmp_path / "fast.pt").exists()
 
 
 def test_the_paper_regression_head_can_still_be_trained(data, extractor_file, tmp_path):

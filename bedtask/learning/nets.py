@@ -692,7 +692,7 @@ class PickNet(nn.Module):
         return self.train(self.training)
 
     def for_inference(self) -> PickNet:
-        """An equivalent copy for prediction only, about a fifth faster on a CPU at batch 1: the extractor's
+        """An equivalent copy for prediction only, in about 0.85× the time on a CPU at batch 1: the extractor's
         BatchNorm folded into its convolutions (:meth:`FeatureExtractor.folded`) and every layer in the
         channels-last memory format, which oneDNN's convolutions take without reordering.  Its outputs
         equal this network's to float rounding (``tests/test_learning_nets.py``); it has no gradients
