@@ -28,21 +28,10 @@ from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, FeatureExtractor, P
 from bedtask.learning.train import GRASP_HEADS
 
 
-def _times(fn, x: torch.Tensor, runs: int, warmup: int) -> np.ndarray:
-    with torch.inference_mode():
-        for _ in range(warmup):
-            fn(x)
-        out = np.empty(runs)
-        for i in range(runs):
-            t = time.perf_counter()
-            fn(x)
-            out[i] = time.perf_counter() - t
-    return out * 1e3
-
-
 def _interleaved(fns: dict, x: torch.Tensor, runs: int, warmup: int) -> dict[str, np.ndarray]:
-    """:func:`_times` of several functions of ``x``, run in turn (one call of each per round), so that a
-    machine whose speed drifts (a shared host) slows them all alike and their ratios hold."""
+    """Milliseconds of each of ``runs`` calls of each function on ``x``, after ``warmup``; the functions run in
+    turn (one call of each per round), so that a machine whose speed drifts (a shared host) slows them all
+    alike and their ratios hold."""
     with torch.inference_mode():
         for _ in range(warmup):
             for fn in fns.values():
@@ -54,6 +43,11 @@ def _interleaved(fns: dict, x: torch.Tensor, runs: int, warmup: int) -> dict[str
                 fn(x)
                 out[k][i] = time.perf_counter() - t
     return {k: v * 1e3 for k, v in out.items()}
+
+
+def _times(fn, x: torch.Tensor, runs: int, warmup: int) -> np.ndarray:
+    """Milliseconds of each of ``runs`` calls of ``fn`` on ``x``, after ``warmup``."""
+    return _interleaved({"fn": fn}, x, runs, warmup)["fn"]
 
 
 def _count(m: torch.nn.Module) -> int:
