@@ -269,7 +269,7 @@ def test_picknet_for_inference_gives_the_same_outputs(kind, head):
     for mirror in (False, True):
         net.mirror = mirror
         fast = net.for_inference()
-        assert fast.mirror is mirror and fast.channels_last and not fast.training
+        assert fast.mirror is mirror and fast.inference_copy and not fast.training
         assert not any(p.requires_grad for p in fast.parameters())
         with torch.no_grad():
             torch.testing.assert_close(fast.outputs(x), net.outputs(x), rtol=1e-4, atol=1e-4)

@@ -236,7 +236,7 @@ def test_predictions_run_the_inference_copy_and_follow_the_network(tmp_path):
     first = m.predict_points([depth])[0]
     np.testing.assert_allclose(first, eager(), atol=1e-3)
     fast = m.inference_net()
-    assert fast is not m.net and fast.channels_last and m.inference_net() is fast  # made once
+    assert fast is not m.net and fast.inference_copy and m.inference_net() is fast  # made once
     m.net.mirror = True  # as the learned strategy's `mirror` parameter sets it
     np.testing.assert_allclose(m.predict_points([depth])[0], eager(), atol=1e-3)
     assert m.inference_net() is fast and fast.mirror

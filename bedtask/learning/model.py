@@ -41,7 +41,7 @@ def save_model(net, path: str | Path, prep: Preprocessing, image_size: tuple[int
     """Write ``net`` (a :class:`~bedtask.learning.nets.PickNet`) and everything needed to use it to ``path``."""
     import torch
 
-    if net.channels_last:
+    if net.inference_copy:
         raise ValueError("an inference copy (PickNet.for_inference) has its BatchNorm folded away and cannot be "
                          "saved; save the network it was made from")
     path = Path(path)

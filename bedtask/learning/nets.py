@@ -658,8 +658,9 @@ class PickNet(nn.Module):
             raise ConfigError(f"the {kind} network needs the regression head, not a heatmap head")
         self.head_type = head_type
         self.mirror = bool(mirror)
-        #: run in PyTorch's channels-last memory format (set by :meth:`for_inference`)
-        self.channels_last = False
+        #: an inference copy made by :meth:`for_inference` (BatchNorm folded away, channels-last): not to be
+        #: trained or saved
+        self.inference_copy = False
         try:
             self.head = HEAD_TYPES[head_type](extractor.out_channels, (fh, fw), KINDS[kind], **kwargs)
         except TypeError as e:  # an unknown or missing keyword
@@ -698,17 +699,15 @@ class PickNet(nn.Module):
         equal this network's to float rounding (``tests/test_learning_nets.py``); it has no gradients
         and must not be trained or saved (keep this network for that).  ``mirror`` is copied: set it on
         the copy to change it there."""
-        net = copy.deepcopy(self)
-        net.extractor = self.extractor.folded()
-        net.freeze()
-        for p in net.head.parameters():
-            p.requires_grad_(False)
-        net.channels_last = True
+        # the memo makes the deep copy take the folded extractor instead of copying the original's
+        net = copy.deepcopy(self, {id(self.extractor): self.extractor.folded()})
+        net.freeze().requires_grad_(False)
+        net.inference_copy = True
         return net.to(memory_format=torch.channels_last).eval()
 
     def features(self, x: Tensor) -> Tensor:
         """Extractor features of ``(B, 3, H, W)`` images in [0, 255] (under ``no_grad`` when frozen)."""
-        if self.channels_last:
+        if self.inference_copy:
             x = x.contiguous(memory_format=torch.channels_last)
         if self.freeze_extractor:
             with torch.no_grad():
