@@ -254,7 +254,7 @@ def _parts(grasp, depths: list, labels: list, batch: int = 16) -> list[dict]:
 
     from .nets import from_target
 
-    net = grasp.net
+    net = grasp.inference_net()  # what the per-image figures and the task run
     if not depths:
         return []
     y = np.asarray(labels, float)
