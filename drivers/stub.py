@@ -20,9 +20,27 @@ task runner and strategies be tested in milliseconds and without MuJoCo:
   polls and ``SUCCEEDED`` on the next one; a move reports ``RUNNING`` on its
   first ``move_polls`` polls.
 
+  An entry may also be a mapping, ``{outcome: success, gain: 0.2}`` (the
+  coverage rises by ``gain``), ``{outcome: success, coverage: 0.95}`` (the
+  coverage becomes 0.95) or ``{outcome: slip, polls: 6}`` (this grasp-pull's
+  own ``n``); the outcome ``timeout`` runs until the action's time limit
+  (``action_timeout`` robot seconds) and then fails with
+  :class:`~bedtask.errors.DriverTimeout`.
+
+* **Scripted moves and views.**  ``moves`` scripts the moves the same way
+  (``ok``, ``timeout``, ``fault``, ``unreachable``, or ``{outcome: ok, polls: 5}``;
+  default ``["ok"]``); ``observations`` scripts the head camera's frames
+  (``synthetic``, the default; ``fault``, a dead camera; ``garbage``, a frame
+  whose depth is NaN and of the wrong size; ``{corner: hidden}``, the synthetic
+  frame with the blanket's corner reported hidden; or ``{rgb: a.png, depth:
+  b.png}``, a saved image pair, depth a 16-bit millimetre PNG as in a collected
+  dataset).  Each script is consumed in order and its last entry repeats; a
+  move to the side the robot already stands at draws no entry.
+
 * **Scripted coverage.**  ``coverage[k]`` is the fraction of the bed top the
-  blanket covers after ``k`` successful grasps (the last value repeats).  The
-  default starts at 0.6 and rises by 0.1 per success up to 1.0.
+  blanket covers after ``k`` successful grasps (the last value repeats), unless
+  a successful grasp's entry sets ``gain`` or ``coverage``.  The default starts
+  at 0.6 and rises by 0.1 per success up to 1.0.
 
 * **Synthetic but consistent RGB-D.**  :meth:`StubDriver.observe` ray-casts,
   per pixel and analytically, a scene of the floor (``z = 0``, grey), the bed
@@ -38,7 +56,7 @@ task runner and strategies be tested in milliseconds and without MuJoCo:
   tuple -- ``("reset", seed, side)``, ``("move", side)``, ``("observe",)``,
   ``("observe_top",)``, ``("grasp_pull", pick, target)`` (accepted calls only,
   points as float tuples), ``("cancel", action_name)``, ``("release",)`` --
-  and ``reset`` clears it.
+  and ``reset`` clears it.  The same scripts always give the same calls.
 
 Robot times default to the HSR's means in the paper's Table 1: 32 s to move
 to a side, 18 s per grasp execution.
@@ -46,17 +64,35 @@ to a side, 18 s per grasp execution.
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Generator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from bedtask.errors import ConfigError, DriverFault, GraspMissed, GraspSlipped, InvalidTarget, TargetUnreachable
+from bedtask.errors import (
+    ConfigError,
+    DriverFault,
+    GraspMissed,
+    GraspSlipped,
+    InvalidTarget,
+    TargetUnreachable,
+)
 from bedtask.geometry import as_point, look_at, project
+from bedtask.imageio import load_depth, load_rgb
 from bedtask.manipulator import ActionHandle, Manipulator, Step, wall_clock
 from bedtask.types import BedGeometry, CameraIntrinsics, GraspResult, Observation, Pose, Side
 
 #: The grasp outcomes a script may contain.
-OUTCOMES = ("success", "miss", "slip", "fault", "unreachable")
+OUTCOMES = ("success", "miss", "slip", "fault", "unreachable", "timeout")
+#: The move outcomes a script may contain.
+MOVE_OUTCOMES = ("ok", "timeout", "fault", "unreachable")
+#: The head-camera frames a script may contain (besides ``{rgb:, depth:}`` and ``{corner: hidden}`` mappings).
+VIEWS = ("synthetic", "fault", "garbage")
+#: Robot seconds after which a scripted ``timeout`` action fails (the default ``action_timeout``).
+DEFAULT_ACTION_TIMEOUT = 120.0
 
 #: Default robot seconds per action (HSR, Table 1 of the paper).
 DEFAULT_ROBOT_TIMES = {"move": 32.0, "grasp": 18.0}
@@ -71,8 +107,9 @@ FLOOR_RGB = (128, 128, 128)
 BLANKET_THICKNESS = 0.01
 
 #: Head camera: this far back from the robot's long edge, at this height, looking at the bed top's centre.
-HEAD_CAMERA_BACK = 0.5
-HEAD_CAMERA_HEIGHT = 1.05
+#: (The near half of the bed top lies inside the frame, so the image checker can read it.)
+HEAD_CAMERA_BACK = 0.6
+HEAD_CAMERA_HEIGHT = 1.2
 #: Top-down camera: this far above the bed top's centre, looking straight down.
 TOP_CAMERA_ABOVE = 2.0
 CAMERA_FOVY_DEG = 45.0
@@ -145,14 +182,155 @@ def render_scene(bed: BedGeometry, coverage: float, intrinsics: CameraIntrinsics
     return np.ascontiguousarray(rgb), depth
 
 
+@functools.lru_cache(maxsize=64)
+def _cached_render(bed: BedGeometry, coverage: float, intrinsics: CameraIntrinsics, position: tuple,
+                   rotation: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`render_scene`, shared by all stub drivers (its arrays are read-only: callers copy them)."""
+    pose = Pose(np.array(position), np.array(rotation).reshape(3, 3))
+    rgb, depth = render_scene(bed, coverage, intrinsics, pose)
+    rgb.flags.writeable = False
+    depth.flags.writeable = False
+    return rgb, depth
+
+
+@dataclass(frozen=True)
+class GraspStep:
+    """One entry of the grasp script: the outcome, and what a success does to the coverage."""
+
+    outcome: str
+    gain: float | None = None
+    coverage: float | None = None
+    polls: int | None = None
+
+
+@dataclass(frozen=True)
+class MoveStep:
+    """One entry of the move script."""
+
+    outcome: str
+    polls: int | None = None
+
+
+@dataclass(frozen=True)
+class ViewStep:
+    """One entry of the head camera's script: a kind of frame, or a saved image pair."""
+
+    kind: str  # synthetic, fault, garbage, hidden (the corner), files
+    rgb: np.ndarray | None = None
+    depth: np.ndarray | None = None
+
+
+def _fraction(value, what: str) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        x = float("nan")
+    if isinstance(value, bool) or not (math.isfinite(x) and 0.0 <= x <= 1.0):
+        raise ConfigError(f"stub driver: {what} must be a fraction in [0, 1], got {value!r}")
+    return x
+
+
+def _entry(raw, what: str, outcomes: tuple[str, ...], keys: tuple[str, ...]) -> dict:
+    """A script entry as a mapping with ``outcome`` (a bare word is ``{outcome: word}``), keys checked."""
+    entry = {"outcome": raw} if isinstance(raw, str) else raw
+    if not isinstance(entry, Mapping):
+        raise ConfigError(f"stub driver: each {what} entry must be one of {', '.join(outcomes)} or a mapping "
+                          f"with 'outcome', got {raw!r}")
+    entry = dict(entry)
+    for key in entry:
+        if key not in ("outcome", *keys):
+            raise ConfigError(f"stub driver: {what} entry {raw!r} has no key {key!r} "
+                              f"(accepted: {', '.join(('outcome', *keys))})")
+    outcome = str(entry.get("outcome", "")).lower()
+    if outcome not in outcomes:
+        kind = "grasp outcome" if what == "outcomes" else f"{what} outcome"
+        raise ConfigError(f"stub driver: unknown {kind} {entry.get('outcome')!r}; expected one of: "
+                          f"{', '.join(outcomes)}")
+    entry["outcome"] = outcome
+    if "polls" in entry:
+        entry["polls"] = StubDriver._check_polls(entry["polls"], f"{what} entry polls")
+    return entry
+
+
+def grasp_step(raw) -> GraspStep:
+    """Parse one grasp-script entry (``"miss"``, ``{outcome: success, gain: 0.2}``, ...)."""
+    if isinstance(raw, GraspStep):
+        return raw
+    e = _entry(raw, "outcomes", OUTCOMES, ("gain", "coverage", "polls"))
+    if ("gain" in e or "coverage" in e) and e["outcome"] != "success":
+        raise ConfigError(f"stub driver: only a success changes the coverage, got {raw!r}")
+    if "gain" in e and "coverage" in e:
+        raise ConfigError(f"stub driver: give a grasp's 'gain' or its 'coverage', not both: {raw!r}")
+    gain = _fraction(e["gain"], "a grasp's gain") if "gain" in e else None
+    cov = _fraction(e["coverage"], "a grasp's coverage") if "coverage" in e else None
+    return GraspStep(e["outcome"], gain, cov, e.get("polls"))
+
+
+def move_step(raw) -> MoveStep:
+    """Parse one move-script entry (``"ok"``, ``"timeout"``, ``{outcome: ok, polls: 5}``, ...)."""
+    if isinstance(raw, MoveStep):
+        return raw
+    e = _entry(raw, "moves", MOVE_OUTCOMES, ("polls",))
+    return MoveStep(e["outcome"], e.get("polls"))
+
+
+def view_step(raw, base: str | Path | None = None) -> ViewStep:
+    """Parse one head-camera entry: ``"synthetic"``, ``"fault"``, ``"garbage"``, ``{corner: hidden}`` or
+    ``{rgb: PATH, depth: PATH}`` (paths relative to ``base``, default the working folder)."""
+    if isinstance(raw, ViewStep):
+        return raw
+    if isinstance(raw, str):
+        if raw.lower() not in VIEWS:
+            raise ConfigError(f"stub driver: unknown observation {raw!r}; expected one of: {', '.join(VIEWS)}, "
+                              "{corner: hidden} or {rgb: PATH, depth: PATH}")
+        return ViewStep(raw.lower())
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f"stub driver: an observation entry must be a word or a mapping, got {raw!r}")
+    keys = set(raw)
+    if keys == {"corner"}:
+        if raw["corner"] != "hidden":
+            raise ConfigError(f"stub driver: an observation's 'corner' can only be 'hidden', got {raw['corner']!r}")
+        return ViewStep("hidden")
+    if "depth" not in keys or not keys <= {"rgb", "depth"}:
+        raise ConfigError(f"stub driver: a saved observation is {{depth: PATH}} with an optional rgb: PATH, "
+                          f"got keys {sorted(map(str, keys))}")
+    root = Path(base) if base is not None else Path()
+
+    def read(what: str, loader):
+        path = root / str(raw[what])
+        try:
+            return loader(path)
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"stub driver: observation {what} image {path}: {exc}") from None
+
+    depth = read("depth", load_depth)
+    rgb = read("rgb", load_rgb) if "rgb" in raw else np.full((*depth.shape, 3), 128, np.uint8)
+    if rgb.shape[:2] != depth.shape:
+        raise ConfigError(f"stub driver: observation rgb {rgb.shape[1]}x{rgb.shape[0]} and depth "
+                          f"{depth.shape[1]}x{depth.shape[0]} differ in size")
+    return ViewStep("files", rgb, depth)
+
+
 class StubDriver(Manipulator):
     """A scripted robot: deterministic outcomes, synthetic images, no physics.
 
     Parameters (all keyword):
 
     ``outcomes``
-        grasp outcomes, each one of :data:`OUTCOMES`, consumed in order by the
-        accepted grasp-pulls; the last one then repeats.  Default ``["success"]``.
+        grasp outcomes, each one of :data:`OUTCOMES` or a mapping (see the
+        module docstring), consumed in order by the accepted grasp-pulls; the
+        last one then repeats.  Default ``["success"]``.
+    ``moves``
+        move outcomes, each one of :data:`MOVE_OUTCOMES` or ``{outcome:, polls:}``;
+        default ``["ok"]``.
+    ``observations``
+        the head camera's frames, each one of :data:`VIEWS`, ``{corner: hidden}``
+        or ``{rgb: PATH, depth: PATH}``; default ``["synthetic"]``.
+    ``action_timeout``
+        robot seconds a scripted ``timeout`` action runs before it fails with
+        :class:`~bedtask.errors.DriverTimeout` (default 120).
+    ``files_base``
+        the folder that relative image paths of ``observations`` start from.
     ``grasp_polls`` / ``move_polls``
         how many polls a grasp-pull (default 3) / move (default 2) reports
         ``RUNNING`` before it ends on the next poll (see the module docstring
@@ -181,7 +359,11 @@ class StubDriver(Manipulator):
     def __init__(
         self,
         *,
-        outcomes: Sequence[str] | None = None,
+        outcomes: Sequence[str | Mapping] | None = None,
+        moves: Sequence[str | Mapping] | None = None,
+        observations: Sequence[str | Mapping] | None = None,
+        action_timeout: float = DEFAULT_ACTION_TIMEOUT,
+        files_base: str | Path | None = None,
         grasp_polls: int = 3,
         move_polls: int = 2,
         coverage: Sequence[float] | None = None,
@@ -192,6 +374,10 @@ class StubDriver(Manipulator):
     ) -> None:
         super().__init__(bed)
         self.outcome_script = self._check_outcomes(outcomes)
+        self.move_script = self._check_script(moves, "moves", ["ok"], move_step)
+        self.view_script = self._check_script(observations, "observations", ["synthetic"],
+                                              lambda raw: view_step(raw, files_base))
+        self.action_timeout = self._check_times({"move": action_timeout})["move"]
         self.coverage_script = self._check_coverage(coverage)
         self.grasp_polls = self._check_polls(grasp_polls, "grasp_polls")
         self.move_polls = self._check_polls(move_polls, "move_polls")
@@ -200,7 +386,6 @@ class StubDriver(Manipulator):
         self.fail_observe = bool(fail_observe)
         w, h = self.image_size
         self.intrinsics = CameraIntrinsics.from_fovy(w, h, CAMERA_FOVY_DEG)
-        self._renders: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         self._side: Side | None = None
         self._last_side = Side.BOTTOM
         self._robot_time = 0.0
@@ -209,18 +394,22 @@ class StubDriver(Manipulator):
 
     # -- parameter checks ---------------------------------------------------
     @staticmethod
-    def _check_outcomes(outcomes) -> list[str]:
-        if outcomes is None:
-            return ["success"]
-        if isinstance(outcomes, str):
-            outcomes = [outcomes]
-        script = [str(o).lower() for o in outcomes]
-        if not script:
-            raise ConfigError("stub driver: outcomes must list at least one outcome")
-        for o in script:
-            if o not in OUTCOMES:
-                raise ConfigError(f"stub driver: unknown grasp outcome {o!r}; expected one of: {', '.join(OUTCOMES)}")
-        return script
+    def _check_outcomes(outcomes) -> list:
+        """The grasp script: bare words stay words (lower case), mappings become :class:`GraspStep`."""
+        raw = ["success"] if outcomes is None else [outcomes] if isinstance(outcomes, str | Mapping) else outcomes
+        steps = StubDriver._check_script(raw, "outcomes", ["success"], grasp_step)
+        return [step.outcome if isinstance(r, str) else step for r, step in zip(raw, steps, strict=True)]
+
+    @staticmethod
+    def _check_script(raw, what: str, default: list, parse) -> list:
+        if raw is None:
+            return [parse(x) for x in default]
+        if isinstance(raw, str | Mapping):
+            raw = [raw]
+        if not isinstance(raw, list | tuple) or not raw:
+            noun = "frame" if what == "observations" else "outcome"
+            raise ConfigError(f"stub driver: {what} must list at least one {noun}, got {raw!r}")
+        return [parse(x) for x in raw]
 
     @staticmethod
     def _check_coverage(coverage) -> list[float]:
@@ -279,6 +468,8 @@ class StubDriver(Manipulator):
         self.successes = 0
         self.gripper_closed = False
         self._outcome_index = 0
+        self._move_index = 0
+        self._view_index = 0
         self._robot_time = 0.0
         self._epoch += 1
 
@@ -306,17 +497,37 @@ class StubDriver(Manipulator):
     @property
     def coverage(self) -> float:
         """The scripted coverage fraction now (after :attr:`successes` successful grasps)."""
-        return self.coverage_script[min(self.successes, len(self.coverage_script) - 1)]
+        return self._coverage
+
+    @coverage.setter
+    def coverage(self, value: float) -> None:
+        self._coverage = _fraction(value, "coverage")
+
+    @property
+    def successes(self) -> int:
+        """Successful grasp-pulls since the last :meth:`reset`; setting it moves the coverage to
+        ``coverage[successes]`` of the script."""
+        return self._successes
+
+    @successes.setter
+    def successes(self, k: int) -> None:
+        self._successes = int(k)
+        self._coverage = self.coverage_script[min(self._successes, len(self.coverage_script) - 1)]
 
     def count(self, kind: str) -> int:
         """How many recorded calls are of ``kind`` (e.g. ``"release"``)."""
         return sum(1 for c in self.calls if c[0] == kind)
 
-    def _next_outcome(self) -> str:
-        outcome = self.outcome_script[min(self._outcome_index, len(self.outcome_script) - 1)]
+    def _next_outcome(self) -> GraspStep:
+        step = grasp_step(self.outcome_script[min(self._outcome_index, len(self.outcome_script) - 1)])
         self._outcome_index += 1
-        self.outcomes_drawn.append(outcome)
-        return outcome
+        self.outcomes_drawn.append(step.outcome)
+        return step
+
+    def _next(self, script: list, counter: str):
+        index = getattr(self, counter)
+        setattr(self, counter, index + 1)
+        return script[min(index, len(script) - 1)]
 
     def _check_epoch(self, epoch: int, what: str) -> None:
         if epoch != self._epoch:
@@ -333,25 +544,44 @@ class StubDriver(Manipulator):
             side = Side.parse(side)
         except ValueError as exc:
             raise InvalidTarget(str(exc)) from None
+        already_there = self._side is side
+        step = MoveStep("ok") if already_there else self._next(self.move_script, "_move_index")
+        if step.outcome == "unreachable":
+            raise TargetUnreachable(f"scripted: the base cannot reach the {side.value} side")
         self.calls.append(("move", side))
         self.moves_started += 1
-        already_there = self._side is side
         if not already_there:
             self._side = None
-        return ActionHandle("move_to_side", self._move_steps(side, already_there, self._epoch),
-                            on_cancel=lambda: self._on_cancel("move_to_side", release=False))
+        return ActionHandle("move_to_side", self._move_steps(side, already_there, step, self._epoch),
+                            on_cancel=lambda: self._on_cancel("move_to_side", release=False),
+                            timeout=self.action_timeout if step.outcome == "timeout" else None)
 
-    def _move_steps(self, side: Side, already_there: bool, epoch: int) -> Generator[Step, None, None]:
+    def _move_steps(self, side: Side, already_there: bool, step: MoveStep,
+                    epoch: int) -> Generator[Step, None, None]:
         if already_there:
             return None
-        n, total = self.move_polls, self.robot_times["move"]
+        n, total = step.polls or self.move_polls, self.robot_times["move"]
+        if step.outcome == "timeout":
+            yield from self._stall("drive", epoch, "move_to_side")
         for k in range(1, n + 1):
             self._check_epoch(epoch, "move_to_side")
             self._robot_time += total / n
             yield "drive", k / n, total * k / n
+            if step.outcome == "fault" and k >= max(1, n // 2):
+                raise DriverFault("scripted: base controller fault during the move")
         self._check_epoch(epoch, "move_to_side")
         self._side = self._last_side = side
         return None
+
+    def _stall(self, phase: str, epoch: int, what: str) -> Generator[Step, None, None]:
+        """An action that never finishes: robot time runs on until the handle's timeout fails it."""
+        dt = self.action_timeout / 4
+        elapsed = 0.0
+        while True:
+            self._check_epoch(epoch, what)
+            self._robot_time += dt
+            elapsed += dt
+            yield phase, 0.0, elapsed
 
     def start_grasp_pull(self, grasp_point, target) -> ActionHandle:
         """Start a grasp at ``grasp_point`` and a pull to ``target`` with the next scripted outcome.
@@ -365,17 +595,22 @@ class StubDriver(Manipulator):
         ws = self.workspace()
         ws.check(pick, "grasp point")
         ws.check(goal, "pull target")
-        outcome = self._next_outcome()
+        step = self._next_outcome()
         self.grasps_started += 1
         self.calls.append(("grasp_pull", tuple(pick.tolist()), tuple(goal.tolist())))
-        return ActionHandle("grasp_pull", self._grasp_steps(pick, goal, outcome, self._epoch),
-                            on_cancel=lambda: self._on_cancel("grasp_pull", release=True))
+        return ActionHandle("grasp_pull", self._grasp_steps(pick, goal, step, self._epoch),
+                            on_cancel=lambda: self._on_cancel("grasp_pull", release=True),
+                            timeout=self.action_timeout if step.outcome == "timeout" else None)
 
-    def _grasp_steps(self, pick: np.ndarray, goal: np.ndarray, outcome: str,
+    def _grasp_steps(self, pick: np.ndarray, goal: np.ndarray, step: GraspStep,
                      epoch: int) -> Generator[Step, None, GraspResult]:
-        n, total = self.grasp_polls, self.robot_times["grasp"]
+        n, total = step.polls or self.grasp_polls, self.robot_times["grasp"]
+        outcome = step.outcome
         wall0 = wall_clock()
         side = self._side
+        if outcome == "timeout":
+            self.gripper_closed = True
+            yield from self._stall("grasp", epoch, "grasp_pull")
         if outcome == "unreachable":
             raise TargetUnreachable(
                 f"scripted: no arm motion reaches grasp point {np.round(pick, 3).tolist()} from the "
@@ -398,7 +633,12 @@ class StubDriver(Manipulator):
         if outcome == "slip":
             raise GraspSlipped(
                 f"scripted: the cloth slipped after {100 * frac:.0f}% of the pull, at {np.round(where, 3).tolist()}")
+        before = self._coverage
         self.successes += 1
+        if step.coverage is not None:
+            self._coverage = step.coverage
+        elif step.gain is not None:
+            self._coverage = round(min(1.0, before + step.gain), 6)
         return GraspResult(
             grasp_point=pick.copy(), target=goal.copy(), release_point=goal.copy(),
             pulled=float(np.linalg.norm(goal - pick)), robot_time=total, wall_time=wall_clock() - wall0,
@@ -434,29 +674,39 @@ class StubDriver(Manipulator):
         x = -self.bed.length / 2 + self.coverage * self.bed.length
         return np.array([x, side.sign * self.bed.width / 2, self.bed.height + BLANKET_THICKNESS])
 
-    def _capture(self, view: str, pose: Pose, side: Side | None) -> Observation:
-        key = (view, self._side or self._last_side, self.coverage)
-        if key not in self._renders:
-            if len(self._renders) > 32:
-                self._renders.clear()
-            self._renders[key] = render_scene(self.bed, self.coverage, self.intrinsics, pose)
-        rgb, depth = self._renders[key]
+    def _capture(self, view: str, pose: Pose, side: Side | None, step: ViewStep | None = None) -> Observation:
+        intrinsics = self.intrinsics
+        if step is not None and step.kind == "files":
+            rgb, depth = step.rgb, step.depth
+            h, w = depth.shape
+            if (w, h) != self.image_size:
+                intrinsics = CameraIntrinsics.from_fovy(w, h, CAMERA_FOVY_DEG)
+        else:
+            rgb, depth = _cached_render(self.bed, self.coverage, self.intrinsics, tuple(pose.position.tolist()),
+                                        tuple(pose.rotation.ravel().tolist()))
         corner = self.blanket_corner()
-        uv, _ = project(corner, self.intrinsics, pose)
+        uv, _ = project(corner, intrinsics, pose)
+        if step is not None and step.kind == "hidden":
+            uv = np.array([np.nan, np.nan])
+        if step is not None and step.kind == "garbage":
+            h, w = depth.shape
+            depth = np.full((h // 2, w // 3), np.nan, np.float32)
         return Observation(
-            rgb=rgb.copy(), depth=depth.copy(), intrinsics=self.intrinsics, camera_pose=pose, robot=self.name,
+            rgb=rgb.copy(), depth=depth.copy(), intrinsics=intrinsics, camera_pose=pose, robot=self.name,
             side=side, timestamp=self._robot_time,
             info={"coverage": self.coverage, "corner_uv": (float(uv[0]), float(uv[1])),
                   "corner_xyz": tuple(corner.tolist()), "camera": view},
         )
 
     def observe(self) -> Observation:
-        """The head camera's synthetic RGB-D from the current side (while moving: from the last side,
-        with ``side=None``).  Raises :class:`DriverFault` if ``fail_observe`` is set."""
+        """The head camera's next scripted frame from the current side (while moving: from the last side,
+        with ``side=None``).  Raises :class:`DriverFault` if ``fail_observe`` is set or the script says
+        ``fault``."""
         self.calls.append(("observe",))
-        if self.fail_observe:
+        step = self._next(self.view_script, "_view_index")
+        if self.fail_observe or step.kind == "fault":
             raise DriverFault("scripted: the head camera returned no frame")
-        return self._capture("head", self.head_camera_pose(), self._side)
+        return self._capture("head", self.head_camera_pose(), self._side, step)
 
     def observe_top(self) -> Observation:
         """The top-down camera's synthetic RGB-D (``side`` is ``None``; ``fail_observe`` does not apply)."""

@@ -161,7 +161,7 @@ def test_select_pick_point_without_observation():
 
 
 def test_select_pick_point_none_is_failure_with_the_strategys_reason():
-    d = _driver(coverage=[1.0])  # the corner lies outside the head camera's view
+    d = _driver(observations=[{"corner": "hidden"}])  # the blanket's corner is hidden from the head camera
     _observe_into_blackboard(d)
     s = _setup(SelectPickPoint(), d)
     s.tick_once()
@@ -463,7 +463,7 @@ def test_attempt_record_contents():
 
 
 def test_no_pick_point_attempts_record_the_strategys_reason():
-    d = _driver(coverage=[1.0])
+    d = _driver(observations=[{"corner": "hidden"}])
     root = _setup(_side_tree(attempts=2), d)
     _tick_until_done(root)
     attempts = BB.get("/bed/attempts")

@@ -10,6 +10,7 @@ from bedtask.errors import ConfigError
 from bedtask.geometry import half_top_corners, project
 from bedtask.pickpoints import STRATEGIES, PickPointResult, PickPointStrategy, make_strategy
 from bedtask.types import PickPoint, Side
+from drivers.stub import view_step
 
 
 def test_registry_has_the_simple_strategies_and_suggests_names():
@@ -167,7 +168,7 @@ def test_oracle_on_the_stub_uses_its_corner_pixel(stub):
     obs = stub.observe()
     r = make_strategy("oracle").select(obs, Side.BOTTOM)
     assert r.ok and (r.point.u, r.point.v) == pytest.approx(obs.info["corner_uv"])
-    stub.successes = 4  # coverage 1.0: the blanket's corner is at the foot, outside the head camera's view
+    stub.view_script = [view_step({"corner": "hidden"})]  # the blanket's corner hidden from the head camera
     assert make_strategy("oracle").select(stub.observe(), Side.BOTTOM).reason == "corner hidden"
 
 
