@@ -13,6 +13,7 @@ import time
 import urllib.error
 import urllib.request
 from pathlib import Path
+from urllib.parse import parse_qs, urlsplit
 
 import cv2
 import numpy as np
@@ -32,6 +33,12 @@ def human():
     strategy = make_strategy("human", {"timeout": 20.0, "announce": False})
     yield strategy
     strategy.close()
+
+
+def at(url: str, path: str) -> str:
+    """``path`` on the server whose page is at ``url`` (with its token), with that token."""
+    parts = urlsplit(url)
+    return f"{parts.scheme}://{parts.netloc}/{path}{'&' if '?' in path else '?'}{parts.query}"
 
 
 def get(url: str):
@@ -74,7 +81,7 @@ def test_registered_and_binds_localhost_on_a_free_port(human):
     assert "human" in STRATEGIES and human.name == "human"
     url = human.serve()
     assert url.startswith("http://127.0.0.1:") and human.server._httpd.server_address[0] == "127.0.0.1"
-    assert int(url.rsplit(":", 1)[1].strip("/")) > 0
+    assert urlsplit(url).port > 0 and parse_qs(urlsplit(url).query)["token"] == [human.server.token]
 
 
 def test_a_click_becomes_the_pick_point(human):
@@ -84,19 +91,19 @@ def test_a_click_becomes_the_pick_point(human):
     url = human.server.url
     status, page = get(url)
     assert status == 200 and b"bedtask" in page and b"/api/click" in page
-    _, state = get(url + "api/state")
+    _, state = get(at(url, "api/state"))
     req = state["request"]
     assert (req["side"], req["attempt"], req["max_attempts"], req["width"], req["height"]) == \
         ("bottom", 1, 4, 640, 480)
     assert req["prompt"] == "click the blanket corner to grasp" and req["images"] == ["depth"]
-    _, png = get(url + f"api/image/{req['id']}/depth.png")
+    _, png = get(at(url, f"api/image/{req['id']}/depth.png"))
     img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
     assert img.shape == (480, 640, 3)
-    assert post(url + "api/click", {"request_id": req["id"], "u": 401, "v": 299})[0] == 200
+    assert post(at(url, "api/click"), {"request_id": req["id"], "u": 401, "v": 299})[0] == 200
     r = human.poll()
     assert r.ok and (r.point.u, r.point.v) == (401, 299)
     assert r.info["request_id"] == req["id"] and r.info["image"] == "depth" and r.info["wait_s"] >= 0
-    assert get(url + "api/state")[1]["request"] is None  # answered: the page goes idle
+    assert get(at(url, "api/state"))[1]["request"] is None  # answered: the page goes idle
 
 
 @pytest.mark.parametrize("body, message", [
@@ -110,7 +117,7 @@ def test_a_click_becomes_the_pick_point(human):
 def test_clicks_outside_the_image_or_malformed_are_400(human, body, message):
     human.start(OBS, "bottom")
     url, rid = human.server.url, human.server.current.id
-    status, reply = post(url + "api/click", {"request_id": rid, **body})
+    status, reply = post(at(url, "api/click"), {"request_id": rid, **body})
     assert status == 400 and message in reply["error"]
     assert human.poll().status == "pending"  # the request stays open for a good click
 
@@ -118,25 +125,25 @@ def test_clicks_outside_the_image_or_malformed_are_400(human, body, message):
 def test_bodies_that_are_not_json_objects_are_400(human):
     human.start(OBS, "bottom")
     url = human.server.url
-    status, reply = post(url + "api/click", None, raw=b"u=1&v=2")
+    status, reply = post(at(url, "api/click"), None, raw=b"u=1&v=2")
     assert status == 400 and "not JSON" in reply["error"]
-    status, reply = post(url + "api/click", [1, 2])
+    status, reply = post(at(url, "api/click"), [1, 2])
     assert status == 400 and "JSON object" in reply["error"]
-    status, reply = post(url + "api/click", {"u": 1, "v": 2})
+    status, reply = post(at(url, "api/click"), {"u": 1, "v": 2})
     assert status == 400 and "request_id" in reply["error"]
 
 
 def test_a_foreign_or_stale_request_id_is_409(human):
     human.start(OBS, "bottom")
     url, first = human.server.url, human.server.current.id
-    status, reply = post(url + "api/click", {"request_id": "0123456789abcdef", "u": 5, "v": 5})
+    status, reply = post(at(url, "api/click"), {"request_id": "0123456789abcdef", "u": 5, "v": 5})
     assert status == 409 and f"the current request is {first}" in reply["error"]
-    assert post(url + "api/click", {"request_id": first, "u": 5, "v": 5})[0] == 200
-    status, reply = post(url + "api/click", {"request_id": first, "u": 6, "v": 6})
+    assert post(at(url, "api/click"), {"request_id": first, "u": 5, "v": 5})[0] == 200
+    status, reply = post(at(url, "api/click"), {"request_id": first, "u": 6, "v": 6})
     assert status == 409 and "already answered" in reply["error"]
     assert human.poll().point.u == 5
     human.start(OBS, "bottom")  # the next attempt: the old id stays refused
-    status, reply = post(url + "api/click", {"request_id": first, "u": 7, "v": 7})
+    status, reply = post(at(url, "api/click"), {"request_id": first, "u": 7, "v": 7})
     assert status == 409 and reply["current"] == human.server.current.id
     assert human.poll().status == "pending"
 
@@ -148,19 +155,19 @@ def test_timeout_gives_none_and_withdraws_the_request():
         r = settle(human)
         assert r.status == "none" and r.reason == "no click within 0.3 s" and r.info["request_id"] == rid
         assert human.server.current is None
-        assert post(human.server.url + "api/click", {"request_id": rid, "u": 1, "v": 1})[0] == 409
+        assert post(at(human.server.url, "api/click"), {"request_id": rid, "u": 1, "v": 1})[0] == 409
 
 
 def test_cancel_withdraws_the_request(human):
     human.start(OBS, "bottom")
     url, rid = human.server.url, human.server.current.id
     human.cancel()
-    assert get(url + "api/state")[1]["request"] is None
-    assert get(url + "api/state")[1]["version"] == 2
-    status, reply = post(url + "api/click", {"request_id": rid, "u": 1, "v": 1})
+    assert get(at(url, "api/state"))[1]["request"] is None
+    assert get(at(url, "api/state"))[1]["version"] == 2
+    status, reply = post(at(url, "api/click"), {"request_id": rid, "u": 1, "v": 1})
     assert status == 409 and "no open request" in reply["error"]
     with pytest.raises(urllib.error.HTTPError) as info:
-        get(url + f"api/image/{rid}/depth.png")
+        get(at(url, f"api/image/{rid}/depth.png"))
     assert info.value.code == 404
     assert human.poll().reason == "poll() before start()"
 
@@ -169,12 +176,12 @@ def test_a_closed_page_fails_the_attempt():
     with make_strategy("human", {"close_grace": 0.2, "announce": False}) as human:
         human.start(OBS, "bottom")
         url = human.server.url
-        get(url + "api/state")  # a page is open ...
-        assert post(url + "api/closed", None, raw=b"")[0] == 204  # ... and unloads (its beacon)
-        get(url + "api/state")  # a reload within the grace period keeps the attempt alive
+        get(at(url, "api/state"))  # a page is open ...
+        assert post(at(url, "api/closed"), None, raw=b"")[0] == 204  # ... and unloads (its beacon)
+        get(at(url, "api/state"))  # a reload within the grace period keeps the attempt alive
         time.sleep(0.3)
         assert human.poll().status == "pending"
-        post(url + "api/closed", None, raw=b"")
+        post(at(url, "api/closed"), None, raw=b"")
         r = settle(human)
         assert r.status == "none" and r.reason == "the click page was closed"
 
@@ -183,9 +190,10 @@ def test_a_page_closed_during_a_long_poll_is_noticed():
     with make_strategy("human", {"close_grace": 0.1, "announce": False}) as human:
         human.start(OBS, "bottom")
         host, port = human.server._httpd.server_address[:2]
-        version = get(human.server.url + "api/state")[1]["version"]
+        version = get(at(human.server.url, "api/state"))[1]["version"]
         sock = socket.create_connection((host, port))
-        sock.sendall(f"GET /api/state?after={version}&wait=20 HTTP/1.1\r\nHost: x\r\n\r\n".encode())
+        sock.sendall(f"GET /api/state?after={version}&wait=20&token={human.server.token} HTTP/1.1\r\n"
+                     f"Host: 127.0.0.1:{port}\r\n\r\n".encode())
         time.sleep(0.2)
         sock.close()  # the tab is closed while its poll is held
         r = settle(human, timeout=3)
@@ -195,7 +203,7 @@ def test_a_page_closed_during_a_long_poll_is_noticed():
 def test_a_page_that_stops_sending_heartbeats_fails_the_attempt():
     with make_strategy("human", {"heartbeat_timeout": 0.2, "announce": False}) as human:
         human.start(OBS, "bottom")
-        get(human.server.url + "api/state")
+        get(at(human.server.url, "api/state"))
         r = settle(human)
         assert r.status == "none" and r.reason.startswith("the click page stopped responding")
 
@@ -211,12 +219,12 @@ def test_without_a_page_ever_opened_only_the_timeout_applies():
 
 def test_a_long_poll_answers_when_a_request_is_published(human):
     url = human.serve()
-    version = get(url + "api/state")[1]["version"]
+    version = get(at(url, "api/state"))[1]["version"]
     got = {}
 
     def waiter():
         t = time.monotonic()
-        got["state"] = get(url + f"api/state?after={version}&wait=10")[1]
+        got["state"] = get(at(url, f"api/state?after={version}&wait=10"))[1]
         got["dt"] = time.monotonic() - t
 
     th = threading.Thread(target=waiter)
@@ -263,17 +271,17 @@ def test_show_rgb_serves_both_images():
         human.start(OBS, "bottom")
         req = human.server.current
         assert list(req.images) == ["depth", "rgb"]
-        _, png = get(human.server.url + f"api/image/{req.id}/rgb.png")
+        _, png = get(at(human.server.url, f"api/image/{req.id}/rgb.png"))
         rgb = cv2.cvtColor(cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
         np.testing.assert_array_equal(rgb, OBS.rgb)
-        assert post(human.server.url + "api/click", {"request_id": req.id, "u": 3, "v": 4, "image": "rgb"})[0] == 200
+        assert post(at(human.server.url, "api/click"), {"request_id": req.id, "u": 3, "v": 4, "image": "rgb"})[0] == 200
         assert human.poll().info["image"] == "rgb"
 
 
 def test_synchronous_select_blocks_until_the_click(human):
     def person():
         req = wait_for(lambda: human.server.current if human.server.running else None)
-        post(human.server.url + "api/click", {"request_id": req.id, "u": 12.5, "v": 7})
+        post(at(human.server.url, "api/click"), {"request_id": req.id, "u": 12.5, "v": 7})
 
     th = threading.Thread(target=person)
     th.start()
@@ -286,9 +294,9 @@ def test_unknown_paths_are_404(human):
     url = human.serve()
     for path in ("nothing", "api/image/abc/depth.png", "api/image/x"):
         with pytest.raises(urllib.error.HTTPError) as info:
-            get(url + path)
+            get(at(url, path))
         assert info.value.code == 404
-    assert post(url + "api/nothing", {})[0] == 404
+    assert post(at(url, "api/nothing"), {})[0] == 404
 
 
 @pytest.mark.parametrize("params, message", [
@@ -440,7 +448,7 @@ def test_browser_stale_request_is_refused_and_timeout_gives_none(browser):
         open_request(browser, human)
         status, reply = browser.execute_async_script("""
             const done = arguments[arguments.length - 1];
-            fetch("/api/click", {method: "POST", headers: {"Content-Type": "application/json"},
+            fetch("/api/click" + location.search, {method: "POST", headers: {"Content-Type": "application/json"},
                                  body: JSON.stringify({request_id: arguments[0], u: 10, v: 10})})
               .then(async r => done([r.status, await r.json()]));""", stale)
         assert status == 409 and "is not the current request" in reply["error"]
@@ -458,3 +466,62 @@ def test_browser_closing_the_page_fails_the_attempt(browser):
         browser.get("about:blank")  # the person closes the page
         r = settle(human, timeout=5)
         assert r.status == "none" and r.reason == "the click page was closed"
+
+
+def test_browser_another_origin_cannot_click(browser):
+    """A page from another origin in the operator's browser (even one that knew the token) cannot click."""
+    import http.server
+
+    class Attacker(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802
+            body = b"<!doctype html><title>attacker</title><p>nothing to see"
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args):
+            pass
+
+    evil = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Attacker)
+    threading.Thread(target=evil.serve_forever, daemon=True).start()
+    try:
+        with make_strategy("human", {"announce": False}) as human:
+            human.start(OBS, "bottom")
+            rid = human.server.current.id
+            browser.get(f"http://localhost:{evil.server_address[1]}/")
+            results = browser.execute_async_script("""
+                const [url, rid, done] = arguments, body = JSON.stringify({request_id: rid, u: 1, v: 2});
+                const tries = [
+                  fetch(url, {method: "POST", mode: "no-cors", body: body}).then(() => "sent"),
+                  fetch(url, {method: "POST", headers: {"Content-Type": "application/json"}, body: body})
+                    .then(r => "read " + r.status),
+                  fetch(url.replace("/api/click", "/api/state")).then(async r => "read " + await r.text()),
+                ];
+                Promise.all(tries.map(p => p.catch(e => "blocked: " + e))).then(done);""",
+                at(human.server.url, "api/click"), rid)
+            assert not any(r.startswith("read") for r in results), results  # nothing readable came back
+            time.sleep(0.2)
+            assert human.server.click_for(rid) is None and human.poll().status == "pending"
+            assert post(at(human.server.url, "api/click"), {"request_id": rid, "u": 3, "v": 4})[0] == 200
+            assert settle(human).point.as_int() == (3, 4)
+    finally:
+        evil.shutdown()
+        evil.server_close()
+
+
+def test_browser_page_with_a_stale_token_says_so(browser):
+    """A page left open while the server restarts (a new token) says what to do instead of failing silently."""
+    from selenium.webdriver.common.by import By
+
+    with make_strategy("human", {"announce": False}) as human:
+        human.start(OBS, "bottom")
+        open_request(browser, human)
+        port = human.server._httpd.server_address[1]
+    with make_strategy("human", {"port": port, "announce": False}) as human:
+        human.start(OBS, "bottom")
+        assert wait_for(lambda: "open the address bedtask printed" in browser.find_element(By.ID, "status").text,
+                        timeout=8), browser.find_element(By.ID, "status").text
+        assert human.server.last_seen is None  # its polls are refused: not a heartbeat
+        open_request(browser, human)  # the new address works
