@@ -16,6 +16,8 @@ listing (``bedtask nodes``) and docs/yaml-format.md lists them.
 
 from __future__ import annotations
 
+import math
+import reprlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,8 +39,8 @@ TYPES = ("int", "float", "bool", "str", "mapping", "list", "key")
 class Param:
     """One parameter of a node type.
 
-    ``type`` is one of :data:`TYPES` (``float`` accepts integers; ``key`` is a
-    blackboard key: a string starting with ``/``); ``choices`` restricts the
+    ``type`` is one of :data:`TYPES` (``float`` accepts integers, and only finite
+    numbers; ``key`` is a blackboard key: a string starting with ``/``); ``choices`` restricts the
     value; ``check`` returns an error message for a bad value (or ``None``);
     ``nullable`` lets ``null`` through.
     """
@@ -73,7 +75,11 @@ class Param:
             "key": isinstance(value, str) and value.startswith("/") and len(value) > 1 and "." not in value,
         }[self.type]
         if not ok:
+            if self.type == "int" and isinstance(value, float) and value.is_integer():
+                return f"must be {self.describe()}, got {_show(value)}: write {int(value)}"
             return f"must be {self.describe()}, got {_show(value)}"
+        if self.type == "float" and not _finite(value):
+            return f"must be a finite number, got {_show(value)}"
         if self.choices is not None and value not in self.choices:
             return f"must be one of {', '.join(map(str, self.choices))}; got {_show(value)}"
         if self.check is not None:
@@ -90,16 +96,28 @@ class Param:
         return words + (" or null" if self.nullable else "")
 
 
+def _finite(value: float) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an integer past the float range
+        return False
+
+
+_REPR = reprlib.Repr()
+_REPR.maxstring = _REPR.maxother = 60
+
+
 def _show(value: Any) -> str:
+    """``value`` for an error message (cut short: a message never quotes much of a file)."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
-        return repr(value)
+        return _REPR.repr(value)
     if isinstance(value, dict):
         return "a mapping"
     if isinstance(value, list):
         return "a list"
-    return f"{value!r} ({type(value).__name__})"
+    return f"{_REPR.repr(value)} ({type(value).__name__})"
 
 
 def at_least(lo: float) -> Callable[[Any], str | None]:

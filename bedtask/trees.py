@@ -40,6 +40,7 @@ from __future__ import annotations
 import difflib
 import inspect
 import re
+import reprlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -69,7 +70,37 @@ class TreeError(ConfigError):
         where = self.file or "<tree>"
         if self.line is not None:
             where += f":{self.line}"
-        return f"{where}: {self.message}"
+        message = self.message if len(self.message) <= MAX_MESSAGE else self.message[:MAX_MESSAGE - 3] + "..."
+        return _printable(f"{where}: {message}")
+
+
+#: What a task file may hold.  Past a limit the file is refused (file:line) before it can use much memory
+#: or time: aliases (``*name``) count as copies of their anchor's value, and ``Subtree`` expansions as copies
+#: of the sub-tree.
+MAX_FILE_BYTES = 1 << 20
+MAX_YAML_VALUES = 20_000  # values (scalars, lists, mappings) of one file, aliases expanded
+MAX_YAML_DEPTH = 100  # lists and mappings nested in one another
+MAX_TREE_NODES = 10_000  # nodes expanded by one load: the tree and the sub-tree templates
+MAX_TREE_DEPTH = 100  # nodes nested in one another, through sub-trees
+MAX_COPIED_VALUES = 200_000  # parameter values copied while expanding sub-trees
+MAX_MESSAGE = 1000  # characters of an error message
+
+
+def _printable(text: str) -> str:
+    """``text`` on one line: control characters (newlines included) and unpaired surrogates escaped."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else ascii(c)[1:-1] for c in text)
+
+
+_REPR = reprlib.Repr()
+_REPR.maxstring = _REPR.maxother = 60
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxtuple, _REPR.maxset, _REPR.maxdict = 2, 4, 4, 4, 4
+
+
+def _short(value: Any) -> str:
+    """``repr(value)``, cut short: error messages quote values, never a file's contents."""
+    return _REPR.repr(value)
 
 
 # --------------------------------------------------------------------------- YAML with line numbers
@@ -104,7 +135,75 @@ class YList(list):
 
 
 class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader, with line numbers kept and limits on what a file expands to.
+
+    Composing counts every value, an alias as a copy of its anchor's value (:data:`MAX_YAML_VALUES`), and
+    the nesting (:data:`MAX_YAML_DEPTH`), so an exponential shape (anchors of aliases of aliases, "billion
+    laughs") or deep brackets are refused at the line that crosses the limit, before anything is copied.
+    """
+
     filename = "<string>"
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self.values = 0  # values composed so far, aliases expanded
+        self.depth = 0
+        self.sizes: dict[yaml.Node, int] = {}  # node -> the number of values it expands to
+
+    def _count(self, n: int, mark) -> None:
+        self.values += n
+        if self.values > MAX_YAML_VALUES:
+            raise TreeError(f"the file expands to more than {MAX_YAML_VALUES} values (an alias *name counts as a "
+                            "copy of its anchor's value)", self.filename, mark.line + 1)
+
+    def compose_node(self, parent, index):
+        mark = self.peek_event().start_mark
+        if self.check_event(yaml.AliasEvent):
+            node = super().compose_node(parent, index)
+            if node not in self.sizes:
+                raise TreeError("an alias refers to the value it is inside of (a recursive value)", self.filename,
+                                mark.line + 1)
+            self._count(self.sizes[node], mark)
+            return node
+        self._count(1, mark)
+        self.depth += 1
+        if self.depth > MAX_YAML_DEPTH:
+            raise TreeError(f"lists and mappings are nested deeper than {MAX_YAML_DEPTH} levels", self.filename,
+                            mark.line + 1)
+        try:
+            node = super().compose_node(parent, index)
+        finally:
+            self.depth -= 1
+        if isinstance(node, yaml.SequenceNode):
+            self.sizes[node] = 1 + sum(self.sizes[c] for c in node.value)
+        elif isinstance(node, yaml.MappingNode):
+            self.sizes[node] = 1 + sum(self.sizes[k] + self.sizes[v] for k, v in node.value)
+        else:
+            self.sizes[node] = 1
+        return node
+
+    def construct_object(self, node, deep=False):
+        try:
+            return super().construct_object(node, deep)
+        except (TreeError, yaml.YAMLError):
+            raise
+        except (ValueError, TypeError, KeyError, AttributeError, OverflowError, IndexError) as exc:
+            # a scalar PyYAML resolves or is told (!!int, !!timestamp, ...) to read, that does not read so
+            what = node.tag.rpartition(":")[2] or "value"
+            why = f" ({_short(str(exc))[1:-1]})" if isinstance(exc, ValueError) and str(exc) else ""
+            if what == "int" and "digits" in str(exc):
+                why = " (too many digits)"
+            value = _short(node.value) if isinstance(node, yaml.ScalarNode) else f"this {node.id}"
+            raise TreeError(f"cannot read {value} as a YAML {what}{why}", self.filename,
+                            node.start_mark.line + 1) from None
+
+
+# YAML 1.1 (PyYAML) reads a float only with a dot and a signed exponent (1.0e+3); read 1e3, 1E-3, 2.5e3 and
+# .5e3 as floats too, as YAML 1.2 and JSON do.
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
 
 
 def _construct_mapping(loader: _Loader, node: yaml.MappingNode) -> YMap:
@@ -115,9 +214,10 @@ def _construct_mapping(loader: _Loader, node: yaml.MappingNode) -> YMap:
         key = loader.construct_object(key_node, deep=True)
         kline = key_node.start_mark.line + 1
         if not isinstance(key, str | int | float | bool) or key is None:
-            raise TreeError(f"mapping keys must be plain words, got {key!r}", loader.filename, kline)
+            raise TreeError(f"mapping keys must be plain words, got {_kind_of(key)}", loader.filename, kline)
         if key in m:
-            raise TreeError(f"duplicate key {key!r} (first given on line {m.key_lines[key]})", loader.filename, kline)
+            raise TreeError(f"duplicate key {_short(key)} (first given on line {m.key_lines[key]})", loader.filename,
+                            kline)
         m[key] = loader.construct_object(value_node, deep=True)
         m.key_lines[key] = kline
         m.value_lines[key] = value_node.start_mark.line + 1
@@ -137,35 +237,61 @@ _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _constru
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _construct_sequence)
 
 
+def _clip(text: str, n: int = 160) -> str:
+    """PyYAML's problem text, cut short (it may quote the file: an anchor's or a tag's name)."""
+    return text if len(text) <= n else text[:n - 3] + "..."
+
+
 def load_yaml(path: str | Path, text: str | None = None) -> Any:
     """Parse a YAML file into :class:`YMap`/:class:`YList`/scalars, raising :class:`TreeError` for any problem."""
     path = Path(path)
     if text is None:
         try:
-            text = path.read_text(encoding="utf-8")
+            with open(path, "rb") as f:
+                raw = f.read(MAX_FILE_BYTES + 1)  # never more, whatever the file is (/dev/zero)
         except FileNotFoundError:
             raise TreeError("no such file", path) from None
         except IsADirectoryError:
             raise TreeError("is a directory, not a YAML file", path) from None
-        except UnicodeDecodeError as exc:
-            raise TreeError(f"not a UTF-8 text file ({exc.reason} at byte {exc.start})", path) from None
         except OSError as exc:
             raise TreeError(f"cannot read: {exc.strerror}", path) from None
-    loader = _Loader(text)
+        if len(raw) > MAX_FILE_BYTES:
+            raise TreeError(f"the file is larger than {MAX_FILE_BYTES // 1024} KiB: not a task file", path,
+                            raw.count(b"\n", 0, MAX_FILE_BYTES) + 1)
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise TreeError(f"not a UTF-8 text file ({exc.reason} at byte {exc.start})", path,
+                            raw.count(b"\n", 0, exc.start) + 1) from None
+    elif len(text) > MAX_FILE_BYTES:
+        raise TreeError(f"the text is longer than {MAX_FILE_BYTES // 1024} KiB: not a task file", path,
+                        text.count("\n", 0, MAX_FILE_BYTES) + 1)
+    try:
+        loader = _Loader(text)
+    except yaml.reader.ReaderError as exc:  # a character YAML does not allow, anywhere in the text
+        code = exc.character if isinstance(exc.character, int) else ord(exc.character)
+        what = "control character" if code < 0x20 or 0x7F <= code <= 0x9F else "character"
+        raise TreeError(f"{what} U+{code:04X} is not allowed in a YAML file (inside double quotes, write it as "
+                        f"an escape: \"\\x{code:02X}\")" if code <= 0xFF else
+                        f"{what} U+{code:04X} is not allowed in a YAML file", path,
+                        text.count("\n", 0, exc.position) + 1) from None
     loader.filename = str(path)
     try:
         data = loader.get_single_data()
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark is not None else None
-        what = exc.problem or exc.context or "invalid YAML"
+        what = _clip(exc.problem or exc.context or "invalid YAML")
         ctx = ""
         if exc.context and exc.problem:
             cline = exc.context_mark.line + 1 if exc.context_mark is not None else None
-            ctx = f" ({exc.context}" + (f" started on line {cline}" if cline and cline != line else "") + ")"
+            ctx = f" ({_clip(exc.context)}" + (f" started on line {cline}" if cline and cline != line else "") + ")"
         raise TreeError(f"YAML syntax error: {what}{ctx}", path, line) from None
     except yaml.YAMLError as exc:
-        raise TreeError(f"YAML error: {exc}", path) from None
+        raise TreeError(f"YAML error: {_clip(str(exc))}", path) from None
+    except RecursionError:  # a safety net: MAX_YAML_DEPTH stops nesting long before the interpreter's limit
+        raise TreeError(f"lists and mappings are nested too deeply (at most {MAX_YAML_DEPTH} levels)", path) \
+            from None
     finally:
         loader.dispose()
     if data is None:
@@ -368,20 +494,34 @@ class _Unresolved(str):
     """A value still holding a ``${arg}`` placeholder (sub-tree template check): its type is not checked."""
 
 
-def _substitute(value: Any, scope: _Scope, file: str, line: int) -> Any:
+class _Budget:
+    """How many parameter values one load has copied, against :data:`MAX_COPIED_VALUES`."""
+
+    def __init__(self) -> None:
+        self.copied = 0
+
+    def spend(self, file: str, line: int) -> None:
+        self.copied += 1
+        if self.copied > MAX_COPIED_VALUES:
+            raise TreeError(f"expanding the sub-trees copies more than {MAX_COPIED_VALUES} parameter values "
+                            "(each Subtree copies its sub-tree's)", file, line)
+
+
+def _substitute(budget: _Budget, value: Any, scope: _Scope, file: str, line: int) -> Any:
+    budget.spend(file, line)
     if not isinstance(value, str) or "${" not in value:
         if isinstance(value, YMap):
             out = YMap()
             out.file, out.line = value.file, value.line
             out.key_lines, out.value_lines = value.key_lines, value.value_lines
             for k, v in value.items():
-                out[k] = _substitute(v, scope, file, value.line_of(k, True))
+                out[k] = _substitute(budget, v, scope, file, value.line_of(k, True))
             return out
         if isinstance(value, YList):
             out_l = YList()
             out_l.file, out_l.line, out_l.item_lines = value.file, value.line, value.item_lines
             for i, v in enumerate(value):
-                out_l.append(_substitute(v, scope, file, value.item_lines[i]))
+                out_l.append(_substitute(budget, v, scope, file, value.item_lines[i]))
             return out_l
         return value
     names = _PLACEHOLDER.findall(value)
@@ -407,7 +547,15 @@ def _kind_of(value: Any) -> str:
         return "a list"
     if value is None:
         return "nothing (null)"
-    return f"{type(value).__name__} {value!r}"
+    return f"{type(value).__name__} {_short(value)}"
+
+
+def _type_of(value: Any) -> str:
+    """What ``value`` is, in words, without quoting it (for another file's contents)."""
+    if isinstance(value, dict | list) or value is None:
+        return _kind_of(value)
+    return {str: "a string", int: "an integer", float: "a number", bool: "true or false"}.get(
+        type(value), f"a {type(value).__name__}")
 
 
 def _joined(problem: str) -> str:
@@ -416,6 +564,8 @@ def _joined(problem: str) -> str:
 
 
 def _suggest(word: str, options) -> str:
+    if len(str(word)) > 100:
+        return ""
     close = difflib.get_close_matches(str(word), list(options), n=1, cutoff=0.6)
     return f"; did you mean {close[0]!r}?" if close else ""
 
@@ -425,12 +575,22 @@ class _Parser:
 
     def __init__(self) -> None:
         self.docs: dict[str, YMap] = {}
+        #: file -> YAML text given instead of the file's contents (``load(path, text=...)``)
+        self.texts: dict[str, str] = {}
+        self.nodes = 0  # nodes expanded, against MAX_TREE_NODES
+        self.depth = 0
+        self.budget = _Budget()
 
-    def document(self, path: str | Path) -> YMap:
+    def document(self, path: str | Path, included_from: tuple[str, int, str] | None = None) -> YMap:
+        """The parsed file ``path``; ``included_from`` is ``(file, line, as written)`` of a ``Subtree file:``."""
         path = str(Path(path))
         if path not in self.docs:
-            data = load_yaml(path)
+            data = load_yaml(path, self.texts.get(path))
             if not isinstance(data, YMap):
+                if included_from is not None:  # say what it is, never what it holds
+                    file, line, other = included_from
+                    raise TreeError(f"Subtree file {other!r} is not a task file: it holds {_type_of(data)}, not a "
+                                    "mapping with 'tree:' or 'subtrees:'", file, line)
                 raise TreeError(f"a task file must be a mapping with 'tree:' (and optionally 'run:', 'subtrees:'), "
                                 f"got {_kind_of(data)}", path, getattr(data, "line", 1) or 1)
             check_top_level(data, path)
@@ -439,6 +599,20 @@ class _Parser:
 
     # -- nodes ----------------------------------------------------------------
     def node(self, raw: Any, scope: _Scope, line: int) -> TreeNode:
+        self.nodes += 1
+        if self.nodes > MAX_TREE_NODES:
+            raise TreeError(f"the tree expands to more than {MAX_TREE_NODES} nodes (each Subtree counts as a copy "
+                            "of its sub-tree)", scope.file, getattr(raw, "line", line))
+        self.depth += 1
+        try:
+            if self.depth > MAX_TREE_DEPTH:
+                raise TreeError(f"tree nodes are nested deeper than {MAX_TREE_DEPTH} levels (sub-trees included)",
+                                scope.file, getattr(raw, "line", line))
+            return self._node(raw, scope, line)
+        finally:
+            self.depth -= 1
+
+    def _node(self, raw: Any, scope: _Scope, line: int) -> TreeNode:
         file = scope.file
         if not isinstance(raw, YMap):
             hint = ""
@@ -450,7 +624,7 @@ class _Parser:
             single = [k for k in raw if k in NODE_TYPES]
             hint = f" (write `type: {single[0]}` and its parameters beside it)" if single else ""
             raise TreeError(f"tree node has no 'type' key{hint}", file, line)
-        tname = _substitute(raw["type"], scope, file, raw.line_of("type", True))
+        tname = _substitute(self.budget, raw["type"], scope, file, raw.line_of("type", True))
         tline = raw.line_of("type", True)
         if not isinstance(tname, str) or isinstance(tname, _Unresolved):
             raise TreeError(f"'type' must be a node type name, got {_kind_of(tname)}", file, tline)
@@ -476,7 +650,7 @@ class _Parser:
                                     f"{', '.join(accepted)})", file, line)
                 continue
             vline = raw.line_of(pname, True)
-            value = _substitute(raw[pname], scope, file, vline)
+            value = _substitute(self.budget, raw[pname], scope, file, vline)
             if not isinstance(value, _Unresolved):
                 problem = spec.problem(value)
                 if problem:
@@ -484,7 +658,7 @@ class _Parser:
             params[pname] = value
         name = tname
         if "name" in raw:
-            name = _substitute(raw["name"], scope, file, raw.line_of("name", True))
+            name = _substitute(self.budget, raw["name"], scope, file, raw.line_of("name", True))
             if not isinstance(name, str) or not name.strip():
                 raise TreeError(f"'name' must be a non-empty string, got {_kind_of(name)}", file,
                                 raw.line_of("name", True))
@@ -515,7 +689,7 @@ class _Parser:
                 ports = ", ".join(sorted(nt.ports)) or "none"
                 raise TreeError(f"{nt.name} has no blackboard port {port!r}{_suggest(port, nt.ports)} "
                                 f"(ports: {ports})", scope.file, kline)
-            key = _substitute(key, scope, scope.file, bb.line_of(port, True))
+            key = _substitute(self.budget, key, scope, scope.file, bb.line_of(port, True))
             if isinstance(key, _Unresolved):
                 keys[port] = str(key)
                 continue
@@ -582,7 +756,7 @@ class _Parser:
             if not Path(target_file).is_file():
                 raise TreeError(f"Subtree file {other!r} not found (looked for {target_file})", file,
                                 raw.line_of("file", True))
-        doc = self.document(target_file)
+        doc = self.document(target_file, (file, raw.line_of("file", True), other) if other is not None else None)
         label = f"{Path(target_file).name}:{use}" if use else f"{Path(target_file).name}:tree"
         if label in scope.stack:
             chain = " -> ".join((*scope.stack, label))
@@ -682,6 +856,8 @@ class RunSpec:
     seed: int = 0
     out: str | None = None
     max_ticks: int = 100_000
+    tick_period: float | None = None
+    max_wall: float | None = None
     images: bool = False
     drivers: dict[str, dict] = field(default_factory=dict)
     strategies: dict[str, dict] = field(default_factory=dict)
@@ -701,6 +877,11 @@ RUN_FIELDS: dict[str, Param] = {
     "seed": Param("int", 0, "rollout r is reset with seed + r", check=at_least(0)),
     "out": Param("str", None, "output folder (default: runs/<file name>)", nullable=True),
     "max_ticks": Param("int", 100_000, "give a rollout up after this many ticks", check=at_least(1)),
+    "tick_period": Param("float", None, "seconds per tick: each tick is padded to it (null: the driver's, and a "
+                         "tick waiting for a pick point is padded to bedtask.run.WAIT_TICK_PERIOD)", nullable=True,
+                         check=lambda v: None if 0 <= v < float("inf") else f"must be >= 0 seconds, got {v}"),
+    "max_wall": Param("float", None, "give a rollout up after this many wall seconds (null: no limit)",
+                      nullable=True, check=lambda v: None if v > 0 else f"must be > 0 seconds, got {v}"),
     "images": Param("bool", False, "save images of every attempt"),
     "drivers": Param("mapping", None, "parameters per driver name", nullable=True),
     "strategies": Param("mapping", None, "parameters per strategy name", nullable=True),
@@ -756,32 +937,92 @@ def parse_run(doc: YMap, file: str) -> RunSpec:
     for name in spec.drivers:
         if name not in DRIVERS:
             raise TreeError(f"run option 'drivers': {DRIVERS.unknown(name)}", file, raw["drivers"].line_of(name))
+    for name, params in (raw.get("drivers") or {}).items():
+        if params:
+            check_params("driver", DRIVERS, str(name), params, file, raw["drivers"].line_of(name))
     check_strategy(spec, spec.strategy)
-    for name, params in spec.strategies.items():
-        check_strategy(spec, name, params, raw["strategies"].line_of(name))
+    for name, params in (raw.get("strategies") or {}).items():
+        check_strategy(spec, str(name), params, raw["strategies"].line_of(name), build=True)
     return spec
 
 
-def check_strategy(spec: RunSpec, name: str, params: dict | None = None, line: int | None = None) -> None:
-    """Check that strategy ``name`` exists and takes ``params`` (without building it)."""
+def check_strategy(spec: RunSpec, name: str, params: dict | None = None, line: int | None = None, *,
+                   build: bool = False) -> None:
+    """Check that strategy ``name`` exists and takes ``params``, as :func:`check_params` does."""
     from .pickpoints import STRATEGIES
 
     if name not in STRATEGIES:
         raise TreeError(str(STRATEGIES.unknown(name)), spec.file, line or spec.line("strategy"))
+    check_params("strategy", STRATEGIES, name, params, spec.file, line, build=build)
+
+
+def check_params(kind: str, registry: Registry, name: str, params: dict | None, file: str | None,
+                 line: int | None, *, build: bool = False) -> None:
+    """Check that the ``kind`` (``"strategy"``, ``"driver"``) registered in ``registry`` as ``name`` takes
+    ``params``, as building it would, and raise :class:`TreeError` at the offending line (of each value, when
+    ``params`` is a YAML mapping; else ``line``).
+
+    The names are checked against the class's declared ``PARAMS`` (:class:`~bedtask.nodespec.Param` specs)
+    or, without them, its signature; the values against the ``PARAMS``.  With ``build`` (strategies only), a
+    strategy whose ``validate_by_building`` allows it is then built once, for a combination of values its
+    constructor refuses.
+    """
     if not params:
         return
     try:
-        factory = STRATEGIES.get(name)
-        sig = inspect.signature(factory)
-    except (ConfigError, TypeError, ValueError):
-        return
-    accepted = [p for p in sig.parameters if p not in ("self", "args", "kwargs")]
-    if any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
-        return
+        factory = registry.get(name)
+    except ConfigError as exc:  # e.g. it needs a package that is not installed: run would refuse it too
+        raise TreeError(str(exc), file, line) from None
+    declared = getattr(factory, "PARAMS", None)
+    if not isinstance(declared, dict):
+        declared = None
+    accepted = list(declared) if declared is not None else _signature_params(factory)
+
+    def where(p: Any, value: bool) -> int | None:
+        return params.line_of(p, value) if isinstance(params, YMap) else line
+
     for p in params:
-        if p not in accepted:
-            raise TreeError(f"strategy {name!r} has no parameter {p!r}{_suggest(p, accepted)} "
-                            f"(accepted: {', '.join(accepted) or 'none'})", spec.file, line)
+        if accepted is not None and p not in accepted:
+            raise TreeError(f"{kind} {name!r} has no parameter {_short(p)}{_suggest(p, accepted)} "
+                            f"(accepted: {', '.join(accepted) or 'none'})", file, where(p, False))
+    for p, value in params.items():
+        problem = declared[p].problem(value) if declared is not None else None
+        if problem:
+            raise TreeError(f"{kind} {name!r}: parameter {p!r}{_joined(problem)}", file, where(p, True))
+    if build and kind == "strategy" and getattr(factory, "validate_by_building", True):
+        from .pickpoints import make_strategy
+
+        try:
+            make_strategy(name, dict(params))
+        except ConfigError as exc:
+            raise TreeError(str(exc), file, line) from None
+
+
+def _signature_params(factory: Callable) -> list[str] | None:
+    """The keyword arguments ``factory`` takes, or ``None`` if it takes any (``**kwargs``) or cannot tell."""
+    try:
+        sig = inspect.signature(factory)
+    except (TypeError, ValueError):
+        return None
+    if any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
+        return None
+    return [p for p in sig.parameters if p not in ("self", "args", "kwargs")]
+
+
+def check_node_strategies(tree: TreeNode) -> None:
+    """Check the ``strategy`` and ``params`` of every ``SelectPickPoint`` that names its own strategy."""
+    for node in tree.walk():
+        name = node.params.get("strategy") if node.type.name == "SelectPickPoint" else None
+        if isinstance(name, str):
+            params = node.params.get("params")
+            check_params("strategy", _strategies(), name, params if isinstance(params, dict) else None,
+                         getattr(params, "file", None) or node.file, node.line, build=True)
+
+
+def _strategies() -> Registry:
+    from .pickpoints import STRATEGIES
+
+    return STRATEGIES
 
 
 # --------------------------------------------------------------------------- the task file
@@ -830,16 +1071,22 @@ def check_wiring(root: TreeNode) -> None:
                                 f"node in the tree writes it (keys written: {known})", node.file, node.line)
 
 
-def load(path: str | Path) -> TaskFile:
-    """Read and validate a task file; raises :class:`TreeError` (one line, with file:line) on any problem."""
+def load(path: str | Path, text: str | None = None) -> TaskFile:
+    """Read and validate a task file; raises :class:`TreeError` (one line, with file:line) on any problem.
+
+    With ``text``, that YAML is read as the file ``path`` (which need not exist; includes start at its folder).
+    """
     parser = _Parser()
     file = str(Path(path))
+    if text is not None:
+        parser.texts[file] = text
     doc = parser.document(file)
     run = parse_run(doc, file)
     tree = None
     if "tree" in doc:
         tree = parser.node(doc["tree"], _Scope(doc, file, {}, ()), doc.line_of("tree", True))
         check_wiring(tree)
+        check_node_strategies(tree)
         # constructors may still refuse a combination of values: build once to find out, with file:line
         _build_check(tree)
     subs = doc.get("subtrees") or {}

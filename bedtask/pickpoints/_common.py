@@ -1,42 +1,107 @@
-"""Helpers shared by the strategies: parameter checks, the deprojected scene, and what lies within the
-arm's reach (``oracle`` and ``learned``).  Private to :mod:`bedtask.pickpoints`; not part of the strategy
-interface."""
+"""Helpers shared by the strategies: parameter checks and declarations, the deprojected scene, and what lies
+within the arm's reach (``oracle`` and ``learned``).  Private to :mod:`bedtask.pickpoints`; not part of the
+strategy interface.
+
+A strategy declares its parameters in ``PARAMS`` with :func:`number`, :func:`integer`, :func:`flag` and
+:func:`choice` (:class:`~bedtask.nodespec.Param` specs), so that ``bedtask validate`` checks a task file's
+values, each at its line, without building the strategy; its constructor checks them with the
+``check_*`` functions, which share the rules (:func:`number_problem`, :func:`int_problem`) and so the
+messages.
+"""
 
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import replace
 
 import numpy as np
 
 from ..errors import InvalidTarget
 from ..geometry import Workspace, deproject_image, grasp_point_from_depth
+from ..nodespec import Param
 from ..types import BedGeometry, Observation, Side
+
+_REPR = reprlib.Repr()
+_REPR.maxstring = _REPR.maxother = 60
+
+
+def number_problem(value, lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> str | None:
+    """Why ``value`` is not a finite number in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``), or ``None``."""
+    ok = not isinstance(value, bool) and isinstance(value, int | float)
+    try:
+        ok = ok and math.isfinite(value)
+    except OverflowError:  # an integer past the float range
+        ok = False
+    if ok and lo is not None:
+        ok = value > lo if lo_open else value >= lo
+    if ok and hi is not None:
+        ok = value <= hi
+    if ok:
+        return None
+    lo_s = "-inf" if lo is None else f"{lo:g}"
+    hi_s = "inf" if hi is None else f"{hi:g}"
+    bracket = "(" if lo_open or lo is None else "["
+    return f"must be a number in {bracket}{lo_s}, {hi_s}], got {_REPR.repr(value)}"
+
+
+def int_problem(value, lo: int = 0, choices: tuple[int, ...] | None = None, hi: int | None = None) -> str | None:
+    """Why ``value`` is not an int in ``[lo, hi]`` (and in ``choices`` if given), or ``None``."""
+    if (isinstance(value, bool) or not isinstance(value, int) or value < lo or (hi is not None and value > hi)
+            or (choices and value not in choices)):
+        want = (f"one of {', '.join(map(str, choices))}" if choices else f"an integer >= {lo}"
+                + (f" and <= {hi}" if hi is not None else ""))
+        return f"must be {want}, got {_REPR.repr(value)}"
+    return None
 
 
 def check_number(strategy: str, what: str, value, lo: float | None = None, hi: float | None = None,
                  lo_open: bool = False) -> float:
     """``value`` as a finite float in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``), else ``ValueError`` naming it."""
-    ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
-    if ok and lo is not None:
-        ok = value > lo if lo_open else value >= lo
-    if ok and hi is not None:
-        ok = value <= hi
-    if not ok:
-        lo_s = "-inf" if lo is None else f"{lo:g}"
-        hi_s = "inf" if hi is None else f"{hi:g}"
-        bracket = "(" if lo_open or lo is None else "["
-        raise ValueError(f"{strategy}: {what} must be a number in {bracket}{lo_s}, {hi_s}], got {value!r}")
+    problem = number_problem(value, lo, hi, lo_open)
+    if problem:
+        raise ValueError(f"{strategy}: {what} {problem}")
     return float(value)
 
 
 def check_int(strategy: str, what: str, value, lo: int = 0, choices: tuple[int, ...] | None = None) -> int:
     """``value`` as an int >= ``lo`` (and in ``choices`` if given), else ``ValueError`` naming it (prefixed with
     ``strategy``, unless that is empty: a caller that names the owner itself, as ``make_checker`` does)."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo or (choices and value not in choices):
-        want = f"one of {', '.join(map(str, choices))}" if choices else f"an integer >= {lo}"
-        raise ValueError(f"{strategy + ': ' if strategy else ''}{what} must be {want}, got {value!r}")
+    problem = int_problem(value, lo, choices)
+    if problem:
+        raise ValueError(f"{strategy + ': ' if strategy else ''}{what} {problem}")
     return value
+
+
+# -- declarations (PARAMS), checked by `bedtask validate` with the same rules --------------------------------
+def number(default, doc: str, lo: float | None = None, hi: float | None = None, lo_open: bool = False,
+           nullable: bool = False) -> Param:
+    """A number parameter in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``), the rule of :func:`check_number`."""
+    return Param("float", default, doc, check=lambda v: number_problem(v, lo, hi, lo_open), nullable=nullable)
+
+
+def integer(default, doc: str, lo: int = 0, choices: tuple[int, ...] | None = None, hi: int | None = None) -> Param:
+    """An integer parameter ``>= lo`` (``<= hi``, in ``choices``), the rule of :func:`check_int`."""
+    return Param("int", default, doc, check=lambda v: int_problem(v, lo, choices, hi))
+
+
+def flag(default: bool | None, doc: str, nullable: bool = False) -> Param:
+    """A true/false parameter, the rule of :func:`check_bool`."""
+    return Param("bool", default, doc, nullable=nullable)
+
+
+def choice(default: str, doc: str, choices: tuple[str, ...]) -> Param:
+    """One of ``choices``, the rule of :func:`check_choice`."""
+    return Param("str", default, doc, choices=choices)
+
+
+def text(default: str | None, doc: str, nullable: bool = False, non_empty: bool = False, check=None) -> Param:
+    """A string parameter (``non_empty``: not ``""``; ``check``: as :class:`~bedtask.nodespec.Param`'s)."""
+    return Param("str", default, doc, nullable=nullable, check=_non_empty if non_empty else check)
+
+
+def _non_empty(value: str) -> str | None:
+    return None if value else "must not be empty"
 
 
 def check_bool(strategy: str, what: str, value) -> bool:

@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 
 from ..types import Observation, Side
-from ._common import check_int, check_number, on_half, over_bed, scene_points
+from ._common import check_int, check_number, integer, number, on_half, over_bed, scene_points
 from .base import PickPointResult, PickPointStrategy
 
 _LOW = -1.0  # filtered "height" of pixels that are not candidates (m)
@@ -63,6 +63,16 @@ class AnalyticStrategy(PickPointStrategy):
     """
 
     name = "analytic"
+    PARAMS = {
+        "min_height": number(0.01, "a point is blanket if it stands more than this above the bed top, m", lo=0.0),
+        "max_height": number(0.35, "... and at most this (more than min_height), m", lo=0.0, lo_open=True),
+        "margin": number(-0.02, "grow (+) or shrink (-) the bed-top rectangle the points must lie over, m",
+                         -0.2, 0.2),
+        "reach_beyond_centre": number(0.0, "how far past the bed's centre line the robot's half extends, m",
+                                      -0.3, 0.3),
+        "filter_px": integer(5, "median filter size over the height image, pixels", choices=(1, 3, 5)),
+        "min_pixels": integer(20, "fewer blanket pixels than this on the robot's half -> none"),
+    }
 
     def __init__(self, min_height: float = 0.01, max_height: float = 0.35, margin: float = -0.02,
                  reach_beyond_centre: float = 0.0, filter_px: int = 5, min_pixels: int = 20) -> None:

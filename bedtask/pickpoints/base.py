@@ -53,6 +53,7 @@ from typing import Literal
 import numpy as np
 
 from ..geometry import Workspace
+from ..nodespec import Param
 from ..types import BedGeometry, Observation, PickPoint, Side
 
 #: The three answers a strategy can give.
@@ -144,12 +145,20 @@ class PickPointStrategy(abc.ABC):
 
     Class attributes: ``name`` (the registered name, recorded in results),
     ``needs_depth`` (whether :meth:`select` should refuse observations without
-    valid depth), ``sim_only`` (it reads simulator truth from ``obs.info``).
+    valid depth), ``sim_only`` (it reads simulator truth from ``obs.info``),
+    ``PARAMS`` (the constructor's keyword arguments as
+    :class:`~bedtask.nodespec.Param` specs: ``bedtask validate`` checks a task
+    file's values against them, each at its line; ``None``: undeclared, only the
+    names are checked) and ``validate_by_building`` (whether ``bedtask validate``
+    may also build the strategy once, to find a combination of values its
+    constructor refuses; ``False`` where building is expensive, e.g. loads a model).
     """
 
     name: str = "strategy"
     needs_depth: bool = True
     sim_only: bool = False
+    PARAMS: dict[str, Param] | None = None
+    validate_by_building: bool = True
 
     def __init__(self) -> None:
         #: the bed the strategy works on (set by :func:`bedtask.pickpoints.make_strategy`)

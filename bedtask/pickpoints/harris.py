@@ -47,7 +47,19 @@ import numpy as np
 
 from ..geometry import project
 from ..types import Observation, Side
-from ._common import check_bool, check_choice, check_int, check_number, on_half, over_bed, scene_points
+from ._common import (
+    check_bool,
+    check_choice,
+    check_int,
+    check_number,
+    choice,
+    flag,
+    integer,
+    number,
+    on_half,
+    over_bed,
+    scene_points,
+)
 from .base import PickPointResult, PickPointStrategy
 
 ANCHORS = ("auto", "bottom-right", "bottom-left", "foot-corner")
@@ -87,6 +99,23 @@ class HarrisStrategy(PickPointStrategy):
     """
 
     name = "harris"
+    PARAMS = {
+        "block_size": integer(2, "neighbourhood size of cv2.cornerHarris", lo=1),
+        "ksize": integer(1, "Sobel aperture", choices=(1, 3, 5, 7)),
+        "k": number(0.001, "Harris free parameter", 0.0, 0.25),
+        "threshold": number(0.01, "corner if its response exceeds this fraction of the largest on the bed",
+                            0.0, 1.0, lo_open=True),
+        "min_step": number(0.02, "... and the response of an ideal corner of a depth step this high, m", lo=0.0),
+        "max_depth": number(1.4, "depth beyond this is set to 0 before detection, m", lo=0.0, lo_open=True),
+        "fill_holes": flag(True, "fill no-return pixels from their neighbours before detection"),
+        "margin": number(-0.03, "grow (+) or shrink (-) the bed-top rectangle a corner must lie over, m",
+                         -0.2, 0.2),
+        "surface_tolerance": number(0.01, "a corner may lie at most this far below the bed-top plane, m",
+                                    0.0, 0.2),
+        "edge_px": integer(2, "a corner's least distance from a zeroed pixel, pixels"),
+        "near_half": flag(False, "keep only corners on the robot's half of the bed"),
+        "anchor": choice("auto", "the image corner the chosen corner is nearest to", ANCHORS),
+    }
 
     def __init__(self, block_size: int = 2, ksize: int = 1, k: float = 0.001, threshold: float = 0.01,
                  min_step: float = 0.02, max_depth: float = 1.4, fill_holes: bool = True, margin: float = -0.03,

@@ -9,8 +9,10 @@ How it works
 
 The strategy owns a :class:`~bedtask.pickpoints.webclick.ClickServer`, started
 on the first request on ``host``:``port`` (default ``127.0.0.1`` and a free
-port); its address is logged (and printed to stderr with ``announce``).  Open
-it in a browser and leave the page open: it follows the requests by itself.
+port); its address, with the server's access token, is logged (and printed to
+stderr with ``announce``).  Open it in a browser and leave the page open: it
+follows the requests by itself.  Requests without the token, from another
+origin or for another Host are refused (see :mod:`bedtask.pickpoints.webclick`).
 
 * :meth:`HumanStrategy.start` publishes a request with a unique id: the
   colourised depth image (:func:`bedtask.imageio.colorize_depth`; also the RGB
@@ -47,7 +49,7 @@ import numpy as np
 from ..geometry import project
 from ..imageio import colorize_depth
 from ..types import Observation, Side
-from ._common import check_bool, check_int, check_number
+from ._common import check_bool, check_int, check_number, flag, integer, number, text
 from .base import PickPointResult, PickPointStrategy
 from .webclick import ClickRequest, ClickServer, encode_png
 
@@ -85,6 +87,23 @@ class HumanStrategy(PickPointStrategy):
     """
 
     name = "human"
+    PARAMS = {
+        "host": text("127.0.0.1", "address to bind", non_empty=True),
+        "port": integer(0, "TCP port; 0 picks a free one", hi=65535),
+        "timeout": number(300.0, "seconds to wait for a click; 0 waits forever", lo=0.0),
+        "heartbeat_timeout": number(15.0, "seconds without a heartbeat after which a page counts as gone",
+                                    lo=0.0, lo_open=True),
+        "close_grace": number(3.0, "seconds a closed page has to come back", lo=0.0),
+        "show_rgb": flag(False, "show the colour image beside the depth image"),
+        "max_attempts": integer(4, "attempts per side, for the page's 'attempt 2 of 4'"),
+        "prompt": text("click the blanket corner to grasp", "the instruction shown"),
+        "depth_near": number(None, "depth shown brightest, m (with depth_far; null: automatic)", lo=0.0,
+                             nullable=True),
+        "depth_far": number(None, "depth shown darkest, m (more than depth_near)", lo=0.0, lo_open=True,
+                            nullable=True),
+        "open_browser": flag(False, "open the page in the default browser when the server starts"),
+        "announce": flag(True, "print the page's address to stderr when the server starts"),
+    }
     needs_depth = True
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, timeout: float = 300.0,
@@ -125,7 +144,7 @@ class HumanStrategy(PickPointStrategy):
     # -- the server ---------------------------------------------------------------
     @property
     def url(self) -> str:
-        """The page's address (starts the server if needed)."""
+        """The page's address, with its token (starts the server if needed)."""
         self.serve()
         return self.server.url
 
@@ -219,7 +238,7 @@ class HumanStrategy(PickPointStrategy):
         self._request, self._t0 = req, time.monotonic()
         self.server.publish(req)
         log.info("human pick points: request %s (%s side, attempt %d) at %s", req.id, side.value, self._attempt,
-                 self.server.url)
+                 self.server.base_url)
         return None
 
     def depth_range(self, obs: Observation) -> tuple[float, float]:
@@ -254,7 +273,7 @@ class HumanStrategy(PickPointStrategy):
         if seen is not None and now - seen > self.heartbeat_timeout and waited > self.heartbeat_timeout:
             return PickPointResult.none(f"the click page stopped responding (no heartbeat for {now - seen:.0f} s)",
                                         request_id=req.id)
-        return PickPointResult.pending(f"waiting for a click at {srv.url}", request_id=req.id)
+        return PickPointResult.pending(f"waiting for a click at {srv.base_url}", request_id=req.id)
 
     def _finish(self, result: PickPointResult) -> None:
         if self._request is not None:
@@ -263,5 +282,5 @@ class HumanStrategy(PickPointStrategy):
         self._result = result
 
     def __repr__(self) -> str:
-        where = self.server.url if self.server.running else f"{self.host}:{self.port}"
+        where = self.server.base_url if self.server.running else f"{self.host}:{self.port}"
         return f"HumanStrategy({where}, timeout={self.timeout:g}, show_rgb={self.show_rgb})"

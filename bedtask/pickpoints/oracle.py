@@ -28,7 +28,16 @@ import numpy as np
 
 from ..geometry import Workspace
 from ..types import Observation, Side
-from ._common import check_bool, check_choice, check_number, grasp_within_reach, nearest_reachable_blanket
+from ._common import (
+    check_bool,
+    check_choice,
+    check_number,
+    choice,
+    flag,
+    grasp_within_reach,
+    nearest_reachable_blanket,
+    number,
+)
 from .base import PickPointResult, PickPointStrategy
 
 
@@ -62,6 +71,13 @@ class OracleStrategy(PickPointStrategy):
     name = "oracle"
     needs_depth = False
     sim_only = True
+    PARAMS = {
+        "fallback": flag(False, "if the nearest free corner is hidden, take another free corner that is visible"),
+        "hidden": choice("edge", "what to answer when no corner qualifies", ("edge", "none", "pixel")),
+        "reach": choice("nearest", "a corner out of reach: the blanket within reach nearest to it, or the corner",
+                        ("nearest", "ignore")),
+        "min_height": number(0.008, "height above the bed top that separates blanket from sheet, m", lo=0.0),
+    }
 
     def __init__(self, fallback: bool = False, hidden: str = "edge", reach: str = "nearest",
                  min_height: float = 0.008) -> None:

@@ -17,6 +17,7 @@ import numpy as np
 from ..coverage import SHEET_HSV, segment_sheet
 from ..geometry import half_top_corners, project
 from ..types import Observation, Side
+from ._common import integer
 from .base import PickPointResult, PickPointStrategy
 
 
@@ -34,6 +35,11 @@ class RandomStrategy(PickPointStrategy):
     """
 
     name = "random"
+    PARAMS = {
+        "seed": integer(0, "mixed with the rollout's seed"),
+        "margin_px": integer(5, "stay this many pixels inside the near half's outline"),
+        "min_pixels": integer(20, "fewer blanket pixels than this on the near half -> none"),
+    }
 
     def __init__(self, seed: int = 0, margin_px: int = 5, min_pixels: int = 20) -> None:
         super().__init__()
