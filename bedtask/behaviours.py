@@ -81,6 +81,14 @@ def _jsonable(x: Any) -> Any:
 # --------------------------------------------------------------------------- base classes
 
 
+def _check_camera(part: Any, driver: Manipulator) -> None:
+    """Let a strategy or checker that reads images of one size (the learned ones) refuse the driver's camera
+    at setup, before the robot moves (``check_camera``; a ``ConfigError`` naming the sizes)."""
+    check = getattr(part, "check_camera", None)
+    if callable(check):
+        check(driver)
+
+
 class BedBehaviour(py_trees.behaviour.Behaviour):
     """Base of the task's behaviours: declared ports on a blackboard client, the injected driver,
     and :meth:`fail` to end with a recorded reason.
@@ -304,6 +312,7 @@ class SelectPickPoint(BedBehaviour):
                 raise ConfigError(f"{self.name}: setup() needs strategy=<a PickPointStrategy> (or give the node "
                                   f"a 'strategy' parameter), got {type(strategy).__name__}")
             self.strategy = strategy
+        _check_camera(self.strategy, self.driver)
 
     def initialise(self) -> None:
         self._started, self._error = False, "strategy error"
@@ -511,14 +520,22 @@ class CheckCoverage(BedBehaviour):
         self.checker: CoverageChecker = make_checker(checker, **extra)
         self.checker_name = checker
 
+    def setup(self, **kwargs: Any) -> None:
+        """Take the driver; refuse a checker that cannot read its camera's images (before anything moves)."""
+        super().setup(**kwargs)
+        _check_camera(self.checker, self.driver)
+
     def update(self) -> Status:
         side = self.driver.side
         if side is None:
             return self.fail("driver_fault", "the robot is at no side of the bed")
         try:
             obs = self.driver.observe()
+            obs.validate()
         except DriverError as exc:
             return self.fail(exc.reason, str(exc))
+        except (ValueError, AttributeError) as exc:  # a camera that returns garbage
+            return self.fail("driver_fault", f"malformed observation: {exc}")
         result = self.checker.check(obs, side, self.driver.bed)
         record = {"checker": self.checker_name, **result.to_dict()}
         if result.value is not None:
@@ -536,6 +553,9 @@ class CheckCoverage(BedBehaviour):
 def measure_top_coverage(driver: Manipulator) -> tuple[Observation, Any]:
     """``(top observation, CoverageResult)`` from the driver's top-down camera (``result.coverage``)."""
     top = driver.observe_top()
+    if not isinstance(top, Observation):
+        raise ValueError(f"the top-down camera returned {type(top).__name__}, not an Observation")
+    top.validate()  # a malformed image is a ValueError, as the callers expect
     return top, image_coverage(top, driver.bed)
 
 

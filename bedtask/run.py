@@ -8,10 +8,18 @@
    with them;
 3. for each rollout ``r``: clear the task's blackboard keys, ``driver.reset(seed=seed + r,
    side=bottom)``, ``strategy.reset(seed + r)``, then tick the tree until it
-   ends (or ``max_ticks``), logging every status transition;
-4. append the rollout's record to ``results.jsonl`` (flushed at once, so an
-   interrupted run keeps every finished rollout), and at the end write the
-   summary table (``summary.md``) and print it.
+   ends (or ``max_ticks``, or ``max_wall`` wall seconds), logging every status
+   transition; a tick is padded to the tick period (:func:`tick_periods`);
+4. append the rollout's record to ``results.jsonl`` (one whole line, synced to
+   disk at once, so an interrupted run keeps every finished rollout), and at
+   the end write the summary table (``summary.md``) and print it.
+
+A folder that holds results is not run into again unless asked: ``existing="resume"``
+(``--resume``) continues an interrupted run with the same configuration,
+skipping the rollouts already recorded; ``existing="overwrite"`` (``--overwrite``)
+starts again.  Every write is whole or absent: a results line is one
+``os.write``, cut back off if it fails (a full disk); ``run.json`` and
+``summary.md`` are replaced atomically; a failure is one :class:`OutputError`.
 
 The output folder holds ``run.json`` (the resolved options), ``results.jsonl``,
 ``ticks.jsonl`` (the status transitions; ``bedtask replay`` prints them),
@@ -24,6 +32,8 @@ and the summary of the finished ones is written.  A second Ctrl-C aborts at once
 
 from __future__ import annotations
 
+import errno
+import hashlib
 import json
 import math
 import os
@@ -40,7 +50,7 @@ import py_trees
 from py_trees.common import Status
 
 from . import __version__
-from .behaviours import NAMESPACE, RecordAttempt, measure_top_coverage
+from .behaviours import NAMESPACE, RecordAttempt, SelectPickPoint, measure_top_coverage
 from .errors import BedtaskError, ConfigError, DriverError
 from .media import ImageSink
 from .pickpoints import make_strategy
@@ -53,6 +63,17 @@ COVERAGE_START_KEY = f"{NAMESPACE}/coverage_start"
 COVERAGE_END_KEY = f"{NAMESPACE}/coverage_end"
 ATTEMPTS_KEY = f"{NAMESPACE}/attempts"
 FAILURE_KEY = f"{NAMESPACE}/failure"
+
+#: Seconds a tick that waits for a pick point (a strategy answering ``pending``: a person clicking) is padded
+#: to when the run's ``tick_period`` is automatic and the strategy declares no ``tick_period`` of its own.
+WAIT_TICK_PERIOD = 0.05
+
+#: What ``existing=`` may say about an output folder that already holds results.
+EXISTING = ("refuse", "resume", "overwrite")
+
+
+class OutputError(BedtaskError):
+    """An output file could not be written (full disk, read-only folder, ...); nothing torn is left behind."""
 
 
 def _round(x: Any, nd: int = 6) -> Any:
@@ -80,6 +101,8 @@ class Overrides:
     out: str | None = None
     images: bool | None = None
     max_ticks: int | None = None
+    tick_period: float | None = None
+    max_wall: float | None = None
     #: parameters of the run's strategy (``--param KEY=VALUE``), over the file's ``strategies:`` entry
     params: dict | None = None
 
@@ -159,6 +182,139 @@ def build_driver(spec: RunSpec):
         raise _option_error(spec, key, str(exc)) from None
 
 
+# --------------------------------------------------------------------------- output files
+
+
+def _why(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def write_atomic(path: str | Path, text: str) -> None:
+    """Replace ``path`` by ``text`` whole, or leave it as it was: a temporary file beside it, synced, then
+    ``os.replace``.  Raises :class:`OutputError` (one line) if it cannot be written."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            data = memoryview(text.encode("utf-8"))
+            while data:
+                n = os.write(fd, data)
+                if n <= 0:
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                data = data[n:]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise OutputError(f"cannot write {path}: {_why(exc)}") from None
+
+
+class LineFile:
+    """A JSON-lines file appended to whole lines at a time.
+
+    Each line is one ``os.write`` of the whole encoded line (so a killed
+    process leaves no half line); a write that fails or comes up short (a
+    full disk) is cut back off to the last whole line and raises
+    :class:`OutputError`.  ``sync`` makes a line durable (``fsync``) before
+    :meth:`write` returns.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        try:
+            self.fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise OutputError(f"cannot write {self.path}: {_why(exc)}") from None
+        self.size = os.fstat(self.fd).st_size
+
+    def write(self, obj: Any, sync: bool = False) -> None:
+        data = (json.dumps(obj) + "\n").encode("utf-8")
+        try:
+            n = os.write(self.fd, data)
+            if n != len(data):
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            if sync:
+                os.fsync(self.fd)
+        except OSError as exc:
+            try:
+                os.ftruncate(self.fd, self.size)
+            except OSError:
+                pass
+            raise OutputError(f"cannot write {self.path}: {_why(exc)}") from None
+        self.size += n
+
+    def sync(self) -> None:
+        try:
+            os.fsync(self.fd)
+        except OSError as exc:
+            raise OutputError(f"cannot write {self.path}: {_why(exc)}") from None
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            try:
+                os.close(self.fd)
+            except OSError:
+                pass
+            self.fd = -1
+
+
+@dataclass
+class _Line:
+    """One line of a JSON-lines file: its number, byte span and value (``error`` if it is not JSON)."""
+
+    ln: int
+    start: int
+    end: int  # past its newline (or the end of the file)
+    value: Any = None
+    error: str | None = None
+    terminated: bool = True
+
+
+def _read_jsonl(p: Path, what: str) -> list[_Line]:
+    """The non-blank lines of JSON-lines file ``p``, each parsed or with the reason it is not a JSON line."""
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read {what}: {_why(exc)}") from None
+    out, pos, ln = [], 0, 0
+    while pos < len(data):
+        ln += 1
+        nl = data.find(b"\n", pos)
+        end = len(data) if nl < 0 else nl + 1
+        raw = data[pos:end]
+        if raw.strip():
+            line = _Line(ln, pos, end, terminated=nl >= 0)
+            try:
+                line.value = json.loads(raw.decode("utf-8"))
+            except UnicodeDecodeError:
+                line.error = "not UTF-8 text"
+            except json.JSONDecodeError:
+                line.error = "not a JSON line"
+            out.append(line)
+        pos = end
+    return out
+
+
+def _torn_last(lines: list[_Line]) -> _Line | None:
+    """The last line if a crash tore it (not UTF-8 or not JSON), else ``None``."""
+    if lines and lines[-1].error is not None:
+        return lines[-1]
+    return None
+
+
+def _note(warn: Callable[[str], None] | None, text: str) -> None:
+    if warn is None:
+        print(f"note: {text}", file=sys.stderr)
+    else:
+        warn(text)
+
+
 # --------------------------------------------------------------------------- the tick log
 
 
@@ -183,7 +339,7 @@ class TickLog(py_trees.visitors.VisitorBase):
 
     def __init__(self, path: Path, root: py_trees.behaviour.Behaviour) -> None:
         super().__init__(full=False)
-        self.fh = path.open("w", encoding="utf-8")
+        self.fh = LineFile(path)  # appended to: the run truncates or filters it first
         self.nodes = _node_table(root)
         self.index = {id(n): i for i, n in enumerate(self.nodes)}
         self.last: list[str] = []
@@ -228,18 +384,77 @@ class TickLog(py_trees.visitors.VisitorBase):
     def end(self, rollout: int, status: str, ticks: int, robot_time: float) -> None:
         self.tick(ticks, robot_time)  # transitions made by a stop (pre-emption) after the last tick
         self._write({"event": "end", "rollout": rollout, "status": status, "ticks": ticks})
+        self.fh.sync()
 
     def _write(self, obj: dict) -> None:
-        self.fh.write(json.dumps(obj) + "\n")
+        self.fh.write(obj)
 
     def close(self) -> None:
         self.fh.close()
 
 
-def replay(path: str | Path, rollout: int | None = None, tree: bool = False, out: TextIO | None = None) -> int:
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+_STATUSES = ("SUCCESS", "FAILURE", "RUNNING", "INVALID")
+
+
+def _tick_problem(rec: Any, nodes: list[dict] | None) -> str | None:
+    """Why ``rec`` is not a tick-log line (``nodes``: the current rollout's node table), or ``None``."""
+    if not isinstance(rec, dict):
+        return f"a JSON {type(rec).__name__}, not an object"
+    event = rec.get("event")
+    if event == "rollout":
+        table = rec.get("nodes")
+        if not _is_int(rec.get("rollout")) or not isinstance(table, list):
+            return "a rollout line needs an integer 'rollout' and a 'nodes' list"
+        for k, n in enumerate(table):
+            if not (isinstance(n, dict) and n.get("i") == k and isinstance(n.get("name"), str)
+                    and (n.get("parent") is None or (_is_int(n["parent"]) and 0 <= n["parent"] < k))):
+                return f"node {k} of the rollout line is not {{i: {k}, name, parent (an earlier node or null)}}"
+        return None
+    if event == "end":
+        if not (_is_int(rec.get("rollout")) and isinstance(rec.get("status"), str) and _is_int(rec.get("ticks"))):
+            return "an end line needs an integer 'rollout', a 'status' and integer 'ticks'"
+        return None
+    if event is not None:
+        return f"unknown event {event!r}"
+    if nodes is None:
+        return "a tick line before any rollout line"
+    if not (_is_int(rec.get("tick")) and _is_num(rec.get("robot_time")) and isinstance(rec.get("changes"), list)):
+        return "a tick line needs an integer 'tick', a number 'robot_time' and a 'changes' list"
+    for c in rec["changes"]:
+        if not (isinstance(c, list) and len(c) == 4 and _is_int(c[0]) and 0 <= c[0] < len(nodes)
+                and c[1] in _STATUSES and c[2] in _STATUSES and (c[3] is None or isinstance(c[3], str))):
+            return f"a change {json.dumps(c)[:60]} is not [node index, old status, new status, feedback]"
+    return None
+
+
+def _rollout_list(rollouts: list[int]) -> str:
+    """``[0, 1, 2, 5]`` as ``0-2, 5``."""
+    rs, parts, i = sorted(set(rollouts)), [], 0
+    while i < len(rs):
+        j = i
+        while j + 1 < len(rs) and rs[j + 1] == rs[j] + 1:
+            j += 1
+        parts.append(str(rs[i]) if i == j else f"{rs[i]}-{rs[j]}")
+        i = j + 1
+    return ", ".join(parts) or "none"
+
+
+def replay(path: str | Path, rollout: int | None = None, tree: bool = False, out: TextIO | None = None,
+           warn: Callable[[str], None] | None = None) -> int:
     """Print a ``ticks.jsonl`` (or the one in run folder ``path``) as text; returns the number of ticks shown.
 
     With ``tree``, the whole tree with each node's status is drawn after every tick that changed something.
+    A line of the wrong shape, or not UTF-8 JSON, is a :class:`~bedtask.errors.ConfigError` naming it
+    (``file:line``), except a torn last line (a crash mid-write), which is reported to ``warn`` (default:
+    stderr) and skipped; so is a ``rollout`` that the log does not hold (the error lists those it holds).
     """
     out = out or sys.stdout
     p = Path(path)
@@ -247,17 +462,33 @@ def replay(path: str | Path, rollout: int | None = None, tree: bool = False, out
         p = p / "ticks.jsonl"
     if not p.is_file():
         raise ConfigError(f"{p}: no such tick log (run `bedtask run` first)")
-    nodes: list[dict] = []
+    lines = _read_jsonl(p, "the tick log")
+    torn = _torn_last(lines)
+    if torn is not None:
+        lines = lines[:-1]
+    nodes: list[dict] | None = None
+    current = None
+    for line in lines:  # check every line first: an error prints nothing
+        if line.error is not None:
+            raise ConfigError(f"{p}:{line.ln}: {line.error} (is this a bedtask tick log?)")
+        problem = _tick_problem(line.value, nodes)
+        if problem is not None:
+            raise ConfigError(f"{p}:{line.ln}: not a bedtask tick-log line: {problem}")
+        if line.value.get("event") == "rollout":
+            nodes = line.value["nodes"]
+    present = [ln.value["rollout"] for ln in lines if ln.value.get("event") == "rollout"]
+    if rollout is not None and rollout not in present:
+        raise ConfigError(f"{p}: no rollout {rollout} in this tick log (rollouts: {_rollout_list(present)})")
+    if torn is not None:
+        _note(warn, f"{p}:{torn.ln}: a torn last line (a crash mid-write?) skipped")
     status: list[str] = []
-    shown, current = 0, None
+    nodes = []
+    shown = 0
     marks = {"SUCCESS": "✓", "FAILURE": "✕", "RUNNING": "*", "INVALID": "-"}
-    if (out.encoding or "").lower().replace("-", "") not in ("utf8",):
+    if (getattr(out, "encoding", None) or "").lower().replace("-", "") not in ("utf8",):
         marks = {"SUCCESS": "+", "FAILURE": "x", "RUNNING": "*", "INVALID": "-"}
-    for ln, line in enumerate(p.open(encoding="utf-8"), 1):
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            raise ConfigError(f"{p}:{ln}: not a JSON line (is this a bedtask tick log?)") from None
+    for line in lines:
+        rec = line.value
         if rec.get("event") == "rollout":
             current = rec["rollout"]
             nodes = rec["nodes"]
@@ -397,22 +628,59 @@ def format_summary(rows: list[dict], title: str | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def read_results(path: str | Path) -> list[dict]:
-    """The rollout records of a ``results.jsonl`` (or of the one in run folder ``path``)."""
+def record_problem(rec: Any) -> str | None:
+    """Why ``rec`` is not a rollout record that :func:`summarise` can use, or ``None``."""
+    if not isinstance(rec, dict):
+        return f"a JSON {type(rec).__name__}, not an object"
+    if not _is_int(rec.get("rollout")) or not _is_int(rec.get("seed")):
+        return "no integer 'rollout' and 'seed'"
+    for key in ("strategy", "robot", "blanket", "status"):
+        if rec.get(key) is not None and not isinstance(rec[key], str):
+            return f"'{key}' is not text"
+    for key in ("coverage_start", "coverage_end", "grasps", "robot_time", "wall_time", "ticks"):
+        if rec.get(key) is not None and not _is_num(rec[key]):
+            return f"'{key}' is not a number"
+    sides = rec.get("sides", {})
+    if not isinstance(sides, dict) or not all(isinstance(v, dict) for v in sides.values()):
+        return "'sides' is not a mapping of side records"
+    if not isinstance(rec.get("attempts", []), list):
+        return "'attempts' is not a list"
+    return None
+
+
+def _scan_results(p: Path, warn: Callable[[str], None] | None = None) -> tuple[list[dict], list[_Line]]:
+    """The records of results file ``p`` and their lines; a torn last line is reported and skipped, any other
+    bad line is a ConfigError naming it."""
+    lines = _read_jsonl(p, "results")
+    torn = _torn_last(lines)
+    if torn is not None:
+        lines = lines[:-1]
+        _note(warn, f"{p}:{torn.ln}: a torn last line (a crash mid-write?) skipped")
+    for line in lines:
+        if line.error is not None:
+            raise ConfigError(f"{p}:{line.ln}: {line.error} (is this a bedtask results file?)")
+        problem = record_problem(line.value)
+        if problem is not None:
+            raise ConfigError(f"{p}:{line.ln}: not a rollout record: {problem}")
+    return [ln.value for ln in lines], lines
+
+
+def results_path(path: str | Path) -> Path:
+    """The ``results.jsonl`` of run folder ``path``, or ``path`` itself."""
     p = Path(path)
-    if p.is_dir():
-        p = p / "results.jsonl"
+    return p / "results.jsonl" if p.is_dir() else p
+
+
+def read_results(path: str | Path, warn: Callable[[str], None] | None = None) -> list[dict]:
+    """The rollout records of a ``results.jsonl`` (or of the one in run folder ``path``).
+
+    A torn last line (a crash in mid-write) is reported to ``warn`` (default: stderr) and skipped; a line
+    elsewhere that is not UTF-8 JSON, or not a rollout record, is a ConfigError naming it (``file:line``).
+    """
+    p = results_path(path)
     if not p.is_file():
         raise ConfigError(f"{p}: no such results file")
-    out = []
-    for ln, line in enumerate(p.open(encoding="utf-8"), 1):
-        if not line.strip():
-            continue
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            raise ConfigError(f"{p}:{ln}: not a JSON line (truncated by a crash?)") from None
-    return out
+    return _scan_results(p, warn)[0]
 
 
 # --------------------------------------------------------------------------- the run
@@ -420,13 +688,15 @@ def read_results(path: str | Path) -> list[dict]:
 
 @dataclass
 class RunResult:
-    """What :func:`run_task` did: the finished rollouts' records, the output folder, whether it was interrupted."""
+    """What :func:`run_task` did: the rollouts' records (with ``--resume``, those found too), the output
+    folder, whether it was interrupted, and how many rollouts a resumed run found already done."""
 
     records: list[dict]
     out: Path
     interrupted: bool = False
     summary: str = ""
     files: dict[str, Path] = field(default_factory=dict)
+    resumed: int = 0
 
 
 class _Interrupt:
@@ -478,17 +748,180 @@ def describe(spec: RunSpec, path: str) -> str:
             f"seeds {spec.seed}..{spec.seed + spec.rollouts - 1} -> {spec.out}")
 
 
+def tick_periods(spec: RunSpec, driver, strategy) -> tuple[float, float]:
+    """``(period, waiting period)``: every tick is padded to ``period`` seconds, and a tick in which the tree
+    waits for a pick point (its running node a :class:`~bedtask.behaviours.SelectPickPoint` whose strategy
+    answered ``pending``: a person clicking) to ``waiting period``; 0 is no padding.
+
+    An explicit ``tick_period`` is both.  Automatic (``None``): the driver's own ``tick_period`` attribute
+    (a robot whose controller is polled at its rate; none for the simulated and the stub drivers, which run
+    as fast as they compute), and for a waiting tick at least the strategy's ``tick_period`` attribute, or
+    :data:`WAIT_TICK_PERIOD` if it declares none.
+    """
+    if spec.tick_period is not None:
+        return float(spec.tick_period), float(spec.tick_period)
+    base = float(getattr(driver, "tick_period", 0.0) or 0.0)
+    wait = getattr(strategy, "tick_period", None)
+    wait = WAIT_TICK_PERIOD if wait is None else float(wait)
+    return base, max(base, wait)
+
+
+def _waiting(tip) -> bool:
+    return isinstance(tip, SelectPickPoint) and tip.status == Status.RUNNING
+
+
+#: The run.json entries a resumed run must match, and the option that sets each (for the refusal).
+CONFIG_KEYS = {
+    "file_sha256": "the task file", "tree": "the tree", "driver": "--driver", "strategy": "--strategy",
+    "blanket": "--blanket", "rollouts": "--rollouts", "seed": "--seed", "max_ticks": "--max-ticks",
+    "max_wall": "--max-wall", "tick_period": "--tick-period", "images": "--images",
+    "driver_params": "the file's drivers: entry", "strategy_params": "--param or the file's strategies: entry",
+}
+
+
+def _tree_digest(task: TaskFile) -> str | None:
+    """A digest of the validated tree (every node's type, name, parameters, keys; sub-trees included)."""
+    if task.tree is None:
+        return None
+    shape = [[n.type.name, n.name, n.params, n.keys, len(n.children)] for n in task.tree.walk()]
+    return hashlib.sha256(json.dumps(shape, sort_keys=True, default=repr).encode()).hexdigest()[:16]
+
+
+def _file_digest(path: str) -> str | None:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def run_config(task: TaskFile, spec: RunSpec) -> dict:
+    """What makes a run's rollouts what they are (recorded in run.json; a resumed run must match it)."""
+    cfg = {
+        "file": task.path, "file_sha256": _file_digest(task.path), "tree": _tree_digest(task),
+        "driver": spec.driver, "strategy": spec.strategy, "blanket": spec.blanket if is_sim(spec.driver) else None,
+        "rollouts": spec.rollouts, "seed": spec.seed, "max_ticks": spec.max_ticks, "max_wall": spec.max_wall,
+        "tick_period": spec.tick_period, "images": spec.images,
+        "driver_params": spec.drivers.get(spec.driver, {}), "strategy_params": spec.strategies.get(spec.strategy, {}),
+    }
+    return json.loads(json.dumps(cfg))  # as it reads back from run.json
+
+
+def _config_mismatch(old: dict, new: dict) -> str | None:
+    for key, option in CONFIG_KEYS.items():
+        if key in old and old.get(key) != new.get(key):
+            if key == "file_sha256":
+                return f"the task file {new['file']} has changed since"
+            if key == "tree":
+                return "the tree has changed since (a sub-tree's file?)"
+            return f"{option} was {json.dumps(old.get(key))}, now {json.dumps(new.get(key))}"
+    return None
+
+
+@dataclass
+class _Prior:
+    """What an output folder already holds that the run keeps."""
+
+    records: list[dict] = field(default_factory=list)
+    started: str | None = None
+    resumes: list[str] = field(default_factory=list)
+
+
+def _prepare_out(out: Path, files: dict[str, Path], config: dict, existing: str, progress: Progress) -> _Prior:
+    """Check ``existing`` against what ``out`` holds; with ``resume``, keep the whole rollouts of a run of the
+    same configuration (a torn last results line is cut off, the tick log is cut back to those rollouts)."""
+    if existing not in EXISTING:
+        raise ValueError(f"existing must be one of {EXISTING}, got {existing!r}")
+    res = files["results"]
+    has_results = res.is_file() and res.stat().st_size > 0
+    if existing == "refuse" and has_results:
+        raise ConfigError(f"{out} already holds the results of a run: add --resume to continue it, or "
+                          "--overwrite to delete them and start again")
+    if existing != "resume" or not has_results:  # a new run: nothing finished is deleted unless asked
+        for key in ("results", "ticks", "summary"):
+            try:
+                files[key].unlink(missing_ok=True)
+            except OSError as exc:
+                raise OutputError(f"cannot remove {files[key]}: {_why(exc)}") from None
+        return _Prior()
+    try:
+        old = json.loads(files["run"].read_text(encoding="utf-8"))
+        if not isinstance(old, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"--resume: {files['run']} cannot be read ({exc}); the results in {out} cannot be "
+                          "matched to a configuration (--overwrite starts again)") from None
+    why = _config_mismatch(old, config)
+    if why is not None:
+        raise ConfigError(f"--resume: {out} holds a run of another configuration: {why}; resume with the same "
+                          "options, or start again with --overwrite")
+    records, lines = _scan_results(res, warn=progress.message)
+    seen: set[int] = set()
+    for rec, line in zip(records, lines, strict=True):
+        r = rec["rollout"]
+        if not 0 <= r < config["rollouts"] or rec["seed"] != config["seed"] + r or r in seen:
+            raise ConfigError(f"{res}:{line.ln}: rollout {r} with seed {rec['seed']} does not belong to this run "
+                              f"(rollouts 0..{config['rollouts'] - 1}, seeds from {config['seed']}, each once)")
+        seen.add(r)
+    good = lines[-1].end if lines else 0
+    try:
+        if res.stat().st_size != good:
+            os.truncate(res, good)  # the torn last line
+        if lines and not lines[-1].terminated:
+            with res.open("ab") as fh:
+                fh.write(b"\n")
+    except OSError as exc:
+        raise OutputError(f"cannot write {res}: {_why(exc)}") from None
+    _keep_ticks(files["ticks"], seen)
+    return _Prior(records, old.get("started"), list(old.get("resumed") or []))
+
+
+def _keep_ticks(path: Path, done: set[int]) -> None:
+    """Cut the tick log back to the sections of the rollouts in ``done`` that ended (each once)."""
+    if not path.is_file():
+        return
+    lines = _read_jsonl(path, "the tick log")
+    data = path.read_bytes()
+    kept: list[bytes] = []
+    section: list[bytes] | None = None
+    current, have = None, set()
+    for line in lines:
+        rec = line.value if line.error is None else None
+        if not isinstance(rec, dict):
+            continue
+        raw = data[line.start:line.end]
+        raw = raw if raw.endswith(b"\n") else raw + b"\n"
+        if rec.get("event") == "rollout":
+            current = rec.get("rollout")
+            section = [raw] if current in done and current not in have else None
+        elif section is not None:
+            section.append(raw)
+            if rec.get("event") == "end":
+                if rec.get("status") != "interrupted":
+                    kept += section
+                    have.add(current)
+                section = None
+    text = b"".join(kept).decode("utf-8")
+    write_atomic(path, text)
+
+
 def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, driver=None,
-             on_rollout: Callable[[dict], None] | None = None) -> RunResult:
+             on_rollout: Callable[[dict], None] | None = None, existing: str = "refuse") -> RunResult:
     """Run ``spec.rollouts`` rollouts of ``task``'s tree; see the module docstring.
 
-    ``driver`` may be given (already built) instead of being built from ``spec``.
-    Raises :class:`~bedtask.errors.ConfigError` for bad options and
-    :class:`~bedtask.errors.DriverError` if the driver fails outside an action
+    ``driver`` may be given (already built) instead of being built from ``spec``.  ``existing`` says what
+    to do with an output folder that holds results: ``refuse`` (a ConfigError), ``resume`` (keep the
+    rollouts recorded there, refusing another configuration, and run the rest), ``overwrite`` (delete them).
+    Raises :class:`~bedtask.errors.ConfigError` for bad options, :class:`OutputError` when an output file
+    cannot be written, and :class:`~bedtask.errors.DriverError` if the driver fails outside an action
     (e.g. a reset); finished rollouts are on disk either way.
     """
     progress = progress or Progress(quiet=True)
     out = Path(spec.out)
+    files = {"run": out / "run.json", "results": out / "results.jsonl", "ticks": out / "ticks.jsonl",
+             "summary": out / "summary.md"}
+    config = run_config(task, spec)
+    # refuse (or check a resumed run) before the driver is built
+    prior = _prepare_out(out, files, config, existing, progress) if out.is_dir() else _Prior()
     own_driver = driver is None
     driver = driver or build_driver(spec)  # a bad driver or blanket name fails before anything is written
     progress.message(describe(spec, task.path))
@@ -496,14 +929,14 @@ def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, dr
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise ConfigError(f"cannot create output folder {out}: {exc.strerror}") from None
-        return _run(task, spec, progress, driver, out, on_rollout)
+            raise ConfigError(f"cannot create output folder {out}: {_why(exc)}") from None
+        return _run(task, spec, progress, driver, out, files, config, prior, on_rollout)
     finally:
         if own_driver:
             driver.close()
 
 
-def _run(task, spec, progress, driver, out, on_rollout) -> RunResult:
+def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rollout) -> RunResult:
     strategy_params = spec.strategies.get(spec.strategy, {})
     try:
         strategy = make_strategy(spec.strategy, strategy_params, bed=driver.bed,
@@ -515,28 +948,33 @@ def _run(task, spec, progress, driver, out, on_rollout) -> RunResult:
     images = ImageSink(out / "images") if spec.images else None
     tree.setup(driver=driver, strategy=strategy, images=images)
     blanket = spec.blanket if is_sim(spec.driver) else None
-    files = {"run": out / "run.json", "results": out / "results.jsonl", "ticks": out / "ticks.jsonl",
-             "summary": out / "summary.md"}
-    if files["results"].exists():
-        progress.message(f"note: overwriting the results in {out}")
-    files["run"].write_text(json.dumps({
-        "file": task.path, "driver": spec.driver, "robot": driver.name, "strategy": spec.strategy,
-        "blanket": blanket, "rollouts": spec.rollouts, "seed": spec.seed, "max_ticks": spec.max_ticks,
-        "images": spec.images, "driver_params": spec.drivers.get(spec.driver, {}),
-        "strategy_params": strategy_params, "bedtask_version": __version__,
-        "py_trees_version": py_trees.version.__version__,
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "argv": sys.argv, **source_version(),
+    period, wait_period = tick_periods(spec, driver, strategy)
+    done = {rec["rollout"] for rec in prior.records}
+    if done:
+        progress.message(f"resuming: {len(done)} of {spec.rollouts} rollout(s) already in {files['results']}")
+    now = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    write_atomic(files["run"], json.dumps({
+        **config, "robot": driver.name, "tick_periods_s": {"every": period, "waiting": wait_period},
+        "bedtask_version": __version__, "py_trees_version": py_trees.version.__version__,
+        "started": prior.started or now, "resumed": [*prior.resumes, now] if prior.started else [],
+        "argv": sys.argv, **source_version(),
     }, indent=2) + "\n")
     wiring_keys = list(task.wiring())
     records: list[dict] = []
     interrupted = False
-    log = TickLog(files["ticks"], root)
+    results = LineFile(files["results"])
+    try:
+        log = TickLog(files["ticks"], root)
+    except OutputError:
+        results.close()
+        raise
     tree.visitors.append(log)
-    results = files["results"].open("w", encoding="utf-8")
     walls: list[float] = []
     try:
         with _Interrupt() as stop:
             for r in range(spec.rollouts):
+                if r in done:
+                    continue
                 if stop.requested:
                     interrupted = True
                     break
@@ -545,7 +983,7 @@ def _run(task, spec, progress, driver, out, on_rollout) -> RunResult:
                     images.prefix = f"r{r:03d}"
                 _clear_blackboard(wiring_keys)
                 progress.update(r, spec.rollouts, None, None, "resetting (tossing the blanket)",
-                                _eta(walls, spec.rollouts, r, 0.0))
+                                _eta(walls, spec.rollouts - len(done), len(walls), 0.0))
                 wall0 = time.perf_counter()
                 driver.reset(seed=seed, side=Side.BOTTOM)
                 strategy.reset(seed)
@@ -557,6 +995,7 @@ def _run(task, spec, progress, driver, out, on_rollout) -> RunResult:
                         driver.release()
                         interrupted = True
                         break
+                    t_tick = time.monotonic()
                     tree.tick()
                     ticks += 1
                     log.tick(ticks, driver.robot_time)
@@ -564,43 +1003,67 @@ def _run(task, spec, progress, driver, out, on_rollout) -> RunResult:
                     action = f"{tip.name}: {tip.feedback_message}" if tip is not None else ""
                     side = driver.side.value if driver.side is not None else None
                     progress.update(r, spec.rollouts, side, _running_attempt(root, side), action,
-                                    _eta(walls, spec.rollouts, r, time.perf_counter() - wall0))
+                                    _eta(walls, spec.rollouts - len(done), len(walls),
+                                         time.perf_counter() - wall0))
                     if root.status in (Status.SUCCESS, Status.FAILURE):
                         status = root.status.name.lower()
                         break
-                    if ticks >= spec.max_ticks:
+                    limit = ("max_ticks" if ticks >= spec.max_ticks else
+                             "max_wall" if spec.max_wall is not None and time.perf_counter() - wall0 >= spec.max_wall
+                             else None)
+                    if limit is not None:
                         root.stop(Status.INVALID)
                         driver.release()
-                        status = "max_ticks"
+                        status = limit
                         break
+                    pad = wait_period if _waiting(tip) else period
+                    if pad > 0:
+                        rest = pad - (time.monotonic() - t_tick)
+                        if rest > 0:
+                            time.sleep(rest)
                 log.end(r, "interrupted" if interrupted else status, ticks, driver.robot_time)
                 if interrupted:
                     break
                 wall = time.perf_counter() - wall0
                 walls.append(wall)
                 record = _record(r, seed, spec, driver, strategy, blanket, status, ticks, wall)
+                results.write(record, sync=True)
                 records.append(record)
-                results.write(json.dumps(record) + "\n")
-                results.flush()
-                os.fsync(results.fileno())
                 progress.message(_rollout_line(record, spec.rollouts))
                 if on_rollout is not None:
                     on_rollout(record)
     except KeyboardInterrupt:
         interrupted = True
-        try:
-            root.stop(Status.INVALID)
-            driver.release()
-        except (BedtaskError, RuntimeError):
-            pass
+        _stop(root, driver)
+    except OutputError as exc:
+        _stop(root, driver)
+        kept = len(prior.records) + len(records)
+        raise OutputError(f"{exc}; the run stopped, {kept} finished rollout(s) kept in {files['results']} "
+                          "(continue with --resume)") from None
     finally:
         results.close()
         log.close()
         tree.shutdown()
-    title = f"{Path(task.path).name}: {len(records)} rollout(s)" + (" (interrupted)" if interrupted else "")
-    summary = format_summary(summarise(records), title)
-    files["summary"].write_text(summary)
-    return RunResult(records, out, interrupted, summary, files)
+        close = getattr(strategy, "close", None)  # e.g. the human strategy's click server
+        if callable(close):
+            try:
+                close()
+            except Exception:  # noqa: BLE001 - closing must not hide how the run ended
+                pass
+    everything = sorted(prior.records + records, key=lambda rec: rec["rollout"])
+    title = f"{Path(task.path).name}: {len(everything)} rollout(s)" + (" (interrupted)" if interrupted else "")
+    summary = format_summary(summarise(everything), title)
+    write_atomic(files["summary"], summary)
+    return RunResult(everything, out, interrupted, summary, files, resumed=len(done))
+
+
+def _stop(root, driver) -> None:
+    """Pre-empt whatever runs and open the gripper, as far as that still works."""
+    try:
+        root.stop(Status.INVALID)
+        driver.release()
+    except (BedtaskError, RuntimeError):
+        pass
 
 
 def _eta(walls: list[float], total: int, r: int, elapsed: float) -> float | None:

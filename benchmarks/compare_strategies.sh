@@ -11,10 +11,10 @@ for robot in hsr fetch; do
   (
     for s in oracle analytic harris random; do
       .venv/bin/bedtask run trees/bed_making.yaml --driver "sim-$robot" --strategy "$s" --rollouts "$N" \
-        --seed 0 --out "$OUT/$robot-$s" --quiet
+        --seed 0 --out "$OUT/$robot-$s" --resume --quiet
     done
     .venv/bin/bedtask run trees/bed_making_learned.yaml --driver "sim-$robot" --rollouts "$N" --seed 0 \
-      --out "$OUT/$robot-learned" --quiet
+      --out "$OUT/$robot-learned" --resume --quiet
   ) &
 done
 wait

@@ -142,7 +142,7 @@ def test_ctrl_c_keeps_finished_rollouts_and_cancels_the_running_action(tmp_path)
     # rollout 0 takes about 70 updates; interrupt in the middle of rollout 1's first grasp
     res = run_task(task, spec, progress=_InterruptAt(0), driver=driver)  # n=0: never
     per_rollout = len((tmp_path / "ticks.jsonl").read_text().splitlines()) and res.records[0]["ticks"]
-    res = run_task(task, spec, progress=_InterruptAt(per_rollout + 5), driver=driver)
+    res = run_task(task, spec, progress=_InterruptAt(per_rollout + 5), driver=driver, existing="overwrite")
     assert res.interrupted and len(res.records) == 1
     assert len(read_results(tmp_path)) == 1
     assert driver.cancelled == 1 and ("cancel", "grasp_pull") in driver.calls
