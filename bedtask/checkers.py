@@ -151,8 +151,9 @@ class LearnedChecker(CoverageChecker):
     ``learned`` pick-point strategy; the previous setting is restored).
     :meth:`measure` returns the network's probability that the near side is covered
     enough; the network was trained on views from both sides, so ``side`` does not
-    change its input. The checkpoint is loaded when the checker is built (a missing
-    or wrong file is a ``ConfigError`` naming it); torch is imported only then.
+    change its input. The checkpoint is loaded and checked whole when the checker is built (a
+    missing, damaged or wrong file is a one-line ``ConfigError`` naming it; :meth:`check_camera` refuses a
+    camera of another size); torch is imported only then.
     """
 
     name = "learned"
@@ -170,6 +171,15 @@ class LearnedChecker(CoverageChecker):
         except ConfigError as exc:
             raise ConfigError(f"coverage checker 'learned': {exc}") from None
         self.model_path: Path = self.model.path
+
+    def check_camera(self, camera) -> None:
+        """Refuse, with a :class:`~bedtask.errors.ConfigError`, a camera whose depth images are not of the size
+        the network was trained on (``camera``: a driver, its ``intrinsics`` or ``(width, height)``; a driver
+        that does not say is not checked): call it when the run is built, before anything moves."""
+        try:
+            self.model.check_camera(camera)
+        except ConfigError as exc:
+            raise ConfigError(f"coverage checker 'learned': {exc}") from None
 
     def measure(self, obs: Observation, side: Side, bed: BedGeometry) -> float:
         if not isinstance(obs, Observation):

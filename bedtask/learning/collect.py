@@ -29,7 +29,6 @@ missing samples are written.
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import os
 import queue
@@ -47,13 +46,16 @@ from ..types import Side
 from .dataset import (
     META,
     Dataset,
+    DatasetLock,
     ManifestWriter,
     Sample,
     make_row,
+    read_meta,
     rewrite_manifest,
     sample_id,
     with_label,
     write_images,
+    write_json,
 )
 from .labels import LABELLER, label_from_rgb
 
@@ -258,13 +260,21 @@ class _Progress:
 
 def collect(root: str | Path, cfg: CollectConfig, quiet: bool = False, stream: TextIO | None = None,
             command: str | None = None) -> dict:
-    """Collect (or continue collecting) the dataset at ``root``; returns a summary dict."""
+    """Collect (or continue collecting) the dataset at ``root``; returns a summary dict.
+
+    The folder is locked for the whole collection (another collector or a relabel of it is refused, one
+    line naming its pid); ``meta.json`` is replaced atomically, and only when it changes."""
     cfg.validate()
     stream = stream or sys.stderr
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
+    with DatasetLock(root):
+        return _collect(root, cfg, quiet, stream, command)
+
+
+def _collect(root: Path, cfg: CollectConfig, quiet: bool, stream: TextIO, command: str | None) -> dict:
     meta_path = root / META
-    old = json.loads(meta_path.read_text(encoding="utf-8")) if meta_path.exists() else {}
+    old = read_meta(root)
     if old:
         oc = old.get("config", {})
         for key in ("pulls", "fraction", "scatter", "seed", "blanket", "threshold"):
@@ -284,7 +294,7 @@ def collect(root: str | Path, cfg: CollectConfig, quiet: bool = False, stream: T
                              f"{meta['labeller']}: run `bedtask relabel {root}` afterwards\n")
             if old.get("relabelled"):
                 meta["relabelled"] = old["relabelled"]
-        meta_path.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+        write_json(meta_path, meta)
         start = sum(counts.values())
         prog = _Progress(stream, cfg.per_robot * len(cfg.robots), start, quiet)
         todo = [r for r in cfg.robots if counts[r] < cfg.per_robot]
@@ -394,11 +404,19 @@ def relabel(root: str | Path, dry_run: bool = False, stream: TextIO | None = Non
     beside it, the new one written to a temporary file and renamed into place,
     so a kill at any moment leaves one complete manifest.  ``meta.json`` records
     the run and ``labels.json`` is recomputed.  Do not run it while ``bedtask
-    collect`` writes to the same folder.  ``dry_run`` only counts.  Returns a
+    collect`` writes to the same folder: the folder is locked while relabelling (a
+    collector at work is refused, and refuses to start).  ``dry_run`` only counts.  Returns a
     summary: frames, labels changed, found / more than 20 px from the truth before and after.
     """
     root = Path(root)
-    stream = stream or sys.stderr
+    if dry_run:
+        return _relabel(root, dry_run, stream or sys.stderr)
+    Dataset.open(root)  # a folder that is no dataset is refused before a lock file is made in it
+    with DatasetLock(root):
+        return _relabel(root, dry_run, stream or sys.stderr)
+
+
+def _relabel(root: Path, dry_run: bool, stream: TextIO) -> dict:
     ds = Dataset.open(root)
     t0 = time.perf_counter()
     rows, changed = [], 0
@@ -421,13 +439,12 @@ def relabel(root: str | Path, dry_run: bool = False, stream: TextIO | None = Non
     if dry_run:
         return summary
     backup = rewrite_manifest(root, rows, "manifest-before-relabel")
-    meta_path = root / META
-    meta = json.loads(meta_path.read_text(encoding="utf-8")) if meta_path.is_file() else {}
+    meta = read_meta(root)
     meta.setdefault("relabelled", []).append({"time": time.strftime("%Y%m%d-%H%M%S"),
                                              "labeller_before": meta.get("labeller"), "changed": changed,
                                              "backup": backup.name})
     meta["labeller"] = dict(LABELLER)
-    meta_path.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
-    (root / "labels.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    write_json(root / META, meta)
+    write_json(root / "labels.json", report)
     summary["backup"] = str(backup)
     return summary

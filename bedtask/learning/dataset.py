@@ -16,18 +16,30 @@ the labeller; the near side's coverage and the success label ``covered``
 pose, so a sample can be turned back into an :class:`~bedtask.types.Observation`.
 
 Writes are append-only and crash-safe: a sample's images are written to
-temporary names and renamed into place *before* its manifest row is
-appended, flushed and fsynced, so killing the writer at any moment loses at
-most the sample being written.  A torn last row (no newline) is cut off when
-the manifest is next opened for appending, and images without a row are
-simply rewritten.
+temporary names, fsynced and renamed into place, and their folder fsynced,
+*before* its manifest row is appended, flushed and fsynced, so killing the
+writer (or losing power) at any moment loses at most the sample being written.
+A torn last row (no newline) is cut off when the manifest is next opened for
+appending, and images without a row are simply rewritten.  ``meta.json`` and
+every other whole file are replaced atomically (:func:`write_file`: a temporary
+file, fsynced, renamed over the old one), and only when their content changes.
+
+One process at a time writes a dataset: :class:`ManifestWriter` (so ``bedtask
+collect``) and ``bedtask relabel`` hold an exclusive lock on ``DATA/.lock``
+(:class:`DatasetLock`); another writer is refused with the lock holder's pid.
+:meth:`Dataset.open` checks the manifest's rows (no duplicate sample id, every
+row's images present) and refuses a damaged dataset in one line;
+:func:`verify_dataset` (``bedtask verify``) lists every problem.
 """
 
 from __future__ import annotations
 
 import csv
+import errno
+import fcntl
 import io
 import json
+import math
 import os
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -41,6 +53,7 @@ from ..types import CameraIntrinsics, Observation, Pose, Side
 
 MANIFEST = "manifest.csv"
 META = "meta.json"
+LOCK = ".lock"
 
 #: The manifest's columns, in order.
 COLUMNS = (
@@ -50,6 +63,120 @@ COLUMNS = (
     "fx", "fy", "cx", "cy", "cam_x", "cam_y", "cam_z",
     "r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22",
 )
+
+
+def fsync_dir(path: str | Path) -> None:
+    """fsync a folder, so that the names created or renamed in it survive a crash."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def fsync_file(path: str | Path) -> None:
+    """fsync a file written by someone else (e.g. OpenCV's ``imwrite``)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_file(path: str | Path, text: str) -> bool:
+    """Replace ``path``'s content with ``text`` atomically: a temporary file beside it, fsynced, renamed over it,
+    the folder fsynced; a kill at any moment leaves the old file or the new one, whole.  Nothing is written
+    when the file already holds ``text``.  Returns whether it wrote."""
+    path = Path(path)
+    try:
+        if path.read_text(encoding="utf-8") == text:
+            return False
+    except (OSError, UnicodeDecodeError):
+        pass
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8", newline="") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    fsync_dir(path.parent)
+    return True
+
+
+def write_json(path: str | Path, obj) -> bool:
+    """:func:`write_file` of ``obj`` as indented JSON."""
+    return write_file(path, json.dumps(obj, indent=2) + "\n")
+
+
+def read_meta(root: str | Path) -> dict:
+    """``root/meta.json`` (``{}`` when there is none); :class:`ConfigError` for one that is not a JSON object."""
+    path = Path(root) / META
+    if not path.is_file():
+        return {}
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ConfigError(f"{path} cannot be read as JSON ({str(exc).splitlines()[0]})") from None
+    if not isinstance(meta, dict):
+        raise ConfigError(f"{path} is not a JSON object (it holds a {type(meta).__name__})")
+    return meta
+
+
+#: The locks this process holds: resolved dataset folder -> [lock file descriptor, nesting depth].
+_HELD: dict[Path, list[int]] = {}
+
+
+class DatasetLock:
+    """An exclusive lock on a dataset folder for the one process that writes it (``with DatasetLock(root):``).
+
+    ``fcntl.flock`` on ``root/.lock``, not waiting: a folder locked by another process is a
+    :class:`ConfigError` naming that process's pid (written into the lock file).  The kernel drops the lock
+    when its holder dies, however it dies, so a stale lock file locks nothing.  Re-entrant within a process
+    (collect's writer inside its own lock)."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        self._key: Path | None = None
+
+    def acquire(self) -> DatasetLock:
+        self.root.mkdir(parents=True, exist_ok=True)
+        key = self.root.resolve()
+        held = _HELD.get(key)
+        if held is not None:
+            held[1] += 1
+            self._key = key
+            return self
+        fd = os.open(key / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            pid = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+            os.close(fd)
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise ConfigError(f"dataset {self.root} is being written by another process (pid {pid})") from None
+            raise ConfigError(f"dataset {self.root}: cannot lock {LOCK} ({exc.strerror})") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        _HELD[key] = [fd, 1]
+        self._key = key
+        return self
+
+    def release(self) -> None:
+        key, self._key = self._key, None
+        if key is None or key not in _HELD:
+            return
+        held = _HELD[key]
+        held[1] -= 1
+        if held[1] == 0:
+            del _HELD[key]
+            fcntl.flock(held[0], fcntl.LOCK_UN)
+            os.close(held[0])
+
+    def __enter__(self) -> DatasetLock:
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
 
 
 def sample_id(rollout: str, pull: int) -> str:
@@ -119,35 +246,57 @@ def rewrite_manifest(root: str | Path, rows: list[dict], backup_stem: str) -> Pa
     import time
 
     root = Path(root)
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    backup, n = root / f"{backup_stem}-{stamp}.csv", 1
-    while backup.exists():
-        n += 1
-        backup = root / f"{backup_stem}-{stamp}-{n}.csv"
-    shutil.copyfile(root / MANIFEST, backup)
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(COLUMNS)
-    for r in rows:
-        w.writerow([r[k] for k in COLUMNS])
-    tmp = root / (MANIFEST + ".tmp")
-    with open(tmp, "w", newline="", encoding="utf-8") as f:
-        f.write(buf.getvalue())
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, root / MANIFEST)
+    with DatasetLock(root):
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        backup, n = root / f"{backup_stem}-{stamp}.csv", 1
+        while backup.exists():
+            n += 1
+            backup = root / f"{backup_stem}-{stamp}-{n}.csv"
+        shutil.copyfile(root / MANIFEST, backup)
+        fsync_file(backup)
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(COLUMNS)
+        for r in rows:
+            w.writerow([r[k] for k in COLUMNS])
+        tmp = root / (MANIFEST + ".tmp")
+        with open(tmp, "w", newline="", encoding="utf-8") as f:
+            f.write(buf.getvalue())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, root / MANIFEST)
+        fsync_dir(root)
     return backup
 
 
+def _make_dirs(folder: Path) -> None:
+    """``folder`` and its missing parents, each new one's parent fsynced so that the new name lasts."""
+    if folder.is_dir():
+        return
+    _make_dirs(folder.parent)
+    try:
+        folder.mkdir()
+    except FileExistsError:
+        return
+    fsync_dir(folder.parent)
+
+
 def write_images(root: str | Path, row: dict, rgb: np.ndarray, depth: np.ndarray) -> None:
-    """Write a sample's images atomically (temporary name, then rename) to the paths its row names."""
+    """Write a sample's images durably to the paths its row names: each to a temporary name, fsynced, renamed
+    into place, then their folder fsynced — all before the caller appends the row."""
     root = Path(root)
+    folders = []
     for key, data, save in (("rgb", rgb, save_rgb), ("depth", depth, save_depth)):
         final = root / row[key]
-        final.parent.mkdir(parents=True, exist_ok=True)
+        _make_dirs(final.parent)
         tmp = final.with_name(final.stem + ".tmp.png")
         save(tmp, data)
+        fsync_file(tmp)
         os.replace(tmp, final)
+        if final.parent not in folders:
+            folders.append(final.parent)
+    for folder in folders:
+        fsync_dir(folder)
 
 
 class ManifestWriter:
@@ -157,16 +306,22 @@ class ManifestWriter:
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
         self.path = self.root / MANIFEST
-        self._repair()
-        new = not self.path.exists() or self.path.stat().st_size == 0
-        self._f = open(self.path, "a", newline="", encoding="utf-8")  # noqa: SIM115 - closed in close()
-        if new:
-            self._write_line(",".join(COLUMNS))
-        else:
-            header = self.path.read_text(encoding="utf-8").split("\n", 1)[0]
-            if tuple(header.split(",")) != COLUMNS:
-                self._f.close()
-                raise ConfigError(f"{self.path}: not a bedtask manifest (its header has other columns)")
+        self._f = None
+        self._lock = DatasetLock(self.root).acquire()  # refuses a folder another process writes
+        try:
+            self._repair()
+            new = not self.path.exists() or self.path.stat().st_size == 0
+            self._f = open(self.path, "a", newline="", encoding="utf-8")  # noqa: SIM115 - closed in close()
+            if new:
+                self._write_line(",".join(COLUMNS))
+                fsync_dir(self.root)
+            else:
+                header = self.path.read_text(encoding="utf-8").split("\n", 1)[0]
+                if tuple(header.split(",")) != COLUMNS:
+                    raise ConfigError(f"{self.path}: not a bedtask manifest (its header has other columns)")
+        except BaseException:
+            self.close()
+            raise
 
     def _repair(self) -> None:
         """Cut off a torn last line (a write killed half-way)."""
@@ -190,7 +345,10 @@ class ManifestWriter:
         self._write_line(buf.getvalue())
 
     def close(self) -> None:
-        self._f.close()
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+        self._lock.release()
 
     def __enter__(self) -> ManifestWriter:
         return self
@@ -295,22 +453,19 @@ class Dataset:
 
     @classmethod
     def open(cls, root: str | Path) -> Dataset:
-        """Read ``root/manifest.csv``; ``ConfigError`` if it is missing or is not a manifest."""
+        """Read ``root/manifest.csv``; ``ConfigError`` if it is missing or is not a manifest, if two rows have
+        the same sample id, if a row's images are missing, or if ``meta.json`` is not JSON (one line naming
+        the first problem and how many there are; ``bedtask verify`` lists them all).  A torn last line (a
+        row being written, or cut short by a kill) is not a sample yet and is left out."""
         root = Path(root)
-        path = root / MANIFEST
-        if not path.is_file():
-            raise ConfigError(f"{root}: no {MANIFEST} (not a dataset folder; make one with `bedtask collect`)")
-        text = path.read_text(encoding="utf-8")
-        if not text.endswith("\n"):
-            text = text[: text.rfind("\n") + 1]  # a row being written (or torn by a kill) is not a sample yet
-        reader = csv.DictReader(io.StringIO(text, newline=""))
-        if tuple(reader.fieldnames or ()) != COLUMNS:
-            raise ConfigError(f"{path}: not a bedtask manifest (its header has other columns)")
-        rows = [r for r in reader if r.get(COLUMNS[-1]) not in (None, "")]
-        meta = {}
-        if (root / META).is_file():
-            meta = json.loads((root / META).read_text(encoding="utf-8"))
-        return cls(root, [Sample(root, r) for r in rows], meta)
+        rows, _, _ = _read_manifest(root)
+        problems = _row_problems(root, rows)
+        if problems:
+            more = f" (and {len(problems) - 1} more problem{'s' if len(problems) > 2 else ''})" if len(problems) > 1 \
+                else ""
+            raise ConfigError(f"dataset {root} is damaged: {problems[0][1]}{more}; `bedtask verify {root}` lists "
+                              "them")
+        return cls(root, [Sample(root, r) for _, r in rows], read_meta(root))
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -340,3 +495,160 @@ class Dataset:
         """Per sample, the index of its rollout in :meth:`rollouts` (for grouped cross-validation)."""
         index = {r: i for i, r in enumerate(self.rollouts())}
         return np.array([index[s.rollout] for s in self.samples], int)
+
+
+# ----------------------------------------------------------------------------- checks
+
+
+def _read_manifest(root: Path) -> tuple[list[tuple[int, dict]], bool, list[int]]:
+    """``root``'s manifest rows as ``(line number, row)``, whether its last line is torn (left out), and the
+    line numbers of rows without every column (left out too, as a reader always did)."""
+    path = root / MANIFEST
+    if not path.is_file():
+        raise ConfigError(f"{root}: no {MANIFEST} (not a dataset folder; make one with `bedtask collect`)")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path} cannot be read ({str(exc).splitlines()[0]})") from None
+    torn = bool(text) and not text.endswith("\n")
+    if torn:
+        text = text[: text.rfind("\n") + 1]  # a row being written (or torn by a kill) is not a sample yet
+    reader = csv.DictReader(io.StringIO(text, newline=""))
+    if tuple(reader.fieldnames or ()) != COLUMNS:
+        raise ConfigError(f"{path}: not a bedtask manifest (its header has other columns)")
+    rows, short = [], []
+    for r in reader:
+        if r.get(COLUMNS[-1]) in (None, "") or None in r:
+            short.append(reader.line_num)
+        else:
+            rows.append((reader.line_num, r))
+    return rows, torn, short
+
+
+def _image_problem(rel: str) -> str | None:
+    """Why a row's image path cannot be a dataset file (absolute, or leading out of the folder), or ``None``."""
+    if not rel:
+        return "no image path"
+    norm = os.path.normpath(rel)
+    if os.path.isabs(rel) or norm == ".." or norm.startswith(".." + os.sep):
+        return f"image path {rel!r} leads out of the dataset folder"
+    return None
+
+
+def _row_problems(root: Path, rows: list[tuple[int, dict]]) -> list[tuple[int, str]]:
+    """The problems ``(line, text)`` of manifest rows that :meth:`Dataset.open` refuses: duplicate sample ids
+    and images that are missing (each folder is listed once, not every file looked up)."""
+    problems: list[tuple[int, str]] = []
+    seen: dict[str, int] = {}
+    listed: dict[str, set[str]] = {}
+    for line, r in rows:
+        sid = r["sample"]
+        if sid in seen:
+            problems.append((line, f"line {line}: sample {sid} again (first on line {seen[sid]})"))
+        else:
+            seen[sid] = line
+        for key in ("rgb", "depth"):
+            rel = r[key]
+            bad = _image_problem(rel)
+            if bad:
+                problems.append((line, f"line {line} ({sid}): {bad}"))
+                continue
+            folder, name = os.path.split(os.path.normpath(rel))
+            if folder not in listed:
+                try:
+                    listed[folder] = set(os.listdir(root / folder))
+                except OSError:
+                    listed[folder] = set()
+            if name not in listed[folder]:
+                problems.append((line, f"line {line} ({sid}): its {key} image {rel} is missing"))
+    return problems
+
+
+#: Columns that must hold an integer, and columns that must hold a number (empty where allowed).
+_INT_COLUMNS = ("seed", "pull", "width", "height")
+_FLOAT_COLUMNS = ("side_coverage", "coverage", "coverage_threshold", "fx", "fy", "cx", "cy", "cam_x", "cam_y",
+                  "cam_z", "r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22")
+_OPTIONAL_FLOATS = ("label_u", "label_v", "true_u", "true_v", "label_error_px")
+_FLAGS = ("label_found", "true_visible", "covered")
+
+
+def _value_problem(r: dict) -> str | None:
+    """The first column of a row whose value is not of its kind, or ``None``."""
+    for k in _INT_COLUMNS:
+        try:
+            int(r[k])
+        except ValueError:
+            return f"{k} is not an integer ({r[k]!r})"
+    for k in _FLOAT_COLUMNS + _OPTIONAL_FLOATS:
+        if r[k] == "" and k in _OPTIONAL_FLOATS:
+            continue
+        try:
+            v = float(r[k])
+        except ValueError:
+            return f"{k} is not a number ({r[k]!r})"
+        if not math.isfinite(v) and k not in ("true_u", "true_v"):
+            return f"{k} is not finite ({r[k]!r})"
+    for k in _FLAGS:
+        if r[k] not in ("0", "1"):
+            return f"{k} is not 0 or 1 ({r[k]!r})"
+    if r["label_found"] == "1" and (r["label_u"] == "" or r["label_v"] == ""):
+        return "label_found is 1 without label_u and label_v"
+    try:
+        Side.parse(r["side"])
+    except ValueError:
+        return f"side is not a side of the bed ({r['side']!r})"
+    if int(r["width"]) < 1 or int(r["height"]) < 1:
+        return f"the image size {r['width']}x{r['height']} is not positive"
+    return None
+
+
+def _decode_problem(root: Path, r: dict) -> str | None:
+    """Why a row's images cannot be used (unreadable, or not of the row's size and kind), or ``None``."""
+    w, h = int(r["width"]), int(r["height"])
+    for key, load, shape in (("rgb", load_rgb, (h, w, 3)), ("depth", load_depth, (h, w))):
+        try:
+            img = load(root / r[key])
+        except (OSError, ValueError) as exc:
+            return f"its {key} image {r[key]} cannot be decoded ({str(exc).splitlines()[0]})"
+        if img.shape != shape:
+            got = "x".join(str(n) for n in (img.shape[1], img.shape[0], *img.shape[2:]))
+            return f"its {key} image {r[key]} is {got}, the row says {w}x{h}"
+    return None
+
+
+def verify_dataset(root: str | Path, deep: bool = False) -> dict:
+    """Check a dataset folder whole, as :meth:`Dataset.open` and more; never raises for a damaged dataset.
+
+    Returns ``{"samples": n, "problems": [...], "notes": [...]}``: ``problems`` (one line each) are a
+    manifest that is missing or foreign, rows without every column, duplicate sample ids, missing images,
+    values that are not of their column's kind, and a ``meta.json`` that is not a JSON object; with ``deep``
+    also images that cannot be decoded or are not of their row's size.  ``notes`` are what is tolerated: a
+    torn last line (a row being written or cut short by a kill, left out and cut off by the next writer)."""
+    root = Path(root)
+    out: dict = {"samples": 0, "problems": [], "notes": []}
+    try:
+        rows, torn, short = _read_manifest(root)
+    except ConfigError as exc:
+        out["problems"].append(str(exc))
+        return out
+    out["samples"] = len(rows)
+    if torn:
+        out["notes"].append("the manifest's last line is torn (a row being written, or cut short by a kill): "
+                            "it is not a sample, and the next `bedtask collect` cuts it off")
+    out["problems"] += [f"line {n}: not every column has a value (a damaged row; it is left out)" for n in short]
+    found = _row_problems(root, rows)
+    out["problems"] += [text for _, text in found]
+    damaged = {line for line, _ in found}
+    for line, r in rows:
+        bad = _value_problem(r)
+        if bad:
+            out["problems"].append(f"line {line} ({r['sample']}): {bad}")
+        elif deep and line not in damaged:
+            bad = _decode_problem(root, r)
+            if bad:
+                out["problems"].append(f"line {line} ({r['sample']}): {bad}")
+    try:
+        read_meta(root)
+    except ConfigError as exc:
+        out["problems"].append(str(exc))
+    return out

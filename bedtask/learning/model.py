@@ -14,8 +14,12 @@ train/test split (rollout ids) and the training metrics::
 ``mirror`` (absent before 2026-12-13: false) makes the network average its output with the mirrored
 image's (:class:`~bedtask.learning.nets.PickNet`).
 
-:func:`load_model` turns a missing, foreign or incompatible file into a
-:class:`~bedtask.errors.ConfigError` that names the file and the problem.
+:func:`load_model` turns a missing, foreign, damaged or incompatible file into a
+:class:`~bedtask.errors.ConfigError` of one line that names the file and the first problem: the file is
+checked whole when it is loaded (the record's keys and types, the weights against the network the record
+describes, finite weights, the network's input size against its preprocessing's), so that a checkpoint
+that loads is one that can predict.  :meth:`LoadedModel.check_camera` refuses a camera whose images are
+not of the size the network was trained on, before anything moves.
 """
 
 from __future__ import annotations
@@ -90,6 +94,27 @@ class LoadedModel:
         self.path = path
         self._fast = None  # (net.for_inference(), the version of net's weights it was made from)
 
+    def check_camera(self, camera: Any) -> None:
+        """Refuse (:class:`~bedtask.errors.ConfigError`) a camera whose depth images are not of the size this
+        network was trained on; ``camera`` is a :class:`~bedtask.types.CameraIntrinsics`, ``(width, height)``,
+        or anything with an ``intrinsics`` attribute (a driver; one without it is not checked).
+
+        The images are resized to the network's input, so another size would run, but the pick point comes
+        back in the training camera's pixels and the network has only seen that camera's view: every
+        prediction (:meth:`predict_points` and the others) refuses such an image, and this says so once,
+        before a run starts."""
+        intr = getattr(camera, "intrinsics", camera)
+        if isinstance(intr, tuple | list):
+            size = (int(intr[0]), int(intr[1]))
+        elif hasattr(intr, "width") and hasattr(intr, "height"):
+            size = (int(intr.width), int(intr.height))
+        else:
+            return
+        if size != self.image_size:
+            w, h = self.image_size
+            raise ConfigError(f"the {self.kind} network {self.path} was trained on {w}x{h} depth images; "
+                              f"this camera's are {size[0]}x{size[1]}")
+
     def inference_net(self):
         """What the predictions run: :meth:`~bedtask.learning.nets.PickNet.for_inference` of :attr:`net`,
         made on first use and again whenever :attr:`net`'s weights have changed since, with
@@ -155,7 +180,11 @@ def load_model(path: str | Path | None = None, kind: str | None = None) -> Loade
 
     ``kind`` (``"grasp"`` or ``"success"``), when given, must match the file's.
     Raises :class:`~bedtask.errors.ConfigError` naming the file for a missing,
-    unreadable, foreign or incompatible checkpoint.
+    unreadable, foreign or incompatible checkpoint.  The file is checked whole before it is used
+    (:func:`checkpoint_problem`): its record's keys and types, that the weights are exactly those of
+    the network its record builds (no key missing or unexpected, every shape as built), that every
+    floating-point weight is finite, and that the network's input size is the one its preprocessing
+    resizes images to; the error names the first problem, in one line.
     """
     if path is None:
         if kind not in DEFAULT_MODELS:
@@ -167,30 +196,144 @@ def load_model(path: str | Path | None = None, kind: str | None = None) -> Loade
                           + (" (train one with `bedtask train`)" if path.suffix in (".pt", ".pth") else ""))
     import torch
 
-    from .nets import ExtractorSpec, PickNet, build_extractor
+    from .nets import _load_failure
 
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
-        raise ConfigError(f"model checkpoint {path} cannot be read as a torch file: "
-                          f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+        raise ConfigError(f"model checkpoint {path} cannot be read: {_load_failure(exc)}") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
+        if isinstance(found, str) and len(found) > 60:
+            found = found[:57] + "..."
         raise ConfigError(f"model checkpoint {path} is not a bedtask network (format {found!r}, "
                           f"expected {FORMAT!r})")
     if kind is not None and ckpt.get("kind") != kind:
-        raise ConfigError(f"model checkpoint {path} is a {ckpt.get('kind')} network, not a {kind} network")
+        raise ConfigError(f"model checkpoint {path} is a {_short(ckpt.get('kind'))} network, not a {kind} network")
     try:
-        extractor = build_extractor(ExtractorSpec.from_dict(ckpt["extractor"]["spec"]))
-        extractor.load_state_dict(ckpt["extractor"]["state_dict"])
-        net = PickNet(ckpt["kind"], extractor, ckpt["head"]["kwargs"], input_size=tuple(ckpt["input_size"]),
-                      mirror=bool(ckpt.get("mirror", False)))
-        net.head.load_state_dict(ckpt["head"]["state_dict"])
-        prep = Preprocessing.from_dict(ckpt["preprocessing"])
-        image_size = tuple(int(x) for x in ckpt["image_size"])
+        net, prep, image_size = _build_checked(ckpt)
     except ConfigError as exc:
-        raise ConfigError(f"model checkpoint {path}: {exc}") from None
-    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ConfigError(f"model checkpoint {path} is incompatible with this bedtask: {msg}") from None
+        raise ConfigError(f"model checkpoint {path} is damaged or incompatible: {_first_line(exc)}") from None
     return LoadedModel(net, prep, image_size, ckpt, path)
+
+
+#: Bounds on a checkpoint's image and input sizes (a larger one is damage, not a network).
+MAX_SIZE = 8192
+
+
+def _first_line(exc: BaseException) -> str:
+    lines = [t.strip() for t in str(exc).splitlines() if t.strip()]
+    return lines[0] if lines else type(exc).__name__
+
+
+def _short(value: Any) -> str:
+    text = repr(value) if not isinstance(value, str) else value
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _size(value: Any, what: str) -> tuple[int, int]:
+    """A ``[width, height]`` record entry as two ints in 1..MAX_SIZE (``ConfigError`` otherwise)."""
+    if (not isinstance(value, list | tuple) or len(value) != 2
+            or not all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= MAX_SIZE for v in value)):
+        raise ConfigError(f"{what} must be [width, height], two integers 1-{MAX_SIZE}, got {_short(value)}")
+    return int(value[0]), int(value[1])
+
+
+def _mapping(record: dict, key: str, where: str, keys: tuple[str, ...] = ()) -> Any:
+    """``record[key]``, which must be a dict holding ``keys``."""
+    value = record.get(key)
+    if key not in record:
+        raise ConfigError(f"no {where}{key!r} entry (a bedtask checkpoint has one)")
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where}{key!r} must be a dict, got {type(value).__name__}")
+    for k in keys:
+        if k not in value:
+            raise ConfigError(f"{where}{key!r} has no {k!r} entry")
+    return value
+
+
+def _preprocessing(d: dict) -> Preprocessing:
+    cutoff, size, equalize = d.get("cutoff"), d.get("size"), d.get("equalize")
+    if (not isinstance(cutoff, int | float) or isinstance(cutoff, bool) or not np.isfinite(cutoff)
+            or not cutoff > 0):
+        raise ConfigError(f"preprocessing cutoff must be a positive number of metres, got {_short(cutoff)}")
+    if not isinstance(equalize, bool):
+        raise ConfigError(f"preprocessing equalize must be true or false, got {_short(equalize)}")
+    return Preprocessing(float(cutoff), _size(size, "preprocessing size"), equalize)
+
+
+def _check_state(expected: dict, state: dict, what: str) -> None:
+    """``state`` must hold exactly ``expected``'s keys, as tensors of its shapes (floating where it is
+    floating) with finite values; ``ConfigError`` naming the first key that does not."""
+    import torch
+
+    missing = [k for k in expected if k not in state]
+    unexpected = [str(k) for k in state if k not in expected]
+    for problem, keys in (("have no", missing), ("have an unexpected entry", unexpected)):
+        if keys:
+            more = f" (and {len(keys) - 1} more)" if len(keys) > 1 else ""
+            raise ConfigError(f"the {what} weights {problem} {_short(keys[0])}{more} for the network its record "
+                              "describes")
+    for k, want in expected.items():
+        v = state[k]
+        if not isinstance(v, torch.Tensor):
+            raise ConfigError(f"the {what} weight {k} is not a tensor ({type(v).__name__})")
+        if tuple(v.shape) != tuple(want.shape):
+            raise ConfigError(f"the {what} weight {k} has shape {tuple(v.shape)}, expected {tuple(want.shape)} "
+                              "for the network its record describes")
+        if v.is_floating_point() != want.is_floating_point() or v.is_complex():
+            raise ConfigError(f"the {what} weight {k} is {str(v.dtype).replace('torch.', '')}, expected "
+                              f"{str(want.dtype).replace('torch.', '')}")
+        if v.is_floating_point():
+            bad = int((~torch.isfinite(v)).sum())
+            if bad:
+                raise ConfigError(f"the {what} weight {k} has {bad} non-finite value{'s' if bad > 1 else ''} "
+                                  "(NaN or infinity): a diverged or damaged network")
+
+
+def _build_checked(ckpt: dict):
+    """``(net, prep, image_size)`` of a checkpoint dict, every part checked (``ConfigError`` for the first
+    problem): the network its record describes is built, and the weights must be exactly its own."""
+    from .nets import KINDS, ExtractorSpec, PickNet, build_extractor
+
+    if ckpt.get("kind") not in KINDS:
+        raise ConfigError(f"kind must be one of {', '.join(KINDS)}, got {_short(ckpt.get('kind'))}")
+    ext = _mapping(ckpt, "extractor", "", ("spec", "state_dict"))
+    head = _mapping(ckpt, "head", "", ("kwargs", "state_dict"))
+    for part, d in (("extractor", ext), ("head", head)):
+        if not isinstance(d["state_dict"], dict):
+            raise ConfigError(f"{part} state_dict must be a dict of tensors, got {type(d['state_dict']).__name__}")
+    if not isinstance(ext["spec"], dict):
+        raise ConfigError(f"extractor spec must be a dict, got {type(ext['spec']).__name__}")
+    kwargs = head["kwargs"]
+    if not isinstance(kwargs, dict) or not all(isinstance(k, str) for k in kwargs):
+        raise ConfigError(f"head kwargs must be a dict of named values, got {_short(kwargs)}")
+    if "input_size" not in ckpt or "image_size" not in ckpt:
+        raise ConfigError(f"no {'input_size' if 'input_size' not in ckpt else 'image_size'!r} entry "
+                          "(a bedtask checkpoint has one)")
+    input_size = _size(ckpt["input_size"], "input_size")
+    image_size = _size(ckpt["image_size"], "image_size")
+    prep = _preprocessing(_mapping(ckpt, "preprocessing", "", ("cutoff", "size", "equalize")))
+    mirror = ckpt.get("mirror", False)
+    if not isinstance(mirror, bool):
+        raise ConfigError(f"mirror must be true or false, got {_short(mirror)}")
+    if prep.size != input_size:
+        raise ConfigError(f"its network takes {input_size[0]}x{input_size[1]} inputs but its preprocessing resizes "
+                          f"images to {prep.size[0]}x{prep.size[1]}: no image could be fed to it")
+    spec = ExtractorSpec.from_dict(ext["spec"])
+
+    try:
+        extractor = build_extractor(spec)
+        fw, fh = extractor.feature_size(*input_size)
+        if fw < 1 or fh < 1:
+            raise ConfigError(f"input_size {input_size[0]}x{input_size[1]} is too small for its extractor")
+        net = PickNet(ckpt["kind"], extractor, kwargs, input_size=input_size, mirror=mirror)
+        _check_state(net.extractor.state_dict(), ext["state_dict"], "extractor")
+        _check_state(net.head.state_dict(), head["state_dict"], "head")
+        net.extractor.load_state_dict(ext["state_dict"], strict=True)
+        net.head.load_state_dict(head["state_dict"], strict=True)
+    except ConfigError:
+        raise
+    except (KeyError, TypeError, ValueError, RuntimeError, OverflowError) as exc:
+        raise ConfigError(f"its record does not build a bedtask network: {_first_line(exc)}") from None
+    return net, prep, image_size

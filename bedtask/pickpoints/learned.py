@@ -14,9 +14,12 @@ was trained on images from both sides of the bed (and their mirror images), so
 no per-side flipping is done here.
 
 The checkpoint (``model``; default the shipped ``bedtask/models/grasp.pt``, made
-by ``bedtask train``) is loaded when the strategy is built, so a missing, foreign
-or incompatible file is a :class:`~bedtask.errors.ConfigError` naming the file
-before a robot moves.  The result's ``info`` records ``model`` (the file name),
+by ``bedtask train``) is loaded and checked whole when the strategy is built, so a
+missing, foreign, damaged (wrong structure or shapes, NaN weights) or incompatible
+file is a one-line :class:`~bedtask.errors.ConfigError` naming the file before a
+robot moves; :meth:`LearnedStrategy.check_camera` (given the driver) refuses a
+camera whose images are not of the size the network was trained on, which every
+prediction would otherwise refuse.  The result's ``info`` records ``model`` (the file name),
 ``raw`` (the unclipped prediction ``[u, v]``, rounded to 0.01 px) and ``ms``
 (the inference time).  torch is imported only when the strategy is built.
 
@@ -55,7 +58,18 @@ import numpy as np
 from ..errors import ConfigError, InvalidTarget
 from ..geometry import grasp_point_from_depth
 from ..types import Observation, Side
-from ._common import check_bool, check_choice, check_int, check_number, nearest_reachable_blanket
+from ._common import (
+    check_bool,
+    check_choice,
+    check_int,
+    check_number,
+    choice,
+    flag,
+    integer,
+    nearest_reachable_blanket,
+    number,
+    text,
+)
 from .analytic import AnalyticStrategy
 from .base import PickPointResult, PickPointStrategy
 
@@ -88,6 +102,21 @@ class LearnedStrategy(PickPointStrategy):
     """
 
     name = "learned"
+    PARAMS = {
+        "model": text(None, "path to a grasp-network checkpoint written by `bedtask train` (null: the shipped one)",
+                      nullable=True,
+                      check=lambda v: None if Path(v).is_file() else f"model checkpoint {v} does not exist"),
+        "clip": flag(True, "clamp the predicted point into the image"),
+        "threads": integer(1, "torch threads used for inference", lo=1),
+        "snap": number(120.0, "move a prediction off the blanket to the nearest blanket pixel this near, pixels",
+                       lo=0.0),
+        "min_height": number(0.01, "blanket = more than this above the bed top, m", lo=0.0),
+        "mirror": flag(None, "average with the mirrored image's output (null: as the checkpoint says)",
+                       nullable=True),
+        "reach": choice("nearest", "a point out of reach: the blanket within reach nearest to it, or the point",
+                        ("nearest", "ignore")),
+    }
+    validate_by_building = False  # it loads the network: validate checks the declarations (the model exists)
 
     def __init__(self, model: str | os.PathLike | None = None, clip: bool = True, threads: int = 1,
                  snap: float = 120.0, min_height: float = 0.01, mirror: bool | None = None,
@@ -112,6 +141,15 @@ class LearnedStrategy(PickPointStrategy):
         if mirror is not None:
             self.model.net.mirror = check_bool(n, "mirror", mirror)
         self.mirror = self.model.net.mirror
+
+    def check_camera(self, camera) -> None:
+        """Refuse, with a :class:`~bedtask.errors.ConfigError`, a camera whose depth images are not of the size
+        the network was trained on (``camera``: a driver, its ``intrinsics`` or ``(width, height)``; a driver
+        that does not say is not checked): call it when the run is built, before anything moves."""
+        try:
+            self.model.check_camera(camera)
+        except ConfigError as exc:
+            raise ConfigError(f"pick-point strategy 'learned': {exc}") from None
 
     def predict(self, depth: np.ndarray) -> tuple[float, float, float]:
         """``(u, v, ms)``: the network's raw pick point for one depth image and the inference time."""
