@@ -3,14 +3,17 @@
 ::
 
     bedtask run FILE [--driver NAME] [--strategy NAME] [--blanket NAME] [--rollouts N] [--seed S]
-                     [--out DIR] [--images] [--max-ticks N] [--quiet]
+                     [--out DIR] [--images] [--max-ticks N] [--max-wall S] [--tick-period S]
+                     [--resume | --overwrite] [--quiet]
     bedtask validate FILE...
+    bedtask test [FILE] --scenario SCENARIO... [--verbose]
     bedtask show FILE [--dot] [--ascii] [--wiring]
     bedtask replay RUN_DIR|ticks.jsonl [--rollout N] [--tree]
     bedtask summary RUN_DIR|results.jsonl...
     bedtask nodes
     bedtask collect [--out DIR] [--robots hsr,fetch] [--per-robot N] [--pulls K] [--seed S] [--blanket B]
     bedtask relabel DATA [--dry-run]
+    bedtask verify DATA [--deep] [--max-lines N]
     bedtask train [--data DIR] [--out DIR] [--kinds grasp,success] [--folds K] [--lrs ...] [--regs ...] ...
     bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations] [--frames held-out|validation|unseen]
 
@@ -56,6 +59,16 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", metavar="DIR", help="output folder (default: the file's run.out, or runs/<file name>)")
     r.add_argument("--images", action="store_true", default=None, help="save images of every attempt")
     r.add_argument("--max-ticks", type=int, metavar="N", help="give a rollout up after N ticks")
+    r.add_argument("--max-wall", type=float, metavar="S", help="give a rollout up after S wall seconds")
+    r.add_argument("--tick-period", type=float, metavar="S",
+                   help="pad every tick to S seconds (0: never wait; default: the driver's period, and ticks "
+                        "that wait for a pick point, e.g. a person's click, are padded to a short period)")
+    again = r.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="continue the interrupted run in --out: keep its finished rollouts and run the rest "
+                            "(refused if the options differ from that run's)")
+    again.add_argument("--overwrite", action="store_true",
+                       help="delete the results already in --out and start again")
     r.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="a parameter of the run's strategy, over the file's run.strategies entry; repeatable; "
                         "VALUE is read as YAML (e.g. --param model=runs/train/grasp.pt --param snap=0)")
@@ -64,6 +77,14 @@ def _parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="check task files without running them")
     v.add_argument("files", nargs="+", metavar="FILE")
 
+    te = sub.add_parser("test", help="run scenarios: a tree on a scripted robot, checked against expectations",
+                        description="Run each SCENARIO (a driver script, node substitutions and the expected "
+                                    "outcome) on the tree of FILE (default: the scenario's tree:) with the stub "
+                                    "driver. Exit status 0 when every expectation holds, 1 when one fails (the "
+                                    "line names it and the tick it failed at), 2 for bad input.")
+    te.add_argument("file", metavar="FILE", nargs="?", help="the task file (default: each scenario's tree:)")
+    te.add_argument("--scenario", "-s", nargs="+", required=True, metavar="SCENARIO", help="scenario files")
+    te.add_argument("--verbose", "-v", action="store_true", help="print the driver's actions of each scenario")
     s = sub.add_parser("show", help="print a task file's tree as text or Graphviz dot")
     s.add_argument("file", metavar="FILE")
     s.add_argument("--dot", action="store_true", help="Graphviz dot text instead (render: dot -Tsvg)")
@@ -99,6 +120,16 @@ def _parser() -> argparse.ArgumentParser:
                                     "manifest is kept beside it. Not while `bedtask collect` writes there.")
     rl.add_argument("data", metavar="DATA", help="dataset folder")
     rl.add_argument("--dry-run", action="store_true", help="only count what would change")
+
+    vf = sub.add_parser("verify", help="check a collected dataset: manifest rows, images, meta.json",
+                        description="Check every row of DATA's manifest (every column, no duplicate sample id, "
+                                    "both images present, values of their kind) and meta.json; with --deep also "
+                                    "decode every image and check its size. One line per problem; exit status 0 "
+                                    "when there is none, 2 otherwise.")
+    vf.add_argument("data", metavar="DATA", help="dataset folder")
+    vf.add_argument("--deep", action="store_true", help="also decode every image and check its size against its row")
+    vf.add_argument("--max-lines", type=int, default=20, metavar="N",
+                    help="print at most N problems (default 20), then how many more there are")
 
     t = sub.add_parser("train", help="train the grasp and success networks on a collected dataset",
                        description="Hold out rollouts, cache frozen-extractor features of the 10x augmented "
@@ -212,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return {"run": _run, "validate": _validate, "show": _show, "replay": _replay, "summary": _summary,
-                "nodes": _nodes, "collect": _collect, "relabel": _relabel,
+                "nodes": _nodes, "test": _test, "collect": _collect, "relabel": _relabel, "verify": _verify,
                 "train": _train, "finetune": _finetune, "evaluate": _evaluate}[args.command](args)
     except ConfigError as exc:
         return _fail(str(exc))
@@ -254,11 +285,13 @@ def _run(args) -> int:
         raise ConfigError(f"{args.file}: has no 'tree:' to run (only sub-trees)")
     spec = resolve(task, Overrides(driver=args.driver, strategy=args.strategy, blanket=args.blanket,
                                    rollouts=args.rollouts, seed=args.seed, out=args.out, images=args.images,
-                                   max_ticks=args.max_ticks, params=_key_values(args.param, "--param")))
+                                   max_ticks=args.max_ticks, tick_period=args.tick_period, max_wall=args.max_wall,
+                                   params=_key_values(args.param, "--param")))
     progress = Progress(quiet=args.quiet)
     if args.blanket is not None and not is_sim(spec.driver):
         progress.message(f"note: --blanket applies to simulated drivers only; {spec.driver} ignores it")
-    result = run_task(task, spec, progress)
+    result = run_task(task, spec, progress,
+                      existing="resume" if args.resume else "overwrite" if args.overwrite else "refuse")
     print(result.summary, end="")
     print(f"wrote {result.files['results']}, {result.files['ticks']}, {result.files['summary']}"
           + (f", {Path(spec.out) / 'images'}/" if spec.images else ""))
@@ -282,6 +315,26 @@ def _validate(args) -> int:
         n = sum(1 for _ in t.tree.walk()) if t.tree else 0
         print(f"{f}: ok ({n} nodes" + (f", sub-trees: {', '.join(t.subtrees)}" if t.subtrees else "") + ")")
     return 2 if bad else 0
+
+
+def _test(args) -> int:
+    from .testing import run_scenario
+
+    failed = bad = 0
+    for f in args.scenario:
+        try:
+            result = run_scenario(f, tree=args.file)
+        except ConfigError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            bad += 1
+            continue
+        print(result.line())
+        if args.verbose and result.run is not None:
+            print("      actions: " + ", ".join(f"{a}@{t}" for a, t in result.run.action_ticks()))
+        failed += not result.passed
+    total = len(args.scenario)
+    print(f"{total - failed - bad} passed, {failed} failed" + (f", {bad} not run (bad input)" if bad else ""))
+    return 2 if bad else 1 if failed else 0
 
 
 def _show(args) -> int:
@@ -311,21 +364,25 @@ def _replay(args) -> int:
 
 
 def _summary(args) -> int:
-    from .run import format_summary, read_results, summarise
+    from .run import format_summary, read_results, results_path, summarise
 
-    records = []
+    records, seen = [], set()
     for p in args.paths:
+        real = results_path(p).resolve()
+        if real in seen:  # the same run given twice (a folder and its results.jsonl, a link, ...)
+            print(f"note: {p}: already counted", file=sys.stderr)
+            continue
+        seen.add(real)
         records += read_results(p)
     print(format_summary(summarise(records)), end="")
     return 0
 
 
 def _collect(args) -> int:
-    import json
     import shlex
 
     from .learning.collect import CollectConfig, collect, label_report
-    from .learning.dataset import Dataset
+    from .learning.dataset import Dataset, write_json
 
     robots = tuple(r.strip() for r in args.robots.split(",") if r.strip())
     cfg = CollectConfig(robots=robots, per_robot=args.per_robot, pulls=args.pulls, seed=args.seed,
@@ -338,7 +395,7 @@ def _collect(args) -> int:
     print(f"{summary['samples']} samples in {args.out} ({summary['new']} new in {summary['wall_s']:.0f} s, "
           f"{summary['rate']:.2f} samples/s): " + ", ".join(f"{r} {n}" for r, n in summary["per_robot"].items()))
     report = label_report(Dataset.open(args.out))
-    (Path(args.out) / "labels.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    write_json(Path(args.out) / "labels.json", report)
     a = report["all"]
     err = ("no label to compare" if a["error_px_median"] is None else
            f"median {a['error_px_median']:.1f} px, mean {a['error_px_mean']:.1f} px")
@@ -358,6 +415,26 @@ def _relabel(args) -> int:
           f"{a['over_20px']} (labeller {s['labeller']})")
     if not args.dry_run:
         print(f"the old manifest is {s['backup']}; {Path(args.data) / 'labels.json'} rewritten")
+    return 0
+
+
+def _verify(args) -> int:
+    from .learning.dataset import verify_dataset
+
+    v = verify_dataset(args.data, deep=args.deep)
+    for note in v["notes"]:
+        print(f"{args.data}: note: {note}")
+    problems = v["problems"]
+    shown = max(args.max_lines, 0)
+    for line in problems[:shown]:
+        print(f"{args.data}: {line}")
+    if len(problems) > shown:
+        print(f"{args.data}: ... and {len(problems) - shown} more")
+    what = "images decoded and sized" if args.deep else "images present"
+    if problems:
+        print(f"{args.data}: {len(problems)} problem{'s' if len(problems) > 1 else ''} ({v['samples']} samples)")
+        return 2
+    print(f"{args.data}: ok ({v['samples']} samples, {what})")
     return 0
 
 

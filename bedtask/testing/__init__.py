@@ -1,0 +1,38 @@
+"""Testing kit: unit-test behaviours, strategies and trees on a scripted robot, in milliseconds.
+
+What a test needs, without a simulator or a robot:
+
+* :func:`make_stub` -- the ``stub`` driver with a script of what each action
+  does, in order: grasps that miss, slip, or succeed with a given coverage
+  gain; moves that time out; head-camera frames that are synthetic, garbage, a
+  dead camera or a saved image pair (see :mod:`drivers.stub`);
+* :func:`load_tree` -- a task file or YAML text, validated as
+  ``bedtask validate`` does, set up on that driver with a strategy (a name or
+  your own instance) and optional node substitutions, as a :class:`TreeRun`
+  that the test ticks and inspects (status, blackboard, attempt records, the
+  driver's actions and the tick of each);
+* :func:`tick_until` -- tick a tree until its root ends, asserting the status;
+* :func:`substitute` -- replace nodes by test doubles (``SUCCESS``,
+  ``FAILURE``, ``RUNNING``, ``{running: N, then: STATUS}``, ``{statuses: [...]}``),
+  as BehaviorTree.CPP's substitution rules do;
+* :func:`run_scenario` / :func:`load_scenario` -- scenario files (what
+  ``bedtask test`` runs): a tree, a driver script, substitutions and the
+  expected outcome;
+* the assertions :func:`assert_status`, :func:`assert_blackboard`,
+  :func:`assert_attempts` and :func:`assert_actions`, whose messages say what
+  happened instead.
+
+Installing bedtask registers a pytest plugin (:mod:`bedtask.testing.plugin`)
+with the fixtures ``bedtask_stub``, ``bedtask_tree`` and ``bedtask_blackboard``.
+``docs/testing.md`` has worked examples.
+"""
+
+from .asserts import assert_actions, assert_attempts, assert_blackboard, assert_status
+from .harness import Substitute, TreeRun, as_status, clear_blackboard, load_tree, make_stub, substitute, tick_until
+from .scenario import Scenario, ScenarioResult, load_scenario, run_scenario
+
+__all__ = [
+    "Scenario", "ScenarioResult", "Substitute", "TreeRun", "as_status", "assert_actions", "assert_attempts",
+    "assert_blackboard", "assert_status", "clear_blackboard", "load_scenario", "load_tree", "make_stub",
+    "run_scenario", "substitute", "tick_until",
+]

@@ -1,0 +1,59 @@
+"""bedtask's pytest plugin (registered through the ``pytest11`` entry point: installing bedtask is enough).
+
+Fixtures:
+
+``bedtask_blackboard``
+    clears the task's blackboard keys (``/bed/...``) before and after the test.
+``bedtask_stub``
+    a factory: ``bedtask_stub(outcomes=["miss", "success"], moves=["timeout"], ...)``
+    returns the scripted ``stub`` driver, reset at the bottom side.
+``bedtask_tree``
+    a factory: ``bedtask_tree("trees/bed_making.yaml", driver={...}, strategy=..., substitutions={...})``
+    (a path or YAML text) returns a :class:`~bedtask.testing.TreeRun`; its tree is shut down after the test.
+
+bedtask itself is imported only when a fixture is used, so the plugin costs
+other test suites nothing.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+
+@pytest.fixture
+def bedtask_blackboard():
+    """Clear the task's blackboard keys before and after the test."""
+    from bedtask.testing import clear_blackboard
+
+    clear_blackboard()
+    yield
+    clear_blackboard()
+
+
+@pytest.fixture
+def bedtask_stub():
+    """Factory of scripted stub drivers: ``bedtask_stub(**script)``, reset at the bottom side with seed 0."""
+    from bedtask.testing import make_stub
+
+    def make(**script):
+        seed = script.pop("seed", 0)
+        return make_stub(script, seed=seed)
+
+    return make
+
+
+@pytest.fixture
+def bedtask_tree(bedtask_blackboard):
+    """Factory of :class:`~bedtask.testing.TreeRun`: ``bedtask_tree(path_or_yaml, driver=..., strategy=...)``."""
+    from bedtask.testing import load_tree
+
+    runs = []
+
+    def make(source, **kwargs):
+        run = load_tree(source, **kwargs)
+        runs.append(run)
+        return run
+
+    yield make
+    for run in runs:
+        run.close()
