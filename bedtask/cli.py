@@ -381,8 +381,9 @@ def _summary(args) -> int:
 def _collect(args) -> int:
     import shlex
 
+    from .fileio import write_json
     from .learning.collect import CollectConfig, collect, label_report
-    from .learning.dataset import Dataset, write_json
+    from .learning.dataset import Dataset
 
     robots = tuple(r.strip() for r in args.robots.split(",") if r.strip())
     cfg = CollectConfig(robots=robots, per_robot=args.per_robot, pulls=args.pulls, seed=args.seed,

@@ -52,6 +52,8 @@ from py_trees.common import Status
 from . import __version__
 from .behaviours import NAMESPACE, RecordAttempt, SelectPickPoint, measure_top_coverage
 from .errors import BedtaskError, ConfigError, DriverError
+from .fileio import OutputError, write_atomic
+from .fileio import why as _why
 from .media import ImageSink
 from .pickpoints import make_strategy
 from .registry import DRIVERS, make_driver
@@ -70,10 +72,6 @@ WAIT_TICK_PERIOD = 0.05
 
 #: What ``existing=`` may say about an output folder that already holds results.
 EXISTING = ("refuse", "resume", "overwrite")
-
-
-class OutputError(BedtaskError):
-    """An output file could not be written (full disk, read-only folder, ...); nothing torn is left behind."""
 
 
 def _round(x: Any, nd: int = 6) -> Any:
@@ -183,36 +181,6 @@ def build_driver(spec: RunSpec):
 
 
 # --------------------------------------------------------------------------- output files
-
-
-def _why(exc: OSError) -> str:
-    return exc.strerror or str(exc)
-
-
-def write_atomic(path: str | Path, text: str) -> None:
-    """Replace ``path`` by ``text`` whole, or leave it as it was: a temporary file beside it, synced, then
-    ``os.replace``.  Raises :class:`OutputError` (one line) if it cannot be written."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        try:
-            data = memoryview(text.encode("utf-8"))
-            while data:
-                n = os.write(fd, data)
-                if n <= 0:
-                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-                data = data[n:]
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except OSError as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise OutputError(f"cannot write {path}: {_why(exc)}") from None
 
 
 class LineFile:

@@ -42,6 +42,7 @@ from typing import TextIO
 import numpy as np
 
 from ..errors import ConfigError, DriverError, DriverFault, GraspMissed, GraspSlipped
+from ..fileio import write_json
 from ..types import Side
 from .dataset import (
     META,
@@ -55,7 +56,6 @@ from .dataset import (
     sample_id,
     with_label,
     write_images,
-    write_json,
 )
 from .labels import LABELLER, label_from_rgb
 

@@ -21,7 +21,7 @@ temporary names, fsynced and renamed into place, and their folder fsynced,
 writer (or losing power) at any moment loses at most the sample being written.
 A torn last row (no newline) is cut off when the manifest is next opened for
 appending, and images without a row are simply rewritten.  ``meta.json`` and
-every other whole file are replaced atomically (:func:`write_file`: a temporary
+every other whole file are replaced atomically (:func:`bedtask.fileio.write_atomic`: a temporary
 file, fsynced, renamed over the old one), and only when their content changes.
 
 One process at a time writes a dataset: :class:`ManifestWriter` (so ``bedtask
@@ -48,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from ..fileio import fsync_dir, fsync_file
 from ..imageio import load_depth, load_rgb, save_depth, save_rgb
 from ..types import CameraIntrinsics, Observation, Pose, Side
 
@@ -63,49 +64,6 @@ COLUMNS = (
     "fx", "fy", "cx", "cy", "cam_x", "cam_y", "cam_z",
     "r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22",
 )
-
-
-def fsync_dir(path: str | Path) -> None:
-    """fsync a folder, so that the names created or renamed in it survive a crash."""
-    fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def fsync_file(path: str | Path) -> None:
-    """fsync a file written by someone else (e.g. OpenCV's ``imwrite``)."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def write_file(path: str | Path, text: str) -> bool:
-    """Replace ``path``'s content with ``text`` atomically: a temporary file beside it, fsynced, renamed over it,
-    the folder fsynced; a kill at any moment leaves the old file or the new one, whole.  Nothing is written
-    when the file already holds ``text``.  Returns whether it wrote."""
-    path = Path(path)
-    try:
-        if path.read_text(encoding="utf-8") == text:
-            return False
-    except (OSError, UnicodeDecodeError):
-        pass
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8", newline="") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    fsync_dir(path.parent)
-    return True
-
-
-def write_json(path: str | Path, obj) -> bool:
-    """:func:`write_file` of ``obj`` as indented JSON."""
-    return write_file(path, json.dumps(obj, indent=2) + "\n")
 
 
 def read_meta(root: str | Path) -> dict:
