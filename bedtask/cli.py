@@ -277,7 +277,7 @@ def _key_values(items: list[str], option: str) -> dict | None:
 
 
 def _run(args) -> int:
-    from .run import Overrides, Progress, is_sim, resolve, run_task
+    from .run import Overrides, Progress, resolve, run_task, takes_blanket
     from .trees import load
 
     task = load(args.file)
@@ -288,7 +288,7 @@ def _run(args) -> int:
                                    max_ticks=args.max_ticks, tick_period=args.tick_period, max_wall=args.max_wall,
                                    params=_key_values(args.param, "--param")))
     progress = Progress(quiet=args.quiet)
-    if args.blanket is not None and not is_sim(spec.driver):
+    if args.blanket is not None and not takes_blanket(spec.driver):
         progress.message(f"note: --blanket applies to simulated drivers only; {spec.driver} ignores it")
     result = run_task(task, spec, progress,
                       existing="resume" if args.resume else "overwrite" if args.overwrite else "refuse")

@@ -152,14 +152,34 @@ def wait(handle: ActionHandle, max_polls: int = 1_000_000):
     return handle.result()
 
 
+#: Observations carry the simulator's truth (``obs.info``): the oracle strategy and the truth checker use it.
+SIMULATED_TRUTH = "simulated_truth"
+#: The driver takes a ``blanket=`` preset name (white, yb, teal) and runs' ``--blanket`` applies to it.
+BLANKET_PRESETS = "blanket_presets"
+#: ``reset(seed)`` reproduces the same initial state for the same seed (a real robot's operator cannot).
+SEEDED_RESET = "seeded_reset"
+#: Every capability a driver may declare, with what it means.
+CAPABILITIES = {
+    SIMULATED_TRUTH: "observations carry simulator truth",
+    BLANKET_PRESETS: "takes a blanket= preset",
+    SEEDED_RESET: "the same seed gives the same initial state",
+}
+
+
 class Manipulator(abc.ABC):
     """What the bed-making task needs from a mobile manipulator with a head RGB-D camera.
 
     Implementations: ``drivers.sim`` (MuJoCo HSR and Fetch), ``drivers.stub``
-    (scripted, for unit tests); real robots later.  All points are in the bed
-    frame (:mod:`bedtask.types`).
+    (scripted, for unit tests).  All points are in the bed frame
+    (:mod:`bedtask.types`).
+
+    A driver says what it can do beyond this interface in :attr:`capabilities`,
+    a class attribute that the task reads before building it (see
+    :data:`CAPABILITIES`); the task never recognises a driver by its name.
     """
 
+    #: What the driver can do beyond the interface: a subset of :data:`CAPABILITIES`.
+    capabilities: frozenset[str] = frozenset()
     #: Robot name recorded in every observation and result (e.g. ``"hsr"``).
     name: str = "robot"
     #: How far past the bed's centre line (m) the arm reaches from the near side (see :meth:`workspace`).

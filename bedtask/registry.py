@@ -97,6 +97,12 @@ DRIVERS.register("sim-fetch", "drivers.sim:SimFetch")
 DRIVERS.register("stub", "drivers.stub:StubDriver")
 
 
+def driver_capabilities(name: str) -> frozenset[str]:
+    """What driver ``name`` declares it can do (its class's ``capabilities``; see
+    :data:`bedtask.manipulator.CAPABILITIES`), without building it."""
+    return frozenset(getattr(DRIVERS.get(name), "capabilities", ()))
+
+
 def make_driver(name: str, **params: Any):
     """Create the driver registered as ``name`` (e.g. ``"sim-hsr"``) with ``params``."""
     return DRIVERS.create(name, **params)

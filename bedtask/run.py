@@ -54,9 +54,10 @@ from .behaviours import NAMESPACE, RecordAttempt, SelectPickPoint, measure_top_c
 from .errors import BedtaskError, ConfigError, DriverError
 from .fileio import OutputError, write_atomic
 from .fileio import why as _why
+from .manipulator import BLANKET_PRESETS
 from .media import ImageSink
 from .pickpoints import make_strategy
-from .registry import DRIVERS, make_driver
+from .registry import DRIVERS, driver_capabilities, make_driver
 from .trees import RUN_FIELDS, RunSpec, TaskFile, TreeError
 from .types import Side
 
@@ -163,15 +164,15 @@ def _option_error(spec: RunSpec, key: str, message: str) -> ConfigError:
     return ConfigError(f"--{key}: {message}")
 
 
-def is_sim(driver: str) -> bool:
-    """Whether ``driver`` is a simulated one (takes ``blanket=``)."""
-    return driver.startswith("sim-")
+def takes_blanket(driver: str) -> bool:
+    """Whether ``driver`` declares blanket presets (takes ``blanket=``: the simulated robots)."""
+    return BLANKET_PRESETS in driver_capabilities(driver)
 
 
 def build_driver(spec: RunSpec):
     """The driver of ``spec``, with its parameters (and the blanket for a simulated one)."""
     params = dict(spec.drivers.get(spec.driver, {}))
-    if is_sim(spec.driver):
+    if takes_blanket(spec.driver):
         params.setdefault("blanket", spec.blanket)
     try:
         return make_driver(spec.driver, **params)
@@ -711,7 +712,7 @@ def _running_attempt(root: py_trees.behaviour.Behaviour, side: str | None) -> in
 
 def describe(spec: RunSpec, path: str) -> str:
     """One line saying what a run will do."""
-    blanket = f" ({spec.blanket} blanket)" if is_sim(spec.driver) else ""
+    blanket = f" ({spec.blanket} blanket)" if takes_blanket(spec.driver) else ""
     return (f"running {path}: {spec.rollouts} rollout(s) on {spec.driver}{blanket}, strategy {spec.strategy}, "
             f"seeds {spec.seed}..{spec.seed + spec.rollouts - 1} -> {spec.out}")
 
@@ -766,7 +767,8 @@ def run_config(task: TaskFile, spec: RunSpec) -> dict:
     """What makes a run's rollouts what they are (recorded in run.json; a resumed run must match it)."""
     cfg = {
         "file": task.path, "file_sha256": _file_digest(task.path), "tree": _tree_digest(task),
-        "driver": spec.driver, "strategy": spec.strategy, "blanket": spec.blanket if is_sim(spec.driver) else None,
+        "driver": spec.driver, "strategy": spec.strategy,
+        "blanket": spec.blanket if takes_blanket(spec.driver) else None,
         "rollouts": spec.rollouts, "seed": spec.seed, "max_ticks": spec.max_ticks, "max_wall": spec.max_wall,
         "tick_period": spec.tick_period, "images": spec.images,
         "driver_params": spec.drivers.get(spec.driver, {}), "strategy_params": spec.strategies.get(spec.strategy, {}),
@@ -915,7 +917,7 @@ def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rol
     tree = py_trees.trees.BehaviourTree(root)
     images = ImageSink(out / "images") if spec.images else None
     tree.setup(driver=driver, strategy=strategy, images=images)
-    blanket = spec.blanket if is_sim(spec.driver) else None
+    blanket = spec.blanket if takes_blanket(spec.driver) else None
     period, wait_period = tick_periods(spec, driver, strategy)
     done = {rec["rollout"] for rec in prior.records}
     if done:

@@ -82,7 +82,7 @@ from bedtask.errors import (
 )
 from bedtask.geometry import as_point, look_at, project
 from bedtask.imageio import load_depth, load_rgb
-from bedtask.manipulator import ActionHandle, Manipulator, Step, wall_clock
+from bedtask.manipulator import SEEDED_RESET, SIMULATED_TRUTH, ActionHandle, Manipulator, Step, wall_clock
 from bedtask.types import BedGeometry, CameraIntrinsics, GraspResult, Observation, Pose, Side
 
 #: The grasp outcomes a script may contain.
@@ -355,6 +355,7 @@ class StubDriver(Manipulator):
     """
 
     name = "stub"
+    capabilities = frozenset({SIMULATED_TRUTH, SEEDED_RESET})
 
     def __init__(
         self,

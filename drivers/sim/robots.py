@@ -19,7 +19,7 @@ import numpy as np
 
 from bedtask.errors import DriverFault
 from bedtask.geometry import project
-from bedtask.manipulator import ActionHandle, Manipulator
+from bedtask.manipulator import BLANKET_PRESETS, SEEDED_RESET, SIMULATED_TRUTH, ActionHandle, Manipulator
 from bedtask.types import BedGeometry, GraspResult, Observation, Pose, Side
 
 from .blankets import BlanketPreset
@@ -83,6 +83,8 @@ class SimRobot(Manipulator):
     polls_per_move:
         how many ``poll()`` calls a move to a side takes (robot time passes regardless).
     """
+
+    capabilities = frozenset({SIMULATED_TRUTH, BLANKET_PRESETS, SEEDED_RESET})
 
     def __init__(self, spec: RobotSpec, blanket: str | BlanketPreset = "white", bed: BedGeometry | None = None,
                  physics: PhysicsConfig | None = None, grasp: GraspModel | None = None,
