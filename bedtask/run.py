@@ -690,11 +690,27 @@ class _Interrupt:
             signal.signal(signal.SIGINT, self._old)
 
 
-def _clear_blackboard(keys: list[str]) -> None:
+def clear_blackboard(keys: list[str] | tuple[str, ...] = ()) -> None:
+    """Remove ``keys`` and every key of the task's namespace (``/bed/...``) from py_trees' global blackboard."""
     storage = py_trees.blackboard.Blackboard.storage
     for k in list(storage):
         if k in keys or k.startswith(NAMESPACE + "/"):
             del storage[k]
+
+
+def start_rollout(driver, strategy, seed: int, keys: list[str] | tuple[str, ...] = ()) -> None:
+    """Begin a rollout as every run does: clear the task's blackboard ``keys``, reset the driver at the
+    bottom side with ``seed`` and re-seed the strategy."""
+    clear_blackboard(keys)
+    driver.reset(seed=seed, side=Side.BOTTOM)
+    strategy.reset(seed)
+
+
+def stop_rollout(root: py_trees.behaviour.Behaviour, driver) -> None:
+    """End a rollout that did not end by itself (a limit, Ctrl-C): pre-empt the tree, so that running
+    behaviours cancel their driver actions, and open the gripper."""
+    root.stop(Status.INVALID)
+    driver.release()
 
 
 def _get(key: str, default: Any = None) -> Any:
@@ -951,18 +967,15 @@ def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rol
                 seed = spec.seed + r
                 if images is not None:
                     images.prefix = f"r{r:03d}"
-                _clear_blackboard(wiring_keys)
                 progress.update(r, spec.rollouts, None, None, "resetting (tossing the blanket)",
                                 _eta(walls, spec.rollouts - len(done), len(walls), 0.0))
                 wall0 = time.perf_counter()
-                driver.reset(seed=seed, side=Side.BOTTOM)
-                strategy.reset(seed)
+                start_rollout(driver, strategy, seed, wiring_keys)
                 log.start(r, seed)
                 ticks, status = 0, "running"
                 while True:
                     if stop.requested:
-                        root.stop(Status.INVALID)  # pre-empt: running behaviours cancel their driver actions
-                        driver.release()
+                        stop_rollout(root, driver)
                         interrupted = True
                         break
                     t_tick = time.monotonic()
@@ -982,8 +995,7 @@ def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rol
                              "max_wall" if spec.max_wall is not None and time.perf_counter() - wall0 >= spec.max_wall
                              else None)
                     if limit is not None:
-                        root.stop(Status.INVALID)
-                        driver.release()
+                        stop_rollout(root, driver)
                         status = limit
                         break
                     pad = wait_period if _waiting(tip) else period
@@ -1028,10 +1040,9 @@ def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rol
 
 
 def _stop(root, driver) -> None:
-    """Pre-empt whatever runs and open the gripper, as far as that still works."""
+    """:func:`stop_rollout`, as far as that still works (after a crash or a second Ctrl-C)."""
     try:
-        root.stop(Status.INVALID)
-        driver.release()
+        stop_rollout(root, driver)
     except (BedtaskError, RuntimeError):
         pass
 

@@ -34,8 +34,9 @@ task runner and strategies be tested in milliseconds and without MuJoCo:
   whose depth is NaN and of the wrong size; ``{corner: hidden}``, the synthetic
   frame with the blanket's corner reported hidden; or ``{rgb: a.png, depth:
   b.png}``, a saved image pair, depth a 16-bit millimetre PNG as in a collected
-  dataset).  Each script is consumed in order and its last entry repeats; a
-  move to the side the robot already stands at draws no entry.
+  dataset, whose corner the stub does not know: ``corner_uv`` is NaN).  Each
+  script is consumed in order and its last entry repeats; a move to the side
+  the robot already stands at draws no entry.
 
 * **Scripted coverage.**  ``coverage[k]`` is the fraction of the bed top the
   blanket covers after ``k`` successful grasps (the last value repeats), unless
@@ -298,6 +299,8 @@ def view_step(raw, base: str | Path | None = None) -> ViewStep:
 
     def read(what: str, loader):
         path = root / str(raw[what])
+        if not path.is_file():
+            raise ConfigError(f"stub driver: observation {what} image {path}: no such file")
         try:
             return loader(path)
         except (OSError, ValueError) as exc:
@@ -687,7 +690,7 @@ class StubDriver(Manipulator):
                                         tuple(pose.rotation.ravel().tolist()))
         corner = self.blanket_corner()
         uv, _ = project(corner, intrinsics, pose)
-        if step is not None and step.kind == "hidden":
+        if step is not None and step.kind in ("hidden", "files"):  # a saved frame: the stub knows no corner in it
             uv = np.array([np.nan, np.nan])
         if step is not None and step.kind == "garbage":
             h, w = depth.shape

@@ -1,5 +1,5 @@
-"""docs/testing.md's examples run as written: its Python blocks as a user's test files, its scenario and its
-`bedtask test` command."""
+"""docs/testing.md's examples run as written: its Python blocks as a user's test files in a folder of their own
+(outside the project), its scenario and its `bedtask test` command."""
 
 import os
 import re
@@ -31,7 +31,7 @@ def test_the_python_examples_pass_as_a_users_test_files(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST")}
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-c",
                            str(tmp_path / "pytest.ini"), "--rootdir", str(tmp_path), str(tmp_path)],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     tests = sum(len(re.findall(r"^def test_", code, flags=re.M)) for code in blocks)
     assert proc.returncode == 0 and f"{tests} passed" in proc.stdout, proc.stdout + proc.stderr
 

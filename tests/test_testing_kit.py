@@ -15,6 +15,8 @@ from bedtask.cli import main
 from bedtask.errors import ConfigError
 from bedtask.imageio import save_depth, save_rgb
 from bedtask.testing import (
+    PAPER_TREE,
+    TreeRun,
     assert_actions,
     assert_attempts,
     assert_blackboard,
@@ -28,7 +30,7 @@ from bedtask.testing import (
 from bedtask.trees import TreeError
 
 ROOT = Path(__file__).resolve().parent.parent
-TREE = str(ROOT / "trees" / "bed_making.yaml")
+TREE = str(PAPER_TREE)
 SCENARIOS = sorted((ROOT / "trees" / "scenarios").glob("*.yaml"))
 
 ONE_SIDE = """
@@ -89,7 +91,7 @@ def test_bad_scripts_are_one_line_config_errors(script, match):
         make_stub(script)
 
 
-def test_a_saved_image_pair_is_the_head_cameras_frame(tmp_path):
+def test_a_saved_image_pair_is_the_head_cameras_frame(tmp_path, monkeypatch):
     depth = np.full((120, 160), 1.25, np.float32)
     rgb = np.zeros((120, 160, 3), np.uint8)
     rgb[..., 0] = 200
@@ -99,7 +101,11 @@ def test_a_saved_image_pair_is_the_head_cameras_frame(tmp_path):
     first = d.observe()
     assert first.depth.shape == (120, 160) and np.allclose(first.depth, 1.25) and first.rgb[0, 0, 0] == 200
     assert first.intrinsics.width == 160 and first.intrinsics.height == 120
+    assert np.isnan(first.info["corner_uv"]).all()  # the stub knows no corner in a saved frame
     assert d.observe().depth.shape == (480, 640)  # the script's next entry: the synthetic frame
+    monkeypatch.chdir(tmp_path)  # from Python, relative paths start at the working folder
+    run = load_tree(TREE, driver={"observations": [{"rgb": "c.png", "depth": "d.png"}]}, strategy="oracle")
+    assert run.driver.observe().depth.shape == (120, 160)
 
 
 def test_a_timeout_move_fails_by_its_time_limit_and_stops_the_base():
@@ -253,7 +259,7 @@ def test_bad_scenarios_get_one_line_with_file_and_line(tmp_path):
         "version: 1\nexpect:\n  attempts: {left: 1}\n": ":3: expect.attempts: unknown side 'left'",
         "version: 1\nexpect:\n  colour: red\n": ":3: unknown expectation 'colour'",
         "version: 1\ndriver: {outcomes: [explode]}\nexpect: {status: SUCCESS}\n": ":2: driver: stub driver: unknown",
-        "version: 1\nsubstitute: {Nope: SUCCESS}\nexpect: {status: SUCCESS}\n": ":2: substitute: substitution 'Nope'",
+        "version: 1\nsubstitute: {Nope: SUCCESS}\nexpect: {status: SUCCESS}\n": ":2: substitution 'Nope' matches",
         "version: 1\nspeed: 3\nexpect: {status: SUCCESS}\n": ":2: unknown scenario key 'speed'",
         "version: 1\ndriver: {outcomes: [miss]}\n": ":1: a scenario needs 'expect:'",
     }
@@ -308,13 +314,11 @@ class BottomRightStrategy(PickPointStrategy):
 USER_TEST = '''
 from my_strategies import BottomRightStrategy
 
-from bedtask.testing import assert_attempts
-
-ONE_SIDE = """{tree}"""
+from bedtask.testing import PAPER_TREE, assert_attempts
 
 
 def test_slip_then_land_covers_the_side_in_two_attempts(bedtask_tree):
-    run = bedtask_tree(ONE_SIDE, strategy=BottomRightStrategy(),
+    run = bedtask_tree(PAPER_TREE, strategy=BottomRightStrategy(),
                        driver={{"outcomes": ["slip", "success"], "coverage": [0.6, 0.95]}})
     run.tick_until("SUCCESS")
     assert_attempts(run, "bottom", 2, covered=True)
@@ -330,7 +334,7 @@ def test_the_pick_point_is_on_the_blanket(bedtask_stub):
 def _user_repo(root: Path, broken: str = "") -> Path:
     root.mkdir()
     (root / "my_strategies.py").write_text(USER_STRATEGY.replace("{broken}", broken))
-    (root / "test_my_strategies.py").write_text(USER_TEST.format(tree=ONE_SIDE))
+    (root / "test_my_strategies.py").write_text(USER_TEST.replace("{{", "{").replace("}}", "}"))
     return root
 
 
@@ -364,3 +368,89 @@ def test_the_scenario_text_in_this_files_docstring_is_a_valid_scenario(tmp_path)
     f.write_text(text.replace("tree: ../bed_making.yaml", f"tree: {TREE}"))
     result = run_scenario(f)
     assert result.passed, result.message
+
+
+# ---------------------------------------------------------------- one live run, ended runs
+
+
+def test_an_ended_run_is_not_ticked_again():
+    run = load_tree(TREE, driver={"coverage": [0.6, 0.95]}, strategy="oracle")
+    n = run.tick_until("SUCCESS")
+    assert run.tick_until("SUCCESS") == 0 and run.ticks == n
+    with pytest.raises(AssertionError, match=rf"ended SUCCESS at tick {n}, expected FAILURE"):
+        run.tick_until("FAILURE")
+    with pytest.raises(AssertionError, match=rf"the run has ended \(SUCCESS at tick {n}\)"):
+        run.tick_once()
+
+
+def test_a_second_run_detaches_the_first_which_keeps_its_values():
+    first = load_tree(TREE, driver={"outcomes": ["miss"]}, strategy="oracle")
+    first.tick(3)
+    second = load_tree(TREE, driver={"coverage": [0.6, 0.95]}, strategy="oracle")
+    with pytest.raises(AssertionError, match="no longer owns the blackboard"):
+        first.tick_once()
+    second.tick_until("SUCCESS")
+    assert second.attempts("bottom") == 1
+    one = run_scenario(SCENARIOS_BY_NAME["grasp_always_misses"])
+    two = run_scenario(SCENARIOS_BY_NAME["side_covered_first_attempt"])
+    assert one.run.attempts("bottom") == 4 and two.run.attempts("bottom") == 1  # each kept its own
+    import py_trees
+
+    from bedtask.run import ATTEMPTS_KEY
+
+    assert ATTEMPTS_KEY not in py_trees.blackboard.Blackboard.storage  # run_scenario leaves it clean
+    assert isinstance(two.run, TreeRun)
+
+
+def test_the_task_files_own_stub_settings_are_used(tmp_path):
+    f = tmp_path / "t.yaml"
+    stub = "  driver: stub\n  drivers: {stub: {outcomes: [miss]}}\n"
+    f.write_text(Path(TREE).read_text().replace("  driver: sim-hsr\n", stub))
+    run = load_tree(f, strategy="oracle")
+    run.tick_until()
+    assert run.attempts("bottom") == 4 and run.attempt_records("bottom")[0]["failure_reason"] == "grasp_missed"
+    run = load_tree(f, strategy="oracle", driver={"outcomes": ["success"], "coverage": [0.6, 0.95]})
+    run.tick_until()
+    assert run.attempts("bottom") == 1  # the test's script wins
+
+
+SCENARIOS_BY_NAME = {p.stem: p for p in SCENARIOS}
+
+
+@pytest.mark.parametrize("text, want", [
+    ("version: 1\nstrategy: oracle\ndriver: {outcome: [miss]}\nexpect: {status: SUCCESS}\n",
+     ":3: driver: driver 'stub' has no parameter 'outcome'"),
+    ("version: 1\nsubstitute:\n  Perceive: SUCCESS\n  GraspPull: SUCESS\nexpect: {status: SUCCESS}\n",
+     ":4: substitution 'GraspPull': unknown status 'SUCESS'"),
+    ("version: 1\nsubstitute:\n  Make the bed: SUCCESS\n  GraspPull: FAILURE\nexpect: {status: SUCCESS}\n",
+     ":4: substitution 'GraspPull' matches only nodes under a node that rule 'Make the bed' replaced"),
+    ("version: 1\ntree: missing.yaml\nexpect: {status: SUCCESS}\n", ":2: tree: no such task file"),
+    ("version: 1\nmax_ticks: 3\nexpect: {status: SUCCESS}\n", None),
+    ("version: 1\nrun: {driver: stub}\ntree: {type: Success}\n", ":1: this is a task file, not a scenario"),
+    ("version: 1\nexpect: {status: RUNNING}\n", ":2: expect.status: a tree ends SUCCESS or FAILURE"),
+    ("version: 1\nexpect:\n  actions: [move bottom, grasp]\n", ":3: expect.actions: unknown action 'grasp'"),
+    ("version: 1\nexpect:\n  actions: [move]\n", ":3: expect.actions: write 'move bottom|top', got 'move'"),
+    ("version: 1\nexpect:\n  actions: []\n", ":3: expect.actions must list at least one action"),
+    ("version: 1\nexpect:\n  failure: {nod: GraspPull}\n", ":3: expect.failure: /bed/failure has no field 'nod'"),
+    ("version: 1\ndriver: {observations: [{depth: gone.png}]}\nexpect: {status: SUCCESS}\n",
+     ":2: driver: stub driver: observation depth image"),
+])
+def test_scenario_problems_name_the_scenario_line(tmp_path, text, want, capfd):
+    f = tmp_path / "s.yaml"
+    f.write_text(text)
+    tree = None if "tree:" in text else TREE
+    if want is None:  # out of ticks: a failed result pointing at max_ticks
+        result = run_scenario(f, tree=tree)
+        assert not result.passed and result.message.startswith(f"{f}:2: max_ticks: Make the bed still RUNNING")
+        return
+    with pytest.raises(TreeError) as info:
+        run_scenario(f, tree=tree)
+    assert str(info.value).startswith(str(f) + want), str(info.value)
+    assert "\n" not in str(info.value) and capfd.readouterr().err == ""  # nothing else printed (OpenCV)
+
+
+def test_an_unset_blackboard_key_says_so(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text("version: 1\nexpect:\n  blackboard: {/bed/sidee: top}\n")
+    result = run_scenario(f, tree=TREE)
+    assert not result.passed and "/bed/sidee is not set (keys this tree writes: " in result.message

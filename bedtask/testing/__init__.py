@@ -2,6 +2,8 @@
 
 What a test needs, without a simulator or a robot:
 
+* :data:`PAPER_TREE` -- the paper's tree (``trees/bed_making.yaml``), shipped
+  with bedtask; :func:`paper_tree` finds the other shipped task files;
 * :func:`make_stub` -- the ``stub`` driver with a script of what each action
   does, in order: grasps that miss, slip, or succeed with a given coverage
   gain; moves that time out; head-camera frames that are synthetic, garbage, a
@@ -27,12 +29,24 @@ with the fixtures ``bedtask_stub``, ``bedtask_tree`` and ``bedtask_blackboard``.
 ``docs/testing.md`` has worked examples.
 """
 
-from .asserts import assert_actions, assert_attempts, assert_blackboard, assert_status
-from .harness import Substitute, TreeRun, as_status, clear_blackboard, load_tree, make_stub, substitute, tick_until
+from ..run import clear_blackboard
+from .asserts import assert_actions, assert_attempts, assert_blackboard, assert_status, same
+from .harness import (
+    PAPER_TREE,
+    SetupError,
+    Substitute,
+    TreeRun,
+    as_status,
+    load_tree,
+    make_stub,
+    paper_tree,
+    substitute,
+    tick_until,
+)
 from .scenario import Scenario, ScenarioResult, load_scenario, run_scenario
 
 __all__ = [
-    "Scenario", "ScenarioResult", "Substitute", "TreeRun", "as_status", "assert_actions", "assert_attempts",
-    "assert_blackboard", "assert_status", "clear_blackboard", "load_scenario", "load_tree", "make_stub",
-    "run_scenario", "substitute", "tick_until",
+    "PAPER_TREE", "Scenario", "ScenarioResult", "SetupError", "Substitute", "TreeRun", "as_status",
+    "assert_actions", "assert_attempts", "assert_blackboard", "assert_status", "clear_blackboard",
+    "load_scenario", "load_tree", "make_stub", "paper_tree", "run_scenario", "same", "substitute", "tick_until",
 ]

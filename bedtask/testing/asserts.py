@@ -2,11 +2,28 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from py_trees.common import Status
 
 from .harness import TreeRun, as_status
+
+
+def same(expected: Any, actual: Any) -> bool:
+    """Whether ``actual`` equals ``expected``, numbers within float rounding, mappings and lists item by item."""
+    if isinstance(expected, bool) or isinstance(actual, bool):
+        return expected is actual if isinstance(expected, bool) and isinstance(actual, bool) else expected == actual
+    if isinstance(expected, float) or isinstance(actual, float):
+        try:
+            return math.isclose(float(expected), float(actual), rel_tol=1e-6, abs_tol=1e-9)
+        except (TypeError, ValueError):
+            return False
+    if isinstance(expected, dict) and isinstance(actual, dict):
+        return expected.keys() == actual.keys() and all(same(v, actual[k]) for k, v in expected.items())
+    if isinstance(expected, list | tuple) and isinstance(actual, list | tuple):
+        return len(expected) == len(actual) and all(same(a, b) for a, b in zip(expected, actual, strict=True))
+    return expected == actual
 
 
 def assert_status(node, status: Status | str) -> None:
@@ -19,9 +36,9 @@ def assert_status(node, status: Status | str) -> None:
 
 
 def assert_blackboard(run: TreeRun, key: str, expected: Any) -> None:
-    """Blackboard ``key`` holds ``expected`` (``==``)."""
-    actual = run.blackboard(key, None)
-    if actual != expected:
+    """Blackboard ``key`` holds ``expected`` (numbers within float rounding; see :func:`same`)."""
+    actual = run.blackboard(key)
+    if not same(expected, actual):
         raise AssertionError(f"blackboard {key} is {actual!r}, expected {expected!r}")
 
 
@@ -39,6 +56,8 @@ def assert_attempts(run: TreeRun, side: str, count: int, covered: bool | None = 
 
 def assert_actions(run: TreeRun, expected: list[str]) -> None:
     """The driver received ``expected`` (compared on the kinds of action it names), in order."""
+    if not expected:
+        raise ValueError("assert_actions needs at least one expected action")
     kinds = tuple({a.split()[0] for a in expected})
     actual = run.actions(kinds)
     if actual != list(expected):

@@ -5,11 +5,13 @@ Fixtures:
 ``bedtask_blackboard``
     clears the task's blackboard keys (``/bed/...``) before and after the test.
 ``bedtask_stub``
-    a factory: ``bedtask_stub(outcomes=["miss", "success"], moves=["timeout"], ...)``
-    returns the scripted ``stub`` driver, reset at the bottom side.
+    a factory: ``bedtask_stub(outcomes=["miss", "success"], moves=["timeout"], ..., seed=0, side="bottom",
+    base=None)`` returns the scripted ``stub`` driver, reset with ``seed`` at ``side`` (image paths of
+    ``observations`` start at ``base``); the same as :func:`bedtask.testing.make_stub`.
 ``bedtask_tree``
-    a factory: ``bedtask_tree("trees/bed_making.yaml", driver={...}, strategy=..., substitutions={...})``
-    (a path or YAML text) returns a :class:`~bedtask.testing.TreeRun`; its tree is shut down after the test.
+    a factory: ``bedtask_tree(PAPER_TREE, driver={...}, strategy=..., substitutions={...})``
+    (a path or YAML text; the arguments of :func:`bedtask.testing.load_tree`) returns a
+    :class:`~bedtask.testing.TreeRun`, closed after the test.
 
 bedtask itself is imported only when a fixture is used, so the plugin costs
 other test suites nothing.
@@ -32,19 +34,19 @@ def bedtask_blackboard():
 
 @pytest.fixture
 def bedtask_stub():
-    """Factory of scripted stub drivers: ``bedtask_stub(**script)``, reset at the bottom side with seed 0."""
+    """Factory of scripted stub drivers: ``bedtask_stub(**script, seed=0, side="bottom", base=None)``."""
     from bedtask.testing import make_stub
 
-    def make(**script):
-        seed = script.pop("seed", 0)
-        return make_stub(script, seed=seed)
+    def make(seed=0, side="bottom", base=None, **script):
+        return make_stub(script, seed=seed, side=side, base=base)
 
     return make
 
 
 @pytest.fixture
 def bedtask_tree(bedtask_blackboard):
-    """Factory of :class:`~bedtask.testing.TreeRun`: ``bedtask_tree(path_or_yaml, driver=..., strategy=...)``."""
+    """Factory of :class:`~bedtask.testing.TreeRun`: ``bedtask_tree(path_or_yaml, driver=..., strategy=...)``
+    (see :func:`bedtask.testing.load_tree`); each run is closed after the test."""
     from bedtask.testing import load_tree
 
     runs = []

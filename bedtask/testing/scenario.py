@@ -23,8 +23,8 @@ A scenario (``bedtask test TREE --scenario SCENARIO.yaml``)::
                 move top, grasp_pull, grasp_pull, grasp_pull, grasp_pull]
 
 ``actions`` is compared with the driver's calls of the kinds it names (its
-first words: ``move``, ``grasp_pull``, ``observe``, ``observe_top``,
-``release``, ``cancel``), in order.  Expectations are checked after every
+first words: ``move SIDE``, ``grasp_pull``, ``observe``, ``observe_top``,
+``release``, ``cancel ACTION``), in order.  Expectations are checked after every
 tick, so a scenario fails at the tick where it first goes wrong (an attempt
 too many, an action out of order), and the rest at the end.
 """
@@ -32,19 +32,26 @@ too many, an action out of order), and the rest at the end.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError
+from py_trees.common import Status
+
+from ..run import FAILURE_KEY
 from ..trees import TreeError, YList, YMap, load_yaml
 from ..types import Side
-from .harness import TreeRun, as_status, load_tree
+from .asserts import same
+from .harness import SetupError, TreeRun, as_status, load_tree, still_running
 
 FIELDS = ("version", "name", "description", "tree", "strategy", "strategy_params", "seed", "max_ticks", "driver",
           "substitute", "expect")
 EXPECT = ("status", "attempts", "covered", "failure", "blackboard", "actions")
+#: The driver calls an ``actions`` expectation may name, and the word each one takes after it.
+ACTIONS = {"move": ("bottom", "top"), "grasp_pull": (), "observe": (), "observe_top": (), "release": (),
+           "cancel": ("move_to_side", "grasp_pull")}
+#: The fields of ``/bed/failure``.
+FAILURE_FIELDS = ("node", "reason", "detail")
 
 
 @dataclass
@@ -71,6 +78,8 @@ class Scenario:
     substitute: dict = field(default_factory=dict)
     expect: list[Expectation] = field(default_factory=list)
     lines: dict[str, int] = field(default_factory=dict)
+    #: the line of each substitution rule
+    rule_lines: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -131,12 +140,14 @@ def load_scenario(path: str | Path) -> Scenario:
     doc = load_yaml(file)
     if not isinstance(doc, YMap):
         raise TreeError("a scenario must be a mapping with 'expect:' (and 'tree:', 'driver:', ...)", file, 1)
-    for key in doc:
-        if key not in FIELDS:
-            raise TreeError(f"unknown scenario key {key!r} (accepted: {', '.join(FIELDS)})", file, doc.line_of(key))
     if doc.get("version", 1) != 1:
         raise TreeError(f"unsupported version {doc['version']!r} (this bedtask reads version 1)", file,
                         doc.line_of("version", True))
+    if isinstance(doc.get("tree"), YMap) or "run" in doc or "subtrees" in doc:
+        raise TreeError("this is a task file, not a scenario (give the task file before --scenario)", file, 1)
+    for key in doc:
+        if key not in FIELDS:
+            raise TreeError(f"unknown scenario key {key!r} (accepted: {', '.join(FIELDS)})", file, doc.line_of(key))
     if "expect" not in doc:
         raise TreeError("a scenario needs 'expect:' (what the run must show)", file, doc.line)
     lines = {k: doc.line_of(k, True) for k in doc}
@@ -154,6 +165,8 @@ def load_scenario(path: str | Path) -> Scenario:
             if not isinstance(doc[key], YMap):
                 raise TreeError(f"'{key}' must be a mapping, got {doc[key]!r}", file, lines[key])
             setattr(sc, key, _plain(doc[key]))
+            if key == "substitute":
+                sc.rule_lines = {str(k): doc[key].line_of(k) for k in doc[key]}
     if "seed" in doc:
         sc.seed = _check_int(doc["seed"], "'seed'", 0, file, lines["seed"])
     if "max_ticks" in doc:
@@ -172,35 +185,42 @@ def _expectations(raw: Any, file: str, line: int) -> list[Expectation]:
             raise TreeError(f"unknown expectation {key!r} (accepted: {', '.join(EXPECT)})", file, raw.line_of(key))
         if key == "status":
             try:
-                out.append(Expectation("status", as_status(value), vline))
-            except ConfigError as exc:
+                status = as_status(value)
+            except ValueError as exc:
                 raise TreeError(f"expect.status: {exc}", file, vline) from None
+            if status not in (Status.SUCCESS, Status.FAILURE):
+                raise TreeError(f"expect.status: a tree ends SUCCESS or FAILURE, got {value!r}", file, vline)
+            out.append(Expectation("status", status, vline))
         elif key in ("attempts", "covered"):
             out += _side_table(value, key, int if key == "attempts" else bool, file, vline)
         elif key in ("failure", "blackboard"):
             if not isinstance(value, YMap):
                 raise TreeError(f"expect.{key} must be a mapping, got {value!r}", file, vline)
             for k, v in value.items():
+                if key == "failure" and k not in FAILURE_FIELDS:
+                    raise TreeError(f"expect.failure: /bed/failure has no field {k!r} (fields: "
+                                    f"{', '.join(FAILURE_FIELDS)})", file, value.line_of(k))
                 out.append(Expectation(f"{key}.{k}", _plain(v), value.line_of(k, True)))
-        else:  # actions
-            if not isinstance(value, YList) or not all(isinstance(a, str) and a.strip() for a in value):
-                raise TreeError("expect.actions must be a list of actions (move bottom, grasp_pull, ...)", file,
-                                vline)
-            out.append(Expectation("actions", [" ".join(a.split()) for a in value], vline))
+        else:
+            out.append(Expectation("actions", _actions(value, file, vline), vline))
     return out
 
 
-def _same(expected: Any, actual: Any) -> bool:
-    if isinstance(expected, float) or isinstance(actual, float):
-        try:
-            return math.isclose(float(expected), float(actual), rel_tol=1e-6, abs_tol=1e-9)
-        except (TypeError, ValueError):
-            return False
-    if isinstance(expected, dict) and isinstance(actual, dict):
-        return expected.keys() == actual.keys() and all(_same(v, actual[k]) for k, v in expected.items())
-    if isinstance(expected, list) and isinstance(actual, list | tuple):
-        return len(expected) == len(actual) and all(_same(a, b) for a, b in zip(expected, actual, strict=True))
-    return expected == actual
+def _actions(value: Any, file: str, line: int) -> list[str]:
+    if not isinstance(value, YList) or not value:
+        raise TreeError("expect.actions must list at least one action (move bottom, grasp_pull, ...)", file, line)
+    out = []
+    for i, raw in enumerate(value):
+        words = str(raw).split() if isinstance(raw, str) else []
+        iline = value.item_lines[i]
+        if not words or words[0] not in ACTIONS:
+            raise TreeError(f"expect.actions: unknown action {raw!r} (actions: {', '.join(ACTIONS)})", file, iline)
+        takes = ACTIONS[words[0]]
+        if (len(words) != 2 or words[1] not in takes) if takes else len(words) != 1:
+            form = f"{words[0]} {'|'.join(takes)}" if takes else words[0]
+            raise TreeError(f"expect.actions: write {form!r}, got {raw!r}", file, iline)
+        out.append(" ".join(words))
+    return out
 
 
 def _show(value: Any) -> str:
@@ -208,6 +228,9 @@ def _show(value: Any) -> str:
         return json.dumps(value)
     except (TypeError, ValueError):
         return repr(value)
+
+
+_UNSET = object()
 
 
 class _Checker:
@@ -260,13 +283,16 @@ class _Checker:
                     got = "covered" if run.covered(key) else "not covered"
                     return self.fail(e, tick, f"the {key} side was {got}, expected covered: {str(e.value).lower()}")
             elif kind == "failure":
-                failure = run.blackboard("/bed/failure", None) or {}
-                if not _same(e.value, failure.get(key)):
+                failure = run.blackboard(FAILURE_KEY, None) or {}
+                if not same(e.value, failure.get(key)):
                     return self.fail(e, tick, f"/bed/failure {key} is {_show(failure.get(key))}, expected "
                                               f"{_show(e.value)}")
             elif kind == "blackboard":
-                actual = run.blackboard(key, None)
-                if not _same(e.value, actual):
+                actual = run.blackboard(key, _UNSET)
+                if actual is _UNSET:
+                    written = ", ".join(sorted(run.task.wiring())) or "none"
+                    return self.fail(e, tick, f"{key} is not set (keys this tree writes: {written})")
+                if not same(e.value, actual):
                     return self.fail(e, tick, f"{key} is {_show(actual)}, expected {_show(e.value)}")
             elif kind == "actions":
                 problem = self._actions(e)
@@ -279,28 +305,12 @@ def run_scenario(scenario: Scenario | str | Path, tree: str | Path | None = None
     """Run a scenario (a :class:`Scenario` or its file) on the stub driver; ``tree`` overrides its ``tree:``.
 
     Bad input (the scenario, the tree, the script, a substitution that matches
-    no node) raises :class:`~bedtask.trees.TreeError` or
-    :class:`~bedtask.errors.ConfigError`; a failed expectation is a result.
+    no node) raises :class:`~bedtask.trees.TreeError` (``file:line: message``);
+    a failed expectation is a result.  The run's blackboard values stay
+    readable in ``result.run``; the global blackboard is cleared after it.
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    tree_file = str(tree) if tree is not None else sc.tree
-    if tree_file is None:
-        raise TreeError("no tree: give the scenario a 'tree:' or name the task file on the command line", sc.path,
-                        sc.lines.get("expect"))
-
-    def located(key: str, exc: Exception) -> TreeError:
-        return TreeError(f"{key}: {exc}", sc.path, sc.lines.get(key))
-
-    try:
-        run = load_tree(tree_file, driver=_with_base(sc), strategy=sc.strategy, strategy_params=sc.strategy_params,
-                        seed=sc.seed, substitutions=sc.substitute or None)
-    except TreeError:
-        raise
-    except ConfigError as exc:
-        msg = str(exc)
-        key = ("substitute" if "substitution" in msg else "driver" if msg.startswith("stub driver")
-               else "strategy")
-        raise located(key, exc) from None
+    run = _setup(sc, tree)
     checker = _Checker(sc, run)
     try:
         while run.ticks < sc.max_ticks:
@@ -308,19 +318,40 @@ def run_scenario(scenario: Scenario | str | Path, tree: str | Path | None = None
             problem = checker.during()
             if problem is not None:
                 return ScenarioResult(sc, False, run.ticks, problem[0], problem[1], run)
-            if run.status.name in ("SUCCESS", "FAILURE"):
+            if run.ended:
                 break
         else:
-            tip = run.root.tip()
-            where = f" ({tip.name}: {tip.feedback_message or tip.status.name})" if tip is not None else ""
-            return ScenarioResult(sc, False, run.ticks, f"{sc.path}: the tree is still {run.status.name} after "
-                                  f"max_ticks {sc.max_ticks}{where}", run.ticks, run)
+            message = still_running(run.root, run.ticks)
+            run.stop()
+            where = f"{sc.path}:{sc.lines['max_ticks']}" if "max_ticks" in sc.lines else sc.path
+            return ScenarioResult(sc, False, run.ticks, f"{where}: max_ticks: {message}", run.ticks, run)
         problem = checker.final()
     finally:
-        run.tree.shutdown()
+        run.close()
     if problem is not None:
         return ScenarioResult(sc, False, run.ticks, problem[0], problem[1], run)
     return ScenarioResult(sc, True, run.ticks, run=run)
+
+
+def _setup(sc: Scenario, tree: str | Path | None) -> TreeRun:
+    """The scenario's run; a problem becomes a ``TreeError`` at the scenario key it comes from."""
+    tree_file = str(tree) if tree is not None else sc.tree
+    if tree_file is None:
+        raise TreeError("no tree: give the scenario a 'tree:' or name the task file on the command line", sc.path,
+                        sc.lines.get("expect"))
+    if not Path(tree_file).is_file():
+        where = sc.lines.get("tree") if tree is None else None
+        raise TreeError(f"tree: no such task file {tree_file}", sc.path, where)
+    try:
+        return load_tree(tree_file, driver=_with_base(sc), strategy=sc.strategy,
+                         strategy_params=sc.strategy_params, seed=sc.seed, substitutions=sc.substitute or None)
+    except SetupError as exc:
+        if exc.step == "tree" and isinstance(exc.error, TreeError):
+            raise exc.error from None  # the task file's own file:line
+        if exc.step == "substitute" and exc.rule in sc.rule_lines:
+            raise TreeError(str(exc), sc.path, sc.rule_lines[exc.rule]) from None
+        line = sc.lines.get(exc.step) or (sc.lines.get("strategy_params") if exc.step == "strategy" else None)
+        raise TreeError(f"{exc.step}: {exc}", sc.path, line) from None
 
 
 def _with_base(sc: Scenario) -> dict:
