@@ -19,11 +19,11 @@ from .types import Observation
 
 
 class ImageSink:
-    """Writes ``<folder>/<prefix>_<name>.png``; :attr:`prefix` is set by the runner per rollout."""
+    """Writes ``<folder>/<prefix>_<name>.png`` (the folder is made with the first image); :attr:`prefix` is set
+    by the runner per rollout."""
 
     def __init__(self, folder: str | Path) -> None:
         self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
         self.prefix = "run"
         self.written: list[Path] = []
 

@@ -37,6 +37,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -394,6 +395,8 @@ def _tick_problem(rec: Any, nodes: list[dict] | None) -> str | None:
     if event is not None:
         return f"unknown event {event!r}"
     if nodes is None:
+        if "attempts" in rec and "seed" in rec:
+            return "a rollout's result, not a tick line (replay reads a run folder or its ticks.jsonl)"
         return "a tick line before any rollout line"
     if not (_is_int(rec.get("tick")) and _is_num(rec.get("robot_time")) and isinstance(rec.get("changes"), list)):
         return "a tick line needs an integer 'tick', a number 'robot_time' and a 'changes' list"
@@ -805,11 +808,19 @@ def _config_mismatch(old: dict, new: dict) -> str | None:
 
 @dataclass
 class _Prior:
-    """What an output folder already holds that the run keeps."""
+    """What an output folder already holds that the run keeps, and what must change in it when the run
+    starts (nothing is deleted or cut before the driver, the strategy and the tree are all set up)."""
 
     records: list[dict] = field(default_factory=list)
     started: str | None = None
     resumes: list[str] = field(default_factory=list)
+    #: a new run (--overwrite, or a folder without results): the old results, tick log, summary and images go
+    fresh: bool = True
+    #: --resume: cut results.jsonl back to this many bytes (a torn last line), ending it with a newline
+    results_size: int | None = None
+    terminate: bool = False
+    #: --resume: the rollouts whose tick-log sections stay
+    ticks_kept: set[int] = field(default_factory=set)
 
 
 def _prepare_out(out: Path, files: dict[str, Path], config: dict, existing: str, progress: Progress) -> _Prior:
@@ -823,11 +834,6 @@ def _prepare_out(out: Path, files: dict[str, Path], config: dict, existing: str,
         raise ConfigError(f"{out} already holds the results of a run: add --resume to continue it, or "
                           "--overwrite to delete them and start again")
     if existing != "resume" or not has_results:  # a new run: nothing finished is deleted unless asked
-        for key in ("results", "ticks", "summary"):
-            try:
-                files[key].unlink(missing_ok=True)
-            except OSError as exc:
-                raise OutputError(f"cannot remove {files[key]}: {_why(exc)}") from None
         return _Prior()
     try:
         old = json.loads(files["run"].read_text(encoding="utf-8"))
@@ -849,16 +855,28 @@ def _prepare_out(out: Path, files: dict[str, Path], config: dict, existing: str,
                               f"(rollouts 0..{config['rollouts'] - 1}, seeds from {config['seed']}, each once)")
         seen.add(r)
     good = lines[-1].end if lines else 0
+    return _Prior(records, old.get("started"), list(old.get("resumed") or []), fresh=False, results_size=good,
+                  terminate=bool(lines) and not lines[-1].terminated, ticks_kept=seen)
+
+
+def _start_out(out: Path, files: dict[str, Path], prior: _Prior) -> None:
+    """Make the output folder what the run starts from (see :class:`_Prior`): called once everything is set up."""
+    res = files["results"]
     try:
-        if res.stat().st_size != good:
-            os.truncate(res, good)  # the torn last line
-        if lines and not lines[-1].terminated:
+        if prior.fresh:
+            for key in ("results", "ticks", "summary"):
+                files[key].unlink(missing_ok=True)
+            if (out / "images").is_dir():
+                shutil.rmtree(out / "images")
+            return
+        if res.stat().st_size != prior.results_size:
+            os.truncate(res, prior.results_size)  # the torn last line
+        if prior.terminate:
             with res.open("ab") as fh:
                 fh.write(b"\n")
     except OSError as exc:
-        raise OutputError(f"cannot write {res}: {_why(exc)}") from None
-    _keep_ticks(files["ticks"], seen)
-    return _Prior(records, old.get("started"), list(old.get("resumed") or []))
+        raise OutputError(f"cannot prepare {out}: {_why(exc)}") from None
+    _keep_ticks(files["ticks"], prior.ticks_kept)
 
 
 def _keep_ticks(path: Path, done: set[int]) -> None:
@@ -933,6 +951,7 @@ def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rol
     tree = py_trees.trees.BehaviourTree(root)
     images = ImageSink(out / "images") if spec.images else None
     tree.setup(driver=driver, strategy=strategy, images=images)
+    _start_out(out, files, prior)  # the run can start: only now is anything deleted or cut
     blanket = spec.blanket if takes_blanket(spec.driver) else None
     period, wait_period = tick_periods(spec, driver, strategy)
     done = {rec["rollout"] for rec in prior.records}

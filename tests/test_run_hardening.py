@@ -103,7 +103,7 @@ def test_human_strategy_waits_its_timeout_at_the_tick_rate_not_burning_ticks(tmp
     assert attempt["status"] == "failure" and attempt["failure_reason"] == "no_pick_point"
     assert "no click within 2 s" in attempt["failure_detail"]
     assert 2.0 <= wall < 30 and rec["ticks"] < 1000
-    assert cpu < 0.5 * wall  # the waiting ticks sleep: the core stays mostly idle
+    assert cpu < 0.25 * wall  # the waiting ticks sleep: the core stays mostly idle (setup included)
 
 
 def test_simulated_stub_runs_do_not_sleep(tmp_path, monkeypatch):
@@ -214,6 +214,28 @@ def test_a_rerun_into_the_same_out_is_refused_and_keeps_the_results(tmp_path, ca
     code, out, err = _main(capsys, "run", STUB, "--out", tmp_path, "--quiet", "--rollouts", 1, "--overwrite")
     assert code == 0, err
     assert [r["rollout"] for r in read_results(tmp_path)] == [0]
+
+
+def test_overwrite_deletes_nothing_until_the_run_can_start(tmp_path, capsys):
+    assert _main(capsys, "run", STUB, "--out", tmp_path, "--quiet", "--rollouts", 2, "--images")[0] == 0
+    kept = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    images = sorted(p.name for p in (tmp_path / "images").iterdir())
+    assert images and "results.jsonl" in kept
+    for bad in (["--strategy", "random", "--param", "margin_px=-5"],
+                ["--strategy", "learned", "--param", f"model={tmp_path / 'nothing.pt'}"]):
+        code, out, err = _main(capsys, "run", STUB, "--out", tmp_path, "--quiet", "--overwrite", *bad)
+        assert code == 2 and err.count("\n") == 1, err
+        assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == kept  # nothing lost
+        assert sorted(p.name for p in (tmp_path / "images").iterdir()) == images
+    assert _main(capsys, "run", STUB, "--out", tmp_path, "--quiet", "--overwrite", "--rollouts", 1)[0] == 0
+    assert not (tmp_path / "images").exists()  # the old run's images went with its results
+    assert [r["rollout"] for r in read_results(tmp_path)] == [0]
+
+
+def test_replay_of_a_results_file_says_what_it_is(tmp_path, capsys):
+    _run(STUB, tmp_path, rollouts=1)
+    code, out, err = _main(capsys, "replay", tmp_path / "results.jsonl")
+    _one_line_error(code, err, "a rollout's result, not a tick line (replay reads a run folder or its ticks.jsonl)")
 
 
 def test_resume_runs_only_the_missing_rollouts_with_their_seeds(tmp_path, capsys):

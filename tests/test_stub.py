@@ -368,3 +368,15 @@ def test_bad_parameters_are_config_errors(kw, match):
 def test_parameters_are_keyword_only():
     with pytest.raises(TypeError):
         StubDriver(["success"])
+
+
+def test_the_image_checker_judges_the_stubs_head_frames():
+    from bedtask.checkers import make_checker
+    from bedtask.types import Side
+
+    checker = make_checker("image", threshold=0.9)
+    for coverage, covered in ((0.6, False), (0.95, True)):
+        d = StubDriver(coverage=[coverage])
+        d.reset(seed=0, side=Side.BOTTOM)
+        result = checker.check(d.observe(), Side.BOTTOM, d.bed)
+        assert result.value == pytest.approx(coverage, abs=0.03) and result.passed is covered, result

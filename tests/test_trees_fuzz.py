@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from bedtask.cli import main  # noqa: E402
-from bedtask.trees import TreeError, load  # noqa: E402
+from bedtask.trees import load  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SEEDS = {p.name: p.read_text() for p in sorted((ROOT / "trees").glob("*.yaml"))}
@@ -142,5 +142,3 @@ def test_the_mutations_do_mutate():
     text = SEEDS["bed_making.yaml"]
     assert _mutate(text, [("insert", 5, 0, "*a")]) != text
     assert _mutate(text, [("anchor", 3, 100, "")]).count("*x") == 1
-    with pytest.raises(TreeError):
-        raise TreeError("x", "f", 1)
