@@ -229,7 +229,7 @@ class MoveToSide(DriverAction):
     PARAMS = {"side": Param("str", doc="the long side to go to", choices=("bottom", "top"))}
     WRITES = {"side": f"{NAMESPACE}/side"}
 
-    def __init__(self, name: str = "MoveToSide", side: str = "bottom", keys: dict[str, str] | None = None) -> None:
+    def __init__(self, name: str = "MoveToSide", *, side: str, keys: dict[str, str] | None = None) -> None:
         super().__init__(name, keys)
         self.side = Side.parse(side)
 

@@ -42,7 +42,8 @@ class Param:
     ``type`` is one of :data:`TYPES` (``float`` accepts integers, and only finite
     numbers; ``key`` is a blackboard key: a string starting with ``/``); ``choices`` restricts the
     value; ``check`` returns an error message for a bad value (or ``None``);
-    ``nullable`` lets ``null`` through.
+    ``nullable`` lets ``null`` through; ``accepts`` (optional) says in words what the parameter accepts, for
+    the tables (:meth:`accepted`), where the type and the ``check``'s ``words`` do not say enough.
     """
 
     type: str
@@ -51,6 +52,7 @@ class Param:
     choices: tuple | None = None
     check: Callable[[Any], str | None] | None = None
     nullable: bool = False
+    accepts: str = ""
 
     def __post_init__(self) -> None:
         if self.type not in TYPES:
@@ -95,6 +97,16 @@ class Param:
             words = "one of " + ", ".join(map(str, self.choices))
         return words + (" or null" if self.nullable else "")
 
+    def accepted(self) -> str:
+        """What the parameter accepts, in words, for the tables of ``bedtask nodes --markdown``: :meth:`describe`
+        with the range its ``check`` declares (``words``, as :func:`at_least` and :func:`between` give)."""
+        if self.accepts:
+            return self.accepts
+        words = getattr(self.check, "words", "")
+        if not words or self.choices is not None:
+            return self.describe()
+        return self.describe().removesuffix(" or null") + f" {words}" + (" or null" if self.nullable else "")
+
 
 def _finite(value: float) -> bool:
     try:
@@ -120,14 +132,21 @@ def _show(value: Any) -> str:
     return f"{_REPR.repr(value)} ({type(value).__name__})"
 
 
+def described(check: Callable[[Any], str | None], words: str) -> Callable[[Any], str | None]:
+    """``check``, saying in ``words`` what it accepts (``">= 1"``, ``"in [0, 1]"``: :meth:`Param.accepted`)."""
+    check.words = words  # type: ignore[attr-defined]
+    return check
+
+
 def at_least(lo: float) -> Callable[[Any], str | None]:
     """A ``check`` that the value is ``>= lo``."""
-    return lambda v: None if v >= lo else f"must be >= {lo}, got {v}"
+    return described(lambda v: None if v >= lo else f"must be >= {lo}, got {v}", f">= {lo}")
 
 
 def between(lo: float, hi: float) -> Callable[[Any], str | None]:
     """A ``check`` that ``lo <= value <= hi``."""
-    return lambda v: None if lo <= v <= hi else f"must be between {lo} and {hi}, got {v}"
+    return described(lambda v: None if lo <= v <= hi else f"must be between {lo} and {hi}, got {v}",
+                     f"in [{lo}, {hi}]")
 
 
 @dataclass

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import InvalidTarget
 from ..geometry import Workspace, deproject_image, grasp_point_from_depth
-from ..nodespec import Param
+from ..nodespec import Param, described
 from ..types import BedGeometry, Observation, Side
 
 _REPR = reprlib.Repr()
@@ -77,12 +77,23 @@ def check_int(strategy: str, what: str, value, lo: int = 0, choices: tuple[int, 
 def number(default, doc: str, lo: float | None = None, hi: float | None = None, lo_open: bool = False,
            nullable: bool = False) -> Param:
     """A number parameter in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``), the rule of :func:`check_number`."""
-    return Param("float", default, doc, check=lambda v: number_problem(v, lo, hi, lo_open), nullable=nullable)
+    return Param("float", default, doc, check=described(lambda v: number_problem(v, lo, hi, lo_open),
+                                                        _range_words(lo, hi, lo_open)), nullable=nullable)
 
 
 def integer(default, doc: str, lo: int = 0, choices: tuple[int, ...] | None = None, hi: int | None = None) -> Param:
     """An integer parameter ``>= lo`` (``<= hi``, in ``choices``), the rule of :func:`check_int`."""
-    return Param("int", default, doc, check=lambda v: int_problem(v, lo, choices, hi))
+    return Param("int", default, doc, check=described(lambda v: int_problem(v, lo, choices, hi), _range_words(lo, hi)),
+                 accepts=f"one of {', '.join(map(str, choices))}" if choices else "")
+
+
+def _range_words(lo: float | None, hi: float | None, lo_open: bool = False) -> str:
+    """``">= 0"``, ``"in (0, 1]"``, ``"<= 5"`` or ``""``: the range :func:`number_problem` checks, in words."""
+    if lo is not None and hi is not None:
+        return f"in {'(' if lo_open else '['}{lo:g}, {hi:g}]"
+    if lo is not None:
+        return f"{'>' if lo_open else '>='} {lo:g}"
+    return f"<= {hi:g}" if hi is not None else ""
 
 
 def flag(default: bool | None, doc: str, nullable: bool = False) -> Param:
