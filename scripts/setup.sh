@@ -26,8 +26,9 @@ if [ ! -x .venv/bin/python ]; then
   echo "[setup] creating .venv with $($PY --version)"
   "$PY" -m venv .venv
 fi
-extras=""
-[ "${1:-}" = "--test" ] && extras="[test]"
+# everything: the simulation and the networks ([sim], [learning]); --test adds the test tools ([test])
+extras="[sim,learning]"
+[ "${1:-}" = "--test" ] && extras="[sim,learning,test]"
 # -c: the exact versions the figures in docs/ were measured with (scripts/constraints.txt)
 echo "[setup] pip install -e .${extras} -c scripts/constraints.txt"
 .venv/bin/python -m pip install -q --disable-pip-version-check -c scripts/constraints.txt -e ".${extras}"

@@ -1,4 +1,5 @@
-"""Tests of bedtask.coverage: mesh ground truth and image coverage on synthetic top-down images.
+"""Tests of coverage: the simulation's mesh ground truth (drivers.sim.coverage) and image coverage
+(bedtask.coverage) on synthetic top-down images.
 
 The images are rendered here with numpy: every (super-sampled) pixel's ray is
 intersected with the bed-top plane ``z = bed.height``; the bed top is painted as
@@ -17,17 +18,14 @@ import pytest
 from bedtask.coverage import (
     SHEET_HSV,
     CoverageResult,
-    coverage_grid,
-    coverage_of_sides,
     detect_bed_region,
     draw_coverage,
     image_coverage,
-    mesh_coverage,
     segment_sheet,
-    side_coverage,
 )
 from bedtask.geometry import look_at, project
 from bedtask.types import BedGeometry, CameraIntrinsics, Observation, Pose, Side
+from drivers.sim.coverage import coverage_grid, coverage_of_sides, mesh_coverage, side_coverage
 
 BED = BedGeometry()
 L, W, H = BED.length, BED.width, BED.height

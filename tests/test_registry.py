@@ -101,3 +101,42 @@ def test_register_decorator_and_duplicates():
     with pytest.raises(ConfigError, match="strategy 'a' is already registered"):
         reg.register("a", lambda: "other")
     assert list(reg) == ["a"]
+
+
+def test_drivers_are_the_entry_points_of_their_group_loaded_only_when_used():
+    import subprocess
+    import sys
+
+    code = ("import sys; from bedtask.registry import DRIVERS\n"
+            "assert {'sim-hsr', 'sim-fetch', 'stub'} <= set(DRIVERS.names())\n"
+            "assert 'drivers.sim' not in sys.modules and 'mujoco' not in sys.modules\n"
+            "DRIVERS.get('stub'); assert 'drivers.stub' in sys.modules and 'mujoco' not in sys.modules\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
+def test_entry_point_group_and_registration_from_code():
+    import importlib.metadata
+
+    reg = Registry("driver", group="bedtask.drivers")
+    assert "stub" in reg and isinstance(reg._entries["stub"], importlib.metadata.EntryPoint)
+    assert reg.get("stub") is StubDriver
+    reg.register("mine", StubDriver)  # a driver registered from code sits beside the plugins
+    assert {"mine", "stub", "sim-hsr"} <= set(reg.names())
+    with pytest.raises(ConfigError, match="driver 'stub' is already registered"):
+        reg.register("stub", lambda: None)
+
+
+def test_a_missing_extra_is_one_line_naming_it():
+    reg = Registry("pick-point strategy")
+
+    def needs_torch():
+        raise ModuleNotFoundError("No module named 'torch'", name="torch")
+
+    reg.register("learned", needs_torch)
+    with pytest.raises(ConfigError, match=r"^pick-point strategy 'learned' needs torch, which is not installed: "
+                                          r"pip install 'bedtask\[learning\]'$"):
+        reg.create("learned")
+    reg.register("sim", "mujoco_not_here_either:Sim")
+    with pytest.raises(ConfigError, match="needs mujoco_not_here_either, which is not installed: No module"):
+        reg.get("sim")

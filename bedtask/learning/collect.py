@@ -4,7 +4,7 @@ For each rollout (seed ``S``, rollout id ``ROBOT-SSSSS``):
 
 1. the robot is put at a long side (chosen from the seed) and the blanket is
    tossed, re-tossed until the nearest free corner is visible and within
-   reach (:meth:`drivers.sim.robots.SimRobot.reset`, the authors' rule);
+   reach (the simulated driver's ``reset``, the authors' rule);
 2. the head RGB-D frame is recorded (pull 0);
 3. a scripted supervisor makes ``pulls`` short pulls: it grasps the true
    nearest free corner and pulls it a random fraction (``fraction``) of the
@@ -265,6 +265,10 @@ def collect(root: str | Path, cfg: CollectConfig, quiet: bool = False, stream: T
     The folder is locked for the whole collection (another collector or a relabel of it is refused, one
     line naming its pid); ``meta.json`` is replaced atomically, and only when it changes."""
     cfg.validate()
+    from ..registry import DRIVERS
+
+    for robot in cfg.robots:  # a simulator that is not installed is one line here, not a worker's traceback
+        DRIVERS.get(ROBOT_DRIVERS[robot])
     stream = stream or sys.stderr
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
@@ -375,13 +379,13 @@ def label_report(ds: Dataset) -> dict:
 
 
 def robot_reach(robot: str) -> float:
-    """How far past the bed's centre line the simulated ``robot`` reaches (m): the labeller's half."""
-    from drivers.sim.robots import FETCH, HSR
+    """How far past the bed's centre line the simulated ``robot`` reaches (m): the labeller's half
+    (the ``reach_beyond_centre`` its driver class declares, found through the driver registry)."""
+    from ..registry import DRIVERS
 
-    specs = {"hsr": HSR, "fetch": FETCH}
-    if robot not in specs:
-        raise ConfigError(f"unknown robot {robot!r} in the dataset; expected one of: {', '.join(specs)}")
-    return specs[robot].reach_beyond_centre
+    if robot not in ROBOT_DRIVERS:
+        raise ConfigError(f"unknown robot {robot!r} in the dataset; expected one of: {', '.join(ROBOT_DRIVERS)}")
+    return DRIVERS.get(ROBOT_DRIVERS[robot]).reach_beyond_centre
 
 
 def _label_moved(a: dict, b: dict, tol_px: float = 0.5) -> bool:

@@ -330,12 +330,16 @@ class SimRobot(Manipulator):
 class SimHSR(SimRobot):
     """The simulated Toyota HSR (registered as driver ``sim-hsr``)."""
 
+    reach_beyond_centre = HSR.reach_beyond_centre  # known before one is built (the dataset's labeller)
+
     def __init__(self, **kwargs) -> None:
         super().__init__(HSR, **kwargs)
 
 
 class SimFetch(SimRobot):
     """The simulated Fetch (registered as driver ``sim-fetch``)."""
+
+    reach_beyond_centre = FETCH.reach_beyond_centre
 
     def __init__(self, **kwargs) -> None:
         super().__init__(FETCH, **kwargs)
