@@ -35,7 +35,8 @@ import numpy as np
 from .coverage import SHEET_HSV, image_coverage
 from .errors import ConfigError
 from .geometry import half_top_corners, project
-from .pickpoints._common import check_int
+from .nodespec import Param, described
+from .pickpoints._common import check_int, integer
 from .pickpoints.base import depth_problem
 from .registry import Registry
 from .types import BedGeometry, Observation, Side
@@ -64,16 +65,35 @@ class CheckResult:
         return d
 
 
+def _threshold_problem(value) -> str | None:
+    """Why ``value`` is not a threshold (a fraction in [0, 1]), or ``None``: the rule of every ``threshold``."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= 1.0:
+        return f"must be a coverage fraction in [0, 1], got {value!r}"
+    return None
+
+
+def threshold_param(default: float, doc: str) -> Param:
+    """A checker's ``threshold`` parameter (checked by :func:`_threshold_problem`, in YAML and when built)."""
+    return Param("float", default, doc, check=described(_threshold_problem, "in [0, 1]"))
+
+
 def _check_threshold(threshold) -> float:
-    if isinstance(threshold, bool) or not isinstance(threshold, int | float) or not 0.0 <= threshold <= 1.0:
-        raise ConfigError(f"threshold must be a coverage fraction in [0, 1], got {threshold!r}")
+    problem = _threshold_problem(threshold)
+    if problem:
+        raise ConfigError(f"threshold {problem}")
     return float(threshold)
 
 
 class CoverageChecker(abc.ABC):
-    """Decides from a head-camera observation whether the near side is covered enough."""
+    """Decides from a head-camera observation whether the near side is covered enough.
+
+    ``PARAMS`` declares the constructor's keyword arguments as :class:`~bedtask.nodespec.Param` specs, as
+    node types and strategies do (listed by ``bedtask nodes``; ``tests/test_params.py`` keeps them equal to
+    the constructor's signature).
+    """
 
     name = "checker"
+    PARAMS: dict[str, Param] = {"threshold": threshold_param(0.9, "the near side's coverage that passes")}
     #: what :meth:`measure` returns: ``"coverage"`` (a fraction of the near half) or ``"probability"``
     quantity = "coverage"
 
@@ -112,6 +132,11 @@ class ImageChecker(CoverageChecker):
     """
 
     name = "image"
+    PARAMS = {
+        "threshold": threshold_param(0.9, "the near half's coverage that passes"),
+        "sheet_hsv": Param("list", SHEET_HSV, "the sheet's colour range, [[h, s, v], [h, s, v]] (OpenCV HSV)"),
+        "min_area": Param("float", 0.002, "ignore uncovered specks under this fraction of the half"),
+    }
 
     def __init__(self, threshold: float = 0.9, sheet_hsv=SHEET_HSV, min_area: float = 0.002) -> None:
         super().__init__(threshold)
@@ -130,6 +155,7 @@ class TruthChecker(CoverageChecker):
     """Simulator truth of the near side's coverage (registered as ``truth``; sim and stub only)."""
 
     name = "truth"
+    PARAMS = {"threshold": threshold_param(0.9, "the near side's coverage (simulator truth) that passes")}
 
     def measure(self, obs: Observation, side: Side, bed: BedGeometry) -> float:
         info = obs.info or {}
@@ -158,6 +184,12 @@ class LearnedChecker(CoverageChecker):
 
     name = "learned"
     quantity = "probability"
+    PARAMS = {
+        "model": Param("str", None, "a success-network checkpoint written by `bedtask train` (null: the shipped "
+                       "bedtask/models/success.pt)", nullable=True),
+        "threshold": threshold_param(0.5, "the network's probability from which the side counts as covered"),
+        "threads": integer(1, "torch threads for inference (the previous setting is restored)", lo=1),
+    }
 
     def __init__(self, model: str | os.PathLike | None = None, threshold: float = 0.5, threads: int = 1) -> None:
         super().__init__(threshold)

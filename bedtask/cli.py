@@ -15,7 +15,7 @@
     bedtask relabel DATA [--dry-run]
     bedtask verify DATA [--deep] [--max-lines N]
     bedtask train [--data DIR] [--out DIR] [--kinds grasp,success] [--folds K] [--lrs ...] [--regs ...] ...
-    bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations] [--frames held-out|validation|unseen]
+    bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations] [--frames held-out|unseen]
 
 Exit status: 0 on success, 2 for a user error (bad file, option or name; one
 line on stderr, never a traceback), 1 when the robot failed outside an action
@@ -99,7 +99,12 @@ def _parser() -> argparse.ArgumentParser:
     sm = sub.add_parser("summary", help="the summary table of one or more runs")
     sm.add_argument("paths", nargs="+", metavar="RUN_DIR|results.jsonl")
 
-    sub.add_parser("nodes", help="list node types, pick-point strategies, coverage checkers and drivers")
+    nd = sub.add_parser("nodes", help="list node types, pick-point strategies, coverage checkers and drivers")
+    nd.add_argument("--markdown", action="store_true",
+                    help="Markdown tables of their parameters instead (the docs' generated tables)")
+    nd.add_argument("--section", choices=("node-types", "strategies", "checkers"),
+                    help="with --markdown: only node types, strategies or checkers")
+    nd.add_argument("--name", action="append", metavar="NAME", help="with --section: only this one (repeatable)")
 
     c = sub.add_parser("collect", help="collect labelled pick-point data on the simulated robots",
                        description="The paper's protocol: toss, short supervisor pulls, a head RGB-D frame after "
@@ -147,8 +152,6 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--cv-steps", type=int, default=300, metavar="N", help="Adam steps per CV fit (default 300)")
     t.add_argument("--steps", type=int, default=3000, metavar="N", help="Adam steps of the final fit (default 3000)")
     t.add_argument("--batch", type=int, default=32, metavar="B", help="batch size (default 32)")
-    t.add_argument("--schedule", choices=("constant", "cosine"), default="constant",
-                   help="the learning rate over each fit: constant, or cosine (decayed to 0 at the last step)")
     t.add_argument("--extractor", metavar="FILE",
                    help="pre-trained extractor weights (bedtask extractor or torchvision ResNet-18 state_dict; "
                         "default: the shipped bedtask/models/extractor.pt)")
@@ -157,24 +160,13 @@ def _parser() -> argparse.ArgumentParser:
                         "paper's two convolutions and two dense layers regressing (x, y) (regression)")
     t.add_argument("--members", type=int, default=None, metavar="K",
                    help="heads in the heatmap ensemble, their score maps averaged (default 5; 1: a single head)")
-    t.add_argument("--mirror", action="store_true",
-                   help="the deployed grasp network also averages with the mirrored image (2.4 px better "
-                        "held-out with the frozen extractor; once fine-tuned, from 0.8 px worse to 0.7 px better; "
-                        "1.9x the time of the network without it: about 18 instead of 10 ms per image)")
     t.add_argument("--finetune", type=int, default=0, metavar="N",
                    help="after the final fit, fine-tune the whole grasp network (extractor included) for N steps "
                         "on the augmented images (default 0: the extractor stays frozen, as in the paper)")
     t.add_argument("--finetune-lr", type=float, default=1e-3, metavar="LR",
-                   help="its starting learning rate, decayed along a cosine (default 1e-3, chosen by "
-                        "`bedtask finetune --select-lr` on a validation split, docs/learning.md)")
-    _finetune_options(t, "--finetune-")
+                   help="its starting learning rate, decayed along a cosine (default 1e-3, as `bedtask finetune "
+                        "--select-lr` can choose on a validation split)")
     t.add_argument("--no-augment", action="store_true", help="train without the 10x augmentation")
-    t.add_argument("--equalize", action="store_true",
-                   help="equalise each network input's histogram after scaling (and after the augmentation's noise), "
-                        "as the authors' code did; the checkpoint carries it, so the learned strategy does it too")
-    t.add_argument("--blind", action="store_true",
-                   help="show no held-out figure, neither during training nor after (they are still written to "
-                        "OUT/train.json): for a network trained beside a decision its figure must not sway")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
 
@@ -189,8 +181,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="output folder: writes grasp.pt there, and copies the success.pt beside --model")
     f.add_argument("--steps", type=int, default=2000, metavar="N", help="Adam steps (default 2000)")
     f.add_argument("--lr", type=float, default=1e-3,
-                   help="starting learning rate, cosine decay (default 1e-3, as chosen by --select-lr for the "
-                        "shipped network)")
+                   help="starting learning rate, cosine decay (default 1e-3)")
     f.add_argument("--select-lr", default=None, metavar="LRS",
                    help="instead of --lr, choose among these comma-separated learning rates (e.g. "
                         "1e-4,3e-4,1e-3) on a validation split of the training rollouts, never the held-out "
@@ -200,16 +191,9 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--val-fraction", type=float, default=0.1, metavar="F",
                    help="with --select-lr: the fraction of each robot's training rollouts to validate on "
                         "(default 0.1)")
-    f.add_argument("--blind", action="store_true",
-                   help="show no held-out figure while and after fine-tuning (they are still written to "
-                        "OUT/finetune.json): for a network trained beside a selection whose decision is pending")
     f.add_argument("--select-only", action="store_true",
                    help="with --select-lr: stop after the selection (the winner of OUT/lr-<lr>/ is trained "
                         "on the fit rollouts only)")
-    f.add_argument("--fit-head", default=None, metavar="FILE",
-                   help="with --select-lr: the OUT/fit-head.pt of an earlier selection of the same checkpoint, "
-                        "instead of refitting the head on the fit rollouts (15-30 min on two cores)")
-    _finetune_options(f, "--")
     f.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
 
     e = sub.add_parser("evaluate", help="evaluate trained networks on their held-out rollouts",
@@ -221,13 +205,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="folder with grasp.pt and success.pt from `bedtask train` (default: runs/train)")
     e.add_argument("--out", default="runs/evaluate", metavar="DIR", help="output folder (default: runs/evaluate)")
     e.add_argument("--no-ablations", action="store_true", help="skip the data-size and frozen-extractor ablations")
-    e.add_argument("--frames", choices=("held-out", "validation", "unseen"), default="held-out",
-                   help="score the checkpoint's held-out rollouts (default); or, for a candidate of `bedtask "
-                        "finetune --select-lr`, its validation rollouts (no ablations or success network then), "
-                        "e.g. to pair two candidates with benchmarks/paired_errors.py without touching the "
-                        "held-out rollouts; or every rollout of --data, a test set collected apart (`bedtask "
-                        "collect --seed` past the training data's seeds; refused if the networks trained or "
-                        "validated on any of its rollouts; no ablations then)")
+    e.add_argument("--frames", choices=("held-out", "unseen"), default="held-out",
+                   help="score the checkpoint's held-out rollouts (default); or every rollout of --data, a test set "
+                        "collected apart (`bedtask collect --seed` past the training data's seeds; refused if the "
+                        "networks trained or validated on any of its rollouts; no ablations then)")
     e.add_argument("--frozen-steps", type=int, default=400, metavar="N",
                    help="Adam steps of each arm of the frozen-vs-full ablation (default 400)")
     e.add_argument("--frozen-batch", type=int, default=16, metavar="B", help="its batch size (default 16)")
@@ -449,14 +430,10 @@ def _floats(text: str, what: str) -> tuple[float, ...]:
     return vals
 
 
-def _pull_weights(text: str | None, what: str) -> tuple[float, ...]:
-    """``W0,W1,...`` of a pull-weights option (:attr:`TrainConfig.finetune_pull_weights`); none given: ``()``."""
-    return () if text is None else _floats(text, what)
-
-
 def _train(args) -> int:
     import shlex
 
+    from .learning.log import log_to_terminal
     from .learning.train import GRASP_HEADS, TrainConfig, train
 
     kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
@@ -465,52 +442,35 @@ def _train(args) -> int:
         raise ConfigError(f"--kinds takes grasp and/or success, got {args.kinds!r}")
     cfg = TrainConfig(robots=tuple(r.strip() for r in args.robots.split(",") if r.strip()), holdout=args.holdout,
                       folds=args.folds, lrs=_floats(args.lrs, "--lrs"), regs=_floats(args.regs, "--regs"),
-                      batch=args.batch, cv_steps=args.cv_steps, steps=args.steps, schedule=args.schedule,
-                      finetune_steps=args.finetune, finetune_lr=args.finetune_lr,
-                      finetune_shift=args.finetune_shift, finetune_scale=args.finetune_scale,
-                      finetune_pull_weights=_pull_weights(args.finetune_pull_weights, "--finetune-pull-weights"),
-                      augment=not args.no_augment, equalize=args.equalize,
+                      batch=args.batch, cv_steps=args.cv_steps, steps=args.steps,
+                      finetune_steps=args.finetune, finetune_lr=args.finetune_lr, augment=not args.no_augment,
                       seed=args.seed, extractor=args.extractor, threads=args.threads,
-                      grasp_head=dict(GRASP_HEADS[args.grasp_head]), grasp_mirror=args.mirror)
+                      grasp_head=dict(GRASP_HEADS[args.grasp_head]))
     if args.members is not None:
         if cfg.grasp_head["type"] != "heatmap":
             raise ConfigError("--members needs the heatmap grasp head")
         cfg.grasp_head["members"] = args.members
-    summary = train(args.data, args.out, cfg, kinds=kinds, command="bedtask " + shlex.join(sys.argv[1:]),
-                    blind=args.blind)
+    log_to_terminal()
+    summary = train(args.data, args.out, cfg, kinds=kinds, command="bedtask " + shlex.join(sys.argv[1:]))
     for k in kinds:
-        held = "not shown (--blind)" if args.blind else summary[k]["held_out"]
-        print(f"{k}: {summary[k]['checkpoint']}  held-out {held}")
+        print(f"{k}: {summary[k]['checkpoint']}  held-out {summary[k]['held_out']}")
     print(f"wrote {Path(args.out) / 'train.json'}, cv_*.csv, learning_curve_*.png")
     return 0
-
-
-def _finetune_options(parser: argparse.ArgumentParser, prefix: str) -> None:
-    """The fine-tuning's geometric augmentation, ``PREFIXshift`` and ``PREFIXscale``, and its sampling,
-    ``PREFIXpull-weights`` (``TrainConfig.finetune_*``)."""
-    parser.add_argument(prefix + "shift", type=float, default=0.0, metavar="F",
-                        help="fine-tuning moves each image and its label by up to F of the image's width and "
-                             "height (default 0: not at all)")
-    parser.add_argument(prefix + "scale", type=float, default=0.0, metavar="F",
-                        help="fine-tuning zooms each image and its label by a factor in [1 - F, 1 + F] (default 0)")
-    parser.add_argument(prefix + "pull-weights", default=None, metavar="W0,W1,...",
-                        help="fine-tuning draws the frames of pull 0, 1, ... W0, W1, ... times as often as those of "
-                             "later pulls (e.g. 3,2: the just-tossed blanket's three times; default: all alike)")
 
 
 def _finetune(args) -> int:
     import shlex
 
+    from .learning.log import log_to_terminal
     from .learning.train import finetune_checkpoint, select_finetune_lr
 
+    log_to_terminal()
     command = "bedtask " + shlex.join(sys.argv[1:])
     lr, selection = args.lr, None
-    pull_weights = _pull_weights(args.pull_weights, "--pull-weights")
     if args.select_lr is not None:
         selection = select_finetune_lr(args.model, args.data, args.out, lrs=_floats(args.select_lr, "--select-lr"),
                                        steps=args.steps, val=args.val_fraction, threads=args.threads,
-                                       command=command, shift=args.shift, scale=args.scale,
-                                       fit_head=args.fit_head, pull_weights=pull_weights)
+                                       command=command)
         for r in selection["table"]:
             print(f"lr {r['lr']:g}: validation {r['error_px_mean']:.1f} ± {r['error_px_std']:.1f} px "
                   f"(median {r['error_px_median']:.1f})")
@@ -518,18 +478,13 @@ def _finetune(args) -> int:
         if args.select_only:
             return 0
         lr = selection["best_lr"]
-    elif args.select_only or args.fit_head:
-        raise ConfigError(f"{'--select-only' if args.select_only else '--fit-head'} needs --select-lr")
+    elif args.select_only:
+        raise ConfigError("--select-only needs --select-lr")
     s = finetune_checkpoint(args.model, args.data, args.out, steps=args.steps, lr=lr, threads=args.threads,
-                            command=command, selection=selection, shift=args.shift, scale=args.scale,
-                            pull_weights=pull_weights, blind=args.blind)
+                            command=command, selection=selection)
     before, after = s["held_out_before"], s["held_out"]
-    if args.blind:
-        print(f"grasp: {s['checkpoint']} ({s['steps']} steps, {s['s']:.0f} s); held-out figures not shown "
-              f"(--blind): they are in {Path(args.out) / 'finetune.json'}")
-    else:
-        print(f"grasp: {s['checkpoint']}  held-out {before.get('error_px_mean', float('nan')):.1f} -> "
-              f"{after.get('error_px_mean', float('nan')):.1f} px ({s['steps']} steps, {s['s']:.0f} s)")
+    print(f"grasp: {s['checkpoint']}  held-out {before.get('error_px_mean', float('nan')):.1f} -> "
+          f"{after.get('error_px_mean', float('nan')):.1f} px ({s['steps']} steps, {s['s']:.0f} s)")
     print(f"wrote {Path(args.out) / 'finetune.json'}, learning_curve_grasp_finetune.png")
     return 0
 
@@ -538,7 +493,9 @@ def _evaluate(args) -> int:
     import shlex
 
     from .learning.evaluate import EvalConfig, evaluate
+    from .learning.log import log_to_terminal
 
+    log_to_terminal()
     cfg = EvalConfig(ablate_size=not args.no_ablations, ablate_frozen=not args.no_ablations,
                      frozen_steps=args.frozen_steps, frozen_batch=args.frozen_batch, threads=args.threads,
                      frames=args.frames)
@@ -551,9 +508,20 @@ def _evaluate(args) -> int:
 def _nodes(args) -> int:
     from .checkers import CHECKERS
     from .pickpoints import STRATEGIES
-    from .registry import DRIVERS
-    from .trees import NODE_TYPES
+    from .registry import DRIVERS, driver_capabilities
+    from .trees import NODE_TYPES, markdown
 
+    if args.markdown:
+        if args.name and not args.section:
+            raise ConfigError("--name needs --section")
+        for name in args.name or ():
+            registry = {"node-types": NODE_TYPES, "strategies": STRATEGIES, "checkers": CHECKERS}[args.section]
+            if name not in registry:
+                raise registry.unknown(name)
+        print(markdown(args.section, args.name), end="")
+        return 0
+    if args.section or args.name:
+        raise ConfigError("--section and --name go with --markdown")
     print("node types:")
     for name in NODE_TYPES.names():
         nt = NODE_TYPES.get(name)
@@ -563,7 +531,13 @@ def _nodes(args) -> int:
             print(f"  {'':18s} {'':10s} params: {params}")
     print("pick-point strategies: " + ", ".join(STRATEGIES.names()))
     print("coverage checkers:     " + ", ".join(CHECKERS.names()))
-    print("drivers:               " + ", ".join(DRIVERS.names()))
+    print("drivers (capabilities):")
+    for name in DRIVERS.names():
+        try:
+            caps = ", ".join(sorted(driver_capabilities(name))) or "none"
+        except ConfigError as exc:
+            caps = f"unavailable: {exc}"
+        print(f"  {name:18s} {caps}")
     return 0
 
 

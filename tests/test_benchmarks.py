@@ -1,4 +1,4 @@
-"""The statistics of ``benchmarks/paired_differences.py`` (the comparison's paired tests)."""
+"""The statistics of ``experiments/paired_differences.py`` (the comparison's paired tests)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "paired_differences.py"
+_PATH = Path(__file__).resolve().parents[1] / "experiments" / "paired_differences.py"
 _spec = importlib.util.spec_from_file_location("paired_differences", _PATH)
 pd = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(pd)
@@ -59,15 +59,15 @@ def test_paired_matches_seeds_and_cli_reads_results(tmp_path, capsys):
     assert pd.main([str(tmp_path), "--pairs", "oracle-analytic"]) == 2
 
 
-def test_wilcoxon_p_is_the_normal_approximation_for_many_differences(monkeypatch):
+def test_wilcoxon_p_is_the_normal_approximation_for_many_differences():
     import random
 
     rng = random.Random(0)
     d = [round(rng.gauss(0.4, 1.0), 1) for _ in range(80)]  # rounded: ties among the magnitudes
     approx = pd.wilcoxon_p(d)
-    monkeypatch.setattr(pd, "EXACT_MAX", 1000)
-    exact = pd.wilcoxon_p(d)
-    assert 0.0 < exact < 0.05 and approx == pytest.approx(exact, abs=0.005)
+    exact = 0.01763696218786322  # counting every sign assignment's rank sum (mean ranks for the ties)
+    assert approx == pytest.approx(exact, abs=0.005)
+    assert approx == pytest.approx(0.018285021058815677, rel=1e-9)  # the tie- and continuity-corrected normal
     assert pd.wilcoxon_p([float(x) for x in range(1, 200)]) < 1e-30
 
 

@@ -19,11 +19,8 @@ from bedtask.learning.train import (
     compute_features,
     grouped_folds,
     network_inputs,
-    pull_weights_of,
-    random_shift_scale,
     split_rollouts,
     train,
-    train_head,
 )
 
 SMALL = ExtractorSpec(widths=(8, 8, 8), blocks=(1, 1, 1), strides=(2, 2, 1), stem_width=8)
@@ -108,7 +105,7 @@ def trained(data, extractor_file, tmp_path_factory):
     out = tmp_path_factory.mktemp("train")
     cfg = TrainConfig(holdout=0.2, folds=3, lrs=(1e-3,), regs=(0.0, 1e-4), cv_steps=30, steps=200, batch=16,
                       head=HEAD, extractor=str(extractor_file), threads=1)
-    summary = train(data, out, cfg, stream=None)
+    summary = train(data, out, cfg)
     return out, summary
 
 
@@ -167,8 +164,7 @@ def test_evaluate_reports_errors_harris_success_and_ablations(trained, data, tmp
     from bedtask.learning.evaluate import EvalConfig, evaluate
 
     out, _ = trained
-    rep = evaluate(data, out, tmp_path, EvalConfig(frozen_steps=8, frozen_batch=4, size_steps=20, threads=1),
-                   stream=None)
+    rep = evaluate(data, out, tmp_path, EvalConfig(frozen_steps=8, frozen_batch=4, size_steps=20, threads=1))
     assert rep["grasp"]["all"]["grasp_error_px"]["n"] == rep["test_frames"] - sum(
         s.label is None for s in Dataset.open(data).filter(rollouts=load_model(out / "grasp.pt").record["split"]
                                                            ["test"]))
@@ -253,7 +249,7 @@ def test_predictions_run_the_inference_copy_and_follow_the_network(tmp_path):
 def test_the_paper_regression_head_can_still_be_trained(data, extractor_file, tmp_path):
     cfg = TrainConfig(holdout=0.2, folds=2, lrs=(1e-3,), regs=(0.0,), cv_steps=5, steps=20, batch=8, head=HEAD,
                       grasp_head={"type": "regression", **HEAD}, extractor=str(extractor_file), threads=1)
-    summary = train(data, tmp_path, cfg, kinds=("grasp",), stream=None)
+    summary = train(data, tmp_path, cfg, kinds=("grasp",))
     m = load_model(tmp_path / "grasp.pt", kind="grasp")
     assert m.net.head_type == "regression" and summary["config"]["grasp_head"]["type"] == "regression"
     assert m.predict_points([np.full((480, 640), 1.2, np.float32)]).shape == (1, 2)
@@ -268,26 +264,7 @@ def test_the_default_grasp_network_is_the_heatmap_head(trained):
     assert summary["config"]["grasp_head"]["type"] == "heatmap"
     grasp = load_model(out / "grasp.pt").net
     assert grasp.members == 5 and not grasp.mirror and not load_model(out / "success.pt").net.mirror
-    assert summary["config"]["grasp_head"]["members"] == 5 and summary["config"]["grasp_mirror"] is False
-
-
-def test_the_cosine_schedule_decays_to_nearly_zero_and_a_bad_one_is_refused(data, extractor_file, tmp_path):
-    from bedtask.learning.train import scheduled_lr
-
-    assert [scheduled_lr("constant", 1e-3, s, 10) for s in (1, 5, 10)] == [1e-3] * 3
-    lrs = [scheduled_lr("cosine", 1e-3, s, 100) for s in range(1, 101)]
-    assert lrs[0] == pytest.approx(1e-3) and lrs[50] == pytest.approx(5e-4, rel=0.05)
-    assert all(a > b for a, b in zip(lrs, lrs[1:], strict=False)) and 0 < lrs[-1] < 1e-5
-    with pytest.raises(ConfigError, match="schedule"):
-        scheduled_lr("linear", 1e-3, 1, 10)
-    with pytest.raises(ConfigError, match="schedule"):
-        TrainConfig(schedule="step").validate()
-    # a cosine run is recorded as one
-    cfg = TrainConfig(holdout=0.2, folds=2, lrs=(1e-3,), regs=(0.0,), cv_steps=5, steps=20, batch=8, head=HEAD,
-                      schedule="cosine", extractor=str(extractor_file), threads=1)
-    summary = train(data, tmp_path, cfg, kinds=("grasp",), stream=None)
-    assert summary["config"]["schedule"] == "cosine"
-    assert load_model(tmp_path / "grasp.pt").record["config"]["schedule"] == "cosine"
+    assert summary["config"]["grasp_head"]["members"] == 5 and "grasp_mirror" not in summary["config"]
 
 
 def test_finetuning_trains_the_extractor_of_the_grasp_network_only(data, extractor_file, tmp_path):
@@ -296,7 +273,7 @@ def test_finetuning_trains_the_extractor_of_the_grasp_network_only(data, extract
     cfg = TrainConfig(holdout=0.2, folds=2, lrs=(1e-3,), regs=(0.0,), cv_steps=5, steps=20, batch=8, head=HEAD,
                       grasp_head={"type": "heatmap", "width": 8, "dilations": [1, 2], "members": 2},
                       finetune_steps=6, finetune_lr=1e-3, extractor=str(extractor_file), threads=1)
-    summary = train(data, tmp_path, cfg, stream=None)
+    summary = train(data, tmp_path, cfg)
     pre = load_extractor(extractor_file).state_dict()
     grasp, success = load_model(tmp_path / "grasp.pt"), load_model(tmp_path / "success.pt")
     tuned = grasp.net.extractor.state_dict()
@@ -349,198 +326,16 @@ def _dots(targets: np.ndarray, size: int = 64) -> torch.Tensor:
     return img[:, None].repeat(1, 3, 1, 1)
 
 
-def test_random_shift_scale_moves_the_label_with_the_image():
-    rng = np.random.default_rng(0)
-    t = rng.uniform(-0.25, 0.25, (32, 2)).astype(np.float32)  # moved, still 4 dot widths inside the image
-    t[0] = np.nan  # a frame without a label is left as it is
-    t[1] = (0.49, 0.0)  # a label at the border would leave the image under most moves
-    images = _dots(t)
-    out, moved = random_shift_scale(images, torch.from_numpy(t), np.random.default_rng(1), 0.1, 0.1)
-    assert out.shape == images.shape and moved.shape == (32, 2)
-    assert torch.equal(out[0], images[0]) and torch.isnan(moved[0]).all()
-    c = torch.arange(64, dtype=torch.float32) + 0.5
-    centroid = torch.stack([(out[:, 0] * c[None, None, :]).sum((1, 2)), (out[:, 0] * c[None, :, None]).sum((1, 2))],
-                           1) / out[:, 0].sum((1, 2))[:, None]
-    where = (moved[2:] + 0.5) * 64  # the dot is where its moved label says, to a tenth of a pixel
-    assert torch.allclose(centroid[2:], where, atol=0.1)
-    assert (moved[2:] - torch.from_numpy(t[2:])).abs().max() > 0.05  # and it did move
-    assert (moved[2:].abs() < 0.5).all() and (moved[1].abs() < 0.5).all()
-    # no shift and no zoom change nothing
-    same, kept = random_shift_scale(images, torch.from_numpy(t), np.random.default_rng(1), 0.0, 0.0)
-    assert torch.equal(same, images) and torch.equal(kept[2:], torch.from_numpy(t[2:]))
-
-
-def test_bedtask_finetune_with_shift_and_scale_records_them(trained, data, tmp_path, capsys):
-    from bedtask.cli import main
-
-    out, _ = trained
-    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "a"),
-                 "--steps", "3", "--threads", "1"]) == 0
-    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "b"),
-                 "--steps", "3", "--shift", "0.1", "--scale", "0.2", "--threads", "1"]) == 0
-    plain, moved = load_model(tmp_path / "a" / "grasp.pt"), load_model(tmp_path / "b" / "grasp.pt")
-    assert plain.record["config"]["finetune_shift"] == 0.0 and plain.record["metrics"]["finetune"]["shift"] == 0.0
-    assert moved.record["config"]["finetune_shift"] == 0.1 and moved.record["config"]["finetune_scale"] == 0.2
-    assert moved.record["metrics"]["finetune"]["scale"] == 0.2
-    # the same seed and steps, so only the moved images make the weights differ
-    assert any(not torch.equal(a, b) for a, b in zip(plain.net.extractor.state_dict().values(),
-                                                     moved.net.extractor.state_dict().values(), strict=True))
-    capsys.readouterr()
-    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "c"),
-                 "--steps", "3", "--shift", "0.6"]) == 2
-    assert "finetune_shift must be a fraction in [0, 0.5), got 0.6" in capsys.readouterr().err
-    with pytest.raises(ConfigError, match="finetune_scale must be a fraction"):
-        TrainConfig(finetune_scale=-0.1).validate()
-
-
-class _Counting(torch.nn.Module):
-    """The least network ``train_head`` trains: one parameter, and a ``forward`` that counts the rows drawn."""
-
-    members = 1
-
-    def __init__(self):
-        super().__init__()
-        self.w = torch.nn.Parameter(torch.zeros(2))
-
-    def trainable_parameters(self):
-        return [self.w]
-
-    def loss(self, out, y):
-        return ((out - y) ** 2).mean()
-
-
-def test_pull_weights_draw_the_first_pulls_more_often():
-    assert pull_weights_of(np.array([0, 1, 2, 5, 0]), (3, 2)).tolist() == [3, 2, 1, 1, 3]
-    assert pull_weights_of(np.array([0, 4]), ()).tolist() == [1, 1]
-
-    class Bank:
-        target = np.zeros((60, 2), np.float32)
-
-    rows = np.arange(60)
-    pulls = np.repeat([0, 1, 2], 20)  # 20 frames of each of three pulls
-    drawn = []
-
-    def forward(net, idx):
-        drawn.append(idx)
-        return net.w.expand(len(idx), 2)
-
-    train_head(_Counting(), Bank, rows, "grasp", 1e-3, 0.0, 400, 8, 0, forward=forward,
-               weights=pull_weights_of(pulls, (3, 2)))
-    counts = np.bincount(pulls[np.concatenate(drawn)], minlength=3)
-    assert all(len(np.unique(i)) == len(i) == 8 for i in drawn)  # no frame twice in a batch
-    assert counts[0] / counts[2] == pytest.approx(3, rel=0.15) and counts[1] / counts[2] == pytest.approx(2, rel=0.15)
-    # without weights: every frame once per epoch, as before
-    drawn.clear()
-    train_head(_Counting(), Bank, rows, "grasp", 1e-3, 0.0, 7, 8, 0, forward=forward)
-    assert len(np.unique(np.concatenate(drawn))) == 56  # 7 batches of 8 from one permutation: no frame twice
-    with pytest.raises(ConfigError, match="one positive number per row"):
-        train_head(_Counting(), Bank, rows, "grasp", 1e-3, 0.0, 1, 8, 0, forward=forward, weights=np.ones(3))
-
-
-def test_bedtask_finetune_with_pull_weights_records_them(trained, data, tmp_path, capsys):
-    from bedtask.cli import main
-
-    out, _ = trained
-    args = ["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--steps", "3", "--threads", "1"]
-    assert main([*args, "--out", str(tmp_path / "a")]) == 0
-    assert main([*args, "--out", str(tmp_path / "b"), "--pull-weights", "3,2"]) == 0
-    plain, weighted = load_model(tmp_path / "a" / "grasp.pt"), load_model(tmp_path / "b" / "grasp.pt")
-    assert plain.record["config"]["finetune_pull_weights"] == []
-    assert plain.record["metrics"]["finetune"]["pull_weights"] == []
-    assert weighted.record["config"]["finetune_pull_weights"] == [3.0, 2.0]
-    assert weighted.record["metrics"]["finetune"]["pull_weights"] == [3.0, 2.0]
-    assert TrainConfig.from_dict(weighted.record["config"]).finetune_pull_weights == (3.0, 2.0)
-    # the same seed and steps, so only the frames drawn make the weights differ
-    assert any(not torch.equal(a, b) for a, b in zip(plain.net.extractor.state_dict().values(),
-                                                     weighted.net.extractor.state_dict().values(), strict=True))
-    capsys.readouterr()
-    assert main([*args, "--out", str(tmp_path / "c"), "--pull-weights", "3,0"]) == 2
-    assert "finetune_pull_weights must be positive and finite (one per pull from pull 0), got 3, 0" in \
-        capsys.readouterr().err
-    assert main([*args, "--out", str(tmp_path / "d"), "--pull-weights", "three"]) == 2
-    assert "--pull-weights must be comma-separated numbers, got 'three'" in capsys.readouterr().err
-    assert main([*args, "--out", str(tmp_path / "e"), "--select-lr", "1e-3", "--select-only", "--val-fraction", "0.25",
-                 "--pull-weights", "2"]) == 0
-    sel = json.loads((tmp_path / "e" / "finetune_selection.json").read_text())
-    cand = load_model(tmp_path / "e" / "lr-0.001" / "grasp.pt")
-    assert sel["pull_weights"] == [2.0] and cand.record["metrics"]["finetune"]["pull_weights"] == [2.0]
-    assert load_model(tmp_path / "e" / "fit-head.pt").record["config"]["finetune_pull_weights"] == []
-
-
-def test_bedtask_finetune_blind_shows_no_held_out_figure_but_keeps_it(trained, data, tmp_path, capfd):
-    import re
-
-    from bedtask.cli import main
-
-    out, _ = trained
-    capfd.readouterr()
-    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path),
-                 "--steps", "3", "--threads", "1", "--blind"]) == 0
-    printed = "".join(capfd.readouterr())  # capfd: the log goes to the sys.stderr bound at import
-    assert "held-out figures not shown (--blind)" in printed and "fine-tune step 3/3: loss" in printed
-    assert not re.search(r"held-out \d", printed)  # no figure, during or after
-    summary = json.loads((tmp_path / "finetune.json").read_text())
-    assert summary["held_out"]["error_px_mean"] > 0  # but it is written, to be read after the decision
-    assert all("val" not in p for p in load_model(tmp_path / "grasp.pt").record["metrics"]["finetune"]["curve"])
-    assert (tmp_path / "learning_curve_grasp_finetune.png").is_file()
-    # without --blind the same run shows them, during and after
-    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "seen"),
-                 "--steps", "3", "--threads", "1"]) == 0
-    seen = "".join(capfd.readouterr())
-    assert re.search(r"step 3/3: loss [\d.]+, held-out \d", seen) and re.search(r"held-out [\d.]+ -> \d", seen)
-
-
-def test_bedtask_train_blind_shows_no_held_out_figure_but_keeps_it(data, extractor_file, tmp_path, capfd):
-    import re
-
-    from bedtask.cli import main
-
-    args = ["train", "--data", str(data), "--holdout", "0.2", "--folds", "2", "--lrs", "1e-3", "--regs", "1e-4",
-            "--cv-steps", "2", "--steps", "20", "--members", "1", "--extractor", str(extractor_file),
-            "--threads", "1", "--finetune", "2"]
-    capfd.readouterr()
-    assert main([*args, "--out", str(tmp_path / "blind"), "--blind"]) == 0
-    printed = "".join(capfd.readouterr())
-    assert "held-out not shown (--blind)" in printed and "grasp step 20/20: loss" in printed
-    assert not re.search(r"held-out \d|held-out accuracy|-> \d", printed)  # no figure, during or after
-    rec = json.loads((tmp_path / "blind" / "train.json").read_text())
-    assert rec["grasp"]["held_out"]["error_px_mean"] > 0 and "accuracy" in rec["success"]["held_out"]
-    assert all("val" not in p for p in load_model(tmp_path / "blind" / "grasp.pt").record["metrics"]["curve"])
-    # without --blind the same run shows them, during and after
-    assert main([*args, "--out", str(tmp_path / "seen")]) == 0
-    seen = "".join(capfd.readouterr())
-    assert re.search(r"step 20/20: loss [\d.]+, held-out \d", seen) and re.search(r"held-out [\d.]+ ±", seen)
-    assert re.search(r"held-out accuracy \d", seen)
-
-
-def test_bedtask_train_equalize_is_carried_by_the_checkpoint_to_its_inputs(data, extractor_file, tmp_path):
-    from bedtask.cli import main
-
-    args = ["train", "--data", str(data), "--holdout", "0.2", "--folds", "2", "--lrs", "1e-3", "--regs", "1e-4",
-            "--cv-steps", "2", "--steps", "5", "--members", "1", "--extractor", str(extractor_file),
-            "--threads", "1", "--kinds", "grasp"]
-    assert main([*args, "--out", str(tmp_path / "eq"), "--equalize"]) == 0
-    assert main([*args, "--out", str(tmp_path / "plain")]) == 0
-    eq, plain = load_model(tmp_path / "eq" / "grasp.pt"), load_model(tmp_path / "plain" / "grasp.pt")
-    assert eq.prep.equalize and not plain.prep.equalize
-    assert eq.record["config"]["equalize"] is True
-    depth = next(iter(Dataset.open(data))).depth()
-    x_eq, x_plain = eq.inputs([depth]), plain.inputs([depth])  # what the learned strategy feeds the network
-    assert x_eq.shape == x_plain.shape and not np.allclose(x_eq, x_plain)
-    assert float(x_eq.std()) > float(x_plain.std())  # equalised inputs use more of the range
-
-
 def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data, tmp_path, capsys):
     from bedtask.cli import main
 
     out, _ = trained
     src = load_model(out / "grasp.pt")
     assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path),
-                 "--steps", "3", "--select-lr", "1e-3,1e-2", "--val-fraction", "0.25", "--shift", "0.05",
+                 "--steps", "3", "--select-lr", "1e-3,1e-2", "--val-fraction", "0.25",
                  "--threads", "1"]) == 0
     assert "chose lr" in capsys.readouterr().out
     sel = json.loads((tmp_path / "finetune_selection.json").read_text())
-    assert sel["shift"] == 0.05 and sel["scale"] == 0.0
     train_r, test_r = src.record["split"]["train"], src.record["split"]["test"]
     # validation rollouts come from the training rollouts, never the held-out ones, and are never fitted on
     assert sel["validation_rollouts"] and set(sel["validation_rollouts"]) <= set(train_r)
@@ -554,37 +349,25 @@ def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data
         cand = load_model(tmp_path / f"lr-{lr}" / "grasp.pt", kind="grasp")
         assert cand.record["split"] == {"train": sel["fit_rollouts"], "test": test_r}
         assert cand.record["validation"] == sel["validation_rollouts"]
-        assert cand.record["config"]["finetune_shift"] == 0.05 and cand.record["metrics"]["finetune"]["shift"] == 0.05
+        assert cand.record["metrics"]["finetune"]["schedule"] == "cosine"
         assert (tmp_path / f"lr-{lr}" / "success.pt").is_file()
         assert (tmp_path / f"lr-{lr}" / "learning_curve_grasp_finetune.png").is_file()
     # then the winner fine-tunes the checkpoint on all of its training rollouts
     final = load_model(tmp_path / "grasp.pt", kind="grasp")
     assert final.record["split"] == src.record["split"]
     assert final.record["metrics"]["finetune"]["lr"] == sel["best_lr"]
-    assert final.record["config"]["finetune_shift"] == 0.05
     assert final.record["metrics"]["finetune"]["selection"]["table"] == sel["table"]
     assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "x"),
                  "--select-only"]) == 2
     assert "--select-only needs --select-lr" in capsys.readouterr().err
-    # the refitted head is kept; a second selection of the same checkpoint starts from it instead of refitting
+    # the refitted head is kept (experiments/finetune_data_size.py starts from it)
     head = load_model(tmp_path / "fit-head.pt", kind="grasp")
     assert head.record["split"]["train"] == sel["fit_rollouts"] and head.record["fit_head_of"] == str(out / "grasp.pt")
     assert head.record["metrics"]["validation"] == sel["head_validation"]
-    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "again"),
-                 "--steps", "3", "--select-lr", "1e-3", "--val-fraction", "0.25", "--shift", "0.05",
-                 "--fit-head", str(tmp_path / "fit-head.pt"), "--select-only", "--threads", "1"]) == 0
-    again = json.loads((tmp_path / "again" / "finetune_selection.json").read_text())
-    assert again["head_validation"] == sel["head_validation"]
-    assert again["table"][0]["error_px_mean"] == pytest.approx(sel["table"][0]["error_px_mean"])  # the same start
-    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "z"),
-                 "--select-lr", "1e-3", "--val-fraction", "0.5", "--fit-head", str(tmp_path / "fit-head.pt")]) == 2
-    assert "fitted on other rollouts than this selection's" in capsys.readouterr().err
-    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "w"),
-                 "--select-lr", "1e-3", "--fit-head", str(out / "grasp.pt")]) == 2
-    assert "is not the head of a fine-tuning selection" in capsys.readouterr().err
-    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "v"),
-                 "--fit-head", str(tmp_path / "fit-head.pt")]) == 2
-    assert "--fit-head needs --select-lr" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as gone:  # the option is gone
+        main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "v"),
+              "--fit-head", str(tmp_path / "fit-head.pt")])
+    assert gone.value.code == 2
     assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "y"),
                  "--select-lr", "1e-3", "--val-fraction", "0"]) == 2
     assert "validation fraction" in capsys.readouterr().err
@@ -600,7 +383,7 @@ def test_the_finetuning_data_size_benchmark_uses_a_fraction_of_the_fit_rollouts(
     assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "sel"),
                  "--steps", "2", "--select-lr", "1e-3", "--select-only", "--val-fraction", "0.25",
                  "--threads", "1"]) == 0
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "finetune_data_size.py"
+    path = Path(__file__).resolve().parents[1] / "experiments" / "finetune_data_size.py"
     spec = importlib.util.spec_from_file_location("finetune_data_size", path)
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
@@ -617,34 +400,6 @@ def test_the_finetuning_data_size_benchmark_uses_a_fraction_of_the_fit_rollouts(
                        "--out", str(tmp_path / "x")]) == 2
     assert bench.main(["--fit-head", str(tmp_path / "sel" / "fit-head.pt"), "--data", str(data), "--fraction", "0",
                        "--out", str(tmp_path / "y")]) == 2
-
-
-def test_evaluate_scores_a_selection_candidate_on_its_validation_rollouts(trained, data, tmp_path, capsys):
-    from bedtask.cli import main
-
-    out, _ = trained
-    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(data), "--out", str(tmp_path / "sel"),
-                 "--steps", "2", "--select-lr", "1e-3", "--select-only", "--val-fraction", "0.25",
-                 "--threads", "1"]) == 0
-    cand = tmp_path / "sel" / "lr-0.001"
-    sel = json.loads((tmp_path / "sel" / "finetune_selection.json").read_text())
-    assert main(["evaluate", "--data", str(data), "--models", str(cand), "--out", str(tmp_path / "val"),
-                 "--frames", "validation", "--threads", "1"]) == 0  # no --no-ablations needed: none are run
-    assert "validation frames" in capsys.readouterr().out
-    rep = json.loads((tmp_path / "val" / "evaluation.json").read_text())
-    assert rep["frames"] == "validation" and "ablation_size" not in rep and "ablation_frozen" not in rep
-    assert "success" not in rep  # the candidate's success network was trained on the validation rollouts
-    rows = (tmp_path / "val" / "per_image.csv").read_text().splitlines()[1:]
-    scored = {r.split(",")[2] for r in rows}
-    assert scored == {s.rollout for s in Dataset.open(data).filter(rollouts=sel["validation_rollouts"],
-                                                                  labelled=True)}
-    assert not scored & set(load_model(cand / "grasp.pt").record["split"]["test"])  # held-out untouched
-    # the same figure the selection recorded for the candidate
-    assert rep["grasp"]["all"]["grasp_error_px"]["mean"] == pytest.approx(sel["table"][0]["error_px_mean"], rel=0.05)
-    # a network that is not a selection's candidate records no validation rollouts
-    assert main(["evaluate", "--data", str(data), "--models", str(out), "--out", str(tmp_path / "no"),
-                 "--frames", "validation"]) == 2
-    assert "records no validation rollouts" in capsys.readouterr().err
 
 
 def test_evaluate_scores_every_frame_of_an_unseen_test_set_and_refuses_a_seen_one(trained, data, tmp_path,
@@ -669,14 +424,3 @@ def test_evaluate_scores_every_frame_of_an_unseen_test_set_and_refuses_a_seen_on
     assert not (tmp_path / "no" / "per_image.csv").exists()
 
 
-def test_the_default_log_stream_is_the_stderr_of_the_moment(monkeypatch):
-    import io
-
-    from bedtask.learning.train import STDERR, _log
-
-    first, second = io.StringIO(), io.StringIO()
-    monkeypatch.setattr("sys.stderr", first)
-    _log(STDERR, "one")
-    monkeypatch.setattr("sys.stderr", second)  # e.g. a new test capture after the module was imported
-    _log(STDERR, "two")
-    assert first.getvalue() == "one\n" and second.getvalue() == "two\n"

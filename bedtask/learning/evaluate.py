@@ -22,43 +22,34 @@ Everything goes to ``OUT/``: ``evaluation.json``, ``per_image.csv``,
 ``scatter.png``, ``heatmap.png``, ``harris_examples.png``,
 ``ablation_size.png``/``.csv``, ``ablation_frozen.png``, ``report.md``.
 
-``EvalConfig(frames="validation")`` (``bedtask evaluate --frames validation``) scores a candidate of
-``bedtask finetune --select-lr`` on the validation rollouts it records instead, without the ablations and the
-success network (the candidate's ``success.pt`` was trained on those rollouts): two
-candidates' ``per_image.csv`` can then be paired frame by frame (``benchmarks/paired_errors.py``) while the
-held-out rollouts stay untouched.
+``EvalConfig(frames="unseen")`` (``bedtask evaluate --frames unseen``) scores every rollout of a dataset
+collected apart instead (a test set from new seeds), without the ablations.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TextIO
 
 import numpy as np
 
 from ..errors import ConfigError
 from ..imageio import colorize_depth
+from .banks import ImageBank, compute_features
+from .config import TrainConfig
 from .dataset import Dataset
-from .train import (
-    STDERR,
-    ImageBank,
-    TrainConfig,
-    _log,
-    compute_features,
-    evaluate_head,
-    evaluate_images,
-    make_net,
-    train_head,
-)
+from .fit import evaluate_head, evaluate_images, make_net, train_head
+
+log = logging.getLogger(__name__)
 
 SIZE_FRACTIONS = ((1, 9), (2, 9), (4, 9), (6, 9), (9, 9))
 
 #: The rollouts :func:`evaluate` can score (``EvalConfig.frames``).
-FRAMES = ("held-out", "validation", "unseen")
+FRAMES = ("held-out", "unseen")
 
 
 @dataclass
@@ -71,10 +62,8 @@ class EvalConfig:
     frozen_batch: int = 16
     size_steps: int | None = None  # None: the checkpoint's own training steps
     threads: int = 2
-    #: which rollouts to score: ``"held-out"`` (the checkpoint's split) or ``"validation"`` (the validation
-    #: rollouts a ``bedtask finetune --select-lr`` candidate records, so that two candidates can be compared
-    #: frame by frame without touching the held-out rollouts; no ablations and no success network then) or
-    #: ``"unseen"``: every rollout of the dataset, one collected apart from the checkpoint's (a fresh test set
+    #: which rollouts to score: ``"held-out"`` (the checkpoint's split) or ``"unseen"``: every rollout of the
+    #: dataset, one collected apart from the checkpoint's (a fresh test set
     #: from new seeds), none of whose rollouts either network trained or was validated on (no ablations then)
     frames: str = "held-out"
 
@@ -87,7 +76,7 @@ def _stats(x) -> dict:
 
 
 def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: EvalConfig | None = None,
-             stream: TextIO | None = STDERR, command: str = "") -> dict:
+             command: str = "") -> dict:
     """Evaluate the checkpoints in ``model_dir`` (``grasp.pt``, ``success.pt``) on ``data``; write to ``out``."""
     import torch
 
@@ -101,12 +90,7 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     grasp = load_model(model_dir / "grasp.pt", kind="grasp")
     split = grasp.record.get("split") or {}
     ds = Dataset.open(data)
-    if cfg.frames == "validation":
-        scored = list(grasp.record.get("validation") or [])
-        if not scored:
-            raise ConfigError(f"{model_dir / 'grasp.pt'} records no validation rollouts (only the candidates of "
-                              "`bedtask finetune --select-lr` do); evaluate it on its held-out rollouts")
-    elif cfg.frames == "unseen":
+    if cfg.frames == "unseen":
         scored = ds.rollouts()  # every rollout of the dataset, checked against both networks below
     else:
         scored = list(split.get("test") or [])
@@ -114,18 +98,12 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
             raise ConfigError(f"{model_dir / 'grasp.pt'} records no held-out rollouts to evaluate on")
     what = cfg.frames
     if what != "held-out" and (cfg.ablate_size or cfg.ablate_frozen):
-        why = "they score on the held-out rollouts" if what == "validation" else \
-            "they retrain on the checkpoint's own dataset"
-        _log(stream, f"{what} frames: no ablations ({why})")
+        log.info(f"{what} frames: no ablations (they retrain on the checkpoint's own dataset)")
         cfg = replace(cfg, ablate_size=False, ablate_frozen=False)
     torch.set_num_threads(cfg.threads)
     success = None
     if (model_dir / "success.pt").is_file():
-        if cfg.frames == "validation":
-            # a candidate's success.pt is its source checkpoint's, trained on all training rollouts, these included
-            _log(stream, "validation frames: the success network is not scored (it was trained on them)")
-        else:
-            success = load_model(model_dir / "success.pt", kind="success")
+        success = load_model(model_dir / "success.pt", kind="success")
     if what == "unseen":
         _refuse_seen(scored, [(model_dir / "grasp.pt", grasp.record)]
                      + ([(model_dir / "success.pt", success.record)] if success is not None else []), data)
@@ -178,7 +156,7 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     report["grasp_parts"] = _parts(grasp, [depths[s.id] for s in labelled], [s.label for s in labelled])
     report["forward_ms_per_image_with_preprocessing"] = _stats(1000 * np.array(t_net[1:] or t_net))
     g = per_robot["all"]["grasp_error_px"]
-    _log(stream, f"grasp network: {g['mean']:.1f} ± {g['std']:.1f} px on {g['n']} {what} frames; Harris: "
+    log.info(f"grasp network: {g['mean']:.1f} ± {g['std']:.1f} px on {g['n']} {what} frames; Harris: "
                  f"{per_robot['all']['harris_no_corner']} without a corner, "
                  f"{per_robot['all']['harris_error_px']['mean'] or float('nan'):.1f} px otherwise")
 
@@ -197,7 +175,7 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
                           "missed_covered_rate": float((~p & t).sum() / max(t.sum(), 1))}
         report["success"] = res
         a = res["all"]
-        _log(stream, f"success network: accuracy {a['accuracy']:.3f}, false 'covered' {a['false_covered_rate']:.3f} "
+        log.info(f"success network: accuracy {a['accuracy']:.3f}, false 'covered' {a['false_covered_rate']:.3f} "
                      f"on {a['frames']} {what} frames ({a['covered_frames']} covered)")
 
     # -- plots ------------------------------------------------------------------------------------------------
@@ -220,15 +198,15 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
 
         extractor = load_extractor(tcfg.extractor)
         cache = model_dir / "cache"
-        bank = compute_features(train, extractor, grasp.prep, tcfg.augment, tcfg.seed, stream=stream, cache_dir=cache)
+        bank = compute_features(train, extractor, grasp.prep, tcfg.augment, tcfg.seed, cache_dir=cache)
         tbank = compute_features(test, extractor, grasp.prep, False, tcfg.seed, cache_dir=cache)
         val_rows = tbank.rows(labelled=True)
         if cfg.ablate_size:
             report["ablation_size"] = _ablate_size(train, bank, tbank, val_rows, extractor, tcfg, best,
-                                                   cfg.size_steps or tcfg.steps, out, stream)
+                                                   cfg.size_steps or tcfg.steps, out)
         if cfg.ablate_frozen:
             report["ablation_frozen"] = _ablate_frozen(train, test, bank, tbank, val_rows, extractor, grasp.prep,
-                                                       tcfg, best, cfg, out, stream)
+                                                       tcfg, best, cfg, out)
     (out / "evaluation.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     (out / "report.md").write_text(format_report(report), encoding="utf-8")
     return report
@@ -284,7 +262,7 @@ def _parts(grasp, depths: list, labels: list, batch: int = 16) -> list[dict]:
 # ----------------------------------------------------------------------------- ablations
 
 
-def _ablate_size(train: Dataset, bank, tbank, val_rows, extractor, tcfg, best, steps, out, stream) -> list[dict]:
+def _ablate_size(train: Dataset, bank, tbank, val_rows, extractor, tcfg, best, steps, out) -> list[dict]:
     rollouts = train.rollouts()
     perm = [rollouts[i] for i in np.random.default_rng([tcfg.seed, 9]).permutation(len(rollouts))]
     sample_rollout = np.array([s.rollout for s in train])
@@ -295,14 +273,13 @@ def _ablate_size(train: Dataset, bank, tbank, val_rows, extractor, tcfg, best, s
         rows = bank.rows(mask, labelled=True)
         net = make_net("grasp", extractor, tcfg.head_for("grasp", single=True))
         t0 = time.perf_counter()
-        train_head(net, bank, rows, "grasp", best["lr"], best["reg"], steps, tcfg.batch, tcfg.seed,
-                   schedule=tcfg.schedule)
+        train_head(net, bank, rows, "grasp", best["lr"], best["reg"], steps, tcfg.batch, tcfg.seed)
         m = evaluate_head(net, tbank, val_rows, "grasp")
         r = {"fraction": f"{num}/{den}", "rollouts": len(keep), "frames": int(mask.sum()),
              "images": int(len(rows)), "steps": steps, "error_px_mean": m["error_px_mean"],
              "error_px_std": m["error_px_std"], "wall_s": time.perf_counter() - t0}
         res.append(r)
-        _log(stream, f"data-size ablation {num}/{den}: {r['frames']} frames -> {r['error_px_mean']:.1f} ± "
+        log.info(f"data-size ablation {num}/{den}: {r['frames']} frames -> {r['error_px_mean']:.1f} ± "
                      f"{r['error_px_std']:.1f} px")
     lines = ["fraction,rollouts,frames,images,steps,error_px_mean,error_px_std"]
     lines += [f"{r['fraction']},{r['rollouts']},{r['frames']},{r['images']},{r['steps']},{r['error_px_mean']:.2f},"
@@ -315,8 +292,7 @@ def _ablate_size(train: Dataset, bank, tbank, val_rows, extractor, tcfg, best, s
     return res
 
 
-def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, best, cfg: EvalConfig, out,
-                   stream) -> dict:
+def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, best, cfg: EvalConfig, out) -> dict:
     """Frozen extractor vs training everything: same frames, setting, steps and batch size."""
     from .nets import load_extractor
 
@@ -327,11 +303,11 @@ def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, be
     rows = bank.rows(labelled=True)
     curve_f = train_head(net_f, bank, rows, "grasp", best["lr"], best["reg"], steps, batch, tcfg.seed,
                          val_fn=lambda n: evaluate_head(n, tbank, val_rows, "grasp")["error_px_mean"],
-                         curve_every=max(1, steps // 8), schedule=tcfg.schedule)
+                         curve_every=max(1, steps // 8))
     wall_f = time.perf_counter() - t0
     m_f = evaluate_head(net_f, tbank, val_rows, "grasp")
     # everything trained: the same rows, drawn in the same order, as images through the whole network
-    _log(stream, "frozen-vs-full ablation: building the augmented training images ...")
+    log.info("frozen-vs-full ablation: building the augmented training images ...")
     images = ImageBank.build(train, prep, tcfg.augment, tcfg.seed)  # the very images of the bank, row for row
     net_u = make_net("grasp", load_extractor(tcfg.extractor), tcfg.head_for("grasp", single=True), freeze=False)
     test_images = ImageBank.build(test, prep, False, tcfg.seed)
@@ -339,14 +315,14 @@ def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, be
     t0 = time.perf_counter()
     curve_u = train_head(net_u, bank, rows, "grasp", best["lr"], best["reg"], steps, batch, tcfg.seed,
                          val_fn=lambda n: evaluate_images(n, test_images, test_rows)["error_px_mean"],
-                         curve_every=max(1, steps // 8), stream=stream, label="trained-everything ",
-                         forward=images.through_network, schedule=tcfg.schedule)
+                         curve_every=max(1, steps // 8), label="trained-everything ",
+                         forward=images.through_network)
     wall_u = time.perf_counter() - t0
     res = {"steps": steps, "batch": batch, "lr": best["lr"], "reg": best["reg"], "images": int(len(rows)),
            "frozen": {"error_px_mean": m_f["error_px_mean"], "error_px_std": m_f["error_px_std"], "wall_s": wall_f,
                       "curve": curve_f},
            "full": {"error_px_mean": curve_u[-1]["val"], "wall_s": wall_u, "curve": curve_u}}
-    _log(stream, f"frozen extractor: {m_f['error_px_mean']:.1f} px; everything trained: {curve_u[-1]['val']:.1f} px "
+    log.info(f"frozen extractor: {m_f['error_px_mean']:.1f} px; everything trained: {curve_u[-1]['val']:.1f} px "
                  f"({steps} steps of batch {batch} each)")
     with _error_plot(out / "ablation_frozen.png", f"Adam step (batch {batch})",
                      "frozen pre-trained extractor vs training everything") as ax:

@@ -37,10 +37,8 @@ from ..types import BedGeometry, Observation, Side
 RED_HSV = (((0, 110, 60), (8, 255, 255)), ((170, 110, 60), (180, 255, 255)))
 
 #: The labeller's settings (:func:`label_from_rgb`'s keywords besides the robot's reach), recorded with a
-#: dataset so that ``bedtask relabel`` can tell labels made by another labeller.  ``margin`` was 0.03 m
-#: before 2026-12-13, which missed corners hanging over the bed's edge (or took the other corner's mark):
-#: on ``data/sim-v2`` the 10 cm margin labels 1787 frames instead of 1675 and has 115 labels more than
-#: 20 px from the true corner instead of 146.
+#: dataset so that ``bedtask relabel`` can tell labels made by another labeller.  A margin of 10 cm keeps
+#: the corners that hang over the bed's edge.
 LABELLER = {"min_area": 6, "margin": 0.10}
 
 

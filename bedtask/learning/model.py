@@ -11,7 +11,7 @@ train/test split (rollout ids) and the training metrics::
      "preprocessing": {...}, "mirror": bool, "config": {...}, "split": {"train": [...], "test": [...]},
      "metrics": {...}}
 
-``mirror`` (absent before 2026-12-13: false) makes the network average its output with the mirrored
+``mirror`` (absent in older files: false) makes the network average its output with the mirrored
 image's (:class:`~bedtask.learning.nets.PickNet`).
 
 :func:`load_model` turns a missing, foreign, damaged or incompatible file into a
@@ -71,7 +71,7 @@ def torch_threads(n: int) -> Iterator[None]:
     """Run the body with ``n`` torch CPU threads, restoring the previous setting afterwards.
 
     Inference inside a task run uses one thread (the simulator and, often, a second run share the cores;
-    with torch's default of one thread per core a forward pass that should take ~15 ms can take 600 ms)."""
+    with torch's default of one thread per core a forward pass is many times slower)."""
     import torch
 
     previous = torch.get_num_threads()

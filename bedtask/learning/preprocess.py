@@ -9,9 +9,8 @@ Preprocessing (:func:`preprocess_depth`), in the paper's order:
 4. the image is resized to the network's input (448 × 448 for the paper's YOLO).
 
 The authors' code also equalised each channel's histogram; that is optional
-here (``equalize=False`` by default, since the paper's text does not mention it;
-``bedtask train --equalize`` turns it on).  With the shipped network's recipe it
-gained nothing on new rollouts (``docs/learning.md``, 15 December).
+here (``equalize=False``, since the paper's text does not mention it); a
+checkpoint that records ``equalize: true`` still gets it.
 
 Augmentation (:func:`augment`) makes 10 images from each one: the original and
 four noisy copies — uniform noise in [-4, 4], Gaussian noise σ = 15, black dots

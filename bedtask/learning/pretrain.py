@@ -26,7 +26,7 @@ Run::
 
     .venv/bin/python -m bedtask.learning.pretrain --out bedtask/models/extractor.pt --minutes 35 --seed 0 --threads 2
 
-(the shipped file's run, 14,800 steps; until 15 December it was ``--minutes 10`` on one thread, 2,134 steps).
+(the shipped file's run; its record, ``bedtask/models/extractor.json``, has the steps and losses).
 
 ``--init FILE`` continues from an earlier run's extractor file instead of random weights (a warm restart:
 the same recipe on scenes that run did not see, with fresh pre-training heads); the record keeps the earlier
@@ -511,7 +511,6 @@ def pretrain(
         "command": " ".join(["python", "-m", "bedtask.learning.pretrain", *sys.argv[1:]]),
         "torch": str(torch.__version__),
         "python": platform.python_version(),
-        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
     }
     path = save_extractor(extractor, out, **{k: v for k, v in record.items() if k != "history"})
     record["file"] = Path(out).name
@@ -535,8 +534,7 @@ def _initial_extractor(path: str | Path, spec: ExtractorSpec | None) -> tuple[Fe
     seen = rec.get("images_seen", 0)
     return extractor, {"file": str(path), "file_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
                        "command": rec.get("command", ""), "steps": rec.get("steps", 0), "images_seen": seen,
-                       "images_seen_total": rec.get("images_seen_total", seen), "validation": rec.get("validation"),
-                       "date": rec.get("date", "")}
+                       "images_seen_total": rec.get("images_seen_total", seen), "validation": rec.get("validation")}
 
 
 def save_preview(path: Path, seed: int = 0, n: int = 8) -> None:

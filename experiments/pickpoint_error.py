@@ -8,7 +8,7 @@ paper's Section IV (its Harris detector: no corner in 10 % of images, 175 px
 otherwise; its network ~30 px).  The highest point is not meant to be a corner
 detector; its error says how far from the corner it grasps.
 
-Usage: ``python benchmarks/pickpoint_error.py [--seeds 10] [--strategies analytic harris random]``
+Usage: ``python experiments/pickpoint_error.py [--seeds 10] [--strategies analytic harris random]``
 """
 
 from __future__ import annotations

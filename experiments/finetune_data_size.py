@@ -1,6 +1,6 @@
 """How the fine-tuned grasp network's validation error depends on how many rollouts it fine-tunes on.
 
-    .venv/bin/python benchmarks/finetune_data_size.py --fit-head runs/select-v9/fit-head.pt \\
+    .venv/bin/python experiments/finetune_data_size.py --fit-head runs/select-v9/fit-head.pt \\
         --data data/sim-v3 --fraction 0.5 --out runs/ft-size-0.5
 
 Starts from the refitted head of a fine-tuning selection (``OUT/fit-head.pt`` of ``bedtask finetune
@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from bedtask.learning.dataset import Dataset
+from bedtask.learning.log import log_to_terminal  # noqa: E402
 from bedtask.learning.model import load_model, save_model
 from bedtask.learning.train import ImageBank, TrainConfig, evaluate_images, finetune, split_rollouts
 
@@ -52,17 +53,18 @@ def main(argv: list[str] | None = None) -> int:
     cfg = replace(TrainConfig.from_dict(rec["config"]), finetune_steps=args.steps, finetune_lr=args.lr,
                   threads=args.threads)
     cfg.validate()
+    log_to_terminal()
     fit_r, val_r = rec["split"]["train"], rec["validation"]
     ds = Dataset.open(args.data)
     fit_ds = ds.filter(rollouts=fit_r, labelled=True)
     used = fit_r if args.fraction == 1.0 else split_rollouts(fit_ds, 1.0 - args.fraction, args.seed)[0]
     t0 = time.perf_counter()
     used_ds = fit_ds.filter(rollouts=used)
-    bank = ImageBank.build(used_ds, head.prep, cfg.augment, cfg.seed, sys.stderr)
+    bank = ImageBank.build(used_ds, head.prep, cfg.augment, cfg.seed)
     val_bank = ImageBank.build(ds.filter(rollouts=val_r, labelled=True), head.prep, False, cfg.seed)
     reg = float(rec.get("metrics", {}).get("best", {}).get("reg", 0.0))
     net = head.net
-    curve = finetune(net, bank, val_bank, cfg, reg, sys.stderr, val_name="validation")
+    curve = finetune(net, bank, val_bank, cfg, reg, val_name="validation")
     m = evaluate_images(net, val_bank, val_bank.rows(labelled=True))
     errors = m.pop("errors")
     result = {"fit_head": str(args.fit_head), "data": str(args.data), "fraction": args.fraction, "seed": args.seed,
@@ -73,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     save_model(net, args.out / "grasp.pt", head.prep, image_size=head.image_size, config=cfg.to_dict(),
                split={"train": sorted(used), "test": rec["split"]["test"]}, validation=val_r, data=str(args.data),
-               metrics={"validation": result["validation"]}, command="benchmarks/finetune_data_size.py "
+               metrics={"validation": result["validation"]}, command="experiments/finetune_data_size.py "
                + " ".join(sys.argv[1:]), finetuned_from=str(args.fit_head))
     (args.out / "result.json").write_text(json.dumps(result, indent=2, default=float) + "\n", encoding="utf-8")
     print("| fit rollouts | frames | validation L2 | median | within 20 px |")

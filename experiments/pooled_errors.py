@@ -1,6 +1,6 @@
 """Pick-point errors of one grasp network pooled over several evaluations, frame by frame.
 
-    .venv/bin/python benchmarks/pooled_errors.py runs/evaluate-v11 runs/evaluate-test
+    .venv/bin/python experiments/pooled_errors.py runs/evaluate-v11 runs/evaluate-test
 
 For a network evaluated on more than one set of frames it never trained on, was validated on or was chosen
 on, for instance its held-out rollouts (``bedtask evaluate``) and a test set collected apart

@@ -1,6 +1,6 @@
 """Paired pick-point errors of two grasp networks evaluated on the same held-out frames.
 
-    .venv/bin/python benchmarks/paired_errors.py runs/evaluate-v10 runs/evaluate-v6   # A then B
+    .venv/bin/python experiments/paired_errors.py runs/evaluate-v10 runs/evaluate-v6   # A then B
 
 Two candidates of ``bedtask finetune --select-lr`` with the same validation rollouts are paired the same way
 on those, after ``bedtask evaluate --frames validation`` of each (the held-out rollouts stay untouched).

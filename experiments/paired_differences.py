@@ -1,7 +1,7 @@
 """Paired differences of end coverage between strategies run on the same seeds.
 
-    .venv/bin/python benchmarks/paired_differences.py runs/compare            # every robot, every pair
-    .venv/bin/python benchmarks/paired_differences.py runs/compare --pairs oracle:analytic learned:oracle
+    .venv/bin/python experiments/paired_differences.py runs/compare            # every robot, every pair
+    .venv/bin/python experiments/paired_differences.py runs/compare --pairs oracle:analytic learned:oracle
 
 Reads ``DIR/<robot>-<strategy>/results.jsonl`` (as written by ``benchmarks/compare_strategies.sh``),
 matches rollouts by seed, and prints, per robot and pair ``A:B``, the mean ± standard error of
@@ -50,45 +50,33 @@ def paired(a: dict[int, float], b: dict[int, float]) -> tuple[int, float, float,
 
 #: up to this many non-zero differences :func:`wilcoxon_p` is exact; above, the normal approximation
 EXACT_MAX = 50
+#: with tied magnitudes scipy's exact distribution does not apply: up to this many differences every sign
+#: assignment is enumerated (a permutation test over all 2**n of them), above, the normal approximation
+ENUMERATE_MAX = 16
 
 
 def wilcoxon_p(d: list[float]) -> float:
     """Two-sided p-value of the Wilcoxon signed-rank test of the differences ``d`` (zeros dropped, tied
-    magnitudes given their mean rank): exact, by counting every sign assignment's rank sum, for at most
-    :data:`EXACT_MAX` differences; above, the normal approximation with the tie and continuity corrections
-    (the 345 frames of a pick-point evaluation)."""
-    d = [x for x in d if x != 0]
+    magnitudes given their mean rank), by :func:`scipy.stats.wilcoxon`: exact for at most
+    :data:`EXACT_MAX` differences without ties (for at most :data:`ENUMERATE_MAX` with ties, by
+    enumerating every sign assignment); above, the normal approximation with the tie and continuity
+    corrections (the frames of a pick-point evaluation)."""
+    import numpy as np
+    from scipy import stats
+
+    d = np.asarray([x for x in d if x != 0], float)
     n = len(d)
     if n == 0:
         return 1.0
-    order = sorted(range(n), key=lambda i: abs(d[i]))
-    ranks2 = [0] * n  # twice the (mean) rank, an integer
-    i = 0
-    while i < n:
-        j = i
-        while j + 1 < n and abs(d[order[j + 1]]) == abs(d[order[i]]):
-            j += 1
-        for k in range(i, j + 1):
-            ranks2[order[k]] = i + j + 2
-        i = j + 1
-    w = sum(r for r, x in zip(ranks2, d, strict=True) if x > 0)
-    if n > EXACT_MAX:
-        mean = n * (n + 1) / 4
-        tie_counts = {}
-        for r in ranks2:
-            tie_counts[r] = tie_counts.get(r, 0) + 1
-        var = n * (n + 1) * (2 * n + 1) / 24 - sum(t ** 3 - t for t in tie_counts.values()) / 48
-        z = max(0.0, abs(w / 2 - mean) - 0.5) / math.sqrt(var)
-        return min(1.0, math.erfc(z / math.sqrt(2)))
-    total = sum(ranks2)
-    counts = [0] * (total + 1)  # counts[s]: sign assignments whose positive ranks sum to s (doubled)
-    counts[0] = 1
-    for r in ranks2:
-        for s_ in range(total, r - 1, -1):
-            counts[s_] += counts[s_ - r]
-    lo = min(w, total - w)
-    tail = sum(counts[: lo + 1])
-    return min(1.0, 2.0 * tail / 2 ** n)
+    ties = len(np.unique(np.abs(d))) < n
+    if n <= EXACT_MAX and not ties:
+        method = "exact"
+    elif ties and n <= min(ENUMERATE_MAX, EXACT_MAX):
+        method = stats.PermutationMethod(n_resamples=2 ** n)
+    else:
+        method = "asymptotic"
+    res = stats.wilcoxon(d, zero_method="wilcox", correction=True, method=method)
+    return float(min(1.0, res.pvalue))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,6 +1,6 @@
 """Two trainings' cross-validation winners compared fold by fold (paired), from their CV tables alone.
 
-    .venv/bin/python benchmarks/paired_cv.py runs/train-v11s bedtask/models/success.pt --kind success   # A then B
+    .venv/bin/python experiments/paired_cv.py runs/train-v11s bedtask/models/success.pt --kind success   # A then B
 
 Each of A and B is the OUT folder of ``bedtask train`` (its ``train.json``) or a checkpoint it wrote (whose
 record keeps the same table).  For ``--kind`` (``success``: accuracy, higher is better; ``grasp``: px, lower

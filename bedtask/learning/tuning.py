@@ -1,0 +1,257 @@
+"""Fine-tuning the grasp network whole, extractor included (:func:`finetune`), after ``bedtask train`` or on a
+checkpoint of it (``bedtask finetune``: :func:`finetune_checkpoint`), and the choice of its learning rate on a
+validation split of the training rollouts (``bedtask finetune --select-lr``: :func:`select_finetune_lr`)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from .banks import ImageBank, compute_features
+from .config import TrainConfig
+from .crossval import split_rollouts
+from .dataset import Dataset
+from .fit import _LOSS_NAMES, _train_with_curve, evaluate_head, evaluate_images, make_net, train_head
+from .outputs import _plot_curve
+from .preprocess import Preprocessing
+
+log = logging.getLogger(__name__)
+
+
+def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig, reg: float,
+             val_name: str = "held-out") -> list[dict]:
+    """Fine-tune the trained grasp network ``net`` whole: its extractor (BatchNorm statistics kept, see
+    :meth:`~bedtask.learning.nets.PickNet.unfreeze`) and its head, on the augmented training images of
+    ``bank``, for ``cfg.finetune_steps`` Adam steps from ``cfg.finetune_lr`` along a cosine, with L2 ``reg``.
+    The extractor is first copied, so an extractor shared with another network
+    is not changed.  Returns the learning curve (the error on ``test_bank`` run through the whole network,
+    only watched; ``val_name`` names it in the log: the held-out rollouts, or a validation split).  The network
+    is left frozen again."""
+    import copy
+
+    net.extractor = copy.deepcopy(net.extractor)
+    net.unfreeze(fixed_bn=True)
+    val_fn = None
+    if test_bank is not None and len(test_bank.rows(labelled=True)):
+        test_rows = test_bank.rows(labelled=True)
+
+        def val_fn(n):
+            return evaluate_images(n, test_bank, test_rows)["error_px_mean"]
+
+    steps = cfg.finetune_steps
+    curve = train_head(net, bank, bank.rows(labelled=True), "grasp", cfg.finetune_lr, reg, steps, cfg.batch,
+                       cfg.seed + 1, val_fn=val_fn, curve_every=max(1, steps // 10),
+                       label="fine-tune ", forward=bank.through_network, cosine=True, val_name=val_name)
+    net.freeze().eval()
+    return curve
+
+
+def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessing, cfg: TrainConfig, reg: float,
+                    held_before: dict) -> dict:
+    """:func:`finetune` on the augmented training images; the record of it, with the held-out figure after
+    (``held_out``, the whole network on the held-out images) and before (the head on cached features)."""
+    log.info(f"fine-tuning the whole grasp network for {cfg.finetune_steps} steps from lr {cfg.finetune_lr:g} ...")
+    t0 = time.perf_counter()
+    bank = ImageBank.build(train_ds.filter(labelled=True), prep, cfg.augment, cfg.seed)
+    test_bank = ImageBank.build(test_ds.filter(labelled=True), prep, False, cfg.seed) if len(test_ds) else None
+    curve = finetune(net, bank, test_bank, cfg, reg)
+    held = {}
+    if test_bank is not None:
+        held = evaluate_images(net, test_bank, test_bank.rows(labelled=True))
+        held.pop("errors")
+    rec = {"steps": cfg.finetune_steps, "lr": cfg.finetune_lr, "reg": reg, "schedule": "cosine",
+           "images": int(len(bank.rows(labelled=True))), "s": time.perf_counter() - t0,
+           "held_out_before": held_before, "held_out": held, "curve": curve}
+    log.info(f"fine-tuned: held-out {held_before.get('error_px_mean', float('nan')):.1f} -> "
+             f"{held.get('error_px_mean', float('nan')):.1f} px ({rec['s']:.0f} s)")
+    return rec
+
+
+def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, steps: int = 2000, lr: float = 1e-3,
+                        threads: int = 2, command: str = "",
+                        selection: dict | None = None) -> dict:
+    """``bedtask finetune``: fine-tune the grasp checkpoint ``model`` (trained by :func:`train` with a frozen
+    extractor) as ``bedtask train --finetune`` would have, on the training rollouts of its own split of
+    ``data``, and write ``out/grasp.pt`` and the fine-tuning curve; the ``success.pt`` beside ``model`` is
+    copied to ``out`` when ``out`` has none, so that ``out`` is a models folder for ``bedtask evaluate``.
+    ``selection``: the record of :func:`select_finetune_lr` that chose ``lr``, kept in the checkpoint's
+    fine-tuning record.  Returns the fine-tuning record."""
+    from .model import save_model
+
+    src, cfg, ds, split = _finetune_source(model, data, steps, threads, lr)
+    rec = src.record
+    net, prep = src.net, src.prep
+    mirror, net.mirror = net.mirror, False  # the checkpoint's own mirror setting, kept
+    held_before = rec.get("metrics", {}).get("held_out", {})
+    tuned = _finetune_stage(net, ds.filter(rollouts=split["train"]), ds.filter(rollouts=split["test"]), prep, cfg,
+                            float(rec.get("metrics", {}).get("best", {}).get("reg", 0.0)), held_before)
+    net.mirror = mirror
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if selection is not None:
+        tuned["selection"] = {k: selection[k] for k in ("steps", "val", "validation_rollouts", "head_validation",
+                                                        "table", "best_lr")}
+    metrics = dict(rec.get("metrics", {}), held_out=tuned.pop("held_out"), finetune=tuned)
+    keep = {k: v for k, v in rec.items() if k not in ("format", "kind", "extractor", "head", "input_size",
+                                                       "image_size", "preprocessing", "mirror", "config",
+                                                       "metrics", "command", "data")}
+    path = save_model(net, out / "grasp.pt", prep, image_size=src.image_size, **keep, config=cfg.to_dict(),
+                      metrics=metrics, data=str(data), command=command, finetuned_from=str(model))
+    _plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], "grasp", _LOSS_NAMES["grasp", net.head_type],
+                "fine-tuning everything (extractor included)")
+    _copy_success(model, out)
+    summary = {"command": command, "from": str(model), "checkpoint": str(path), "held_out": metrics["held_out"],
+               **{k: v for k, v in tuned.items() if k != "curve"}}
+    (out / "finetune.json").write_text(json.dumps(summary, indent=2, default=float) + "\n", encoding="utf-8")
+    return summary
+
+
+def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs=(1e-4, 3e-4, 1e-3),
+                       steps: int = 2000, val: float = 0.1, threads: int = 2,
+                       command: str = "") -> dict:
+    """``bedtask finetune --select-lr``: choose the fine-tuning learning rate of the grasp checkpoint ``model``
+    without looking at its held-out rollouts.
+
+    A fraction ``val`` of each robot's *training* rollouts (of the checkpoint's own split) becomes a
+    validation set.  The head is trained again, as :func:`train`'s final fit did (the checkpoint's
+    configuration, its cross-validated lr and reg, the pre-trained extractor), on the rest (``fit``), so
+    that no validation frame has been trained on; then each ``lr`` fine-tunes a copy of it for ``steps``
+    steps on the fit rollouts' augmented images, and is scored on the validation frames.  The lowest mean
+    error wins.  Writes ``out/finetune_selection.json``, ``.csv``, every candidate as
+    ``out/lr-<lr>/grasp.pt`` (a models folder for ``bedtask evaluate``, whose held-out rollouts are the
+    checkpoint's, untouched) and the refitted head before any fine-tuning as ``out/fit-head.pt``.
+    Returns the selection record
+    (``best_lr``, ``table``)."""
+    import copy
+    from dataclasses import replace
+
+    from .model import save_model
+
+    lrs = tuple(float(x) for x in lrs)
+    if not lrs or any(not x > 0 for x in lrs):
+        raise ConfigError(f"the learning rates to choose from must be positive, got {lrs}")
+    if not 0.0 < val < 0.9:
+        raise ConfigError(f"the validation fraction must be in (0, 0.9), got {val}")
+    src, cfg, ds, split = _finetune_source(model, data, steps, threads)
+    rec = src.record
+    train_ds = ds.filter(rollouts=split["train"])
+    fit_r, val_r = split_rollouts(train_ds, val, cfg.seed + 1)
+    log.info(f"selection: {len(fit_r)} training rollouts to fit, {len(val_r)} to validate on; "
+                 f"the {len(split['test'])} held-out rollouts are not touched")
+    best = rec.get("metrics", {}).get("best", {})
+    best = {"lr": float(best.get("lr", cfg.lrs[0])), "reg": float(best.get("reg", 0.0))}
+    reg = best["reg"]
+    extractor, prep = src.net.extractor, src.prep
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    bank = compute_features(train_ds, extractor, prep, cfg.augment, cfg.seed,
+                            cache_dir=Path(model).parent / "cache")
+    fit_mask = np.isin(np.array([s.rollout for s in train_ds]), fit_r)
+    net = make_net("grasp", extractor, cfg.head_for("grasp"))
+    log.info("selection: training the head on the fit rollouts, as the checkpoint's final fit ...")
+    _train_with_curve(net, bank, bank.rows(fit_mask, labelled=True), "grasp", best, cfg, None, None)
+    head_val = evaluate_head(net, bank, bank.rows(~fit_mask, labelled=True, original_only=True), "grasp")
+    head_val.pop("errors")
+    del bank
+    save_model(net, out / "fit-head.pt", prep, image_size=src.image_size,
+               config=replace(cfg, finetune_steps=0).to_dict(),
+               split={"train": fit_r, "test": split["test"]},
+               validation=val_r, data=str(data), metrics={"best": best, "validation": head_val},
+               command=command, fit_head_of=str(model))
+    t_head = time.perf_counter() - t0
+    log.info(f"selection: head on the fit rollouts, validation {head_val['error_px_mean']:.1f} px "
+                 f"({t_head:.0f} s)")
+    fit_bank = ImageBank.build(train_ds.filter(rollouts=fit_r, labelled=True), prep, cfg.augment, cfg.seed)
+    val_bank = ImageBank.build(train_ds.filter(rollouts=val_r, labelled=True), prep, False, cfg.seed)
+    table = []
+    for lr in lrs:
+        t1 = time.perf_counter()
+        cand = copy.deepcopy(net)
+        c_cfg = replace(cfg, finetune_lr=lr)
+        log.info(f"selection: fine-tuning from lr {lr:g} for {steps} steps ...")
+        curve = finetune(cand, fit_bank, val_bank, c_cfg, reg, val_name="validation")
+        m = evaluate_images(cand, val_bank, val_bank.rows(labelled=True))
+        errors = m.pop("errors")
+        folder = out / f"lr-{lr:g}"
+        row = {"lr": lr, "steps": int(steps), **m, "error_px_median": float(np.median(errors)),
+               "within_20px": float(np.mean(errors <= 20)), "s": time.perf_counter() - t1,
+               "checkpoint": str(folder / "grasp.pt")}
+        table.append(row)
+        folder.mkdir(exist_ok=True)
+        cand.mirror = src.net.mirror
+        save_model(cand, folder / "grasp.pt", prep, image_size=src.image_size, config=c_cfg.to_dict(),
+                   split={"train": fit_r, "test": split["test"]}, validation=val_r, data=str(data),
+                   metrics={"best": best, "validation": row,
+                            "finetune": {"steps": int(steps), "lr": lr, "reg": reg, "schedule": "cosine",
+                                         "curve": curve, "validation_before": head_val}},
+                   command=command, finetuned_from=str(model))
+        _plot_curve(folder / "learning_curve_grasp_finetune.png", curve, "grasp", _LOSS_NAMES["grasp", cand.head_type],
+                    f"fine-tuning from lr {lr:g}", val_name="validation")
+        _copy_success(model, folder)
+        log.info(f"selection: lr {lr:g}: validation {m['error_px_mean']:.1f} ± {m['error_px_std']:.1f} px, "
+                     f"median {row['error_px_median']:.1f} ({row['s']:.0f} s) -> {row['checkpoint']}")
+    winner = min(table, key=lambda r: r["error_px_mean"])
+    summary = {"command": command, "from": str(model), "data": str(data), "steps": int(steps), "val": val,
+               "fit_rollouts": fit_r, "validation_rollouts": val_r, "head_s": t_head, "head_validation": head_val,
+               "table": table, "best_lr": winner["lr"], "best_checkpoint": winner["checkpoint"]}
+    (out / "finetune_selection.json").write_text(json.dumps(summary, indent=2, default=float) + "\n",
+                                                 encoding="utf-8")
+    lines = ["lr,steps,val_mean_px,val_std_px,val_median_px,within_20px,s"]
+    lines += [f"{r['lr']:g},{r['steps']},{r['error_px_mean']:.2f},{r['error_px_std']:.2f},{r['error_px_median']:.2f},"
+              f"{r['within_20px']:.3f},{r['s']:.0f}" for r in table]
+    (out / "finetune_selection.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    log.info(f"selection: lr {winner['lr']:g} wins ({winner['error_px_mean']:.1f} px on validation)")
+    return summary
+
+
+def _finetune_source(model, data, steps: int, threads: int, lr: float | None = None):
+    """``(checkpoint, config, dataset, split)`` for fine-tuning the grasp checkpoint ``model`` on ``data``:
+    the checkpoint's configuration with ``steps`` fine-tuning steps (and ``lr``, if given), checked; a
+    checkpoint already fine-tuned is refused (fine-tune the one it came from)."""
+    import torch
+
+    from .model import load_model
+
+    src = load_model(model, kind="grasp")
+    cfg = TrainConfig.from_dict(src.record.get("config", {}))
+    if cfg.finetune_steps:
+        raise ConfigError(f"{model} is already fine-tuned ({cfg.finetune_steps} steps); fine-tune the "
+                          "checkpoint it was fine-tuned from")
+    cfg.finetune_steps, cfg.threads = int(steps), int(threads)
+    if lr is not None:
+        cfg.finetune_lr = float(lr)
+    cfg.validate()
+    if not cfg.finetune_steps:
+        raise ConfigError("fine-tuning needs at least one step")
+    torch.set_num_threads(cfg.threads)
+    ds, split = _checkpoint_data(model, data, src.record, cfg)
+    return src, cfg, ds, split
+
+
+def _checkpoint_data(model, data, rec: dict, cfg: TrainConfig) -> tuple[Dataset, dict]:
+    """The dataset ``data`` (the checkpoint's robots) and the checkpoint's split, checked to be in it."""
+    split = rec.get("split") or {}
+    ds = Dataset.open(data).filter(robots=cfg.robots)
+    known = set(ds.rollouts())
+    missing = [r for r in split.get("train", []) + split.get("test", []) if r not in known]
+    if not split.get("train") or missing:
+        raise ConfigError(f"{data} does not hold the rollouts {model} was trained on "
+                          f"({len(missing)} of its split missing, e.g. {missing[:3]})")
+    return ds, split
+
+
+def _copy_success(model, out: Path) -> None:
+    """Copy the ``success.pt`` beside ``model`` to ``out`` (when it has none), so that ``out`` is a models
+    folder for ``bedtask evaluate``."""
+    success = Path(model).parent / "success.pt"
+    if success.is_file() and not (out / "success.pt").exists():
+        import shutil
+
+        shutil.copy2(success, out / "success.pt")
+        log.info(f"copied {success} beside it (the success network is not fine-tuned)")

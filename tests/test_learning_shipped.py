@@ -1,0 +1,74 @@
+"""The shipped models: their records name only what a fresh clone has, and their predictions stay as they were."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bedtask.learning.model import MODELS_DIR, load_model
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _strings(value):
+    if isinstance(value, dict):
+        for k, v in value.items():
+            yield from _strings(k)
+            yield from _strings(v)
+    elif isinstance(value, list | tuple):
+        for v in value:
+            yield from _strings(v)
+    elif isinstance(value, str):
+        yield value
+
+
+def _paths(record) -> list[str]:
+    """Every string of a record that looks like a file or folder path (a slash, or a file suffix)."""
+    return [s for s in _strings(record)
+            if "/" in s or s.endswith((".pt", ".pth", ".json", ".csv", ".npy", ".npz", ".png"))]
+
+
+@pytest.mark.parametrize("kind", ["grasp", "success"])
+def test_a_shipped_record_names_only_files_of_the_repository(kind):
+    rec = dict(load_model(kind=kind).record)
+    assert rec.pop("format") == "bedtask-picknet/1"
+    for path in _paths(rec):
+        assert (ROOT / path).exists(), f"{kind}.pt names {path!r}, which a fresh clone lacks"
+    assert rec["config"]["extractor"] is None  # the shipped bedtask/models/extractor.pt
+
+
+def test_the_extractor_record_names_only_files_of_the_repository():
+    rec = json.loads((MODELS_DIR / "extractor.json").read_text(encoding="utf-8"))
+    for word in rec["command"].split():
+        if "/" in word:
+            assert (ROOT / word).exists(), f"extractor.json's command names {word!r}, which a fresh clone lacks"
+    assert (MODELS_DIR / rec["file"]).is_file()
+
+
+def _depths():
+    rng = np.random.default_rng(7)
+    out = []
+    for k in range(3):
+        v, u = np.mgrid[0:480, 0:640]
+        d = 1.0 + 0.3 * np.sin(u / (60.0 + 20 * k)) * np.cos(v / 50.0) + 0.05 * rng.standard_normal((480, 640))
+        d[100 + 40 * k:220 + 40 * k, 200:420] -= 0.25
+        out.append(d.astype(np.float32))
+    return out
+
+
+#: what the shipped networks predicted for :func:`_depths` before their records were rewritten
+POINTS = [[100.53619384765625, 231.54017597436905], [83.15906524658203, 228.8801497220993],
+          [100.83406448364258, 229.64725255966187]]
+COVERED = [0.1191444336644258, 0.08345047341443526, 1.8278592749511322e-06]
+PEAK = [0.10173590618153878, 0.07752777409678371, 0.05632630515002267]
+
+
+def test_the_shipped_models_predict_as_before():
+    grasp, success = load_model(kind="grasp"), load_model(kind="success")
+    depths = _depths()
+    np.testing.assert_allclose(grasp.predict_points(depths), POINTS, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(grasp.predict_scores(depths).max(axis=(1, 2)), PEAK, rtol=1e-6, atol=0)
+    np.testing.assert_allclose(success.predict_covered(depths), COVERED, rtol=1e-6, atol=1e-12)
