@@ -11,7 +11,6 @@ import random
 import signal
 import subprocess
 import sys
-import threading
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -109,8 +108,9 @@ def test_human_strategy_waits_its_timeout_at_the_tick_rate_not_burning_ticks(tmp
 def test_simulated_stub_runs_do_not_sleep(tmp_path, monkeypatch):
     slept, real_sleep = [], time.sleep
 
-    def sleep(seconds):  # the run loop's sleeps, not those of threads left by other tests
-        (slept.append if threading.current_thread() is threading.main_thread() else real_sleep)(seconds)
+    def sleep(seconds):  # the run loop's own sleeps, not a subprocess's wait (git) or another thread's
+        caller = sys._getframe(1).f_globals.get("__name__")
+        (slept.append if caller == "bedtask.run" else real_sleep)(seconds)
 
     monkeypatch.setattr(time, "sleep", sleep)
     res = _run(STUB, tmp_path, rollouts=1)
