@@ -359,6 +359,8 @@ class StubDriver(Manipulator):
 
     name = "stub"
     capabilities = frozenset({SIMULATED_TRUTH, SEEDED_RESET})
+    #: building a stub is cheap: ``bedtask validate`` builds one to check a task file's ``drivers: stub:``
+    validate_by_building = True
 
     def __init__(
         self,

@@ -344,3 +344,16 @@ def test_cli_validate_of_hostile_files_is_one_line(tmp_path, capsys):
         assert main(["validate", str(tmp_path / name)]) == 2
         err = capsys.readouterr().err
         assert len(err.splitlines()) == 1 and re.match(rf"error: {re.escape(str(tmp_path / name))}:\d+: ", err), err
+
+
+@pytest.mark.parametrize("params, want", [
+    ("{grasp_polls: abc}", "grasp_polls must be an integer >= 1, got 'abc'"),
+    ("{coverage: 5}", "coverage must be a non-empty list of fractions in [0, 1], got [5.0]"),
+    ("{outcomes: [explode]}", "unknown grasp outcome 'explode'"),
+])
+def test_validate_refuses_the_driver_values_run_would_refuse(tmp_path, capsys, params, want):
+    f = tmp_path / "t.yaml"
+    f.write_text(f"version: 1\nrun:\n  driver: stub\n  drivers:\n    stub: {params}\ntree: {{type: Success}}\n")
+    assert main(["validate", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {f}:5: driver 'stub': stub driver: ") and want in err and err.count("\n") == 1

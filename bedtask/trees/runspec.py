@@ -82,7 +82,7 @@ def parse_run(doc: YMap, file: str) -> RunSpec:
             raise TreeError(f"run option 'drivers': {DRIVERS.unknown(name)}", file, raw["drivers"].line_of(name))
     for name, params in (raw.get("drivers") or {}).items():
         if params:
-            check_params("driver", DRIVERS, str(name), params, file, raw["drivers"].line_of(name))
+            check_params("driver", DRIVERS, str(name), params, file, raw["drivers"].line_of(name), build=True)
     check_strategy(spec, spec.strategy)
     for name, params in (raw.get("strategies") or {}).items():
         check_strategy(spec, str(name), params, raw["strategies"].line_of(name), build=True)
@@ -126,9 +126,9 @@ def check_params(kind: str, registry: Registry, name: str, params: dict | None, 
     ``params`` is a YAML mapping; else ``line``).
 
     The names are checked against the class's declared ``PARAMS`` (:class:`~bedtask.nodespec.Param` specs)
-    or, without them, its signature; the values against the ``PARAMS``.  With ``build`` (strategies only), a
-    strategy whose ``validate_by_building`` allows it is then built once, for a combination of values its
-    constructor refuses.
+    or, without them, its signature; the values against the ``PARAMS``.  With ``build``, a strategy (unless
+    its ``validate_by_building`` is false) or a driver whose ``validate_by_building`` is true is then built
+    once, for a value or combination of values its constructor refuses.
     """
     if not params:
         return
@@ -152,8 +152,24 @@ def check_params(kind: str, registry: Registry, name: str, params: dict | None, 
         problem = declared[p].problem(value) if declared is not None else None
         if problem:
             raise TreeError(f"{kind} {name!r}: parameter {p!r}{joined(problem)}", file, where(p, True))
-    if build and kind == "strategy" and getattr(factory, "validate_by_building", True):
-        _build_strategy(name, params, file, line)
+    # strategies are built once unless they say otherwise; drivers only when they say it is cheap (the stub)
+    if build and getattr(factory, "validate_by_building", kind == "strategy"):
+        if kind == "strategy":
+            _build_strategy(name, params, file, line)
+        else:
+            _build_driver(registry, name, params, file, line)
+
+
+def _build_driver(registry: Registry, name: str, params: dict, file: str | None, line: int | None) -> None:
+    """Build driver ``name`` once (a cheap one), for a value or combination its constructor refuses."""
+    from ..types import Side
+
+    try:
+        driver = registry.create(name, **dict(params))
+        driver.reset(seed=0, side=Side.BOTTOM)
+        driver.close()
+    except ConfigError as exc:
+        raise TreeError(f"driver {name!r}: {exc}", file, line) from None
 
 
 def _build_strategy(name: str, params: dict, file: str | None, line: int | None) -> None:
