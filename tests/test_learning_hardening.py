@@ -335,7 +335,22 @@ def test_verify(tmp_path, capsys):
                for line in capsys.readouterr().out.splitlines())
 
     assert main(["verify", str(tmp_path / "none")]) == 2
-    assert "no manifest.csv" in capsys.readouterr().out
+    assert capsys.readouterr().out.splitlines()[0] == f"{tmp_path / 'none'}: no such folder"
+    (tmp_path / "plain").write_text("x")
+    assert main(["verify", str(tmp_path / "plain")]) == 2
+    assert "not a folder" in capsys.readouterr().out
+    (tmp_path / "empty").mkdir()
+    assert main(["verify", str(tmp_path / "empty")]) == 2
+    assert capsys.readouterr().out.splitlines()[0] == f"{tmp_path / 'empty'}: no manifest.csv (not a dataset " \
+        "folder; make one with `bedtask collect`)"  # the folder named once, not twice
+
+
+def test_verify_finds_an_empty_image_without_deep(tmp_path, capsys):
+    make_dataset(tmp_path, rollouts=1, frames=2, robots=("hsr",))
+    first = next(iter(sorted((tmp_path / "images" / "hsr").glob("*_depth.png"))))
+    first.write_bytes(b"")
+    assert main(["verify", str(tmp_path)]) == 2
+    assert f"its depth image images/hsr/{first.name} is an empty file" in capsys.readouterr().out
 
 
 def test_a_run_refuses_a_camera_the_shipped_networks_were_not_trained_on_before_anything_moves(tmp_path):

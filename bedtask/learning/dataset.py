@@ -574,20 +574,34 @@ def _decode_problem(root: Path, r: dict) -> str | None:
     return None
 
 
+def _empty_problem(root: Path, r: dict) -> str | None:
+    """An image file of row ``r`` that is empty (a cheap check; ``deep`` decodes them)."""
+    for key in ("rgb", "depth"):
+        try:
+            if (root / r[key]).stat().st_size == 0:
+                return f"its {key} image {r[key]} is an empty file"
+        except OSError:
+            pass  # missing: reported with the rows' problems
+    return None
+
+
 def verify_dataset(root: str | Path, deep: bool = False) -> dict:
     """Check a dataset folder whole, as :meth:`Dataset.open` and more; never raises for a damaged dataset.
 
     Returns ``{"samples": n, "problems": [...], "notes": [...]}``: ``problems`` (one line each) are a
     manifest that is missing or foreign, rows without every column, duplicate sample ids, missing images,
-    values that are not of their column's kind, and a ``meta.json`` that is not a JSON object; with ``deep``
-    also images that cannot be decoded or are not of their row's size.  ``notes`` are what is tolerated: a
-    torn last line (a row being written or cut short by a kill, left out and cut off by the next writer)."""
+    values that are not of their column's kind, empty image files, and a ``meta.json`` that is not a JSON
+    object; with ``deep`` also images that cannot be decoded or are not of their row's size.  ``notes`` are
+    what is tolerated: a torn last line (a row being written or cut short by a kill, left out and cut off by the next writer)."""
     root = Path(root)
     out: dict = {"samples": 0, "problems": [], "notes": []}
+    if not root.is_dir():
+        out["problems"].append("no such folder" if not root.exists() else "not a folder (a dataset is a folder)")
+        return out
     try:
         rows, torn, short = _read_manifest(root)
     except ConfigError as exc:
-        out["problems"].append(str(exc))
+        out["problems"].append(str(exc).removeprefix(f"{root}: "))
         return out
     out["samples"] = len(rows)
     if torn:
@@ -601,8 +615,8 @@ def verify_dataset(root: str | Path, deep: bool = False) -> dict:
         bad = _value_problem(r)
         if bad:
             out["problems"].append(f"line {line} ({r['sample']}): {bad}")
-        elif deep and line not in damaged:
-            bad = _decode_problem(root, r)
+        elif line not in damaged:
+            bad = _decode_problem(root, r) if deep else _empty_problem(root, r)
             if bad:
                 out["problems"].append(f"line {line} ({r['sample']}): {bad}")
     try:
