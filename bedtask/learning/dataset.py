@@ -592,7 +592,8 @@ def verify_dataset(root: str | Path, deep: bool = False) -> dict:
     manifest that is missing or foreign, rows without every column, duplicate sample ids, missing images,
     values that are not of their column's kind, empty image files, and a ``meta.json`` that is not a JSON
     object; with ``deep`` also images that cannot be decoded or are not of their row's size.  ``notes`` are
-    what is tolerated: a torn last line (a row being written or cut short by a kill, left out and cut off by the next writer)."""
+    what is tolerated: a torn last line (a row being written or cut short by a kill, left out and cut off by
+    the next writer)."""
     root = Path(root)
     out: dict = {"samples": 0, "problems": [], "notes": []}
     if not root.is_dir():
