@@ -85,6 +85,7 @@ def test_the_pages_have_examples():
     assert len(PYTHON) >= 4 and len(CLI) >= 20, (len(PYTHON), len(CLI))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("code", PYTHON)
 def test_python_example_runs(code, tmp_path):
     script = tmp_path / "example.py"
@@ -115,6 +116,7 @@ def test_bedtask_command_parses(args):
 QUICK_CLI = [p for p in CLI if p.values[0] and (p.values[0][0] in QUICK or "--help" in p.values[0])]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args", QUICK_CLI)
 def test_quick_bedtask_command_runs(args, tmp_path):
     exe = ROOT / ".venv" / "bin" / "bedtask"

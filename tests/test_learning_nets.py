@@ -448,6 +448,7 @@ def _conv_weights(ex) -> dict:
     return {k: v.clone() for k, v in ex.state_dict().items() if k.endswith("weight") and v.dim() == 4}
 
 
+@pytest.mark.slow
 def test_pretraining_continues_from_an_extractor_file(tmp_path):
     from bedtask.learning.pretrain import pretrain
 
@@ -468,6 +469,7 @@ def test_pretraining_continues_from_an_extractor_file(tmp_path):
     assert not all(torch.allclose(start[k], fresh[k], atol=1e-6) for k in start)
 
 
+@pytest.mark.slow
 def test_pretraining_refuses_an_init_of_another_spec_or_a_resnet_file(tmp_path):
     from bedtask.learning.pretrain import pretrain
 

@@ -50,6 +50,7 @@ def test_grouped_folds_never_split_a_rollout():
         grouped_folds(np.arange(5), 10, seed=0)
 
 
+@pytest.mark.slow
 def test_split_holds_out_rollouts_of_every_robot(data):
     ds = Dataset.open(data)
     train_r, test_r = split_rollouts(ds, 0.2, seed=0)
@@ -72,6 +73,7 @@ def test_network_inputs_are_the_ten_augmentations_with_mirrored_labels(data):
     assert all(np.array_equal(a[2], b[2]) for a, b in zip(items, again, strict=True))
 
 
+@pytest.mark.slow
 def test_feature_bank_rows_and_cache(data, extractor_file, tmp_path):
     from bedtask.learning.nets import load_extractor
 
@@ -109,6 +111,7 @@ def trained(data, extractor_file, tmp_path_factory):
     return out, summary
 
 
+@pytest.mark.slow
 def test_train_writes_checkpoints_tables_and_curves(trained):
     out, summary = trained
     for name in ("grasp.pt", "success.pt", "cv_grasp.csv", "cv_success.csv", "learning_curve_grasp.png",
@@ -121,6 +124,7 @@ def test_train_writes_checkpoints_tables_and_curves(trained):
     assert rec["grasp"]["best"]["reg"] in (0.0, 1e-4)
 
 
+@pytest.mark.slow
 def test_the_grasp_network_learns(trained, data):
     out, summary = trained
     model = load_model(out / "grasp.pt", kind="grasp")
@@ -142,6 +146,7 @@ def test_the_grasp_network_learns(trained, data):
     assert abs(terr.mean() - summary["grasp"]["held_out"]["error_px_mean"]) < 1.0
 
 
+@pytest.mark.slow
 def test_checkpoint_carries_its_preprocessing_and_refuses_the_wrong_kind(trained, tmp_path):
     out, _ = trained
     m = load_model(out / "success.pt", kind="success")
@@ -160,6 +165,7 @@ def test_checkpoint_carries_its_preprocessing_and_refuses_the_wrong_kind(trained
         load_model(tmp_path / "none.pt")
 
 
+@pytest.mark.slow
 def test_evaluate_reports_errors_harris_success_and_ablations(trained, data, tmp_path):
     from bedtask.learning.evaluate import EvalConfig, evaluate
 
@@ -246,6 +252,7 @@ def test_predictions_run_the_inference_copy_and_follow_the_network(tmp_path):
     assert not (tmp_path / "fast.pt").exists()
 
 
+@pytest.mark.slow
 def test_the_paper_regression_head_can_still_be_trained(data, extractor_file, tmp_path):
     cfg = TrainConfig(holdout=0.2, folds=2, lrs=(1e-3,), regs=(0.0,), cv_steps=5, steps=20, batch=8, head=HEAD,
                       grasp_head={"type": "regression", **HEAD}, extractor=str(extractor_file), threads=1)
@@ -257,6 +264,7 @@ def test_the_paper_regression_head_can_still_be_trained(data, extractor_file, tm
         m.predict_scores([np.full((480, 640), 1.2, np.float32)])
 
 
+@pytest.mark.slow
 def test_the_default_grasp_network_is_the_heatmap_head(trained):
     out, summary = trained
     assert load_model(out / "grasp.pt").net.head_type == "heatmap"
@@ -267,6 +275,7 @@ def test_the_default_grasp_network_is_the_heatmap_head(trained):
     assert summary["config"]["grasp_head"]["members"] == 5 and "grasp_mirror" not in summary["config"]
 
 
+@pytest.mark.slow
 def test_finetuning_trains_the_extractor_of_the_grasp_network_only(data, extractor_file, tmp_path):
     from bedtask.learning.nets import load_extractor
 
@@ -291,6 +300,7 @@ def test_finetuning_trains_the_extractor_of_the_grasp_network_only(data, extract
         TrainConfig(finetune_steps=-1).validate()
 
 
+@pytest.mark.slow
 def test_bedtask_finetune_tunes_a_checkpoint_on_its_own_split(trained, data, tmp_path, capsys):
     from bedtask.cli import main
 
@@ -326,6 +336,7 @@ def _dots(targets: np.ndarray, size: int = 64) -> torch.Tensor:
     return img[:, None].repeat(1, 3, 1, 1)
 
 
+@pytest.mark.slow
 def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data, tmp_path, capsys):
     from bedtask.cli import main
 
@@ -373,6 +384,7 @@ def test_bedtask_finetune_selects_the_lr_on_training_rollouts_only(trained, data
     assert "validation fraction" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_finetuning_data_size_benchmark_uses_a_fraction_of_the_fit_rollouts(trained, data, tmp_path, capsys):
     import importlib.util
     from pathlib import Path
@@ -402,6 +414,7 @@ def test_the_finetuning_data_size_benchmark_uses_a_fraction_of_the_fit_rollouts(
                        "--out", str(tmp_path / "y")]) == 2
 
 
+@pytest.mark.slow
 def test_evaluate_scores_every_frame_of_an_unseen_test_set_and_refuses_a_seen_one(trained, data, tmp_path,
                                                                                   capsys):
     from bedtask.cli import main

@@ -141,6 +141,7 @@ def test_bad_parameters_are_config_errors(params, message):
 # -- simulated observations --------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_on_simulated_tosses_the_point_is_on_the_blanket_and_the_robots_half(record_property):
     analytic = make_strategy("analytic")
 
@@ -156,6 +157,7 @@ def test_on_simulated_tosses_the_point_is_on_the_blanket_and_the_robots_half(rec
     check_on_sim_tosses(analytic, check, record_property)
 
 
+@pytest.mark.slow
 def test_on_the_simulated_empty_bed_there_is_no_blanket():
     empty = empty_bed_observation()
     r = make_strategy("analytic").select(empty, empty.side)

@@ -422,6 +422,7 @@ def test_browser_click_returns_that_pixel(browser):
         browser.save_screenshot(str(SCREENSHOTS / "bedtask_human_page_sent.png"))
 
 
+@pytest.mark.slow
 def test_browser_page_stays_open_across_attempts(browser):
     from selenium.webdriver.common.by import By
 
@@ -438,6 +439,7 @@ def test_browser_page_stays_open_across_attempts(browser):
         assert settle(human).point.as_int() == (639, 0)
 
 
+@pytest.mark.slow
 def test_browser_stale_request_is_refused_and_timeout_gives_none(browser):
     from selenium.webdriver.common.by import By
 
@@ -511,6 +513,7 @@ def test_browser_another_origin_cannot_click(browser):
         evil.server_close()
 
 
+@pytest.mark.slow
 def test_browser_page_with_a_stale_token_says_so(browser):
     """A page left open while the server restarts (a new token) says what to do instead of failing silently."""
     from selenium.webdriver.common.by import By

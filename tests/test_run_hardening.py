@@ -88,6 +88,7 @@ def _no_wall(x):
 # ---------------------------------------------------------------- 1. a waiting tree waits at its tick rate
 
 
+@pytest.mark.slow
 def test_human_strategy_waits_its_timeout_at_the_tick_rate_not_burning_ticks(tmp_path):
     tree = tmp_path / "human.yaml"
     tree.write_text(HUMAN_TREE)

@@ -38,6 +38,7 @@ def near_corner_pull(robot):
     return robot.ideal_pull()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cls", [SimHSR, SimFetch], ids=["hsr", "fetch"])
 def test_check_driver_passes(cls):
     with cls() as robot:
@@ -59,6 +60,7 @@ def test_time_model_matches_table_1(model):
     assert x.std() == pytest.approx(model.std, rel=0.12)
 
 
+@pytest.mark.slow
 def test_robot_time_is_reported_apart_from_wall_time(hsr):
     hsr.reset(seed=2)
     corner, target = near_corner_pull(hsr)
@@ -75,6 +77,7 @@ def test_robot_time_is_reported_apart_from_wall_time(hsr):
     assert hsr.side is Side.TOP and hsr.robot_time > 30.0
 
 
+@pytest.mark.slow
 def test_pinned_end_stays_on_the_frame_through_pulls(hsr):
     hsr.reset(seed=4)
     rest = hsr.world.pinned_positions()
@@ -96,6 +99,7 @@ def test_pinned_end_stays_on_the_frame_through_pulls(hsr):
     assert np.linalg.norm(row1 - rest, axis=1).max() < 2.5 * hsr.world.blanket.spacing
 
 
+@pytest.mark.slow
 def test_pulling_the_near_corner_raises_coverage_in_most_trials():
     robot = SimHSR()  # realistic grasp failures stay on
     rises, trials = 0, 8
@@ -112,6 +116,7 @@ def test_pulling_the_near_corner_raises_coverage_in_most_trials():
     assert rises >= 6, f"coverage rose in only {rises}/{trials} trials"
 
 
+@pytest.mark.slow
 def test_the_pinched_cloth_follows_the_fingers_to_the_target():
     """The pinch holds the cloth at the fingers under load: a pull that is not stopped early (blanket taut)
     leaves the pinched cloth at the target, not the 12 cm behind it that a soft pinch gave."""
@@ -128,6 +133,7 @@ def test_the_pinched_cloth_follows_the_fingers_to_the_target():
     assert max(gaps) < 0.005, f"the pinched cloth ended {max(gaps):.3f} m from the target"
 
 
+@pytest.mark.slow
 def test_same_seed_bit_identical_observations_and_state():
     a, b = SimHSR(), SimFetch()
     a2 = SimHSR()
@@ -160,12 +166,14 @@ def _obs_digest_script(seed: int) -> str:
     """)
 
 
+@pytest.mark.slow
 def test_same_seed_same_result_across_processes():
     out = [subprocess.run([sys.executable, "-c", _obs_digest_script(5)], capture_output=True, text=True,
                           check=True, timeout=300).stdout for _ in range(2)]
     assert out[0] == out[1] and len(out[0].strip().splitlines()[-1]) == 64
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("bad,exc", [
     ([np.nan, 0.0, 0.5], InvalidTarget),
     ([0.0, np.inf, 0.5], InvalidTarget),
@@ -194,12 +202,14 @@ def test_invalid_target_raises_and_leaves_sim_usable(hsr, bad, exc):
     hsr.observe().validate()
 
 
+@pytest.mark.slow
 def test_unreachable_message_names_the_workspace(hsr):
     hsr.reset(seed=3)
     with pytest.raises(TargetUnreachable, match="outside the workspace from the bottom side"):
         hsr.start_grasp_pull([0.0, 0.3, 0.46], [0.4, -0.3, 0.46])
 
 
+@pytest.mark.slow
 def test_grasp_on_bare_sheet_misses():
     robot = SimHSR(grasp=NO_FAILURES)
     robot.world.reset_flat()
@@ -224,6 +234,7 @@ def test_grasp_on_bare_sheet_misses():
     robot.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("grasp,exc", [
     (GraspModel(miss_prob=1.0, slip_prob=0.0), GraspMissed),
     (GraspModel(miss_prob=0.0, slip_prob=1.0), GraspSlipped),
@@ -242,6 +253,7 @@ def test_grasp_failure_models(grasp, exc):
     robot.close()
 
 
+@pytest.mark.slow
 def test_cancel_mid_pull_releases_the_cloth(hsr):
     hsr.reset(seed=6)
     corner, target = near_corner_pull(hsr)
@@ -262,6 +274,7 @@ def test_cancel_mid_pull_releases_the_cloth(hsr):
     hsr.observe().validate()
 
 
+@pytest.mark.slow
 def test_observe_needs_a_side(hsr):
     hsr.reset(seed=1)
     h = hsr.start_move_to_side(Side.TOP)
@@ -273,6 +286,7 @@ def test_observe_needs_a_side(hsr):
     assert hsr.observe().side is Side.TOP
 
 
+@pytest.mark.slow
 def test_toss_protocol_retosses_until_the_near_corner_is_usable(hsr):
     for seed in range(3):
         hsr.reset(seed=seed)
@@ -283,6 +297,7 @@ def test_toss_protocol_retosses_until_the_near_corner_is_usable(hsr):
         assert hsr.toss_count >= 1
 
 
+@pytest.mark.slow
 def test_toss_spans_a_range_of_coverage():
     world = BedWorld("white")
     cov = []
@@ -294,6 +309,7 @@ def test_toss_spans_a_range_of_coverage():
     assert max(cov) < 0.95  # a toss never leaves the bed made
 
 
+@pytest.mark.slow
 def test_head_camera_sees_bed_and_depth_is_sensor_like(hsr):
     hsr.reset(seed=2)
     obs = hsr.observe()
@@ -313,6 +329,7 @@ def test_head_camera_sees_bed_and_depth_is_sensor_like(hsr):
     assert foot_uv[0] > head_uv[0]
 
 
+@pytest.mark.slow
 def test_red_marks_visible_in_rgb_only():
     white = SimHSR(blanket="white")
     plain = SimHSR(blanket=get_blanket("white", corner_marks=False))

@@ -52,6 +52,7 @@ def blanket_states():
         world.close()
 
 
+@pytest.mark.slow
 def test_image_and_mesh_coverage_agree_within_2_points():
     rows = []
     for name, world in blanket_states():
@@ -67,6 +68,7 @@ def test_image_and_mesh_coverage_agree_within_2_points():
     print(report)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("blanket", ["white", "yb", "teal"])
 def test_flat_blanket_is_full_coverage(blanket):
     world = BedWorld(blanket)

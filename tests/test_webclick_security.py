@@ -213,6 +213,7 @@ def test_the_token_may_come_in_a_header_and_is_random(srv, quiet):
 # -- slow clients --------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_silent_client_is_cut_off_and_the_operator_served_meanwhile(srv, quiet):
     before = threading.active_count()
     silent = [socket.create_connection(("127.0.0.1", port_of(srv)), timeout=5) for _ in range(8)]
@@ -254,6 +255,7 @@ def test_a_trickling_client_is_cut_off_with_408(srv, quiet, request_bytes):
     operator_still_served(srv)
 
 
+@pytest.mark.slow
 def test_a_long_poll_outlasts_the_client_timeout(srv, quiet):
     """The timeout bounds how long a client takes to *send*; the operator's held poll is not cut off."""
     version = srv.state()["version"]
