@@ -111,7 +111,7 @@ def test_simulated_stub_runs_do_not_sleep(tmp_path, monkeypatch):
 
     def sleep(seconds):  # the run loop's own sleeps, not a subprocess's wait (git) or another thread's
         caller = sys._getframe(1).f_globals.get("__name__")
-        (slept.append if caller == "bedtask.run" else real_sleep)(seconds)
+        (slept.append if (caller or "").startswith("bedtask.run") else real_sleep)(seconds)
 
     monkeypatch.setattr(time, "sleep", sleep)
     res = _run(STUB, tmp_path, rollouts=1)

@@ -1,0 +1,64 @@
+"""A task run: driver + strategy + tree from a task file, ticked rollout after rollout, logged and summarised.
+
+:func:`run_task` is what ``bedtask run`` calls:
+
+1. resolve the run options (the file's ``run:`` section, then command-line overrides);
+2. build the driver (:func:`bedtask.registry.make_driver`; simulated drivers get
+   ``blanket=``), the pick-point strategy and the tree, and ``setup`` the tree
+   with them;
+3. for each rollout ``r``: clear the task's blackboard keys, ``driver.reset(seed=seed + r,
+   side=bottom)``, ``strategy.reset(seed + r)``, then tick the tree until it
+   ends (or ``max_ticks``, or ``max_wall`` wall seconds), logging every status
+   transition; a tick is padded to the tick period (:func:`tick_periods`);
+4. append the rollout's record to ``results.jsonl`` (one whole line, synced to
+   disk at once, so an interrupted run keeps every finished rollout), and at
+   the end write the summary table (``summary.md``) and print it.
+
+A folder that holds results is not run into again unless asked: ``existing="resume"``
+(``--resume``) continues an interrupted run with the same configuration,
+skipping the rollouts already recorded; ``existing="overwrite"`` (``--overwrite``)
+starts again.  Every write is whole or absent: a results line is one
+``os.write``, cut back off if it fails (a full disk); ``run.json`` and
+``summary.md`` are replaced atomically; a failure is one :class:`OutputError`.
+
+The output folder holds ``run.json`` (the resolved options), ``results.jsonl``,
+``ticks.jsonl`` (the status transitions; ``bedtask replay`` prints them),
+``summary.md`` and, with ``images``, ``images/*.png``.
+
+Ctrl-C (SIGINT) stops the run cleanly between ticks: the running behaviour is
+pre-empted (its driver action cancelled), the unfinished rollout is dropped,
+and the summary of the finished ones is written.  A second Ctrl-C aborts at once.
+
+The package, one concept a module: :mod:`~bedtask.run.options` (the options, the driver, the tick periods, the
+configuration a resumed run must match), :mod:`~bedtask.run.output` (the output files and folder),
+:mod:`~bedtask.run.ticklog` (the tick log and its replay), :mod:`~bedtask.run.progress` (the display),
+:mod:`~bedtask.run.records` (a rollout's record), :mod:`~bedtask.run.summary` (the summary table) and
+:mod:`~bedtask.run.runner` (:func:`run_task` and the rollout loop).
+"""
+
+from .options import (
+    CONFIG_KEYS,
+    WAIT_TICK_PERIOD,
+    Overrides,
+    build_driver,
+    describe,
+    resolve,
+    run_config,
+    source_version,
+    takes_blanket,
+    tick_periods,
+)
+from .output import EXISTING, LineFile, read_results, results_path
+from .progress import Progress
+from .records import ATTEMPTS_KEY, COVERAGE_END_KEY, COVERAGE_START_KEY, FAILURE_KEY, record_problem
+from .runner import RunResult, clear_blackboard, run_task, start_rollout, stop_rollout
+from .summary import format_summary, summarise
+from .ticklog import TickLog, replay
+
+__all__ = [
+    "ATTEMPTS_KEY", "CONFIG_KEYS", "COVERAGE_END_KEY", "COVERAGE_START_KEY", "EXISTING", "FAILURE_KEY",
+    "WAIT_TICK_PERIOD", "LineFile", "Overrides", "Progress", "RunResult", "TickLog", "build_driver",
+    "clear_blackboard", "describe", "format_summary", "read_results", "record_problem", "replay", "resolve",
+    "results_path", "run_config", "run_task", "source_version", "start_rollout", "stop_rollout", "summarise",
+    "takes_blanket", "tick_periods",
+]

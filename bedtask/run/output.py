@@ -1,0 +1,265 @@
+"""The output files: :class:`LineFile` (whole JSON lines appended), reading JSON-lines files back
+(:func:`read_results`), and the output folder made ready for a run (``--resume``, ``--overwrite``)."""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import shutil
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ..errors import ConfigError
+from ..fileio import OutputError, write_atomic
+from ..fileio import why as _why
+from .options import _config_mismatch
+from .records import record_problem
+
+if TYPE_CHECKING:
+    from .progress import Progress
+
+#: What ``existing=`` may say about an output folder that already holds results.
+EXISTING = ("refuse", "resume", "overwrite")
+
+
+class LineFile:
+    """A JSON-lines file appended to whole lines at a time.
+
+    Each line is one ``os.write`` of the whole encoded line (so a killed
+    process leaves no half line); a write that fails or comes up short (a
+    full disk) is cut back off to the last whole line and raises
+    :class:`OutputError`.  ``sync`` makes a line durable (``fsync``) before
+    :meth:`write` returns.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        try:
+            self.fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise OutputError(f"cannot write {self.path}: {_why(exc)}") from None
+        self.size = os.fstat(self.fd).st_size
+
+    def write(self, obj: Any, sync: bool = False) -> None:
+        data = (json.dumps(obj) + "\n").encode("utf-8")
+        try:
+            n = os.write(self.fd, data)
+            if n != len(data):
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            if sync:
+                os.fsync(self.fd)
+        except OSError as exc:
+            try:
+                os.ftruncate(self.fd, self.size)
+            except OSError:
+                pass
+            raise OutputError(f"cannot write {self.path}: {_why(exc)}") from None
+        self.size += n
+
+    def sync(self) -> None:
+        try:
+            os.fsync(self.fd)
+        except OSError as exc:
+            raise OutputError(f"cannot write {self.path}: {_why(exc)}") from None
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            try:
+                os.close(self.fd)
+            except OSError:
+                pass
+            self.fd = -1
+
+
+@dataclass
+class _Line:
+    """One line of a JSON-lines file: its number, byte span and value (``error`` if it is not JSON)."""
+
+    ln: int
+    start: int
+    end: int  # past its newline (or the end of the file)
+    value: Any = None
+    error: str | None = None
+    terminated: bool = True
+
+
+def _read_jsonl(p: Path, what: str) -> list[_Line]:
+    """The non-blank lines of JSON-lines file ``p``, each parsed or with the reason it is not a JSON line."""
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read {what}: {_why(exc)}") from None
+    out, pos, ln = [], 0, 0
+    while pos < len(data):
+        ln += 1
+        nl = data.find(b"\n", pos)
+        end = len(data) if nl < 0 else nl + 1
+        raw = data[pos:end]
+        if raw.strip():
+            line = _Line(ln, pos, end, terminated=nl >= 0)
+            try:
+                line.value = json.loads(raw.decode("utf-8"))
+            except UnicodeDecodeError:
+                line.error = "not UTF-8 text"
+            except json.JSONDecodeError:
+                line.error = "not a JSON line"
+            out.append(line)
+        pos = end
+    return out
+
+
+def _torn_last(lines: list[_Line]) -> _Line | None:
+    """The last line if a crash tore it (not UTF-8 or not JSON), else ``None``."""
+    if lines and lines[-1].error is not None:
+        return lines[-1]
+    return None
+
+
+def _note(warn: Callable[[str], None] | None, text: str) -> None:
+    if warn is None:
+        print(f"note: {text}", file=sys.stderr)
+    else:
+        warn(text)
+
+
+
+def _scan_results(p: Path, warn: Callable[[str], None] | None = None) -> tuple[list[dict], list[_Line]]:
+    """The records of results file ``p`` and their lines; a torn last line is reported and skipped, any other
+    bad line is a ConfigError naming it."""
+    lines = _read_jsonl(p, "results")
+    torn = _torn_last(lines)
+    if torn is not None:
+        lines = lines[:-1]
+        _note(warn, f"{p}:{torn.ln}: a torn last line (a crash mid-write?) skipped")
+    for line in lines:
+        if line.error is not None:
+            raise ConfigError(f"{p}:{line.ln}: {line.error} (is this a bedtask results file?)")
+        problem = record_problem(line.value)
+        if problem is not None:
+            raise ConfigError(f"{p}:{line.ln}: not a rollout record: {problem}")
+    return [ln.value for ln in lines], lines
+
+
+def results_path(path: str | Path) -> Path:
+    """The ``results.jsonl`` of run folder ``path``, or ``path`` itself."""
+    p = Path(path)
+    return p / "results.jsonl" if p.is_dir() else p
+
+
+def read_results(path: str | Path, warn: Callable[[str], None] | None = None) -> list[dict]:
+    """The rollout records of a ``results.jsonl`` (or of the one in run folder ``path``).
+
+    A torn last line (a crash in mid-write) is reported to ``warn`` (default: stderr) and skipped; a line
+    elsewhere that is not UTF-8 JSON, or not a rollout record, is a ConfigError naming it (``file:line``).
+    """
+    p = results_path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: no such results file")
+    return _scan_results(p, warn)[0]
+
+
+
+@dataclass
+class _Prior:
+    """What an output folder already holds that the run keeps, and what must change in it when the run
+    starts (nothing is deleted or cut before the driver, the strategy and the tree are all set up)."""
+
+    records: list[dict] = field(default_factory=list)
+    started: str | None = None
+    resumes: list[str] = field(default_factory=list)
+    #: a new run (--overwrite, or a folder without results): the old results, tick log, summary and images go
+    fresh: bool = True
+    #: --resume: cut results.jsonl back to this many bytes (a torn last line), ending it with a newline
+    results_size: int | None = None
+    terminate: bool = False
+    #: --resume: the rollouts whose tick-log sections stay
+    ticks_kept: set[int] = field(default_factory=set)
+
+
+def _prepare_out(out: Path, files: dict[str, Path], config: dict, existing: str, progress: Progress) -> _Prior:
+    """Check ``existing`` against what ``out`` holds; with ``resume``, keep the whole rollouts of a run of the
+    same configuration (a torn last results line is cut off, the tick log is cut back to those rollouts)."""
+    if existing not in EXISTING:
+        raise ValueError(f"existing must be one of {EXISTING}, got {existing!r}")
+    res = files["results"]
+    has_results = res.is_file() and res.stat().st_size > 0
+    if existing == "refuse" and has_results:
+        raise ConfigError(f"{out} already holds the results of a run: add --resume to continue it, or "
+                          "--overwrite to delete them and start again")
+    if existing != "resume" or not has_results:  # a new run: nothing finished is deleted unless asked
+        return _Prior()
+    try:
+        old = json.loads(files["run"].read_text(encoding="utf-8"))
+        if not isinstance(old, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"--resume: {files['run']} cannot be read ({exc}); the results in {out} cannot be "
+                          "matched to a configuration (--overwrite starts again)") from None
+    why = _config_mismatch(old, config)
+    if why is not None:
+        raise ConfigError(f"--resume: {out} holds a run of another configuration: {why}; resume with the same "
+                          "options, or start again with --overwrite")
+    records, lines = _scan_results(res, warn=progress.message)
+    seen: set[int] = set()
+    for rec, line in zip(records, lines, strict=True):
+        r = rec["rollout"]
+        if not 0 <= r < config["rollouts"] or rec["seed"] != config["seed"] + r or r in seen:
+            raise ConfigError(f"{res}:{line.ln}: rollout {r} with seed {rec['seed']} does not belong to this run "
+                              f"(rollouts 0..{config['rollouts'] - 1}, seeds from {config['seed']}, each once)")
+        seen.add(r)
+    good = lines[-1].end if lines else 0
+    return _Prior(records, old.get("started"), list(old.get("resumed") or []), fresh=False, results_size=good,
+                  terminate=bool(lines) and not lines[-1].terminated, ticks_kept=seen)
+
+
+def _start_out(out: Path, files: dict[str, Path], prior: _Prior) -> None:
+    """Make the output folder what the run starts from (see :class:`_Prior`): called once everything is set up."""
+    res = files["results"]
+    try:
+        if prior.fresh:
+            for key in ("results", "ticks", "summary"):
+                files[key].unlink(missing_ok=True)
+            if (out / "images").is_dir():
+                shutil.rmtree(out / "images")
+            return
+        if res.stat().st_size != prior.results_size:
+            os.truncate(res, prior.results_size)  # the torn last line
+        if prior.terminate:
+            with res.open("ab") as fh:
+                fh.write(b"\n")
+    except OSError as exc:
+        raise OutputError(f"cannot prepare {out}: {_why(exc)}") from None
+    _keep_ticks(files["ticks"], prior.ticks_kept)
+
+
+def _keep_ticks(path: Path, done: set[int]) -> None:
+    """Cut the tick log back to the sections of the rollouts in ``done`` that ended (each once)."""
+    if not path.is_file():
+        return
+    lines = _read_jsonl(path, "the tick log")
+    data = path.read_bytes()
+    kept: list[bytes] = []
+    section: list[bytes] | None = None
+    current, have = None, set()
+    for line in lines:
+        rec = line.value if line.error is None else None
+        if not isinstance(rec, dict):
+            continue
+        raw = data[line.start:line.end]
+        raw = raw if raw.endswith(b"\n") else raw + b"\n"
+        if rec.get("event") == "rollout":
+            current = rec.get("rollout")
+            section = [raw] if current in done and current not in have else None
+        elif section is not None:
+            section.append(raw)
+            if rec.get("event") == "end":
+                if rec.get("status") != "interrupted":
+                    kept += section
+                    have.add(current)
+                section = None
+    text = b"".join(kept).decode("utf-8")
+    write_atomic(path, text)

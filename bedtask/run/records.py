@@ -1,0 +1,123 @@
+"""The rollout record: what one rollout leaves on the blackboard, as the line ``results.jsonl`` holds for it."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import py_trees
+from py_trees.common import Status
+
+from ..behaviours import NAMESPACE, RecordAttempt, measure_top_coverage
+from ..errors import DriverError
+from ..trees import RunSpec
+
+#: Where the tree leaves the coverage at the start and at the end of a rollout.
+COVERAGE_START_KEY = f"{NAMESPACE}/coverage_start"
+COVERAGE_END_KEY = f"{NAMESPACE}/coverage_end"
+ATTEMPTS_KEY = f"{NAMESPACE}/attempts"
+FAILURE_KEY = f"{NAMESPACE}/failure"
+
+
+def _round(x: Any, nd: int = 6) -> Any:
+    if isinstance(x, float):
+        return round(x, nd) if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _round(v, nd) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_round(v, nd) for v in x]
+    return x
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+def _get(key: str, default: Any = None) -> Any:
+    return py_trees.blackboard.Blackboard.storage.get(key, default)
+
+
+def _record(r: int, seed: int, spec: RunSpec, driver, strategy, blanket, status: str, ticks: int,
+            wall: float) -> dict:
+    attempts = list(_get(ATTEMPTS_KEY) or [])
+    cov_start = _get(COVERAGE_START_KEY)
+    cov_end, end_by = _coverage_end(driver)
+    failure = _get(FAILURE_KEY) if status != "success" else None
+    rec = {
+        "rollout": r, "seed": seed, "robot": driver.name, "driver": spec.driver, "strategy": strategy.name,
+        "blanket": blanket, "status": status,
+        "coverage_start": cov_start, "coverage_end": cov_end,
+        "coverage_gain": None if cov_start is None or cov_end is None else cov_end - cov_start,
+        "coverage_measure": "top-down image (bedtask.coverage.image_coverage)", "coverage_end_by": end_by,
+        "grasps": sum(1 for a in attempts if a.get("grasp_started")), "attempts_total": len(attempts),
+        "sides": _sides(attempts), "attempts": attempts,
+        "robot_time": driver.robot_time, "wall_time": wall, "ticks": ticks,
+    }
+    if failure:
+        rec["failure"] = failure
+    return _round(rec)
+
+
+def _coverage_end(driver) -> tuple[float | None, str | None]:
+    """The coverage at the end and who measured it: the tree, or (if it ended before its final measurement)
+    the runner, now."""
+    cov_end = _get(COVERAGE_END_KEY)
+    if cov_end is not None:
+        return cov_end, "tree"
+    try:
+        return round(float(measure_top_coverage(driver)[1].coverage), 6), "runner"
+    except (DriverError, ValueError):
+        return None, None
+
+
+def _sides(attempts: list[dict]) -> dict[str, dict]:
+    sides: dict[str, dict] = {}
+    for a in attempts:
+        s = sides.setdefault(a["side"] or "none", {"attempts": 0, "grasps": 0, "covered": False})
+        s["attempts"] += 1
+        s["grasps"] += int(bool(a.get("grasp_started")))
+        s["covered"] = s["covered"] or bool(a.get("covered"))
+    return sides
+
+
+def record_problem(rec: Any) -> str | None:
+    """Why ``rec`` is not a rollout record that :func:`summarise` can use, or ``None``."""
+    if not isinstance(rec, dict):
+        return f"a JSON {type(rec).__name__}, not an object"
+    if not _is_int(rec.get("rollout")) or not _is_int(rec.get("seed")):
+        return "no integer 'rollout' and 'seed'"
+    for key in ("strategy", "robot", "blanket", "status"):
+        if rec.get(key) is not None and not isinstance(rec[key], str):
+            return f"'{key}' is not text"
+    for key in ("coverage_start", "coverage_end", "grasps", "robot_time", "wall_time", "ticks"):
+        if rec.get(key) is not None and not _is_num(rec[key]):
+            return f"'{key}' is not a number"
+    sides = rec.get("sides", {})
+    if not isinstance(sides, dict) or not all(isinstance(v, dict) for v in sides.values()):
+        return "'sides' is not a mapping of side records"
+    if not isinstance(rec.get("attempts", []), list):
+        return "'attempts' is not a list"
+    return None
+
+
+def _rollout_line(rec: dict, total: int) -> str:
+    def pct(x):
+        return "n/a" if x is None else f"{100 * x:.1f}%"
+    sides = ", ".join(f"{k} {'covered' if v['covered'] else 'given up'} in {v['attempts']}"
+                      for k, v in rec["sides"].items())
+    return (f"rollout {rec['rollout'] + 1}/{total} (seed {rec['seed']}): coverage {pct(rec['coverage_start'])} -> "
+            f"{pct(rec['coverage_end'])}, {rec['grasps']} grasps ({sides}), {rec['status']}, "
+            f"robot {rec['robot_time']:.0f} s, wall {rec['wall_time']:.1f} s")
+
+
+def _running_attempt(root: py_trees.behaviour.Behaviour, side: str | None) -> int | None:
+    """The attempt in progress, else the last one recorded on ``side``."""
+    for node in root.iterate():
+        if isinstance(node, RecordAttempt) and node.status == Status.RUNNING and node.record is not None:
+            return node.record.get("attempt")
+    done = [a for a in (_get(ATTEMPTS_KEY) or []) if a.get("side") == side]
+    return done[-1]["attempt"] if done else None

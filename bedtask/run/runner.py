@@ -1,0 +1,309 @@
+"""The runner: :func:`run_task` builds the driver, strategy and tree, ticks rollout after rollout (each one a
+:meth:`_Rollouts.rollout`), records each, and handles Ctrl-C between ticks."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import py_trees
+from py_trees.common import Status
+
+from .. import __version__
+from ..behaviours import NAMESPACE
+from ..errors import BedtaskError, ConfigError
+from ..fileio import OutputError, write_atomic
+from ..fileio import why as _why
+from ..media import ImageSink
+from ..pickpoints import make_strategy
+from ..trees import RunSpec, TaskFile
+from ..types import Side
+from .options import (
+    _option_error,
+    _waiting,
+    build_driver,
+    describe,
+    run_config,
+    source_version,
+    takes_blanket,
+    tick_periods,
+)
+from .output import LineFile, _prepare_out, _Prior, _start_out
+from .progress import Progress, _eta
+from .records import _record, _rollout_line, _running_attempt
+from .summary import format_summary, summarise
+from .ticklog import TickLog
+
+
+@dataclass
+class RunResult:
+    """What :func:`run_task` did: the rollouts' records (with ``--resume``, those found too), the output
+    folder, whether it was interrupted, and how many rollouts a resumed run found already done."""
+
+    records: list[dict]
+    out: Path
+    interrupted: bool = False
+    summary: str = ""
+    files: dict[str, Path] = field(default_factory=dict)
+    resumed: int = 0
+
+
+class _Interrupt:
+    """SIGINT -> a flag checked between ticks; a second SIGINT raises KeyboardInterrupt at once."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._old = None
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def _handler(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __exit__(self, *exc) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+
+
+def clear_blackboard(keys: list[str] | tuple[str, ...] = ()) -> None:
+    """Remove ``keys`` and every key of the task's namespace (``/bed/...``) from py_trees' global blackboard."""
+    storage = py_trees.blackboard.Blackboard.storage
+    for k in list(storage):
+        if k in keys or k.startswith(NAMESPACE + "/"):
+            del storage[k]
+
+
+def start_rollout(driver, strategy, seed: int, keys: list[str] | tuple[str, ...] = ()) -> None:
+    """Begin a rollout as every run does: clear the task's blackboard ``keys``, reset the driver at the
+    bottom side with ``seed`` and re-seed the strategy."""
+    clear_blackboard(keys)
+    driver.reset(seed=seed, side=Side.BOTTOM)
+    strategy.reset(seed)
+
+
+def stop_rollout(root: py_trees.behaviour.Behaviour, driver) -> None:
+    """End a rollout that did not end by itself (a limit, Ctrl-C): pre-empt the tree, so that running
+    behaviours cancel their driver actions, and open the gripper."""
+    root.stop(Status.INVALID)
+    driver.release()
+
+
+def _stop(root, driver) -> None:
+    """:func:`stop_rollout`, as far as that still works (after a crash or a second Ctrl-C)."""
+    try:
+        stop_rollout(root, driver)
+    except (BedtaskError, RuntimeError):
+        pass
+
+
+def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, driver=None,
+             on_rollout: Callable[[dict], None] | None = None, existing: str = "refuse") -> RunResult:
+    """Run ``spec.rollouts`` rollouts of ``task``'s tree; see :mod:`bedtask.run`.
+
+    ``driver`` may be given (already built) instead of being built from ``spec``.  ``existing`` says what
+    to do with an output folder that holds results: ``refuse`` (a ConfigError), ``resume`` (keep the
+    rollouts recorded there, refusing another configuration, and run the rest), ``overwrite`` (delete them).
+    Raises :class:`~bedtask.errors.ConfigError` for bad options, :class:`OutputError` when an output file
+    cannot be written, and :class:`~bedtask.errors.DriverError` if the driver fails outside an action
+    (e.g. a reset); finished rollouts are on disk either way.
+    """
+    progress = progress or Progress(quiet=True)
+    out = Path(spec.out)
+    files = {"run": out / "run.json", "results": out / "results.jsonl", "ticks": out / "ticks.jsonl",
+             "summary": out / "summary.md"}
+    config = run_config(task, spec)
+    # refuse (or check a resumed run) before the driver is built
+    prior = _prepare_out(out, files, config, existing, progress) if out.is_dir() else _Prior()
+    own_driver = driver is None
+    driver = driver or build_driver(spec)  # a bad driver or blanket name fails before anything is written
+    progress.message(describe(spec, task.path))
+    try:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"cannot create output folder {out}: {_why(exc)}") from None
+        return _run(task, spec, progress, driver, out, files, config, prior, on_rollout)
+    finally:
+        if own_driver:
+            driver.close()
+
+
+def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rollout) -> RunResult:
+    try:
+        strategy = make_strategy(spec.strategy, spec.strategies.get(spec.strategy, {}), bed=driver.bed,
+                                 robot_reach=driver.reach_beyond_centre)
+    except ConfigError as exc:
+        raise _option_error(spec, "strategy", str(exc)) from None
+    root = task.build()
+    tree = py_trees.trees.BehaviourTree(root)
+    images = ImageSink(out / "images") if spec.images else None
+    tree.setup(driver=driver, strategy=strategy, images=images)
+    _start_out(out, files, prior)  # the run can start: only now is anything deleted or cut
+    periods = tick_periods(spec, driver, strategy)
+    done = {rec["rollout"] for rec in prior.records}
+    if done:
+        progress.message(f"resuming: {len(done)} of {spec.rollouts} rollout(s) already in {files['results']}")
+    _write_run_json(files["run"], config, driver, periods, prior)
+    run = _Rollouts(task, spec, progress, driver, strategy, tree, images, periods, files, done, prior, on_rollout)
+    try:
+        run.all()
+    finally:
+        run.close()
+        tree.shutdown()
+        _close_strategy(strategy)
+        progress.close(done=len(done) + len(run.records))
+    everything = sorted(prior.records + run.records, key=lambda rec: rec["rollout"])
+    title = f"{Path(task.path).name}: {len(everything)} rollout(s)" + (" (interrupted)" if run.interrupted else "")
+    summary = format_summary(summarise(everything), title)
+    write_atomic(files["summary"], summary)
+    return RunResult(everything, out, run.interrupted, summary, files, resumed=len(done))
+
+
+def _write_run_json(path: Path, config: dict, driver, periods: tuple[float, float], prior: _Prior) -> None:
+    now = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    write_atomic(path, json.dumps({
+        **config, "robot": driver.name, "tick_periods_s": {"every": periods[0], "waiting": periods[1]},
+        "bedtask_version": __version__, "py_trees_version": py_trees.version.__version__,
+        "started": prior.started or now, "resumed": [*prior.resumes, now] if prior.started else [],
+        "argv": sys.argv, **source_version(),
+    }, indent=2) + "\n")
+
+
+def _close_strategy(strategy) -> None:
+    close = getattr(strategy, "close", None)  # e.g. the human strategy's click server
+    if callable(close):
+        try:
+            close()
+        except Exception:  # noqa: BLE001 - closing must not hide how the run ended
+            pass
+
+
+class _Rollouts:
+    """The rollouts of one run: each started, ticked to its end (or a limit, or Ctrl-C), logged and recorded.
+
+    The tree is ticked with :meth:`BehaviourTree.tick` and a post-tick handler (:meth:`_after_tick`: count,
+    log, show progress); the loop around it checks Ctrl-C, the end and the limits, and pads the tick.
+    """
+
+    def __init__(self, task, spec, progress, driver, strategy, tree, images, periods, files, done, prior,
+                 on_rollout) -> None:
+        self.spec, self.progress, self.driver, self.strategy = spec, progress, driver, strategy
+        self.tree, self.root, self.images = tree, tree.root, images
+        self.period, self.wait_period = periods
+        self.files, self.done, self.prior, self.on_rollout = files, done, prior, on_rollout
+        self.blanket = spec.blanket if takes_blanket(spec.driver) else None
+        self.wiring_keys = list(task.wiring())
+        self.records: list[dict] = []
+        self.walls: list[float] = []
+        self.interrupted = False
+        self.results = LineFile(files["results"])
+        try:
+            self.log = TickLog(files["ticks"], self.root)
+        except OutputError:
+            self.results.close()
+            raise
+        tree.visitors.append(self.log)
+
+    def all(self) -> None:
+        """Every rollout not done yet, until Ctrl-C; an output fault stops the run, saying what it kept."""
+        try:
+            with _Interrupt() as self.stop:
+                for r in range(self.spec.rollouts):
+                    if r in self.done:
+                        continue
+                    if self.stop.requested or not self.rollout(r):
+                        self.interrupted = True
+                        break
+        except KeyboardInterrupt:
+            self.interrupted = True
+            _stop(self.root, self.driver)
+        except OutputError as exc:
+            _stop(self.root, self.driver)
+            kept = len(self.prior.records) + len(self.records)
+            raise OutputError(f"{exc}; the run stopped, {kept} finished rollout(s) kept in {self.files['results']} "
+                              "(continue with --resume)") from None
+
+    def rollout(self, r: int) -> bool:
+        """Run rollout ``r`` and record it; ``False`` if Ctrl-C interrupted it (then nothing is recorded)."""
+        seed = self.spec.seed + r
+        if self.images is not None:
+            self.images.prefix = f"r{r:03d}"
+        self.r, self.ticks = r, 0
+        self._show(None, None, "resetting (tossing the blanket)", 0.0)
+        self.wall0 = time.perf_counter()
+        start_rollout(self.driver, self.strategy, seed, self.wiring_keys)
+        self.log.start(r, seed)
+        status = self._tick_to_end()
+        self.log.end(r, status or "interrupted", self.ticks, self.driver.robot_time)
+        if status is None:
+            return False
+        wall = time.perf_counter() - self.wall0
+        self.walls.append(wall)
+        record = _record(r, seed, self.spec, self.driver, self.strategy, self.blanket, status, self.ticks, wall)
+        self.results.write(record, sync=True)
+        self.records.append(record)
+        self.progress.message(_rollout_line(record, self.spec.rollouts))
+        if self.on_rollout is not None:
+            self.on_rollout(record)
+        return True
+
+    def _tick_to_end(self) -> str | None:
+        """Tick until the tree ends (its status), a limit stops it (``max_ticks``, ``max_wall``), or Ctrl-C
+        (``None``)."""
+        while True:
+            if self.stop.requested:
+                stop_rollout(self.root, self.driver)
+                return None
+            t_tick = time.monotonic()
+            self.tree.tick(post_tick_handler=self._after_tick)
+            if self.root.status in (Status.SUCCESS, Status.FAILURE):
+                return self.root.status.name.lower()
+            limit = self._limit()
+            if limit is not None:
+                stop_rollout(self.root, self.driver)
+                return limit
+            self._pad(t_tick)
+
+    def _after_tick(self, tree: py_trees.trees.BehaviourTree) -> None:
+        """The post-tick handler: count the tick, log its transitions, show where the rollout is."""
+        self.ticks += 1
+        self.log.tick(self.ticks, self.driver.robot_time)
+        tip = tree.tip()
+        side = self.driver.side.value if self.driver.side is not None else None
+        action = f"{tip.name}: {tip.feedback_message}" if tip is not None else ""
+        self._show(side, _running_attempt(self.root, side), action, time.perf_counter() - self.wall0)
+
+    def _show(self, side: str | None, attempt: int | None, action: str, elapsed: float) -> None:
+        walls, left = self.walls, self.spec.rollouts - len(self.done)
+        self.progress.update(self.r, self.spec.rollouts, side, attempt, action, _eta(walls, left, len(walls), elapsed),
+                             done=len(self.done) + len(self.records))
+
+    def _limit(self) -> str | None:
+        if self.ticks >= self.spec.max_ticks:
+            return "max_ticks"
+        if self.spec.max_wall is not None and time.perf_counter() - self.wall0 >= self.spec.max_wall:
+            return "max_wall"
+        return None
+
+    def _pad(self, t_tick: float) -> None:
+        """Sleep out the rest of the tick period (the waiting period if the tree waits for a pick point)."""
+        pad = self.wait_period if _waiting(self.tree.tip()) else self.period
+        if pad > 0:
+            rest = pad - (time.monotonic() - t_tick)
+            if rest > 0:
+                time.sleep(rest)
+
+    def close(self) -> None:
+        self.results.close()
+        self.log.close()
