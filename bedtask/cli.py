@@ -240,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _key_values(items: list[str], option: str) -> dict | None:
-    """``["k=v", ...]`` as a dict, each value read as YAML (``snap=0`` is a number, ``mirror=true`` a bool);
+    """``["k=v", ...]`` as a dict, each value read as YAML (``snap=0`` is a number, ``fallback=true`` a bool);
     ``None`` for none."""
     import yaml
 

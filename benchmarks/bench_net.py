@@ -7,10 +7,8 @@ channels-last) and as the trainable network itself, the extractor and the head a
 extraction at batch 32 and 8 (as training caches features), and parameter counts.  ``--resnet18 D``
 also times a ResNet-18 truncated after layer D (random weights: timing only).
 
-The head, and whether the network averages with the mirrored image, are the shipped grasp network's
-(``bedtask/models/grasp.pt``) unless ``--head`` names one of ``bedtask train``'s (``heatmap``,
-``regression``; then ``--mirror`` turns the averaging on).  With the mirror on, the forward pass
-is also timed without it.
+The head is the shipped grasp network's (``bedtask/models/grasp.pt``) unless ``--head`` names one of
+``bedtask train``'s (``heatmap``, ``regression``).
 
     .venv/bin/python benchmarks/bench_net.py [--runs 200] [--head heatmap] [--resnet18 3]
 """
@@ -54,21 +52,15 @@ def _count(m: torch.nn.Module) -> int:
     return sum(p.numel() for p in m.parameters())
 
 
-def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int, head: dict,
-          mirror: bool = False) -> None:
+def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int, head: dict) -> None:
     """Print the figures for one extractor with the grasp head ``head`` (its keyword arguments)."""
-    net = PickNet("grasp", extractor, head, mirror=mirror).eval()
+    net = PickNet("grasp", extractor, head).eval()
     fast = net.for_inference()  # what bedtask's predictions run (LoadedModel.inference_net)
     w, h = INPUT_SIZE
     x1 = torch.rand(1, 3, h, w) * 255
     x32 = torch.rand(32, 3, h, w) * 255
-    fns = {"fast": fast, "eager": net}
-    if mirror:
-        plain = net.for_inference()
-        plain.mirror = False
-        fns["plain"] = plain
-    t = _interleaved(fns, x1, runs, 20)
-    t_net, t_eager, t_plain = t["fast"], t["eager"], t.get("plain")
+    t = _interleaved({"fast": fast, "eager": net}, x1, runs, 20)
+    t_net, t_eager = t["fast"], t["eager"]
     x1c = x1.contiguous(memory_format=torch.channels_last)
     t_ext = _times(fast.extractor, x1c, runs, 20)
     with torch.inference_mode():
@@ -79,7 +71,7 @@ def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int, he
     fw, fh = extractor.feature_size(w, h)
     print(f"\n{name}: {extractor.spec.arch}, widths {extractor.spec.widths}, blocks {extractor.spec.blocks}, "
           f"stride {extractor.stride} -> features {extractor.out_channels}x{fh}x{fw}")
-    print(f"  head: {net.head_type} {head}; mirror averaging {'on' if mirror else 'off'}")
+    print(f"  head: {net.head_type} {head}")
     print(f"  parameters: extractor {_count(extractor):,}  head {_count(net.head):,}  total {_count(net):,}")
     def line(label: str, t: np.ndarray, extra: str = "") -> None:
         print(f"  {label:<32} median {np.median(t):6.2f} ms   p90 {np.percentile(t, 90):6.2f} ms{extra}")
@@ -87,10 +79,6 @@ def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int, he
     line("grasp network forward, batch 1:", t_net, f"   ({runs} runs; the inference copy, as bedtask runs it)")
     line("  the trainable network itself:", t_eager,
          f"   (BatchNorm unfolded, NCHW; median ratio {np.median(t_net / t_eager):.2f})")
-    if mirror:
-        line("  the inference copy, no mirror:", t_plain,
-             f"   (the mirror costs {np.median(t_net / t_plain):.2f}x; {np.median(t_net / t_eager):.2f}x the "
-             "eager network with it)")
     line("extractor alone, batch 1:", t_ext)
     line("head alone, batch 1:", t_head)
     for label, t, n in (("batch 32", t_b32, batch_runs), ("batch 8", t_b8, batch_runs * 4)):
@@ -105,24 +93,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch-runs", type=int, default=10)
     ap.add_argument("--head", choices=sorted(GRASP_HEADS), default=None,
                     help="time this head of `bedtask train` (default: the shipped grasp network's)")
-    ap.add_argument("--mirror", action="store_true", help="with --head: average with the mirrored image")
     ap.add_argument("--resnet18", type=int, default=None, metavar="D", help="also time ResNet-18 up to layer D")
     args = ap.parse_args(argv)
     if args.head:
-        head, mirror = dict(GRASP_HEADS[args.head]), args.mirror
+        head = dict(GRASP_HEADS[args.head])
     else:
         from bedtask.learning.model import load_model
 
         shipped = load_model(kind="grasp").net
-        head, mirror = dict(shipped.head_kwargs), shipped.mirror
+        head = dict(shipped.head_kwargs)
     torch.set_num_threads(1)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} thread, python {platform.python_version()}, "
           f"input {INPUT_SIZE[0]}x{INPUT_SIZE[1]}")
     bench("shipped extractor" if args.weights is None else args.weights, load_extractor(args.weights), args.runs,
-          args.batch_runs, head, mirror)
+          args.batch_runs, head)
     if args.resnet18:
         bench(f"ResNet-18 to layer{args.resnet18} (random weights)",
-              build_extractor(ExtractorSpec.resnet18(args.resnet18)), max(20, args.runs // 4), 3, head, mirror)
+              build_extractor(ExtractorSpec.resnet18(args.resnet18)), max(20, args.runs // 4), 3, head)
     return 0
 
 

@@ -84,7 +84,9 @@ def test_nan_weights_are_refused_when_loaded(ckpt, tmp_path):
     (lambda c: c.pop("preprocessing"), "no 'preprocessing' entry"),
     (lambda c: c["head"].__setitem__("kwargs", [1, 2]), "head kwargs must be a dict"),
     (lambda c: c.__setitem__("image_size", [-640, 480]), "image_size must be [width, height]"),
-    (lambda c: c.__setitem__("mirror", "no"), "mirror must be true or false"),
+    (lambda c: c.__setitem__("mirror", "no"), "mirror must be false or absent, got no"),
+    (lambda c: c.__setitem__("mirror", True), "it records mirror: true, an option this version no longer has"),
+    (lambda c: c["preprocessing"].__setitem__("equalize", True), "records preprocessing equalize: true"),
     (lambda c: c["preprocessing"].__setitem__("cutoff", float("nan")), "preprocessing cutoff must be a positive"),
 ])
 def test_a_checkpoint_of_the_wrong_structure_is_one_line_naming_the_first_problem(ckpt, tmp_path, change, match):

@@ -219,29 +219,6 @@ def test_heatmap_ensemble_averages_its_members_and_trains_each_alone():
         torch.testing.assert_close(alone(f), ens(f)[:, k], atol=1e-5, rtol=0)
 
 
-def test_picknet_mirror_averages_with_the_mirrored_image():
-    ex = build_extractor(SMALL)
-    for head in ({"type": "heatmap", "width": 8, "dilations": (1, 2), "members": 2}, None):
-        net = PickNet("grasp", ex, head_kwargs=head).eval()
-        x = images(2)
-        with torch.no_grad():
-            plain = net.outputs(x)
-            flipped = net.head_forward(net.features(torch.flip(x, dims=[3])))
-            net.mirror = True
-            both = net.outputs(x)
-            if net.head_type == "heatmap":
-                torch.testing.assert_close(both, (plain + torch.flip(flipped, dims=[-1])) / 2)
-                assert net.score_map(both).shape == (2, 28, 28)
-            else:
-                torch.testing.assert_close(both, (plain + flipped * torch.tensor([-1.0, 1.0])) / 2)
-                with pytest.raises(ValueError, match="no score map"):
-                    net.score_map(both)
-            torch.testing.assert_close(net(x), net.decode(both))
-            # an image and its mirror give mirrored points
-            a, b = net(x), net(torch.flip(x, dims=[3]))
-            torch.testing.assert_close(a * torch.tensor([-1.0, 1.0]), b, atol=1e-5, rtol=0)
-
-
 @pytest.mark.parametrize("spec", [SMALL, ExtractorSpec.resnet18(2)], ids=["small", "resnet18-2"])
 def test_folded_extractor_computes_the_same_features_without_batchnorm(spec):
     ex = build_extractor(spec)
@@ -266,14 +243,12 @@ def test_picknet_for_inference_gives_the_same_outputs(kind, head):
     net = PickNet(kind, ex, head_kwargs=head).eval()
     before = copy.deepcopy(net.state_dict())
     x = images(3)
-    for mirror in (False, True):
-        net.mirror = mirror
-        fast = net.for_inference()
-        assert fast.mirror is mirror and fast.inference_copy and not fast.training
-        assert not any(p.requires_grad for p in fast.parameters())
-        with torch.no_grad():
-            torch.testing.assert_close(fast.outputs(x), net.outputs(x), rtol=1e-4, atol=1e-4)
-            torch.testing.assert_close(fast(x), net(x), rtol=1e-4, atol=1e-5)
+    fast = net.for_inference()
+    assert fast.inference_copy and not fast.training
+    assert not any(p.requires_grad for p in fast.parameters())
+    with torch.no_grad():
+        torch.testing.assert_close(fast.outputs(x), net.outputs(x), rtol=1e-4, atol=1e-4)
+        torch.testing.assert_close(fast(x), net(x), rtol=1e-4, atol=1e-5)
     # the original keeps its BatchNorm, its weights and its gradients' switch
     assert all(torch.equal(v, before[k]) for k, v in net.state_dict().items())
     net.unfreeze()
@@ -452,19 +427,17 @@ def _conv_weights(ex) -> dict:
 def test_pretraining_continues_from_an_extractor_file(tmp_path):
     from bedtask.learning.pretrain import pretrain
 
-    first = pretrain(tmp_path / "a.pt", steps=2, batch_size=2, val_images=2, spec=SMALL, log=lambda _: None)
+    first = pretrain(tmp_path / "a.pt", steps=2, batch_size=2, val_images=2, spec=SMALL)
     start = _conv_weights(load_extractor(tmp_path / "a.pt"))
     # a vanishing learning rate: the continued run starts from, and stays at, the first run's weights
-    rec = pretrain(tmp_path / "b.pt", steps=2, batch_size=2, lr=1e-12, val_images=2, init=tmp_path / "a.pt",
-                   log=lambda _: None)
+    rec = pretrain(tmp_path / "b.pt", steps=2, batch_size=2, lr=1e-12, val_images=2, init=tmp_path / "a.pt")
     after = _conv_weights(load_extractor(tmp_path / "b.pt"))
     assert all(torch.allclose(start[k], after[k], atol=1e-6) for k in start)
     assert rec["spec"] == first["spec"]
     assert rec["init"]["file_sha256"] == first["file_sha256"] and rec["init"]["steps"] == 2
     assert rec["images_seen_total"] == rec["images_seen"] + first["images_seen"] == 8
     # from scratch with the same seed, the weights are not the first run's
-    pretrain(tmp_path / "c.pt", steps=2, batch_size=2, lr=1e-12, val_images=2, spec=SMALL, seed=1,
-             log=lambda _: None)
+    pretrain(tmp_path / "c.pt", steps=2, batch_size=2, lr=1e-12, val_images=2, spec=SMALL, seed=1)
     fresh = _conv_weights(load_extractor(tmp_path / "c.pt"))
     assert not all(torch.allclose(start[k], fresh[k], atol=1e-6) for k in start)
 
@@ -473,14 +446,14 @@ def test_pretraining_continues_from_an_extractor_file(tmp_path):
 def test_pretraining_refuses_an_init_of_another_spec_or_a_resnet_file(tmp_path):
     from bedtask.learning.pretrain import pretrain
 
-    pretrain(tmp_path / "a.pt", steps=1, batch_size=2, val_images=2, spec=SMALL, log=lambda _: None)
+    pretrain(tmp_path / "a.pt", steps=1, batch_size=2, val_images=2, spec=SMALL)
     with pytest.raises(ConfigError, match="not the requested"):
         pretrain(tmp_path / "b.pt", steps=1, batch_size=2, val_images=2, spec=ExtractorSpec.tiny(),
-                 init=tmp_path / "a.pt", log=lambda _: None)
+                 init=tmp_path / "a.pt")
     resnet = tmp_path / "resnet.pth"
     torch.save(torchvision_state_dict(build_extractor(ExtractorSpec.resnet18(3))), resnet)
     with pytest.raises(ConfigError, match="not a torchvision state_dict"):
-        pretrain(tmp_path / "b.pt", steps=1, batch_size=2, val_images=2, init=resnet, log=lambda _: None)
+        pretrain(tmp_path / "b.pt", steps=1, batch_size=2, val_images=2, init=resnet)
     assert not (tmp_path / "b.pt").exists()
 
 
@@ -506,3 +479,40 @@ def test_images_to_tensor():
     t = images_to_tensor(one)
     assert t.shape == (1, 3, 224, 224) and torch.equal(t[0, 1], torch.from_numpy(one[..., 1]))
     assert images_to_tensor([one, one]).shape == (2, 3, 224, 224)
+
+
+def _old_pretraining_lr(lr: float, i: int, n: int, warmup: int = 50) -> float:
+    """The hand-written schedule pre-training used before torch's scheduler (kept to pin the new one)."""
+    import math
+
+    if i < warmup:
+        return lr * (i + 1) / warmup
+    return lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(1.0, (i - warmup) / max(1, n - warmup)))))
+
+
+@pytest.mark.parametrize(("lr", "total"), [(2e-3, 2), (2e-3, 50), (2e-3, 51), (1e-3, 400), (5e-4, 3000)])
+def test_pretraining_learning_rates_are_the_warm_up_and_cosine_step_by_step(lr, total):
+    from bedtask.learning.pretrain import lr_schedule
+
+    opt = torch.optim.AdamW([torch.nn.Parameter(torch.zeros(1))], lr=lr)
+    sched = lr_schedule(opt, total)
+    got = []
+    for _ in range(total):
+        got.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    want = [_old_pretraining_lr(lr, i, total) for i in range(total)]
+    assert got == pytest.approx(want, rel=1e-12, abs=0)
+    # a total read at each step: fitted during the warm-up (as pre-training fits it to its time budget)
+    opt = torch.optim.AdamW([torch.nn.Parameter(torch.zeros(1))], lr=lr)
+    n = {"total": None}
+    sched = lr_schedule(opt, lambda: n["total"] or 10_000)
+    got = []
+    for i in range(total):
+        if i == 15:
+            n["total"] = total
+        got.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    assert got == pytest.approx([_old_pretraining_lr(lr, i, total if i >= 15 else 10_000) for i in range(total)],
+                                rel=1e-12, abs=0)

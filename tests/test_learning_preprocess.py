@@ -40,24 +40,8 @@ def test_preprocess_triplicates_and_resizes():
     assert 0 <= x.min() and x.max() <= 255
     small = preprocess_depth(d, Preprocessing(size=(224, 224)))
     assert small.shape == (224, 224, 3)
-    p = Preprocessing(size=(224, 160), equalize=True)
+    p = Preprocessing(size=(224, 160))
     assert Preprocessing.from_dict(p.to_dict()) == p
-
-
-def test_equalisation_stretches_a_narrow_depth_range_and_keeps_its_order_and_no_return():
-    # a bed top seen at 1.10-1.20 m, farther up the image (a span of 18 grey levels once scaled), a 5 mm blanket
-    # on part of it, and a no-return band: equalised, the span fills most of [0, 255], the blanket's edge grows,
-    # the order and the zeros stay
-    d = np.tile(np.linspace(1.20, 1.10, 480, dtype=np.float32)[:, None], (1, 640))
-    d[200:300, 200:400] -= 0.005
-    d[:40] = 0.0
-    plain = preprocess_depth(d, Preprocessing(size=(640, 480)))[..., 0]
-    eq = preprocess_depth(d, Preprocessing(size=(640, 480), equalize=True))[..., 0]
-    assert np.ptp(plain[40:]) < 20 and np.ptp(eq[40:]) > 200
-    assert np.all(eq[:40] == 0) and np.all(plain[:40] == 0)
-    assert np.all(np.diff(eq[40:, 100]) <= 0)  # monotonic: down the image the bed comes nearer, so darker
-    step_plain, step_eq = plain[250, 190] - plain[250, 210], eq[250, 190] - eq[250, 210]
-    assert step_plain > 0 and step_eq > 5 * step_plain  # the blanket's edge stands out
 
 
 def test_uniform_noise_is_bounded():

@@ -140,7 +140,6 @@ def test_the_grasp_network_learns(trained, data):
     assert curve[-1]["train_loss"] < 0.5 * curve[0]["train_loss"]
     # the held-out figure from cached features is what the checkpoint gives from depth images
     test = Dataset.open(data).filter(rollouts=split["test"], labelled=True)
-    assert not model.net.mirror  # the mirror averaging is off by default
     tp = model.predict_points([s.depth() for s in test])
     terr = np.hypot(*(tp - np.array([s.label for s in test])).T)
     assert abs(terr.mean() - summary["grasp"]["held_out"]["error_px_mean"]) < 1.0
@@ -182,11 +181,10 @@ def test_evaluate_reports_errors_harris_success_and_ablations(trained, data, tmp
                  "ablation_size.png", "ablation_size.csv", "ablation_frozen.png", "report.md", "evaluation.json"):
         assert (tmp_path / name).is_file(), name
     parts = {p["variant"]: p for p in rep["grasp_parts"]}
-    assert list(parts) == ["deployed (5 members, without the mirror)", "with the mirror",
-                           "one member, without the mirror", "one member, with the mirror"]
+    assert list(parts) == ["deployed (5 members)", "one member"]
     deployed = next(iter(parts.values()))
     assert deployed["mean"] == pytest.approx(rep["grasp"]["all"]["grasp_error_px"]["mean"], abs=1e-3)
-    assert "| with the mirror |" in (tmp_path / "report.md").read_text()
+    assert "| one member |" in (tmp_path / "report.md").read_text()
     rows = (tmp_path / "per_image.csv").read_text().splitlines()
     assert rows[0].startswith("sample,robot,rollout,pull")
     assert len(rows) == 1 + rep["grasp"]["all"]["grasp_error_px"]["n"]
@@ -200,11 +198,10 @@ def test_a_heatmap_checkpoint_round_trips(tmp_path):
 
     torch.manual_seed(0)
     net = make_net("grasp", build_extractor(SMALL), GRASP_HEADS["heatmap"]).eval()
-    net.mirror = True
     path = save_model(net, tmp_path / "grasp.pt", Preprocessing(size=INPUT_SIZE))
     m = load_model(path, kind="grasp")
     assert m.net.head_type == "heatmap" and tuple(m.net.head_kwargs["dilations"]) == (1, 2, 4, 1)
-    assert m.net.mirror and m.net.members == 5
+    assert m.net.members == 5 and "mirror" not in m.record
     depth = np.random.default_rng(0).uniform(0.9, 1.4, (480, 640)).astype(np.float32)
     x = torch.from_numpy(preprocess_depth(depth, m.prep).transpose(2, 0, 1)[None].copy())
     with torch.no_grad():
@@ -214,11 +211,20 @@ def test_a_heatmap_checkpoint_round_trips(tmp_path):
     assert p.shape == (2, 28, 28) and np.allclose(p.sum(axis=(1, 2)), 1.0)
     i, j = np.unravel_index(p[0].argmax(), p[0].shape)  # the point is refined within the best cell's 3x3
     assert abs(want[0] / (640 / 28) - (j + 0.5)) <= 1 and abs(want[1] / (480 / 28) - (i + 0.5)) <= 1
-    # a checkpoint from before the mirror option loads without it
+    # a checkpoint from a version with the mirror and equalize options loads when they are false (as the
+    # shipped ones record), and is refused, in one line, when either is true
     ckpt = torch.load(path, weights_only=True)
-    del ckpt["mirror"]
+    ckpt["mirror"], ckpt["preprocessing"]["equalize"] = False, False
     torch.save(ckpt, tmp_path / "old.pt")
-    assert not load_model(tmp_path / "old.pt").net.mirror
+    np.testing.assert_allclose(load_model(tmp_path / "old.pt").predict_points([depth])[0], want, atol=1e-3)
+    for key, where in (("mirror", ckpt), ("equalize", ckpt["preprocessing"])):
+        where[key] = True
+        torch.save(ckpt, tmp_path / f"{key}.pt")
+        with pytest.raises(ConfigError, match=rf"^model checkpoint \S+{key}\.pt is damaged or incompatible: it "
+                                              rf"records (preprocessing )?{key}: true, an option this version no "
+                                              r"longer has[^\n]*$"):
+            load_model(tmp_path / f"{key}.pt")
+        where[key] = False
 
 
 def test_predictions_run_the_inference_copy_and_follow_the_network(tmp_path):
@@ -239,9 +245,8 @@ def test_predictions_run_the_inference_copy_and_follow_the_network(tmp_path):
     np.testing.assert_allclose(first, eager(), atol=1e-3)
     fast = m.inference_net()
     assert fast is not m.net and fast.inference_copy and m.inference_net() is fast  # made once
-    m.net.mirror = True  # as the learned strategy's `mirror` parameter sets it
     np.testing.assert_allclose(m.predict_points([depth])[0], eager(), atol=1e-3)
-    assert m.inference_net() is fast and fast.mirror
+    assert m.inference_net() is fast
     with torch.no_grad():  # new weights (an optimiser step, a load) make a new copy
         m.net.head.score.bias.add_(torch.arange(5.0))
         m.net.extractor.bn1.running_mean.add_(1.0)
@@ -271,7 +276,7 @@ def test_the_default_grasp_network_is_the_heatmap_head(trained):
     assert load_model(out / "success.pt").net.head_type == "regression"
     assert summary["config"]["grasp_head"]["type"] == "heatmap"
     grasp = load_model(out / "grasp.pt").net
-    assert grasp.members == 5 and not grasp.mirror and not load_model(out / "success.pt").net.mirror
+    assert grasp.members == 5
     assert summary["config"]["grasp_head"]["members"] == 5 and "grasp_mirror" not in summary["config"]
 
 

@@ -126,7 +126,7 @@ def test_bad_checkpoints_name_the_file(models, tmp_path):
 
 def test_parameters_are_checked(models):
     m = str(models["grasp"])
-    accepted = r"\(accepted: model, clip, threads, snap, min_height, mirror, reach\)"
+    accepted = r"\(accepted: model, clip, threads, snap, min_height, reach\)"
     with pytest.raises(ConfigError, match=r"has no parameter 'modle' " + accepted):
         make_strategy("learned", {"modle": m})
     with pytest.raises(ConfigError, match="learned: clip must be true or false"):
@@ -135,24 +135,21 @@ def test_parameters_are_checked(models):
         make_strategy("learned", {"model": m, "threads": 0})
     with pytest.raises(ConfigError, match="learned: model must be the path"):
         make_strategy("learned", {"model": 3})
-    with pytest.raises(ConfigError, match="learned: mirror must be true or false"):
-        make_strategy("learned", {"model": m, "mirror": "on"})
+    with pytest.raises(ConfigError, match=r"has no parameter 'mirror'"):
+        make_strategy("learned", {"model": m, "mirror": True})  # a removed option
     with pytest.raises(ConfigError, match="learned: reach must be one of nearest, ignore"):
         make_strategy("learned", {"model": m, "reach": "closest"})
     assert make_strategy("learned", {"model": models["grasp"]}).model_path == models["grasp"]
 
 
-def test_mirror_averages_with_the_mirrored_image(models):
-    # the tiny network always says TARGET; from the mirrored image that is (-x, y) in this image, and the
-    # average of the two is the centre column
-    obs = render(Side.BOTTOM)
-    plain = make_strategy("learned", {"model": str(models["grasp"])}, bed=BED)
-    assert plain.mirror is False  # as the checkpoint says
-    both = make_strategy("learned", {"model": str(models["grasp"]), "mirror": True, "snap": 0, "reach": "ignore"},
-                         bed=BED)
-    assert both.mirror and "mirror=True" in repr(both)
-    r = both.select(obs, Side.BOTTOM)
-    assert r.ok and r.point.u == pytest.approx(320.0, abs=1e-3) and r.point.v == pytest.approx(TARGET_PX[1], abs=1e-3)
+def test_a_checkpoint_recording_the_removed_mirror_option_is_refused(models, tmp_path):
+    ckpt = torch.load(models["grasp"], weights_only=True)
+    ckpt["mirror"] = True
+    old = tmp_path / "mirrored.pt"
+    torch.save(ckpt, old)
+    with pytest.raises(ConfigError, match=r"^pick-point strategy 'learned': .*mirrored\.pt .*records mirror: true, "
+                                          r"an option this version no longer has[^\n]*$"):
+        make_strategy("learned", {"model": str(old)})
 
 
 def test_importing_the_strategies_does_not_import_torch():

@@ -225,37 +225,20 @@ def _existing(ds: Dataset | None, cfg: CollectConfig) -> dict[str, dict]:
     return out
 
 
-class _Progress:
-    def __init__(self, stream: TextIO, total: int, start: int, quiet: bool) -> None:
-        self.stream, self.total, self.start, self.quiet = stream, total, start, quiet
-        self.t0 = time.perf_counter()
-        self.tty = stream.isatty()
-        self.last = 0.0
+def _progress(stream: TextIO, total: int, start: int, quiet: bool):
+    """A :class:`tqdm.tqdm` bar over the frames of all workers (``start``: those already collected, not counted
+    in the rate and ETA) on ``stream``; nothing at all when ``quiet``."""
+    from tqdm import tqdm
 
-    def update(self, counts: dict[str, int], force: bool = False) -> None:
-        if self.quiet:
-            return
-        now = time.perf_counter()
-        if not force and now - self.last < (0.5 if self.tty else 30.0):
-            return
-        self.last = now
-        done = sum(counts.values())
-        new = done - self.start
-        rate = new / max(now - self.t0, 1e-9)
-        eta = (self.total - done) / rate if rate > 0 else float("nan")
-        per = ", ".join(f"{r} {n}" for r, n in counts.items())
-        eta_s = "--" if not np.isfinite(eta) else time.strftime("%M:%S", time.gmtime(eta)) if eta < 3600 else \
-            f"{eta / 3600:.1f} h"
-        line = f"collect: {done}/{self.total} samples ({per}) | {rate:.2f} samples/s | ETA {eta_s}"
-        if self.tty:
-            self.stream.write("\r" + line.ljust(100))
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
+    tty = hasattr(stream, "isatty") and stream.isatty()
+    return tqdm(total=total, initial=start, desc="collect", unit="frame", file=stream, disable=quiet,
+                mininterval=0.5 if tty else 30.0, dynamic_ncols=True)
 
-    def end(self) -> None:
-        if self.tty and not self.quiet:
-            self.stream.write("\n")
+
+def _show(bar, counts: dict[str, int]) -> None:
+    """Move ``bar`` to the frames collected so far, with the count of each robot."""
+    bar.set_postfix_str(", ".join(f"{r} {n}" for r, n in counts.items()), refresh=False)
+    bar.update(sum(counts.values()) - bar.n)
 
 
 def collect(root: str | Path, cfg: CollectConfig, quiet: bool = False, stream: TextIO | None = None,
@@ -293,14 +276,14 @@ def _collect(root: Path, cfg: CollectConfig, quiet: bool, stream: TextIO, comman
                 "labeller": dict(LABELLER)}
         if old:
             if old.get("labeller") != meta["labeller"]:
-                was = old.get("labeller", "the labeller before 2026-12-13")
+                was = old.get("labeller", "an earlier labeller, not recorded")
                 stream.write(f"note: {root} was labelled by another labeller ({was}); new frames get "
                              f"{meta['labeller']}: run `bedtask relabel {root}` afterwards\n")
             if old.get("relabelled"):
                 meta["relabelled"] = old["relabelled"]
         write_json(meta_path, meta)
         start = sum(counts.values())
-        prog = _Progress(stream, cfg.per_robot * len(cfg.robots), start, quiet)
+        prog = _progress(stream, cfg.per_robot * len(cfg.robots), start, quiet)
         todo = [r for r in cfg.robots if counts[r] < cfg.per_robot]
         t0 = time.perf_counter()
         ctx = mp.get_context("spawn")
@@ -318,7 +301,7 @@ def _collect(root: Path, cfg: CollectConfig, quiet: bool, stream: TextIO, comman
                 if counts[robot] < cfg.per_robot:
                     writer.append(payload)
                     counts[robot] += 1
-                prog.update(counts)
+                _show(prog, counts)
             elif kind == "done":
                 running.discard(robot)
             else:
@@ -341,14 +324,14 @@ def _collect(root: Path, cfg: CollectConfig, quiet: bool, stream: TextIO, comman
                         if r in running:
                             error = error or f"the {r} worker died (exit code {procs[r].exitcode})"
                             running.discard(r)
-                    prog.update(counts)
+                    _show(prog, counts)
         finally:
             for p in procs.values():
                 if p.is_alive():
                     p.terminate()
                 p.join(timeout=5)
-        prog.update(counts, force=True)
-        prog.end()
+            _show(prog, counts)
+            prog.close()
     wall = time.perf_counter() - t0
     if error:
         raise RuntimeError(error)

@@ -226,8 +226,7 @@ def _refuse_seen(rollouts: list[str], records: list[tuple[Path, dict]], data) ->
 
 
 def _parts(grasp, depths: list, labels: list, batch: int = 16) -> list[dict]:
-    """Held-out error of the deployed grasp network and of its parts: without the mirror averaging, and
-    one member of an ensemble head alone (with and without the mirror)."""
+    """Held-out error of the deployed grasp network and, for an ensemble head, of one member alone."""
     import torch
 
     from .nets import from_target
@@ -236,19 +235,14 @@ def _parts(grasp, depths: list, labels: list, batch: int = 16) -> list[dict]:
     if not depths:
         return []
     y = np.asarray(labels, float)
-    outs, mirrored = [], []
+    outs = []
     with torch.no_grad():
         for i in range(0, len(depths), batch):
-            x = grasp.inputs(depths[i:i + batch])
-            outs.append(net.head_forward(net.features(x)))
-            mirrored.append(net.unmirror(net.head_forward(net.features(torch.flip(x, dims=[3])))))
-    out, mir = torch.cat(outs), torch.cat(mirrored)
-    both = (out + mir) / 2
-    variants = [(f"deployed ({net.members} member{'s' if net.members > 1 else ''}, "
-                 f"{'with' if net.mirror else 'without'} the mirror)", both if net.mirror else out),
-                ("without the mirror" if net.mirror else "with the mirror", out if net.mirror else both)]
+            outs.append(net.outputs(grasp.inputs(depths[i:i + batch])))
+    out = torch.cat(outs)
+    variants = [(f"deployed ({net.members} member{'s' if net.members > 1 else ''})", out)]
     if net.members > 1:
-        variants += [("one member, without the mirror", out[:, 0]), ("one member, with the mirror", both[:, 0])]
+        variants.append(("one member", out[:, 0]))
     res = []
     w, h = grasp.image_size
     for name, o in variants:

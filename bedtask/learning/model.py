@@ -8,11 +8,12 @@ train/test split (rollout ids) and the training metrics::
 
     {"format": "bedtask-picknet/1", "kind": "grasp" | "success", "extractor": {"spec": ..., "state_dict": ...},
      "head": {"kwargs": ..., "state_dict": ...}, "input_size": [w, h], "image_size": [640, 480],
-     "preprocessing": {...}, "mirror": bool, "config": {...}, "split": {"train": [...], "test": [...]},
+     "preprocessing": {...}, "config": {...}, "split": {"train": [...], "test": [...]},
      "metrics": {...}}
 
-``mirror`` (absent in older files: false) makes the network average its output with the mirrored
-image's (:class:`~bedtask.learning.nets.PickNet`).
+Older files may also record ``"mirror": false`` and ``"equalize": false`` (in the preprocessing), options
+this version no longer has; a file that sets either true is refused, since this version would predict
+differently from the network it was trained as.
 
 :func:`load_model` turns a missing, foreign, damaged or incompatible file into a
 :class:`~bedtask.errors.ConfigError` of one line that names the file and the first problem: the file is
@@ -57,7 +58,6 @@ def save_model(net, path: str | Path, prep: Preprocessing, image_size: tuple[int
         "head": {"kwargs": dict(net.head_kwargs),
                  "state_dict": {k: v.detach().cpu() for k, v in net.head.state_dict().items()}},
         "input_size": list(net.input_size), "image_size": list(image_size), "preprocessing": prep.to_dict(),
-        "mirror": bool(net.mirror),
         **record,
     }
     tmp = path.with_name(path.name + ".tmp")
@@ -117,15 +117,13 @@ class LoadedModel:
 
     def inference_net(self):
         """What the predictions run: :meth:`~bedtask.learning.nets.PickNet.for_inference` of :attr:`net`,
-        made on first use and again whenever :attr:`net`'s weights have changed since, with
-        :attr:`net`'s current ``mirror``.  :attr:`net` itself stays the trainable, saveable network."""
+        made on first use and again whenever :attr:`net`'s weights have changed since.  :attr:`net` itself
+        stays the trainable, saveable network."""
         # every in-place change of a tensor (an optimiser step, load_state_dict) bumps its _version
         version = tuple(t._version for t in (*self.net.parameters(), *self.net.buffers()))
         if self._fast is None or self._fast[1] != version:
             self._fast = (self.net.for_inference(), version)
-        fast = self._fast[0]
-        fast.mirror = self.net.mirror
-        return fast
+        return self._fast[0]
 
     def inputs(self, depths: Sequence[np.ndarray]):
         """Preprocessed network input ``(B, 3, H, W)`` for depth images in metres."""
@@ -252,14 +250,23 @@ def _mapping(record: dict, key: str, where: str, keys: tuple[str, ...] = ()) -> 
     return value
 
 
+def _removed_option(value: Any, name: str) -> None:
+    """An option older versions recorded (absent or false here): true is refused, with one line."""
+    if value is True:
+        raise ConfigError(f"it records {name}: true, an option this version no longer has (it would predict "
+                          f"differently from the network it was trained as); retrain, or use a checkpoint "
+                          f"without {name}")
+    if value is not None and value is not False:
+        raise ConfigError(f"{name} must be false or absent, got {_short(value)}")
+
+
 def _preprocessing(d: dict) -> Preprocessing:
-    cutoff, size, equalize = d.get("cutoff"), d.get("size"), d.get("equalize")
+    cutoff, size = d.get("cutoff"), d.get("size")
     if (not isinstance(cutoff, int | float) or isinstance(cutoff, bool) or not np.isfinite(cutoff)
             or not cutoff > 0):
         raise ConfigError(f"preprocessing cutoff must be a positive number of metres, got {_short(cutoff)}")
-    if not isinstance(equalize, bool):
-        raise ConfigError(f"preprocessing equalize must be true or false, got {_short(equalize)}")
-    return Preprocessing(float(cutoff), _size(size, "preprocessing size"), equalize)
+    _removed_option(d.get("equalize"), "preprocessing equalize")
+    return Preprocessing(float(cutoff), _size(size, "preprocessing size"))
 
 
 def _check_state(expected: dict, state: dict, what: str) -> None:
@@ -313,10 +320,8 @@ def _build_checked(ckpt: dict):
                           "(a bedtask checkpoint has one)")
     input_size = _size(ckpt["input_size"], "input_size")
     image_size = _size(ckpt["image_size"], "image_size")
-    prep = _preprocessing(_mapping(ckpt, "preprocessing", "", ("cutoff", "size", "equalize")))
-    mirror = ckpt.get("mirror", False)
-    if not isinstance(mirror, bool):
-        raise ConfigError(f"mirror must be true or false, got {_short(mirror)}")
+    prep = _preprocessing(_mapping(ckpt, "preprocessing", "", ("cutoff", "size")))
+    _removed_option(ckpt.get("mirror"), "mirror")
     if prep.size != input_size:
         raise ConfigError(f"its network takes {input_size[0]}x{input_size[1]} inputs but its preprocessing resizes "
                           f"images to {prep.size[0]}x{prep.size[1]}: no image could be fed to it")
@@ -327,7 +332,7 @@ def _build_checked(ckpt: dict):
         fw, fh = extractor.feature_size(*input_size)
         if fw < 1 or fh < 1:
             raise ConfigError(f"input_size {input_size[0]}x{input_size[1]} is too small for its extractor")
-        net = PickNet(ckpt["kind"], extractor, kwargs, input_size=input_size, mirror=mirror)
+        net = PickNet(ckpt["kind"], extractor, kwargs, input_size=input_size)
         _check_state(net.extractor.state_dict(), ext["state_dict"], "extractor")
         _check_state(net.head.state_dict(), head["state_dict"], "head")
         net.extractor.load_state_dict(ext["state_dict"], strict=True)

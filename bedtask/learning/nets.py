@@ -624,11 +624,6 @@ class PickNet(nn.Module):
     stays in eval mode even when the network is put in train mode, so its
     BatchNorm statistics do not drift.  ``input_size`` is the ``(width, height)``
     the head's dense layer is sized for.
-
-    With ``mirror``, :meth:`outputs` (and so :meth:`forward`) also runs the image mirrored about its
-    vertical axis — the mirror is one of the training augmentations, a view of the bed from its
-    other side — maps that output back (a score map flipped left-right, a point's ``x`` negated) and
-    averages the two: test-time augmentation, at twice the extractor's cost.
     """
 
     def __init__(
@@ -638,7 +633,6 @@ class PickNet(nn.Module):
         head_kwargs: Mapping[str, Any] | None = None,
         freeze_extractor: bool = True,
         input_size: tuple[int, int] = INPUT_SIZE,
-        mirror: bool = False,
     ) -> None:
         super().__init__()
         if kind not in KINDS:
@@ -657,7 +651,6 @@ class PickNet(nn.Module):
         if head_type == "heatmap" and kind != "grasp":
             raise ConfigError(f"the {kind} network needs the regression head, not a heatmap head")
         self.head_type = head_type
-        self.mirror = bool(mirror)
         #: an inference copy made by :meth:`for_inference` (BatchNorm folded away, channels-last): not to be
         #: trained or saved
         self.inference_copy = False
@@ -693,12 +686,11 @@ class PickNet(nn.Module):
         return self.train(self.training)
 
     def for_inference(self) -> PickNet:
-        """An equivalent copy for prediction only, in about 0.85× the time on a CPU at batch 1: the extractor's
+        """An equivalent copy for prediction only, faster on a CPU: the extractor's
         BatchNorm folded into its convolutions (:meth:`FeatureExtractor.folded`) and every layer in the
         channels-last memory format, which oneDNN's convolutions take without reordering.  Its outputs
         equal this network's to float rounding (``tests/test_learning_nets.py``); it has no gradients
-        and must not be trained or saved (keep this network for that).  ``mirror`` is copied: set it on
-        the copy to change it there."""
+        and must not be trained or saved (keep this network for that)."""
         # the memo makes the deep copy take the folded extractor instead of copying the original's
         net = copy.deepcopy(self, {id(self.extractor): self.extractor.folded()})
         net.freeze().requires_grad_(False)
@@ -725,21 +717,8 @@ class PickNet(nn.Module):
         return getattr(self.head, "members", 1)
 
     def outputs(self, x: Tensor) -> Tensor:
-        """The raw head output for ``(B, 3, H, W)`` images: :meth:`head_forward` of their :meth:`features`,
-        averaged with the mirrored image's when ``mirror`` is set."""
-        if not self.mirror:
-            return self.head_forward(self.features(x))
-        out = self.head_forward(self.features(torch.cat([x, torch.flip(x, dims=[3])])))
-        return (out[: len(x)] + self.unmirror(out[len(x):])) / 2
-
-    def unmirror(self, out: Tensor) -> Tensor:
-        """The raw head output of a mirrored image, mapped back to the image: a score map flipped left-right,
-        a point's ``x`` (``u/W - 0.5``) negated; a success logit is unchanged."""
-        if self.head_type == "heatmap":
-            return torch.flip(out, dims=[-1])  # the score map's columns are the image's
-        if self.kind == "grasp":
-            return out * torch.tensor([-1.0, 1.0], dtype=out.dtype, device=out.device)
-        return out
+        """The raw head output for ``(B, 3, H, W)`` images: :meth:`head_forward` of their :meth:`features`."""
+        return self.head_forward(self.features(x))
 
     def decode(self, out: Tensor) -> Tensor:
         """Raw head output -> ``(B, 2)`` normalised pick points (grasp) or ``(B, 1)`` logits (success)."""

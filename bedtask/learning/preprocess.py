@@ -8,10 +8,6 @@ Preprocessing (:func:`preprocess_depth`), in the paper's order:
 3. the single channel is triplicated;
 4. the image is resized to the network's input (448 × 448 for the paper's YOLO).
 
-The authors' code also equalised each channel's histogram; that is optional
-here (``equalize=False``, since the paper's text does not mention it); a
-checkpoint that records ``equalize: true`` still gets it.
-
 Augmentation (:func:`augment`) makes 10 images from each one: the original and
 four noisy copies — uniform noise in [-4, 4], Gaussian noise σ = 15, black dots
 on 0.4 % of the pixels, black-or-white dots on 0.4 % — each also mirrored
@@ -37,16 +33,15 @@ class Preprocessing:
 
     cutoff: float = DEPTH_CUTOFF
     size: tuple[int, int] = (448, 448)
-    equalize: bool = False
 
     def to_dict(self) -> dict:
         """JSON-friendly form."""
-        return {"cutoff": self.cutoff, "size": list(self.size), "equalize": self.equalize}
+        return {"cutoff": self.cutoff, "size": list(self.size)}
 
     @classmethod
     def from_dict(cls, d: dict) -> Preprocessing:
         """Inverse of :meth:`to_dict`."""
-        return cls(float(d["cutoff"]), tuple(int(x) for x in d["size"]), bool(d["equalize"]))
+        return cls(float(d["cutoff"]), tuple(int(x) for x in d["size"]))
 
 
 def scale_depth(depth: np.ndarray, cutoff: float = DEPTH_CUTOFF) -> np.ndarray:
@@ -69,8 +64,6 @@ def preprocess_depth(depth: np.ndarray, prep: Preprocessing = Preprocessing()) -
 def to_network_input(scaled: np.ndarray, prep: Preprocessing = Preprocessing()) -> np.ndarray:  # noqa: B008
     """Steps 3-4 on an already scaled (and possibly augmented) single-channel image."""
     img = np.clip(scaled, 0, 255).astype(np.float32)
-    if prep.equalize:
-        img = cv2.equalizeHist(np.round(img).astype(np.uint8)).astype(np.float32)
     w, h = prep.size
     img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
     return np.repeat(img[..., None], 3, axis=2)

@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import logging
 import math
 import platform
 import sys
@@ -65,6 +66,8 @@ from bedtask.learning.nets import (
     load_extractor,
     save_extractor,
 )
+
+log = logging.getLogger(__name__)
 
 #: The element types of the scene-classification target, in label order.
 ELEMENTS = ("ramp", "table", "box", "bump", "sheet", "fold", "holes")
@@ -390,6 +393,29 @@ def recalibrate_batchnorm(extractor: FeatureExtractor, rng: np.random.Generator,
 
 # ----------------------------------------------------------------------------- training
 
+#: Steps of the linear learning-rate warm-up; the cosine then decays to :data:`LR_FLOOR` of the peak.
+WARMUP = 50
+LR_FLOOR = 0.02
+
+
+def warmup_cosine(step: int, total: int, warmup: int = WARMUP) -> float:
+    """The learning rate of ``step`` (from 0) as a fraction of the peak: a linear warm-up over ``warmup`` steps,
+    then a cosine from 1 down to :data:`LR_FLOOR` at ``total`` steps (and the floor after)."""
+    if step < warmup:
+        return (step + 1) / warmup
+    done = min(1.0, (step - warmup) / max(1, total - warmup))
+    return LR_FLOOR + (1 - LR_FLOOR) * 0.5 * (1 + math.cos(math.pi * done))
+
+
+def lr_schedule(opt: torch.optim.Optimizer, total) -> torch.optim.lr_scheduler.LambdaLR:
+    """:func:`warmup_cosine` as a scheduler of ``opt`` (stepped once after each optimiser step); ``total``: the
+    number of steps, or a function returning it, read at each step (pre-training fits it to its time budget
+    during the warm-up, which does not depend on it)."""
+    n = total if callable(total) else (lambda: total)
+    return torch.optim.lr_scheduler.LambdaLR(opt, lambda step: warmup_cosine(step, n()))
+
+
+
 def pretrain(
     out: Path,
     minutes: float = 10.0,
@@ -399,7 +425,6 @@ def pretrain(
     lr: float = 2e-3,
     val_images: int = 96,
     spec: ExtractorSpec | None = None,
-    log=print,
     init: str | Path | None = None,
 ) -> dict:
     """Train, save the extractor to ``out`` and its record to ``out.with_suffix('.json')``; return the record.
@@ -412,7 +437,12 @@ def pretrain(
     saved), the same warm-up and cosine, and training scenes the earlier run did not see (drawn from
     ``[seed, 4]`` instead of ``seed``); the validation scenes are the same.  The record keeps the earlier
     run's (``init``), and ``images_seen_total`` counts both.
+
+    Progress is a :func:`~bedtask.learning.log.progress` bar and messages go to this module's logger
+    (``python -m bedtask.learning.pretrain`` prints them, :func:`~bedtask.learning.log.log_to_terminal`).
     """
+    from .log import progress
+
     t_start = time.perf_counter()
     torch.manual_seed(seed)
     if init is not None:
@@ -428,8 +458,10 @@ def pretrain(
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=1e-4)
     val = [make_batch(np.random.default_rng([seed, 1, i]), 32) for i in range(max(1, val_images // 32))]
     budget = minutes * 60.0 - (time.perf_counter() - t_start) - 30.0  # leave time for validation and saving
-    warmup = 50
+    warmup = WARMUP
     total = steps
+    sched = lr_schedule(opt, lambda: total if total is not None else 10_000)
+    bar = progress(total=total, desc="pre-training", unit="step")
     step = 0
     ema: dict[str, float] = {}
     history = []
@@ -437,18 +469,15 @@ def pretrain(
     t_data = 0.0
     small, full = SMALL_SIZE, INPUT_SIZE[0]
 
-    def lr_at(i: int, n: int) -> float:
-        if i < warmup:
-            return lr * (i + 1) / warmup
-        return lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(1.0, (i - warmup) / max(1, n - warmup)))))
-
     while True:
         if total is None and step == 15:  # fit the number of steps to the time budget
             per_small = (time.perf_counter() - t_train) / step
             per_full = per_small * (full / small) ** 2
             total = max(step + 1, int(budget / (SMALL_FRACTION * per_small + (1 - SMALL_FRACTION) * per_full)))
-            log(f"{per_small:.2f} s/step at {small}x{small}, ~{per_full:.2f} at {full}x{full} -> {total} steps "
-                f"in {minutes:g} min")
+            log.info(f"{per_small:.2f} s/step at {small}x{small}, ~{per_full:.2f} at {full}x{full} -> {total} "
+                     f"steps in {minutes:g} min")
+            bar.total = total
+            bar.refresh()
         if total is not None and step >= total:
             break
         size = small if step < SMALL_FRACTION * (total if total is not None else 1e9) else full
@@ -457,25 +486,26 @@ def pretrain(
         t0 = time.perf_counter()
         batch = make_batch(rng, batch_size, size)
         t_data += time.perf_counter() - t0
-        for g in opt.param_groups:
-            g["lr"] = lr_at(step, total if total is not None else 10_000)
         loss = losses(heads(extractor(batch["image"])), batch)
         opt.zero_grad(set_to_none=True)
         loss["total"].backward()
+        lr_now = opt.param_groups[0]["lr"]
         opt.step()
+        sched.step()
         for k, v in loss.items():
             ema[k] = v.item() if k not in ema else 0.98 * ema[k] + 0.02 * v.item()
         step += 1
+        bar.update(1)
         if step % 50 == 0 or step == 1:
             elapsed = time.perf_counter() - t_train
-            log(f"step {step}/{total or '?'} {size}px {elapsed:5.0f} s  lr {opt.param_groups[0]['lr']:.1e}  "
-                + "  ".join(f"{k} {v:.4f}" for k, v in ema.items()))
+            bar.set_postfix_str(f"{size}px lr {lr_now:.1e} loss {ema['total']:.4f}", refresh=False)
             history.append({"step": step, "size": size, "time_s": round(elapsed, 1),
                             **{k: round(v, 5) for k, v in ema.items()}})
+    bar.close()
     train_s = time.perf_counter() - t_train
     recalibrate_batchnorm(extractor, np.random.default_rng([seed, 2]), 8, 16)
     metrics = evaluate(extractor, heads, val)
-    log("validation: " + "  ".join(f"{k} {v:.4f}" for k, v in metrics.items()))
+    log.info("validation: " + "  ".join(f"{k} {v:.4f}" for k, v in metrics.items()))
     n_small = min(step, math.ceil(SMALL_FRACTION * step))
     record = {
         "task": TASK_NAME,
@@ -497,7 +527,7 @@ def pretrain(
         "images_seen": step * batch_size,
         "images_seen_total": step * batch_size + (init_record["images_seen_total"] if init_record else 0),
         "init": init_record,
-        "optimizer": f"AdamW lr {lr} (linear warm-up {warmup} steps, cosine to 2%), weight decay 1e-4",
+        "optimizer": f"AdamW lr {lr} (linear warm-up {warmup} steps, cosine to {LR_FLOOR:.0%}), weight decay 1e-4",
         "batchnorm": "statistics re-estimated after training on 8 batches of 16 scenes at 224x224",
         "minutes_budget": minutes,
         "train_time_s": round(train_s, 1),
@@ -517,7 +547,7 @@ def pretrain(
     record["file_bytes"] = path.stat().st_size
     record["file_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
     Path(out).with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
-    log(f"saved {path} ({record['file_bytes'] / 1e6:.2f} MB) and {Path(out).with_suffix('.json')}")
+    log.info(f"saved {path} ({record['file_bytes'] / 1e6:.2f} MB) and {Path(out).with_suffix('.json')}")
     return record
 
 
@@ -551,6 +581,7 @@ def save_preview(path: Path, seed: int = 0, n: int = 8) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Command line: ``python -m bedtask.learning.pretrain --out PATH [--minutes M] [--seed S]``."""
+    from .log import log_to_terminal
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="extractor file to write (JSON record beside it)")
     ap.add_argument("--minutes", type=float, default=10.0, help="time budget (default 10)")
@@ -569,6 +600,7 @@ def main(argv: list[str] | None = None) -> int:
         save_preview(args.preview, args.seed)
         print(f"wrote {args.preview}")
         return 0
+    log_to_terminal()
     try:
         pretrain(args.out, args.minutes, args.seed, args.steps, args.batch, args.lr, init=args.init)
     except ConfigError as e:

@@ -86,11 +86,9 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
     src, cfg, ds, split = _finetune_source(model, data, steps, threads, lr)
     rec = src.record
     net, prep = src.net, src.prep
-    mirror, net.mirror = net.mirror, False  # the checkpoint's own mirror setting, kept
     held_before = rec.get("metrics", {}).get("held_out", {})
     tuned = _finetune_stage(net, ds.filter(rollouts=split["train"]), ds.filter(rollouts=split["test"]), prep, cfg,
                             float(rec.get("metrics", {}).get("best", {}).get("reg", 0.0)), held_before)
-    net.mirror = mirror
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if selection is not None:
@@ -184,7 +182,6 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
                "checkpoint": str(folder / "grasp.pt")}
         table.append(row)
         folder.mkdir(exist_ok=True)
-        cand.mirror = src.net.mirror
         save_model(cand, folder / "grasp.pt", prep, image_size=src.image_size, config=c_cfg.to_dict(),
                    split={"train": fit_r, "test": split["test"]}, validation=val_r, data=str(data),
                    metrics={"best": best, "validation": row,

@@ -2,9 +2,8 @@
 
 The network (:mod:`bedtask.learning.nets`: a pre-trained feature extractor
 plus a head — the shipped one is an ensemble of heads that score every feature
-cell, averaged, and takes the best cell (``mirror`` also averages over the
-mirrored image), trained on the frozen extractor's features and then fine-tuned
-whole;
+cell, averaged, and takes the best cell, trained on the frozen extractor's
+features and then fine-tuned whole;
 the paper's regresses with two convolution and two dense layers) sees
 only the depth image, preprocessed as it was in training (the checkpoint
 carries its own :class:`~bedtask.learning.preprocess.Preprocessing`: the 1.4 m
@@ -96,9 +95,6 @@ class LearnedStrategy(PickPointStrategy):
     reach:
         ``"nearest"`` (default): a point whose grasp point is out of the arm's reach becomes the blanket
         within reach nearest to it; ``"ignore"``: the point is left to the driver (which refuses it).
-    mirror:
-        average the network's output with the mirrored image's (test-time augmentation, twice the
-        extractor's time); default ``None``: as the checkpoint says (the shipped one: off).
     """
 
     name = "learned"
@@ -111,15 +107,13 @@ class LearnedStrategy(PickPointStrategy):
         "snap": number(120.0, "move a prediction off the blanket to the nearest blanket pixel this near, pixels",
                        lo=0.0),
         "min_height": number(0.01, "blanket = more than this above the bed top, m", lo=0.0),
-        "mirror": flag(None, "average with the mirrored image's output (null: as the checkpoint says)",
-                       nullable=True),
         "reach": choice("nearest", "a point out of reach: the blanket within reach nearest to it, or the point",
                         ("nearest", "ignore")),
     }
     validate_by_building = False  # it loads the network: validate checks the declarations (the model exists)
 
     def __init__(self, model: str | os.PathLike | None = None, clip: bool = True, threads: int = 1,
-                 snap: float = 120.0, min_height: float = 0.01, mirror: bool | None = None,
+                 snap: float = 120.0, min_height: float = 0.01,
                  reach: str = "nearest") -> None:
         super().__init__()
         n = "learned"
@@ -138,9 +132,6 @@ class LearnedStrategy(PickPointStrategy):
         except ConfigError as exc:
             raise ConfigError(f"pick-point strategy 'learned': {exc}") from None
         self.model_path: Path = self.model.path
-        if mirror is not None:
-            self.model.net.mirror = check_bool(n, "mirror", mirror)
-        self.mirror = self.model.net.mirror
 
     def check_camera(self, camera) -> None:
         """Refuse, with a :class:`~bedtask.errors.ConfigError`, a camera whose depth images are not of the size
@@ -206,4 +197,4 @@ class LearnedStrategy(PickPointStrategy):
 
     def __repr__(self) -> str:
         return (f"LearnedStrategy(model={str(self.model_path)!r}, clip={self.clip}, threads={self.threads}, "
-                f"snap={self.snap}, min_height={self.min_height}, mirror={self.mirror}, reach={self.reach!r})")
+                f"snap={self.snap}, min_height={self.min_height}, reach={self.reach!r})")
