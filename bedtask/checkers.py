@@ -208,10 +208,7 @@ class LearnedChecker(CoverageChecker):
         """Refuse, with a :class:`~bedtask.errors.ConfigError`, a camera whose depth images are not of the size
         the network was trained on (``camera``: a driver, its ``intrinsics`` or ``(width, height)``; a driver
         that does not say is not checked): call it when the run is built, before anything moves."""
-        try:
-            self.model.check_camera(camera)
-        except ConfigError as exc:
-            raise ConfigError(f"coverage checker 'learned': {exc}") from None
+        self.model.check_camera(camera, user="coverage checker 'learned'")
 
     def measure(self, obs: Observation, side: Side, bed: BedGeometry) -> float:
         if not isinstance(obs, Observation):

@@ -94,10 +94,11 @@ class LoadedModel:
         self.path = path
         self._fast = None  # (net.for_inference(), the version of net's weights it was made from)
 
-    def check_camera(self, camera: Any) -> None:
+    def check_camera(self, camera: Any, user: str | None = None) -> None:
         """Refuse (:class:`~bedtask.errors.ConfigError`) a camera whose depth images are not of the size this
         network was trained on; ``camera`` is a :class:`~bedtask.types.CameraIntrinsics`, ``(width, height)``,
-        or anything with an ``intrinsics`` attribute (a driver; one without it is not checked).
+        or anything with an ``intrinsics`` attribute (a driver; one without it is not checked).  ``user`` (e.g.
+        ``"pick-point strategy 'learned'"``) starts the message.
 
         The images are resized to the network's input, so another size would run, but the pick point comes
         back in the training camera's pixels and the network has only seen that camera's view: every
@@ -112,8 +113,8 @@ class LoadedModel:
             return
         if size != self.image_size:
             w, h = self.image_size
-            raise ConfigError(f"the {self.kind} network {self.path} was trained on {w}x{h} depth images; "
-                              f"this camera's are {size[0]}x{size[1]}")
+            raise ConfigError(f"{user + ': ' if user else ''}the {self.kind} network {self.path} was trained on "
+                              f"{w}x{h} depth images; this camera's are {size[0]}x{size[1]}")
 
     def inference_net(self):
         """What the predictions run: :meth:`~bedtask.learning.nets.PickNet.for_inference` of :attr:`net`,

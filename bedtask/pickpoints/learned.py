@@ -137,10 +137,7 @@ class LearnedStrategy(PickPointStrategy):
         """Refuse, with a :class:`~bedtask.errors.ConfigError`, a camera whose depth images are not of the size
         the network was trained on (``camera``: a driver, its ``intrinsics`` or ``(width, height)``; a driver
         that does not say is not checked): call it when the run is built, before anything moves."""
-        try:
-            self.model.check_camera(camera)
-        except ConfigError as exc:
-            raise ConfigError(f"pick-point strategy 'learned': {exc}") from None
+        self.model.check_camera(camera, user="pick-point strategy 'learned'")
 
     def predict(self, depth: np.ndarray) -> tuple[float, float, float]:
         """``(u, v, ms)``: the network's raw pick point for one depth image and the inference time."""
