@@ -7,6 +7,11 @@ the cloth slipped, the target is out of reach) from a fault of the robot.
 from __future__ import annotations
 
 
+def clip(text: str, limit: int = 40) -> str:
+    """``text`` cut to ``limit`` characters (an ellipsis marks the cut), for quoting values in one-line errors."""
+    return text if len(text) <= limit else text[:limit - 1] + "…"
+
+
 class BedtaskError(Exception):
     """Base of every error bedtask raises on purpose."""
 

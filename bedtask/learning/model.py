@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, clip
 from .preprocess import Preprocessing, preprocess_depth
 
 FORMAT = "bedtask-picknet/1"
@@ -226,8 +226,7 @@ def _first_line(exc: BaseException) -> str:
 
 
 def _short(value: Any) -> str:
-    text = repr(value) if not isinstance(value, str) else value
-    return text if len(text) <= 40 else text[:37] + "..."
+    return clip(value if isinstance(value, str) else repr(value), 40)
 
 
 def _size(value: Any, what: str) -> tuple[int, int]:

@@ -89,6 +89,8 @@ from urllib.parse import parse_qs
 import cv2
 import numpy as np
 
+from ..errors import clip
+
 log = logging.getLogger(__name__)
 
 #: Longest a long poll of ``/api/state`` is held, seconds.
@@ -413,14 +415,9 @@ class ClickServer:
         self.closed_at = time.monotonic()
 
 
-def _cut(text: str, limit: int) -> str:
-    """``text``, cut to ``limit`` characters."""
-    return text if len(text) <= limit else text[:limit - 1] + "…"
-
-
 def _short(value: object, limit: int = 40) -> str:
     """``repr(value)``, cut to ``limit`` characters."""
-    return _cut(repr(value), limit)
+    return clip(repr(value), limit)
 
 
 def _no_constant(name: str) -> float:
@@ -528,7 +525,7 @@ class _Handler(BaseHTTPRequestHandler):
             status = HTTPStatus(code)
         except ValueError:
             status = HTTPStatus.BAD_REQUEST
-        self._error(status, _cut(message, 120) if message else status.phrase)
+        self._error(status, clip(message, 120) if message else status.phrase)
 
     # -- replies ------------------------------------------------------------------
     def _send(self, status: int, body: bytes, ctype: str, headers: tuple[tuple[str, str], ...] = ()) -> None:
@@ -634,7 +631,7 @@ class _Handler(BaseHTTPRequestHandler):
         except RecursionError:
             raise _Refused(HTTPStatus.BAD_REQUEST, "the body is not JSON: nested too deep") from None
         except ValueError as exc:  # also UnicodeDecodeError and json.JSONDecodeError
-            raise _Refused(HTTPStatus.BAD_REQUEST, f"the body is not JSON: {_cut(str(exc), 120)}") from None
+            raise _Refused(HTTPStatus.BAD_REQUEST, f"the body is not JSON: {clip(str(exc), 120)}") from None
 
     # -- routes ---------------------------------------------------------------------
     def _dispatch(self) -> None:
