@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The strategy comparison of issues 4 and 5: the paper's tree with analytic, harris, oracle and random on the
+# The strategy comparison of docs/comparison.md: the paper's tree with analytic, harris, oracle and random on the
 # simulated HSR and Fetch, then the learned grasp network with its success-network check
 # (trees/bed_making_learned.yaml); the same seeds for every strategy; one robot per core.
 #   bash benchmarks/compare_strategies.sh [ROLLOUTS] [OUT]      (default 20 rollouts into runs/compare)
