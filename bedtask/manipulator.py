@@ -184,6 +184,12 @@ class Manipulator(abc.ABC):
     name: str = "robot"
     #: How far past the bed's centre line (m) the arm reaches from the near side (see :meth:`workspace`).
     reach_beyond_centre: float = 0.05
+    #: Whether rollouts may run at the same time, each on its own instance in its own worker process (a
+    #: simulation: ``bedtask run --workers N``); ``False`` for a driver of one real robot.
+    parallel_rollouts: bool = False
+    #: The workers ``bedtask run`` uses when none are asked for: a number, or ``"cores"`` (one per CPU core;
+    #: a simulation whose rollouts take seconds).
+    default_workers: int | str = 1
 
     def __init__(self, bed: BedGeometry | None = None) -> None:
         self.bed = bed or BedGeometry()

@@ -359,6 +359,7 @@ class StubDriver(Manipulator):
 
     name = "stub"
     capabilities = frozenset({SIMULATED_TRUTH, SEEDED_RESET})
+    parallel_rollouts = True  # on request: a stub's rollout is quicker than starting a worker
     #: building a stub is cheap: ``bedtask validate`` builds one to check a task file's ``drivers: stub:``
     validate_by_building = True
 

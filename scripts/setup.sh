@@ -46,9 +46,9 @@ if [ ! -x .venv/bin/python ]; then
   echo "[setup] creating .venv with $($PY --version)"
   "$PY" -m venv .venv
 fi
-# everything: the simulation and the networks ([sim], [learning]); --ros adds the robots' kinematics ([ros]),
-# --test the test tools ([test])
-extras="sim,learning"
+# everything: the simulation, the networks, Ray and the statistics ([sim], [learning], [dist], [stats]);
+# --ros adds the robots' kinematics ([ros]), --test the test tools ([test])
+extras="sim,learning,dist,stats"
 [ "$WITH_ROS" = 1 ] && extras+=",ros"
 [ "$WITH_TEST" = 1 ] && extras+=",test"
 extras="[$extras]"

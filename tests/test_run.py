@@ -13,7 +13,17 @@ import py_trees
 import pytest
 
 from bedtask import cli
-from bedtask.run import Overrides, Progress, format_summary, read_results, replay, resolve, run_task, summarise
+from bedtask.run import (
+    Overrides,
+    Progress,
+    format_summary,
+    read_results,
+    read_timing,
+    replay,
+    resolve,
+    run_task,
+    summarise,
+)
 from bedtask.trees import load
 from drivers.stub import StubDriver
 
@@ -22,9 +32,19 @@ PAPER = ROOT / "trees" / "bed_making.yaml"
 STUB = ROOT / "tests" / "data" / "trees" / "stub_truth.yaml"
 
 ROLLOUT_KEYS = {"rollout", "seed", "robot", "strategy", "blanket", "coverage_start", "coverage_end", "grasps",
-                "attempts", "robot_time", "wall_time", "status", "sides", "ticks"}
+                "attempts", "robot_time", "status", "sides", "ticks"}
 ATTEMPT_KEYS = {"side", "attempt", "pick_px", "pick_xyz", "target_xyz", "coverage_before", "coverage_after",
-                "outcome", "failure_reason", "robot_time", "wall_time"}
+                "outcome", "failure_reason", "robot_time"}
+#: what depends on the machine's speed, kept apart in timing.jsonl
+MACHINE_KEYS = {"wall_time", "ms"}
+
+
+def _machine_keys(x) -> set[str]:
+    if isinstance(x, dict):
+        return (set(x) & MACHINE_KEYS).union(*(_machine_keys(v) for v in x.values()))
+    if isinstance(x, list):
+        return set().union(*(_machine_keys(v) for v in x))
+    return set()
 
 
 @pytest.fixture(autouse=True)
@@ -54,12 +74,17 @@ def _run(path, tmp_path, **over):
 def test_stub_run_writes_every_file(tmp_path):
     res = _run(STUB, tmp_path)
     assert not res.interrupted and len(res.records) == 2
-    for f in ("run.json", "results.jsonl", "ticks.jsonl", "summary.md"):
+    for f in ("run.json", "results.jsonl", "timing.jsonl", "ticks.jsonl", "summary.md"):
         assert (tmp_path / f).is_file(), f
     recs = read_results(tmp_path)
     assert [r["rollout"] for r in recs] == [0, 1] and [r["seed"] for r in recs] == [0, 1]
     r = recs[0]
-    assert ROLLOUT_KEYS <= set(r)
+    assert ROLLOUT_KEYS <= set(r) and _machine_keys(recs) == set()  # the same bytes on any machine
+    timing = read_timing(tmp_path)
+    assert [t["rollout"] for t in timing] == [0, 1] and timing == res.timing
+    assert timing[0]["wall_time"] > 0 and len(timing[0]["attempts"]) == len(r["attempts"])
+    assert all(a["wall_time"] >= 0 for a in timing[0]["attempts"])
+    assert "wall" in json.loads((tmp_path / "ticks.jsonl").read_text().splitlines()[1])
     assert r["robot"] == "stub" and r["strategy"] == "oracle" and r["blanket"] is None and r["status"] == "success"
     assert r["coverage_start"] == pytest.approx(0.6, abs=0.02) and r["coverage_end"] == pytest.approx(0.9, abs=0.02)
     # stub coverage 0.6 -> 0.7 -> 0.8 passes 0.75 on the bottom after two grasps, 0.9 on the top at once

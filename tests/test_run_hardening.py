@@ -23,7 +23,7 @@ from bedtask import cli
 from bedtask import run as bedrun
 from bedtask.errors import DriverFault
 from bedtask.manipulator import ActionHandle
-from bedtask.run import Overrides, read_results, replay, resolve, run_task
+from bedtask.run import Overrides, read_results, read_timing, replay, resolve, run_task
 from bedtask.trees import load
 from bedtask.types import Side
 from drivers.stub import StubDriver
@@ -122,13 +122,13 @@ def test_simulated_stub_runs_do_not_sleep(tmp_path, monkeypatch):
 
 def test_tick_period_pads_every_tick_and_max_wall_stops_a_rollout(tmp_path, capsys):
     res = _run(STUB, tmp_path / "a", rollouts=1, tick_period=0.01)
-    (rec,) = res.records
-    assert rec["status"] == "success" and rec["wall_time"] >= 0.01 * (rec["ticks"] - 1)
+    (rec,), (timing,) = res.records, res.timing
+    assert rec["status"] == "success" and timing["wall_time"] >= 0.01 * (rec["ticks"] - 1)
     code, out, err = _main(capsys, "run", STUB, "--rollouts", 1, "--out", tmp_path / "b", "--tick-period", 0.05,
                            "--max-wall", 0.5, "--quiet")
     assert code == 0, err
-    (rec,) = read_results(tmp_path / "b")
-    assert rec["status"] == "max_wall" and 0.5 <= rec["wall_time"] < 5 and rec["ticks"] <= 12
+    (rec,), (timing,) = read_results(tmp_path / "b"), read_timing(tmp_path / "b")
+    assert rec["status"] == "max_wall" and 0.5 <= timing["wall_time"] < 5 and rec["ticks"] <= 12
     code, out, err = _main(capsys, "run", STUB, "--out", tmp_path / "c", "--tick-period", -1)
     _one_line_error(code, err, "--tick-period must be >= 0 seconds")
 

@@ -146,7 +146,8 @@ class PickPointStrategy(abc.ABC):
     Class attributes: ``name`` (the registered name, recorded in results),
     ``needs_depth`` (whether :meth:`select` should refuse observations without
     valid depth), ``sim_only`` (it reads simulator truth from ``obs.info``),
-    ``PARAMS`` (the constructor's keyword arguments as
+    ``parallel_rollouts`` (whether a run may spread its rollouts over worker processes), ``PARAMS`` (the
+    constructor's keyword arguments as
     :class:`~bedtask.nodespec.Param` specs: ``bedtask validate`` checks a task
     file's values against them, each at its line; ``None``: undeclared, only the
     names are checked) and ``validate_by_building`` (whether ``bedtask validate``
@@ -159,6 +160,8 @@ class PickPointStrategy(abc.ABC):
     sim_only: bool = False
     PARAMS: dict[str, Param] | None = None
     validate_by_building: bool = True
+    #: whether rollouts with this strategy may run in parallel worker processes (``False``: a person clicks)
+    parallel_rollouts: bool = True
 
     def __init__(self) -> None:
         #: the bed the strategy works on (set by :func:`bedtask.pickpoints.make_strategy`)

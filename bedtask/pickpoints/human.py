@@ -86,6 +86,7 @@ class HumanStrategy(PickPointStrategy):
         print the page's address to stderr when the server starts (default true).
     """
 
+    parallel_rollouts = False  # one person, one browser
     name = "human"
     PARAMS = {
         "host": text("127.0.0.1", "address to bind", non_empty=True),

@@ -22,7 +22,9 @@ starts again.  Every write is whole or absent: a results line is one
 ``summary.md`` are replaced atomically; a failure is one :class:`OutputError`.
 
 The output folder holds ``run.json`` (the resolved options), ``results.jsonl``,
-``ticks.jsonl`` (the status transitions; ``bedtask replay`` prints them),
+``timing.jsonl`` (each rollout's wall times, apart from ``results.jsonl`` so that
+the same seeds give the same bytes there on any machine), ``ticks.jsonl`` (the status transitions;
+``bedtask replay`` prints them),
 ``summary.md`` and, with ``images``, ``images/*.png``.
 
 Ctrl-C (SIGINT) stops the run cleanly between ticks: the running behaviour is
@@ -48,9 +50,17 @@ from .options import (
     takes_blanket,
     tick_periods,
 )
-from .output import EXISTING, LineFile, read_results, results_path
+from .output import EXISTING, LineFile, read_results, read_timing, results_path
 from .progress import Progress
-from .records import ATTEMPTS_KEY, COVERAGE_END_KEY, COVERAGE_START_KEY, FAILURE_KEY, record_problem
+from .records import (
+    ATTEMPTS_KEY,
+    COVERAGE_END_KEY,
+    COVERAGE_START_KEY,
+    FAILURE_KEY,
+    record_problem,
+    split_timing,
+    with_timing,
+)
 from .runner import RunResult, clear_blackboard, run_task, start_rollout, stop_rollout
 from .summary import format_summary, summarise
 from .ticklog import TickLog, replay
@@ -58,7 +68,8 @@ from .ticklog import TickLog, replay
 __all__ = [
     "ATTEMPTS_KEY", "CONFIG_KEYS", "COVERAGE_END_KEY", "COVERAGE_START_KEY", "EXISTING", "FAILURE_KEY",
     "WAIT_TICK_PERIOD", "LineFile", "Overrides", "Progress", "RunResult", "TickLog", "build_driver",
-    "clear_blackboard", "describe", "format_summary", "read_results", "record_problem", "replay", "resolve",
-    "results_path", "run_config", "run_task", "source_version", "start_rollout", "stop_rollout", "summarise",
-    "takes_blanket", "tick_periods",
+    "clear_blackboard", "describe", "format_summary", "read_results", "read_timing", "record_problem", "replay",
+    "resolve", "results_path", "run_config", "run_task", "source_version", "start_rollout", "stop_rollout",
+    "summarise",
+    "split_timing", "takes_blanket", "tick_periods", "with_timing",
 ]

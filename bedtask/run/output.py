@@ -17,7 +17,7 @@ from ..errors import ConfigError
 from ..fileio import OutputError, write_atomic
 from ..fileio import why as _why
 from .options import _config_mismatch
-from .records import record_problem
+from .records import _is_int, record_problem
 
 if TYPE_CHECKING:
     from .progress import Progress
@@ -178,6 +178,8 @@ class _Prior:
     terminate: bool = False
     #: --resume: the rollouts whose tick-log sections stay
     ticks_kept: set[int] = field(default_factory=set)
+    #: --resume: the timing rows of the rollouts kept
+    timing: list[dict] = field(default_factory=list)
 
 
 def _prepare_out(out: Path, files: dict[str, Path], config: dict, existing: str, progress: Progress) -> _Prior:
@@ -213,7 +215,30 @@ def _prepare_out(out: Path, files: dict[str, Path], config: dict, existing: str,
         seen.add(r)
     good = lines[-1].end if lines else 0
     return _Prior(records, old.get("started"), list(old.get("resumed") or []), fresh=False, results_size=good,
-                  terminate=bool(lines) and not lines[-1].terminated, ticks_kept=seen)
+                  terminate=bool(lines) and not lines[-1].terminated, ticks_kept=seen,
+                  timing=_timing_rows(files["timing"], seen))
+
+
+def _timing_rows(path: Path, done: set[int]) -> list[dict]:
+    """The ``timing.jsonl`` rows of the rollouts in ``done`` (the first of each; torn or foreign lines skipped)."""
+    if not path.is_file():
+        return []
+    rows, have = [], set()
+    for line in _read_jsonl(path, "the timing rows"):
+        rec = line.value if line.error is None else None
+        if isinstance(rec, dict) and rec.get("rollout") in done and rec["rollout"] not in have:
+            rows.append(rec)
+            have.add(rec["rollout"])
+    return rows
+
+
+def read_timing(path: str | Path) -> list[dict]:
+    """The ``timing.jsonl`` rows of run folder ``path`` (or of the one beside results file ``path``); ``[]``
+    if it has none (a run made before wall times moved out of ``results.jsonl``)."""
+    p = Path(path)
+    p = p / "timing.jsonl" if p.is_dir() else p.with_name("timing.jsonl")
+    rows = [ln.value for ln in _read_jsonl(p, "the timing rows") if ln.error is None] if p.is_file() else []
+    return [r for r in rows if isinstance(r, dict) and _is_int(r.get("rollout"))]
 
 
 def _start_out(out: Path, files: dict[str, Path], prior: _Prior) -> None:
@@ -221,7 +246,7 @@ def _start_out(out: Path, files: dict[str, Path], prior: _Prior) -> None:
     res = files["results"]
     try:
         if prior.fresh:
-            for key in ("results", "ticks", "summary"):
+            for key in ("results", "ticks", "timing", "summary"):
                 files[key].unlink(missing_ok=True)
             if (out / "images").is_dir():
                 shutil.rmtree(out / "images")
@@ -234,6 +259,42 @@ def _start_out(out: Path, files: dict[str, Path], prior: _Prior) -> None:
     except OSError as exc:
         raise OutputError(f"cannot prepare {out}: {_why(exc)}") from None
     _keep_ticks(files["ticks"], prior.ticks_kept)
+    write_atomic(files["timing"], "".join(json.dumps(t) + "\n" for t in prior.timing))
+
+
+def sort_outputs(files: dict[str, Path]) -> None:
+    """Put ``results.jsonl``, ``timing.jsonl`` and the tick log's rollout sections in rollout order, if they are
+    not (rollouts that finished out of order before an interruption, then a resumed run): the same bytes as
+    a run that was never interrupted.  Nothing is rewritten when they are in order already."""
+    for key in ("results", "timing"):
+        p = files[key]
+        if not p.is_file():
+            continue
+        data = p.read_bytes()
+        lines = [ln for ln in _read_jsonl(p, key) if ln.error is None and isinstance(ln.value, dict)]
+        order = [ln.value.get("rollout") for ln in lines]
+        if all(isinstance(r, int) for r in order) and order != sorted(order):
+            raw = sorted((data[ln.start:ln.end].rstrip(b"\n") + b"\n" for ln in lines),
+                         key=lambda b: json.loads(b)["rollout"])
+            write_atomic(p, b"".join(raw).decode("utf-8"))
+    _sort_ticks(files["ticks"])
+
+
+def _sort_ticks(path: Path) -> None:
+    if not path.is_file():
+        return
+    data = path.read_bytes()
+    sections: list[tuple[int, bytes]] = []
+    for line in _read_jsonl(path, "the tick log"):
+        raw = data[line.start:line.end].rstrip(b"\n") + b"\n"
+        rec = line.value if line.error is None else None
+        if isinstance(rec, dict) and rec.get("event") == "rollout" and _is_int(rec.get("rollout")):
+            sections.append((rec["rollout"], raw))
+        elif sections:
+            sections[-1] = (sections[-1][0], sections[-1][1] + raw)
+    order = [r for r, _ in sections]
+    if order != sorted(order):
+        write_atomic(path, b"".join(b for _, b in sorted(sections, key=lambda s: s[0])).decode("utf-8"))
 
 
 def _keep_ticks(path: Path, done: set[int]) -> None:

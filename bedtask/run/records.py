@@ -62,6 +62,39 @@ def _record(r: int, seed: int, spec: RunSpec, driver, strategy, blanket, status:
     return _round(rec)
 
 
+def split_timing(rec: dict) -> tuple[dict, dict]:
+    """Split a rollout record into what the run did (``results.jsonl``: the same on any machine, with any
+    number of workers) and what the machine took (``timing.jsonl``: the rollout's and each attempt's wall
+    time, the strategy's and the checker's milliseconds)."""
+    out = {k: v for k, v in rec.items() if k != "wall_time"}
+    timing = {"rollout": rec["rollout"], "seed": rec["seed"], "wall_time": rec.get("wall_time"), "attempts": []}
+    attempts = []
+    for a in rec.get("attempts", []):
+        a = dict(a)
+        strategy_info = a.get("strategy_info")
+        check = a.get("check")
+        check_info = check.get("info") if isinstance(check, dict) else None
+        timing["attempts"].append({
+            "wall_time": a.pop("wall_time", None),
+            "strategy_ms": strategy_info.get("ms") if isinstance(strategy_info, dict) else None,
+            "check_ms": check_info.get("ms") if isinstance(check_info, dict) else None})
+        if isinstance(strategy_info, dict) and "ms" in strategy_info:
+            a["strategy_info"] = {k: v for k, v in strategy_info.items() if k != "ms"}
+        if isinstance(check_info, dict) and "ms" in check_info:
+            a["check"] = {**check, "info": {k: v for k, v in check_info.items() if k != "ms"}}
+        attempts.append(a)
+    if "attempts" in rec:
+        out["attempts"] = attempts
+    return out, timing
+
+
+def with_timing(records: list[dict], timing: list[dict]) -> list[dict]:
+    """``records`` with each rollout's ``wall_time`` from its ``timing.jsonl`` row (records that carry their own,
+    from runs made before the split, keep it)."""
+    walls = {t.get("rollout"): t.get("wall_time") for t in timing if isinstance(t, dict)}
+    return [rec if "wall_time" in rec else {**rec, "wall_time": walls.get(rec.get("rollout"))} for rec in records]
+
+
 def _coverage_end(driver) -> tuple[float | None, str | None]:
     """The coverage at the end and who measured it: the tree, or (if it ended before its final measurement)
     the runner, now."""
@@ -104,14 +137,14 @@ def record_problem(rec: Any) -> str | None:
     return None
 
 
-def _rollout_line(rec: dict, total: int) -> str:
+def _rollout_line(rec: dict, total: int, wall: float | None = None) -> str:
     def pct(x):
         return "n/a" if x is None else f"{100 * x:.1f}%"
     sides = ", ".join(f"{k} {'covered' if v['covered'] else 'given up'} in {v['attempts']}"
                       for k, v in rec["sides"].items())
     return (f"rollout {rec['rollout'] + 1}/{total} (seed {rec['seed']}): coverage {pct(rec['coverage_start'])} -> "
             f"{pct(rec['coverage_end'])}, {rec['grasps']} grasps ({sides}), {rec['status']}, "
-            f"robot {rec['robot_time']:.0f} s, wall {rec['wall_time']:.1f} s")
+            f"robot {rec['robot_time']:.0f} s" + (f", wall {wall:.1f} s" if wall is not None else ""))
 
 
 def _running_attempt(root: py_trees.behaviour.Behaviour, side: str | None) -> int | None:

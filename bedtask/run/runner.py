@@ -11,6 +11,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import py_trees
 from py_trees.common import Status
@@ -34,17 +35,21 @@ from .options import (
     takes_blanket,
     tick_periods,
 )
-from .output import LineFile, _prepare_out, _Prior, _start_out
+from .output import LineFile, _prepare_out, _Prior, _start_out, sort_outputs
 from .progress import Progress, _eta
-from .records import _record, _rollout_line, _running_attempt
+from .records import _record, _rollout_line, _running_attempt, split_timing, with_timing
 from .summary import format_summary, summarise
-from .ticklog import TickLog
+from .ticklog import MemoryLines, TickLog
+
+if TYPE_CHECKING:
+    from .parallel import Engine
 
 
 @dataclass
 class RunResult:
-    """What :func:`run_task` did: the rollouts' records (with ``--resume``, those found too), the output
-    folder, whether it was interrupted, and how many rollouts a resumed run found already done."""
+    """What :func:`run_task` did: the rollouts' records (with ``--resume``, those found too) as
+    ``results.jsonl`` holds them, their ``timing.jsonl`` rows (wall times), the output folder, whether it was
+    interrupted, and how many rollouts a resumed run found already done."""
 
     records: list[dict]
     out: Path
@@ -52,6 +57,8 @@ class RunResult:
     summary: str = ""
     files: dict[str, Path] = field(default_factory=dict)
     resumed: int = 0
+    timing: list[dict] = field(default_factory=list)
+    workers: int = 1
 
 
 class _Interrupt:
@@ -108,10 +115,14 @@ def _stop(root, driver) -> None:
 
 
 def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, driver=None,
-             on_rollout: Callable[[dict], None] | None = None, existing: str = "refuse") -> RunResult:
+             on_rollout: Callable[[dict], None] | None = None, existing: str = "refuse",
+             engine: Engine | None = None) -> RunResult:
     """Run ``spec.rollouts`` rollouts of ``task``'s tree; see :mod:`bedtask.run`.
 
-    ``driver`` may be given (already built) instead of being built from ``spec``.  ``existing`` says what
+    ``engine`` runs the rollouts in worker processes (:class:`~bedtask.run.parallel.Engine`: a local Ray,
+    or a Ray cluster); without one they run here, one after the other.  The rows are the same either way,
+    written in rollout order.  ``driver`` may be given (already built) instead of being built from ``spec``
+    (then the rollouts run here).  ``existing`` says what
     to do with an output folder that holds results: ``refuse`` (a ConfigError), ``resume`` (keep the
     rollouts recorded there, refusing another configuration, and run the rest), ``overwrite`` (delete them).
     Raises :class:`~bedtask.errors.ConfigError` for bad options, :class:`OutputError` when an output file
@@ -121,7 +132,7 @@ def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, dr
     progress = progress or Progress(quiet=True)
     out = Path(spec.out)
     files = {"run": out / "run.json", "results": out / "results.jsonl", "ticks": out / "ticks.jsonl",
-             "summary": out / "summary.md"}
+             "timing": out / "timing.jsonl", "summary": out / "summary.md"}
     config = run_config(task, spec)
     # refuse (or check a resumed run) before the driver is built
     prior = _prepare_out(out, files, config, existing, progress) if out.is_dir() else _Prior()
@@ -133,13 +144,14 @@ def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, dr
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise ConfigError(f"cannot create output folder {out}: {_why(exc)}") from None
-        return _run(task, spec, progress, driver, out, files, config, prior, on_rollout)
+        return _run(task, spec, progress, driver, out, files, config, prior, on_rollout,
+                    engine if own_driver else None)
     finally:
         if own_driver:
             driver.close()
 
 
-def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rollout) -> RunResult:
+def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rollout, engine) -> RunResult:
     try:
         strategy = make_strategy(spec.strategy, spec.strategies.get(spec.strategy, {}), bed=driver.bed,
                                  robot_reach=driver.reach_beyond_centre)
@@ -157,17 +169,24 @@ def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rol
     _write_run_json(files["run"], config, driver, periods, prior)
     run = _Rollouts(task, spec, progress, driver, strategy, tree, images, periods, files, done, prior, on_rollout)
     try:
-        run.all()
+        if engine is None:
+            run.all()
+        else:
+            engine.run(run, task, spec)
     finally:
         run.close()
         tree.shutdown()
         _close_strategy(strategy)
         progress.close(done=len(done) + len(run.records))
+    if not run.interrupted:
+        sort_outputs(files)  # rollouts finished out of order before an interruption, resumed: in order again
     everything = sorted(prior.records + run.records, key=lambda rec: rec["rollout"])
+    timing = sorted(prior.timing + run.timing, key=lambda t: t["rollout"])
     title = f"{Path(task.path).name}: {len(everything)} rollout(s)" + (" (interrupted)" if run.interrupted else "")
-    summary = format_summary(summarise(everything), title)
+    summary = format_summary(summarise(with_timing(everything, timing)), title)
     write_atomic(files["summary"], summary)
-    return RunResult(everything, out, run.interrupted, summary, files, resumed=len(done))
+    return RunResult(everything, out, run.interrupted, summary, files, resumed=len(done), timing=timing,
+                     workers=engine.workers if engine is not None else 1)
 
 
 def _write_run_json(path: Path, config: dict, driver, periods: tuple[float, float], prior: _Prior) -> None:
@@ -197,7 +216,7 @@ class _Rollouts:
     """
 
     def __init__(self, task, spec, progress, driver, strategy, tree, images, periods, files, done, prior,
-                 on_rollout) -> None:
+                 on_rollout, memory: bool = False) -> None:
         self.spec, self.progress, self.driver, self.strategy = spec, progress, driver, strategy
         self.tree, self.root, self.images = tree, tree.root, images
         self.period, self.wait_period = periods
@@ -205,14 +224,21 @@ class _Rollouts:
         self.blanket = spec.blanket if takes_blanket(spec.driver) else None
         self.wiring_keys = list(task.wiring())
         self.records: list[dict] = []
+        self.timing: list[dict] = []
         self.walls: list[float] = []
         self.interrupted = False
-        self.results = LineFile(files["results"])
-        try:
-            self.log = TickLog(files["ticks"], self.root)
-        except OutputError:
-            self.results.close()
-            raise
+        self.stop = _Interrupt()
+        if memory:  # a worker's: the lines go back to the run, which writes them
+            self.results, self.timings, self.ticks_out = MemoryLines(), MemoryLines(), MemoryLines()
+        else:
+            self.results = LineFile(files["results"])
+            try:
+                self.timings = LineFile(files["timing"])
+                self.ticks_out = LineFile(files["ticks"])
+            except OutputError:
+                self.close()
+                raise
+        self.log = TickLog(self.ticks_out, self.root)
         tree.visitors.append(self.log)
 
     def all(self) -> None:
@@ -245,18 +271,30 @@ class _Rollouts:
         start_rollout(self.driver, self.strategy, seed, self.wiring_keys)
         self.log.start(r, seed)
         status = self._tick_to_end()
-        self.log.end(r, status or "interrupted", self.ticks, self.driver.robot_time)
+        self.log.end(r, status or "interrupted", self.ticks, self.driver.robot_time, time.perf_counter() - self.wall0)
         if status is None:
             return False
         wall = time.perf_counter() - self.wall0
-        self.walls.append(wall)
         record = _record(r, seed, self.spec, self.driver, self.strategy, self.blanket, status, self.ticks, wall)
-        self.results.write(record, sync=True)
-        self.records.append(record)
-        self.progress.message(_rollout_line(record, self.spec.rollouts))
-        if self.on_rollout is not None:
-            self.on_rollout(record)
+        self.keep(*split_timing(record))
         return True
+
+    def keep(self, row: dict, timing: dict, ticks: list[dict] | None = None) -> None:
+        """Record a finished rollout: its tick-log lines (a worker's; here they are written as it runs), its
+        row (synced to disk) and its timing row; then show it and call ``on_rollout``."""
+        for line in ticks or ():
+            self.ticks_out.write(line)
+        if ticks:
+            self.ticks_out.sync()
+        self.results.write(row, sync=True)
+        self.timings.write(timing)
+        self.records.append(row)
+        self.timing.append(timing)
+        if timing.get("wall_time") is not None:
+            self.walls.append(timing["wall_time"])
+        self.progress.message(_rollout_line(row, self.spec.rollouts, timing.get("wall_time")))
+        if self.on_rollout is not None:
+            self.on_rollout(row)
 
     def _tick_to_end(self) -> str | None:
         """Tick until the tree ends (its status), a limit stops it (``max_ticks``, ``max_wall``), or Ctrl-C
@@ -278,7 +316,7 @@ class _Rollouts:
     def _after_tick(self, tree: py_trees.trees.BehaviourTree) -> None:
         """The post-tick handler: count the tick, log its transitions, show where the rollout is."""
         self.ticks += 1
-        self.log.tick(self.ticks, self.driver.robot_time)
+        self.log.tick(self.ticks, self.driver.robot_time, time.perf_counter() - self.wall0)
         tip = tree.tip()
         side = self.driver.side.value if self.driver.side is not None else None
         action = f"{tip.name}: {tip.feedback_message}" if tip is not None else ""
@@ -305,5 +343,6 @@ class _Rollouts:
                 time.sleep(rest)
 
     def close(self) -> None:
-        self.results.close()
-        self.log.close()
+        for fh in (getattr(self, name, None) for name in ("results", "timings", "ticks_out")):
+            if fh is not None:
+                fh.close()

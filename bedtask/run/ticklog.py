@@ -35,9 +35,10 @@ class TickLog(py_trees.visitors.VisitorBase):
     nodes were ticked, and an ``{"event": "end", ...}`` line.
     """
 
-    def __init__(self, path: Path, root: py_trees.behaviour.Behaviour) -> None:
+    def __init__(self, path: Path | LineFile | MemoryLines, root: py_trees.behaviour.Behaviour) -> None:
         super().__init__(full=False)
-        self.fh = LineFile(path)  # appended to: the run truncates or filters it first
+        # appended to: the run truncates or filters it first (or lines kept in memory, a worker's)
+        self.fh = path if isinstance(path, LineFile | MemoryLines) else LineFile(path)
         self.nodes = _node_table(root)
         self.index = {id(n): i for i, n in enumerate(self.nodes)}
         self.last: list[str] = []
@@ -59,11 +60,14 @@ class TickLog(py_trees.visitors.VisitorBase):
             parent = self.index.get(id(n.parent)) if n.parent is not None else None
             table.append({"i": i, "name": n.name, "type": type(n).__name__, "parent": parent})
         self._write({"event": "rollout", "rollout": rollout, "seed": seed, "nodes": table})
-        self.last = [n.status.name for n in self.nodes]
+        # every rollout's section starts from INVALID (the statuses a previous rollout left are not its own), so
+        # that a section reads the same whichever process ran the rollouts before it
+        self.last = ["INVALID"] * len(self.nodes)
         self.visited = []
 
-    def tick(self, tick: int, robot_time: float) -> None:
-        """Log this tick's transitions (call after ``BehaviourTree.tick``)."""
+    def tick(self, tick: int, robot_time: float, wall: float | None = None) -> None:
+        """Log this tick's transitions (call after ``BehaviourTree.tick``); ``wall``: seconds since the rollout
+        started."""
         changes, seen = [], set()
         visited = set(self.visited)
         order = list(dict.fromkeys(self.visited)) + [i for i in range(len(self.nodes)) if i not in visited]
@@ -77,10 +81,13 @@ class TickLog(py_trees.visitors.VisitorBase):
                 self.last[i] = s
         self.visited = []
         if changes:
-            self._write({"tick": tick, "robot_time": round(robot_time, 3), "changes": changes})
+            line = {"tick": tick, "robot_time": round(robot_time, 3), "changes": changes}
+            if wall is not None:
+                line["wall"] = round(wall, 3)
+            self._write(line)
 
-    def end(self, rollout: int, status: str, ticks: int, robot_time: float) -> None:
-        self.tick(ticks, robot_time)  # transitions made by a stop (pre-emption) after the last tick
+    def end(self, rollout: int, status: str, ticks: int, robot_time: float, wall: float | None = None) -> None:
+        self.tick(ticks, robot_time, wall)  # transitions made by a stop (pre-emption) after the last tick
         self._write({"event": "end", "rollout": rollout, "status": status, "ticks": ticks})
         self.fh.sync()
 
@@ -89,6 +96,28 @@ class TickLog(py_trees.visitors.VisitorBase):
 
     def close(self) -> None:
         self.fh.close()
+
+
+class MemoryLines:
+    """Lines kept in memory instead of a file (a worker's, sent back to the run with the rollout): the
+    :class:`LineFile` calls a :class:`TickLog` makes."""
+
+    def __init__(self) -> None:
+        self.lines: list = []
+
+    def write(self, obj, sync: bool = False) -> None:
+        self.lines.append(obj)
+
+    def take(self) -> list:
+        """The lines so far, and forget them."""
+        lines, self.lines = self.lines, []
+        return lines
+
+    def sync(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
 
 
 _STATUSES = ("SUCCESS", "FAILURE", "RUNNING", "INVALID")

@@ -85,6 +85,8 @@ class SimRobot(Manipulator):
     """
 
     capabilities = frozenset({SIMULATED_TRUTH, BLANKET_PRESETS, SEEDED_RESET})
+    parallel_rollouts = True  # each instance is a world of its own
+    default_workers = "cores"
 
     def __init__(self, spec: RobotSpec, blanket: str | BlanketPreset = "white", bed: BedGeometry | None = None,
                  physics: PhysicsConfig | None = None, grasp: GraspModel | None = None,
