@@ -3,7 +3,9 @@
 Each frame is a 640×480 depth image of a tilted plane (the bed seen from the
 side) with a raised square "blanket corner" whose tip is the label, and an
 RGB image with a red disc at the label — so the labeller, the dataset, the
-features and the networks can all be tested end to end.
+features and the networks can all be tested end to end.  ``blank_depth=True``
+makes the depth image the bare plane (no bump, no noise): only the RGB image
+then shows where the label is.
 """
 
 from __future__ import annotations
@@ -23,8 +25,9 @@ INTR = CameraIntrinsics.from_fovy(W, H, 45.0)
 POSE = look_at(np.array([0.0, -0.95, 1.2]), np.array([0.0, 0.0, 0.45]))
 
 
-def frame(u: float, v: float, covered: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """``(rgb, depth)`` with a corner-like bump at ``(u, v)``."""
+def frame(u: float, v: float, covered: float, rng: np.random.Generator,
+          blank_depth: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """``(rgb, depth)`` with a corner-like bump at ``(u, v)`` (``blank_depth``: in the RGB image only)."""
     rows = np.arange(H, dtype=np.float32)[:, None]
     depth = np.repeat(1.35 - 0.35 * rows / H, W, axis=1).astype(np.float32)
     mask = np.zeros((H, W), np.uint8)
@@ -32,15 +35,18 @@ def frame(u: float, v: float, covered: float, rng: np.random.Generator) -> tuple
     cv2.fillConvexPoly(mask, pts, 1)
     depth[mask > 0] -= 0.15 + 0.05 * covered
     depth += rng.normal(0, 0.002, depth.shape).astype(np.float32)
+    if blank_depth:
+        depth = np.repeat(1.35 - 0.35 * rows / H, W, axis=1).astype(np.float32)
     rgb = np.full((H, W, 3), (30, 40, 140), np.uint8)
     rgb[mask > 0] = (236, 236, 230)
     cv2.circle(rgb, (int(round(u)), int(round(v))), 7, (200, 25, 30), -1)
     return rgb, depth
 
 
-def tiny_checkpoint(path: Path, kind: str = "grasp", bias=(0.1, -0.2)) -> Path:
+def tiny_checkpoint(path: Path, kind: str = "grasp", bias=(0.1, -0.2), input: str = "depth") -> Path:
     """A random-weight network with a tiny extractor (not the shipped model) whose output layer ignores its
-    input and says ``bias``: the normalised pick point for ``grasp``, the logit for ``success``."""
+    input and says ``bias``: the normalised pick point for ``grasp``, the logit for ``success``.  ``input``:
+    the image its preprocessing records (``"rgb"``: an RGB network)."""
     import torch
 
     from bedtask.learning.model import save_model
@@ -54,13 +60,13 @@ def tiny_checkpoint(path: Path, kind: str = "grasp", bias=(0.1, -0.2)) -> Path:
     with torch.no_grad():
         net.head.out.weight.zero_()
         net.head.out.bias.copy_(torch.tensor(bias, dtype=torch.float32))
-    return save_model(net, path, Preprocessing(size=INPUT_SIZE))
+    return save_model(net, path, Preprocessing(size=INPUT_SIZE, input=input))
 
 
 def make_dataset(root: Path, rollouts: int = 12, frames: int = 3, robots=("hsr", "fetch"), seed: int = 0,
-                 first: int = 0) -> Path:
+                 first: int = 0, blank_depth: bool = False) -> Path:
     """A dataset folder with ``rollouts`` rollouts of ``frames`` frames per robot; labels move with the pull.
-    The rollouts are numbered from ``first``."""
+    The rollouts are numbered from ``first``; ``blank_depth``: the label shows in the RGB images only."""
     rng = np.random.default_rng(seed)
     with ManifestWriter(root) as w:
         for robot in robots:
@@ -69,7 +75,7 @@ def make_dataset(root: Path, rollouts: int = 12, frames: int = 3, robots=("hsr",
                 for p in range(frames):
                     u, v = u0 + 15 * p, v0 + 5 * p
                     cov = min(1.0, 0.6 + 0.15 * p + 0.05 * rng.random())
-                    rgb, depth = frame(u, v, cov, rng)
+                    rgb, depth = frame(u, v, cov, rng, blank_depth)
                     obs = Observation(rgb=rgb, depth=depth, intrinsics=INTR, camera_pose=POSE, robot=robot,
                                       side=Side.BOTTOM, timestamp=0.0)
                     label = Label(True, u, v) if p < frames - 1 or r % 4 else Label(False, reason="hidden")

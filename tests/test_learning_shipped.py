@@ -72,3 +72,24 @@ def test_the_shipped_models_predict_as_before():
     np.testing.assert_allclose(grasp.predict_points(depths), POINTS, rtol=0, atol=1e-6)
     np.testing.assert_allclose(grasp.predict_scores(depths).max(axis=(1, 2)), PEAK, rtol=1e-6, atol=0)
     np.testing.assert_allclose(success.predict_covered(depths), COVERED, rtol=1e-6, atol=1e-12)
+
+
+#: sha256 of the depth augmentation of :func:`_depths`' first image (scaled, 10 variants, seed 3), computed by the
+#: code from before RGB inputs existed: elementwise float32 operations and numpy's generator, the same everywhere
+AUGMENTED_SHA256 = "c9f83a9366f9eb3a6893b8412ad5377f9c77758bc765855bf3449785eb0258ee"
+
+
+def test_the_shipped_models_take_depth_and_the_depth_path_is_as_it_was():
+    import hashlib
+
+    from bedtask.learning.preprocess import Preprocessing, augment, scale_depth
+
+    for kind in ("grasp", "success"):
+        m = load_model(kind=kind)
+        assert m.input == "depth" and "input" not in m.record["preprocessing"]  # no key: depth
+        assert "input" not in m.record["config"]
+    assert Preprocessing(size=(224, 224)).to_dict() == {"cutoff": 1.4, "size": [224, 224]}  # feature-cache keys
+    h = hashlib.sha256()
+    for _, img, _ in augment(scale_depth(_depths()[0]), (320.5, 200.25), np.random.default_rng(3)):
+        h.update(np.ascontiguousarray(img, np.float32).tobytes())
+    assert h.hexdigest() == AUGMENTED_SHA256

@@ -224,3 +224,31 @@ def test_out_of_reach_with_no_blanket_within_reach_is_none(tmp_path):
     r = make_strategy("learned", {"model": ckpt}, bed=BED).select(obs, Side.BOTTOM)
     assert r.status == "none" and r.reason == "the network's point is out of reach and no blanket is within reach"
     assert r.info["out_of_reach"] is True
+
+
+def test_an_rgb_network_is_fed_the_rgb_image_and_says_so(tmp_path, scene, monkeypatch):
+    rgb = make_strategy("learned", {"model": str(_tiny_checkpoint(tmp_path / "rgb.pt", bias=TARGET, input="rgb")),
+                                    "reach": "ignore", "snap": 0}, bed=BED)
+    depth = make_strategy("learned", {"model": str(tiny_checkpoint(tmp_path / "depth.pt")), "reach": "ignore",
+                                      "snap": 0}, bed=BED)
+    assert rgb.model.input == "rgb" and depth.model.input == "depth"
+    r = rgb.select(scene, Side.BOTTOM)  # the real forward pass, on the RGB image
+    assert r.ok and (r.point.u, r.point.v) == pytest.approx(TARGET_PX, abs=1e-3)
+    assert r.info["input"] == "rgb" and r.info["model"] == "rgb.pt"
+    d = depth.select(scene, Side.BOTTOM)
+    assert d.ok and "input" not in d.info  # a depth network's record is as it was
+    fed = {}
+    for name, s in (("rgb", rgb), ("depth", depth)):
+        forward = s.model.predict_points
+        monkeypatch.setattr(s.model, "predict_points", lambda images, f=forward, n=name: fed.setdefault(n, images)
+                            and f(images))
+        assert s.select(scene, Side.BOTTOM).ok
+    assert fed["rgb"][0] is scene.rgb and fed["depth"][0] is scene.depth
+
+
+def test_an_rgb_network_still_needs_the_depth_image_and_refuses_another_camera(tmp_path, scene):
+    s = make_strategy("learned", {"model": str(_tiny_checkpoint(tmp_path / "rgb.pt", input="rgb"))}, bed=BED)
+    zero = dataclasses.replace(scene, depth=np.zeros_like(scene.depth))  # snapping and reach use depth
+    assert s.select(zero, "bottom").reason == "depth has no valid returns"
+    with pytest.raises(ConfigError, match="trained on 640x480 RGB images; this camera's are 320x240"):
+        s.check_camera((320, 240))

@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import ConfigError
 from .dataset import Dataset
 from .log import progress
-from .preprocess import Preprocessing, augment, scale_depth, to_network_input
+from .preprocess import Preprocessing, augment, scale_depth, scale_rgb, to_network_input
 
 log = logging.getLogger(__name__)
 
@@ -65,10 +65,14 @@ class FeatureBank:
 def network_inputs(ds: Dataset, prep: Preprocessing, augmented: bool, seed: int):
     """Yield ``(sample index, variant index, network input H×W×3, label (u, v))`` for every frame of ``ds``:
     10 variants per frame with ``augmented`` (:func:`~bedtask.learning.preprocess.augment`), else the
-    original only.  Deterministic in ``seed``; the label is ``(0, 0)`` for a frame without one."""
+    original only.  Deterministic in ``seed``; the label is ``(0, 0)`` for a frame without one.  The image is
+    the frame's depth image, or its RGB image for ``prep.input == "rgb"``."""
     rng = np.random.default_rng([seed, 5])
     for i, s in enumerate(ds):
-        scaled = scale_depth(s.depth(), prep.cutoff)
+        if prep.input == "rgb":
+            scaled = scale_rgb(s.rgb())
+        else:
+            scaled = scale_depth(s.depth(), prep.cutoff)
         lab = s.label if s.label is not None else (0.0, 0.0)
         variants = augment(scaled, lab, rng) if augmented else [("original", scaled, lab)]
         for k, (_, img, lab_k) in enumerate(variants):
@@ -81,9 +85,10 @@ class ImageBank:
     """Network inputs held in memory, one row per (augmented) image, in the order of :func:`compute_features`'
     rows: what training *through* the extractor needs (fine-tuning, the frozen-vs-full ablation).
 
-    ``images`` (N, H, W) float16, one channel of the three identical ones; ``target`` (N, 2) the normalised
-    pick point (NaN without a label) and ``covered`` (N,) the success label, as in :class:`FeatureBank`.
-    36,000 images at 224 × 224 take 3.6 GB.
+    ``images`` (N, H, W) float16, one channel of the three identical ones of a depth input, or (N, 3, H, W)
+    for an RGB input (``prep.input``); ``target`` (N, 2) the normalised pick point (NaN without a label) and
+    ``covered`` (N,) the success label, as in :class:`FeatureBank`.  36,000 depth images at 224 × 224 take
+    3.6 GB; RGB images three times that.
     """
 
     images: np.ndarray
@@ -96,13 +101,15 @@ class ImageBank:
 
         per = 10 if augmented else 1
         n = len(ds) * per
-        images = np.empty((n, prep.size[1], prep.size[0]), np.float16)
+        rgb = prep.input == "rgb"
+        images = np.empty((n, 3, prep.size[1], prep.size[0]) if rgb else (n, prep.size[1], prep.size[0]),
+                          np.float16)
         target = np.full((n, 2), np.nan, np.float32)
         covered = np.repeat(np.array([s.covered for s in ds], np.float32), per)
         w, h = image_size_of(ds)
         t0 = time.perf_counter()
         for j, (i, _, img, lab) in enumerate(network_inputs(ds, prep, augmented, seed)):
-            images[j] = img[..., 0]
+            images[j] = img.transpose(2, 0, 1) if rgb else img[..., 0]
             if ds.samples[i].label is not None:
                 target[j] = to_target(lab[0], lab[1], w, h)
         log.info(f"images: {n} network inputs in memory ({images.nbytes / 1e9:.1f} GB, "
@@ -116,6 +123,8 @@ class ImageBank:
         """``(B, 3, H, W)`` float32 tensor of rows ``idx``."""
         import torch
 
+        if self.images.ndim == 4:  # RGB: the three channels as stored
+            return torch.from_numpy(self.images[idx].astype(np.float32))
         return torch.from_numpy(np.repeat(self.images[idx][:, None].astype(np.float32), 3, axis=1))
 
     def through_network(self, net, idx):

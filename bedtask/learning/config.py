@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 from ..errors import ConfigError
+from .preprocess import INPUTS as _INPUTS
 
 #: The head used by default: two 3×3 convolutions and two dense layers, sized for a CPU, with dropout before
 #: the dense layers.
@@ -44,6 +45,10 @@ class TrainConfig:
     seed: int = 0
     extractor: str | None = None
     threads: int = 2
+    #: the image the grasp network takes: ``"depth"`` (the paper's network) or ``"rgb"`` (its Section 5.3.1
+    #: comparison, trained identically on the RGB images); the success network always takes depth.  Recorded
+    #: by :meth:`to_dict` only when not depth, so a depth run's record is what it was before this existed
+    input: str = "depth"
 
     def validate(self) -> None:
         if not 0.0 <= self.holdout < 0.9:
@@ -55,6 +60,8 @@ class TrainConfig:
         if self.finetune_steps < 0 or not self.finetune_lr > 0:
             raise ConfigError(f"finetune_steps must be >= 0 and finetune_lr > 0, got {self.finetune_steps}, "
                               f"{self.finetune_lr}")
+        if self.input not in _INPUTS:
+            raise ConfigError(f"input must be one of {', '.join(_INPUTS)}, got {self.input!r}")
         for name in ("batch", "cv_steps", "steps", "threads"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
@@ -78,6 +85,8 @@ class TrainConfig:
         d = asdict(self)
         for k in _TUPLE_FIELDS:
             d[k] = list(getattr(self, k))
+        if d["input"] == "depth":
+            del d["input"]
         return d
 
 

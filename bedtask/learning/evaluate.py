@@ -22,6 +22,10 @@ Everything goes to ``OUT/``: ``evaluation.json``, ``per_image.csv``,
 ``scatter.png``, ``heatmap.png``, ``harris_examples.png``,
 ``ablation_size.png``/``.csv``, ``ablation_frozen.png``, ``report.md``.
 
+A grasp network trained on RGB images (its checkpoint's preprocessing records ``"input": "rgb"``) is fed
+the frames' RGB images, and everything else is the same (Harris and the success network keep the depth
+images; the ablations retrain on the RGB images).
+
 ``EvalConfig(frames="unseen")`` (``bedtask evaluate --frames unseen``) scores every rollout of a dataset
 collected apart instead (a test set from new seeds), without the ablations.
 """
@@ -116,16 +120,20 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
                     "test_rollouts": len(scored), "test_frames": len(test),
                     "grasp_head": {"type": grasp.net.head_type, **grasp.net.head_kwargs},
                     "grasp_finetune_steps": int(grasp.record.get("config", {}).get("finetune_steps", 0))}
+    rgb = grasp.input == "rgb"
+    if rgb:  # recorded only for RGB, so that a depth network's report is what it was
+        report["grasp_input"] = grasp.input
 
     # -- grasp network and Harris on the held-out frames ----------------------------------------------
     harris = HarrisStrategy()
     rows, t_net = [], []
     depths = {s.id: s.depth() for s in test}  # each held-out image is read once
     labelled = [s for s in test if s.label is not None]
+    images = {s.id: s.rgb() for s in labelled} if rgb else depths  # what the grasp network takes
     for s in labelled:
         obs = s.observation(rgb=False, depth=depths[s.id])
         t0 = time.perf_counter()
-        (pu, pv), = grasp.predict_points([obs.depth])
+        (pu, pv), = grasp.predict_points([images[s.id]])
         t_net.append(time.perf_counter() - t0)
         lu, lv = s.label
         tr = s.truth
@@ -153,7 +161,7 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
             "harris_error_px": _stats([r["harris_error_px"] for r in hf]),
         }
     report["grasp"] = per_robot
-    report["grasp_parts"] = _parts(grasp, [depths[s.id] for s in labelled], [s.label for s in labelled])
+    report["grasp_parts"] = _parts(grasp, [images[s.id] for s in labelled], [s.label for s in labelled])
     report["forward_ms_per_image_with_preprocessing"] = _stats(1000 * np.array(t_net[1:] or t_net))
     g = per_robot["all"]["grasp_error_px"]
     log.info(f"grasp network: {g['mean']:.1f} ± {g['std']:.1f} px on {g['n']} {what} frames; Harris: "
@@ -226,7 +234,8 @@ def _refuse_seen(rollouts: list[str], records: list[tuple[Path, dict]], data) ->
 
 
 def _parts(grasp, depths: list, labels: list, batch: int = 16) -> list[dict]:
-    """Held-out error of the deployed grasp network and, for an ensemble head, of one member alone."""
+    """Held-out error of the deployed grasp network and, for an ensemble head, of one member alone (``depths``:
+    the images it takes, RGB for an RGB network)."""
     import torch
 
     from .nets import from_target
@@ -440,7 +449,7 @@ def _plot_scores(path: Path, test: Dataset, rows: list[dict], grasp, n: int = 4)
     axes = np.atleast_1d(axes)
     for ax, r in zip(axes, pick, strict=False):
         depth = by_id[r["sample"]].depth()
-        p = grasp.predict_scores([depth])[0]
+        p = grasp.predict_scores([by_id[r["sample"]].rgb() if grasp.input == "rgb" else depth])[0]
         big = cv2.resize((p / max(p.max(), 1e-12)).astype(np.float32), depth.shape[::-1],
                          interpolation=cv2.INTER_NEAREST)
         ax.imshow(colorize_depth(depth))
@@ -477,6 +486,9 @@ def format_report(rep: dict) -> str:
     what = rep.get("frames", "held-out")
     lines = [f"# Evaluation on {rep['test_frames']} {what} frames ({rep['test_rollouts']} rollouts)", "",
              f"Command: `{rep.get('command', '')}`", ""]
+    if rep.get("grasp_input", "depth") != "depth":
+        lines += [f"Grasp network input: the {rep['grasp_input'].upper()} images (Harris and the success network: "
+                  "depth).", ""]
     head = rep.get("grasp_head")
     if head:
         tuned = rep.get("grasp_finetune_steps")

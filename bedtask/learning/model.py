@@ -2,7 +2,8 @@
 
 A checkpoint is one ``torch.save`` file that needs nothing else to load: the
 extractor's spec and weights, the head's sizes and weights, the network's
-input size, the depth preprocessing (:class:`~bedtask.learning.preprocess.Preprocessing`),
+input size, the preprocessing (:class:`~bedtask.learning.preprocess.Preprocessing`: depth, or with
+``"input": "rgb"`` a grasp network that takes the RGB image),
 the image size the labels refer to, the training configuration, the
 train/test split (rollout ids) and the training metrics::
 
@@ -10,6 +11,11 @@ train/test split (rollout ids) and the training metrics::
      "head": {"kwargs": ..., "state_dict": ...}, "input_size": [w, h], "image_size": [640, 480],
      "preprocessing": {...}, "config": {...}, "split": {"train": [...], "test": [...]},
      "metrics": {...}}
+
+A checkpoint whose preprocessing records no ``"input"`` takes depth images (every checkpoint from before
+RGB networks existed, and every depth one since: the key is written only for ``"rgb"``).  Only a grasp
+network can take RGB.  :attr:`LoadedModel.input` says which; its predictions take images of that kind
+(:meth:`LoadedModel.image_of` picks it from an observation).
 
 Older files may also record ``"mirror": false`` and ``"equalize": false`` (in the preprocessing), options
 this version no longer has; a file that sets either true is refused, since this version would predict
@@ -33,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, clip
-from .preprocess import Preprocessing, preprocess_depth
+from .preprocess import INPUTS, Preprocessing, image_of, preprocess_image
 
 FORMAT = "bedtask-picknet/1"
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
@@ -82,17 +88,29 @@ def torch_threads(n: int) -> Iterator[None]:
         torch.set_num_threads(previous)
 
 
+#: How the messages name the images of each input.
+_IMAGE_NAMES = {"depth": "depth", "rgb": "RGB"}
+
+
 class LoadedModel:
-    """A trained network ready to predict from depth images (see :func:`load_model`)."""
+    """A trained network ready to predict from depth images — or RGB images, for a network trained on them
+    (:attr:`input`) — see :func:`load_model`."""
 
     def __init__(self, net, prep: Preprocessing, image_size: tuple[int, int], ckpt: dict, path: Path) -> None:
         self.net = net.eval()
         self.kind = net.kind
         self.prep = prep
+        #: the image the network takes: ``"depth"`` or ``"rgb"`` (its preprocessing's)
+        self.input = prep.input
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.record = {k: v for k, v in ckpt.items() if k not in ("extractor", "head")}
         self.path = path
         self._fast = None  # (net.for_inference(), the version of net's weights it was made from)
+
+    def image_of(self, obs: Any) -> np.ndarray:
+        """The image of ``obs`` (an :class:`~bedtask.types.Observation`, or anything with ``rgb`` and ``depth``)
+        that this network takes: ``obs.depth``, or ``obs.rgb`` for an RGB network."""
+        return image_of(obs, self.prep)
 
     def check_camera(self, camera: Any, user: str | None = None) -> None:
         """Refuse (:class:`~bedtask.errors.ConfigError`) a camera whose depth images are not of the size this
@@ -114,7 +132,7 @@ class LoadedModel:
         if size != self.image_size:
             w, h = self.image_size
             raise ConfigError(f"{user + ': ' if user else ''}the {self.kind} network {self.path} was trained on "
-                              f"{w}x{h} depth images; this camera's are {size[0]}x{size[1]}")
+                              f"{w}x{h} {_IMAGE_NAMES[self.input]} images; this camera's are {size[0]}x{size[1]}")
 
     def inference_net(self):
         """What the predictions run: :meth:`~bedtask.learning.nets.PickNet.for_inference` of :attr:`net`,
@@ -127,25 +145,28 @@ class LoadedModel:
         return self._fast[0]
 
     def inputs(self, depths: Sequence[np.ndarray]):
-        """Preprocessed network input ``(B, 3, H, W)`` for depth images in metres."""
+        """Preprocessed network input ``(B, 3, H, W)`` for depth images in metres (RGB images, H×W×3 uint8,
+        for an RGB network)."""
         from .nets import images_to_tensor
 
-        return images_to_tensor(np.stack([preprocess_depth(d, self.prep) for d in depths]))
+        return images_to_tensor(np.stack([preprocess_image(d, self.prep) for d in depths]))
 
     def _forward(self, depths: Sequence[np.ndarray], kind: str, raw: bool = False) -> np.ndarray:
-        """The network output for depth images (metres) of the size it was trained on (``raw``: the head's
-        undecoded output, e.g. a heatmap head's score map)."""
+        """The network output for depth images (metres; RGB images for an RGB network) of the size it was
+        trained on (``raw``: the head's undecoded output, e.g. a heatmap head's score map)."""
         import torch
 
         if self.kind != kind:
             raise ValueError(f"{self.path} is a {self.kind} network, not a {kind} network")
         w, h = self.image_size
+        want = (h, w, 3) if self.input == "rgb" else (h, w)
         for d in depths:
             shape = np.shape(d)
-            if shape != (h, w):
-                got = f"{shape[1]}x{shape[0]}" if len(shape) == 2 else f"shape {shape}"
-                raise ValueError(f"the {self.kind} network {self.path.name} was trained on {w}x{h} depth images, "
-                                 f"got {got}")
+            if shape != want:
+                got = f"{shape[1]}x{shape[0]}" if len(shape) == len(want) and shape[2:] == want[2:] \
+                    else f"shape {shape}"
+                raise ValueError(f"the {self.kind} network {self.path.name} was trained on {w}x{h} "
+                                 f"{_IMAGE_NAMES[self.input]} images, got {got}")
         with torch.no_grad():
             x = self.inputs(depths)
             net = self.inference_net()
@@ -153,7 +174,8 @@ class LoadedModel:
             return out.numpy().astype(np.float64)
 
     def predict_points(self, depths: Sequence[np.ndarray]) -> np.ndarray:
-        """Grasp network: ``(N, 2)`` pick points ``(u, v)`` in pixels of the depth images."""
+        """Grasp network: ``(N, 2)`` pick points ``(u, v)`` in pixels of the depth images (of the RGB images, for
+        an RGB network: see :meth:`image_of`)."""
         from .nets import from_target
 
         u, v = from_target(self._forward(depths, "grasp"), *self.image_size)
@@ -266,7 +288,11 @@ def _preprocessing(d: dict) -> Preprocessing:
             or not cutoff > 0):
         raise ConfigError(f"preprocessing cutoff must be a positive number of metres, got {_short(cutoff)}")
     _removed_option(d.get("equalize"), "preprocessing equalize")
-    return Preprocessing(float(cutoff), _size(size, "preprocessing size"))
+    kind = d.get("input", "depth")
+    if kind not in INPUTS:
+        raise ConfigError(f"preprocessing input must be one of {', '.join(INPUTS)} (absent: depth), got "
+                          f"{_short(kind)}")
+    return Preprocessing(float(cutoff), _size(size, "preprocessing size"), kind)
 
 
 def _check_state(expected: dict, state: dict, what: str) -> None:
@@ -321,6 +347,9 @@ def _build_checked(ckpt: dict):
     input_size = _size(ckpt["input_size"], "input_size")
     image_size = _size(ckpt["image_size"], "image_size")
     prep = _preprocessing(_mapping(ckpt, "preprocessing", "", ("cutoff", "size")))
+    if prep.input != "depth" and ckpt["kind"] != "grasp":
+        raise ConfigError(f"it is a {ckpt['kind']} network on {prep.input} images; only a grasp network can take "
+                          f"{prep.input} images")
     _removed_option(ckpt.get("mirror"), "mirror")
     if prep.size != input_size:
         raise ConfigError(f"its network takes {input_size[0]}x{input_size[1]} inputs but its preprocessing resizes "

@@ -20,7 +20,9 @@ No weights can be downloaded here, so the extractor is either
 
 Inputs everywhere are ``(B, 3, H, W)`` float32 images with values in [0, 255]:
 the preprocessed, triplicated depth image of :mod:`bedtask.learning.preprocess`
-(use ``Preprocessing(size=INPUT_SIZE)``).  The extractor normalises internally.
+(use ``Preprocessing(size=INPUT_SIZE)``), or the resized RGB image for a grasp network trained on RGB
+(``Preprocessing(size=INPUT_SIZE, input="rgb")``; the network itself does not know which it sees: the
+checkpoint's preprocessing says).  The extractor normalises internally.
 
 Importing this module has no side effects (it sets no torch thread counts).
 """
@@ -752,7 +754,8 @@ class PickNet(nn.Module):
 
 
 def images_to_tensor(images: np.ndarray | Sequence[np.ndarray]) -> Tensor:
-    """``H×W×3`` or ``B×H×W×3`` images (as ``preprocess_depth`` makes them) -> a ``(B, 3, H, W)`` tensor."""
+    """``H×W×3`` or ``B×H×W×3`` images (as ``preprocess_depth`` or ``preprocess_rgb`` make them) -> a
+    ``(B, 3, H, W)`` tensor."""
     arr = np.asarray(images, dtype=np.float32)
     if arr.ndim == 3:
         arr = arr[None]

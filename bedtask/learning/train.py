@@ -29,6 +29,11 @@ decay.  The success network has the paper's head with one logit (binary cross-en
 covered enough (``covered`` in the dataset).  The grasp network trains on
 frames with a label; the success network on all frames.
 
+With ``TrainConfig(input="rgb")`` (``bedtask train --input rgb``) the grasp network is trained the same way
+on the frames' RGB images instead (the paper's Section 5.3.1); its checkpoint's preprocessing records
+``"input": "rgb"`` and everything that loads it feeds it ``obs.rgb``.  Only the grasp network has an RGB
+variant: a run with ``input="rgb"`` trains ``kinds=("grasp",)``.
+
 The pieces live in their own modules: :mod:`~bedtask.learning.config` (:class:`TrainConfig`),
 :mod:`~bedtask.learning.banks` (features and images in memory), :mod:`~bedtask.learning.fit` (the training
 loop), :mod:`~bedtask.learning.crossval` (split and cross-validation), :mod:`~bedtask.learning.tuning`
@@ -81,13 +86,18 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
     from .nets import load_extractor
 
     cfg.validate()
+    if cfg.input != "depth" and any(k != "grasp" for k in kinds):
+        raise ConfigError(f"only the grasp network can take {cfg.input} images (the success network takes depth); "
+                          "train it alone (--kinds grasp) and the success network in a depth run")
     torch.set_num_threads(cfg.threads)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ds = Dataset.open(data).filter(robots=cfg.robots)
     if len(ds) == 0:
         raise ConfigError(f"{data}: no samples of robots {', '.join(cfg.robots)}")
-    prep = Preprocessing(size=_input_size())
+    prep = Preprocessing(size=_input_size(), input=cfg.input)
+    if cfg.input != "depth":
+        log.info(f"input: the frames' {cfg.input} images (the grasp network's preprocessing records it)")
     train_r, test_r = split_rollouts(ds, cfg.holdout, cfg.seed)
     log.info(f"data: {len(ds)} frames, {len(ds.rollouts())} rollouts; {len(train_r)} rollouts for training, "
                  f"{len(test_r)} held out")

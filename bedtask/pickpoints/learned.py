@@ -12,6 +12,11 @@ as ``(u/640 - 0.5, v/480 - 0.5)``; that is turned back into pixels.  The network
 was trained on images from both sides of the bed (and their mirror images), so
 no per-side flipping is done here.
 
+**An RGB network.**  A checkpoint trained with ``bedtask train --input rgb`` (its preprocessing records
+``"input": "rgb"``; one without the key is a depth network) is fed ``obs.rgb`` instead, preprocessed as in
+its training; the result's ``info`` then also says ``"input": "rgb"`` (a depth network's ``info`` has no
+``input``).  Snapping, the reach and the grasp point still use the depth image.
+
 The checkpoint (``model``; default the shipped ``bedtask/models/grasp.pt``, made
 by ``bedtask train``) is loaded and checked whole when the strategy is built, so a
 missing, foreign, damaged (wrong structure or shapes, NaN weights) or incompatible
@@ -140,7 +145,8 @@ class LearnedStrategy(PickPointStrategy):
         self.model.check_camera(camera, user="pick-point strategy 'learned'")
 
     def predict(self, depth: np.ndarray) -> tuple[float, float, float]:
-        """``(u, v, ms)``: the network's raw pick point for one depth image and the inference time."""
+        """``(u, v, ms)``: the network's raw pick point for one depth image (an RGB image for an RGB network)
+        and the inference time."""
         from ..learning.model import torch_threads
 
         with torch_threads(self.threads):
@@ -151,8 +157,11 @@ class LearnedStrategy(PickPointStrategy):
 
     def propose(self, obs: Observation, side: Side) -> PickPointResult:
         w, h = self.model.image_size
-        u, v, ms = self.predict(obs.depth)  # ValueError for a depth size the network was not trained on
+        # obs.depth, or obs.rgb for an RGB network; ValueError for a size the network was not trained on
+        u, v, ms = self.predict(self.model.image_of(obs))
         info = {"model": self.model_path.name, "raw": [round(u, 2), round(v, 2)], "ms": round(ms, 2)}
+        if self.model.input != "depth":
+            info["input"] = self.model.input
         if not (np.isfinite(u) and np.isfinite(v)):
             return PickPointResult.none("the grasp network's output is not finite", **info)
         if self.clip:
