@@ -4,9 +4,12 @@
   corner.  The marks live in the texture only, so they show in RGB and never
   in depth, exactly like the paint the authors used to auto-label pick points.
 * ``yb`` — the yellow-and-blue (Y&B) pattern: thinner and lighter.
-* ``teal`` — stiffer and less elastic, heavier; in the paper it has a thin
-  white sheet pinned beneath it.  MuJoCo draws both faces of a shell with one
-  material, so the white underside is not modelled (see docs/simulation.md).
+* ``teal`` — stiffer and less elastic, heavier, with a thin white sheet pinned
+  beneath it (``underside_rgb``): its underside and its edge render off-white
+  where they face the camera (folds turned over, the rim), as in the paper,
+  where that white misled the RGB-trained network.  The sheet is render-only
+  (:class:`drivers.sim.cameras.UndersideLayer`): physics and depth are those of
+  the blanket alone; ``with_(underside_rgb=None)`` removes it.
 
 Textures are made procedurally (no files to ship) and are deterministic.
 """
@@ -48,7 +51,18 @@ class BlanketPreset:
     spacing: float = 0.04
     pattern: str = "plain"
     corner_marks: bool = False
+    #: colour of a thin sheet pinned beneath the blanket (teal's white one): the blanket's underside and
+    #: edge render in it, plain (never with corner marks); render only.  None: one colour on both faces
+    underside_rgb: tuple[int, int, int] | None = None
     extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.underside_rgb is not None:
+            rgb = tuple(int(c) for c in self.underside_rgb)
+            if len(rgb) != 3 or not all(0 <= c <= 255 for c in rgb):
+                raise ConfigError(f"blanket {self.name!r}: underside_rgb must be three values 0-255, "
+                                  f"not {self.underside_rgb!r}")
+            object.__setattr__(self, "underside_rgb", rgb)
 
     @property
     def size(self) -> tuple[float, float]:
@@ -90,6 +104,15 @@ class BlanketPreset:
                 cv2.circle(img, (w - 1, row), r, (200, 25, 30), -1)
         return np.clip(img, 0, 255).astype(np.uint8)
 
+    def underside_texture(self) -> np.ndarray | None:
+        """The texture of the sheet beneath the blanket (plain weave, no marks; same shape as
+        :meth:`texture`), or None without one."""
+        if self.underside_rgb is None:
+            return None
+        sheet = replace(self, name=f"{self.name}-underside", rgb=self.underside_rgb, pattern="plain",
+                        corner_marks=False, underside_rgb=None)
+        return sheet.texture()
+
 
 BLANKETS = Registry("blanket")
 
@@ -103,7 +126,7 @@ WHITE = _register(BlanketPreset("white", rgb=(236, 236, 230), corner_marks=True)
 YB = _register(BlanketPreset("yb", rgb=(228, 196, 52), mass=0.22, young=2e4, thickness=0.0012,
                              damping=0.015, pattern="plaid", friction=0.4))
 TEAL = _register(BlanketPreset("teal", rgb=(0, 122, 124), mass=0.45, young=1.0e5, thickness=0.0022,
-                               damping=0.03, friction=0.6))
+                               damping=0.03, friction=0.6, underside_rgb=WHITE.rgb))
 
 
 def get_blanket(name_or_preset: str | BlanketPreset, **overrides) -> BlanketPreset:

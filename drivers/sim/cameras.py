@@ -2,7 +2,8 @@
 
 Poses are in the bed frame, in the optical convention of :mod:`bedtask.types`
 (x right, y down, z forward); :func:`head_camera_pose` places a robot's head
-camera at a long side of the bed.
+camera at a long side of the bed.  :class:`UndersideLayer` draws the sheet
+pinned beneath a blanket (teal's white one) on the blanket's underside.
 """
 
 from __future__ import annotations
@@ -20,6 +21,75 @@ from ._mujoco import mujoco
 
 #: Converts an optical camera frame (x right, y down, z forward) to MuJoCo's (x right, y up, -z forward).
 _OPTICAL_TO_MJ = np.diag([1.0, -1.0, -1.0])
+
+
+class UndersideLayer:
+    """The thin sheet pinned beneath a blanket, drawn on the blanket's underside and edge (render only).
+
+    MuJoCo draws a 2-D flex as a shell of thickness ``2 * radius``: per triangle a top face and a bottom
+    face, plus side faces along the boundary, all in one material.  After each ``mjv_updateScene`` this
+    regroups the shell's faces, top faces first, then bottom and side faces, and draws the first group
+    with the blanket's material and the second with the sheet's (:data:`~drivers.sim.scene.UNDERSIDE_MATERIAL`)
+    as a second "material slice" of the same flex, MuJoCo's mechanism for multi-material flexes.  The
+    triangles are the same, so depth and physics are the blanket's alone, and the cost is a copy of
+    the face arrays (~0.1 ms).  The faces are classified once, on the flat blanket at rest: bottom
+    faces point down, side faces sideways.
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, matid: int, flex: int = 0) -> None:
+        scn = mujoco.MjvScene(model, maxgeom=model.ngeom + 16)
+        mujoco.mjv_updateScene(model, data, mujoco.MjvOption(), None, mujoco.MjvCamera(),
+                               mujoco.mjtCatBit.mjCAT_ALL, scn)
+        adr, n = int(scn.flexfaceadr[flex]), int(scn.flexfaceused[flex])
+        nz = scn.flexnormal[9 * adr: 9 * (adr + n)].reshape(n, 3, 3)[:, :, 2].mean(axis=1)
+        top = np.flatnonzero(nz > 0.5)
+        rest = np.flatnonzero(nz <= 0.5)  # bottom (nz ~ -1) and side (nz ~ 0) faces
+        if top.size == 0 or top.size * 2 > n:
+            raise DriverFault(f"cannot find the blanket's top faces to draw its underside ({top.size} of {n})")
+        self.flex, self.nface, self.ntop = flex, n, int(top.size)
+        self.order = np.concatenate([top, rest])
+        self.matid = matid
+        self.texid = int(model.mat_texid[matid, int(mujoco.mjtTextureRole.mjTEXROLE_RGB)])
+        self.rgba = model.mat_rgba[matid].copy()
+        self.look = {"emission": float(model.mat_emission[matid]), "specular": float(model.mat_specular[matid]),
+                     "shininess": float(model.mat_shininess[matid]),
+                     "reflectance": float(model.mat_reflectance[matid]),
+                     "texuniform": int(model.mat_texuniform[matid])}
+        self.texrepeat = model.mat_texrepeat[matid].copy()
+
+    _GEOM_FIELDS = ("type", "objtype", "objid", "category", "segid", "texcoord", "castshadow", "modelrbound",
+                    "camdist", "transparent")
+    _GEOM_ARRAYS = ("size", "pos", "mat")
+
+    def apply(self, scn: mujoco.MjvScene) -> None:
+        """Split the blanket's flex geom in ``scn`` (just updated) into top faces and underside faces."""
+        f = self.flex
+        geoms = [i for i in range(scn.ngeom) if scn.geoms[i].objtype == mujoco.mjtObj.mjOBJ_FLEX
+                 and scn.geoms[i].objid == f]
+        if not geoms:
+            return  # the blanket is hidden
+        adr, n = int(scn.flexfaceadr[f]), int(scn.flexfaceused[f])
+        if n != self.nface or len(geoms) != 1 or scn.ngeom >= scn.maxgeom:
+            raise DriverFault(f"the blanket's shell has {n} faces in {len(geoms)} geoms, not the "
+                              f"{self.nface} in one that its underside was made for")
+        for arr, k in ((scn.flexface, 9), (scn.flexnormal, 9), (scn.flextexcoord, 6)):
+            faces = arr[k * adr: k * (adr + n)].reshape(n, k)
+            faces[:] = faces[self.order]
+        top = scn.geoms[geoms[0]]
+        under = scn.geoms[scn.ngeom]
+        for name in self._GEOM_FIELDS:
+            setattr(under, name, getattr(top, name))
+        for name in self._GEOM_ARRAYS:
+            getattr(under, name)[:] = getattr(top, name)
+        for name, value in self.look.items():
+            setattr(under, name, value)
+        under.matid, under.texid = self.matid, self.texid
+        under.rgba[:], under.texrepeat[:] = self.rgba, self.texrepeat
+        under.label = ""
+        # material slices of one flex: (radius, first face, face count), numbered by dataid
+        top.dataid, top.size[1], top.size[2] = 0, 0, self.ntop
+        under.dataid, under.size[1], under.size[2] = 1, self.ntop, n - self.ntop
+        scn.ngeom += 1
 
 
 class Cameras:
@@ -65,6 +135,8 @@ class Cameras:
         cam = self.head_cam if camera == "head" else self.top_cam
         out_rgb = out_depth = None
         r.update_scene(self.data, camera=cam, scene_option=opt)
+        if rgb and self.underside is not None:
+            self.underside.apply(r.scene)
         if rgb and depth and self._single_pass_ok(r):
             return self._render_rgbd(r)
         if rgb:

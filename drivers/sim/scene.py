@@ -1,7 +1,7 @@
 """The MuJoCo scene of the simulated bed, as MJCF: the bed, the pinned blanket, a gripper, lights, cameras.
 
 :func:`scene_xml` writes the model that :class:`~drivers.sim.world.BedWorld`
-compiles (with the blanket's texture, :func:`texture_png`).  Bed frame as in
+compiles, with the textures of :func:`scene_assets`.  Bed frame as in
 :mod:`bedtask.types`: origin on the floor under the bed centre, ``x`` from head
 (-L/2) to foot (+L/2), ``y`` from the bottom side to the top side.
 """
@@ -20,6 +20,9 @@ SHEET_RGB = (22, 32, 92)
 FLOOR_RGB = (150, 140, 125)
 FRAME_RGB = (120, 85, 55)
 
+#: The material of the sheet beneath the blanket (a preset's ``underside_rgb``), when it has one.
+UNDERSIDE_MATERIAL = "blanket_underside_mat"
+
 
 def texture_png(img: np.ndarray) -> bytes:
     """An RGB image as PNG bytes (a MuJoCo texture asset)."""
@@ -30,11 +33,29 @@ def texture_png(img: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
+def scene_assets(blanket: BlanketPreset) -> dict[str, bytes]:
+    """The files :func:`scene_xml` names: the blanket's texture (and its underside's, if it has one)."""
+    assets = {"blanket.png": texture_png(blanket.texture())}
+    under = blanket.underside_texture()
+    if under is not None:
+        assets["blanket_underside.png"] = texture_png(under)
+    return assets
+
+
 def _rgb(rgb: tuple[int, int, int]) -> str:
     return " ".join(f"{c / 255:.3f}" for c in rgb)
 
 
-def _header_xml(physics: PhysicsConfig, width: int, height: int) -> str:
+def _underside_xml(blanket: BlanketPreset) -> str:
+    """The underside sheet's texture and material (render only: :class:`~drivers.sim.cameras.UndersideLayer`)."""
+    if blanket.underside_rgb is None:
+        return ""
+    return f"""    <texture name="blanket_underside_tex" type="2d" file="blanket_underside.png"/>
+    <material name="{UNDERSIDE_MATERIAL}" texture="blanket_underside_tex" specular="0.05" shininess="0.1"/>
+"""
+
+
+def _header_xml(blanket: BlanketPreset, physics: PhysicsConfig, width: int, height: int) -> str:
     """Compiler, solver options, rendering settings, textures and materials."""
     p = physics
     mu = f"{p.sheet_friction} 0.005 0.0001"
@@ -58,7 +79,7 @@ def _header_xml(physics: PhysicsConfig, width: int, height: int) -> str:
     <material name="floor_mat" texture="floor_tex" texrepeat="8 8" rgba="1 1 1 1" specular="0"/>
     <material name="sheet_mat" rgba="{_rgb(SHEET_RGB)} 1" specular="0.02" shininess="0.05"/>
     <material name="frame_mat" rgba="{_rgb(FRAME_RGB)} 1" specular="0.1"/>
-  </asset>
+{_underside_xml(blanket)}  </asset>
   <default>
     <default class="sheet"><geom material="sheet_mat" friction="{mu}"/></default>
   </default>
@@ -134,7 +155,7 @@ def _pinch_xml(blanket: BlanketPreset, physics: PhysicsConfig) -> str:
 
 def scene_xml(blanket: BlanketPreset, bed: BedGeometry, physics: PhysicsConfig, width: int, height: int) -> str:
     """The whole MJCF model; offscreen rendering at ``width`` x ``height`` pixels."""
-    return (_header_xml(physics, width, height)
+    return (_header_xml(blanket, physics, width, height)
             + "  <worldbody>\n"
             + _bed_xml(bed, physics) + _GRIPPER_XML + _cloth_xml(blanket, bed, physics)
             + "  </worldbody>\n"

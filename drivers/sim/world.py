@@ -15,7 +15,8 @@ from one part per concept, each in its own module:
   release, as a generator of small physics steps (so a driver can run it
   non-blocking);
 * :mod:`~drivers.sim.cameras` — :meth:`BedWorld.render`: RGB and ideal depth from
-  any camera pose, and the fixed top-down camera.
+  any camera pose, and the fixed top-down camera; the white sheet under the teal
+  blanket (:class:`~drivers.sim.cameras.UndersideLayer`, render only).
 
 Bed frame as in :mod:`bedtask.types`: origin on the floor under the bed centre,
 ``x`` from head (-L/2) to foot (+L/2), ``y`` from the bottom side to the top side.
@@ -31,11 +32,11 @@ from bedtask.types import BedGeometry
 
 from ._mujoco import mujoco
 from .blankets import BlanketPreset, get_blanket
-from .cameras import Cameras, head_camera_pose
+from .cameras import Cameras, UndersideLayer, head_camera_pose
 from .cloth import ClothPhysics
 from .config import GraspModel, PhysicsConfig
 from .grasping import Grasping, PullTrace
-from .scene import FLOOR_RGB, FRAME_RGB, SHEET_RGB, scene_xml, texture_png
+from .scene import FLOOR_RGB, FRAME_RGB, SHEET_RGB, UNDERSIDE_MATERIAL, scene_assets, scene_xml
 from .toss import Toss
 
 #: The MuJoCo the world was calibrated with and every dataset collected with (pinned in pyproject.toml).
@@ -87,8 +88,7 @@ class BedWorld(ClothPhysics, Toss, Grasping, Cameras):
 
     def _build(self) -> None:
         """Compile the model and look up what the parts use: the cloth's grid, pinch, gripper and cameras."""
-        assets = {"blanket.png": texture_png(self.blanket.texture())}
-        self.model = mujoco.MjModel.from_xml_string(self._xml(), assets)
+        self.model = mujoco.MjModel.from_xml_string(self._xml(), scene_assets(self.blanket))
         self.data = mujoco.MjData(self.model)
         m = self.model
         nx, ny = self.blanket.count
@@ -109,6 +109,11 @@ class BedWorld(ClothPhysics, Toss, Grasping, Cameras):
         self.park = np.array([0.0, -3.0, 1.5])
         mujoco.mj_forward(m, self.data)
         self.rest = self.vertices().copy()
+        #: the sheet beneath the blanket, drawn on its underside (None: the blanket has none)
+        self.underside = None
+        if self.blanket.underside_rgb is not None:
+            mat = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MATERIAL, UNDERSIDE_MATERIAL)
+            self.underside = UndersideLayer(m, self.data, mat)
 
 
 __all__ = [
