@@ -19,32 +19,50 @@ nearest corner is stored beside the label to measure the labeller, and the
 near side's true coverage gives the success network's label.  Samples go to
 a :mod:`bedtask.learning.dataset` folder, append-only.
 
-One worker process per robot runs the simulation; the parent process owns
-the manifest, writes each row after the worker has renamed the sample's
-images into place, and shows the rate and ETA.  Collection is resumable:
-run the same command again and it continues where it stopped — rollouts are
-deterministic in their seed, so a rollout cut short is replayed and only its
-missing samples are written.
+Each rollout (one robot, one seed) is a task (:func:`collect_task`) on the project's Ray engine
+(:class:`bedtask.run.parallel.Engine`: ``--workers N`` local worker processes, or a cluster with
+``--ray-address``), or, with one worker, in this process.  A worker builds each robot's simulated driver at
+its first rollout of the collection and keeps it; a task runs the rollout, writes its samples' images into
+the dataset folder (durably, each renamed into place: the folder is all the nodes share) and returns the
+rows.  The parent process alone owns the manifest: it takes the rollouts' rows in a fixed order, robot by
+robot and each robot's seeds in order (round-robin over the robots still short of ``per_robot``, whatever
+order the tasks finish in), appends those a robot still needs and shows the rate and ETA.  So the dataset
+-- rows, their order and the image bytes -- is the same with any number of workers.  Tasks are submitted
+a bounded window ahead (at most twice the workers per robot, and never more rollouts than could still be
+needed: each gives at most ``pulls + 1`` samples), so every rollout started is one its robot needs; the
+last one may make more samples than its robot still needs: their rows are dropped and their images
+removed.  A worker that dies takes only its rollout with it: Ray runs it again (it writes the same
+images again, byte for byte), and when the retries run out the collection stops with one line, the
+manifest holding only whole samples.
+
+Collection is resumable: run the same command again and it continues where it stopped -- rollouts are
+deterministic in their seed, so a rollout cut short is replayed and only its missing samples are written.
+A collection stopped or killed half-way can leave images without a row (a rollout being run): they are
+harmless (:meth:`~bedtask.learning.dataset.Dataset.open` reads only the manifest's samples) and rewritten
+with the same bytes when the collection continues.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
+import contextlib
+import importlib.util
+import math
 import os
-import queue
 import sys
 import time
-import traceback
+import uuid
+from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TextIO
 
 import numpy as np
 
-from ..errors import ConfigError, DriverError, DriverFault, GraspMissed, GraspSlipped
+from ..errors import BedtaskError, ConfigError, DriverError, DriverFault, GraspMissed, GraspSlipped
 from ..fileio import write_json
 from ..types import Side
 from .dataset import (
+    MANIFEST,
     META,
     Dataset,
     DatasetLock,
@@ -164,44 +182,149 @@ def run_rollout(driver, robot: str, seed: int, cfg: CollectConfig, skip: set[str
     return new
 
 
-class _ParentGone(Exception):
-    pass
+@dataclass(frozen=True, repr=False)
+class Episode:
+    """One collection task: ``robot``'s rollout ``seed``, making at most ``limit`` new samples; ``skip``: the
+    ids of its samples already in the manifest (a rollout cut short by an earlier collection)."""
+
+    robot: str
+    seed: int
+    limit: int
+    skip: tuple[str, ...] = ()
+
+    @property
+    def rollout(self) -> str:
+        return rollout_id(self.robot, self.seed)
+
+    def __repr__(self) -> str:
+        return f"rollout {self.rollout}"
 
 
-def _worker(robot: str, cfg_dict: dict, root: str, have: dict, out_q, parent: int) -> None:
-    """Worker process: collect ``robot``'s samples until it has ``per_robot``; rows go to ``out_q``.
-    Stops by itself when the parent process ``parent`` is gone (killed), before writing more."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
+class _Robots:
+    """One collection's simulated robots in a process: each built (``make(robot, blanket)``) at its first
+    rollout, then kept."""
 
-    def check_parent():
-        if os.getppid() != parent:
-            raise _ParentGone
+    def __init__(self, cfg: CollectConfig, root: str | Path, make=None) -> None:
+        self.cfg, self.root, self.make = cfg, Path(root), make or _make_robot
+        self.drivers: dict = {}
 
-    try:
-        cfg = CollectConfig(**{**cfg_dict, "robots": tuple(cfg_dict["robots"]),
-                               "fraction": tuple(cfg_dict["fraction"])})
-        driver = _make_robot(robot, cfg.blanket)
-        done_ids: set[str] = set(have["ids"])
-        count = len(done_ids)
-        complete = set(have["complete"])
-        seed = cfg.seed
-        while count < cfg.per_robot:
-            rid = rollout_id(robot, seed)
-            if rid not in complete:
-                skip = {s for s in done_ids if s.startswith(rid + "_")}
+    def rollout(self, ep: Episode) -> list[dict]:
+        """Run ``ep``; its new samples' rows, in order (their images are written)."""
+        driver = self.drivers.get(ep.robot)
+        if driver is None:
+            driver = self.drivers[ep.robot] = self.make(ep.robot, self.cfg.blanket)
+        rows: list[dict] = []
+        try:
+            run_rollout(driver, ep.robot, ep.seed, self.cfg, set(ep.skip), self.root, rows.append, limit=ep.limit)
+        except BaseException:
+            del self.drivers[ep.robot]  # cut short (an error, a cancel) mid-pull: the next rollout builds it again
+            with contextlib.suppress(Exception):
+                driver.close()
+            raise
+        return rows
 
-                def emit(row):
-                    check_parent()
-                    out_q.put(("row", robot, row))
+    def close(self) -> None:
+        for driver in self.drivers.values():
+            with contextlib.suppress(Exception):
+                driver.close()
+        self.drivers.clear()
 
-                check_parent()
-                count += run_rollout(driver, robot, seed, cfg, skip, Path(root), emit, limit=cfg.per_robot - count)
-            seed += 1
-        out_q.put(("done", robot, None))
-    except _ParentGone:
-        return
-    except BaseException as exc:  # noqa: BLE001 - reported to the parent, which stops cleanly
-        out_q.put(("error", robot, f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
+
+#: The worker's robots, by collection (only the latest collection's are kept).
+_IN_WORKER: dict[str, _Robots] = {}
+
+
+def collect_task(shared: dict, ep: Episode) -> list[dict]:
+    """A Ray worker's task: run ``ep`` for the collection ``shared`` describes (``key``, ``cfg``, ``root``, and
+    ``make``, the parent's robot factory), writing its images; returns the rows.  The worker keeps the
+    collection's robots for its next rollouts."""
+    robots = _IN_WORKER.get(shared["key"])
+    if robots is None:
+        for old in _IN_WORKER.values():
+            old.close()
+        _IN_WORKER.clear()
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        robots = _IN_WORKER[shared["key"]] = _Robots(shared["cfg"], shared["root"], shared["make"])
+    return robots.rollout(ep)
+
+
+class _Here:
+    """Rollouts in this process, each run when its rows are taken (one worker: nothing runs ahead)."""
+
+    ahead = 0
+    retries = 0
+
+    def __init__(self, cfg: CollectConfig, root: Path) -> None:
+        self.robots = _Robots(cfg, root)
+
+    def submit(self, ep: Episode) -> Episode:
+        return ep
+
+    def take(self, ep: Episode) -> list[dict]:
+        return self.robots.rollout(ep)
+
+    def cancel(self, handle) -> None:
+        pass
+
+    def close(self) -> None:
+        self.robots.close()
+
+
+class _OnRay:
+    """Rollouts as tasks on ``engine``, each its own :class:`~bedtask.run.parallel.Ordered` (taken in the
+    parent's order); up to twice the workers run ahead per robot."""
+
+    def __init__(self, engine, cfg: CollectConfig, root: Path) -> None:
+        self.engine = engine
+        self.shared = {"key": uuid.uuid4().hex, "cfg": cfg, "root": str(root.resolve()), "make": _make_robot}
+        self.ahead = 2 * engine.size
+        self.retries = engine.max_retries
+
+    def submit(self, ep: Episode):
+        return self.engine.ordered(collect_task, self.shared, [ep])
+
+    def take(self, handle) -> list[dict]:
+        for _ep, rows in handle.results():
+            return rows
+        raise RuntimeError("a rollout task gave no result")  # not reached: results() stops only when done
+
+    def cancel(self, handle) -> None:
+        handle.cancel()
+
+    def close(self) -> None:
+        pass
+
+
+def useful_workers(root: str | Path, cfg: CollectConfig) -> int:
+    """The most rollouts of the collection at ``root`` that can usefully run at once: those that are
+    certainly still needed (each gives at most ``pulls + 1`` samples), 0 when nothing is left to collect."""
+    root = Path(root)
+    have = {r: 0 for r in cfg.robots}
+    if (root / MANIFEST).is_file():
+        for s in Dataset.open(root):
+            if s.robot in have:
+                have[s.robot] += 1
+    return sum(math.ceil(max(cfg.per_robot - n, 0) / (cfg.pulls + 1)) for n in have.values())
+
+
+def collect_engine(root: str | Path, cfg: CollectConfig, workers: int | None = None, address: str | None = None,
+                   stream: TextIO | None = None):
+    """The :class:`~bedtask.run.parallel.Engine` ``bedtask collect`` runs on, or ``None`` (in this process):
+    the Ray cluster at ``address``; else ``workers`` local workers (default: one per core, at most
+    :func:`useful_workers`; without Ray installed, this process, with a note on ``stream``)."""
+    from ..run.parallel import Engine, cores
+
+    cfg.validate()
+    if address is not None:
+        return Engine(address=address)
+    if workers is None:
+        workers = max(1, min(cores(), useful_workers(root, cfg)))
+        if workers > 1 and importlib.util.find_spec("ray") is None:
+            (stream or sys.stderr).write("note: Ray is not installed, so the rollouts run in this process "
+                                         "(pip install 'bedtask[dist]' for one worker per core)\n")
+            return None
+    engine = Engine(workers=workers)  # refuses workers < 1
+    return engine if workers > 1 else None
 
 
 def _existing(ds: Dataset | None, cfg: CollectConfig) -> dict[str, dict]:
@@ -242,11 +365,14 @@ def _show(bar, counts: dict[str, int]) -> None:
 
 
 def collect(root: str | Path, cfg: CollectConfig, quiet: bool = False, stream: TextIO | None = None,
-            command: str | None = None) -> dict:
+            command: str | None = None, engine=None) -> dict:
     """Collect (or continue collecting) the dataset at ``root``; returns a summary dict.
 
-    The folder is locked for the whole collection (another collector or a relabel of it is refused, one
-    line naming its pid); ``meta.json`` is replaced atomically, and only when it changes."""
+    ``engine`` (a :class:`~bedtask.run.parallel.Engine`, see :func:`collect_engine`) runs the rollouts as Ray
+    tasks; without one they run in this process.  Either way the dataset is the same.  The folder is
+    locked for the whole collection (another collector or a relabel of it is refused, one line naming its
+    pid); ``meta.json`` is replaced atomically, and only when it changes.  A worker that died more often
+    than Ray retries is a :class:`~bedtask.run.parallel.WorkerLost` (one line)."""
     cfg.validate()
     from ..registry import DRIVERS
 
@@ -256,10 +382,10 @@ def collect(root: str | Path, cfg: CollectConfig, quiet: bool = False, stream: T
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     with DatasetLock(root):
-        return _collect(root, cfg, quiet, stream, command)
+        return _collect(root, cfg, quiet, stream, command, engine)
 
 
-def _collect(root: Path, cfg: CollectConfig, quiet: bool, stream: TextIO, command: str | None) -> dict:
+def _collect(root: Path, cfg: CollectConfig, quiet: bool, stream: TextIO, command: str | None, engine) -> dict:
     meta_path = root / META
     old = read_meta(root)
     if old:
@@ -283,61 +409,97 @@ def _collect(root: Path, cfg: CollectConfig, quiet: bool, stream: TextIO, comman
                 meta["relabelled"] = old["relabelled"]
         write_json(meta_path, meta)
         start = sum(counts.values())
-        prog = _progress(stream, cfg.per_robot * len(cfg.robots), start, quiet)
         todo = [r for r in cfg.robots if counts[r] < cfg.per_robot]
+        if todo and engine is not None and not quiet:
+            stream.write(f"collect: rollouts on {engine.describe()}\n")
+        prog = _progress(stream, cfg.per_robot * len(cfg.robots), start, quiet)
         t0 = time.perf_counter()
-        ctx = mp.get_context("spawn")
-        q = ctx.Queue()
-        me = os.getpid()
-        procs = {r: ctx.Process(target=_worker, args=(r, cfg.to_dict(), str(root), have[r], q, me), daemon=True)
-                 for r in todo}
-        for p in procs.values():
-            p.start()
-        running = set(todo)
-        error = None
-        def handle(kind, robot, payload):
-            nonlocal error
-            if kind == "row":
-                if counts[robot] < cfg.per_robot:
-                    writer.append(payload)
-                    counts[robot] += 1
-                _show(prog, counts)
-            elif kind == "done":
-                running.discard(robot)
-            else:
-                error = f"the {robot} worker failed: {payload}"
-                running.discard(robot)
-
+        runner = _OnRay(engine, cfg, root) if engine is not None and todo else _Here(cfg, root)
         try:
-            while running:
-                try:
-                    handle(*q.get(timeout=1.0))
-                except queue.Empty:
-                    dead = [r for r in running if not procs[r].is_alive()]
-                    if dead:  # what a worker sent before it ended may still be in the queue
-                        try:
-                            while True:
-                                handle(*q.get(timeout=0.5))
-                        except queue.Empty:
-                            pass
-                    for r in dead:
-                        if r in running:
-                            error = error or f"the {r} worker died (exit code {procs[r].exitcode})"
-                            running.discard(r)
-                    _show(prog, counts)
+            _run_rollouts(runner, cfg, root, have, counts, todo, writer, lambda: _show(prog, counts))
         finally:
-            for p in procs.values():
-                if p.is_alive():
-                    p.terminate()
-                p.join(timeout=5)
+            runner.close()
             _show(prog, counts)
             prog.close()
     wall = time.perf_counter() - t0
-    if error:
-        raise RuntimeError(error)
     made = sum(counts.values()) - start
     return {"samples": sum(counts.values()), "new": made, "per_robot": counts, "wall_s": wall,
             "rate": made / wall if wall > 0 else 0.0}
+
+
+def _run_rollouts(runner, cfg: CollectConfig, root: Path, have: dict, counts: dict[str, int], todo: list[str],
+                  writer: ManifestWriter, shown) -> None:
+    """Collect until every robot of ``todo`` has ``per_robot`` samples: each robot's rollouts in seed order
+    (those complete in the manifest left out), taken round-robin over the robots still short, each taken
+    rollout's rows appended while its robot needs them.  ``runner`` (:class:`_Here` or :class:`_OnRay`)
+    runs them; up to ``runner.ahead`` per robot are submitted ahead, but never more than could still be
+    needed.  The order of the rows depends on the rollouts' results only, not on the runner."""
+    from ..run.parallel import WorkerLost
+
+    per_robot, most = cfg.per_robot, cfg.pulls + 1
+    queued: dict[str, deque] = {r: deque() for r in todo}
+    next_seed = {r: cfg.seed for r in todo}
+    complete = {r: set(have[r]["complete"]) for r in todo}
+    done_ids = {r: set(have[r]["ids"]) for r in todo}
+
+    def submit(robot: str) -> None:
+        seed = next_seed[robot]
+        while rollout_id(robot, seed) in complete[robot]:
+            seed += 1
+        next_seed[robot] = seed + 1
+        prefix = rollout_id(robot, seed) + "_"
+        ep = Episode(robot, seed, per_robot - counts[robot], tuple(sorted(s for s in done_ids[robot]
+                                                                          if s.startswith(prefix))))
+        queued[robot].append((ep, runner.submit(ep)))
+
+    def fill(active: list[str]) -> None:  # round-robin, so the workers take the robots' rollouts in turn
+        more = True
+        while more:
+            more = False
+            for r in active:
+                if len(queued[r]) < runner.ahead and len(queued[r]) * most < per_robot - counts[r]:
+                    submit(r)
+                    more = True
+
+    active = list(todo)
+    try:
+        while active:
+            for robot in list(active):
+                if not queued[robot]:
+                    submit(robot)
+                fill(active)
+                ep, handle = queued[robot][0]  # left queued while it is waited for: a Ctrl-C cancels it too
+                try:
+                    rows = runner.take(handle)
+                    queued[robot].popleft()
+                except WorkerLost:
+                    raise WorkerLost(f"the worker running {ep} died {1 + runner.retries} time(s); "
+                                     f"{root / MANIFEST} holds {sum(counts.values())} whole samples: "
+                                     "run the same command again to continue") from None
+                except BedtaskError:
+                    raise
+                except Exception as exc:  # noqa: BLE001 - a bug or a simulator failure: one line, the cause kept
+                    raise RuntimeError(f"{ep} failed: {type(exc).__name__}: {exc}") from exc
+                need = per_robot - counts[robot]
+                for row in rows[:need]:
+                    writer.append(row)
+                    counts[robot] += 1
+                _remove_images(root, rows[need:])
+                shown()
+                if counts[robot] >= per_robot:
+                    active.remove(robot)
+    finally:
+        for q in queued.values():  # none are left when every robot is done; after an error, the rest stop
+            for _ep, handle in q:
+                runner.cancel(handle)
+
+
+def _remove_images(root: Path, rows: list[dict]) -> None:
+    """Remove the images of rows not kept (the last rollout of a robot, past the samples it needed)."""
+    for row in rows:
+        for key in ("rgb", "depth"):
+            with contextlib.suppress(FileNotFoundError):
+                (root / row[key]).unlink()
 
 
 def label_report(ds: Dataset) -> dict:
