@@ -25,6 +25,8 @@ line on stderr, never a traceback), 1 when the robot failed outside an action
 from __future__ import annotations
 
 import argparse
+import contextlib
+import importlib.util
 import sys
 from pathlib import Path
 
@@ -41,6 +43,35 @@ class _Parser(argparse.ArgumentParser):
 def _fail(message: str, code: int = 2) -> int:
     print(f"error: {message}", file=sys.stderr)
     return code
+
+
+def _add_workers(p: argparse.ArgumentParser, what: str) -> None:
+    """``--workers`` and ``--ray-address``: where the tasks run (:class:`bedtask.run.parallel.Engine`)."""
+    w = p.add_mutually_exclusive_group()
+    w.add_argument("--workers", type=int, metavar="N",
+                   help=f"run the {what} in N worker processes on a local Ray (default: one per core for a "
+                        "simulated robot, else 1; 1 runs them in this process)")
+    w.add_argument("--ray-address", metavar="ADDRESS",
+                   help=f"run the {what} on the Ray cluster at ADDRESS (host:port of its head, or 'auto')")
+
+
+def _engine(args, driver: str, strategy: str | None, tasks: int):
+    """The :class:`~bedtask.run.parallel.Engine` for ``tasks`` tasks on ``driver`` with ``strategy``, or ``None``
+    (they run in this process)."""
+    from .pickpoints import STRATEGIES
+    from .registry import DRIVERS
+    from .run.parallel import Engine, check_parallel, default_workers
+
+    driver_cls = DRIVERS.get(driver)
+    strategy_cls = STRATEGIES.get(strategy) if strategy is not None else None
+    if args.ray_address is not None:
+        check_parallel(driver, driver_cls, strategy or "", strategy_cls, 2)
+        return Engine(address=args.ray_address)
+    n = args.workers if args.workers is not None else min(default_workers(driver_cls, strategy_cls), tasks)
+    check_parallel(driver, driver_cls, strategy or "", strategy_cls, n)
+    if n > 1 and args.workers is None and importlib.util.find_spec("ray") is None:
+        return None  # Ray is not installed (pip install 'bedtask[dist]'): one after the other, here
+    return Engine(workers=n) if n > 1 else None
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -73,6 +104,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="a parameter of the run's strategy, over the file's run.strategies entry; repeatable; "
                         "VALUE is read as YAML (e.g. --param model=runs/train/grasp.pt --param snap=0)")
     r.add_argument("--quiet", action="store_true", help="no progress display")
+    _add_workers(r, "rollouts")
 
     v = sub.add_parser("validate", help="check task files without running them")
     v.add_argument("files", nargs="+", metavar="FILE")
@@ -118,6 +150,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--threshold", type=float, default=0.9,
                    help="side coverage at which a frame is labelled 'covered' (default 0.9)")
     c.add_argument("--quiet", action="store_true", help="no progress display")
+    _add_workers(c, "collection rollouts")
 
     rl = sub.add_parser("relabel", help="label a collected dataset again with the current labeller",
                         description="Find the red mark in every frame's RGB image again (e.g. after the "
@@ -144,7 +177,11 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--data", default="data/sim", metavar="DIR", help="dataset folder (default: data/sim)")
     t.add_argument("--out", default="runs/train", metavar="DIR", help="output folder (default: runs/train)")
     t.add_argument("--robots", default="hsr,fetch", help="train on these robots' frames (default: both)")
-    t.add_argument("--kinds", default="grasp,success", help="which networks (default: grasp,success)")
+    t.add_argument("--kinds", default=None,
+                   help="which networks (default: grasp,success; with --input rgb: grasp)")
+    t.add_argument("--input", choices=("depth", "rgb"), default="depth",
+                   help="the images the grasp network takes: depth (the default, the paper's) or rgb (the paper's "
+                        "Section 5.3.1 comparison; the grasp network only, the success network takes depth)")
     t.add_argument("--holdout", type=float, default=0.1, help="fraction of rollouts held out (default 0.1)")
     t.add_argument("--folds", type=int, default=10, help="cross-validation folds (default 10)")
     t.add_argument("--lrs", default="3e-4,1e-3", help="learning rates to cross-validate (default 3e-4,1e-3)")
@@ -212,6 +249,9 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--frozen-steps", type=int, default=400, metavar="N",
                    help="Adam steps of each arm of the frozen-vs-full ablation (default 400)")
     e.add_argument("--frozen-batch", type=int, default=16, metavar="B", help="its batch size (default 16)")
+    e.add_argument("--size-steps", type=int, default=None, metavar="N",
+                   help="Adam steps of each fit of the data-size ablation (default: the checkpoint's own training "
+                        "steps)")
     e.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     for name, command in _plugin_commands().items():
         command.add_arguments(sub.add_parser(name, help=command.HELP, description=command.DESCRIPTION))
@@ -291,10 +331,13 @@ def _run(args) -> int:
     progress = Progress(quiet=args.quiet)
     if args.blanket is not None and not takes_blanket(spec.driver):
         progress.message(f"note: --blanket applies to simulated drivers only; {spec.driver} ignores it")
-    result = run_task(task, spec, progress,
-                      existing="resume" if args.resume else "overwrite" if args.overwrite else "refuse")
+    engine = _engine(args, spec.driver, spec.strategy, spec.rollouts)
+    with engine or contextlib.nullcontext():
+        result = run_task(task, spec, progress, engine=engine,
+                          existing="resume" if args.resume else "overwrite" if args.overwrite else "refuse")
     print(result.summary, end="")
-    print(f"wrote {result.files['results']}, {result.files['ticks']}, {result.files['summary']}"
+    print(f"wrote {result.files['results']}, {result.files['timing']}, {result.files['ticks']}, "
+          f"{result.files['summary']}"
           + (f", {Path(spec.out) / 'images'}/" if spec.images else ""))
     if result.interrupted:
         print(f"interrupted: {len(result.records)} finished rollout(s) kept", file=sys.stderr)
@@ -365,7 +408,7 @@ def _replay(args) -> int:
 
 
 def _summary(args) -> int:
-    from .run import format_summary, read_results, results_path, summarise
+    from .run import format_summary, read_results, read_timing, results_path, summarise, with_timing
 
     records, seen = [], set()
     for p in args.paths:
@@ -374,7 +417,7 @@ def _summary(args) -> int:
             print(f"note: {p}: already counted", file=sys.stderr)
             continue
         seen.add(real)
-        records += read_results(p)
+        records += with_timing(read_results(p), read_timing(p))
     print(format_summary(summarise(records)), end="")
     return 0
 
@@ -383,16 +426,19 @@ def _collect(args) -> int:
     import shlex
 
     from .fileio import write_json
-    from .learning.collect import CollectConfig, collect, label_report
+    from .learning.collect import CollectConfig, collect, collect_engine, label_report
     from .learning.dataset import Dataset
+    from .run.parallel import WorkerLost
 
     robots = tuple(r.strip() for r in args.robots.split(",") if r.strip())
     cfg = CollectConfig(robots=robots, per_robot=args.per_robot, pulls=args.pulls, seed=args.seed,
                         blanket=args.blanket, threshold=args.threshold)
     command = "bedtask " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    engine = collect_engine(args.out, cfg, workers=args.workers, address=args.ray_address)
     try:
-        summary = collect(args.out, cfg, quiet=args.quiet, command=command)
-    except RuntimeError as exc:
+        with engine or contextlib.nullcontext():
+            summary = collect(args.out, cfg, quiet=args.quiet, command=command, engine=engine)
+    except (RuntimeError, WorkerLost) as exc:
         return _fail(f"collection stopped: {exc}", 1)
     print(f"{summary['samples']} samples in {args.out} ({summary['new']} new in {summary['wall_s']:.0f} s, "
           f"{summary['rate']:.2f} samples/s): " + ", ".join(f"{r} {n}" for r, n in summary["per_robot"].items()))
@@ -456,16 +502,21 @@ def _train(args) -> int:
     from .learning.log import log_to_terminal
     from .learning.train import GRASP_HEADS, TrainConfig, train
 
+    if args.kinds is None:
+        args.kinds = "grasp,success" if args.input == "depth" else "grasp"
     kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
     bad = [k for k in kinds if k not in ("grasp", "success")]
     if bad or not kinds:
         raise ConfigError(f"--kinds takes grasp and/or success, got {args.kinds!r}")
+    if args.input != "depth" and "success" in kinds:
+        raise ConfigError(f"--input {args.input} trains the grasp network only (the success network takes depth): "
+                          "use --kinds grasp, and train the success network in a depth run")
     cfg = TrainConfig(robots=tuple(r.strip() for r in args.robots.split(",") if r.strip()), holdout=args.holdout,
                       folds=args.folds, lrs=_floats(args.lrs, "--lrs"), regs=_floats(args.regs, "--regs"),
                       batch=args.batch, cv_steps=args.cv_steps, steps=args.steps,
                       finetune_steps=args.finetune, finetune_lr=args.finetune_lr, augment=not args.no_augment,
                       seed=args.seed, extractor=args.extractor, threads=args.threads,
-                      grasp_head=dict(GRASP_HEADS[args.grasp_head]))
+                      grasp_head=dict(GRASP_HEADS[args.grasp_head]), input=args.input)
     if args.members is not None:
         if cfg.grasp_head["type"] != "heatmap":
             raise ConfigError("--members needs the heatmap grasp head")
@@ -517,7 +568,8 @@ def _evaluate(args) -> int:
 
     log_to_terminal()
     cfg = EvalConfig(ablate_size=not args.no_ablations, ablate_frozen=not args.no_ablations,
-                     frozen_steps=args.frozen_steps, frozen_batch=args.frozen_batch, threads=args.threads,
+                     frozen_steps=args.frozen_steps, frozen_batch=args.frozen_batch, size_steps=args.size_steps,
+                     threads=args.threads,
                      frames=args.frames)
     evaluate(args.data, args.models, args.out, cfg, command="bedtask " + shlex.join(sys.argv[1:]))
     print((Path(args.out) / "report.md").read_text(encoding="utf-8"), end="")

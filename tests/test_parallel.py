@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -34,7 +35,7 @@ def _run(path, out, engine=None, **over):
 
 @pytest.fixture(scope="module")
 def engine(tmp_path_factory):
-    with Engine(workers=2, temp_dir=str(tmp_path_factory.mktemp("ray"))) as e:
+    with Engine(workers=2, temp_dir=tempfile.mkdtemp(prefix="ray", dir="/tmp")) as e:
         yield e
 
 
@@ -151,3 +152,34 @@ def test_simulated_learned_rollouts_are_the_same_bytes_on_one_and_two_workers(tm
     _run(LEARNED, tmp_path / "one", rollouts=2, driver="sim-hsr")
     _run(LEARNED, tmp_path / "two", engine=engine, rollouts=2, driver="sim-hsr")
     assert _files(tmp_path / "one") == _files(tmp_path / "two")
+
+
+@pytest.mark.slow
+def test_a_small_reproduction_on_a_two_node_cluster(tmp_path):
+    """``ray start --head`` and a second ``ray start --address`` on this machine, each with its own temporary
+    folder; the two share nothing but the output folder given on the command line."""
+    import subprocess
+    import sys
+
+    from ray_cluster import cluster_env, two_node_cluster
+
+    bedtask = str(Path(sys.executable).with_name("bedtask"))
+    out = tmp_path / "repro"
+    with two_node_cluster(tmp_path / "cluster") as address:
+        r = subprocess.run([bedtask, "reproduce", "--experiments", "transfer", "--rollouts", "2", "--out", str(out),
+                            "--report", str(tmp_path / "doc" / "reproduction.md"), "--ray-address", address,
+                            "--quiet"], capture_output=True, text=True, env=cluster_env(tmp_path / "cluster"),
+                           timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    nodes = set()
+    for blanket in ("yb", "teal"):
+        run = out / "runs" / "transfer" / "hsr" / blanket
+        assert len(read_results(run)) == 2
+        nodes |= {json.loads(line)["worker"]["node"] for line in (run / "timing.jsonl").read_text().splitlines()}
+    assert len(nodes) == 2, nodes  # both nodes ran rollouts
+    # the same rows as in one process here
+    _run(LEARNED, tmp_path / "here", rollouts=2, driver="sim-hsr", blanket="teal")
+    assert (tmp_path / "here" / "results.jsonl").read_bytes() == \
+        (out / "runs" / "transfer" / "hsr" / "teal" / "results.jsonl").read_bytes()
+    text = (tmp_path / "doc" / "reproduction.md").read_text()
+    assert "Other blankets" in text

@@ -94,7 +94,9 @@ class Engine:
                 ray.init(address="local", num_cpus=self.workers or cores(), _temp_dir=self.temp_dir,
                          object_store_memory=256 * 1024 * 1024, **quiet)
         except ConnectionError as exc:
-            raise ConfigError(f"cannot join the Ray cluster at {self.address}: {str(exc).splitlines()[0]}") from None
+            raise ConfigError(f"cannot join the Ray cluster at {self.address}: {str(exc).splitlines()[0]} (a cluster "
+                              "with token authentication needs RAY_AUTH_MODE=token and its token in RAY_AUTH_TOKEN "
+                              "or RAY_AUTH_TOKEN_PATH)") from None
         self._started = True
 
     def close(self) -> None:
@@ -164,7 +166,7 @@ class _Show:
         left = self.total - self.before - done
         eta = elapsed / done * left if done else None
         self.progress.update(min(self.before + done, self.total - 1), self.total, None, None,
-                             f"{running} rollout(s) running", eta, done=self.before + done)
+                             f"{running} rollout(s) to go", eta, done=self.before + done)
 
 
 class Ordered:
@@ -240,7 +242,16 @@ def rollout_task(shared: dict, r: int) -> tuple[dict, dict, list[dict]]:
         if shared.get("cwd") and os.path.isdir(shared["cwd"]):
             os.chdir(shared["cwd"])
         state = _WORKER[shared["run"]] = _WorkerRun(shared["task"], shared["spec"])
-    return state.rollout(r)
+    row, timing, ticks = state.rollout(r)
+    timing["worker"] = worker_id()
+    return row, timing, ticks
+
+
+def worker_id() -> dict:
+    """Which worker ran a task: its Ray node (the first 12 hex digits of its id) and process."""
+    import ray
+
+    return {"node": ray.get_runtime_context().get_node_id()[:12], "pid": os.getpid()}
 
 
 class _WorkerRun:
