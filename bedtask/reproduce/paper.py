@@ -172,7 +172,8 @@ CAUSES: tuple[Cause, ...] = (
           "elastic) following the paper's description, not measurements of the real blankets",
           "docs/simulation.md", kind="context"),
     Cause(("transfer:teal", "rgb:teal"),
-          "the teal blanket's white underside is not modelled (the paper's RGB network picked along it)",
+          "the teal blanket's white sheet underneath is modelled in its look only (its underside and edge render "
+          "off-white, as the sheet the paper's RGB network picked along), not as a second cloth",
           "docs/simulation.md", kind="context"),
     Cause(("pixel_error", "frozen_full", "forward"),
           "the grasp network is not the paper's: a 388 k-parameter extractor pre-trained on synthetic depth "

@@ -593,6 +593,10 @@ def _section_learning(rep: _Report) -> None:
         rep.add(f"The network evaluation could not be read ({_show(ev_file, rep.out)}: {exc}).", "")
         return
     per = _read_per_image(ev_dir / "per_image.csv")
+    if (rep.plan.get("learning") or {}).get("evaluated") == "trained":
+        rep.add("The dataset of this reproduction is smaller than the shipped networks' and holds none of their "
+                "held-out rollouts, so the networks evaluated are a depth pair trained on it here, with the RGB "
+                "network's settings (`depth-train/`), on their own held-out rollouts.", "")
     what = ev.get("frames", "held-out")
     if ev.get("grasp_input", "depth") != "depth":
         what += f" ({str(ev['grasp_input']).upper()} input)"

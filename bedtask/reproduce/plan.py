@@ -1,0 +1,275 @@
+"""What ``bedtask reproduce`` runs: the paper's experiments as stages, each resumable, all seeded.
+
+The stages, in order (each one skipped when its output is complete, so a reproduction killed halfway
+goes on where it stopped and reruns nothing already done):
+
+* ``main`` — the paper's Fig. 8 / Section 5.1: the oracle (standing in for the human supervisor), the
+  highest point and the learned grasp network, on the HSR and the Fetch, with the learned success network
+  as the coverage check (as the paper did) and with the top-down image check;
+* ``transfer`` — Section 5.3: the depth network trained on the white blanket, on the Y&B and teal
+  blankets (HSR);
+* ``learning`` — the dataset (``bedtask collect``, the shipped networks' recipe), the pick-point error,
+  its data-size curve, Harris, frozen vs full and the success network's accuracy (``bedtask evaluate``
+  on the shipped networks), and the RGB-trained grasp network (``bedtask train --input rgb``);
+* ``rgb`` — Section 5.3.1: the RGB network on the white, Y&B and teal blankets (HSR);
+* the timing table (Table 1) comes from the ``main`` runs' logs.
+
+Every rollout runs on the engine given (a local Ray or a cluster), in the same order with the same seeds:
+seeds ``0 .. n-1`` for every method, so that methods are compared on the same tosses.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from ..errors import ConfigError
+from ..fileio import write_atomic
+
+#: The experiments, in the order they run.
+EXPERIMENTS = ("main", "transfer", "learning", "rgb")
+ROBOTS = ("hsr", "fetch")
+METHODS = ("oracle", "analytic", "learned")
+CHECKS = {"net": "bed_making_learned.yaml", "image": "bed_making.yaml"}
+BLANKETS = ("white", "yb", "teal")
+
+
+@dataclass
+class Sizes:
+    """How big each experiment is.  The defaults are at least the paper's sizes: 24 rollouts per method on
+    the HSR and 20 on the Fetch (the paper: 24, and 15 to 19), 24 per blanket, the shipped networks'
+    dataset (2000 frames per robot)."""
+
+    main: dict[str, int] = field(default_factory=lambda: {"hsr": 24, "fetch": 20})
+    transfer: int = 24
+    rgb: int = 24
+    #: frames per robot collected for the evaluation and the RGB network
+    frames: int = 2000
+    #: `bedtask train` options of the RGB network (the shipped grasp network's training settings)
+    train: list[str] = field(default_factory=lambda: ["--folds", "2", "--lrs", "1e-3", "--regs", "1e-4",
+                                                      "--cv-steps", "1", "--steps", "3000", "--finetune", "2000",
+                                                      "--finetune-lr", "1e-3"])
+    #: `bedtask evaluate` options
+    evaluate: list[str] = field(default_factory=list)
+
+    @classmethod
+    def quick(cls) -> Sizes:
+        """A small version of every experiment (minutes): for trying the command, not for conclusions."""
+        return cls(main={"hsr": 2, "fetch": 2}, transfer=2, rgb=2, frames=24,
+                   train=["--folds", "2", "--lrs", "1e-3", "--regs", "1e-4", "--cv-steps", "1", "--steps", "30",
+                          "--finetune", "10", "--finetune-lr", "1e-3"],
+                   evaluate=["--frozen-steps", "4", "--frozen-batch", "4", "--size-steps", "10"])
+
+    def scaled(self, rollouts: int | None, frames: int | None) -> Sizes:
+        """Every rollout count set to ``rollouts`` and the frames to ``frames`` (where given)."""
+        s = Sizes(**asdict(self))
+        if rollouts is not None:
+            if rollouts < 2:
+                raise ConfigError(f"--rollouts must be at least 2 (a spread needs two), got {rollouts}")
+            s.main = {r: rollouts for r in self.main}
+            s.transfer = s.rgb = rollouts
+        if frames is not None:
+            if frames < 12:
+                raise ConfigError(f"--frames must be at least 12 per robot (a held-out split needs rollouts), "
+                                  f"got {frames}")
+            s.frames = frames
+        return s
+
+
+@dataclass
+class RunPlan:
+    """One run of the tree: where it goes and what it is."""
+
+    key: str
+    tree: str
+    robot: str
+    strategy: str
+    check: str
+    blanket: str
+    rollouts: int
+    seed: int = 0
+    model: str | None = None
+
+    @property
+    def dir(self) -> str:
+        return "runs/" + self.key
+
+    def to_dict(self) -> dict:
+        return {"dir": self.dir, "robot": self.robot, "strategy": self.strategy, "check": self.check,
+                "blanket": self.blanket, "rollouts": self.rollouts, "seed": self.seed, "model": self.model,
+                "tree": self.tree}
+
+
+def runs_of(experiment: str, sizes: Sizes, rgb_model: str | None, seed: int = 0) -> list[RunPlan]:
+    """The runs of ``experiment``."""
+    if experiment == "main":
+        return [RunPlan(f"main/{robot}/{method}/{check}", tree, robot, method, check, "white", sizes.main[robot],
+                        seed) for robot in sizes.main for check, tree in CHECKS.items() for method in METHODS]
+    if experiment == "transfer":
+        return [RunPlan(f"transfer/hsr/{b}", CHECKS["net"], "hsr", "learned", "net", b, sizes.transfer, seed)
+                for b in BLANKETS[1:]]
+    if experiment == "rgb":
+        return [RunPlan(f"rgb/hsr/{b}", CHECKS["net"], "hsr", "learned", "net", b, sizes.rgb, seed, rgb_model)
+                for b in BLANKETS]
+    return []
+
+
+class Reproduction:
+    """The stages of one reproduction into ``out``; :meth:`run` runs those selected, skipping what is done."""
+
+    def __init__(self, out: Path, sizes: Sizes, experiments: tuple[str, ...], engine, data: Path | None = None,
+                 size_name: str = "default", command: str = "", say: Callable[[str], None] = print,
+                 quiet: bool = False, trees: Path | None = None) -> None:
+        bad = [e for e in experiments if e not in EXPERIMENTS]
+        if bad:
+            raise ConfigError(f"unknown experiment {bad[0]!r}; expected some of: {', '.join(EXPERIMENTS)}")
+        self.out, self.sizes, self.experiments, self.engine = Path(out), sizes, experiments, engine
+        self.data = Path(data) if data is not None else self.out / "data"
+        self.size_name, self.command, self.say, self.quiet = size_name, command, say, quiet
+        self.trees = trees or _trees()
+        self.rgb_dir = self.out / "rgb-train"
+        self.depth_dir = self.out / "depth-train"
+        self.evaluated: str | None = None
+        self.eval_dir = self.out / "evaluate"
+        self.plan_path = self.out / "plan.json"
+        self.wall: dict[str, float] = {}
+
+    # -- the plan ------------------------------------------------------------
+    def runs(self) -> list[RunPlan]:
+        rgb_model = str(self.rgb_dir / "grasp.pt")
+        return [r for e in self.experiments for r in runs_of(e, self.sizes, rgb_model)]
+
+    def plan(self) -> dict:
+        old = self._old_plan()
+        wall = {**(old.get("wall_s") or {}), **self.wall}
+        learning = "learning" in self.experiments
+        return {"command": self.command, "size": self.size_name, "seed": 0,
+                "experiments": list(self.experiments), "sizes": asdict(self.sizes),
+                "workers": self.engine.size if self.engine is not None else 1,
+                "runs": {r.key: r.to_dict() for r in self.runs()},
+                "learning": {"data": str(self.data) if learning else None,
+                             "frames": self.sizes.frames if learning else None,
+                             "evaluate": "evaluate" if learning else None,
+                             "rgb_model": str(self.rgb_dir / "grasp.pt") if learning or "rgb" in self.experiments
+                             else None,
+                             "rgb_train": "rgb-train" if learning else None,
+                             "evaluated": self.evaluated or (old.get("learning") or {}).get("evaluated")},
+                "wall_s": wall}
+
+    def _old_plan(self) -> dict:
+        try:
+            return json.loads(self.plan_path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return {}
+
+    def _write_plan(self) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        write_atomic(self.plan_path, json.dumps(self.plan(), indent=2) + "\n")
+
+    # -- running -------------------------------------------------------------
+    def run(self) -> None:
+        self.wall = dict(self._old_plan().get("wall_s") or {})  # a resumed reproduction adds to its stages' times
+        self.wall.pop("total", None)
+        self._write_plan()
+        for experiment in self.experiments:
+            t0 = time.perf_counter()
+            if experiment == "learning":
+                self._learning()
+            else:
+                if experiment == "rgb" and not (self.rgb_dir / "grasp.pt").is_file():
+                    raise ConfigError(f"the rgb experiment needs the RGB network {self.rgb_dir / 'grasp.pt'}: "
+                                      "run the learning experiment first (--experiments learning,rgb)")
+                for r in runs_of(experiment, self.sizes, str(self.rgb_dir / "grasp.pt")):
+                    self._run(r)
+            self.wall[experiment] = self.wall.get(experiment, 0.0) + time.perf_counter() - t0
+            self._write_plan()
+
+    def _run(self, r: RunPlan) -> None:
+        from ..run import Overrides, Progress, resolve, run_task
+        from ..trees import load
+
+        out = self.out / r.dir
+        task = load(self.trees / r.tree)
+        params = {"model": r.model} if r.model else None
+        spec = resolve(task, Overrides(driver=f"sim-{r.robot}", strategy=r.strategy, blanket=r.blanket,
+                                       rollouts=r.rollouts, seed=r.seed, out=str(out), params=params))
+        done = _finished(out)
+        if done >= r.rollouts:
+            self.say(f"{r.key}: done ({done} rollouts)")
+            return
+        self.say(f"{r.key}: {r.rollouts - done} rollout(s) to run")
+        result = run_task(task, spec, Progress(quiet=self.quiet), engine=self.engine,
+                          existing="resume" if out.is_dir() else "refuse")
+        if result.interrupted:
+            raise KeyboardInterrupt
+
+    def _learning(self) -> None:
+        from ..cli import main
+
+        def bedtask(*argv) -> None:
+            argv = [str(a) for a in argv]
+            saved, sys.argv = sys.argv, ["bedtask", *argv]  # the commands record their own command line
+            try:
+                code = main(argv)
+            finally:
+                sys.argv = saved
+            if code != 0:
+                raise ConfigError(f"`bedtask {' '.join(str(a) for a in argv)}` failed (exit status {code})")
+
+        workers = (["--ray-address", self.engine.address] if self.engine is not None and self.engine.address
+                   else ["--workers", str(self.engine.size if self.engine is not None else 1)])
+        self.say(f"learning: the dataset in {self.data} ({self.sizes.frames} frames per robot)")
+        bedtask("collect", "--out", self.data, "--per-robot", self.sizes.frames, *workers,
+                *(["--quiet"] if self.quiet else []))
+        models = _shipped_models()
+        if not _holds_test_rollouts(self.data, models / "grasp.pt"):
+            # a smaller dataset than the shipped networks' holds none of their held-out rollouts: a depth network
+            # trained here, as the RGB one is, is evaluated instead (on its own held-out rollouts)
+            models = self.depth_dir
+            if not (models / "grasp.pt").is_file() or not (models / "success.pt").is_file():
+                self.say("learning: a depth network trained on this dataset (bedtask train), for the evaluation")
+                bedtask("train", "--data", self.data, "--out", models, *self.sizes.train)
+        self.evaluated = "shipped" if models == _shipped_models() else "trained"
+        if not (self.eval_dir / "evaluation.json").is_file():
+            self.say(f"learning: bedtask evaluate on the {self.evaluated} networks")
+            bedtask("evaluate", "--data", self.data, "--models", models, "--out", self.eval_dir, *self.sizes.evaluate)
+        else:
+            self.say(f"learning: evaluation done ({self.eval_dir / 'evaluation.json'})")
+        if not (self.rgb_dir / "grasp.pt").is_file():
+            self.say("learning: the RGB grasp network (bedtask train --input rgb)")
+            bedtask("train", "--data", self.data, "--out", self.rgb_dir, "--input", "rgb",
+                    *self.sizes.train)
+        else:
+            self.say(f"learning: the RGB network is trained ({self.rgb_dir / 'grasp.pt'})")
+
+
+def _finished(out: Path) -> int:
+    """How many rollouts run folder ``out`` holds already (0 if none)."""
+    p = out / "results.jsonl"
+    if not p.is_file():
+        return 0
+    return sum(1 for line in p.read_text(encoding="utf-8", errors="replace").splitlines() if line.strip())
+
+
+def _holds_test_rollouts(data: Path, checkpoint: Path) -> bool:
+    """Whether dataset ``data`` holds any of the held-out rollouts of ``checkpoint``."""
+    import torch
+
+    from ..learning.dataset import Dataset
+
+    test = set((torch.load(checkpoint, map_location="cpu", weights_only=False).get("split") or {}).get("test", ()))
+    return any(s.rollout in test for s in Dataset.open(data))
+
+
+def _trees() -> Path:
+    from ..testing import PAPER_TREE
+
+    return Path(PAPER_TREE).parent
+
+
+def _shipped_models() -> Path:
+    return Path(__file__).resolve().parents[1] / "models"
