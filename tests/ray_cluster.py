@@ -62,13 +62,18 @@ def _start(args: list[str], temp: Path, log: Path) -> subprocess.Popen:
                             stdout=log.open("wb"), stderr=subprocess.STDOUT, env=env, start_new_session=True)
 
 
-def _wait_cpus(address: str, cpus: int, timeout: float, env: dict) -> None:
+def _wait_cpus(address: str, cpus: int, timeout: float, env: dict, node: subprocess.Popen, log: Path) -> None:
     code = ("import ray, sys, time\n"
             f"ray.init(address={address!r}, logging_level='ERROR', log_to_driver=False)\n"
             f"t = time.time()\n"
             f"while ray.cluster_resources().get('CPU', 0) < {cpus} and time.time() - t < {timeout}:\n"
             "    time.sleep(0.2)\n"
             f"sys.exit(0 if ray.cluster_resources().get('CPU', 0) >= {cpus} else 1)\n")
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and node.poll() is None and "--block" not in log.read_text(errors="replace"):
+        time.sleep(0.2)  # `ray start` logs "--block" once its node is up
+    if node.poll() is not None:
+        raise RuntimeError(f"ray start failed: {log.read_text(errors='replace')[-800:]}")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=timeout + 60, env=env)
     if r.returncode != 0:
         raise RuntimeError(f"the cluster at {address} did not reach {cpus} CPU(s): {r.stderr.decode()[-500:]}")
@@ -87,8 +92,8 @@ def _stop(p: subprocess.Popen) -> None:
 
 @contextlib.contextmanager
 def two_node_cluster(root: Path, cpus_per_node: int = 1, timeout: float = 120) -> Iterator[str]:
-    """Start a head and a second node under ``root`` (their temporary folders and logs); yield the head's
-    address; stop both."""
+    """Start a head and a second node under ``root`` (their temporary folders and logs: keep the path short,
+    Ray's sockets live there and a socket's path has at most 107 bytes); yield the head's address; stop both."""
     root = Path(root)
     port = free_port()
     address = f"{node_ip()}:{port}"
@@ -96,10 +101,10 @@ def two_node_cluster(root: Path, cpus_per_node: int = 1, timeout: float = 120) -
                      str(cpus_per_node), "--include-dashboard", "false",
                      "--dashboard-port", str(free_port())], root / "head", root / "head.log")]
     try:
-        _wait_cpus(address, cpus_per_node, timeout, cluster_env(root))
+        _wait_cpus(address, cpus_per_node, timeout, cluster_env(root), nodes[0], root / "head.log")
         nodes.append(_start(["--address", address, "--num-cpus",
                              str(cpus_per_node)], root / "node2", root / "node2.log"))
-        _wait_cpus(address, 2 * cpus_per_node, timeout, cluster_env(root))
+        _wait_cpus(address, 2 * cpus_per_node, timeout, cluster_env(root), nodes[1], root / "node2.log")
         yield address
     finally:
         for p in reversed(nodes):

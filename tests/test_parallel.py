@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import tempfile
 import threading
@@ -165,11 +166,15 @@ def test_a_small_reproduction_on_a_two_node_cluster(tmp_path):
 
     bedtask = str(Path(sys.executable).with_name("bedtask"))
     out = tmp_path / "repro"
-    with two_node_cluster(tmp_path / "cluster") as address:
-        r = subprocess.run([bedtask, "reproduce", "--experiments", "transfer", "--rollouts", "2", "--out", str(out),
-                            "--report", str(tmp_path / "doc" / "reproduction.md"), "--ray-address", address,
-                            "--quiet"], capture_output=True, text=True, env=cluster_env(tmp_path / "cluster"),
-                           timeout=900)
+    cluster = Path(tempfile.mkdtemp(prefix="raycl", dir="/tmp"))  # short: Ray's socket paths live under it
+    try:
+        with two_node_cluster(cluster) as address:
+            r = subprocess.run([bedtask, "reproduce", "--experiments", "transfer", "--rollouts", "2", "--out",
+                                str(out), "--report", str(tmp_path / "doc" / "reproduction.md"), "--ray-address",
+                                address, "--quiet"], capture_output=True, text=True, env=cluster_env(cluster),
+                               timeout=900)
+    finally:
+        shutil.rmtree(cluster, ignore_errors=True)
     assert r.returncode == 0, r.stderr[-2000:]
     nodes = set()
     for blanket in ("yb", "teal"):
