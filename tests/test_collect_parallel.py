@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.usefixtures("cores_to_ourselves")  # both cores: not beside the ROS tests
 pytest.importorskip("ray")
 
 import bedtask.learning.collect as collect_mod  # noqa: E402
@@ -129,7 +130,7 @@ class Fakes:
 
 
 @pytest.fixture(scope="module")
-def engine(tmp_path_factory):
+def engine(tmp_path_factory, cores_to_ourselves):
     import ray.cloudpickle
 
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the fakes, for the workers

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.usefixtures("cores_to_ourselves")  # both cores: not beside the ROS tests
 pytest.importorskip("ray")
 
 from bedtask.errors import ConfigError  # noqa: E402
@@ -35,7 +36,7 @@ def _run(path, out, engine=None, **over):
 
 
 @pytest.fixture(scope="module")
-def engine(tmp_path_factory):
+def engine(tmp_path_factory, cores_to_ourselves):
     with Engine(workers=2, temp_dir=tempfile.mkdtemp(prefix="ray", dir="/tmp")) as e:
         yield e
 

@@ -8,6 +8,7 @@ import tempfile
 
 import pytest
 
+pytestmark = pytest.mark.usefixtures("cores_to_ourselves")  # both cores: not beside the ROS tests
 pytest.importorskip("ray")
 pytest.importorskip("mujoco")
 pytest.importorskip("torch")

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import BedtaskError, ConfigError
+from ..fileio import OutputError
 
 #: What to install when Ray is missing.
 RAY_MISSING = "Ray is not installed: pip install 'bedtask[dist]' (or bash scripts/setup.sh)"
@@ -140,6 +141,7 @@ class Engine:
         run.progress.message(f"{len(todo)} rollout(s) on {self.describe()}")
         show = _Show(run.progress, total, before, t0)
         show(0, len(tasks.refs))
+        output_failed = False
         try:
             with _Interrupt() as stop:
                 for _r, (row, timing, ticks) in tasks.results(lambda: stop.requested):
@@ -149,10 +151,16 @@ class Engine:
                     run.interrupted = True
         except KeyboardInterrupt:
             run.interrupted = True
+        except OutputError as exc:
+            output_failed = True
+            kept = len(run.prior.records) + len(run.records)
+            raise OutputError(f"{exc}; the run stopped, {kept} finished rollout(s) kept in {run.files['results']} "
+                              "(continue with --resume)") from None
         finally:
             tasks.cancel()
-            for _r, (row, timing, ticks) in tasks.leftovers():  # finished after a gap: kept, not lost
-                run.keep(row, timing, ticks)
+            if not output_failed:  # finished after a gap (Ctrl-C, a failed rollout): kept, not lost
+                for _r, (row, timing, ticks) in tasks.leftovers():
+                    run.keep(row, timing, ticks)
 
 
 class _Show:
