@@ -76,18 +76,20 @@ def test_a_resumed_parallel_run_runs_only_what_is_missing(tmp_path, engine):
     assert (tmp_path / "r" / "results.jsonl").read_bytes() == (tmp_path / "ref" / "results.jsonl").read_bytes()
 
 
-def _ray_workers() -> list[int]:
-    """The pids of Ray worker processes running a rollout."""
-    pids = []
+def _ray_workers(temp_dir: str) -> list[int]:
+    """The pids of the worker processes running a rollout for the Ray whose session lives in ``temp_dir``
+    (not another Ray's on this machine)."""
+    procs = {}
     for d in os.listdir("/proc"):
         if d.isdigit():
             try:
-                cmd = Path(f"/proc/{d}/cmdline").read_bytes()
+                procs[int(d)] = (Path(f"/proc/{d}/cmdline").read_bytes(), Path(f"/proc/{d}/environ").read_bytes())
             except OSError:
                 continue
-            if cmd.startswith(b"ray::rollout_task"):
-                pids.append(int(d))
-    return pids
+    raylets = {str(pid).encode() for pid, (cmd, _) in procs.items()
+               if b"raylet" in cmd.split(b"\0")[0] and temp_dir.encode() in cmd}
+    return [pid for pid, (cmd, env) in procs.items() if cmd.startswith(b"ray::rollout_task")
+            and any(f"RAY_RAYLET_PID={r.decode()}".encode() in env.split(b"\0") for r in raylets)]
 
 
 def test_a_worker_killed_mid_rollout_is_run_again_and_nothing_is_lost_or_doubled(tmp_path, engine):
@@ -102,7 +104,7 @@ def test_a_worker_killed_mid_rollout_is_run_again_and_nothing_is_lost_or_doubled
     killed = None
     deadline = time.monotonic() + 60
     while killed is None and time.monotonic() < deadline and t.is_alive():
-        pids = _ray_workers()
+        pids = _ray_workers(engine.temp_dir)
         if pids:
             killed = pids[0]
             os.kill(killed, signal.SIGKILL)
