@@ -171,6 +171,7 @@ def test_collect_resumes_to_the_same_samples_as_one_run(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.usefixtures("cores_to_ourselves")  # its collection keeps both cores busy (Ray workers)
 def test_killing_collect_loses_at_most_the_sample_being_written(tmp_path):
     root = tmp_path / "data"
     cmd = [sys.executable, "-m", "bedtask.cli", "collect", "--out", str(root), "--robots", "hsr",
