@@ -18,6 +18,8 @@ import statistics
 import sys
 from pathlib import Path
 
+from bedtask.reproduce.stats import ENUMERATE_MAX, EXACT_MAX, wilcoxon_p  # noqa: F401 - used by the scripts beside it
+
 DEFAULT_PAIRS = ("oracle:analytic", "oracle:harris", "oracle:random", "analytic:random",
                  "learned:analytic", "learned:oracle", "learned:random")
 
@@ -46,37 +48,6 @@ def paired(a: dict[int, float], b: dict[int, float]) -> tuple[int, float, float,
         return 0, math.nan, math.nan, 0, math.nan
     se = statistics.stdev(d) / math.sqrt(n) if n > 1 else math.nan
     return n, statistics.fmean(d), se, sum(x > 0 for x in d), wilcoxon_p(d)
-
-
-#: up to this many non-zero differences :func:`wilcoxon_p` is exact; above, the normal approximation
-EXACT_MAX = 50
-#: with tied magnitudes scipy's exact distribution does not apply: up to this many differences every sign
-#: assignment is enumerated (a permutation test over all 2**n of them), above, the normal approximation
-ENUMERATE_MAX = 16
-
-
-def wilcoxon_p(d: list[float]) -> float:
-    """Two-sided p-value of the Wilcoxon signed-rank test of the differences ``d`` (zeros dropped, tied
-    magnitudes given their mean rank), by :func:`scipy.stats.wilcoxon`: exact for at most
-    :data:`EXACT_MAX` differences without ties (for at most :data:`ENUMERATE_MAX` with ties, by
-    enumerating every sign assignment); above, the normal approximation with the tie and continuity
-    corrections (the frames of a pick-point evaluation)."""
-    import numpy as np
-    from scipy import stats
-
-    d = np.asarray([x for x in d if x != 0], float)
-    n = len(d)
-    if n == 0:
-        return 1.0
-    ties = len(np.unique(np.abs(d))) < n
-    if n <= EXACT_MAX and not ties:
-        method = "exact"
-    elif ties and n <= min(ENUMERATE_MAX, EXACT_MAX):
-        method = stats.PermutationMethod(n_resamples=2 ** n)
-    else:
-        method = "asymptotic"
-    res = stats.wilcoxon(d, zero_method="wilcox", correction=True, method=method)
-    return float(min(1.0, res.pvalue))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -133,9 +133,9 @@ ENUMERATE_MAX = 16
 
 
 def wilcoxon_p(d: Iterable[float]) -> float:
-    """Two-sided p of the Wilcoxon signed-rank test of the differences ``d`` (zeros dropped), as
-    ``experiments/paired_differences.py`` computes it: exact for at most :data:`EXACT_MAX` differences
-    without tied magnitudes, by enumerating every sign assignment for at most :data:`ENUMERATE_MAX` with
+    """Two-sided p of the Wilcoxon signed-rank test of the differences ``d`` (zeros dropped; also the one
+    ``experiments/paired_differences.py`` and the scripts beside it use): exact for at most :data:`EXACT_MAX`
+    differences without tied magnitudes, by enumerating every sign assignment for at most :data:`ENUMERATE_MAX` with
     ties, else the normal approximation with the tie and continuity corrections."""
     from scipy import stats
 
