@@ -47,7 +47,6 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import math
-import os
 import sys
 import time
 import uuid
@@ -231,21 +230,15 @@ class _Robots:
 
 
 #: The worker's robots, by collection (only the latest collection's are kept).
-_IN_WORKER: dict[str, _Robots] = {}
 
 
 def collect_task(shared: dict, ep: Episode) -> list[dict]:
     """A Ray worker's task: run ``ep`` for the collection ``shared`` describes (``key``, ``cfg``, ``root``, and
     ``make``, the parent's robot factory), writing its images; returns the rows.  The worker keeps the
     collection's robots for its next rollouts."""
-    robots = _IN_WORKER.get(shared["key"])
-    if robots is None:
-        for old in _IN_WORKER.values():
-            old.close()
-        _IN_WORKER.clear()
-        os.environ.setdefault("MUJOCO_GL", "egl")
-        robots = _IN_WORKER[shared["key"]] = _Robots(shared["cfg"], shared["root"], shared["make"])
-    return robots.rollout(ep)
+    from ..run.parallel import worker_state
+
+    return worker_state(shared["key"], lambda: _Robots(shared["cfg"], shared["root"], shared["make"])).rollout(ep)
 
 
 class _Here:

@@ -238,19 +238,28 @@ class Ordered:
 _WORKER: dict[str, Any] = {}
 
 
-def rollout_task(shared: dict, r: int) -> tuple[dict, dict, list[dict]]:
-    """A worker's task: rollout ``r`` of the run ``shared`` describes -> its row, timing row and tick-log
-    lines.  The driver, strategy and tree are built at the worker's first rollout of the run, then kept."""
-    state = _WORKER.get(shared["run"])
+def worker_state(key: str, build: Callable[[], Any]) -> Any:
+    """What this worker process keeps for the job ``key`` (a run, a collection): built by ``build()`` at the
+    job's first task here, then reused; the state of an earlier job is closed first (its ``close()``)."""
+    state = _WORKER.get(key)
     if state is None:
         for old in _WORKER.values():
             old.close()
         _WORKER.clear()
         os.environ.setdefault("MUJOCO_GL", "egl")
+        state = _WORKER[key] = build()
+    return state
+
+
+def rollout_task(shared: dict, r: int) -> tuple[dict, dict, list[dict]]:
+    """A worker's task: rollout ``r`` of the run ``shared`` describes -> its row, timing row and tick-log
+    lines.  The driver, strategy and tree are built at the worker's first rollout of the run, then kept."""
+    def build():
         if shared.get("cwd") and os.path.isdir(shared["cwd"]):
             os.chdir(shared["cwd"])
-        state = _WORKER[shared["run"]] = _WorkerRun(shared["task"], shared["spec"])
-    row, timing, ticks = state.rollout(r)
+        return _WorkerRun(shared["task"], shared["spec"])
+
+    row, timing, ticks = worker_state(shared["run"], build).rollout(r)
     timing["worker"] = worker_id()
     return row, timing, ticks
 
