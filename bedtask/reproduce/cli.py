@@ -65,10 +65,9 @@ def run(args) -> int:
     command = "bedtask reproduce " + shlex.join(sys.argv[2:]) if len(sys.argv) > 2 else "bedtask reproduce"
     out, report = Path(args.out), Path(args.report)
     if not args.report_only:
-        if args.ray_address is not None:
-            engine = Engine(address=args.ray_address)
-        else:
-            engine = Engine(workers=args.workers) if (args.workers or 2) > 1 else None
+        # a cluster, a local Ray (default: one worker per core), or --workers 1: everything in this process
+        engine = (Engine(address=args.ray_address) if args.ray_address is not None
+                  else None if args.workers == 1 else Engine(workers=args.workers))
         with engine or contextlib.nullcontext():
             Reproduction(out, sizes, experiments, engine, data=Path(args.data) if args.data else None,
                          size_name=size_name, command=command, quiet=args.quiet).run()

@@ -249,10 +249,9 @@ class Reproduction:
 
 def _finished(out: Path) -> int:
     """How many rollouts run folder ``out`` holds already (0 if none)."""
-    p = out / "results.jsonl"
-    if not p.is_file():
-        return 0
-    return sum(1 for line in p.read_text(encoding="utf-8", errors="replace").splitlines() if line.strip())
+    from ..run import read_results, results_path
+
+    return len(read_results(out, warn=lambda _: None)) if results_path(out).is_file() else 0
 
 
 def _holds_test_rollouts(data: Path, checkpoint: Path) -> bool:
