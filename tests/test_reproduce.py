@@ -59,6 +59,8 @@ def test_every_experiment_runs_small_and_a_rerun_reruns_nothing(tmp_path):
     text = write_report(out, doc, tmp_path / "docs" / "images" / "reproduction")
     for heading in ("Main result", "Other blankets", "RGB", "The networks", "Timing"):
         assert heading.lower() in text.lower(), heading
+    # the RGB network is compared with a depth network trained the same way, and the report says so
+    assert "trained with the same training settings as the depth network" in text
     for method in ("analytic", "oracle (paper: human)", "learned"):
         for check in ("net", "image"):
             assert f"| HSR | {method} | {check} | 1 |" in text, (method, check)

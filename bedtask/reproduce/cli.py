@@ -32,8 +32,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="a small version of every experiment, for trying the command (its figures decide nothing)")
     p.add_argument("--rollouts", type=int, metavar="N", help="rollouts of every run (default: at least the paper's)")
     p.add_argument("--frames", type=int, metavar="N",
-                   help="frames per robot of the dataset for the evaluation and the RGB network (default 2000, "
-                        "the shipped networks' dataset)")
+                   help="frames per robot of the dataset for the evaluation and the RGB network (default 1000, the "
+                        "first half of the shipped networks' dataset; 2000 is all of it)")
     p.add_argument("--data", metavar="DIR", help="the dataset folder (default: OUT/data; an existing dataset of the "
                                                  "same recipe is continued, not collected again)")
     p.add_argument("--train-args", default="", metavar="ARGS",

@@ -41,14 +41,15 @@ BLANKETS = ("white", "yb", "teal")
 @dataclass
 class Sizes:
     """How big each experiment is.  The defaults are at least the paper's sizes: 24 rollouts per method on
-    the HSR and 20 on the Fetch (the paper: 24, and 15 to 19), 24 per blanket, the shipped networks'
-    dataset (2000 frames per robot)."""
+    the HSR and 20 on the Fetch (the paper: 24, and 15 to 19), 24 per blanket; the dataset is the first half
+    of the shipped networks' (1000 of their 2000 frames per robot, the same rollouts), which holds some of their
+    held-out rollouts and keeps the whole reproduction within about 2.5 hours on 2 cores."""
 
     main: dict[str, int] = field(default_factory=lambda: {"hsr": 24, "fetch": 20})
     transfer: int = 24
     rgb: int = 24
     #: frames per robot collected for the evaluation and the RGB network
-    frames: int = 2000
+    frames: int = 1000
     #: `bedtask train` options of the RGB network (the shipped grasp network's training settings)
     train: list[str] = field(default_factory=lambda: ["--folds", "2", "--lrs", "1e-3", "--regs", "1e-4",
                                                       "--cv-steps", "1", "--steps", "3000", "--finetune", "2000",

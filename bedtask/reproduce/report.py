@@ -527,13 +527,55 @@ def _section_transfer(rep: _Report) -> dict:
     if not any(k in rep.runs for k in rkeys):
         rep.add(f"The RGB-trained grasp network (the paper's 86 ± 8 % on Y&B and teal) was {NOT_RUN}.", "")
     else:
-        rep.add("The RGB-trained grasp network on the HSR (the paper reports it on Y&B and teal only):", "")
+        rep.add("The RGB-trained grasp network on the HSR (the paper reports it on Y&B and teal only). "
+                + _rgb_training(rep), "")
         _rgb_table(rep, depth_runs, plotted)
     if plotted:
         _plot_transfer(rep.images / "blankets.png", plotted)
         rep.add(rep.image("blankets.png", "End coverage per blanket, depth and RGB networks, with the paper's "
                           "mean ± std"), "")
     return plotted
+
+
+#: settings that do not make two grasp networks trained differently (the input is the point of the comparison)
+_SAME_RECIPE_IGNORES = ("threads", "input")
+
+
+def _checkpoint(path: Path) -> dict | None:
+    """A grasp checkpoint's record (no weights needed), or None where it cannot be read."""
+    try:
+        import torch
+
+        rec = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception:  # noqa: BLE001 - a missing torch or an unreadable file: the report says less, not fails
+        return None
+    return rec if isinstance(rec, dict) else None
+
+
+def _rgb_training(rep: _Report) -> str:
+    """One sentence: how the RGB network was trained, next to the depth network it is compared with."""
+    learn = rep.plan.get("learning") or {}
+    rel = learn.get("rgb_model")
+    if not rel:
+        return ""
+    rgb_path = next((p for p in (Path(rel), rep.out / rel, rep.out / "rgb-train" / "grasp.pt") if p.is_file()),
+                    Path(rel))
+    depth_path = (rep.out / "depth-train" / "grasp.pt" if learn.get("evaluated") == "trained"
+                  else ROOT / "bedtask" / "models" / "grasp.pt")
+    rgb, depth = _checkpoint(rgb_path), _checkpoint(depth_path)
+    if rgb is None or depth is None:
+        return f"Its training could not be compared with the depth network's (`{_show(rgb_path, rep.out)}`)."
+
+    def rollouts(rec: dict) -> int:
+        split = rec.get("split") or {}
+        return len(split.get("train") or []) + len(split.get("test") or [])
+
+    a, b = dict(rgb.get("config") or {}), dict(depth.get("config") or {})
+    differ = sorted(k for k in set(a) | set(b) if k not in _SAME_RECIPE_IGNORES and a.get(k) != b.get(k))
+    recipe = ("with the same training settings as the depth network" if not differ
+              else "with training settings that differ from the depth network's in " + ", ".join(differ))
+    return (f"It was trained {recipe}, on a dataset of {rollouts(rgb)} rollouts (the depth network: "
+            f"{rollouts(depth)}).")
 
 
 def _rgb_table(rep: _Report, depth_runs: dict, plotted: dict) -> None:
