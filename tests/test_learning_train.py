@@ -165,6 +165,22 @@ def test_checkpoint_carries_its_preprocessing_and_refuses_the_wrong_kind(trained
 
 
 @pytest.mark.slow
+def test_evaluate_writes_no_cache_beside_networks_that_have_none(trained, data, tmp_path):
+    """The shipped networks sit inside the package: their ablations' feature cache goes to the output folder."""
+    import shutil
+
+    from bedtask.learning.evaluate import EvalConfig, evaluate
+
+    out, _ = trained
+    models = tmp_path / "models"
+    models.mkdir()
+    shutil.copy(out / "grasp.pt", models / "grasp.pt")
+    evaluate(data, models, tmp_path / "eval", EvalConfig(ablate_frozen=False, size_steps=5, threads=1))
+    assert sorted(p.name for p in models.iterdir()) == ["grasp.pt"]
+    assert any((tmp_path / "eval" / "cache").iterdir())
+
+
+@pytest.mark.slow
 def test_evaluate_reports_errors_harris_success_and_ablations(trained, data, tmp_path):
     from bedtask.learning.evaluate import EvalConfig, evaluate
 

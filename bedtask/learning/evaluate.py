@@ -205,7 +205,9 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
         from .nets import load_extractor
 
         extractor = load_extractor(tcfg.extractor)
-        cache = model_dir / "cache"
+        # `bedtask train`'s feature cache beside its networks is reused; networks without one (the shipped ones,
+        # inside the package) get theirs in the output folder, so nothing is written beside the checkpoints
+        cache = model_dir / "cache" if (model_dir / "cache").is_dir() else out / "cache"
         bank = compute_features(train, extractor, grasp.prep, tcfg.augment, tcfg.seed, cache_dir=cache)
         tbank = compute_features(test, extractor, grasp.prep, False, tcfg.seed, cache_dir=cache)
         val_rows = tbank.rows(labelled=True)
