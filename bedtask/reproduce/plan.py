@@ -272,4 +272,10 @@ def _trees() -> Path:
 
 
 def _shipped_models() -> Path:
-    return Path(__file__).resolve().parents[1] / "models"
+    """The shipped networks' folder, relative to the working directory where it lies below it (as the
+    evaluation's recorded command line, and so the report, show it)."""
+    models = Path(__file__).resolve().parents[1] / "models"
+    try:
+        return models.relative_to(Path.cwd().resolve())
+    except ValueError:
+        return models
