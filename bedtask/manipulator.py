@@ -141,15 +141,35 @@ class ActionHandle:
         return self._result
 
 
-def wait(handle: ActionHandle, max_polls: int = 1_000_000):
-    """Poll ``handle`` until it ends; return its result or raise its error."""
+def wait(handle: ActionHandle, max_polls: int = 1_000_000, period: float = 0.0):
+    """Poll ``handle`` until it ends; return its result or raise its error.
+
+    ``period``: wall seconds from one poll to the next (a driver's :attr:`Manipulator.tick_period`); an
+    action still running after ``max_polls`` is cancelled and raises :class:`~bedtask.errors.DriverTimeout`.
+    """
+    pace = _Pace(period)
     for _ in range(max_polls):
+        pace()
         if handle.poll().state.done:
             break
     else:
         handle.cancel()
         raise DriverTimeout(f"{handle.name} still running after {max_polls} polls")
     return handle.result()
+
+
+class _Pace:
+    """Called before each poll: sleeps what is left of ``period`` since the previous call."""
+
+    def __init__(self, period: float) -> None:
+        self.period = max(0.0, float(period or 0.0))
+        self._last: float | None = None
+
+    def __call__(self) -> None:
+        if self.period > 0.0:
+            if self._last is not None:
+                time.sleep(max(0.0, self._last + self.period - time.perf_counter()))
+            self._last = time.perf_counter()
 
 
 #: Observations carry the simulator's truth (``obs.info``): the oracle strategy and the truth checker use it.
@@ -190,6 +210,10 @@ class Manipulator(abc.ABC):
     #: The workers ``bedtask run`` uses when none are asked for: a number, or ``"cores"`` (one per CPU core;
     #: a simulation whose rollouts take seconds).
     default_workers: int | str = 1
+    #: Wall seconds between two polls of a running action: ``0`` for a simulation that advances one step per
+    #: poll; a real-time driver (ROS) sets the period its controllers need, and the runner, :func:`wait` and
+    #: :func:`check_driver` poll it no faster, instead of spinning a core the robot's own software needs.
+    tick_period: float = 0.0
 
     def __init__(self, bed: BedGeometry | None = None) -> None:
         self.bed = bed or BedGeometry()
@@ -276,7 +300,9 @@ def check_driver(driver: Manipulator, seed: int = 0, max_polls: int = 100_000,
 
     In the spirit of Gymnasium's ``check_env``: exercises every method with
     good and bad input and raises :class:`~bedtask.errors.DriverConformanceError`
-    listing every breach.  Returns the list of checks that passed.
+    listing every breach.  Returns the list of checks that passed.  Actions are
+    polled at the driver's :attr:`~Manipulator.tick_period`, as the runner polls
+    them; one still running after ``max_polls`` polls is cancelled.
     """
     passed: list[str] = []
     problems: list[str] = []
@@ -288,7 +314,9 @@ def check_driver(driver: Manipulator, seed: int = 0, max_polls: int = 100_000,
     def run(handle: ActionHandle, what: str):
         last = -1.0
         monotone, polls = True, 0
+        pace = _Pace(getattr(driver, "tick_period", 0.0))
         while polls < max_polls:
+            pace()
             fb = handle.poll()
             polls += 1
             if not check(isinstance(fb, ActionFeedback), f"{what}: poll() returns ActionFeedback"):
@@ -297,8 +325,10 @@ def check_driver(driver: Manipulator, seed: int = 0, max_polls: int = 100_000,
             last = fb.progress
             if fb.state.done:
                 break
-        check(handle.state.done, f"{what}: finishes within {max_polls} polls")
         check(monotone, f"{what}: progress stays in [0, 1] and never decreases")
+        if not check(handle.state.done, f"{what}: finishes within {max_polls} polls"):
+            handle.cancel()  # leave the robot safe before the next check
+            return None
         return handle
 
     check(isinstance(driver, Manipulator), "is a Manipulator")

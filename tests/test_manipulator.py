@@ -1,5 +1,7 @@
 """ActionHandle's state machine, wait(), and check_driver on good and broken drivers."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -138,6 +140,26 @@ def test_wait_gives_up_after_max_polls_and_cancels():
     assert h.state is ActionState.CANCELLED and spy.cancels == 1
 
 
+def wall_steps(seconds: float, counter: list):
+    """A real-time action: running until ``seconds`` of wall time have passed, counting its polls."""
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        counter.append(1)
+        yield "moving", 0.0, 0.0
+    counter.append(1)
+    return "arrived"
+
+
+def test_wait_paces_polls_to_the_period():
+    """A real-time action is polled once per period, not spun: 0.2 s at 0.05 s is at most 5 polls."""
+    polls: list = []
+    assert wait(ActionHandle("x", wall_steps(0.2, polls)), max_polls=1000, period=0.05) == "arrived"
+    assert len(polls) <= 5
+    spun: list = []
+    wait(ActionHandle("x", wall_steps(0.05, spun)))
+    assert len(spun) > 5  # without a period it spins
+
+
 # -- check_driver ---------------------------------------------------------------
 
 def test_check_driver_passes_on_stub():
@@ -210,3 +232,38 @@ def test_check_driver_rejects_default_robot_name():
 
     with pytest.raises(DriverConformanceError, match="has its own robot name"):
         check_driver(Nameless())
+
+
+class RealTime(StubDriver):
+    """A grasp that takes wall time, as a robot's does, with the period its controllers need."""
+
+    name = "real-time"
+    tick_period = 0.05
+
+    def _grasp_steps(self, pick, goal, step, epoch):
+        yield from wall_steps(0.25, [])
+        return (yield from super()._grasp_steps(pick, goal, step, epoch))
+
+
+def test_check_driver_polls_at_the_drivers_tick_period():
+    """0.25 s of grasp in far fewer than 20 polls when they are 0.05 s apart (spun, 20 polls take microseconds)."""
+    check_driver(RealTime(), max_polls=20)
+
+
+class NeverEnds(StubDriver):
+    name = "never-ends"
+
+    def _grasp_steps(self, pick, goal, step, epoch):
+        while True:
+            self._robot_time += 0.01
+            yield "grasp", 0.1, self._robot_time
+
+
+def test_check_driver_cancels_an_action_that_does_not_end():
+    d = NeverEnds()
+    with pytest.raises(DriverConformanceError) as info:
+        check_driver(d, max_polls=50, check_determinism=False)  # (a reset clears the driver's call log)
+    msg = str(info.value)
+    assert "grasp_pull: finishes within 50 polls" in msg
+    assert "a failure is a typed DriverError" not in msg  # it did not fail: it did not end
+    assert ("cancel", "grasp_pull") in d.calls and d.cancelled == 2  # the stuck one, then the cancellation check

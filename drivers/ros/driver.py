@@ -473,9 +473,9 @@ class RosManipulator(Manipulator):
 
         if service:
             # the reset put the robot at the side: take up the posture that looks at the bed
-            wait(self._timed("look", self._posture(side)))
+            wait(self._timed("look", self._posture(side)), period=self.tick_period)
         else:
-            wait(self.start_move_to_side(side))
+            wait(self.start_move_to_side(side), period=self.tick_period)
         self._robot_time = 0.0
 
     def _reset_service(self, name: str, seed: int | None, side: Side) -> None:
