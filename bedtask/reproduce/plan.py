@@ -62,7 +62,7 @@ class Sizes:
         """A small version of every experiment (minutes): for trying the command, not for conclusions."""
         return cls(main={"hsr": 2, "fetch": 2}, transfer=2, rgb=2, frames=12,
                    train=["--folds", "2", "--lrs", "1e-3", "--regs", "1e-4", "--cv-steps", "1", "--steps", "30",
-                          "--finetune", "10", "--finetune-lr", "1e-3"],
+                          "--batch", "8", "--finetune", "4", "--finetune-lr", "1e-3"],
                    evaluate=["--frozen-steps", "4", "--frozen-batch", "4", "--size-steps", "10"])
 
     def scaled(self, rollouts: int | None, frames: int | None) -> Sizes:
