@@ -45,7 +45,9 @@ class ActionHandle:
     pre-empted, to leave the robot safe (e.g. open the gripper).
 
     ``timeout`` (robot seconds) turns an action that runs too long into a
-    :class:`~bedtask.errors.DriverTimeout`.
+    :class:`~bedtask.errors.DriverTimeout`.  ``period`` (wall seconds) is how
+    often it is to be polled: the driver's :attr:`Manipulator.tick_period`, which
+    :func:`wait` and :func:`check_driver` keep to.
     """
 
     def __init__(
@@ -54,8 +56,10 @@ class ActionHandle:
         steps: Generator[Step, None, object],
         on_cancel: Callable[[], None] | None = None,
         timeout: float | None = None,
+        period: float = 0.0,
     ) -> None:
         self.name = name
+        self.period = period
         self._steps = steps
         self._on_cancel = on_cancel
         self._timeout = timeout
@@ -141,13 +145,12 @@ class ActionHandle:
         return self._result
 
 
-def wait(handle: ActionHandle, max_polls: int = 1_000_000, period: float = 0.0):
-    """Poll ``handle`` until it ends; return its result or raise its error.
-
-    ``period``: wall seconds from one poll to the next (a driver's :attr:`Manipulator.tick_period`); an
-    action still running after ``max_polls`` is cancelled and raises :class:`~bedtask.errors.DriverTimeout`.
+def wait(handle: ActionHandle, max_polls: int = 1_000_000):
+    """Poll ``handle`` until it ends, at its :attr:`~ActionHandle.period`; return its result or raise its
+    error.  An action still running after ``max_polls`` is cancelled and raises
+    :class:`~bedtask.errors.DriverTimeout`.
     """
-    pace = _Pace(period)
+    pace = _Pace(handle.period)
     for _ in range(max_polls):
         pace()
         if handle.poll().state.done:
@@ -211,8 +214,9 @@ class Manipulator(abc.ABC):
     #: a simulation whose rollouts take seconds).
     default_workers: int | str = 1
     #: Wall seconds between two polls of a running action: ``0`` for a simulation that advances one step per
-    #: poll; a real-time driver (ROS) sets the period its controllers need, and the runner, :func:`wait` and
-    #: :func:`check_driver` poll it no faster, instead of spinning a core the robot's own software needs.
+    #: poll; a real-time driver (ROS) sets the period its controllers need, and gives it to its action handles
+    #: (:attr:`ActionHandle.period`); the runner, :func:`wait` and :func:`check_driver` poll no faster,
+    #: instead of spinning a core the robot's own software needs.
     tick_period: float = 0.0
 
     def __init__(self, bed: BedGeometry | None = None) -> None:
@@ -301,8 +305,9 @@ def check_driver(driver: Manipulator, seed: int = 0, max_polls: int = 100_000,
     In the spirit of Gymnasium's ``check_env``: exercises every method with
     good and bad input and raises :class:`~bedtask.errors.DriverConformanceError`
     listing every breach.  Returns the list of checks that passed.  Actions are
-    polled at the driver's :attr:`~Manipulator.tick_period`, as the runner polls
-    them; one still running after ``max_polls`` polls is cancelled.
+    polled at their handle's period (which must be the driver's
+    :attr:`~Manipulator.tick_period`); one still running after ``max_polls``
+    polls is cancelled.
     """
     passed: list[str] = []
     problems: list[str] = []
@@ -314,7 +319,9 @@ def check_driver(driver: Manipulator, seed: int = 0, max_polls: int = 100_000,
     def run(handle: ActionHandle, what: str):
         last = -1.0
         monotone, polls = True, 0
-        pace = _Pace(getattr(driver, "tick_period", 0.0))
+        check(handle.period == getattr(driver, "tick_period", 0.0),
+              f"{what}: the handle's period is the driver's tick_period")
+        pace = _Pace(handle.period)
         while polls < max_polls:
             pace()
             fb = handle.poll()

@@ -153,7 +153,7 @@ def wall_steps(seconds: float, counter: list):
 def test_wait_paces_polls_to_the_period():
     """A real-time action is polled once per period, not spun: 0.2 s at 0.05 s is at most 5 polls."""
     polls: list = []
-    assert wait(ActionHandle("x", wall_steps(0.2, polls)), max_polls=1000, period=0.05) == "arrived"
+    assert wait(ActionHandle("x", wall_steps(0.2, polls), period=0.05), max_polls=1000) == "arrived"
     assert len(polls) <= 5
     spun: list = []
     wait(ActionHandle("x", wall_steps(0.05, spun)))
@@ -240,6 +240,16 @@ class RealTime(StubDriver):
     name = "real-time"
     tick_period = 0.05
 
+    def start_grasp_pull(self, grasp_point, target):
+        handle = super().start_grasp_pull(grasp_point, target)
+        handle.period = self.tick_period
+        return handle
+
+    def start_move_to_side(self, side):
+        handle = super().start_move_to_side(side)
+        handle.period = self.tick_period
+        return handle
+
     def _grasp_steps(self, pick, goal, step, epoch):
         yield from wall_steps(0.25, [])
         return (yield from super()._grasp_steps(pick, goal, step, epoch))
@@ -267,3 +277,19 @@ def test_check_driver_cancels_an_action_that_does_not_end():
     assert "grasp_pull: finishes within 50 polls" in msg
     assert "a failure is a typed DriverError" not in msg  # it did not fail: it did not end
     assert ("cancel", "grasp_pull") in d.calls and d.cancelled == 2  # the stuck one, then the cancellation check
+
+
+class UnpacedHandles(RealTime):
+    """Declares a tick period but hands out grasp handles without it (they would be spun)."""
+
+    name = "unpaced-handles"
+
+    def start_grasp_pull(self, grasp_point, target):
+        handle = super().start_grasp_pull(grasp_point, target)
+        handle.period = 0.0
+        return handle
+
+
+def test_check_driver_finds_handles_without_the_drivers_period():
+    with pytest.raises(DriverConformanceError, match="grasp_pull: the handle's period is the driver's tick_period"):
+        check_driver(UnpacedHandles(), max_polls=100_000)

@@ -292,7 +292,7 @@ class RosManipulator(Manipulator):
                 self._action_start = None
             return result
 
-        return ActionHandle(name, run(), on_cancel)
+        return ActionHandle(name, run(), on_cancel, period=self.tick_period)
 
     def _progress(self, start: float, total: float) -> tuple[float, float]:
         elapsed = max(0.0, self.t.now() - start)
@@ -473,9 +473,9 @@ class RosManipulator(Manipulator):
 
         if service:
             # the reset put the robot at the side: take up the posture that looks at the bed
-            wait(self._timed("look", self._posture(side)), period=self.tick_period)
+            wait(self._timed("look", self._posture(side)))
         else:
-            wait(self.start_move_to_side(side), period=self.tick_period)
+            wait(self.start_move_to_side(side))
         self._robot_time = 0.0
 
     def _reset_service(self, name: str, seed: int | None, side: Side) -> None:

@@ -118,7 +118,7 @@ pub = rospy.Publisher("/bedtask_sim/fault", String, queue_size=1, latch=True); p
 import time; time.sleep(0.5)
 h = d.start_grasp_pull(np.array([-0.1, -0.15, 0.47]), d.bed.side_corners(Side.BOTTOM)[1] + [0.03, -0.03, 0.01])
 try:
-    wait(h, period=d.tick_period)
+    wait(h)
 except DriverError as exc:
     out["error"] = f"{type(exc).__name__}: {exc}"
 pub.publish("none"); time.sleep(0.5)
@@ -138,7 +138,7 @@ pub = rospy.Publisher("/bedtask_sim/fault", String, queue_size=1, latch=True); p
 time.sleep(0.5)
 h = d.start_grasp_pull(np.array([-0.1, -0.15, 0.47]), d.bed.side_corners(Side.BOTTOM)[1] + [0.03, -0.03, 0.01])
 try:
-    wait(h, period=d.tick_period)
+    wait(h)
 except DriverError as exc:
     out["error"] = f"{type(exc).__name__}: {exc}"
 out["state"] = h.state.value
@@ -162,7 +162,7 @@ pub = rospy.Publisher("/bedtask_sim/fault", String, queue_size=1, latch=True); p
 time.sleep(0.5)
 t0 = time.monotonic()
 try:
-    wait(d.start_move_to_side(Side.BOTTOM), period=d.tick_period)
+    wait(d.start_move_to_side(Side.BOTTOM))
     d.observe()
 except DriverError as exc:
     out["error"] = f"{{type(exc).__name__}}: {{exc}}"
