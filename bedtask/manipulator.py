@@ -150,7 +150,7 @@ def wait(handle: ActionHandle, max_polls: int = 1_000_000):
     error.  An action still running after ``max_polls`` is cancelled and raises
     :class:`~bedtask.errors.DriverTimeout`.
     """
-    pace = _Pace(handle.period)
+    pace = _Pace(getattr(handle, "period", 0.0))  # (a handle-like object may have none)
     for _ in range(max_polls):
         pace()
         if handle.poll().state.done:
@@ -319,9 +319,9 @@ def check_driver(driver: Manipulator, seed: int = 0, max_polls: int = 100_000,
     def run(handle: ActionHandle, what: str):
         last = -1.0
         monotone, polls = True, 0
-        check(handle.period == getattr(driver, "tick_period", 0.0),
-              f"{what}: the handle's period is the driver's tick_period")
-        pace = _Pace(handle.period)
+        period = getattr(handle, "period", 0.0)
+        check(period == getattr(driver, "tick_period", 0.0), f"{what}: the handle's period is the driver's tick_period")
+        pace = _Pace(period)
         while polls < max_polls:
             pace()
             fb = handle.poll()
