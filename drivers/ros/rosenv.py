@@ -66,4 +66,17 @@ def require_ros(what: str = "the ROS drivers") -> None:
         importlib.invalidate_caches()
     if str(out) not in sys.path:
         sys.path.append(str(out))
+    _import_all(what, [*SYSTEM_MODULES, *genmsgs.PACKAGES])
     _ready = True
+
+
+def _import_all(what: str, modules: list[str]) -> None:
+    """Import each of ``modules``, or raise a one-line ConfigError naming the first that does not import and why
+    (a module that is present but broken: a Debian package whose own dependency is missing)."""
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except Exception as exc:  # noqa: BLE001 - an ImportError, or any error raised while the module runs
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ConfigError(f"{what} needs ROS 1, but its module {name} does not import ({first}): "
+                              f"{SETUP_HINT}") from None

@@ -45,30 +45,78 @@ def _master_up(uri: str) -> bool:
         return False
 
 
-def run(args) -> int:
+def _preflight(args) -> None:
+    """Everything ``ros-sim`` needs, checked before it starts anything: ROS 1 (every module imports), the
+    simulation (MuJoCo), and the options.  One-line ConfigErrors naming the fix."""
     from bedtask.errors import ConfigError
 
     from ..rosenv import require_ros
 
     require_ros("bedtask ros-sim")
+    try:
+        from drivers.sim.blankets import get_blanket
+        from drivers.sim.robots import SimRobot  # noqa: F401 - MuJoCo and the simulated robots import
+    except ImportError as exc:
+        raise ConfigError(f"bedtask ros-sim needs the simulation ({exc}): bash scripts/setup.sh --ros") from None
+    from .node import FAULTS
+
+    if args.fault not in FAULTS:
+        raise ConfigError(f"--fault {args.fault!r} is not one of {', '.join(FAULTS)}")
+    get_blanket(args.blanket)  # an unknown blanket is a ConfigError naming the presets
+
+
+def _start_roscore(uri: str):
+    """Start ``roscore`` on ``uri``'s port and wait for it to answer; the process (its own group)."""
+    from bedtask.errors import ConfigError
+
+    roscore = shutil.which("roscore")
+    if roscore is None:
+        raise ConfigError("roscore is not installed: bash scripts/setup.sh --ros")
+    port = urllib.parse.urlparse(uri).port or 11311
+    core = subprocess.Popen([roscore, "-p", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    deadline = time.monotonic() + 30
+    while not _master_up(uri):
+        if core.poll() is not None or time.monotonic() > deadline:
+            _stop_roscore(core)
+            raise ConfigError(f"roscore did not start on port {port}")
+        time.sleep(0.1)
+    print(f"[ros-sim] started roscore at {uri}", file=sys.stderr)
+    return core
+
+
+def _stop_roscore(core) -> None:
+    try:
+        os.killpg(core.pid, signal.SIGTERM)
+        core.wait(10)
+    except ProcessLookupError:
+        pass
+    except subprocess.TimeoutExpired:
+        os.killpg(core.pid, signal.SIGKILL)
+        core.wait(10)
+
+
+def run(args) -> int:
+    from bedtask.errors import ConfigError
+
+    _preflight(args)  # nothing is started before this passes
     uri = os.environ.get("ROS_MASTER_URI", "http://localhost:11311")
     os.environ["ROS_MASTER_URI"] = uri
     core = None
     if not _master_up(uri):
         if args.no_roscore:
             raise ConfigError(f"no ROS master answers at {uri} (start roscore, or drop --no-roscore)")
-        roscore = shutil.which("roscore")
-        if roscore is None:
-            raise ConfigError("roscore is not installed: bash scripts/setup.sh --ros")
-        port = urllib.parse.urlparse(uri).port or 11311
-        core = subprocess.Popen([roscore, "-p", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-        deadline = time.monotonic() + 30
-        while not _master_up(uri):
-            if core.poll() is not None or time.monotonic() > deadline:
-                raise ConfigError(f"roscore did not start on port {port}")
-            time.sleep(0.1)
-        print(f"[ros-sim] started roscore at {uri}", file=sys.stderr)
+        core = _start_roscore(uri)
+    try:
+        return _serve(args, uri)
+    finally:  # the roscore this command started goes with it, however it ends
+        if core is not None:
+            _stop_roscore(core)
+
+
+def _serve(args, uri: str) -> int:
+    from bedtask.errors import ConfigError
+
     from .node import SimBridge
 
     try:
@@ -88,7 +136,4 @@ def run(args) -> int:
         bridge.spin()
     finally:
         bridge.world.close()
-        if core is not None:
-            os.killpg(core.pid, signal.SIGTERM)
-            core.wait(10)
     return 0
