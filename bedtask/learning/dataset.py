@@ -26,7 +26,8 @@ file, fsynced, renamed over the old one), and only when their content changes.
 
 One process at a time writes a dataset: :class:`ManifestWriter` (so ``bedtask
 collect``) and ``bedtask relabel`` hold an exclusive lock on ``DATA/.lock``
-(:class:`DatasetLock`); another writer is refused with the lock holder's pid.
+(:class:`DatasetLock`, a :class:`bedtask.fileio.FolderLock`); another writer is refused with the lock
+holder's pid, host and command line.
 :meth:`Dataset.open` checks the manifest's rows (no duplicate sample id, every
 row's images present) and refuses a damaged dataset in one line;
 :func:`verify_dataset` (``bedtask verify``) lists every problem.
@@ -35,8 +36,6 @@ row's images present) and refuses a damaged dataset in one line;
 from __future__ import annotations
 
 import csv
-import errno
-import fcntl
 import io
 import json
 import math
@@ -48,13 +47,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from ..fileio import fsync_dir, fsync_file
+from ..fileio import LOCK as _LOCK
+from ..fileio import FolderLock, fsync_dir, fsync_file
 from ..imageio import load_depth, load_rgb, save_depth, save_rgb
 from ..types import CameraIntrinsics, Observation, Pose, Side
 
 MANIFEST = "manifest.csv"
 META = "meta.json"
-LOCK = ".lock"
+LOCK = _LOCK  # the lock file (bedtask.fileio's)
 
 #: The manifest's columns, in order.
 COLUMNS = (
@@ -80,61 +80,14 @@ def read_meta(root: str | Path) -> dict:
     return meta
 
 
-#: The locks this process holds: resolved dataset folder -> [lock file descriptor, nesting depth].
-_HELD: dict[Path, list[int]] = {}
-
-
-class DatasetLock:
-    """An exclusive lock on a dataset folder for the one process that writes it (``with DatasetLock(root):``).
-
-    ``fcntl.flock`` on ``root/.lock``, not waiting: a folder locked by another process is a
-    :class:`ConfigError` naming that process's pid (written into the lock file).  The kernel drops the lock
-    when its holder dies, however it dies, so a stale lock file locks nothing.  Re-entrant within a process
+class DatasetLock(FolderLock):
+    """An exclusive lock on a dataset folder for the one process that writes it (``with DatasetLock(root):``):
+    a :class:`~bedtask.fileio.FolderLock` on ``root/.lock``; another writer is refused in one line naming the
+    holder (``dataset DATA is being written by another process (pid N) ...``).  Re-entrant within a process
     (collect's writer inside its own lock)."""
 
     def __init__(self, root: str | Path) -> None:
-        self.root = Path(root)
-        self._key: Path | None = None
-
-    def acquire(self) -> DatasetLock:
-        self.root.mkdir(parents=True, exist_ok=True)
-        key = self.root.resolve()
-        held = _HELD.get(key)
-        if held is not None:
-            held[1] += 1
-            self._key = key
-            return self
-        fd = os.open(key / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            pid = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
-            os.close(fd)
-            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                raise ConfigError(f"dataset {self.root} is being written by another process (pid {pid})") from None
-            raise ConfigError(f"dataset {self.root}: cannot lock {LOCK} ({exc.strerror})") from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
-        _HELD[key] = [fd, 1]
-        self._key = key
-        return self
-
-    def release(self) -> None:
-        key, self._key = self._key, None
-        if key is None or key not in _HELD:
-            return
-        held = _HELD[key]
-        held[1] -= 1
-        if held[1] == 0:
-            del _HELD[key]
-            fcntl.flock(held[0], fcntl.LOCK_UN)
-            os.close(held[0])
-
-    def __enter__(self) -> DatasetLock:
-        return self.acquire()
-
-    def __exit__(self, *exc) -> None:
-        self.release()
+        super().__init__(root, what="dataset", reentrant=True)
 
 
 def sample_id(rollout: str, pull: int) -> str:
