@@ -12,6 +12,7 @@ Runs made before wall times moved to ``timing.jsonl`` (``wall_time`` inside ``re
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -20,6 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..errors import ConfigError
+from ..fileio import OutputError, why, write_atomic
 from . import paper
 from .stats import (
     CI_METHOD,
@@ -936,7 +939,7 @@ def _plot_main(path: Path, plotted: dict) -> None:
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
     fig.tight_layout(rect=(0, 0.07, 1, 1))
-    fig.savefig(path)
+    _save(fig, path)
     plt.close(fig)
 
 
@@ -976,7 +979,7 @@ def _plot_transfer(path: Path, plotted: dict) -> None:
     handles, labels = ax.get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)
     fig.tight_layout(rect=(0, 0.12, 1, 1))
-    fig.savefig(path)
+    _save(fig, path)
     plt.close(fig)
 
 
@@ -1007,20 +1010,45 @@ def _plot_size(path: Path, size: list[dict]) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path)
+    _save(fig, path)
     plt.close(fig)
 
 
 # ----------------------------------------------------------------------------- the report
 
 
+def _save(fig, path: Path) -> None:
+    """``fig`` as a PNG at ``path``, atomically (a full disk leaves the previous plot whole)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        fig.savefig(tmp, format="png")
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+
+
 def write_report(out: Path, doc: Path, images: Path) -> str:
     """Read ``OUT/plan.json`` and the runs it names, write the report to ``doc`` and its PNGs into
-    ``images`` (linked relative to ``doc``); return the Markdown."""
+    ``images`` (linked relative to ``doc``); return the Markdown.  The report and each plot are replaced
+    whole or left as they were: a write that fails (a full disk) is an :class:`OutputError`, one line."""
     out, doc, images = Path(out), Path(doc), Path(images)
-    plan = json.loads((out / "plan.json").read_text(encoding="utf-8"))
+    try:
+        plan = json.loads((out / "plan.json").read_text(encoding="utf-8"))
+        if not isinstance(plan, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{out / 'plan.json'} cannot be read as a reproduction's plan: "
+                          f"{exc.strerror if isinstance(exc, OSError) else exc}") from None
     runs = {key: load_run(out, key, spec if isinstance(spec, dict) else {})
             for key, spec in (plan.get("runs") or {}).items()}
+    try:
+        return _write_report(out, doc, images, plan, runs)
+    except OSError as exc:
+        raise OutputError(f"cannot write the report {doc} or its plots in {images}: {why(exc)}") from None
+
+
+def _write_report(out: Path, doc: Path, images: Path, plan: dict, runs: dict) -> str:
     doc.parent.mkdir(parents=True, exist_ok=True)
     images.mkdir(parents=True, exist_ok=True)
     rep = _Report(out, doc, images, plan, runs)
@@ -1042,5 +1070,5 @@ def write_report(out: Path, doc: Path, images: Path) -> str:
                  + (f", and {tests} significance test(s) reach another conclusion" if tests else "")
                  + " (see [the last section](#where-ours-differs-from-the-paper)).", ""]
     text = "\n".join(head + rep.lines).rstrip() + "\n"
-    doc.write_text(text, encoding="utf-8")
+    write_atomic(doc, text)
     return text
