@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ..errors import ConfigError
-from ..fileio import write_atomic
+from ..fileio import OutputError, why, write_atomic
 
 #: The experiments, in the order they run.
 EXPERIMENTS = ("main", "transfer", "learning", "rgb")
@@ -36,6 +36,24 @@ ROBOTS = ("hsr", "fetch")
 METHODS = ("oracle", "analytic", "learned")
 CHECKS = {"net": "bed_making_learned.yaml", "image": "bed_making.yaml"}
 BLANKETS = ("white", "yb", "teal")
+
+
+def parse_experiments(text: str) -> tuple[str, ...]:
+    """The experiments of ``--experiments TEXT`` (comma-separated), in the order they run; a ConfigError (one
+    line, naming the valid ones) for an empty list, an empty or unknown name, or a name given twice."""
+    valid = f"give some of: {', '.join(EXPERIMENTS)}, each once"
+    names = [n.strip() for n in text.split(",")]
+    if not any(names):
+        raise ConfigError(f"--experiments is empty; {valid}")
+    if not all(names):
+        raise ConfigError(f"--experiments {text!r} has an empty name; {valid}")
+    unknown = [n for n in names if n not in EXPERIMENTS]
+    if unknown:
+        raise ConfigError(f"--experiments: unknown experiment {unknown[0]!r}; {valid}")
+    twice = next((n for n in names if names.count(n) > 1), None)
+    if twice is not None:
+        raise ConfigError(f"--experiments names {twice!r} twice; {valid}")
+    return tuple(e for e in EXPERIMENTS if e in names)
 
 
 @dataclass
@@ -128,6 +146,9 @@ class Reproduction:
         bad = [e for e in experiments if e not in EXPERIMENTS]
         if bad:
             raise ConfigError(f"unknown experiment {bad[0]!r}; expected some of: {', '.join(EXPERIMENTS)}")
+        if len(set(experiments)) != len(experiments):
+            raise ConfigError(f"an experiment is named twice in {', '.join(experiments)}")
+        experiments = tuple(e for e in EXPERIMENTS if e in experiments)  # in the order they run
         self.out, self.sizes, self.experiments, self.engine = Path(out), sizes, experiments, engine
         self.data = Path(data) if data is not None else self.out / "data"
         self.size_name, self.command, self.say, self.quiet = size_name, command, say, quiet
@@ -168,11 +189,56 @@ class Reproduction:
             return {}
 
     def _write_plan(self) -> None:
-        self.out.mkdir(parents=True, exist_ok=True)
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"cannot make {self.out}: {why(exc)}") from None
         write_atomic(self.plan_path, json.dumps(self.plan(), indent=2) + "\n")
+
+    # -- checks --------------------------------------------------------------
+    def check(self) -> None:
+        """Refuse (a ConfigError, one line) what would fail after stages have run: the RGB network missing
+        for the rgb experiment alone, or a run folder in OUT that holds rollouts of another size or
+        configuration (a reproduction deletes no finished run: another size goes into another --out)."""
+        if "rgb" in self.experiments and "learning" not in self.experiments \
+                and not (self.rgb_dir / "grasp.pt").is_file():
+            raise ConfigError(f"the rgb experiment needs the RGB network {self.rgb_dir / 'grasp.pt'}: run the "
+                              "learning experiment first (--experiments learning,rgb)")
+        for r in self.runs():
+            self._check_run(r)
+
+    def _check_run(self, r: RunPlan) -> None:
+        from ..run import results_path
+
+        out = self.out / r.dir
+        res = results_path(out)
+        if not res.is_file() or res.stat().st_size == 0:
+            return
+        made = self._old_plan().get("command")
+        hint = ("rerun with the options it was made with (" + (f"`{made}`" if made else "the sizes of its runs")
+                + "), or give another --out")
+        try:
+            old = json.loads((out / "run.json").read_text(encoding="utf-8"))
+            if not isinstance(old, dict):
+                raise ValueError("not a JSON object")
+        except (OSError, ValueError):
+            raise ConfigError(f"{out} holds results without a readable run.json, not a run of this reproduction: "
+                              f"{hint}") from None
+        if "rollouts" in old and old["rollouts"] != r.rollouts:
+            raise ConfigError(f"{self.out} holds {r.key} with {old['rollouts']} rollouts, not the {r.rollouts} that "
+                              f"these options ask for (--rollouts, --quick): {hint} for the new sizes "
+                              f"(finished runs are never deleted)")
+        want = {"driver": f"sim-{r.robot}", "strategy": r.strategy, "blanket": r.blanket, "seed": r.seed}
+        for key, value in want.items():
+            if key in old and old[key] != value:
+                raise ConfigError(f"{out} holds a run of another configuration ({key} {old[key]!r}, not "
+                                  f"{value!r}), not one of this reproduction's: {hint}")
 
     # -- running -------------------------------------------------------------
     def run(self) -> None:
+        """Run the stages selected, skipping what is done.  plan.json (and the command it records) is written
+        only once every check has passed, as the first stage starts: an invocation refused leaves it as it was."""
+        self.check()
         self.wall = dict(self._old_plan().get("wall_s") or {})  # a resumed reproduction adds to its stages' times
         self.wall.pop("total", None)
         self._write_plan()
