@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import io
+import os
+import re
 import shlex
 import sys
 from pathlib import Path
 
 from ..errors import ConfigError
+from ..fileio import OutputError, why
 
 HELP = "rerun the paper's experiments in simulation and write the report beside the paper's numbers"
 DESCRIPTION = ("Run the paper's experiments (main result on the HSR and the Fetch, transfer to other blankets, "
@@ -53,26 +57,101 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     from ..run.parallel import Engine
-    from .plan import Reproduction, Sizes
+    from .plan import Reproduction, Sizes, parse_experiments
     from .report import write_report
 
-    experiments = tuple(e.strip() for e in args.experiments.split(",") if e.strip())
+    # every check comes before the first stage (and before any worker starts): a mistake is one line, not a
+    # traceback after hours of stages, and plan.json keeps the command of the invocation whose stages ran
+    experiments = parse_experiments(args.experiments)
     sizes = (Sizes.quick() if args.quick else Sizes()).scaled(args.rollouts, args.frames)
-    sizes.train += shlex.split(args.train_args)
-    sizes.evaluate += shlex.split(args.evaluate_args)
+    sizes.train += _split("--train-args", args.train_args)
+    sizes.evaluate += _split("--evaluate-args", args.evaluate_args)
+    _check_options("--train-args", ["train", "--data", "D", "--out", "O", "--input", "rgb", *sizes.train])
+    _check_options("--evaluate-args", ["evaluate", "--data", "D", "--models", "M", "--out", "O", *sizes.evaluate])
     custom = args.rollouts or args.frames or args.train_args or args.evaluate_args
     size_name = "quick" if args.quick else "custom" if custom else "default"
     command = "bedtask reproduce " + shlex.join(sys.argv[2:]) if len(sys.argv) > 2 else "bedtask reproduce"
     out, report = Path(args.out), Path(args.report)
+    data = Path(args.data) if args.data else None
+    images = report.parent / "images" / "reproduction"
+    if args.report.endswith(("/", os.sep)) or report.is_dir():
+        raise ConfigError(f"--report {args.report} is a folder: name the report's file (e.g. "
+                          f"{report / 'reproduction.md'})")
+    _check_writable(report.parent, f"--report {report}")
+    _check_writable(images, f"--report {report} (its plots in {images})")
     if not args.report_only:
+        _check_writable(out, f"--out {out}")
+        if "learning" in experiments:
+            _check_writable(data or out / "data", f"--data {data or out / 'data'}")
+        repro = Reproduction(out, sizes, experiments, None, data=data, size_name=size_name, command=command,
+                             quiet=args.quiet)
+        repro.check()
         # a cluster, a local Ray (default: one worker per core), or --workers 1: everything in this process
         engine = (Engine(address=args.ray_address) if args.ray_address is not None
                   else None if args.workers == 1 else Engine(workers=args.workers))
         with engine or contextlib.nullcontext():
-            Reproduction(out, sizes, experiments, engine, data=Path(args.data) if args.data else None,
-                         size_name=size_name, command=command, quiet=args.quiet).run()
+            repro.engine = engine
+            repro.run()
     elif not (out / "plan.json").is_file():
         raise ConfigError(f"{out} holds no reproduction (no plan.json): run it first, without --report-only")
-    write_report(out, report, report.parent / "images" / "reproduction")
+    try:
+        write_report(out, report, images)
+    except OutputError as exc:
+        if args.report_only:
+            raise
+        later = f"bedtask reproduce --report-only --out {shlex.quote(str(out))} --report OTHER.md"
+        raise OutputError(f"{exc}; the finished stages are kept in {out}: write the report later with "
+                          f"`{later}`") from None
     print(f"wrote {report}")
     return 0
+
+
+def _split(option: str, text: str) -> list[str]:
+    """``text`` split as a shell would; a ConfigError for unbalanced quotes."""
+    try:
+        return shlex.split(text)
+    except ValueError as exc:
+        raise ConfigError(f"{option} {text!r} cannot be split into options: {str(exc).lower()} (unbalanced "
+                          "quotes?)") from None
+
+
+def _check_options(option: str, argv: list[str]) -> None:
+    """Refuse options of ``option`` that the ``bedtask`` command ``argv[0]`` would refuse (after hours of
+    stages): an unknown option, a value of the wrong type."""
+    from ..cli import _parser
+
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            _parser().parse_args(argv)
+    except SystemExit:
+        said = [re.sub(r"\s*\(see [^()]* --help\)$", "", ln.split("error: ", 1)[1])
+                for ln in err.getvalue().splitlines() if "error: " in ln]
+        raise ConfigError(f"{option}: `bedtask {argv[0]}` refuses it: "
+                          + (said[-1] if said else "it only prints its help")) from None
+
+
+def _check_writable(folder: Path, what: str) -> None:
+    """Refuse (a ConfigError) an output folder that cannot take a file: a file where a folder must be, a
+    read-only or full file system.  A small probe file is written, synced and removed in ``folder`` or, where
+    it does not exist yet, in its nearest existing parent (where it would be made); nothing else is made."""
+    base = folder
+    while not base.exists() and base != base.parent:
+        if base.is_symlink():
+            raise ConfigError(f"{what}: {base} is a broken symbolic link")
+        base = base.parent
+    if not base.is_dir():
+        raise ConfigError(f"{what} cannot be written: {base} is not a folder")
+    probe = base / f".bedtask-probe.{os.getpid()}"
+    try:
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        try:
+            os.write(fd, b"bedtask\n")
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError as exc:
+        raise ConfigError(f"{what} cannot be written: {why(exc)} ({base})") from None
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(probe)
