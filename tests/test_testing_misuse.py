@@ -307,7 +307,7 @@ def test_a_scenarios_driver_script_is_checked_at_its_line(tmp_path):
     scenario.write_text(f"version: 1\ntree: {TREE}\ndriver:\n  coverage: ['0.9']\nexpect: {{status: SUCCESS}}\n")
     with pytest.raises(TreeError) as info:
         run_scenario(scenario)
-    _check(info.value, r"s\.yaml:3: driver: ", r"coverage\[0\]: expected a number", r"got str '0\.9'")
+    _check(info.value, r"s\.yaml:4: driver: ", r"coverage\[0\]: expected a number", r"got str '0\.9'")
 
 
 # ---------------------------------------------------------------- valid uses, unchanged
@@ -330,3 +330,11 @@ def test_valid_uses_still_work(bedtask_stub):
     run = load_tree(TREE, strategy="random", strategy_params={}, substitutions={"GraspPull": "FAILURE"})
     run.tick_until("SUCCESS")
     assert run.attempts("top") == 4
+
+
+def test_list_likes_and_whole_numbers_in_a_script_still_work():
+    import numpy as np
+
+    d = make_stub({"coverage": np.array([0.5, 0.9]), "image_size": np.array([160, 120]), "fail_observe": 0})
+    assert d.coverage == 0.5 and d.image_size == (160, 120) and d.fail_observe is False
+    assert make_stub({"image_size": [160.0, 120.0]}).image_size == (160, 120)

@@ -27,15 +27,25 @@ What a test needs, without a simulator or a robot:
 Installing bedtask registers a pytest plugin (:mod:`bedtask.testing.plugin`)
 with the fixtures ``bedtask_stub``, ``bedtask_tree`` and ``bedtask_blackboard``.
 ``docs/testing.md`` has worked examples.
+
+A misuse of the kit (an argument of the wrong type, shape or value, an unknown
+name, a run ticked after ``close()``) raises one
+:class:`~bedtask.errors.ConfigError`, whose message names the argument, what
+was given and what was expected: ``load_tree``'s are its subclass
+:class:`SetupError`, naming the step; a closed or detached run's tick is
+:class:`NotLiveError` (also an ``AssertionError``).  An ``AssertionError``
+otherwise means the tree did something else than the test expected.
 """
 
 from ..run import clear_blackboard
 from .asserts import assert_actions, assert_attempts, assert_blackboard, assert_status, same
 from .harness import (
     PAPER_TREE,
+    NotLiveError,
     SetupError,
     Substitute,
     TreeRun,
+    UnknownNodeError,
     as_status,
     load_tree,
     make_stub,
@@ -46,7 +56,8 @@ from .harness import (
 from .scenario import Scenario, ScenarioResult, load_scenario, run_scenario
 
 __all__ = [
-    "PAPER_TREE", "Scenario", "ScenarioResult", "SetupError", "Substitute", "TreeRun", "as_status",
+    "PAPER_TREE", "NotLiveError", "Scenario", "ScenarioResult", "SetupError", "Substitute", "TreeRun",
+    "UnknownNodeError", "as_status",
     "assert_actions", "assert_attempts", "assert_blackboard", "assert_status", "clear_blackboard",
     "load_scenario", "load_tree", "make_stub", "paper_tree", "run_scenario", "same", "substitute", "tick_until",
 ]

@@ -11,11 +11,19 @@ simulator, no robot and no network::
 py_trees keeps one blackboard per process, so one :class:`TreeRun` is live at
 a time: building another detaches the first (its blackboard values are kept,
 ticking it is an error).
+
+Misuse -- an argument of the wrong type, shape or value, an unknown name, a
+run ticked after :meth:`TreeRun.close` -- raises one
+:class:`~bedtask.errors.ConfigError` (a ``ValueError``) whose message names
+the argument, what was given and what was expected; an ``AssertionError``
+means the tree did something else than the test expected.
 """
 
 from __future__ import annotations
 
 import fnmatch
+import numbers
+import os
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
@@ -28,19 +36,136 @@ from py_trees.common import Status
 from ..behaviours import NAMESPACE
 from ..errors import ConfigError
 from ..manipulator import Manipulator
-from ..pickpoints import PickPointStrategy, make_strategy
+from ..pickpoints import STRATEGIES, PickPointStrategy, make_strategy
 from ..registry import make_driver
 from ..run import ATTEMPTS_KEY, FAILURE_KEY, clear_blackboard, start_rollout, stop_rollout
 from ..trees import NodeType, TaskFile, TreeError, TreeNode, load
-from ..types import Side
+from ..trees.errors import short, suggest
+from ..types import BedGeometry, Side
 
 _MISSING = object()
 _TERMINAL = (Status.SUCCESS, Status.FAILURE)
 
 
+# --------------------------------------------------------------------------- checking what a test passes in
+
+
+def given(value: Any) -> str:
+    """What a caller passed, in words for a message: ``"list ['a', 'b']"``, ``"None"``, ``"the class X"``."""
+    if value is None:
+        return "None"
+    if isinstance(value, type):
+        return f"the class {value.__name__}"
+    return f"{type(value).__name__} {short(value)}"
+
+
+def misuse(arg: str, expected: str, value: Any) -> ConfigError:
+    """The kit's one error for a wrong argument: ``"<arg>: expected <expected>, got <what was given>"``."""
+    return ConfigError(f"{arg}: expected {expected}, got {given(value)}")
+
+
+def check_int(value: Any, arg: str, lo: int = 0) -> int:
+    """``value`` as an ``int`` if it is an integer (not a bool) >= ``lo``; :func:`misuse` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < lo:
+        raise misuse(arg, f"an integer >= {lo}", value)
+    return int(value)
+
+
+def check_side(value: Any, arg: str = "side") -> Side:
+    """The :class:`Side` named ``value``; a ``ConfigError`` naming ``arg`` otherwise."""
+    try:
+        return Side.parse(value)
+    except ValueError as exc:
+        raise ConfigError(f"{arg}: {exc}") from None
+
+
+def _check_folder(value: Any, arg: str) -> None:
+    if value is not None and not isinstance(value, str | os.PathLike):
+        raise misuse(arg, "a folder (a str or a Path) or None", value)
+
+
+def _number(value: Any, arg: str, expected: str, positive: bool = False) -> None:
+    """``value`` is a real number (not a bool, not a numeric string); the stub checks the range, except
+    ``positive`` here (the stub's own message for ``action_timeout`` names ``robot_times``)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or (positive and not float(value) > 0):
+        raise misuse(arg, expected, value)
+
+
+_FRACTION = "a number in [0, 1]"
+_SECONDS = "a positive number of robot seconds"
+
+
+def check_script(script: Any, arg: str = "script") -> dict[str, Any]:
+    """The stub driver's script as a dict, its values' types checked (a string where a number belongs, a
+    list where a mapping does, ...); the stub itself checks the names, outcomes and ranges."""
+    if not isinstance(script, Mapping):
+        raise misuse(arg, "a mapping of the stub's parameters (outcomes, moves, observations, coverage, ...)",
+                     script)
+    p = "stub driver: "
+    outcomes = script.get("outcomes")
+    entries = [outcomes] if isinstance(outcomes, Mapping) else outcomes if isinstance(outcomes, list | tuple) else []
+    for i, entry in enumerate(entries):
+        if isinstance(entry, Mapping):
+            for key in ("gain", "coverage"):
+                if key in entry:
+                    _number(entry[key], f"{p}outcomes[{i}].{key}", _FRACTION)
+    coverage = script.get("coverage")
+    if _items(coverage) is not None:
+        for i, c in enumerate(_items(coverage)):
+            _number(c, f"{p}coverage[{i}]", _FRACTION)
+    elif coverage is not None:
+        _number(coverage, f"{p}coverage", f"{_FRACTION} or a list of them")
+    if "action_timeout" in script:
+        _number(script["action_timeout"], f"{p}action_timeout", _SECONDS, positive=True)
+    times = script.get("robot_times")
+    if times is not None:
+        if not isinstance(times, Mapping):
+            raise misuse(f"{p}robot_times", "a mapping of action (move, grasp) -> robot seconds", times)
+        for key, value in times.items():
+            _number(value, f"{p}robot_times.{key}", _SECONDS)
+    if "image_size" in script:
+        size = script["image_size"]
+        items = _items(size)
+        if items is None or len(items) != 2 or not all(_whole(n) for n in items):
+            raise misuse(f"{p}image_size", "(width, height) in whole pixels", size)
+    flag = script.get("fail_observe", False)
+    if not (isinstance(flag, bool | _np_bool()) or (_whole(flag) and flag in (0, 1))):
+        raise misuse(f"{p}fail_observe", "true or false", flag)
+    if script.get("bed") is not None and not isinstance(script["bed"], BedGeometry):
+        raise misuse(f"{p}bed", "a BedGeometry (bedtask.types) or None", script["bed"])
+    _check_folder(script.get("files_base"), f"{p}files_base")
+    return dict(script)
+
+
+def _items(value: Any) -> list | None:
+    """The entries of a list-like ``value`` (a list, a tuple, an array, ...); ``None`` for a scalar, a
+    string or a mapping."""
+    if value is None or isinstance(value, str | bytes | Mapping):
+        return None
+    try:
+        return list(value)
+    except TypeError:
+        return None
+
+
+def _whole(value: Any) -> bool:
+    """Whether ``value`` is a whole number (an integer, or a float such as 640.0), not a bool or a string."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return False
+    return isinstance(value, numbers.Integral) or float(value).is_integer()
+
+
+def _np_bool() -> type:
+    import numpy as np
+
+    return np.bool_
+
+
 def paper_tree(name: str = "bed_making.yaml") -> Path:
     """A task file shipped with bedtask (default: the paper's tree): from the source checkout's ``trees/``, or
     from ``share/bedtask/trees`` of an installed bedtask."""
+    if not isinstance(name, str):
+        raise misuse("name", "a task file's name (such as 'bed_making.yaml')", name)
     here = Path(__file__).resolve().parents[2] / "trees" / name
     installed = Path(sys.prefix) / "share" / "bedtask" / "trees" / name
     for path in (here, installed):
@@ -53,23 +178,37 @@ def paper_tree(name: str = "bed_making.yaml") -> Path:
 PAPER_TREE = paper_tree()
 
 
-def as_status(value: Status | str) -> Status:
-    """``Status.SUCCESS`` from ``"SUCCESS"``, ``"success"`` or the status itself (``ConfigError`` otherwise)."""
+def as_status(value: Status | str, arg: str | None = None) -> Status:
+    """``Status.SUCCESS`` from ``"SUCCESS"``, ``"success"`` or the status itself (``ConfigError`` otherwise,
+    its message starting with ``arg:`` when given)."""
     if isinstance(value, Status):
         return value
     try:
         return Status[str(value).upper()]
     except KeyError:
-        raise ConfigError(f"unknown status {value!r}; expected one of: SUCCESS, FAILURE, RUNNING") from None
+        where = f"{arg}: " if arg else ""
+        raise ConfigError(f"{where}unknown status {value!r}; expected one of: SUCCESS, FAILURE, RUNNING") from None
 
 
 class SetupError(ConfigError):
     """A problem while setting a run up, with the ``step`` it came from (``tree``, ``driver``, ``strategy``,
-    ``substitute``) and, for a substitution, the ``rule``; ``str()`` is the problem's own line."""
+    ``substitute``, ``seed``) and, for a substitution, the ``rule``; ``str()`` is the problem's own line."""
 
     def __init__(self, step: str, error: Exception, rule: str | None = None) -> None:
         super().__init__(str(error))
         self.step, self.error, self.rule = step, error, rule
+
+
+class NotLiveError(ConfigError, AssertionError):
+    """A :class:`TreeRun` ticked after :meth:`TreeRun.close`, or after another run took the blackboard
+    (a ``ConfigError``, and an ``AssertionError`` as a detached run's tick always was)."""
+
+
+class UnknownNodeError(ConfigError, KeyError):
+    """:meth:`TreeRun.node` of a name no node has (a ``ConfigError``, and the ``KeyError`` it always was)."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
 
 
 # --------------------------------------------------------------------------- substitution
@@ -128,6 +267,9 @@ class Substitute:
         return f"{[s.name for s in self.queue]} then {self.eventually.name if self.eventually else 'again'}"
 
 
+_RULES = "a mapping of node name -> test double"
+
+
 def _matches(pattern: str, node: TreeNode, path: str) -> bool:
     return any(fnmatch.fnmatchcase(x, pattern) for x in (node.name, node.type.name, path))
 
@@ -142,6 +284,10 @@ def substitute(tree: TreeNode, rules: Mapping[str, Any]) -> TreeNode:
     matches no node is an error (a misspelt name would otherwise test nothing),
     and so is one whose nodes all went with a node another rule replaced.
     """
+    if not isinstance(tree, TreeNode):
+        raise SetupError("substitute", misuse("tree", "a TreeNode (a loaded task file's .tree)", tree))
+    if not isinstance(rules, Mapping):
+        raise SetupError("substitute", misuse("rules", _RULES, rules))
     parsed: dict[str, Substitute] = {}
     for key, value in rules.items():
         try:
@@ -212,8 +358,12 @@ def tick_until(tree, status: Status | str | None = None, max_ticks: int = 10_000
     For a :class:`TreeRun` the ticks in messages count from its start, and a
     run that has already ended is not ticked again.
     """
-    want = as_status(status) if status is not None else None
+    want = as_status(status, "status") if status is not None else None
+    max_ticks = check_int(max_ticks, "max_ticks", 1)
+    if not isinstance(tree, TreeRun | py_trees.trees.BehaviourTree | py_trees.behaviour.Behaviour):
+        raise misuse("tree", "a TreeRun, a BehaviourTree or a behaviour", tree)
     if isinstance(tree, TreeRun):
+        tree._check_live("tick_until")
         root, tick, start = tree.root, tree.tick_once, tree.ticks
         if tree.ended:
             if want is not None and tree.status != want:
@@ -246,12 +396,25 @@ def make_stub(script: Mapping[str, Any] | None = None, *, seed: int = 0, side: S
     """The ``stub`` driver with ``script`` (its parameters: ``outcomes``, ``moves``, ``observations``,
     ``coverage``, ...), reset with ``seed`` at ``side``.  Image paths in ``observations`` start at ``base``
     (default: the working folder)."""
-    params = dict(script or {})
+    script = check_script({} if script is None else script)
+    seed = check_int(seed, "seed")
+    side = check_side(side)
+    _check_folder(base, "base")
+    return _stub(script, seed, side, base)
+
+
+def _stub(script: Mapping[str, Any], seed: int, side: Side, base: str | Path | None) -> Manipulator:
+    params = dict(script)
     if base is not None and "observations" in params:
         params.setdefault("files_base", str(base))
     driver = make_driver("stub", **params)
-    driver.reset(seed=seed, side=Side.parse(side))
+    driver.reset(seed=seed, side=side)
     return driver
+
+
+#: The driver calls :meth:`TreeRun.actions` and ``assert_actions`` name, and the word each one takes after it.
+ACTIONS = {"move": ("bottom", "top"), "grasp_pull": (), "observe": (), "observe_top": (), "release": (),
+           "cancel": ("move_to_side", "grasp_pull")}
 
 
 def _action(call: tuple) -> str:
@@ -287,6 +450,7 @@ class TreeRun:
         self.task, self.driver, self.strategy, self.seed = task, driver, strategy, seed
         self.snapshot: dict[str, Any] | None = None
         self._detached: str | None = None
+        self._closed = False
         clear_blackboard()
         self.root = node.build()
         self.tree = py_trees.trees.BehaviourTree(self.root)
@@ -302,11 +466,18 @@ class TreeRun:
         """Whether the root has ended (SUCCESS or FAILURE)."""
         return self.root.status in _TERMINAL
 
-    def tick_once(self) -> Status:
-        """Tick the tree once; returns the root's status.  A run that has ended is not ticked again."""
+    def _check_live(self, what: str) -> None:
+        if self._closed:
+            raise NotLiveError(f"{what}: this TreeRun was closed; build a new one with load_tree (a closed run "
+                               "still answers blackboard, attempts and actions)")
         if self._detached:
-            raise AssertionError(f"this TreeRun no longer owns the blackboard ({self._detached}): one TreeRun "
-                                 "is live at a time")
+            raise NotLiveError(f"this TreeRun no longer owns the blackboard ({self._detached}): one TreeRun "
+                               "is live at a time")
+
+    def tick_once(self) -> Status:
+        """Tick the tree once; returns the root's status.  A run that has ended is not ticked again, a closed
+        one neither (:class:`NotLiveError`)."""
+        self._check_live("tick_once")
         if self.ended:
             raise AssertionError(f"the run has ended ({self.status.name} at tick {self.ticks}); build a new one")
         self.tree.tick()
@@ -319,6 +490,8 @@ class TreeRun:
 
     def tick(self, n: int = 1) -> Status:
         """Tick ``n`` times (stopping early if the root ends); returns the root's status."""
+        n = check_int(n, "tick(n)")
+        self._check_live("tick")
         for _ in range(n):
             if self.tick_once() in _TERMINAL:
                 break
@@ -330,8 +503,8 @@ class TreeRun:
 
     def stop(self) -> None:
         """End a rollout that did not end by itself, as a run's limit does (:func:`bedtask.run.stop_rollout`:
-        running driver actions cancelled, the gripper opened)."""
-        if not self._detached:
+        running driver actions cancelled, the gripper opened).  On a closed run it does nothing."""
+        if not self._detached and not self._closed:
             stop_rollout(self.root, self.driver)
             self._keep()
 
@@ -341,11 +514,15 @@ class TreeRun:
         return self.root.status
 
     def node(self, name: str) -> py_trees.behaviour.Behaviour:
-        """The first built node named ``name`` (``KeyError`` listing the names otherwise)."""
+        """The first built node named ``name`` (:class:`UnknownNodeError`, a ``KeyError``, listing the names
+        otherwise)."""
+        if not isinstance(name, str):
+            raise misuse("name", "a node's name (a str)", name)
         for n in self.root.iterate():
             if n.name == name:
                 return n
-        raise KeyError(f"no node named {name!r} (nodes: {', '.join(sorted({n.name for n in self.root.iterate()}))})")
+        names = sorted({n.name for n in self.root.iterate()})
+        raise UnknownNodeError(f"name: no node named {name!r}{suggest(name, names)} (nodes: {', '.join(names)})")
 
     # -- what happened -----------------------------------------------------------
     def _storage(self) -> dict[str, Any]:
@@ -362,6 +539,8 @@ class TreeRun:
 
     def blackboard(self, key: str, default: Any = _MISSING) -> Any:
         """The value at blackboard ``key`` (``KeyError`` if unset and no ``default``)."""
+        if not isinstance(key, str):
+            raise misuse("key", "a blackboard key (a str such as '/bed/side')", key)
         storage = self._storage()
         if key not in storage:
             if default is _MISSING:
@@ -375,15 +554,17 @@ class TreeRun:
         attempts = list(self.blackboard(ATTEMPTS_KEY, []) or [])
         if side is None:
             return attempts
-        name = Side.parse(side).value
+        name = check_side(side).value
         return [a for a in attempts if a.get("side") == name]
 
     def attempts(self, side: Side | str) -> int:
         """How many grasp attempts were recorded on ``side``."""
+        check_side(side)
         return len(self.attempt_records(side))
 
     def covered(self, side: Side | str) -> bool:
         """Whether an attempt on ``side`` ended with its coverage check passed."""
+        check_side(side)
         return any(bool(a.get("covered")) for a in self.attempt_records(side))
 
     def actions(self, kinds: tuple[str, ...] | None = None) -> list[str]:
@@ -391,7 +572,22 @@ class TreeRun:
         ``"cancel grasp_pull"``, ...), without the reset; only those of ``kinds`` (first words) if given.
         Only a driver that logs its calls (the stub's ``calls``) has any."""
         out = [_action(c) for c in getattr(self.driver, "calls", []) if c[0] != "reset"]
-        return [a for a in out if kinds is None or a.split()[0] in kinds]
+        if kinds is None:
+            return out
+        if isinstance(kinds, str) or not isinstance(kinds, list | tuple | set | frozenset):
+            raise misuse("kinds", f"a list of action kinds (of: {', '.join(self.action_kinds())})", kinds)
+        for kind in kinds:
+            if kind not in self.action_kinds():
+                known = self.action_kinds()
+                raise ConfigError(f"kinds: unknown action kind {kind!r}{suggest(str(kind), known)} "
+                                  f"(kinds: {', '.join(known)})")
+        return [a for a in out if a.split()[0] in kinds]
+
+    def action_kinds(self) -> list[str]:
+        """The kinds of action :meth:`actions` may name: the stub's (:data:`ACTIONS`) and any other the driver
+        has logged."""
+        logged = {c[0] for c in getattr(self.driver, "calls", []) if c and isinstance(c[0], str)} - {"reset"}
+        return [*ACTIONS, *sorted(logged - set(ACTIONS))]
 
     def action_ticks(self) -> list[tuple[str, int]]:
         """``(action, tick)`` for every call of :meth:`actions`, in order."""
@@ -399,7 +595,11 @@ class TreeRun:
         return [(_action(c), t) for c, t in zip(calls, self.call_ticks, strict=False) if c[0] != "reset"]
 
     def close(self) -> None:
-        """Shut the tree down; the blackboard's task keys are kept in the run, then cleared."""
+        """Shut the tree down; the blackboard's task keys are kept in the run, then cleared.  Closing again
+        does nothing; ticking a closed run is an error (:class:`NotLiveError`)."""
+        if self._closed:
+            return
+        self._closed = True
         if self.snapshot is None:
             self._keep()
         self.tree.shutdown()
@@ -410,6 +610,10 @@ class TreeRun:
 
 def _task(source: str | Path) -> tuple[TaskFile, bool]:
     """The validated task file of ``source`` (a path, or YAML text), and whether it was text."""
+    if not isinstance(source, str | os.PathLike):
+        raise misuse("source", "a task file's path or YAML text", source)
+    if isinstance(source, os.PathLike):
+        source = Path(source)
     if isinstance(source, Path):
         return load(source), False
     text = str(source)
@@ -437,15 +641,36 @@ def load_tree(source: str | Path, *, driver: Manipulator | Mapping[str, Any] | N
         task, _ = _task(source)
     except ConfigError as exc:
         raise SetupError("tree", exc) from None
+    try:
+        seed = check_int(seed, "seed")
+    except ConfigError as exc:
+        raise SetupError("seed", exc) from None
+    if substitutions is not None and not isinstance(substitutions, Mapping):
+        raise SetupError("substitute", misuse("substitutions", _RULES, substitutions))
+    if strategy is not None and not isinstance(strategy, str | PickPointStrategy):
+        hint = f" ({strategy.__name__}())" if isinstance(strategy, type) else ""
+        raise SetupError("strategy", misuse(
+            "strategy", f"a strategy name ({', '.join(STRATEGIES.names())}) or a PickPointStrategy instance{hint}",
+            strategy))
+    if strategy_params is not None and not isinstance(strategy_params, Mapping):
+        raise SetupError("strategy", misuse("strategy_params", "a mapping of parameter name -> value",
+                                            strategy_params))
+    if strategy_params and isinstance(strategy, PickPointStrategy):
+        raise SetupError("strategy", ConfigError(
+            f"strategy_params: only for a strategy given by name, got {given(dict(strategy_params))} with the "
+            f"instance {type(strategy).__name__} (give its parameters when you build it)"))
+    try:
+        _check_folder(files_base, "files_base")
+    except ConfigError as exc:
+        raise SetupError("driver", exc) from None
     if driver is None or isinstance(driver, Mapping):
         try:
-            driver = make_stub({**task.run.drivers.get("stub", {}), **dict(driver or {})}, seed=seed,
-                               base=files_base)
+            script = check_script({} if driver is None else driver, "driver")
+            driver = _stub({**task.run.drivers.get("stub", {}), **script}, seed, Side.BOTTOM, files_base)
         except ConfigError as exc:
             raise SetupError("driver", exc) from None
     if not isinstance(driver, Manipulator):
-        raise SetupError("driver", ConfigError(f"driver must be a Manipulator or the stub's script (a mapping), "
-                                               f"got {type(driver).__name__}"))
+        raise SetupError("driver", misuse("driver", "a Manipulator or the stub's script (a mapping)", driver))
     if not isinstance(strategy, PickPointStrategy):
         name = strategy or task.run.strategy
         params = dict(task.run.strategies.get(name, {})) if strategy is None else {}

@@ -47,11 +47,20 @@ def bedtask_stub():
 def bedtask_tree(bedtask_blackboard):
     """Factory of :class:`~bedtask.testing.TreeRun`: ``bedtask_tree(path_or_yaml, driver=..., strategy=...)``
     (see :func:`bedtask.testing.load_tree`); each run is closed after the test."""
-    from bedtask.testing import load_tree
+    import inspect
 
+    from bedtask.errors import ConfigError
+    from bedtask.testing import load_tree
+    from bedtask.trees.errors import suggest
+
+    accepted = [p for p in inspect.signature(load_tree).parameters if p != "source"]
     runs = []
 
     def make(source, **kwargs):
+        for key in kwargs:
+            if key not in accepted:
+                raise ConfigError(f"bedtask_tree: unknown argument {key!r}{suggest(key, accepted)} (accepted: "
+                                  f"{', '.join(accepted)})")
         run = load_tree(source, **kwargs)
         runs.append(run)
         return run

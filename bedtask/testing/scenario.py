@@ -32,6 +32,7 @@ too many, an action out of order), and the rest at the end.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,14 +43,11 @@ from ..run import FAILURE_KEY
 from ..trees import TreeError, YList, YMap, load_yaml
 from ..types import Side
 from .asserts import same
-from .harness import SetupError, TreeRun, as_status, load_tree, still_running
+from .harness import ACTIONS, SetupError, TreeRun, as_status, load_tree, misuse, still_running
 
 FIELDS = ("version", "name", "description", "tree", "strategy", "strategy_params", "seed", "max_ticks", "driver",
           "substitute", "expect")
 EXPECT = ("status", "attempts", "covered", "failure", "blackboard", "actions")
-#: The driver calls an ``actions`` expectation may name, and the word each one takes after it.
-ACTIONS = {"move": ("bottom", "top"), "grasp_pull": (), "observe": (), "observe_top": (), "release": (),
-           "cancel": ("move_to_side", "grasp_pull")}
 #: The fields of ``/bed/failure``.
 FAILURE_FIELDS = ("node", "reason", "detail")
 
@@ -136,6 +134,8 @@ def _side_table(raw: Any, what: str, kind: type, file: str, line: int) -> list[E
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and check a scenario file; ``TreeError`` (``file:line: message``) on any problem."""
+    if not isinstance(path, str | os.PathLike):
+        raise misuse("path", "a scenario file's path (a str or a Path)", path)
     file = str(Path(path))
     doc = load_yaml(file)
     if not isinstance(doc, YMap):
@@ -309,6 +309,10 @@ def run_scenario(scenario: Scenario | str | Path, tree: str | Path | None = None
     a failed expectation is a result.  The run's blackboard values stay
     readable in ``result.run``; the global blackboard is cleared after it.
     """
+    if not isinstance(scenario, Scenario | str | os.PathLike):
+        raise misuse("scenario", "a Scenario or a scenario file's path", scenario)
+    if tree is not None and not isinstance(tree, str | os.PathLike):
+        raise misuse("tree", "a task file's path (a str or a Path) or None", tree)
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     run = _setup(sc, tree)
     checker = _Checker(sc, run)
