@@ -17,7 +17,10 @@
 A folder that holds results is not run into again unless asked: ``existing="resume"``
 (``--resume``) continues an interrupted run with the same configuration,
 skipping the rollouts already recorded; ``existing="overwrite"`` (``--overwrite``)
-starts again.  Every write is whole or absent: a results line is one
+starts again, deleting only what a run wrote.  A folder that holds anything else (a dataset, a
+reproduction, files no run wrote) is refused, and a run locks its folder (``.lock``) for its whole
+length, so that a second writer is refused.  :func:`read_run` reads a run folder's rows checked
+against its ``run.json``, as ``--resume`` checks them.  Every write is whole or absent: a results line is one
 ``os.write``, cut back off if it fails (a full disk); ``run.json`` and
 ``summary.md`` are replaced atomically; a failure is one :class:`OutputError`.
 
@@ -50,7 +53,7 @@ from .options import (
     takes_blanket,
     tick_periods,
 )
-from .output import EXISTING, LineFile, read_results, read_timing, results_path
+from .output import EXISTING, LineFile, read_results, read_run, read_timing, results_path
 from .progress import Progress
 from .records import (
     ATTEMPTS_KEY,
@@ -68,7 +71,8 @@ from .ticklog import TickLog, replay
 __all__ = [
     "ATTEMPTS_KEY", "CONFIG_KEYS", "COVERAGE_END_KEY", "COVERAGE_START_KEY", "EXISTING", "FAILURE_KEY",
     "WAIT_TICK_PERIOD", "LineFile", "Overrides", "Progress", "RunResult", "TickLog", "build_driver",
-    "clear_blackboard", "describe", "format_summary", "read_results", "read_timing", "record_problem", "replay",
+    "clear_blackboard", "describe", "format_summary", "read_results", "read_run", "read_timing", "record_problem",
+    "replay",
     "resolve", "results_path", "run_config", "run_task", "source_version", "start_rollout", "stop_rollout",
     "summarise",
     "split_timing", "takes_blanket", "tick_periods", "with_timing",

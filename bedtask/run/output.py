@@ -1,12 +1,14 @@
 """The output files: :class:`LineFile` (whole JSON lines appended), reading JSON-lines files back
-(:func:`read_results`), and the output folder made ready for a run (``--resume``, ``--overwrite``)."""
+(:func:`read_results`; :func:`read_run`, a run folder's rows checked against its ``run.json``), and the output
+folder made ready for a run (``--resume``, ``--overwrite``): one that holds anything but a run's own files is
+refused, and the run locks it (:class:`~bedtask.fileio.FolderLock`)."""
 
 from __future__ import annotations
 
 import errno
 import json
 import os
-import shutil
+import re
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -14,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import ConfigError
-from ..fileio import OutputError, write_atomic
+from ..fileio import LOCK, FolderLock, OutputError, write_atomic
 from ..fileio import why as _why
 from .options import _config_mismatch
 from .records import _is_int, record_problem
@@ -24,6 +26,16 @@ if TYPE_CHECKING:
 
 #: What ``existing=`` may say about an output folder that already holds results.
 EXISTING = ("refuse", "resume", "overwrite")
+
+#: The files a run writes into its folder, besides ``images/`` and the lock file.
+RUN_FILES = ("run.json", "results.jsonl", "ticks.jsonl", "timing.jsonl", "summary.md")
+#: The images a run writes into ``images/`` (:class:`bedtask.media.ImageSink`, prefixed per rollout ``r000``).
+_IMAGE = re.compile(r"r\d{3,}_[^/]+\.png")
+#: The temporary file of a run file that a kill left (:func:`bedtask.fileio.write_atomic`).
+_TEMP = re.compile(r"\.(" + "|".join(re.escape(f) for f in RUN_FILES) + r")\.\d+\.tmp")
+#: What makes a folder another command's: its file -> what the folder is.
+_OTHERS = {"manifest.csv": "a dataset", "meta.json": "a dataset", "plan.json": "a reproduction"}
+_ONLY = "bedtask run writes only into an empty folder or a run folder of its own"
 
 
 class LineFile:
@@ -162,6 +174,111 @@ def read_results(path: str | Path, warn: Callable[[str], None] | None = None) ->
     return _scan_results(p, warn)[0]
 
 
+def read_run(path: str | Path, warn: Callable[[str], None] | None = None, *, rollouts: int | None = None,
+             seed: int | None = None) -> list[dict]:
+    """The rollout records of run folder ``path`` (or of results file ``path``), checked as ``--resume`` checks
+    them: every line a rollout record (a torn last line is reported to ``warn`` and skipped), and each row one
+    of the run's rollouts ``0 .. rollouts - 1`` with the seed ``seed + rollout``, each rollout once.
+
+    ``rollouts`` and ``seed`` come from the folder's ``run.json``; ``rollouts=`` and ``seed=`` stand in for
+    a folder without one (else only the rows themselves are checked: each rollout once, all from one first
+    seed).  Any other line is a :class:`ConfigError`, one line: ``file:line: why``."""
+    p = results_path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: no such results file")
+    cfg = p.with_name("run.json")
+    if cfg.is_file():
+        old = _read_run_json(cfg)
+        rollouts, seed = old.get("rollouts"), old.get("seed")
+        if not _is_int(rollouts) or not _is_int(seed):
+            raise ConfigError(f"{cfg}: not a bedtask run's configuration (no integer 'rollouts' and 'seed')")
+    return _scan_run(p, rollouts, seed, warn)[0]
+
+
+def _read_run_json(path: Path) -> dict:
+    """A run's ``run.json``; :class:`ConfigError` naming it when it is not a JSON object."""
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(old, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ConfigError(f"{path}: cannot be read as a run's configuration ({str(exc).splitlines()[0]})") from None
+    return old
+
+
+def _scan_run(p: Path, rollouts: int | None, seed: int | None,
+              warn: Callable[[str], None] | None) -> tuple[list[dict], list[_Line]]:
+    """:func:`_scan_results`, then each row checked against the run (see :func:`read_run`)."""
+    records, lines = _scan_results(p, warn)
+    first: dict[int, int] = {}
+    for rec, line in zip(records, lines, strict=True):
+        r, s = rec["rollout"], rec["seed"]
+        if seed is None:  # nothing to go by but the rows: the first one's
+            seed = s - r
+        if r < 0 or (rollouts is not None and r >= rollouts):
+            why = f"the run has rollouts 0..{rollouts - 1}" if rollouts is not None else "a negative rollout"
+        elif s != seed + r:
+            why = f"its seed would be {seed + r} (seeds from {seed})"
+        elif r in first:
+            why = f"it is recorded twice (first on line {first[r]})"
+        else:
+            first[r] = line.ln
+            continue
+        raise ConfigError(f"{p}:{line.ln}: rollout {r} with seed {s} does not belong to the run: {why}")
+    return records, lines
+
+
+def _is_run_json(path: Path) -> bool:
+    """Whether ``path`` is a ``run.json`` that bedtask wrote."""
+    try:
+        return "bedtask_version" in _read_run_json(path)
+    except ConfigError:
+        return False
+
+
+def _names(names: list[str], most: int = 5) -> str:
+    return ", ".join(names[:most]) + (f" and {len(names) - most} more" if len(names) > most else "")
+
+
+def check_folder(out: Path) -> None:
+    """Refuse, in one :class:`ConfigError`, an output folder that holds anything but what a run writes: a
+    dataset (``manifest.csv``, ``meta.json``), a reproduction (``plan.json``), or files that no run wrote.  A
+    run's files are those of :data:`RUN_FILES` beside a ``run.json`` bedtask wrote, the images it writes
+    (``images/r000_NAME.png``), its lock file and temporary files; an empty folder passes."""
+    try:
+        names = sorted(os.listdir(out))
+    except OSError as exc:
+        raise ConfigError(f"cannot read output folder {out}: {_why(exc)}") from None
+    others = [n for n in names if n in _OTHERS]
+    if others:
+        what = " and ".join(dict.fromkeys(_OTHERS[n] for n in others))
+        raise ConfigError(f"{out} holds {what} ({', '.join(others)}), not a run: choose another --out ({_ONLY})")
+    is_run = "run.json" in names and _is_run_json(out / "run.json")
+    unknown = []
+    for name in names:
+        p = out / name
+        if name == LOCK or _TEMP.fullmatch(name) or (is_run and name in RUN_FILES and p.is_file()):
+            continue
+        if name == "images" and p.is_dir() and not p.is_symlink():
+            try:
+                inner = sorted(os.listdir(p))
+            except OSError as exc:
+                raise ConfigError(f"cannot read {p}: {_why(exc)}") from None
+            unknown += [f"images/{m}" for m in inner
+                        if not (is_run and _IMAGE.fullmatch(m) and (p / m).is_file() and not (p / m).is_symlink())]
+            continue
+        unknown.append(name + ("/" if p.is_dir() else ""))
+    if unknown:
+        raise ConfigError(f"{out} holds files that no bedtask run wrote ({_names(unknown)}): move them or choose "
+                          f"another --out ({_ONLY})")
+
+
+def lock_folder(out: Path) -> FolderLock:
+    """The lock of run folder ``out`` (made if need be), for the whole run: another writer (a process, or
+    another run in this one) is refused in one line naming the holder."""
+    return FolderLock(out, "run folder", reentrant=False).acquire()
+
+
 
 @dataclass
 class _Prior:
@@ -187,6 +304,7 @@ def _prepare_out(out: Path, files: dict[str, Path], config: dict, existing: str,
     same configuration (a torn last results line is cut off, the tick log is cut back to those rollouts)."""
     if existing not in EXISTING:
         raise ValueError(f"existing must be one of {EXISTING}, got {existing!r}")
+    check_folder(out)
     res = files["results"]
     has_results = res.is_file() and res.stat().st_size > 0
     if existing == "refuse" and has_results:
@@ -194,25 +312,13 @@ def _prepare_out(out: Path, files: dict[str, Path], config: dict, existing: str,
                           "--overwrite to delete them and start again")
     if existing != "resume" or not has_results:  # a new run: nothing finished is deleted unless asked
         return _Prior()
-    try:
-        old = json.loads(files["run"].read_text(encoding="utf-8"))
-        if not isinstance(old, dict):
-            raise ValueError("not a JSON object")
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"--resume: {files['run']} cannot be read ({exc}); the results in {out} cannot be "
-                          "matched to a configuration (--overwrite starts again)") from None
+    old = _read_run_json(files["run"])
     why = _config_mismatch(old, config)
     if why is not None:
         raise ConfigError(f"--resume: {out} holds a run of another configuration: {why}; resume with the same "
                           "options, or start again with --overwrite")
-    records, lines = _scan_results(res, warn=progress.message)
-    seen: set[int] = set()
-    for rec, line in zip(records, lines, strict=True):
-        r = rec["rollout"]
-        if not 0 <= r < config["rollouts"] or rec["seed"] != config["seed"] + r or r in seen:
-            raise ConfigError(f"{res}:{line.ln}: rollout {r} with seed {rec['seed']} does not belong to this run "
-                              f"(rollouts 0..{config['rollouts'] - 1}, seeds from {config['seed']}, each once)")
-        seen.add(r)
+    records, lines = _scan_run(res, config["rollouts"], config["seed"], warn=progress.message)
+    seen = {rec["rollout"] for rec in records}
     good = lines[-1].end if lines else 0
     return _Prior(records, old.get("started"), list(old.get("resumed") or []), fresh=False, results_size=good,
                   terminate=bool(lines) and not lines[-1].terminated, ticks_kept=seen,
@@ -245,11 +351,16 @@ def _start_out(out: Path, files: dict[str, Path], prior: _Prior) -> None:
     """Make the output folder what the run starts from (see :class:`_Prior`): called once everything is set up."""
     res = files["results"]
     try:
-        if prior.fresh:
+        if prior.fresh:  # only what a run wrote (check_folder refused anything else)
             for key in ("results", "ticks", "timing", "summary"):
                 files[key].unlink(missing_ok=True)
-            if (out / "images").is_dir():
-                shutil.rmtree(out / "images")
+            images = out / "images"
+            if images.is_dir() and not images.is_symlink():
+                for p in images.iterdir():
+                    if _IMAGE.fullmatch(p.name) and p.is_file() and not p.is_symlink():
+                        p.unlink()
+                if not any(images.iterdir()):
+                    images.rmdir()
             return
         if res.stat().st_size != prior.results_size:
             os.truncate(res, prior.results_size)  # the torn last line

@@ -35,7 +35,7 @@ from .options import (
     takes_blanket,
     tick_periods,
 )
-from .output import LineFile, _prepare_out, _Prior, _start_out, sort_outputs
+from .output import LineFile, _prepare_out, _Prior, _start_out, check_folder, lock_folder, sort_outputs
 from .progress import Progress, _eta
 from .records import _record, _rollout_line, _running_attempt, split_timing, with_timing
 from .summary import format_summary, summarise
@@ -125,6 +125,9 @@ def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, dr
     (then the rollouts run here).  ``existing`` says what
     to do with an output folder that holds results: ``refuse`` (a ConfigError), ``resume`` (keep the
     rollouts recorded there, refusing another configuration, and run the rest), ``overwrite`` (delete them).
+    A folder that holds anything but a run's own files (a dataset, a reproduction, files of the user's) is
+    refused whatever ``existing`` says.  The run locks its folder before it changes anything there and holds
+    the lock to its end: another writer of it, here or in another process, is refused in one line.
     Raises :class:`~bedtask.errors.ConfigError` for bad options, :class:`OutputError` when an output file
     cannot be written, and :class:`~bedtask.errors.DriverError` if the driver fails outside an action
     (e.g. a reset); finished rollouts are on disk either way.
@@ -134,21 +137,29 @@ def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, dr
     files = {"run": out / "run.json", "results": out / "results.jsonl", "ticks": out / "ticks.jsonl",
              "timing": out / "timing.jsonl", "summary": out / "summary.md"}
     config = run_config(task, spec)
-    # refuse (or check a resumed run) before the driver is built
-    prior = _prepare_out(out, files, config, existing, progress) if out.is_dir() else _Prior()
+    lock = None
     own_driver = driver is None
-    driver = driver or build_driver(spec)  # a bad driver or blanket name fails before anything is written
-    progress.message(describe(spec, task.path))
     try:
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise ConfigError(f"cannot create output folder {out}: {_why(exc)}") from None
+        if out.is_dir():  # refuse (or check a resumed run) before the driver is built, holding the folder
+            check_folder(out)  # nothing is made in a folder that is not a run's, not even the lock file
+            lock = lock_folder(out)
+            prior = _prepare_out(out, files, config, existing, progress)
+        driver = driver or build_driver(spec)  # a bad driver or blanket name fails before anything is written
+        progress.message(describe(spec, task.path))
+        if lock is None:
+            try:
+                out.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise ConfigError(f"cannot create output folder {out}: {_why(exc)}") from None
+            lock = lock_folder(out)
+            prior = _prepare_out(out, files, config, existing, progress)  # (another run may have begun there)
         return _run(task, spec, progress, driver, out, files, config, prior, on_rollout,
                     engine if own_driver else None)
     finally:
-        if own_driver:
+        if own_driver and driver is not None:
             driver.close()
+        if lock is not None:
+            lock.release()
 
 
 def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rollout, engine) -> RunResult:
