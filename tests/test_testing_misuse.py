@@ -338,3 +338,11 @@ def test_list_likes_and_whole_numbers_in_a_script_still_work():
     d = make_stub({"coverage": np.array([0.5, 0.9]), "image_size": np.array([160, 120]), "fail_observe": 0})
     assert d.coverage == 0.5 and d.image_size == (160, 120) and d.fail_observe is False
     assert make_stub({"image_size": [160.0, 120.0]}).image_size == (160, 120)
+
+
+def test_tick_until_on_a_closed_ended_run_still_only_checks_its_status():
+    run = ended()
+    run.close()
+    assert run.tick_until("SUCCESS") == 0
+    with pytest.raises(AssertionError, match="expected FAILURE"):
+        run.tick_until("FAILURE")

@@ -363,13 +363,13 @@ def tick_until(tree, status: Status | str | None = None, max_ticks: int = 10_000
     if not isinstance(tree, TreeRun | py_trees.trees.BehaviourTree | py_trees.behaviour.Behaviour):
         raise misuse("tree", "a TreeRun, a BehaviourTree or a behaviour", tree)
     if isinstance(tree, TreeRun):
-        tree._check_live("tick_until")
         root, tick, start = tree.root, tree.tick_once, tree.ticks
-        if tree.ended:
+        if tree.ended:  # not ticked again (closed or not): only its status is checked
             if want is not None and tree.status != want:
                 raise AssertionError(f"{root.name} ended {tree.status.name} at tick {tree.ticks}, expected "
                                      f"{want.name}" + _failure_note())
             return 0
+        tree._check_live("tick_until")
     else:
         root = tree.root if isinstance(tree, py_trees.trees.BehaviourTree) else tree
         tick = tree.tick if isinstance(tree, py_trees.trees.BehaviourTree) else root.tick_once
