@@ -408,7 +408,7 @@ def _replay(args) -> int:
 
 
 def _summary(args) -> int:
-    from .run import format_summary, read_results, read_timing, results_path, summarise, with_timing
+    from .run import format_summary, read_results, read_run, read_timing, results_path, summarise, with_timing
 
     records, seen = [], set()
     for p in args.paths:
@@ -417,7 +417,9 @@ def _summary(args) -> int:
             print(f"note: {p}: already counted", file=sys.stderr)
             continue
         seen.add(real)
-        records += with_timing(read_results(p), read_timing(p))
+        # a run folder's rows are checked against its run.json (as --resume checks them); a bare file is taken as is
+        rows = read_run(p) if real.with_name("run.json").is_file() else read_results(p)
+        records += with_timing(rows, read_timing(p))
     print(format_summary(summarise(records)), end="")
     return 0
 

@@ -315,10 +315,11 @@ class Reproduction:
 
 
 def _finished(out: Path) -> int:
-    """How many rollouts run folder ``out`` holds already (0 if none)."""
-    from ..run import read_results, results_path
+    """How many rollouts run folder ``out`` holds already (0 if none), its rows checked against its run.json
+    as ``run --resume`` and the report check them (:func:`bedtask.run.read_run`: a bad row is a ConfigError)."""
+    from ..run import read_run, results_path
 
-    return len(read_results(out, warn=lambda _: None)) if results_path(out).is_file() else 0
+    return len(read_run(out, warn=lambda _: None)) if results_path(out).is_file() else 0
 
 
 def _holds_test_rollouts(data: Path, checkpoint: Path) -> bool:

@@ -121,14 +121,21 @@ class Run:
 
 
 def load_run(out: Path, key: str, spec: dict) -> Run:
+    """The run folder of plan entry ``key``: its rows checked as ``run --resume`` checks them
+    (:func:`bedtask.run.read_run`, against its run.json, or the plan's rollouts and seed for a folder without
+    one); a bad row is a ConfigError (``file:line: why``), a torn last line is skipped and counted."""
+    from ..run import read_run
+
     d = out / str(spec.get("dir") or key)
     run = Run(key, spec, d)
     res = d / "results.jsonl"
     if not res.is_file():
         run.problem = f"no results in `{_show(d, out)}`"
         return run
-    run.records, bad = _read_jsonl(res)
-    run.records = [r for r in run.records if isinstance(r.get("rollout"), int)]
+    torn: list[str] = []
+    ints = {k: spec.get(k) if isinstance(spec.get(k), int) and not isinstance(spec.get(k), bool) else None
+            for k in ("rollouts", "seed")}
+    run.records, bad = read_run(d, warn=torn.append, **ints), len(torn)
     run.timing, bad_t = _read_jsonl(d / "timing.jsonl")
     run.ticks, bad_k = _read_jsonl(d / "ticks.jsonl")
     run.bad_lines = bad + bad_t + bad_k
