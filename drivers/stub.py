@@ -67,6 +67,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 from collections.abc import Generator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -221,12 +222,24 @@ class ViewStep:
     depth: np.ndarray | None = None
 
 
-def _fraction(value, what: str) -> float:
+def _is_number(value) -> bool:
+    """A real number as YAML or Python gives one: not a bool, not a string that looks like one."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _listed(value) -> list | None:
+    """``value`` as a list if it is a list-like of items (a list, a tuple, an array), else ``None``."""
+    if isinstance(value, str | bytes | Mapping):
+        return None
     try:
-        x = float(value)
-    except (TypeError, ValueError):
-        x = float("nan")
-    if isinstance(value, bool) or not (math.isfinite(x) and 0.0 <= x <= 1.0):
+        return list(value)
+    except TypeError:
+        return None
+
+
+def _fraction(value, what: str) -> float:
+    x = float(value) if _is_number(value) else float("nan")
+    if not (math.isfinite(x) and 0.0 <= x <= 1.0):
         raise ConfigError(f"stub driver: {what} must be a fraction in [0, 1], got {value!r}")
     return x
 
@@ -384,12 +397,15 @@ class StubDriver(Manipulator):
         self.move_script = self._check_script(moves, "moves", ["ok"], move_step)
         self.view_script = self._check_script(observations, "observations", ["synthetic"],
                                               lambda raw: view_step(raw, files_base))
-        self.action_timeout = self._check_times({"move": action_timeout})["move"]
+        self.action_timeout = self._seconds(action_timeout, "action_timeout")
         self.coverage_script = self._check_coverage(coverage)
         self.grasp_polls = self._check_polls(grasp_polls, "grasp_polls")
         self.move_polls = self._check_polls(move_polls, "move_polls")
         self.robot_times = self._check_times(robot_times)
         self.image_size = self._check_size(image_size)
+        if not (isinstance(fail_observe, bool) or (isinstance(fail_observe, numbers.Integral)
+                                                   and fail_observe in (0, 1))):
+            raise ConfigError(f"stub driver: fail_observe must be true or false, got {fail_observe!r}")
         self.fail_observe = bool(fail_observe)
         w, h = self.image_size
         self.intrinsics = CameraIntrinsics.from_fovy(w, h, CAMERA_FOVY_DEG)
@@ -422,16 +438,14 @@ class StubDriver(Manipulator):
     def _check_coverage(coverage) -> list[float]:
         if coverage is None:
             return _default_coverage()
-        if isinstance(coverage, int | float):
+        if _is_number(coverage):
             coverage = [coverage]
-        try:
-            script = [float(c) for c in coverage]
-        except (TypeError, ValueError):
-            raise ConfigError(f"stub driver: coverage must be a list of fractions in [0, 1], got {coverage!r}") \
-                from None
-        if not script or not all(0.0 <= c <= 1.0 for c in script):
-            raise ConfigError(f"stub driver: coverage must be a non-empty list of fractions in [0, 1], got {script}")
-        return script
+        given = coverage
+        coverage = _listed(coverage)
+        if not coverage or not all(_is_number(c) and 0.0 <= c <= 1.0 for c in coverage):
+            raise ConfigError(f"stub driver: coverage must be a non-empty list of fractions in [0, 1], "
+                              f"got {given!r}")
+        return [float(c) for c in coverage]
 
     @staticmethod
     def _check_polls(n, what: str) -> int:
@@ -442,24 +456,28 @@ class StubDriver(Manipulator):
     @staticmethod
     def _check_times(times) -> dict[str, float]:
         out = dict(DEFAULT_ROBOT_TIMES)
+        if times is not None and not isinstance(times, Mapping):
+            raise ConfigError(f"stub driver: robot_times must be a mapping of action -> seconds "
+                              f"({', '.join(out)}), got {times!r}")
         for key, value in (times or {}).items():
             if key not in out:
                 raise ConfigError(f"stub driver: unknown robot_times key {key!r}; expected: {', '.join(out)}")
-            try:
-                value = float(value)
-            except (TypeError, ValueError):
-                value = float("nan")
-            if not (np.isfinite(value) and value > 0):
-                raise ConfigError(f"stub driver: robot_times[{key!r}] must be a positive number of seconds")
-            out[key] = value
+            out[key] = StubDriver._seconds(value, f"robot_times[{key!r}]")
         return out
 
     @staticmethod
+    def _seconds(value, what: str) -> float:
+        if not (_is_number(value) and np.isfinite(value) and value > 0):
+            raise ConfigError(f"stub driver: {what} must be a positive number of seconds, got {value!r}")
+        return float(value)
+
+    @staticmethod
     def _check_size(size) -> tuple[int, int]:
-        try:
-            w, h = (int(s) for s in size)
-        except (TypeError, ValueError):
-            raise ConfigError(f"stub driver: image_size must be (width, height), got {size!r}") from None
+        given, size = size, _listed(size)
+        if size is None or len(size) != 2 or \
+                not all(_is_number(s) and float(s).is_integer() for s in size):
+            raise ConfigError(f"stub driver: image_size must be (width, height) in whole pixels, got {given!r}")
+        w, h = (int(s) for s in size)
         if w < 2 or h < 2:
             raise ConfigError(f"stub driver: image_size must be at least 2x2, got {size!r}")
         return w, h

@@ -1,5 +1,8 @@
 """The scripted stub driver: outcomes, timing, coverage, recorded calls, synthetic images."""
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -380,3 +383,38 @@ def test_the_image_checker_judges_the_stubs_head_frames():
         d.reset(seed=0, side=Side.BOTTOM)
         result = checker.check(d.observe(), Side.BOTTOM, d.bed)
         assert result.value == pytest.approx(coverage, abs=0.03) and result.passed is covered, result
+
+
+@pytest.mark.parametrize("params, named", [
+    ({"coverage": ["0.9"]}, "coverage"),
+    ({"coverage": "0.9"}, "coverage"),
+    ({"coverage": True}, "coverage"),
+    ({"action_timeout": "40"}, "action_timeout"),
+    ({"action_timeout": "abc"}, "action_timeout"),
+    ({"robot_times": {"move": "32"}}, "robot_times['move']"),
+    ({"robot_times": [1, 2]}, "robot_times"),
+    ({"fail_observe": "no"}, "fail_observe"),
+    ({"image_size": [160.5, 120]}, "image_size"),
+    ({"image_size": "160x120"}, "image_size"),
+    ({"outcomes": [{"outcome": "success", "gain": "0.2"}]}, "gain"),
+])
+def test_a_script_value_of_the_wrong_kind_is_refused_naming_it(params, named):
+    """What a task file's ``run: drivers: stub:`` gives reaches the stub as YAML read it: a quoted number is a
+    string, and is refused, not read as the number it looks like."""
+    with pytest.raises(ConfigError, match=re.escape(named)):
+        StubDriver(**params)
+
+
+def test_a_task_files_stub_script_of_the_wrong_kind_is_one_line(tmp_path, capsys):
+    import yaml
+
+    from bedtask.cli import main
+
+    doc = yaml.safe_load((Path(__file__).parents[1] / "trees" / "bed_making.yaml").read_text())
+    doc["run"]["drivers"] = {"stub": {"coverage": ["0.9"]}}
+    task = tmp_path / "task.yaml"
+    task.write_text(yaml.safe_dump(doc))
+    assert main(["run", str(task), "--driver", "stub", "--rollouts", "1", "--out", str(tmp_path / "out"),
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "coverage" in err[0] and "'0.9'" in err[0], err
