@@ -99,7 +99,8 @@ def _parser() -> argparse.ArgumentParser:
                        help="continue the interrupted run in --out: keep its finished rollouts and run the rest "
                             "(refused if the options differ from that run's)")
     again.add_argument("--overwrite", action="store_true",
-                       help="delete the results already in --out and start again")
+                       help="delete what the run in --out wrote and start again (a folder that holds "
+                            "anything a run did not write is refused)")
     r.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="a parameter of the run's strategy, over the file's run.strategies entry; repeatable; "
                         "VALUE is read as YAML (e.g. --param model=runs/train/grasp.pt --param snap=0)")
