@@ -147,15 +147,20 @@ def _first_writer(out: Path, *flags: str, rollouts: int = 4) -> subprocess.Popen
     return child
 
 
+@pytest.mark.slow  # a second process
 def test_a_second_writer_is_refused_naming_the_first_and_its_rows_are_whole_and_once(tmp_path, capsys):
     out = tmp_path / "run"
-    assert _main(capsys, "run", STUB, "--out", out, "--quiet", "--rollouts", 4, "--tick-period", "0.06")[0] == 0
-    res = out / "results.jsonl"
-    res.write_text(res.read_text().splitlines(keepends=True)[0])  # as a run killed after its first rollout
-    child = _first_writer(out, "--resume")
+
+    def interrupt(row):
+        raise KeyboardInterrupt  # Ctrl-C after the first rollout
+
+    task = load(STUB)
+    first = run_task(task, resolve(task, Overrides(out=str(out), rollouts=6, tick_period=0.06)), on_rollout=interrupt)
+    assert first.interrupted and _rows(out) == [0]
+    child = _first_writer(out, "--resume", rollouts=6)
     try:
         for flag in (["--resume"], [], ["--overwrite"]):
-            code, _, err = _main(capsys, "run", STUB, "--out", out, "--quiet", "--rollouts", 4,
+            code, _, err = _main(capsys, "run", STUB, "--out", out, "--quiet", "--rollouts", 6,
                                  "--tick-period", "0.06", *flag)
             line = _one_line_error(code, err, f"{out} is being written by another process (pid {child.pid})",
                                    "resume")
@@ -164,9 +169,10 @@ def test_a_second_writer_is_refused_naming_the_first_and_its_rows_are_whole_and_
     finally:
         stdout, stderr = child.communicate(timeout=120)
     assert child.returncode == 0, stderr
-    assert _rows(out) == [0, 1, 2, 3] and [r["rollout"] for r in read_run(out)] == [0, 1, 2, 3]
+    assert _rows(out) == list(range(6)) and [r["rollout"] for r in read_run(out)] == list(range(6))
 
 
+@pytest.mark.slow  # a second process
 def test_two_fresh_runs_one_is_refused(tmp_path, capsys):
     out = tmp_path / "run"
     child = _first_writer(out, rollouts=3)
