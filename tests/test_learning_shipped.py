@@ -59,19 +59,37 @@ def _depths():
     return out
 
 
-#: what the shipped networks predicted for :func:`_depths` before their records were rewritten
+#: what the shipped networks predicted for :func:`_depths` before their records were rewritten (in float32, on
+#: one CPU: other CPUs, thread counts and the double-precision predictions differ in the last float32 bits)
 POINTS = [[100.53619384765625, 231.54017597436905], [83.15906524658203, 228.8801497220993],
           [100.83406448364258, 229.64725255966187]]
 COVERED = [0.1191444336644258, 0.08345047341443526, 1.8278592749511322e-06]
 PEAK = [0.10173590618153878, 0.07752777409678371, 0.05632630515002267]
 
+#: How far a pick point may lie from :data:`POINTS`: a point is acted on at its whole pixel, so what matters is
+#: that pixel; 0.01 px is a hundredth of the pixel (a model that moved a point by a pixel, or by a tenth of one,
+#: fails) and far above float rounding (the last bits of float32, which differ between CPUs).  None of
+#: :data:`POINTS` lies within it of a half pixel, so the pixels acted on are asserted too.
+POINT_TOL_PX = 0.01
+#: The success network's probabilities: the checker decides on them rounded to 1e-6; a model that changed moves
+#: them by far more than this, float rounding by far less.
+COVERED_TOL = 1e-5
+#: The score map's peak probability, relative (the softmax of logits that float rounding moves in their last
+#: float32 bits).
+PEAK_RTOL = 1e-4
+
 
 def test_the_shipped_models_predict_as_before():
     grasp, success = load_model(kind="grasp"), load_model(kind="success")
     depths = _depths()
-    np.testing.assert_allclose(grasp.predict_points(depths), POINTS, rtol=0, atol=1e-6)
-    np.testing.assert_allclose(grasp.predict_scores(depths).max(axis=(1, 2)), PEAK, rtol=1e-6, atol=0)
-    np.testing.assert_allclose(success.predict_covered(depths), COVERED, rtol=1e-6, atol=1e-12)
+    points = grasp.predict_points(depths)
+    np.testing.assert_allclose(points, POINTS, rtol=0, atol=POINT_TOL_PX)
+    assert np.all(np.abs(np.asarray(POINTS) % 1 - 0.5) > POINT_TOL_PX)  # so the pixels below are those acted on
+    np.testing.assert_array_equal(np.round(points), np.round(POINTS))
+    np.testing.assert_allclose(grasp.predict_scores(depths).max(axis=(1, 2)), PEAK, rtol=PEAK_RTOL, atol=0)
+    covered = success.predict_covered(depths)
+    np.testing.assert_allclose(covered, COVERED, rtol=0, atol=COVERED_TOL)
+    assert list(covered >= 0.5) == [p >= 0.5 for p in COVERED]  # the checker's decisions
 
 
 #: sha256 of the depth augmentation of :func:`_depths`' first image (scaled, 10 variants, seed 3), computed by the
