@@ -27,6 +27,14 @@ checked whole when it is loaded (the record's keys and types, the weights agains
 describes, finite weights, the network's input size against its preprocessing's), so that a checkpoint
 that loads is one that can predict.  :meth:`LoadedModel.check_camera` refuses a camera whose images are
 not of the size the network was trained on, before anything moves.
+
+**The same on every CPU.**  A float32 forward pass differs between CPUs, instruction sets (AVX-512, AVX2,
+SSE, NEON) and thread counts in its last bits, and a rollout turns such a difference into another grasp and
+then into another rollout.  So the predictions (:meth:`LoadedModel.inference_net`) compute in double
+precision, where those differences lie far below anything the task rounds to, and a heatmap grasp network's
+cells that score alike within :data:`SCORE_TIE` are taken in row-major order rather than by their noise.  What
+the task does with the outputs is rounded too: the ``learned`` strategy acts on the whole pixel, the
+``learned`` checker decides on the probability rounded to its record's precision.
 """
 
 from __future__ import annotations
@@ -45,6 +53,13 @@ FORMAT = "bedtask-picknet/1"
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 #: The shipped default models (trained by `bedtask train` on simulated HSR + Fetch data).
 DEFAULT_MODELS = {"grasp": MODELS_DIR / "grasp.pt", "success": MODELS_DIR / "success.pt"}
+#: A heatmap grasp network's cells whose scores (logits) lie within this of the best cell's are tied with it, and
+#: the first of them in row-major order is the pick point's cell: cells that score the same (a symmetric view)
+#: come out of a double-precision forward pass equal up to its rounding, which differs between CPUs; this lies far
+#: above that rounding and far below any difference between two cells that means something.  (It is not wider:
+#: any tolerance only moves the boundary where a decision flips, and a wide one would stop the prediction being
+#: the network's best cell whenever the map is flat, as an untrained network's is.)
+SCORE_TIE = 1e-9
 
 
 def save_model(net, path: str | Path, prep: Preprocessing, image_size: tuple[int, int] = (640, 480),
@@ -135,13 +150,16 @@ class LoadedModel:
                               f"{w}x{h} {_IMAGE_NAMES[self.input]} images; this camera's are {size[0]}x{size[1]}")
 
     def inference_net(self):
-        """What the predictions run: :meth:`~bedtask.learning.nets.PickNet.for_inference` of :attr:`net`,
-        made on first use and again whenever :attr:`net`'s weights have changed since.  :attr:`net` itself
-        stays the trainable, saveable network."""
+        """What the predictions run: :meth:`~bedtask.learning.nets.PickNet.for_inference` of :attr:`net` in
+        double precision (the same outputs on every CPU, see the module's notes; it takes the float32 images of
+        :meth:`inputs`), made on first use and again whenever :attr:`net`'s weights have changed since.
+        :attr:`net` itself stays the trainable, saveable network."""
+        import torch
+
         # every in-place change of a tensor (an optimiser step, load_state_dict) bumps its _version
         version = tuple(t._version for t in (*self.net.parameters(), *self.net.buffers()))
         if self._fast is None or self._fast[1] != version:
-            self._fast = (self.net.for_inference(), version)
+            self._fast = (self.net.for_inference(torch.float64), version)
         return self._fast[0]
 
     def inputs(self, depths: Sequence[np.ndarray]):
@@ -153,7 +171,8 @@ class LoadedModel:
 
     def _forward(self, depths: Sequence[np.ndarray], kind: str, raw: bool = False) -> np.ndarray:
         """The network output for depth images (metres; RGB images for an RGB network) of the size it was
-        trained on (``raw``: the head's undecoded output, e.g. a heatmap head's score map)."""
+        trained on (``raw``: the head's undecoded output, e.g. a heatmap head's score map), in double precision;
+        a heatmap head's best cell is decoded with :data:`SCORE_TIE`."""
         import torch
 
         if self.kind != kind:
@@ -170,7 +189,8 @@ class LoadedModel:
         with torch.no_grad():
             x = self.inputs(depths)
             net = self.inference_net()
-            out = net.score_map(net.outputs(x)) if raw else net(x)
+            o = net.outputs(x)
+            out = net.score_map(o) if raw else net.decode(o, tie=SCORE_TIE)
             return out.numpy().astype(np.float64)
 
     def predict_points(self, depths: Sequence[np.ndarray]) -> np.ndarray:

@@ -564,12 +564,20 @@ class HeatmapHead(nn.Module):
         """The one ``(B, h, w)`` score map of :meth:`forward`'s output: an ensemble's members' logits averaged."""
         return scores.mean(dim=1) if scores.dim() == 4 else scores
 
-    def decode(self, scores: Tensor) -> Tensor:
+    def decode(self, scores: Tensor, tie: float = 0.0) -> Tensor:
         """``(B, h, w)`` scores (or an ensemble's ``(B, K, h, w)``, see :meth:`combine`) -> ``(B, 2)``
-        normalised pick points: the best cell, refined over its 3×3."""
+        normalised pick points: the best cell, refined over its 3×3.
+
+        With ``tie`` > 0 every cell whose score lies within ``tie`` of the best counts as tied with it and the
+        first of them in row-major order is taken, so that two cells which score alike up to float noise
+        (another CPU's rounding) are not told apart by that noise (0: the best cell, the first of equal ones)."""
         scores = self.combine(scores)
         b, h, w = scores.shape
-        best = scores.reshape(b, -1).argmax(dim=1)
+        flat = scores.reshape(b, -1)
+        if tie > 0:  # argmax of a boolean mask: the first cell within `tie` of the best
+            best = (flat >= flat.max(dim=1, keepdim=True).values - tie).to(torch.uint8).argmax(dim=1)
+        else:
+            best = flat.argmax(dim=1)
         cy, cx = best // w, best % w
         offs = torch.arange(-1, 2, device=scores.device)
         yy = (cy[:, None] + offs[None]).clamp(0, h - 1)  # (B, 3)
@@ -656,6 +664,8 @@ class PickNet(nn.Module):
         #: an inference copy made by :meth:`for_inference` (BatchNorm folded away, channels-last): not to be
         #: trained or saved
         self.inference_copy = False
+        #: the floating-point type an inference copy computes in (it casts its input images to it)
+        self.inference_dtype = torch.float32
         try:
             self.head = HEAD_TYPES[head_type](extractor.out_channels, (fh, fw), KINDS[kind], **kwargs)
         except TypeError as e:  # an unknown or missing keyword
@@ -687,22 +697,35 @@ class PickNet(nn.Module):
             p.requires_grad_(True)
         return self.train(self.training)
 
-    def for_inference(self) -> PickNet:
+    def for_inference(self, dtype: torch.dtype = torch.float32) -> PickNet:
         """An equivalent copy for prediction only, faster on a CPU: the extractor's
         BatchNorm folded into its convolutions (:meth:`FeatureExtractor.folded`) and every layer in the
         channels-last memory format, which oneDNN's convolutions take without reordering.  Its outputs
         equal this network's to float rounding (``tests/test_learning_nets.py``); it has no gradients
-        and must not be trained or saved (keep this network for that)."""
+        and must not be trained or saved (keep this network for that).
+
+        With ``dtype=torch.float64`` (what :meth:`~bedtask.learning.model.LoadedModel.inference_net`, so every
+        prediction of the task, runs) the copy computes in double precision, its BatchNorm folded in double
+        too, and casts the (float32) images it is given: a float32 forward pass differs between CPUs, instruction
+        sets and thread counts in its last bits (another summation order in the convolutions), which a pick point
+        can turn into another grasp; in double precision those differences lie far below anything the task
+        rounds to.  It is several times slower than float32 (still milliseconds)."""
         # the memo makes the deep copy take the folded extractor instead of copying the original's
-        net = copy.deepcopy(self, {id(self.extractor): self.extractor.folded()})
+        ext = self.extractor if dtype == torch.float32 else copy.deepcopy(self.extractor).to(dtype)
+        net = copy.deepcopy(self, {id(self.extractor): ext.folded()})
         net.freeze().requires_grad_(False)
-        net.inference_copy = True
-        return net.to(memory_format=torch.channels_last).eval()
+        net.inference_copy, net.inference_dtype = True, dtype
+        net.to(dtype)
+        if dtype == torch.float32:  # double-precision convolutions gain nothing from it
+            net.to(memory_format=torch.channels_last)
+        return net.eval()
 
     def features(self, x: Tensor) -> Tensor:
         """Extractor features of ``(B, 3, H, W)`` images in [0, 255] (under ``no_grad`` when frozen)."""
         if self.inference_copy:
-            x = x.contiguous(memory_format=torch.channels_last)
+            x = x.to(self.inference_dtype)
+            if self.inference_dtype == torch.float32:
+                x = x.contiguous(memory_format=torch.channels_last)
         if self.freeze_extractor:
             with torch.no_grad():
                 return self.extractor(x)
@@ -722,9 +745,10 @@ class PickNet(nn.Module):
         """The raw head output for ``(B, 3, H, W)`` images: :meth:`head_forward` of their :meth:`features`."""
         return self.head_forward(self.features(x))
 
-    def decode(self, out: Tensor) -> Tensor:
-        """Raw head output -> ``(B, 2)`` normalised pick points (grasp) or ``(B, 1)`` logits (success)."""
-        return self.head.decode(out) if self.head_type == "heatmap" else out
+    def decode(self, out: Tensor, tie: float = 0.0) -> Tensor:
+        """Raw head output -> ``(B, 2)`` normalised pick points (grasp) or ``(B, 1)`` logits (success); ``tie``:
+        see :meth:`HeatmapHead.decode`."""
+        return self.head.decode(out, tie) if self.head_type == "heatmap" else out
 
     def score_map(self, out: Tensor) -> Tensor:
         """A heatmap head's raw output -> its one ``(B, h, w)`` score map (an ensemble's members averaged)."""
