@@ -202,7 +202,8 @@ def test_a_point_within_reach_is_left_alone(tmp_path):
     uv = pixel_of(np.array([0.0, -0.10, BED.height + 0.04]), obs)
     r = make_strategy("learned", {"model": _answering(tmp_path, uv)}, bed=BED).select(obs, Side.BOTTOM)
     assert r.ok and "out_of_reach" not in r.info and "snapped" not in r.info
-    assert abs(r.point.u - uv[0]) < 0.5 and abs(r.point.v - uv[1]) < 0.5
+    assert abs(r.point.u - uv[0]) <= 0.5 + 1e-3 and abs(r.point.v - uv[1]) <= 0.5 + 1e-3  # its whole pixel
+    assert float(r.point.u).is_integer() and float(r.point.v).is_integer()
 
 
 def test_reach_is_the_robots(tmp_path):
@@ -215,7 +216,8 @@ def test_reach_is_the_robots(tmp_path):
     assert hsr.ok and hsr.info["out_of_reach"] is True
     fetch = make_strategy("learned", {"model": ckpt, "snap": 0}, bed=BED, robot_reach=0.08).select(obs, Side.BOTTOM)
     assert fetch.ok and "out_of_reach" not in fetch.info
-    assert abs(fetch.point.u - uv[0]) < 0.5 and abs(fetch.point.v - uv[1]) < 0.5
+    assert abs(fetch.point.u - uv[0]) <= 0.5 + 1e-3 and abs(fetch.point.v - uv[1]) <= 0.5 + 1e-3  # a whole pixel
+    assert float(fetch.point.u).is_integer() and float(fetch.point.v).is_integer()
 
 
 def test_out_of_reach_with_no_blanket_within_reach_is_none(tmp_path):

@@ -27,6 +27,14 @@ prediction would otherwise refuse.  The result's ``info`` records ``model`` (the
 ``raw`` (the unclipped prediction ``[u, v]``, rounded to 0.01 px) and ``ms``
 (the inference time).  torch is imported only when the strategy is built.
 
+**Whole pixels, the same on every CPU.**  A point in the image is acted on at its nearest whole pixel (the
+depth rule's window, the snapping and the reach all start from it): a grasp is not placed to a fraction of a
+pixel, and a sub-pixel difference in the network's output (another CPU's float rounding) would otherwise move
+the grasp and, through the cloth, change the whole rest of the rollout.  The network's predictions compute in
+double precision, with near-tied cells taken in a fixed order (:mod:`bedtask.learning.model`), so the raw
+point, and the pixel it rounds to, are the same on any CPU and thread count; a learned run's ``results.jsonl``
+is then the same on every machine, as the other strategies' are.
+
 **Snapping to the cloth.**  A regression network that is unsure between two
 corners answers with a point between them, which is often bare sheet: a grasp
 there closes on nothing, and the next attempt sees the same image and repeats
@@ -35,7 +43,7 @@ blanket on the robot's half of the bed is moved to the nearest blanket pixel
 within ``snap`` pixels, blanket being what stands more than ``min_height`` above
 the bed top in the depth image (the ``analytic`` strategy's height map).  The
 result's ``info`` then says ``snapped`` (the distance moved, px).  ``snap: 0``
-gives the network's point unchanged.
+gives the network's point (its whole pixel) unchanged.
 
 **Out of reach.**  The network was trained on the corner a supervisor would pull,
 which after pulls from the other side can lie on the far half of the bed.  The
@@ -166,6 +174,8 @@ class LearnedStrategy(PickPointStrategy):
             return PickPointResult.none("the grasp network's output is not finite", **info)
         if self.clip:
             u, v = float(np.clip(u, 0, w - 1)), float(np.clip(v, 0, h - 1))
+        if 0 <= round(u) <= w - 1 and 0 <= round(v) <= h - 1:
+            u, v = float(round(u)), float(round(v))  # acted on at the whole pixel (outside: refused as it is)
         if self.snap > 0 and 0 <= u <= w - 1 and 0 <= v <= h - 1:
             u, v, moved = self._snap(obs, side, u, v)
             if moved:
@@ -187,7 +197,8 @@ class LearnedStrategy(PickPointStrategy):
         return PickPointResult.found(u, v, **info)
 
     def _snap(self, obs: Observation, side: Side, u: float, v: float) -> tuple[float, float, float]:
-        """The nearest blanket pixel to ``(u, v)`` within ``snap`` px, and how far it moved (0: not moved)."""
+        """The nearest blanket pixel to the pixel ``(u, v)`` within ``snap`` px (of equally near ones the first in
+        row-major order: squared distances in integers, exact), and how far it moved (0: not moved)."""
         self._cloth.bed = self.bed
         hmap, _ = self._cloth.height_map(obs, side)
         cloth = hmap > self.min_height
@@ -195,11 +206,11 @@ class LearnedStrategy(PickPointStrategy):
         if cloth[vi, ui] or not cloth.any():
             return u, v, 0.0
         vs, us = np.nonzero(cloth)
-        d = np.hypot(us - u, vs - v)
-        k = int(np.argmin(d))
-        if d[k] > self.snap:
+        d2 = (us.astype(np.int64) - ui) ** 2 + (vs.astype(np.int64) - vi) ** 2
+        k = int(np.argmin(d2))
+        if d2[k] > self.snap ** 2:
             return u, v, 0.0
-        return float(us[k]), float(vs[k]), float(d[k])
+        return float(us[k]), float(vs[k]), float(np.sqrt(d2[k]))
 
     def __repr__(self) -> str:
         return (f"LearnedStrategy(model={str(self.model_path)!r}, clip={self.clip}, threads={self.threads}, "
