@@ -167,6 +167,11 @@ class TruthChecker(CoverageChecker):
         raise ValueError("no simulator truth in the observation")
 
 
+#: The ``learned`` checker's probability is rounded to this many decimals (those of :meth:`CheckResult.to_dict`)
+#: before it is compared with the threshold.
+PROBABILITY_DECIMALS = 6
+
+
 class LearnedChecker(CoverageChecker):
     """The paper's success network (registered as ``learned``): is the near side covered, from depth alone?
 
@@ -176,7 +181,9 @@ class LearnedChecker(CoverageChecker):
     covered) and ``threads`` (torch threads for inference, default 1, as the
     ``learned`` pick-point strategy; the previous setting is restored).
     :meth:`measure` returns the network's probability that the near side is covered
-    enough; the network was trained on views from both sides, so ``side`` does not
+    enough, rounded to :data:`PROBABILITY_DECIMALS` (the record's precision: the side is decided on the value
+    the record shows; the network computes in double precision, so that value is the same on every CPU);
+    the network was trained on views from both sides, so ``side`` does not
     change its input. The checkpoint is loaded and checked whole when the checker is built (a
     missing, damaged or wrong file is a one-line ``ConfigError`` naming it; :meth:`check_camera` refuses a
     camera of another size); torch is imported only then.
@@ -220,7 +227,10 @@ class LearnedChecker(CoverageChecker):
         from .learning.model import torch_threads
 
         with torch_threads(self.threads):
-            return float(self.model.predict_covered([obs.depth])[0])  # refuses a size it was not trained on
+            p = float(self.model.predict_covered([obs.depth])[0])  # refuses a size it was not trained on
+        # decided on as recorded (CheckResult.to_dict's precision), so the decision and the record agree; the
+        # network computes in double precision, so the rounded value is the same on every CPU
+        return round(p, PROBABILITY_DECIMALS)
 
     def check(self, obs: Observation, side: Side, bed: BedGeometry) -> CheckResult:
         """``measure() >= threshold`` (never raises); ``info`` names the model and the inference time."""
