@@ -45,23 +45,31 @@ def _fail(message: str, code: int = 2) -> int:
     return code
 
 
+def _note(message: str) -> None:
+    """A note on stderr, shown with ``--quiet`` too (it says what the command changed of what was asked)."""
+    print(message, file=sys.stderr)
+
+
 def _add_workers(p: argparse.ArgumentParser, what: str) -> None:
     """``--workers`` and ``--ray-address``: where the tasks run (:class:`bedtask.run.parallel.Engine`)."""
     w = p.add_mutually_exclusive_group()
     w.add_argument("--workers", type=int, metavar="N",
                    help=f"run the {what} in N worker processes on a local Ray (default: one per core for a "
-                        "simulated robot, else 1; 1 runs them in this process)")
+                        "simulated robot, else 1; 1 runs them in this process; at most one per core)")
     w.add_argument("--ray-address", metavar="ADDRESS",
-                   help=f"run the {what} on the Ray cluster at ADDRESS (host:port of its head, or 'auto')")
+                   help=f"run the {what} on the Ray cluster at ADDRESS (host:port of its head, or 'auto'; "
+                        "an unreachable one is given up after $BEDTASK_RAY_CONNECT_TIMEOUT seconds, default 30)")
 
 
-def _engine(args, driver: str, strategy: str | None, tasks: int):
+def _engine(args, driver: str, strategy: str | None, tasks: int, note=None):
     """The :class:`~bedtask.run.parallel.Engine` for ``tasks`` tasks on ``driver`` with ``strategy``, or ``None``
-    (they run in this process)."""
+    (they run in this process).  ``--workers`` is checked as every command checks it
+    (:func:`~bedtask.run.parallel.local_workers`: capped at the cores, with a note to ``note``)."""
     from .pickpoints import STRATEGIES
     from .registry import DRIVERS
-    from .run.parallel import Engine, check_parallel, default_workers
+    from .run.parallel import Engine, check_parallel, default_workers, local_workers
 
+    local_workers(args.workers)  # a whole number of at least 1, or one line
     driver_cls = DRIVERS.get(driver)
     strategy_cls = STRATEGIES.get(strategy) if strategy is not None else None
     if args.ray_address is not None:
@@ -71,6 +79,7 @@ def _engine(args, driver: str, strategy: str | None, tasks: int):
     check_parallel(driver, driver_cls, strategy or "", strategy_cls, n)
     if n > 1 and args.workers is None and importlib.util.find_spec("ray") is None:
         return None  # Ray is not installed (pip install 'bedtask[dist]'): one after the other, here
+    n = local_workers(n, note)  # at most the cores, with a note
     return Engine(workers=n) if n > 1 else None
 
 
@@ -332,7 +341,7 @@ def _run(args) -> int:
     progress = Progress(quiet=args.quiet)
     if args.blanket is not None and not takes_blanket(spec.driver):
         progress.message(f"note: --blanket applies to simulated drivers only; {spec.driver} ignores it")
-    engine = _engine(args, spec.driver, spec.strategy, spec.rollouts)
+    engine = _engine(args, spec.driver, spec.strategy, spec.rollouts, note=_note)
     with engine or contextlib.nullcontext():
         result = run_task(task, spec, progress, engine=engine,
                           existing="resume" if args.resume else "overwrite" if args.overwrite else "refuse")

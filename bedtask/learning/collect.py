@@ -270,11 +270,12 @@ class _OnRay:
     def __init__(self, engine, cfg: CollectConfig, root: Path) -> None:
         self.engine = engine
         self.shared = {"key": uuid.uuid4().hex, "cfg": cfg, "root": str(root.resolve()), "make": _make_robot}
-        self.ahead = 2 * engine.size
+        self.job = engine.job(collect_task, self.shared)  # the function and the shared part sent once
+        self.ahead = engine.ahead * engine.size
         self.retries = engine.max_retries
 
     def submit(self, ep: Episode):
-        return self.engine.ordered(collect_task, self.shared, [ep])
+        return self.job.ordered([ep], window=1)
 
     def take(self, handle) -> list[dict]:
         for _ep, rows in handle.results():
@@ -305,9 +306,10 @@ def collect_engine(root: str | Path, cfg: CollectConfig, workers: int | None = N
     """The :class:`~bedtask.run.parallel.Engine` ``bedtask collect`` runs on, or ``None`` (in this process):
     the Ray cluster at ``address``; else ``workers`` local workers (default: one per core, at most
     :func:`useful_workers`; without Ray installed, this process, with a note on ``stream``)."""
-    from ..run.parallel import Engine, cores
+    from ..run.parallel import Engine, cores, local_workers
 
     cfg.validate()
+    workers = local_workers(workers, lambda line: (stream or sys.stderr).write(line + "\n"))
     if address is not None:
         return Engine(address=address)
     if workers is None:
@@ -316,8 +318,7 @@ def collect_engine(root: str | Path, cfg: CollectConfig, workers: int | None = N
             (stream or sys.stderr).write("note: Ray is not installed, so the rollouts run in this process "
                                          "(pip install 'bedtask[dist]' for one worker per core)\n")
             return None
-    engine = Engine(workers=workers)  # refuses workers < 1
-    return engine if workers > 1 else None
+    return Engine(workers=workers) if workers > 1 else None
 
 
 def _existing(ds: Dataset | None, cfg: CollectConfig) -> dict[str, dict]:

@@ -56,7 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from ..run.parallel import Engine
+    from ..run.parallel import Engine, local_workers
     from .plan import Reproduction, Sizes, parse_experiments
     from .report import write_report
 
@@ -87,8 +87,9 @@ def run(args) -> int:
                              quiet=args.quiet)
         repro.check()
         # a cluster, a local Ray (default: one worker per core), or --workers 1: everything in this process
+        workers = local_workers(args.workers, lambda line: print(line, file=sys.stderr))  # as run and collect
         engine = (Engine(address=args.ray_address) if args.ray_address is not None
-                  else None if args.workers == 1 else Engine(workers=args.workers))
+                  else None if workers == 1 else Engine(workers=workers))
         with engine or contextlib.nullcontext():
             repro.engine = engine
             repro.run()
