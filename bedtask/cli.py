@@ -344,13 +344,14 @@ def _run(args) -> int:
     engine = _engine(args, spec.driver, spec.strategy, spec.rollouts, note=_note)
     with engine or contextlib.nullcontext():
         result = run_task(task, spec, progress, engine=engine,
-                          existing="resume" if args.resume else "overwrite" if args.overwrite else "refuse")
+                          existing="resume" if args.resume else "overwrite" if args.overwrite else "refuse",
+                          keep_records=False)  # the rows are in the files: memory stays flat however many
     print(result.summary, end="")
     print(f"wrote {result.files['results']}, {result.files['timing']}, {result.files['ticks']}, "
           f"{result.files['summary']}"
           + (f", {Path(spec.out) / 'images'}/" if spec.images else ""))
     if result.interrupted:
-        print(f"interrupted: {len(result.records)} finished rollout(s) kept", file=sys.stderr)
+        print(f"interrupted: {result.rollouts} finished rollout(s) kept", file=sys.stderr)
         return 130
     return 0
 

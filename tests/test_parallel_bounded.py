@@ -264,7 +264,7 @@ def test_run_caps_workers_at_the_cores_with_a_note(tmp_path, capsys, monkeypatch
 
     seen = {}
 
-    def fake_run_task(task, spec, progress, engine=None, existing="refuse"):
+    def fake_run_task(task, spec, progress, engine=None, existing="refuse", **_):
         seen["workers"] = engine.workers
         raise ConfigError("stopped here")
 

@@ -132,6 +132,35 @@ def test_tick_log_replays_as_text(tmp_path):
     assert "Make the bed (stub)" in out.getvalue()
 
 
+def test_a_run_without_records_summarises_the_same_and_keeps_none(tmp_path):
+    """``keep_records=False`` (what ``bedtask run`` uses, so that its memory does not grow with --rollouts):
+    no record is kept, and the summary made as the rows came is the one made from the files."""
+    task = load(STUB)
+    spec = resolve(task, Overrides(out=str(tmp_path), rollouts=5))
+    res = run_task(task, spec, keep_records=False)
+    assert res.records == [] and res.timing == [] and res.rollouts == 5
+    from bedtask.run import with_timing
+
+    again = format_summary(summarise(with_timing(read_results(tmp_path), read_timing(tmp_path))),
+                           f"{STUB.name}: 5 rollout(s)")
+    assert res.summary == again == (tmp_path / "summary.md").read_text()
+
+
+def test_the_summary_statistics_are_the_mean_and_sample_deviation():
+    import random
+    import statistics
+
+    rng = random.Random(0)
+    xs = [rng.uniform(0, 1) for _ in range(1000)]
+    rows = summarise([{"strategy": "s", "robot": "r", "blanket": None, "coverage_end": x} for x in xs]
+                     + [{"strategy": "s", "robot": "r", "blanket": None, "coverage_end": None}])
+    (m, sd), = [r["coverage_end"] for r in rows]
+    assert rows[0]["rollouts"] == 1001
+    assert m == pytest.approx(statistics.fmean(xs), abs=1e-12) and sd == pytest.approx(statistics.stdev(xs), abs=1e-12)
+    (one,) = summarise([{"grasps": 3}])
+    assert one["grasps"] == (3.0, 0.0) and all(v != v for v in one["coverage_end"])  # nan: none given
+
+
 def test_images_are_written_when_asked(tmp_path):
     _run(STUB, tmp_path, rollouts=1, images=True)
     names = sorted(p.name for p in (tmp_path / "images").glob("*.png"))

@@ -268,14 +268,14 @@ class Engine:
             with _Interrupt() as stop:
                 for _r, (row, timing, ticks) in tasks.results(lambda: stop.requested):
                     run.keep(row, timing, ticks)
-                    show(len(run.records), left - len(run.records))
+                    show(run.kept, left - run.kept)
                 if stop.requested:
                     run.interrupted = True
         except KeyboardInterrupt:
             run.interrupted = True
         except OutputError as exc:
             output_failed = True
-            kept = len(run.prior.records) + len(run.records)
+            kept = len(run.prior.records) + run.kept
             raise OutputError(f"{exc}; the run stopped, {kept} finished rollout(s) kept in {run.files['results']} "
                               "(continue with --resume)") from None
         finally:
@@ -304,7 +304,8 @@ class Job:
 
     def __init__(self, fn: Callable, shared: Any, retries: int) -> None:
         ray = _ray()
-        self.remote = ray.remote(num_cpus=1, max_retries=retries, retry_exceptions=False)(fn)
+        self.remote = ray.remote(num_cpus=1, max_retries=retries, retry_exceptions=False,
+                                 enable_task_events=False)(fn)
         self.shared, self.retries = ray.put(shared), retries
 
     def submit(self, item):

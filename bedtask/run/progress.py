@@ -76,8 +76,9 @@ def _hms(seconds: float) -> str:
     return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
 
 
-def _eta(walls: list[float], total: int, r: int, elapsed: float) -> float | None:
-    if not walls:
+def _eta(mean: float | None, total: int, r: int, elapsed: float) -> float | None:
+    """Seconds left: the rollout running for ``elapsed`` s and ``total - r - 1`` more, each of ``mean`` wall
+    seconds (``None``: none has finished yet)."""
+    if mean is None:
         return None
-    mean = sum(walls) / len(walls)
     return max(0.0, mean - elapsed) + mean * (total - r - 1)

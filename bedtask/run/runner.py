@@ -38,7 +38,7 @@ from .options import (
 from .output import LineFile, _prepare_out, _Prior, _start_out, check_folder, lock_folder, sort_outputs
 from .progress import Progress, _eta
 from .records import _record, _rollout_line, _running_attempt, split_timing, with_timing
-from .summary import format_summary, summarise
+from .summary import Summary, format_summary
 from .ticklog import MemoryLines, TickLog
 
 if TYPE_CHECKING:
@@ -49,7 +49,8 @@ if TYPE_CHECKING:
 class RunResult:
     """What :func:`run_task` did: the rollouts' records (with ``--resume``, those found too) as
     ``results.jsonl`` holds them, their ``timing.jsonl`` rows (wall times), the output folder, whether it was
-    interrupted, and how many rollouts a resumed run found already done."""
+    interrupted, and how many rollouts a resumed run found already done.  ``rollouts`` counts the finished
+    rollouts; a run with ``keep_records=False`` returns no records or timing rows (they are in the files)."""
 
     records: list[dict]
     out: Path
@@ -59,6 +60,7 @@ class RunResult:
     resumed: int = 0
     timing: list[dict] = field(default_factory=list)
     workers: int = 1
+    rollouts: int = 0
 
 
 class _Interrupt:
@@ -116,7 +118,7 @@ def _stop(root, driver) -> None:
 
 def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, driver=None,
              on_rollout: Callable[[dict], None] | None = None, existing: str = "refuse",
-             engine: Engine | None = None) -> RunResult:
+             engine: Engine | None = None, keep_records: bool = True) -> RunResult:
     """Run ``spec.rollouts`` rollouts of ``task``'s tree; see :mod:`bedtask.run`.
 
     ``engine`` runs the rollouts in worker processes (:class:`~bedtask.run.parallel.Engine`: a local Ray,
@@ -128,6 +130,8 @@ def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, dr
     A folder that holds anything but a run's own files (a dataset, a reproduction, files of the user's) is
     refused whatever ``existing`` says.  The run locks its folder before it changes anything there and holds
     the lock to its end: another writer of it, here or in another process, is refused in one line.
+    ``keep_records=False`` keeps no rollout's record in memory (the summary is computed as they come), so
+    that a run's memory does not grow with its rollouts: :attr:`RunResult.records` is then empty.
     Raises :class:`~bedtask.errors.ConfigError` for bad options, :class:`OutputError` when an output file
     cannot be written, and :class:`~bedtask.errors.DriverError` if the driver fails outside an action
     (e.g. a reset); finished rollouts are on disk either way.
@@ -154,7 +158,7 @@ def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, dr
             lock = lock_folder(out)
             prior = _prepare_out(out, files, config, existing, progress)  # (another run may have begun there)
         return _run(task, spec, progress, driver, out, files, config, prior, on_rollout,
-                    engine if own_driver else None)
+                    engine if own_driver else None, keep_records)
     finally:
         if own_driver and driver is not None:
             driver.close()
@@ -162,7 +166,8 @@ def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, dr
             lock.release()
 
 
-def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rollout, engine) -> RunResult:
+def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rollout, engine,
+         keep_records: bool = True) -> RunResult:
     try:
         strategy = make_strategy(spec.strategy, spec.strategies.get(spec.strategy, {}), bed=driver.bed,
                                  robot_reach=driver.reach_beyond_centre)
@@ -178,7 +183,8 @@ def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rol
     if done:
         progress.message(f"resuming: {len(done)} of {spec.rollouts} rollout(s) already in {files['results']}")
     _write_run_json(files["run"], config, driver, periods, prior)
-    run = _Rollouts(task, spec, progress, driver, strategy, tree, images, periods, files, done, prior, on_rollout)
+    run = _Rollouts(task, spec, progress, driver, strategy, tree, images, periods, files, done, prior, on_rollout,
+                    keep_records=keep_records)
     try:
         if engine is None:
             run.all()
@@ -188,16 +194,17 @@ def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rol
         run.close()
         tree.shutdown()
         _close_strategy(strategy)
-        progress.close(done=len(done) + len(run.records))
+        progress.close(done=len(done) + run.kept)
     if not run.interrupted:
         sort_outputs(files)  # rollouts finished out of order before an interruption, resumed: in order again
-    everything = sorted(prior.records + run.records, key=lambda rec: rec["rollout"])
-    timing = sorted(prior.timing + run.timing, key=lambda t: t["rollout"])
-    title = f"{Path(task.path).name}: {len(everything)} rollout(s)" + (" (interrupted)" if run.interrupted else "")
-    summary = format_summary(summarise(with_timing(everything, timing)), title)
+    everything = sorted(prior.records + run.records, key=lambda rec: rec["rollout"]) if keep_records else []
+    timing = sorted(prior.timing + run.timing, key=lambda t: t["rollout"]) if keep_records else []
+    count = len(done) + run.kept
+    title = f"{Path(task.path).name}: {count} rollout(s)" + (" (interrupted)" if run.interrupted else "")
+    summary = format_summary(run.summary.rows(), title)
     write_atomic(files["summary"], summary)
     return RunResult(everything, out, run.interrupted, summary, files, resumed=len(done), timing=timing,
-                     workers=engine.workers if engine is not None else 1)
+                     workers=engine.workers if engine is not None else 1, rollouts=count)
 
 
 def _write_run_json(path: Path, config: dict, driver, periods: tuple[float, float], prior: _Prior) -> None:
@@ -227,16 +234,22 @@ class _Rollouts:
     """
 
     def __init__(self, task, spec, progress, driver, strategy, tree, images, periods, files, done, prior,
-                 on_rollout, memory: bool = False) -> None:
+                 on_rollout, memory: bool = False, keep_records: bool = True) -> None:
         self.spec, self.progress, self.driver, self.strategy = spec, progress, driver, strategy
         self.tree, self.root, self.images = tree, tree.root, images
         self.period, self.wait_period = periods
         self.files, self.done, self.prior, self.on_rollout = files, done, prior, on_rollout
         self.blanket = spec.blanket if takes_blanket(spec.driver) else None
         self.wiring_keys = list(task.wiring())
+        #: the finished rollouts' rows and timing rows (kept only with ``keep_records``), their count, their
+        #: summary (of the prior rollouts too, in rollout order) and the sum of their wall times (for the ETA)
         self.records: list[dict] = []
         self.timing: list[dict] = []
-        self.walls: list[float] = []
+        self.keep_records, self.kept = keep_records, 0
+        self.summary = Summary()
+        for rec in sorted(with_timing(prior.records, prior.timing), key=lambda rec: rec["rollout"]):
+            self.summary.add(rec)
+        self.wall_sum, self.wall_n = 0.0, 0
         self.interrupted = False
         self.stop = _Interrupt()
         if memory:  # a worker's: the lines go back to the run, which writes them
@@ -267,7 +280,7 @@ class _Rollouts:
             _stop(self.root, self.driver)
         except OutputError as exc:
             _stop(self.root, self.driver)
-            kept = len(self.prior.records) + len(self.records)
+            kept = len(self.prior.records) + self.kept
             raise OutputError(f"{exc}; the run stopped, {kept} finished rollout(s) kept in {self.files['results']} "
                               "(continue with --resume)") from None
 
@@ -299,10 +312,14 @@ class _Rollouts:
             self.ticks_out.sync()
         self.results.write(row, sync=True)
         self.timings.write(timing)
-        self.records.append(row)
-        self.timing.append(timing)
+        self.kept += 1
+        if self.keep_records:
+            self.records.append(row)
+            self.timing.append(timing)
+        self.summary.add({**row, "wall_time": timing.get("wall_time")})
         if timing.get("wall_time") is not None:
-            self.walls.append(timing["wall_time"])
+            self.wall_sum += timing["wall_time"]
+            self.wall_n += 1
         self.progress.message(_rollout_line(row, self.spec.rollouts, timing.get("wall_time")))
         if self.on_rollout is not None:
             self.on_rollout(row)
@@ -334,9 +351,10 @@ class _Rollouts:
         self._show(side, _running_attempt(self.root, side), action, time.perf_counter() - self.wall0)
 
     def _show(self, side: str | None, attempt: int | None, action: str, elapsed: float) -> None:
-        walls, left = self.walls, self.spec.rollouts - len(self.done)
-        self.progress.update(self.r, self.spec.rollouts, side, attempt, action, _eta(walls, left, len(walls), elapsed),
-                             done=len(self.done) + len(self.records))
+        left = self.spec.rollouts - len(self.done)
+        mean = self.wall_sum / self.wall_n if self.wall_n else None
+        self.progress.update(self.r, self.spec.rollouts, side, attempt, action, _eta(mean, left, self.wall_n, elapsed),
+                             done=len(self.done) + self.kept)
 
     def _limit(self) -> str | None:
         if self.ticks >= self.spec.max_ticks:

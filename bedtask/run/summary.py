@@ -5,30 +5,70 @@ from __future__ import annotations
 import math
 
 
-def _mean_std(xs: list[float]) -> tuple[float, float]:
-    xs = [x for x in xs if x is not None]
-    if not xs:
-        return float("nan"), float("nan")
-    m = sum(xs) / len(xs)
-    if len(xs) < 2:
-        return m, 0.0
-    return m, math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1))
+class _Stat:
+    """Mean and sample standard deviation of numbers added one at a time (Welford's method: constant memory,
+    as a run of any length needs); ``None`` is skipped."""
+
+    __slots__ = ("n", "mean", "m2")
+
+    def __init__(self) -> None:
+        self.n, self.mean, self.m2 = 0, 0.0, 0.0
+
+    def add(self, x: float | None) -> None:
+        if x is None:
+            return
+        self.n += 1
+        d = x - self.mean
+        self.mean += d / self.n
+        self.m2 += d * (x - self.mean)
+
+    def value(self) -> tuple[float, float]:
+        if self.n == 0:
+            return float("nan"), float("nan")
+        return self.mean, (math.sqrt(max(self.m2, 0.0) / (self.n - 1)) if self.n > 1 else 0.0)
 
 
-def summarise(records: list[dict]) -> list[dict]:
+#: the record fields the summary gives a mean and standard deviation of
+STAT_KEYS = ("coverage_start", "coverage_end", "grasps", "robot_time", "wall_time")
+
+
+class Summary:
+    """The summary of rollout records added one at a time (:meth:`add`), in constant memory per group:
+    a run of a million rollouts keeps no record to summarise them.  :meth:`rows` gives what
+    :func:`summarise` does."""
+
+    def __init__(self) -> None:
+        self.groups: dict[tuple, dict] = {}
+
+    def add(self, r: dict) -> None:
+        key = (r.get("strategy"), r.get("robot"), r.get("blanket"))
+        g = self.groups.get(key)
+        if g is None:
+            g = self.groups[key] = {"rollouts": 0, "sides_covered": 0, "sides": 0,
+                                    **{k: _Stat() for k in STAT_KEYS}}
+        g["rollouts"] += 1
+        for k in STAT_KEYS:
+            g[k].add(r.get(k))
+        sides = r.get("sides", {})
+        g["sides_covered"] += sum(1 for s in sides.values() if s.get("covered"))
+        g["sides"] += len(sides)
+
+    @property
+    def rollouts(self) -> int:
+        return sum(g["rollouts"] for g in self.groups.values())
+
+    def rows(self) -> list[dict]:
+        return [{"strategy": strategy, "robot": robot, "blanket": blanket, "rollouts": g["rollouts"],
+                 **{k: g[k].value() for k in STAT_KEYS}, "sides_covered": g["sides_covered"], "sides": g["sides"]}
+                for (strategy, robot, blanket), g in self.groups.items()]
+
+
+def summarise(records) -> list[dict]:
     """One row per (strategy, robot, blanket): rollouts, coverage start/end, grasps, times (mean and std)."""
-    groups: dict[tuple, list[dict]] = {}
+    summary = Summary()
     for r in records:
-        groups.setdefault((r.get("strategy"), r.get("robot"), r.get("blanket")), []).append(r)
-    rows = []
-    for (strategy, robot, blanket), rs in groups.items():
-        row = {"strategy": strategy, "robot": robot, "blanket": blanket, "rollouts": len(rs)}
-        for key in ("coverage_start", "coverage_end", "grasps", "robot_time", "wall_time"):
-            row[key] = _mean_std([r.get(key) for r in rs])
-        row["sides_covered"] = sum(sum(1 for s in r.get("sides", {}).values() if s.get("covered")) for r in rs)
-        row["sides"] = sum(len(r.get("sides", {})) for r in rs)
-        rows.append(row)
-    return rows
+        summary.add(r)
+    return summary.rows()
 
 
 def format_summary(rows: list[dict], title: str | None = None) -> str:
