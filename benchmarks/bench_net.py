@@ -2,8 +2,9 @@
 
 Prints, for the shipped extractor (``bedtask/models/extractor.pt``) or ``--weights``:
 the grasp network's forward at batch 1 (median and p90 over ``--runs`` runs after
-warm-up) as bedtask's predictions run it (``PickNet.for_inference``: BatchNorm folded,
-channels-last) and as the trainable network itself, the extractor and the head alone at batch 1, the per-image feature
+warm-up) as bedtask's predictions run it (``PickNet.for_inference(torch.float64)``: BatchNorm folded, in
+double precision, so that every CPU gives the same pick points), beside the float32 inference copy
+(channels-last) and the trainable network itself, the extractor and the head alone at batch 1, the per-image feature
 extraction at batch 32 and 8 (as training caches features), and parameter counts.  ``--resnet18 D``
 also times a ResNet-18 truncated after layer D (random weights: timing only).
 
@@ -55,16 +56,17 @@ def _count(m: torch.nn.Module) -> int:
 def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int, head: dict) -> None:
     """Print the figures for one extractor with the grasp head ``head`` (its keyword arguments)."""
     net = PickNet("grasp", extractor, head).eval()
-    fast = net.for_inference()  # what bedtask's predictions run (LoadedModel.inference_net)
+    fast = net.for_inference(torch.float64)  # what bedtask's predictions run (LoadedModel.inference_net)
+    fast32 = net.for_inference()
     w, h = INPUT_SIZE
     x1 = torch.rand(1, 3, h, w) * 255
     x32 = torch.rand(32, 3, h, w) * 255
-    t = _interleaved({"fast": fast, "eager": net}, x1, runs, 20)
-    t_net, t_eager = t["fast"], t["eager"]
-    x1c = x1.contiguous(memory_format=torch.channels_last)
-    t_ext = _times(fast.extractor, x1c, runs, 20)
+    t = _interleaved({"fast": fast, "fast32": fast32, "eager": net}, x1, runs, 20)
+    t_net, t_32, t_eager = t["fast"], t["fast32"], t["eager"]
+    x1d = x1.to(torch.float64)
+    t_ext = _times(fast.extractor, x1d, runs, 20)
     with torch.inference_mode():
-        feats = fast.extractor(x1c)
+        feats = fast.extractor(x1d)
     t_head = _times(fast.head, feats, runs, 20)
     t_b8 = _times(extractor, x32[:8], batch_runs * 4, 2) / 8
     t_b32 = _times(extractor, x32, batch_runs, 2) / 32
@@ -76,11 +78,13 @@ def bench(name: str, extractor: FeatureExtractor, runs: int, batch_runs: int, he
     def line(label: str, t: np.ndarray, extra: str = "") -> None:
         print(f"  {label:<32} median {np.median(t):6.2f} ms   p90 {np.percentile(t, 90):6.2f} ms{extra}")
 
-    line("grasp network forward, batch 1:", t_net, f"   ({runs} runs; the inference copy, as bedtask runs it)")
+    line("grasp network forward, batch 1:", t_net,
+         f"   ({runs} runs; the double-precision inference copy, as bedtask runs it)")
+    line("  the float32 inference copy:", t_32, f"   (channels-last; median ratio {np.median(t_net / t_32):.2f})")
     line("  the trainable network itself:", t_eager,
          f"   (BatchNorm unfolded, NCHW; median ratio {np.median(t_net / t_eager):.2f})")
-    line("extractor alone, batch 1:", t_ext)
-    line("head alone, batch 1:", t_head)
+    line("extractor alone, batch 1:", t_ext, "   (double precision)")
+    line("head alone, batch 1:", t_head, "   (double precision)")
     for label, t, n in (("batch 32", t_b32, batch_runs), ("batch 8", t_b8, batch_runs * 4)):
         print(f"  {'feature extraction, ' + label + ':':<32} median {np.median(t):6.2f} ms/image   ({n} batches)")
 
