@@ -267,3 +267,26 @@ def test_another_rollouts_is_refused_before_the_first_stage_with_options_that_ex
     assert "--rollouts" in line and "2" in line and "--out" in line
     assert "--resume" not in line and "--overwrite" not in line
     assert (run / "results.jsonl").read_bytes() == rows and not (out / "plan.json").exists()
+
+
+@pytest.mark.parametrize("argv", [["--frames", "20"], ["--train-args", "--steps 31"],
+                                  ["--evaluate-args", "--size-steps 9"]])
+def test_other_learning_sizes_are_refused_where_its_outputs_were_made(tmp_path, monkeypatch, capsys, no_stages,
+                                                                       argv):
+    """The learning experiment's finished outputs are kept, never made again: other frames or train/evaluate
+    options for them are refused (the report would cite sizes they were not made with)."""
+    out = tmp_path / "out"
+    base = ["--quick", "--experiments", "learning", "--workers", "1", "--quiet", "--out", str(out),
+            "--report", str(tmp_path / "r.md")]
+    assert reproduce(monkeypatch, *base) == 0
+    assert reproduce(monkeypatch, *base) == 0  # the same sizes again: resumed
+    (out / "evaluate").mkdir(parents=True)
+    (out / "evaluate" / "evaluation.json").write_text("{}")
+    before = (out / "plan.json").read_text()
+    capsys.readouterr()
+    no_stages.clear()
+    assert reproduce(monkeypatch, *base, *argv) == 2
+    line = one_error_line(capsys)
+    assert "evaluation.json" in line and argv[0] in line and "--out" in line, line
+    assert no_stages == [] and (out / "plan.json").read_text() == before
+    assert reproduce(monkeypatch, *base) == 0 and no_stages == ["learning"]  # its own sizes still resume

@@ -206,6 +206,29 @@ class Reproduction:
                               "learning experiment first (--experiments learning,rgb)")
         for r in self.runs():
             self._check_run(r)
+        self._check_learning()
+
+    def _check_learning(self) -> None:
+        """Refuse sizes of the learning experiment (frames, train and evaluate options) other than those its
+        finished outputs in OUT were made with: they would be kept as they are, and the report would cite
+        sizes they were not made with."""
+        if "learning" not in self.experiments:
+            return
+        made = [p for p in (self.eval_dir / "evaluation.json", self.rgb_dir / "grasp.pt", self.depth_dir / "grasp.pt")
+                if p.is_file()]
+        old = self._old_plan().get("sizes")
+        if not made or not isinstance(old, dict):
+            return
+        new = asdict(self.sizes)
+        for key, option in (("frames", "--frames"), ("train", "--train-args"), ("evaluate", "--evaluate-args")):
+            if key in old and old[key] != new[key]:
+                cmd = self._old_plan().get("command")
+                hint = ("rerun with the options it was made with (" + (f"`{cmd}`" if cmd else "its sizes")
+                        + "), or give another --out")
+                raise ConfigError(f"{self.out} holds the learning experiment's {made[0].relative_to(self.out)} made "
+                                  f"with {key} {json.dumps(old[key])}, not the {json.dumps(new[key])} these options "
+                                  f"ask for ({option}, --quick): {hint} for the new sizes (finished outputs are "
+                                  "never deleted)")
 
     def _check_run(self, r: RunPlan) -> None:
         from ..run import results_path
