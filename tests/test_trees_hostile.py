@@ -348,7 +348,7 @@ def test_cli_validate_of_hostile_files_is_one_line(tmp_path, capsys):
 
 @pytest.mark.parametrize("params, want", [
     ("{grasp_polls: abc}", "grasp_polls must be an integer >= 1, got 'abc'"),
-    ("{coverage: 5}", "coverage must be a non-empty list of fractions in [0, 1], got [5.0]"),
+    ("{coverage: 5}", "coverage must be a non-empty list of fractions in [0, 1], got [5]"),
     ("{outcomes: [explode]}", "unknown grasp outcome 'explode'"),
 ])
 def test_validate_refuses_the_driver_values_run_would_refuse(tmp_path, capsys, params, want):
