@@ -31,6 +31,14 @@ and writes ``/bed/failure`` = ``{"node", "reason", "detail"}``, where
 ``driver_fault``, ``timeout``) or of the task (``no_pick_point``,
 ``not_covered``, ``no_observation``, ``cancelled``).
 
+A :class:`~bedtask.errors.DriverFault` (the robot itself failed: an aborted or silent controller, a lost
+camera, tf or master, a :class:`~bedtask.errors.DriverTimeout`) is no outcome of the task: the behaviour
+that meets it latches it at ``/bed/fault`` = ``{type, reason, message, node}`` (:func:`latch_fault`; the
+first one is kept) and fails; from then on no behaviour sends a goal or reads a sensor (each one that
+would fails at once, recording nothing), :class:`RecordAttempt` records the attempt during which it
+happened with status and outcome ``fault`` and opens no other, and the runner ends the rollout after that
+tick (status ``fault``).
+
 Every node declares its parameters (``PARAMS``) and blackboard ports
 (``READS``/``WRITES``, port -> default key; see :mod:`bedtask.nodespec`), so
 YAML trees are validated before they are built and a port can be moved to
@@ -49,7 +57,7 @@ from py_trees.common import Access, Status
 
 from .checkers import CHECKERS, CoverageChecker, make_checker
 from .coverage import SHEET_HSV, image_coverage, segment_sheet
-from .errors import ConfigError, DriverError, InvalidTarget, NoTopCamera, TargetUnreachable
+from .errors import ConfigError, DriverError, DriverFault, InvalidTarget, NoTopCamera, TargetUnreachable
 from .geometry import project
 from .manipulator import ActionHandle, Manipulator
 from .media import ImageSink, draw_attempt
@@ -61,6 +69,30 @@ from .types import ActionState, GraspResult, Observation, Side
 NAMESPACE = "/bed"
 
 _MISSING = object()
+
+#: Where the first :class:`~bedtask.errors.DriverFault` of a rollout is latched.
+FAULT_KEY = f"{NAMESPACE}/fault"
+
+
+def fault_record(exc: BaseException, node: str | None, during: str = "tree") -> dict:
+    """The one-line record of a fault: ``{type, reason, message, node, during}`` (``during``: ``tree`` or
+    ``reset``)."""
+    message = " ".join(str(exc).split()) or type(exc).__name__
+    return {"type": type(exc).__name__, "reason": getattr(exc, "reason", "driver_fault"), "message": message,
+            "node": node, "during": during}
+
+
+def latch_fault(exc: BaseException, node: str | None, during: str = "tree") -> dict:
+    """Latch ``exc`` as the rollout's fault at ``/bed/fault`` unless one is latched already; the latched one."""
+    storage = py_trees.blackboard.Blackboard.storage
+    if storage.get(FAULT_KEY) is None:
+        storage[FAULT_KEY] = fault_record(exc, node, during)
+    return storage[FAULT_KEY]
+
+
+def latched_fault() -> dict | None:
+    """The rollout's latched fault (:func:`latch_fault`), or ``None``."""
+    return py_trees.blackboard.Blackboard.storage.get(FAULT_KEY)
 
 
 def _jsonable(x: Any) -> Any:
@@ -157,6 +189,20 @@ class BedBehaviour(py_trees.behaviour.Behaviour):
         self.feedback_message = f"{reason}: {detail}" if detail else reason
         return Status.FAILURE
 
+    def fault(self, exc: DriverFault) -> Status:
+        """Latch ``exc`` as the rollout's fault (:func:`latch_fault`), record it as the failure, fail."""
+        latch_fault(exc, self.name)
+        return self.fail(exc.reason, " ".join(str(exc).split()))
+
+    def held(self) -> bool:
+        """Whether the rollout has faulted: then the behaviour touches the robot no more (see :meth:`halt`)."""
+        return latched_fault() is not None
+
+    def halt(self) -> Status:
+        """Fail at once, recording nothing, because the robot faulted (no goal sent, no sensor read)."""
+        self.feedback_message = "not run: the robot faulted"
+        return Status.FAILURE
+
 
 class DriverAction(BedBehaviour):
     """A behaviour around one non-blocking driver action (the py_trees_ros action-client pattern).
@@ -181,12 +227,18 @@ class DriverAction(BedBehaviour):
         return Status.SUCCESS
 
     def failed(self, error: DriverError) -> Status:
-        """Handle the action's typed failure (default: fail with its reason)."""
+        """Handle the action's typed failure (default: fail with its reason; a fault is latched)."""
+        if isinstance(error, DriverFault):
+            return self.fault(error)
         return self.fail(error.reason, str(error))
 
     def initialise(self) -> None:
-        """Start the action; a refusal is kept and reported by the first :meth:`update`."""
+        """Start the action; a refusal is kept and reported by the first :meth:`update`.  After a fault no
+        goal is sent."""
         self.handle, self.refused = None, None
+        if self.held():
+            self.feedback_message = "not sent: the robot faulted"
+            return
         try:
             self.handle = self.start()
         except DriverError as exc:
@@ -195,6 +247,8 @@ class DriverAction(BedBehaviour):
 
     def update(self) -> Status:
         """Poll the action once: ``RUNNING`` with its feedback, then its outcome."""
+        if self.handle is None and self.refused is None and self.held():
+            return self.halt()
         if self.refused is not None:
             return self.failed(self.refused)
         if self.handle is None:
@@ -254,9 +308,13 @@ class Perceive(BedBehaviour):
         super().__init__(name, keys)
 
     def update(self) -> Status:
+        if self.held():
+            return self.halt()
         try:
             obs = self.driver.observe()
             obs.validate()
+        except DriverFault as exc:
+            return self.fault(exc)
         except DriverError as exc:
             return self.fail(exc.reason, str(exc))
         except (ValueError, AttributeError) as exc:
@@ -316,6 +374,8 @@ class SelectPickPoint(BedBehaviour):
 
     def initialise(self) -> None:
         self._started, self._error = False, "strategy error"
+        if self.held():
+            return
         obs = self.read("observation", None)
         if not isinstance(obs, Observation):
             return
@@ -328,6 +388,8 @@ class SelectPickPoint(BedBehaviour):
         self.feedback_message = f"asked {self.strategy.name}"
 
     def update(self) -> Status:
+        if self.held():
+            return self.halt()
         if not self._started:
             if not isinstance(self.read("observation", None), Observation):
                 return self.fail("no_observation", "no observation on the blackboard (run Perceive first)")
@@ -526,12 +588,16 @@ class CheckCoverage(BedBehaviour):
         _check_camera(self.checker, self.driver)
 
     def update(self) -> Status:
+        if self.held():
+            return self.halt()
         side = self.driver.side
         if side is None:
             return self.fail("driver_fault", "the robot is at no side of the bed")
         try:
             obs = self.driver.observe()
             obs.validate()
+        except DriverFault as exc:
+            return self.fault(exc)
         except DriverError as exc:
             return self.fail(exc.reason, str(exc))
         except (ValueError, AttributeError) as exc:  # a camera that returns garbage
@@ -578,6 +644,8 @@ class MeasureCoverage(BedBehaviour):
         self.label = label
 
     def update(self) -> Status:
+        if self.held():
+            return self.halt()
         try:
             top, result = measure_top_coverage(self.driver)
             coverage = result.coverage
@@ -585,6 +653,8 @@ class MeasureCoverage(BedBehaviour):
             self.write("coverage", None)
             self.feedback_message = f"coverage not measured: {exc}"
             return Status.SUCCESS
+        except DriverFault as exc:
+            return self.fault(exc)
         except DriverError as exc:
             return self.fail(exc.reason, str(exc))
         except ValueError as exc:
@@ -608,12 +678,15 @@ class RecordAttempt(py_trees.decorators.Decorator):
     ``grasp``, ``check``, ``failure``) so nothing stale leaks in.  When the
     child ends, the record is completed from those keys and appended to
     ``attempts``; the decorator returns the child's status unchanged.  A
-    pre-empted attempt is recorded with status ``cancelled``.
+    pre-empted attempt is recorded with status ``cancelled``; the attempt during
+    which the robot faulted (:func:`latch_fault`) with status and outcome
+    ``fault`` (the fault's reason, message and node as ``failure_*``), and no
+    attempt is opened after it.
 
     A record (JSON-friendly dict): ``side``, ``attempt`` (1-based, per side),
     ``status`` (``success``: the side was judged covered / ``failure`` /
-    ``cancelled``), ``outcome`` (``success`` when the grasp-pull completed,
-    else ``failure``), ``failure_reason`` (``null`` on a successful grasp, else
+    ``cancelled`` / ``fault``), ``outcome`` (``success`` when the grasp-pull completed,
+    ``fault`` when the robot faulted, else ``failure``), ``failure_reason`` (``null`` on a successful grasp, else
     ``no_pick_point``, ``grasp_missed``, ... — the reasons of
     :mod:`bedtask.behaviours`), ``failure_detail``, ``failed_node``,
     ``grasp_started``, ``pick_px``, ``pick_xyz`` (bed frame), ``target_xyz``,
@@ -669,11 +742,15 @@ class RecordAttempt(py_trees.decorators.Decorator):
         return self.blackboard.get(key) if self.blackboard.exists(key) else default
 
     def _measure(self) -> tuple[Observation, Any] | None:
-        """The top-down observation and its coverage, or ``None`` (mode off, or the camera failed)."""
-        if self.coverage_mode != "top":
+        """The top-down observation and its coverage, or ``None`` (mode off, the robot faulted, or the camera
+        failed: a :class:`~bedtask.errors.DriverFault` is latched)."""
+        if self.coverage_mode != "top" or latched_fault() is not None:
             return None
         try:
             return measure_top_coverage(self.driver)
+        except DriverFault as exc:
+            latch_fault(exc, self.name)
+            return None
         except (DriverError, ValueError):
             return None
 
@@ -682,6 +759,10 @@ class RecordAttempt(py_trees.decorators.Decorator):
         return None if measured is None else round(float(measured[1].coverage), 6)
 
     def initialise(self) -> None:
+        if latched_fault() is not None:  # the robot faulted: no attempt after it
+            self.record = None
+            self.feedback_message = "not run: the robot faulted"
+            return
         attempts = self._get("attempts") or []
         side = self.driver.side
         side_name = side.value if side is not None else None
@@ -718,7 +799,11 @@ class RecordAttempt(py_trees.decorators.Decorator):
         after = self._measure() if status != "cancelled" else None
         outcome = "success" if grasp.get("outcome") == "success" else "failure"
         reason = detail = node = None
-        if outcome == "failure":
+        fault = latched_fault()
+        if fault is not None:  # the attempt during which the robot faulted: ended by the fault
+            status = outcome = "fault"
+            reason, detail, node = fault.get("reason"), fault.get("message"), fault.get("node")
+        elif outcome == "failure":
             if status == "cancelled":
                 reason, detail = "cancelled", "the attempt was pre-empted"
             elif isinstance(failure, dict):
@@ -778,6 +863,7 @@ BEHAVIOURS: dict[str, type] = {
 DECORATORS: dict[str, type] = {"RecordAttempt": RecordAttempt}
 
 __all__ = [
-    "BEHAVIOURS", "DECORATORS", "NAMESPACE", "BedBehaviour", "CheckCoverage", "DriverAction", "GraspPull",
-    "MeasureCoverage", "MoveToSide", "Perceive", "RecordAttempt", "SelectPickPoint", "measure_top_coverage",
+    "BEHAVIOURS", "DECORATORS", "FAULT_KEY", "NAMESPACE", "BedBehaviour", "CheckCoverage", "DriverAction", "GraspPull",
+    "MeasureCoverage", "MoveToSide", "Perceive", "RecordAttempt", "SelectPickPoint", "fault_record",
+    "latch_fault", "latched_fault", "measure_top_coverage",
 ]

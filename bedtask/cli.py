@@ -4,7 +4,7 @@
 
     bedtask run FILE [--driver NAME] [--strategy NAME] [--blanket NAME] [--rollouts N] [--seed S]
                      [--out DIR] [--images] [--max-ticks N] [--max-wall S] [--tick-period S]
-                     [--resume | --overwrite] [--quiet]
+                     [--on-fault stop|next] [--resume | --overwrite] [--quiet]
     bedtask validate FILE...
     bedtask test [FILE] --scenario SCENARIO... [--verbose]
     bedtask show FILE [--dot] [--ascii] [--wiring]
@@ -18,8 +18,10 @@
     bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations] [--frames held-out|unseen]
 
 Exit status: 0 on success, 2 for a user error (bad file, option or name; one
-line on stderr, never a traceback), 1 when the robot failed outside an action
-(e.g. a reset), 130 when interrupted.
+line on stderr, never a traceback), 1 when the robot faulted (``run``: the faulted
+rollout's row written, then one line ``error: the robot faulted in rollout R: ...``,
+unless the file's ``on_fault: next`` or ``--on-fault next`` goes on) or failed
+outside an action, 130 when interrupted.
 """
 
 from __future__ import annotations
@@ -100,6 +102,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--images", action="store_true", default=None, help="save images of every attempt")
     r.add_argument("--max-ticks", type=int, metavar="N", help="give a rollout up after N ticks")
     r.add_argument("--max-wall", type=float, metavar="S", help="give a rollout up after S wall seconds")
+    r.add_argument("--on-fault", choices=("stop", "next"),
+                   help="after a rollout the robot faulted in: stop the run with exit status 1 (the default, "
+                        "or the file's run: on_fault) or go on with the next rollout; a faulted reset stops it")
     r.add_argument("--tick-period", type=float, metavar="S",
                    help="pad every tick to S seconds (0: never wait; default: the driver's period, and ticks "
                         "that wait for a pick point, e.g. a person's click, are padded to a short period)")
@@ -337,7 +342,7 @@ def _run(args) -> int:
     spec = resolve(task, Overrides(driver=args.driver, strategy=args.strategy, blanket=args.blanket,
                                    rollouts=args.rollouts, seed=args.seed, out=args.out, images=args.images,
                                    max_ticks=args.max_ticks, tick_period=args.tick_period, max_wall=args.max_wall,
-                                   params=_key_values(args.param, "--param")))
+                                   on_fault=args.on_fault, params=_key_values(args.param, "--param")))
     progress = Progress(quiet=args.quiet)
     if args.blanket is not None and not takes_blanket(spec.driver):
         progress.message(f"note: --blanket applies to simulated drivers only; {spec.driver} ignores it")
@@ -353,6 +358,8 @@ def _run(args) -> int:
     if result.interrupted:
         print(f"interrupted: {result.rollouts} finished rollout(s) kept", file=sys.stderr)
         return 130
+    if result.fault is not None:
+        return _fail(f"the robot faulted in rollout {result.fault['rollout']}: {result.fault['line']}", 1)
     return 0
 
 

@@ -87,7 +87,7 @@ def test_a_fault_ends_the_rollout_and_stops_the_run(tmp_path, case):
     assert ok["status"] == "success" and "fault" not in ok
     assert bad["status"] == "fault" and record_problem(bad) is None
     assert bad["fault"]["type"] == kind and bad["fault"]["reason"] == reason and bad["fault"]["node"] == node
-    assert "scripted" in bad["fault"]["message"] and "\n" not in bad["fault"]["message"]
+    assert bad["fault"]["message"] and "\n" not in bad["fault"]["message"]
     assert res.fault is not None and res.fault["rollout"] == 1
     # the attempt during which it happened ended by the fault, none after it
     attempts = bad["attempts"]

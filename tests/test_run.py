@@ -110,7 +110,7 @@ def test_summary_table(tmp_path):
     res = _run(STUB, tmp_path)
     text = (tmp_path / "summary.md").read_text()
     assert text == res.summary
-    assert "| oracle | stub | - | 2 | 59.8 ± 0.0 % |" in text and "grasps / rollout" in text
+    assert "| oracle | stub | - | 2 | 0 | 59.8 ± 0.0 % |" in text and "grasps / rollout" in text
     rows = summarise(read_results(tmp_path) + [dict(r, strategy="random") for r in read_results(tmp_path)])
     assert {r["strategy"] for r in rows} == {"oracle", "random"}
     assert "| random |" in format_summary(rows)

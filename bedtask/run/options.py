@@ -35,6 +35,7 @@ class Overrides:
     max_ticks: int | None = None
     tick_period: float | None = None
     max_wall: float | None = None
+    on_fault: str | None = None
     #: parameters of the run's strategy (``--param KEY=VALUE``), over the file's ``strategies:`` entry
     params: dict | None = None
 

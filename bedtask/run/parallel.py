@@ -269,6 +269,8 @@ class Engine:
                 for _r, (row, timing, ticks) in tasks.results(lambda: stop.requested):
                     run.keep(row, timing, ticks)
                     show(run.kept, left - run.kept)
+                    if run.fault is not None:  # the robot faulted: that row is written, the run stops
+                        break
                 if stop.requested:
                     run.interrupted = True
         except KeyboardInterrupt:
@@ -280,7 +282,7 @@ class Engine:
                               "(continue with --resume)") from None
         finally:
             tasks.cancel()
-            if not output_failed:  # finished after a gap (Ctrl-C, a failed rollout): kept, not lost
+            if not output_failed and run.fault is None:  # finished after a gap (Ctrl-C, a failed rollout): kept
                 for _r, (row, timing, ticks) in tasks.leftovers():
                     run.keep(row, timing, ticks)
 

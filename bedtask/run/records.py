@@ -8,7 +8,7 @@ from typing import Any
 import py_trees
 from py_trees.common import Status
 
-from ..behaviours import NAMESPACE, RecordAttempt, measure_top_coverage
+from ..behaviours import FAULT_KEY, NAMESPACE, RecordAttempt, measure_top_coverage
 from ..errors import DriverError
 from ..trees import RunSpec
 
@@ -45,7 +45,11 @@ def _record(r: int, seed: int, spec: RunSpec, driver, strategy, blanket, status:
             wall: float) -> dict:
     attempts = list(_get(ATTEMPTS_KEY) or [])
     cov_start = _get(COVERAGE_START_KEY)
-    cov_end, end_by = _coverage_end(driver)
+    fault = _get(FAULT_KEY) if status == "fault" else None
+    # after a fault the robot is not asked for anything more: the coverage at the end only if the tree measured it
+    cov_end, end_by = (_get(COVERAGE_END_KEY), "tree") if fault else _coverage_end(driver)
+    if cov_end is None:
+        end_by = None
     failure = _get(FAILURE_KEY) if status != "success" else None
     rec = {
         "rollout": r, "seed": seed, "robot": driver.name, "driver": spec.driver, "strategy": strategy.name,
@@ -59,6 +63,8 @@ def _record(r: int, seed: int, spec: RunSpec, driver, strategy, blanket, status:
     }
     if failure:
         rec["failure"] = failure
+    if fault:
+        rec["fault"] = dict(fault)
     return _round(rec)
 
 
@@ -134,7 +140,22 @@ def record_problem(rec: Any) -> str | None:
         return "'sides' is not a mapping of side records"
     if not isinstance(rec.get("attempts", []), list):
         return "'attempts' is not a list"
+    fault = rec.get("fault")
+    if rec.get("status") == "fault" and not isinstance(fault, dict):
+        return "status 'fault' without a 'fault' record"
+    if fault is not None:
+        if not isinstance(fault, dict):
+            return "'fault' is not a mapping"
+        for key in ("type", "reason", "message"):
+            if not isinstance(fault.get(key), str):
+                return f"'fault' has no text '{key}'"
     return None
+
+
+def fault_reason(fault: dict) -> str:
+    """A fault record (a row's ``fault``) in one line: ``DriverTimeout in GraspPull: <message>``."""
+    where = "the reset" if fault.get("during") == "reset" else fault.get("node") or "the tree"
+    return f"{fault.get('type')} in {where}: {fault.get('message')}"
 
 
 def _rollout_line(rec: dict, total: int, wall: float | None = None) -> str:
@@ -143,8 +164,9 @@ def _rollout_line(rec: dict, total: int, wall: float | None = None) -> str:
     sides = ", ".join(f"{k} {'covered' if v['covered'] else 'given up'} in {v['attempts']}"
                       for k, v in rec["sides"].items())
     return (f"rollout {rec['rollout'] + 1}/{total} (seed {rec['seed']}): coverage {pct(rec['coverage_start'])} -> "
-            f"{pct(rec['coverage_end'])}, {rec['grasps']} grasps ({sides}), {rec['status']}, "
-            f"robot {rec['robot_time']:.0f} s" + (f", wall {wall:.1f} s" if wall is not None else ""))
+            f"{pct(rec['coverage_end'])}, {rec['grasps']} grasps ({sides}), {rec['status']}"
+            + (f" ({fault_reason(rec['fault'])})" if isinstance(rec.get("fault"), dict) else "")
+            + f", robot {rec['robot_time']:.0f} s" + (f", wall {wall:.1f} s" if wall is not None else ""))
 
 
 def _running_attempt(root: py_trees.behaviour.Behaviour, side: str | None) -> int | None:

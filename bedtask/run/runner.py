@@ -17,8 +17,8 @@ import py_trees
 from py_trees.common import Status
 
 from .. import __version__
-from ..behaviours import NAMESPACE
-from ..errors import BedtaskError, ConfigError
+from ..behaviours import NAMESPACE, latch_fault, latched_fault
+from ..errors import BedtaskError, ConfigError, DriverFault
 from ..fileio import OutputError, write_atomic
 from ..fileio import why as _why
 from ..media import ImageSink
@@ -37,7 +37,7 @@ from .options import (
 )
 from .output import LineFile, _prepare_out, _Prior, _start_out, check_folder, lock_folder, sort_outputs
 from .progress import Progress, _eta
-from .records import _record, _rollout_line, _running_attempt, split_timing, with_timing
+from .records import _record, _rollout_line, _running_attempt, fault_reason, split_timing, with_timing
 from .summary import Summary, format_summary
 from .ticklog import MemoryLines, TickLog
 
@@ -50,7 +50,9 @@ class RunResult:
     """What :func:`run_task` did: the rollouts' records (with ``--resume``, those found too) as
     ``results.jsonl`` holds them, their ``timing.jsonl`` rows (wall times), the output folder, whether it was
     interrupted, and how many rollouts a resumed run found already done.  ``rollouts`` counts the finished
-    rollouts; a run with ``keep_records=False`` returns no records or timing rows (they are in the files)."""
+    rollouts; a run with ``keep_records=False`` returns no records or timing rows (they are in the files).
+    ``fault`` is the fault that stopped the run (the faulted row's ``fault`` with its ``rollout`` and, as
+    ``line``, :func:`~bedtask.run.records.fault_reason`), ``None`` if none did."""
 
     records: list[dict]
     out: Path
@@ -61,6 +63,7 @@ class RunResult:
     timing: list[dict] = field(default_factory=list)
     workers: int = 1
     rollouts: int = 0
+    fault: dict | None = None
 
 
 class _Interrupt:
@@ -113,6 +116,19 @@ def _stop(root, driver) -> None:
     try:
         stop_rollout(root, driver)
     except (BedtaskError, RuntimeError):
+        pass
+
+
+def stop_after_fault(root: py_trees.behaviour.Behaviour, driver) -> None:
+    """Leave the robot safe after a fault: pre-empt the tree (running actions cancelled), then open the
+    gripper; each step guarded, so that a second failure during the cleanup does not mask the first fault."""
+    try:
+        root.stop(Status.INVALID)
+    except Exception:  # noqa: BLE001 - the fault already latched is the one reported
+        pass
+    try:
+        driver.release()
+    except Exception:  # noqa: BLE001
         pass
 
 
@@ -200,11 +216,12 @@ def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rol
     everything = sorted(prior.records + run.records, key=lambda rec: rec["rollout"]) if keep_records else []
     timing = sorted(prior.timing + run.timing, key=lambda t: t["rollout"]) if keep_records else []
     count = len(done) + run.kept
-    title = f"{Path(task.path).name}: {count} rollout(s)" + (" (interrupted)" if run.interrupted else "")
+    title = (f"{Path(task.path).name}: {count} rollout(s)" + (" (interrupted)" if run.interrupted else "")
+             + (f" (stopped: the robot faulted in rollout {run.fault['rollout']})" if run.fault else ""))
     summary = format_summary(run.summary.rows(), title)
     write_atomic(files["summary"], summary)
     return RunResult(everything, out, run.interrupted, summary, files, resumed=len(done), timing=timing,
-                     workers=engine.workers if engine is not None else 1, rollouts=count)
+                     workers=engine.workers if engine is not None else 1, rollouts=count, fault=run.fault)
 
 
 def _write_run_json(path: Path, config: dict, driver, periods: tuple[float, float], prior: _Prior) -> None:
@@ -251,6 +268,8 @@ class _Rollouts:
             self.summary.add(rec)
         self.wall_sum, self.wall_n = 0.0, 0
         self.interrupted = False
+        #: the fault that stops the run (set by :meth:`keep` when a faulted row is kept; see ``on_fault``)
+        self.fault: dict | None = None
         self.stop = _Interrupt()
         if memory:  # a worker's: the lines go back to the run, which writes them
             self.results, self.timings, self.ticks_out = MemoryLines(), MemoryLines(), MemoryLines()
@@ -275,6 +294,8 @@ class _Rollouts:
                     if self.stop.requested or not self.rollout(r):
                         self.interrupted = True
                         break
+                    if self.fault is not None:  # the robot faulted: its row is written, the run stops
+                        break
         except KeyboardInterrupt:
             self.interrupted = True
             _stop(self.root, self.driver)
@@ -285,16 +306,24 @@ class _Rollouts:
                               "(continue with --resume)") from None
 
     def rollout(self, r: int) -> bool:
-        """Run rollout ``r`` and record it; ``False`` if Ctrl-C interrupted it (then nothing is recorded)."""
+        """Run rollout ``r`` and record it; ``False`` if Ctrl-C interrupted it (then nothing is recorded).
+        A :class:`~bedtask.errors.DriverFault` in the reset or the tree ends it with status ``fault``."""
         seed = self.spec.seed + r
         if self.images is not None:
             self.images.prefix = f"r{r:03d}"
         self.r, self.ticks = r, 0
         self._show(None, None, "resetting (tossing the blanket)", 0.0)
         self.wall0 = time.perf_counter()
-        start_rollout(self.driver, self.strategy, seed, self.wiring_keys)
+        try:
+            start_rollout(self.driver, self.strategy, seed, self.wiring_keys)
+            status = None
+        except DriverFault as exc:  # the reset itself faulted: recorded, and the run stops whatever on_fault says
+            latch_fault(exc, None, during="reset")
+            stop_after_fault(self.root, self.driver)
+            status = "fault"
         self.log.start(r, seed)
-        status = self._tick_to_end()
+        if status is None:
+            status = self._tick_to_end()
         self.log.end(r, status or "interrupted", self.ticks, self.driver.robot_time, time.perf_counter() - self.wall0)
         if status is None:
             return False
@@ -317,6 +346,9 @@ class _Rollouts:
             self.records.append(row)
             self.timing.append(timing)
         self.summary.add({**row, "wall_time": timing.get("wall_time")})
+        fault = row.get("fault") if row.get("status") == "fault" else None
+        if fault is not None and (self.spec.on_fault != "next" or fault.get("during") == "reset"):
+            self.fault = {"rollout": row["rollout"], **fault, "line": fault_reason(fault)}
         if timing.get("wall_time") is not None:
             self.wall_sum += timing["wall_time"]
             self.wall_n += 1
@@ -325,14 +357,17 @@ class _Rollouts:
             self.on_rollout(row)
 
     def _tick_to_end(self) -> str | None:
-        """Tick until the tree ends (its status), a limit stops it (``max_ticks``, ``max_wall``), or Ctrl-C
-        (``None``)."""
+        """Tick until the tree ends (its status), the robot faults (``fault``: the tree is stopped at the end of
+        that tick, the robot left safe), a limit stops it (``max_ticks``, ``max_wall``), or Ctrl-C (``None``)."""
         while True:
             if self.stop.requested:
                 stop_rollout(self.root, self.driver)
                 return None
             t_tick = time.monotonic()
             self.tree.tick(post_tick_handler=self._after_tick)
+            if latched_fault() is not None:
+                stop_after_fault(self.root, self.driver)
+                return "fault"
             if self.root.status in (Status.SUCCESS, Status.FAILURE):
                 return self.root.status.name.lower()
             limit = self._limit()

@@ -35,7 +35,8 @@ STAT_KEYS = ("coverage_start", "coverage_end", "grasps", "robot_time", "wall_tim
 class Summary:
     """The summary of rollout records added one at a time (:meth:`add`), in constant memory per group:
     a run of a million rollouts keeps no record to summarise them.  :meth:`rows` gives what
-    :func:`summarise` does."""
+    :func:`summarise` does.  A rollout the robot faulted in (status ``fault``) counts in ``rollouts`` and
+    ``faults`` only: it is no ordinary end, its coverage, grasps, times and sides are not averaged in."""
 
     def __init__(self) -> None:
         self.groups: dict[tuple, dict] = {}
@@ -44,9 +45,12 @@ class Summary:
         key = (r.get("strategy"), r.get("robot"), r.get("blanket"))
         g = self.groups.get(key)
         if g is None:
-            g = self.groups[key] = {"rollouts": 0, "sides_covered": 0, "sides": 0,
+            g = self.groups[key] = {"rollouts": 0, "faults": 0, "sides_covered": 0, "sides": 0,
                                     **{k: _Stat() for k in STAT_KEYS}}
         g["rollouts"] += 1
+        if r.get("status") == "fault":
+            g["faults"] += 1
+            return
         for k in STAT_KEYS:
             g[k].add(r.get(k))
         sides = r.get("sides", {})
@@ -59,12 +63,14 @@ class Summary:
 
     def rows(self) -> list[dict]:
         return [{"strategy": strategy, "robot": robot, "blanket": blanket, "rollouts": g["rollouts"],
-                 **{k: g[k].value() for k in STAT_KEYS}, "sides_covered": g["sides_covered"], "sides": g["sides"]}
+                 "faults": g["faults"], **{k: g[k].value() for k in STAT_KEYS}, "sides_covered": g["sides_covered"],
+                 "sides": g["sides"]}
                 for (strategy, robot, blanket), g in self.groups.items()]
 
 
 def summarise(records) -> list[dict]:
-    """One row per (strategy, robot, blanket): rollouts, coverage start/end, grasps, times (mean and std)."""
+    """One row per (strategy, robot, blanket): rollouts, faults, coverage start/end, grasps, times (mean and std,
+    of the rollouts that did not fault)."""
     summary = Summary()
     for r in records:
         summary.add(r)
@@ -81,7 +87,7 @@ def format_summary(rows: list[dict], title: str | None = None) -> str:
         m, s = ms
         return "n/a" if math.isnan(m) else f"{m:.1f} ± {s:.1f}{unit}"
 
-    head = ["strategy", "robot", "blanket", "rollouts", "coverage start", "coverage end", "grasps / rollout",
+    head = ["strategy", "robot", "blanket", "rollouts", "faults", "coverage start", "coverage end", "grasps / rollout",
             "sides covered", "robot time / rollout", "wall time / rollout"]
     lines = []
     if title:
@@ -89,6 +95,7 @@ def format_summary(rows: list[dict], title: str | None = None) -> str:
     lines += ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
         cells = [str(r["strategy"]), str(r["robot"]), str(r["blanket"] or "-"), str(r["rollouts"]),
+                 str(r.get("faults", 0)),
                  pct(r["coverage_start"]), pct(r["coverage_end"]), num(r["grasps"]),
                  f"{r['sides_covered']}/{r['sides']}", num(r["robot_time"], " s"), num(r["wall_time"], " s")]
         lines.append("| " + " | ".join(cells) + " |")

@@ -36,6 +36,7 @@ class RunSpec:
     tick_period: float | None = None
     max_wall: float | None = None
     images: bool = False
+    on_fault: str = "stop"
     drivers: dict[str, dict] = field(default_factory=dict)
     strategies: dict[str, dict] = field(default_factory=dict)
     file: str | None = None
@@ -60,6 +61,9 @@ RUN_FIELDS: dict[str, Param] = {
     "max_wall": Param("float", None, "give a rollout up after this many wall seconds (null: no limit)",
                       nullable=True, check=lambda v: None if v > 0 else f"must be > 0 seconds, got {v}"),
     "images": Param("bool", False, "save images of every attempt"),
+    "on_fault": Param("str", "stop", "after a rollout the robot faulted in (status fault): stop the run "
+                      "(exit 1) or go on with the next rollout; a fault in the reset stops it either way",
+                      choices=("stop", "next")),
     "drivers": Param("mapping", None, "parameters per driver name", nullable=True),
     "strategies": Param("mapping", None, "parameters per strategy name", nullable=True),
 }
