@@ -150,7 +150,10 @@ def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, dr
     that a run's memory does not grow with its rollouts: :attr:`RunResult.records` is then empty.
     Raises :class:`~bedtask.errors.ConfigError` for bad options, :class:`OutputError` when an output file
     cannot be written, and :class:`~bedtask.errors.DriverError` if the driver fails outside an action
-    (e.g. a reset); finished rollouts are on disk either way.
+    (other than a :class:`~bedtask.errors.DriverFault` in the reset, which is recorded as a faulted rollout);
+    finished rollouts are on disk either way.  A rollout the robot faulted in is recorded with status
+    ``fault``; then the run stops (:attr:`RunResult.fault`) unless ``spec.on_fault`` is ``next`` (a fault in
+    the reset stops it anyway).
     """
     progress = progress or Progress(quiet=True)
     out = Path(spec.out)
