@@ -79,8 +79,11 @@ class Motion:
     #: the force (N) on the wrist at which a pull stops early (the blanket is taut); 0: never.  Below the
     #: simulated robots' 9 N by what the force grows in the ~40 ms a stop takes through ROS
     stop_force: float = 8.0
-    #: the gripper's closing effort (HSR: GripperApplyEffort, N·m; Fetch: GripperCommand max_effort, N)
-    grasp_effort: float = 0.6
+    #: the gripper's closing effort, in the unit of the robot's gripper action; unset: the robot's default
+    #: (:attr:`RosManipulator.default_grasp_effort`).  HSR: ``GripperApplyEffort.effort``, N·m on the hand motor
+    #: (hsrb_interface turns a fingertip force into it over a 0.07 m moment arm).  Fetch:
+    #: ``GripperCommand.max_effort``, the fingers' squeeze in newtons (0 would mean the gripper's full effort)
+    grasp_effort: float | None = None
     #: where a straight-down grasp is out of reach, tilt the hand towards the bed by up to this much (deg), in
     #: steps of ``tilt_step``: a tilted pinch reaches further over the bed
     max_tilt: float = 30.0
@@ -88,6 +91,12 @@ class Motion:
     #: a gripper without a start time (GripperCommand) is sent its opening this long before the pull ends
     #: (s): what a command takes to reach it through ROS, so the cloth is let go as the hand arrives
     open_lead: float = 0.04
+    #: every motion that must start at a set time (arm and base together, the HSR's hand opening at the end of
+    #: a pull) is stamped to start this long after it is sent (s): longer than a goal takes to reach the
+    #: controllers over a loaded network, so none starts in the past (a joint_trajectory_controller skips the
+    #: points already due and jumps to the next).  A goal that moves one controller at once is stamped 0,
+    #: which joint_trajectory_controller takes as "start now"
+    start_lead: float = 0.3
 
     @classmethod
     def from_params(cls, robot: str, params: dict | None) -> Motion:
@@ -182,6 +191,9 @@ class RosManipulator(Manipulator):
     robot: str = "hsr"
     #: the head looks at the bed top this far from its centre line towards the robot (m), as the simulated robots
     look_at_y: float = 0.0
+    #: the gripper's closing effort when ``motion.grasp_effort`` is unset, in the unit of the robot's gripper
+    #: action (see :attr:`Motion.grasp_effort`)
+    default_grasp_effort: float = 0.6
 
     def __init__(self, bed: BedGeometry | None = None, bed_pose=None, urdf: str | None = None,
                  motion: dict | None = None, standoff: float | None = None, node_name: str = "bedtask",
@@ -192,6 +204,8 @@ class RosManipulator(Manipulator):
         self.name = self.robot
         self.iface = self.interface.with_overrides(ros)
         self.motion = Motion.from_params(self.robot, motion)
+        self.grasp_effort = float(self.motion.grasp_effort if self.motion.grasp_effort is not None
+                                  else self.default_grasp_effort)
         self.facts = ROBOT_KINEMATICS[self.robot]
         self.standoff = float(standoff if standoff is not None else self.facts.observe_standoff)
         timeouts = self.iface.timeouts
@@ -236,6 +250,9 @@ class RosManipulator(Manipulator):
                        if wrench and self.motion.stop_force > 0 else None)
         # the robot side's offers, read once: a master that goes away later must not change what a reset does
         self.reset_service = self.iface.reset_service or self.t.param("/bedtask/reset_service", "") or ""
+        if not self.reset_service and self.iface.operator_ready:
+            # subscribed now, so that a confirmation right after the first prompt is not lost while connecting
+            self.t.latest(self.iface.operator_ready, m.Empty, keep=1)
         top = self.iface.top_camera or self.t.param("/bedtask/top_camera", "") or ""
         self.top_ns = top.rstrip("/")
         if self.top_ns:
@@ -342,10 +359,15 @@ class RosManipulator(Manipulator):
                 pass
         self._goals.clear()
 
-    def _trajectory_goal(self, joints: list[str], points: list[np.ndarray], times: list[float], start: float):
+    def _trajectory_goal(self, joints: list[str], points: list[np.ndarray], times: list[float],
+                         start: float | None):
+        """A FollowJointTrajectory goal through ``points`` at ``times`` from ROS time ``start``; ``None``: stamp 0,
+        which a joint_trajectory_controller takes as "start now" (when the goal arrives), so it never starts in
+        the past.  A set ``start`` must lie in the future by more than a goal's delivery time
+        (:attr:`Motion.start_lead`)."""
         m = self._msgs
         traj = m.JointTrajectory()
-        traj.header.stamp = m.rospy.Time.from_sec(start)
+        traj.header.stamp = m.rospy.Time() if start is None else m.rospy.Time.from_sec(start)
         traj.joint_names = list(joints)
         pts = np.asarray(points, float)
         ts = np.asarray(times, float)
@@ -362,28 +384,28 @@ class RosManipulator(Manipulator):
         goal.trajectory = traj
         return goal
 
-    def _send_motion(self, qs: list[dict], times: list[float], T_map_root: np.ndarray | None = None,
-                     lead: float = 0.05):
+    def _send_motion(self, qs: list[dict], times: list[float], T_map_root: np.ndarray | None = None):
         """Send the joint path ``qs`` at ``times`` to the arm (and to a planar base, its joints being the base's
-        pose in the frame ``T_map_root``), starting together a moment from now; returns the clients, their
-        names and the duration."""
-        start = self.t.now() + lead
-        self._motion_start = start
+        pose in the frame ``T_map_root``), stamped to start together :attr:`Motion.start_lead` from now (both
+        goals are built before either is sent); returns the clients, their names and the duration."""
         arm_joints = list(self.iface.arm_joints)
-        clients, names = [], []
-        goal = self._trajectory_goal(arm_joints, [[q[j] for j in arm_joints] for q in qs], times, start)
-        clients.append(self._send(self.arm, goal, self.iface.arm_action))
-        names.append(self.iface.arm_action)
+        sends = []
+        base_odom = None
         if self.base is not None and T_map_root is not None:
             T_map_odom = self.t.transform(self.iface.map_frame, "odom", None, self.iface.timeouts.sensor)
             self._T_odom_root = np.linalg.inv(T_map_odom) @ T_map_root
             T_odom_base = np.linalg.inv(T_map_odom) @ self._T_map_base()
             self._last_yaw = math.atan2(T_odom_base[1, 0], T_odom_base[0, 0])
-            odom = [self._odom_target(q) for q in qs]
-            goal = self._trajectory_goal(list(self.iface.base_joints), odom, times, start)
-            clients.append(self._send(self.base, goal, self.iface.base_trajectory_action))
-            names.append(self.iface.base_trajectory_action)
-        return clients, names, float(times[-1]) + 0.05
+            base_odom = [self._odom_target(q) for q in qs]
+        start = self.t.now() + self.motion.start_lead
+        self._motion_start = start
+        sends.append((self.arm, self._trajectory_goal(arm_joints, [[q[j] for j in arm_joints] for q in qs], times,
+                                                      start), self.iface.arm_action))
+        if base_odom is not None:
+            sends.append((self.base, self._trajectory_goal(list(self.iface.base_joints), base_odom, times, start),
+                          self.iface.base_trajectory_action))
+        clients = [self._send(client, goal, name) for client, goal, name in sends]
+        return clients, [name for _, _, name in sends], float(times[-1]) + 0.05
 
     def _odom_target(self, q: dict) -> list[float]:
         """The omni base's absolute ``odom_x, odom_y, odom_t`` for the planar joints of ``q`` (the base's pose in
@@ -502,13 +524,15 @@ class RosManipulator(Manipulator):
         topic = self.iface.operator_ready
         cache = self.t.latest(topic, self._msgs.Empty, keep=1) if topic else None
         since = time.time()
-        seen = len(cache.messages()) if cache else 0
+        # only a confirmation that arrives after this prompt counts: the arrivals are counted (the cache keeps
+        # one message, so its length stops growing after the first), and an earlier one is the last reset's
+        seen = cache.count if cache else 0
         print(f"[{self.robot}] reset (seed {seed}): spread the blanket, put the robot near the {side.value} side, "
               f"then press Enter" + (f" or publish to {topic}" if topic else ""), file=sys.stderr, flush=True)
         deadline = since + self.iface.timeouts.operator
         interactive = sys.stdin is not None and sys.stdin.isatty()
         while time.time() < deadline:
-            if cache is not None and len(cache.messages()) > seen:
+            if cache is not None and cache.count > seen:
                 return
             if interactive and select.select([sys.stdin], [], [], 0.1)[0]:
                 sys.stdin.readline()
@@ -548,8 +572,7 @@ class RosManipulator(Manipulator):
         if delta < 1e-3:
             return
         duration = max(1.0, delta / self.motion.joint_speed)
-        start = self.t.now() + 0.05
-        goal = self._trajectory_goal(joints, [[posture[j] for j in joints]], [duration], start)
+        goal = self._trajectory_goal(joints, [[posture[j] for j in joints]], [duration], None)  # start now
         self._send(self.arm, goal, self.iface.arm_action)
         yield from self._await([self.arm], [self.iface.arm_action], duration, phase, (0.0, 0.1))
 
@@ -562,7 +585,7 @@ class RosManipulator(Manipulator):
         head = self.kin.look_at(q, target, self.facts.camera_frame)
         joints = list(self.iface.head_joints)
         duration = max(0.5, max(abs(head[j] - q.get(j, 0.0)) for j in joints) / self.motion.joint_speed)
-        goal = self._trajectory_goal(joints, [[head[j] for j in joints]], [duration], self.t.now() + 0.05)
+        goal = self._trajectory_goal(joints, [[head[j] for j in joints]], [duration], None)  # start now
         self._send(self.head, goal, self.iface.head_action)
         yield from self._await([self.head], [self.iface.head_action], duration, phase, (0.9, 1.0))
 
@@ -708,9 +731,10 @@ class RosManipulator(Manipulator):
                 self._open_due = None
                 self._scheduled_open = self._send(*self._open_goal())
             if not stopped and self._force() > self.motion.stop_force > 0:
-                # lower at once from here (the taut blanket pulls harder while the hand waits): the new goals
-                # replace the running ones, planned from the latest state, which the controllers start from
+                # stop at once (the taut blanket pulls harder while the hand moves on): cancel the pull, so the
+                # controllers hold where they are, then lower from there, arm and base starting together
                 gen.close()
+                self._cancel_goals()
                 stopped = True
                 q = self._q_in(plan["root"], fresh=False)
                 here = self.kin.fk(q)[:3, 3]
@@ -721,7 +745,7 @@ class RosManipulator(Manipulator):
                     self._cancel_goals()
                     break
                 times = self._segment_times([q] + path, 1e3, self.motion.lower_time)  # as the simulated robots
-                clients, names, dur = self._send_motion([q] + path, list(times), plan["root"], lead=0.0)
+                clients, names, dur = self._send_motion([q] + path, list(times), plan["root"])
                 self._schedule_open(self._motion_start + dur - 0.05)
                 gen = self._await(clients, names, dur, "lower", (0.75, 0.8))
                 continue
@@ -775,15 +799,14 @@ class RosManipulator(Manipulator):
 
     def _open_goal(self, at: float | None = None):
         """``(client, goal, action name)`` that opens the hand: the HSR's hand trajectory starting at ROS time
-        ``at`` (default: now), or the Fetch's GripperCommand (which takes no start time)."""
+        ``at`` (default: stamp 0, now), or the Fetch's GripperCommand (which takes no start time)."""
         if self.grip_open is not None:
             joints = list(self.iface.finger_joints)
-            goal = self._trajectory_goal(joints, [[self.iface.finger_open] * len(joints)], [0.5],
-                                         self.t.now() if at is None else at)
+            goal = self._trajectory_goal(joints, [[self.iface.finger_open] * len(joints)], [0.5], at)
             return self.grip_open, goal, self.iface.gripper_trajectory_action
         goal = self._msgs.GripperCommandGoal()
         goal.command.position = 2 * float(self.iface.finger_open)
-        goal.command.max_effort = float(self.motion.grasp_effort)
+        goal.command.max_effort = self.grasp_effort
         return self.grip, goal, self.iface.gripper_action
 
     def _open_gripper(self, phase: str, progress, scheduled=None):
@@ -799,11 +822,11 @@ class RosManipulator(Manipulator):
         m = self._msgs
         if self.iface.gripper_kind == "apply_effort":
             goal = m.GripperApplyEffortGoal()
-            goal.effort = -abs(float(self.motion.grasp_effort))
+            goal.effort = -abs(self.grasp_effort)
         else:
             goal = m.GripperCommandGoal()
             goal.command.position = 0.0
-            goal.command.max_effort = float(self.motion.grasp_effort)
+            goal.command.max_effort = self.grasp_effort
         self._send(self.grip, goal, self.iface.gripper_action)
         (result,) = yield from self._await([self.grip], [self.iface.gripper_action], 1.0, phase, progress)
         return bool(result.stalled) and self._holding()
@@ -911,6 +934,9 @@ class HSR(RosManipulator):
     interface = HSR_INTERFACE
     robot = "hsr"
     reach_beyond_centre = 0.05
+    #: GripperApplyEffort effort (N·m on the hand motor): about 8.6 N at the fingertips over hsrb_interface's
+    #: 0.07 m moment arm
+    default_grasp_effort = 0.6
 
 
 class Fetch(RosManipulator):
@@ -920,6 +946,11 @@ class Fetch(RosManipulator):
     robot = "fetch"
     reach_beyond_centre = 0.08
     look_at_y = -0.03
+    #: GripperCommand max_effort (N): the fingers' squeeze.  Fleece between two finger pads (friction about 0.5
+    #: each) holds about the squeeze itself, so 40 N holds a corner against five times the pull's ``stop_force``
+    #: (8 N), at the low end of what code for the real Fetch commands (35-100 N): the stalled fingers are not
+    #: driven at their full effort through the pull
+    default_grasp_effort = 40.0
 
 
 def _error_text(result) -> str:

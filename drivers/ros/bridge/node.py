@@ -10,6 +10,12 @@ driver's inverse kinematics is not used here, so a test through the bridge is
 not circular.  Closing the hand pinches the cloth under the fingers as the
 direct simulated robots do; the same seed tosses the same blanket.
 
+It is as strict as the real controllers where a simulator could hide a mistake: a trajectory goal whose
+start has passed when it arrives (by more than one physics step) is refused with ``OLD_HEADER_TIMESTAMP``,
+where a joint_trajectory_controller would skip the points already due and jump (a stamp of 0 is "start
+now"); a ``GripperCommand``'s ``max_effort`` is the squeeze in newtons, and the pinched cloth slips once the
+pull exceeds what it holds.
+
 It also serves what a simulator can and a real robot cannot: a top-down
 camera (``/bedtask_sim/top_camera``), a reset service that tosses the blanket
 from a seed (``/bedtask_sim/reset``), and faults injected on demand
@@ -54,8 +60,14 @@ WRENCH_TOPIC = "/bedtask_sim/wrist_wrench"
 #: a short move's speed (m/s): the Fetch driving in to grasp and out again
 BASE_SPEED = 0.3
 _TRACE = os.environ.get("BEDTASK_SIM_TRACE")
-#: FollowJointTrajectoryResult error codes
-INVALID_JOINTS, PATH_TOLERANCE_VIOLATED = -2, -4
+#: FollowJointTrajectoryResult error codes (ROS 1 control_msgs)
+INVALID_JOINTS, OLD_HEADER_TIMESTAMP, PATH_TOLERANCE_VIOLATED = -2, -3, -4
+#: a trajectory goal may start at most this far in the past when it is accepted (s): one physics step, by which
+#: this node's clock can be ahead of the /clock a driver last heard.  A later start is rejected: a
+#: joint_trajectory_controller would drop the points already past and jump to the first one still ahead
+LATE_START_TOLERANCE = STEP
+#: the fingers' pads on cloth: a squeeze of F newtons holds a pull of at most 2 * PINCH_FRICTION * F
+PINCH_FRICTION = 0.5
 
 
 @dataclass
@@ -122,6 +134,8 @@ class Hand:
     held_time: float = 0.0
     slip_at: float | None = None
     settling: object = None
+    #: the most pull (N) the squeeze of the gripper's command holds; None: the fingers' full grip
+    hold_limit: float | None = None
 
 
 class SimBridge:
@@ -373,14 +387,24 @@ class SimBridge:
                                                                       error_string="emergency stop pressed"))
                 return
             stamp = traj.header.stamp.to_sec()
+            # stamp 0 is "start now", as joint_trajectory_controller defines it
             start = stamp if stamp > 0 else self.clock
             times = np.array([p.time_from_start.to_sec() for p in traj.points])
+            late = self.clock - start
+            if late > LATE_START_TOLERANCE:
+                past = int(np.sum(times <= late + 1e-9))
+                server.set_aborted(self.m.FollowJointTrajectoryResult(
+                    error_code=OLD_HEADER_TIMESTAMP,
+                    error_string=f"the trajectory starts {late:.3f} s in the past ({past} of its {len(times)} "
+                                 "point(s) already due): a joint_trajectory_controller would skip what is due and "
+                                 "hurry to the next point"))
+                return
             points = np.array([list(p.positions) for p in traj.points], float)
             begin = np.array([self._joint(n) for n in names])
             self.rospy.logdebug(f"bedtask_sim: {key} goal: start {start - self.clock:+.3f} s from now, "
                                 f"{len(points)} points over {times[-1]:.2f} s, first point "
                                 f"{np.max(np.abs(points[0] - begin)):.3f} from the current positions")
-            self.motions.append(Trajectory(server, names, times, points, max(start, self.clock - 1.0), begin,
+            self.motions.append(Trajectory(server, names, times, points, start, begin,
                                            kind=key, silent=(key == "arm" and fault == "arm_silent")))
         elif key == "move_base":
             p, o = goal.target_pose.pose.position, goal.target_pose.pose.orientation
@@ -410,7 +434,10 @@ class SimBridge:
             self.motions.append(BaseMove(server, self.base.copy(), target, self.clock, duration))
         elif key in ("grasp", "gripper"):
             closing = key == "grasp" or goal.command.position < 0.5 * self.iface.finger_open
-            self._gripper(server, key, closing)
+            # GripperCommand's max_effort is the squeeze in newtons (0: the gripper's full effort, as the Fetch's
+            # controller takes it); the HSR's GripperApplyEffort keeps the simulated fingers' own hold
+            squeeze = abs(float(goal.command.max_effort)) if key == "gripper" else 0.0
+            self._gripper(server, key, closing, 2 * PINCH_FRICTION * squeeze if squeeze > 0 else None)
 
     def _joint(self, name: str) -> float:
         if name in self.iface.base_joints:
@@ -461,12 +488,14 @@ class SimBridge:
         elif not self.hand.closed:
             self._close_hand()
 
-    def _gripper(self, server, key: str, closing: bool) -> None:
-        """A gripper action's goal: close (pinching what lies between the fingers) or open, then its result."""
+    def _gripper(self, server, key: str, closing: bool, hold_limit: float | None = None) -> None:
+        """A gripper action's goal: close (pinching what lies between the fingers, holding a pull of at most
+        ``hold_limit`` N) or open, then its result."""
         h = self.hand
         fingers = list(self.iface.finger_joints)
         if closing:
             self._close_hand()
+            h.hold_limit = hold_limit
         else:
             self._let_go()
             for j in fingers:
@@ -532,8 +561,9 @@ class SimBridge:
         g = w.grasp
         arm = next((mo for mo in self.motions if getattr(mo, "kind", "") == "arm"), None)
         slip_at = None if h.slip_at is None or arm is None else h.slip_at * float(arm.times[-1])
-        if g.enabled and (force > g.max_hold_force or (slip_at is not None and h.held_time >= slip_at)):
-            why = f"{force:.1f} N > {g.max_hold_force:g} N" if force > g.max_hold_force else "the slip die"
+        hold = g.max_hold_force if h.hold_limit is None else min(g.max_hold_force, h.hold_limit)
+        if g.enabled and (force > hold or (slip_at is not None and h.held_time >= slip_at)):
+            why = f"{force:.1f} N > {hold:g} N" if force > hold else "the slip die"
             self.rospy.loginfo(f"bedtask_sim: the cloth slipped out of the hand after {h.held_time:.2f} s ({why})")
             self._let_go()
             h.closed = True
