@@ -216,8 +216,9 @@ def test_roscore_killed_mid_run_ends_it_clearly_and_keeps_only_true_records(rosc
     rows = [json.loads(x) for x in results.read_text().splitlines()]
     assert 1 <= len(rows) < 4
     assert rows[0]["status"] == "success" and rows[0]["coverage_end"] is not None
-    for r in rows[1:]:
-        # the rollout the master died in, if it ended: its attempts after the death failed, saying why (what had
-        # already connected, topics and actions, goes on working without a master, so it may still end)
-        reasons = {a.get("failure_reason") for a in r["attempts"]} | {(r.get("failure") or {}).get("reason")}
-        assert r["status"] in ("success", "failure") and reasons & {"driver_fault", "timeout"}, r
+    # the rollout the master died in ends as a fault, saying why, and nothing after it is recorded (what had
+    # already connected, topics and actions, goes on working without a master, so a rollout may still end
+    # first: then the next one's reset faults)
+    assert rows[-1]["status"] == "fault" and rows[-1]["fault"]["reason"] in ("driver_fault", "timeout"), rows[-1]
+    for r in rows[1:-1]:
+        assert r["status"] in ("success", "failure") and "fault" not in r, r
