@@ -1,5 +1,6 @@
-# The base never arrives at the top side: the move fails by its time limit, the driver cancels it
-# (the robot stops) and the rollout fails with the reason.
+# The base never arrives at the top side: the move fails by its time limit (a driver fault), the driver
+# cancels it (the robot stops) and the tree fails with the reason, sending nothing more; under `bedtask run`
+# the rollout's row says `fault` and the run stops.
 version: 1
 name: a robot that times out while moving
 tree: ../bed_making.yaml
