@@ -47,6 +47,7 @@ from bedtask.errors import (
 from bedtask.manipulator import ActionHandle, Manipulator
 from bedtask.types import BedGeometry, CameraIntrinsics, GraspResult, Observation, Pose, Side
 
+from .motion import limits_from_urdf, parameterise
 from .robots import FETCH_INTERFACE, HSR_INTERFACE, RobotInterface
 from .transport import Transport, matrix_quat, planar
 
@@ -214,6 +215,8 @@ class RosManipulator(Manipulator):
                                           self.robot)
         self.urdf_source, urdf_xml = self._urdf(urdf)
         self.kin = self.facts.kinematics(urdf_xml)
+        #: every trajectory is timed by ruckig within these limits (the description's) at ``iface.speed_scale``
+        self.limits = limits_from_urdf(urdf_xml)
         self._known_joints = set(self.kin.joint_limits) - set(self.facts.base_joints)
         self._msgs = _messages()
         m = self._msgs
@@ -360,7 +363,7 @@ class RosManipulator(Manipulator):
         self._goals.clear()
 
     def _trajectory_goal(self, joints: list[str], points: list[np.ndarray], times: list[float],
-                         start: float | None):
+                         start: float | None, velocities=None):
         """A FollowJointTrajectory goal through ``points`` at ``times`` from ROS time ``start``; ``None``: stamp 0,
         which a joint_trajectory_controller takes as "start now" (when the goal arrives), so it never starts in
         the past.  A set ``start`` must lie in the future by more than a goal's delivery time
@@ -371,8 +374,8 @@ class RosManipulator(Manipulator):
         traj.joint_names = list(joints)
         pts = np.asarray(points, float)
         ts = np.asarray(times, float)
-        vel = np.zeros_like(pts)
-        if len(pts) > 2:
+        vel = np.zeros_like(pts) if velocities is None else np.asarray(velocities, float)
+        if velocities is None and len(pts) > 2:
             vel[1:-1] = (pts[2:] - pts[:-2]) / np.maximum(ts[2:] - ts[:-2], 1e-6)[:, None]
         for q, v, t in zip(pts, vel, ts, strict=True):
             p = m.JointTrajectoryPoint()
@@ -384,28 +387,45 @@ class RosManipulator(Manipulator):
         goal.trajectory = traj
         return goal
 
+    def _timed_path(self, joints: list[str], qs, min_times=None):
+        """The joint path ``qs`` (rows in the order of ``joints``, the first where the joints are, measured)
+        timed by ruckig within the URDF's limits at the speed scale, each segment no faster than ``min_times``
+        (its planned duration) allows (:func:`drivers.ros.motion.parameterise`)."""
+        return parameterise(joints, qs, self.limits, self.iface.speed_scale, min_times)
+
     def _send_motion(self, qs: list[dict], times: list[float], T_map_root: np.ndarray | None = None):
-        """Send the joint path ``qs`` at ``times`` to the arm (and to a planar base, its joints being the base's
-        pose in the frame ``T_map_root``), stamped to start together :attr:`Motion.start_lead` from now (both
-        goals are built before either is sent); returns the clients, their names and the duration."""
+        """Send the joint path ``qs`` to the arm (and to a planar base, its joints being the base's pose in the
+        frame ``T_map_root``), from the measured joints (which replace ``qs[0]``), timed by ruckig within the
+        limits with ``times`` as each segment's least duration, stamped to start together
+        :attr:`Motion.start_lead` from now (both goals are built before either is sent); returns the clients,
+        their names and the duration."""
         arm_joints = list(self.iface.arm_joints)
         sends = []
-        base_odom = None
-        if self.base is not None and T_map_root is not None:
+        use_base = self.base is not None and T_map_root is not None
+        joints = arm_joints + (list(self.facts.base_joints) if use_base else [])
+        here = self._q_in(T_map_root, fresh=False) if use_base else self._joints(fresh=False)
+        rows = [[here.get(j, qs[0].get(j, 0.0)) for j in joints]] + [[q.get(j, 0.0) for j in joints] for q in qs[1:]]
+        path = self._timed_path(joints, rows, list(np.diff(np.asarray(times, float))))
+        n_arm = len(arm_joints)
+        if use_base:
             T_map_odom = self.t.transform(self.iface.map_frame, "odom", None, self.iface.timeouts.sensor)
             self._T_odom_root = np.linalg.inv(T_map_odom) @ T_map_root
             T_odom_base = np.linalg.inv(T_map_odom) @ self._T_map_base()
             self._last_yaw = math.atan2(T_odom_base[1, 0], T_odom_base[0, 0])
-            base_odom = [self._odom_target(q) for q in qs]
+            base_odom = [self._odom_target(dict(zip(joints, row, strict=True))) for row in path.positions]
+            # the base's velocities in the odom frame: the root frame's planar ones turned into it
+            R = self._T_odom_root[:2, :2]
+            vb = path.velocities[:, n_arm:]
+            base_vel = np.column_stack([vb[:, :2] @ R.T, vb[:, 2]])
         start = self.t.now() + self.motion.start_lead
         self._motion_start = start
-        sends.append((self.arm, self._trajectory_goal(arm_joints, [[q[j] for j in arm_joints] for q in qs], times,
-                                                      start), self.iface.arm_action))
-        if base_odom is not None:
-            sends.append((self.base, self._trajectory_goal(list(self.iface.base_joints), base_odom, times, start),
-                          self.iface.base_trajectory_action))
+        sends.append((self.arm, self._trajectory_goal(arm_joints, path.positions[:, :n_arm], path.times, start,
+                                                      path.velocities[:, :n_arm]), self.iface.arm_action))
+        if use_base:
+            sends.append((self.base, self._trajectory_goal(list(self.iface.base_joints), base_odom, path.times,
+                                                           start, base_vel), self.iface.base_trajectory_action))
         clients = [self._send(client, goal, name) for client, goal, name in sends]
-        return clients, [name for _, _, name in sends], float(times[-1]) + 0.05
+        return clients, [name for _, _, name in sends], path.duration + 0.05
 
     def _odom_target(self, q: dict) -> list[float]:
         """The omni base's absolute ``odom_x, odom_y, odom_t`` for the planar joints of ``q`` (the base's pose in
@@ -571,8 +591,10 @@ class RosManipulator(Manipulator):
         delta = max(abs(posture[j] - q_now.get(j, posture[j])) for j in joints)
         if delta < 1e-3:
             return
-        duration = max(1.0, delta / self.motion.joint_speed)
-        goal = self._trajectory_goal(joints, [[posture[j] for j in joints]], [duration], None)  # start now
+        path = self._timed_path(joints, [[q_now.get(j, posture[j]) for j in joints], [posture[j] for j in joints]],
+                                [max(1.0, delta / self.motion.joint_speed)])
+        duration = path.duration
+        goal = self._trajectory_goal(joints, path.positions, path.times, None, path.velocities)  # start now
         self._send(self.arm, goal, self.iface.arm_action)
         yield from self._await([self.arm], [self.iface.arm_action], duration, phase, (0.0, 0.1))
 
@@ -580,12 +602,17 @@ class RosManipulator(Manipulator):
         """Point the head at the bed's centre line (the simulated robots' view)."""
         T_base_bed = self._T_base_bed()
         target = (T_base_bed @ np.array([0.0, self.look_at_y * self._look_sign(), self.bed.height, 1.0]))[:3]
-        q = self._joints()
-        q.update(dict(self.facts.observe_posture))
+        here = self._joints()
+        q = {**here, **dict(self.facts.observe_posture)}
         head = self.kin.look_at(q, target, self.facts.camera_frame)
         joints = list(self.iface.head_joints)
-        duration = max(0.5, max(abs(head[j] - q.get(j, 0.0)) for j in joints) / self.motion.joint_speed)
-        goal = self._trajectory_goal(joints, [[head[j] for j in joints]], [duration], None)  # start now
+        # from where the head is (measured), not from the observe posture's head
+        start = [here.get(j, head[j]) for j in joints]
+        path = self._timed_path(joints, [start, [head[j] for j in joints]],
+                                [max(0.5, max(abs(head[j] - s) for j, s in zip(joints, start, strict=True))
+                                     / self.motion.joint_speed)])
+        duration = path.duration
+        goal = self._trajectory_goal(joints, path.positions, path.times, None, path.velocities)  # start now
         self._send(self.head, goal, self.iface.head_action)
         yield from self._await([self.head], [self.iface.head_action], duration, phase, (0.9, 1.0))
 
@@ -802,7 +829,11 @@ class RosManipulator(Manipulator):
         ``at`` (default: stamp 0, now), or the Fetch's GripperCommand (which takes no start time)."""
         if self.grip_open is not None:
             joints = list(self.iface.finger_joints)
-            goal = self._trajectory_goal(joints, [[self.iface.finger_open] * len(joints)], [0.5], at)
+            here = self._joints(fresh=False)  # the hand as last heard: it does not move before it opens
+            path = self._timed_path(joints, [[here.get(j, self.iface.finger_closed) for j in joints],
+                                             [self.iface.finger_open] * len(joints)], [0.5])
+            self._open_duration = path.duration
+            goal = self._trajectory_goal(joints, path.positions, path.times, at, path.velocities)
             return self.grip_open, goal, self.iface.gripper_trajectory_action
         goal = self._msgs.GripperCommandGoal()
         goal.command.position = 2 * float(self.iface.finger_open)
@@ -815,7 +846,8 @@ class RosManipulator(Manipulator):
             client, goal, name = self._open_goal()
             scheduled = self._send(client, goal, name)
         name = self.iface.gripper_trajectory_action if self.grip_open is not None else self.iface.gripper_action
-        yield from self._await([scheduled], [name], 0.6, phase, progress)
+        duration = getattr(self, "_open_duration", 0.6) if self.grip_open is not None else 0.6
+        yield from self._await([scheduled], [name], duration, phase, progress)
 
     def _close_gripper(self, phase: str, progress):
         """Close the fingers; returns whether they hold something (the gripper stalled on it)."""

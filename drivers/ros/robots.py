@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 from bedtask.errors import ConfigError
 
+from .motion import DEFAULT_SPEED_SCALE, check_scale
+
 
 @dataclass(frozen=True)
 class Timeouts:
@@ -79,6 +81,9 @@ class RobotInterface:
     reset_service: str = ""
     #: a ``std_msgs/Empty`` topic the operator publishes to when the bed is ready (besides Enter on a terminal)
     operator_ready: str = "/bedtask/operator_ready"
+    #: every joint trajectory moves within this fraction, in (0, 1], of the URDF's velocity limits (and of
+    #: :mod:`drivers.ros.motion`'s acceleration limits): well below them by default, as labs run new code
+    speed_scale: float = DEFAULT_SPEED_SCALE
     timeouts: Timeouts = field(default_factory=Timeouts)
 
     def with_overrides(self, params: dict | None) -> RobotInterface:
@@ -110,6 +115,8 @@ class RobotInterface:
             elif not isinstance(value, str):
                 raise ConfigError(f"driver {self.name!r}: {key} must be a string, got {value!r}")
             changes[key] = value
+        if "speed_scale" in changes:
+            check_scale(changes["speed_scale"], self.name)
         if changes.get("gripper_kind", self.gripper_kind) not in ("apply_effort", "gripper_command"):
             raise ConfigError(f"driver {self.name!r}: gripper_kind must be apply_effort or gripper_command")
         return dataclasses.replace(self, **changes)

@@ -127,3 +127,11 @@ def test_check_path_reports_what_a_hand_timed_trajectory_breaks():
     bad = TimedPath(("head_pan_joint",), np.array([0.0, 0.5]), np.array([[0.0], [-1.571]]), np.zeros((2, 1)))
     (why,) = check_path(bad, lim, 0.5)
     assert "head_pan_joint" in why
+
+
+def test_the_speed_scale_is_a_driver_parameter_checked_when_the_run_is_read():
+    assert HSR_INTERFACE.speed_scale == DEFAULT_SPEED_SCALE
+    assert HSR_INTERFACE.with_overrides({"speed_scale": 0.8}).speed_scale == 0.8
+    for bad in (0, 1.2, "slow"):
+        with pytest.raises(ConfigError, match="speed_scale"):
+            FETCH_INTERFACE.with_overrides({"speed_scale": bad})
