@@ -1,0 +1,159 @@
+"""The real ``hsr`` and ``fetch`` drivers (``bedtask run trees/bed_making.yaml``) against an independent stand-in
+robot (:mod:`tests.ros.standin`: its own controllers, written from the interfaces and the real controllers'
+documented behaviour, not from ``drivers/ros/bridge``), checked from the goals the stand-in received:
+
+(a) every trajectory point within the URDF's position and velocity limits, (b) no ``header.stamp`` in the past,
+(c) the closed fingertips never below the bed top, (d) after an injected fault (an aborted arm goal, a silent arm
+controller, a camera that stops): exit 1 with one error line, no goal after the fault but cancels and a gripper
+opening, and only true rows in ``results.jsonl``.
+
+The stand-in has no top camera (coverage is not measured: the rows' coverage is ``null``), no reset service (the
+operator confirms on ``/bedtask/operator_ready``, which the stand-in publishes once a second) and the ``image``
+checker of the tree reads its head camera.  Strategy ``random``: a blanket pixel of the synthetic image.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+
+from tests.ros.standin import check as standin_check  # noqa: E402
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900), pytest.mark.usefixtures("cores_to_ourselves")]
+
+BEDTASK = str(Path(sys.executable).with_name("bedtask"))
+NODE = REPO / "tests/ros/standin/node.py"
+#: short limits, so that a fault ends the run in seconds
+FAST = {"connect": 10, "sensor": 3, "action_slack": 4}
+#: the bed in the map frame, where the robot starts, and an odom frame a little off the map's
+BED_POSE, START, MAP_ODOM = [0.0, 0.0, 0.0], [0.0, -1.3, 1.5708], [0.05, -0.03, 0.02]
+
+
+def task_file(tmp: Path, robot: str) -> Path:
+    """trees/bed_making.yaml with the driver's short timeouts (``run: drivers: ROBOT: timeouts``)."""
+    doc = yaml.safe_load((REPO / "trees/bed_making.yaml").read_text())
+    doc["run"]["drivers"] = {robot: {"timeouts": FAST}}
+    path = tmp / "bed_making.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+@contextlib.contextmanager
+def standin(env: dict, tmp: Path, robot: str, fault: dict | None = None, **extra):
+    """The stand-in node on the test's master until the block ends; yields its record's path.  ``extra``: more
+    of the node's config (``taut_after``)."""
+    record = tmp / f"standin-{robot}.jsonl"
+    record.write_text("")
+    cfg = {"robot": robot, "record": str(record), "bed_pose": BED_POSE, "start": START, "map_odom": MAP_ODOM,
+           "fault": fault or {}, **extra}
+    (tmp / "standin.json").write_text(json.dumps(cfg))
+    log = tmp / f"standin-{robot}.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, str(NODE), "--config", str(tmp / "standin.json")], cwd=REPO,
+                                env=dict(env), stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while "standin serving" not in log.read_text():
+            assert proc.poll() is None, f"the stand-in exited: {log.read_text()[-3000:]}"
+            assert time.monotonic() < deadline, f"the stand-in did not start: {log.read_text()[-3000:]}"
+            time.sleep(0.2)
+        time.sleep(1.0)  # the first joint_states, tf and images
+        yield record
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def run_task(env: dict, tmp: Path, robot: str, max_wall: float) -> subprocess.CompletedProcess:
+    out = tmp / "run"
+    return subprocess.run([BEDTASK, "run", str(task_file(tmp, robot)), "--driver", robot, "--strategy", "random",
+                           "--rollouts", "1", "--seed", "1", "--max-wall", str(max_wall), "--out", str(out),
+                           "--quiet", "--overwrite"], cwd=REPO, env={**env, "MUJOCO_GL": "egl"},
+                          stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=max_wall + 240)
+
+
+def rows(tmp: Path) -> list[dict]:
+    path = tmp / "run" / "results.jsonl"
+    return [json.loads(x) for x in path.read_text().splitlines()] if path.exists() else []
+
+
+@pytest.fixture(scope="module", params=["hsr", "hsr-taut", "fetch"])
+def clean_rollout(request, roscore_module, tmp_path_factory):
+    """One rollout of the paper's tree on the stand-in, no fault: ``(robot, run, rows, violations)``; the
+    violations are also written to ``violations.json`` next to the record.  ``hsr-taut``: the HSR's wrist reads
+    10 N once the held cloth has been pulled 12 cm, so that the driver stops the pull and lowers from there."""
+    robot, _, variant = request.param.partition("-")
+    tmp = tmp_path_factory.mktemp(f"standin-{request.param}")
+    with standin(roscore_module, tmp, robot, taut_after=0.12 if variant == "taut" else 0.0) as record:
+        proc = run_task(roscore_module, tmp, robot, max_wall=300)
+    violations = standin_check.check(record, robot)
+    standin_check.write(violations, tmp / "violations.json")
+    return robot, proc, rows(tmp), violations
+
+
+def test_the_rollout_runs_through(clean_rollout):
+    robot, proc, recs, v = clean_rollout
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr
+    (rec,) = recs
+    assert rec["robot"] == robot and rec["status"] == "success", rec
+    assert rec["grasps"] >= 1 and v["goals"] > 5
+    assert rec["coverage_start"] is None  # no top camera on the stand-in: coverage not measured
+
+
+def test_no_goal_past_the_urdf_position_or_velocity_limits(clean_rollout):
+    robot, _, _, v = clean_rollout
+    assert v["unknown_joints"] == [] and v["rejected"] == [], (v["unknown_joints"], v["rejected"])
+    assert v["position"] == [], v["position"][:5]
+    assert v["velocity"] == [], standin_check.worst(v["velocity"], "speed")
+    assert v["velocity_field"] == [], standin_check.worst(v["velocity_field"], "velocity")
+
+
+def test_no_trajectory_stamp_in_the_past(clean_rollout):
+    _, _, _, v = clean_rollout
+    assert v["stamp"] == [], v["stamp"][:5]
+
+
+def test_the_closed_fingertips_never_go_below_the_bed_top(clean_rollout):
+    _, _, _, v = clean_rollout
+    assert v["fingertip"] == [], v["fingertip"][:5]
+
+
+@pytest.mark.parametrize("robot,fault", [("hsr", "arm_abort"), ("hsr", "arm_silent"), ("hsr", "camera_stop"),
+                                         ("fetch", "arm_abort")])
+def test_a_fault_mid_grasp_stops_the_run_truthfully(roscore, tmp_path, robot, fault):
+    """The fault takes effect at the first grasp (the arm's: on the pull's goal; the camera's: once the robot
+    looks at the bed again).  The run exits 1 with one error line; after the fault the driver sends nothing but
+    cancels and a gripper opening, cancels what was running, and the rollout's row says ``fault``."""
+    with standin(roscore, tmp_path, robot, {"kind": fault, "trigger": "grasp"}) as record:
+        proc = run_task(roscore, tmp_path, robot, max_wall=200)
+    v = standin_check.check(record, robot)
+    standin_check.write(v, tmp_path / "violations.json")
+    assert v["fault"] is not None, "the fault never took effect (no grasp?)\n" + proc.stderr[-2000:]
+    assert proc.returncode == 1, (proc.returncode, proc.stderr[-3000:])
+    errors = [x for x in proc.stderr.splitlines() if x.startswith("error")]
+    assert len(errors) == 1 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert v["after_fault"] == [], v["after_fault"]
+    assert v["not_cancelled"] == [], (v["running_at_fault"], v["not_cancelled"])
+    (rec,) = rows(tmp_path)
+    assert rec["status"] == "fault" and rec["fault"] and "\n" not in rec["fault"]["message"], rec
+    attempts = rec["attempts"]
+    assert attempts and attempts[-1]["status"] == "fault", attempts
+    assert all(a["status"] != "fault" for a in attempts[:-1]), attempts
+    assert not any(a.get("failure_reason") == "no_pick_point" for a in attempts), attempts
