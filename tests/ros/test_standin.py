@@ -93,7 +93,9 @@ def rows(tmp: Path) -> list[dict]:
     return [json.loads(x) for x in path.read_text().splitlines()] if path.exists() else []
 
 
-@pytest.fixture(scope="module", params=["hsr", "hsr-taut", "fetch"])
+# the HSR with the pull stopped on force (its pull, its force stop and the lowering: every HSR motion) and the
+# Fetch; a plain HSR rollout adds nothing these two do not check, and each costs about two minutes
+@pytest.fixture(scope="module", params=["hsr-taut", "fetch"])
 def clean_rollout(request, roscore_module, tmp_path_factory):
     """One rollout of the paper's tree on the stand-in, no fault: ``(robot, run, rows, violations)``; the
     violations are also written to ``violations.json`` next to the record.  ``hsr-taut``: the HSR's wrist reads
