@@ -413,8 +413,9 @@ def test_fault_injection_run_killed_and_resumed_twice_records_every_rollout_once
     script.write_text(SCRIPT.format(tests=str(ROOT / "tests")))
     out = tmp_path / "out"
     n = 100
+    # --on-fault next: a faulted rollout is recorded as such and the run goes on (the default stops the run)
     argv = [sys.executable, str(script), "run", str(STUB), "--driver", "faulty-stub", "--rollouts", str(n),
-            "--seed", "1000", "--out", str(out), "--quiet"]
+            "--seed", "1000", "--out", str(out), "--quiet", "--on-fault", "next"]
     rnd = random.Random(22)
     stderr = []
     for k, (lo, hi) in enumerate([(5, 35), (45, 75)]):
@@ -439,16 +440,16 @@ def test_fault_injection_run_killed_and_resumed_twice_records_every_rollout_once
     assert sorted(r["rollout"] for r in recs) == list(range(n))  # each exactly once
     for r in recs:
         assert bedrun.record_problem(r) is None and r["seed"] == 1000 + r["rollout"] and r["robot"] == "faulty-stub"
-        assert r["status"] in ("success", "failure", "max_ticks")
+        assert r["status"] in ("success", "failure", "max_ticks", "fault")
         assert r["ticks"] >= 1 and len(r["attempts"]) <= 6  # 4 on the bottom side, 2 on the top
     reasons = {a["failure_reason"] for r in recs for a in r["attempts"]} | {
-        (r.get("failure") or {}).get("reason") for r in recs}
+        (r.get("failure") or {}).get("reason") for r in recs} | {(r.get("fault") or {}).get("reason") for r in recs}
     assert {"driver_fault", "timeout", "grasp_slipped"} <= reasons, reasons
     # every record is the one an uninterrupted run gives for its seed
     ref_out = tmp_path / "ref"
     for r in rnd.sample(range(n), 8):
         task = load(STUB)
-        spec = resolve(task, Overrides(out=str(ref_out / str(r)), rollouts=1, seed=1000 + r))
+        spec = resolve(task, Overrides(out=str(ref_out / str(r)), rollouts=1, seed=1000 + r, on_fault="next"))
         (want,) = run_task(task, spec, driver=FaultyStub()).records
         got = next(x for x in recs if x["rollout"] == r)
         assert _no_wall({**got, "rollout": 0, "driver": "stub"}) == _no_wall(want), r
