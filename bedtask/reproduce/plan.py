@@ -204,11 +204,20 @@ class Reproduction:
                 and not (self.rgb_dir / "grasp.pt").is_file():
             raise ConfigError(f"the rgb experiment needs the RGB network {self.rgb_dir / 'grasp.pt'}: run the "
                               "learning experiment first (--experiments learning,rgb)")
+        prior = self._old_plan()  # read once for every check
         for r in self.runs():
-            self._check_run(r)
-        self._check_learning()
+            self._check_run(r, prior)
+        self._check_learning(prior)
 
-    def _check_learning(self) -> None:
+    @staticmethod
+    def _rerun_hint(prior: dict, unknown: str) -> str:
+        """What a refusal suggests: the command OUT was made with (``unknown`` if plan.json names none), or
+        another --out."""
+        made = prior.get("command")
+        return ("rerun with the options it was made with (" + (f"`{made}`" if made else unknown)
+                + "), or give another --out")
+
+    def _check_learning(self, prior: dict) -> None:
         """Refuse sizes of the learning experiment (frames, train and evaluate options) other than those its
         finished outputs in OUT were made with: they would be kept as they are, and the report would cite
         sizes they were not made with."""
@@ -216,30 +225,26 @@ class Reproduction:
             return
         made = [p for p in (self.eval_dir / "evaluation.json", self.rgb_dir / "grasp.pt", self.depth_dir / "grasp.pt")
                 if p.is_file()]
-        old = self._old_plan().get("sizes")
+        old = prior.get("sizes")
         if not made or not isinstance(old, dict):
             return
         new = asdict(self.sizes)
         for key, option in (("frames", "--frames"), ("train", "--train-args"), ("evaluate", "--evaluate-args")):
             if key in old and old[key] != new[key]:
-                cmd = self._old_plan().get("command")
-                hint = ("rerun with the options it was made with (" + (f"`{cmd}`" if cmd else "its sizes")
-                        + "), or give another --out")
+                hint = self._rerun_hint(prior, "its sizes")
                 raise ConfigError(f"{self.out} holds the learning experiment's {made[0].relative_to(self.out)} made "
                                   f"with {key} {json.dumps(old[key])}, not the {json.dumps(new[key])} these options "
                                   f"ask for ({option}, --quick): {hint} for the new sizes (finished outputs are "
                                   "never deleted)")
 
-    def _check_run(self, r: RunPlan) -> None:
+    def _check_run(self, r: RunPlan, prior: dict) -> None:
         from ..run import results_path
 
         out = self.out / r.dir
         res = results_path(out)
         if not res.is_file() or res.stat().st_size == 0:
             return
-        made = self._old_plan().get("command")
-        hint = ("rerun with the options it was made with (" + (f"`{made}`" if made else "the sizes of its runs")
-                + "), or give another --out")
+        hint = self._rerun_hint(prior, "the sizes of its runs")
         try:
             old = json.loads((out / "run.json").read_text(encoding="utf-8"))
             if not isinstance(old, dict):

@@ -57,10 +57,6 @@ class Summary:
         g["sides_covered"] += sum(1 for s in sides.values() if s.get("covered"))
         g["sides"] += len(sides)
 
-    @property
-    def rollouts(self) -> int:
-        return sum(g["rollouts"] for g in self.groups.values())
-
     def rows(self) -> list[dict]:
         return [{"strategy": strategy, "robot": robot, "blanket": blanket, "rollouts": g["rollouts"],
                  "faults": g["faults"], **{k: g[k].value() for k in STAT_KEYS}, "sides_covered": g["sides_covered"],
