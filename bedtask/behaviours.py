@@ -338,7 +338,7 @@ class SelectPickPoint(BedBehaviour):
 
     PARAMS = {
         "strategy": Param("str", None, "use this strategy instead of the run's", nullable=True,
-                          check=lambda v: None if v in STRATEGIES else str(STRATEGIES.unknown(v))),
+                          check=STRATEGIES.problem),
         "params": Param("mapping", None, "parameters of that strategy", nullable=True),
     }
     READS = {"observation": f"{NAMESPACE}/observation"}
@@ -565,7 +565,7 @@ class CheckCoverage(BedBehaviour):
 
     PARAMS = {
         "checker": Param("str", "image", "the coverage checker (see bedtask.checkers)",
-                         check=lambda v: None if v in CHECKERS else str(CHECKERS.unknown(v))),
+                         check=CHECKERS.problem),
         "threshold": Param("float", 0.9, "what passes: the near side's coverage for image/truth, the success "
                            "network's probability for learned (null: the checker's own default)",
                            check=between(0.0, 1.0), nullable=True),

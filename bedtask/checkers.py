@@ -4,7 +4,7 @@ After every grasp-and-pull the robot decides whether the half of the bed it
 stands at is done.  The paper trained a second network for this; a
 :class:`CoverageChecker` is the pluggable decision, used by the behaviour
 :class:`~bedtask.behaviours.CheckCoverage` and registered by name in
-:data:`CHECKERS`:
+:data:`CHECKERS` (other packages add theirs through the ``bedtask.checkers`` entry-point group):
 
 =======  ======================================================================
 name     decision
@@ -35,7 +35,7 @@ import numpy as np
 from .coverage import SHEET_HSV, image_coverage
 from .errors import ConfigError
 from .geometry import half_top_corners, project
-from .nodespec import Param, described
+from .nodespec import Param, described, params_problem
 from .pickpoints._common import check_int, integer
 from .pickpoints.base import depth_problem
 from .registry import Registry
@@ -243,8 +243,16 @@ class LearnedChecker(CoverageChecker):
         return f"LearnedChecker(model={str(self.model_path)!r}, threshold={self.threshold}, threads={self.threads})"
 
 
-#: Coverage checkers by name.
-CHECKERS = Registry("coverage checker")
+def _checker_problem(obj) -> str | None:
+    """Why a loaded plug-in is not a checker: not a :class:`CoverageChecker` subclass, or bad ``PARAMS``."""
+    if not (isinstance(obj, type) and issubclass(obj, CoverageChecker)):
+        return f"is a {type(obj).__name__}, not a CoverageChecker subclass"
+    return params_problem(getattr(obj, "PARAMS", None), obj)
+
+
+#: Coverage checkers by name: the built-ins, the ``bedtask.checkers`` entry points (other packages'), any
+#: registered from code; ``package.module:Class`` names one too.
+CHECKERS = Registry("coverage checker", group="bedtask.checkers", check=_checker_problem)
 CHECKERS.register("image", ImageChecker)
 CHECKERS.register("truth", TruthChecker)
 CHECKERS.register("learned", LearnedChecker)

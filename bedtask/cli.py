@@ -602,6 +602,7 @@ def _nodes(args) -> int:
     from .pickpoints import STRATEGIES
     from .registry import DRIVERS, driver_capabilities
     from .trees import NODE_TYPES, markdown
+    from .trees.display import usable
 
     if args.markdown:
         if args.name and not args.section:
@@ -615,14 +616,14 @@ def _nodes(args) -> int:
     if args.section or args.name:
         raise ConfigError("--section and --name go with --markdown")
     print("node types:")
-    for name in NODE_TYPES.names():
+    for name in usable(NODE_TYPES):
         nt = NODE_TYPES.get(name)
         params = ", ".join(f"{p}={'REQUIRED' if s.required else s.default!r}" for p, s in nt.params.items())
         print(f"  {name:18s} {nt.kind:10s} {nt.summary()}")
         if params:
             print(f"  {'':18s} {'':10s} params: {params}")
-    print("pick-point strategies: " + ", ".join(STRATEGIES.names()))
-    print("coverage checkers:     " + ", ".join(CHECKERS.names()))
+    print("pick-point strategies: " + ", ".join(usable(STRATEGIES)))
+    print("coverage checkers:     " + ", ".join(usable(CHECKERS)))
     print("drivers (capabilities):")
     for name in DRIVERS.names():
         try:
@@ -630,7 +631,18 @@ def _nodes(args) -> int:
         except ConfigError as exc:
             caps = f"unavailable: {exc}"
         print(f"  {name:18s} {caps}")
+    _print_plugins({"strategy": STRATEGIES, "checker": CHECKERS, "node type": NODE_TYPES})
     return 0
+
+
+def _print_plugins(registries: dict) -> None:
+    """The plug-ins of ``bedtask nodes``: each entry point with its distribution; a broken one in one line."""
+    rows = [(kind, *row) for kind, registry in registries.items() for row in registry.plugins()]
+    if not rows:
+        return
+    print("plug-ins (entry points of installed packages):")
+    for kind, name, dist, problem in rows:
+        print(f"  broken: {problem}" if problem else f"  {kind:10s} {name:18s} {dist}")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -162,3 +162,30 @@ def declarations(cls: type) -> NodeDecl:
     """The ``PARAMS``, ``READS`` and ``WRITES`` of ``cls`` (empty where it declares none)."""
     return NodeDecl(dict(getattr(cls, "PARAMS", {})), dict(getattr(cls, "READS", {})),
                     dict(getattr(cls, "WRITES", {})))
+
+
+def params_problem(params: Any, constructor: Callable | None = None) -> str | None:
+    """Why ``params`` are not good ``PARAMS`` declarations (a plug-in's, checked when it is loaded), or ``None``:
+    they must map names to :class:`Param` specs, each a keyword argument of ``constructor`` (unless it takes
+    ``**kwargs`` or has no signature to read)."""
+    if params is None:
+        return None
+    if not isinstance(params, dict):
+        return f"declares PARAMS as {type(params).__name__}, not a mapping of names to Param"
+    for key, spec in params.items():
+        if not isinstance(key, str) or not isinstance(spec, Param):
+            return f"declares PARAMS[{key!r}] as {type(spec).__name__}, not a bedtask.nodespec.Param"
+    if constructor is None:
+        return None
+    import inspect
+
+    try:
+        sig = inspect.signature(constructor)
+    except (TypeError, ValueError):
+        return None
+    if any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
+        return None
+    missing = [k for k in params if k not in sig.parameters]
+    if missing:
+        return f"declares PARAMS {', '.join(map(repr, missing))} that its constructor does not take"
+    return None

@@ -12,7 +12,9 @@ learned    the paper's grasp network: a pick point found in the depth image
 =========  ===================================================================
 
 Each strategy is one module with one :class:`PickPointStrategy` subclass,
-registered below with a lazy ``"module:Class"`` entry.
+registered below with a lazy ``"module:Class"`` entry.  Other packages add theirs through the
+``bedtask.strategies`` entry-point group, and ``package.module:Class`` names one anywhere a name is taken
+(see :mod:`bedtask.registry`).
 
 Build one with :func:`make_strategy` (``name`` and YAML parameters); unknown
 names get "did you mean", unknown parameters list the accepted ones.
@@ -23,12 +25,22 @@ from __future__ import annotations
 from typing import Any
 
 from ..errors import ConfigError
+from ..nodespec import params_problem
 from ..registry import Registry
 from ..types import BedGeometry
 from .base import PickPointResult, PickPointStrategy, observation_problem
 
-#: Strategies by name.
-STRATEGIES = Registry("pick-point strategy")
+
+
+def _strategy_problem(obj) -> str | None:
+    """Why a loaded plug-in is not a strategy: not a :class:`PickPointStrategy` subclass, or bad ``PARAMS``."""
+    if not (isinstance(obj, type) and issubclass(obj, PickPointStrategy)):
+        return f"is a {type(obj).__name__}, not a PickPointStrategy subclass"
+    return params_problem(getattr(obj, "PARAMS", None), obj)
+
+
+#: Strategies by name: the built-ins below, the ``bedtask.strategies`` entry points, any registered from code.
+STRATEGIES = Registry("pick-point strategy", group="bedtask.strategies", check=_strategy_problem)
 STRATEGIES.register("oracle", "bedtask.pickpoints.oracle:OracleStrategy")
 STRATEGIES.register("random", "bedtask.pickpoints.random:RandomStrategy")
 STRATEGIES.register("analytic", "bedtask.pickpoints.analytic:AnalyticStrategy")

@@ -114,13 +114,18 @@ def _node_type_markdown(name: str) -> str:
 def node_types_markdown(names: list[str] | None = None) -> str:
     """Each node type (all, or ``names``): a heading, its summary and children, its parameters, its ports."""
     if names is None:
-        names = sorted(NODE_TYPES.names(), key=lambda n: (_KIND_ORDER.index(NODE_TYPES.get(n).kind), n))
+        names = sorted(usable(NODE_TYPES), key=lambda n: (_KIND_ORDER.index(NODE_TYPES.get(n).kind), n))
     return "\n".join(_node_type_markdown(n) for n in names)
+
+
+def usable(registry) -> list[str]:
+    """The names of ``registry`` that can be used (a broken plug-in is left out: ``bedtask nodes`` reports it)."""
+    return [n for n in registry.names() if registry.problem(n) is None]
 
 
 def _registry_markdown(registry, names: list[str] | None, heading: str) -> str:
     """Each entry of ``registry`` (all, or ``names``): its parameters' table (under a heading unless one)."""
-    names = registry.names() if names is None else names
+    names = usable(registry) if names is None else names
     out = []
     for name in names:
         table = params_table(getattr(registry.get(name), "PARAMS", None) or {})

@@ -4,19 +4,22 @@ A node type says what a YAML node of that ``type`` may hold (its declared parame
 kind: behaviour, composite, decorator or the ``Subtree`` include) and how to build its py_trees node.  The
 task's behaviours (:data:`bedtask.behaviours.BEHAVIOURS`) register themselves from their ``PARAMS`` /
 ``READS`` / ``WRITES`` (:func:`register_behaviour`); py_trees' composites, decorators and placeholders are
-registered here with the parameters their YAML form takes.
+registered here with the parameters their YAML form takes.  Other packages add node types through the
+``bedtask.nodes`` entry-point group (a :class:`NodeType`, or a behaviour class following the
+:class:`~bedtask.behaviours.BedBehaviour` conventions: :func:`node_type_of`), and a task file's ``type:``
+may name one as ``package.module:Name``.
 """
 
 from __future__ import annotations
 
 import inspect
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import py_trees
 
 from .. import behaviours as bh
-from ..nodespec import Param, at_least, declarations
+from ..nodespec import Param, at_least, declarations, params_problem
 from ..registry import Registry
 
 
@@ -54,8 +57,34 @@ class NodeType:
         return (self.doc.strip().splitlines() or [""])[0]
 
 
-#: Node types by name.  Register your own with :func:`register_behaviour` / :func:`register_node_type`.
-NODE_TYPES = Registry("node type")
+def _node_problem(obj) -> str | None:
+    """Why a loaded plug-in is not a node type: neither a :class:`NodeType` nor a behaviour class, or bad
+    ``PARAMS``, ``READS`` or ``WRITES``."""
+    if isinstance(obj, NodeType):
+        if obj.kind not in ("behaviour", "composite", "decorator"):
+            return f"has kind {obj.kind!r}, not behaviour, composite or decorator"
+        return params_problem(obj.params, obj.constructor)
+    if not (isinstance(obj, type) and issubclass(obj, bh.BedBehaviour)):
+        return f"is a {type(obj).__name__}, not a NodeType or a bedtask.behaviours.BedBehaviour subclass"
+    for ports in ("READS", "WRITES"):
+        value = getattr(obj, ports)
+        if not isinstance(value, dict) or not all(isinstance(k, str) and Param("key").problem(v) is None
+                                                  for k, v in value.items()):
+            return f"declares {ports} that are not a mapping of port names to blackboard keys ('/...')"
+    return params_problem(obj.PARAMS, obj)
+
+
+def node_type_of(name: str, obj) -> NodeType:
+    """The node type ``name`` for a loaded plug-in ``obj`` (checked by :func:`_node_problem`): a
+    :class:`NodeType` (renamed to ``name``) or a behaviour class (:func:`behaviour_type`)."""
+    if isinstance(obj, NodeType):
+        return obj if obj.name == name else replace(obj, name=name)
+    return behaviour_type(obj, name)
+
+
+#: Node types by name: the built-ins, the ``bedtask.nodes`` entry points, any registered from code with
+#: :func:`register_behaviour` / :func:`register_node_type`; ``package.module:Name`` names one too.
+NODE_TYPES = Registry("node type", group="bedtask.nodes", check=_node_problem, adapt=node_type_of)
 
 #: Keys every node accepts besides its parameters.
 RESERVED = ("type", "name", "children", "child", "blackboard", "doc")
@@ -71,17 +100,22 @@ def _doc(cls: type) -> str:
     return inspect.getdoc(cls) or ""
 
 
-def register_behaviour(cls: type, name: str | None = None) -> NodeType:
-    """Register a leaf behaviour class that follows the :class:`~bedtask.behaviours.BedBehaviour` conventions:
-    ``cls(name=..., keys=..., **params)`` with ``PARAMS``/``READS``/``WRITES`` declared."""
+def behaviour_type(cls: type, name: str | None = None) -> NodeType:
+    """The node type of a leaf behaviour class that follows the :class:`~bedtask.behaviours.BedBehaviour`
+    conventions: ``cls(name=..., keys=..., **params)`` with ``PARAMS``/``READS``/``WRITES`` declared."""
     decl = declarations(cls)
     writes = {**decl.writes, **getattr(cls, "COMMON_WRITES", {})}
 
     def build(name, params, keys, children):
         return cls(name=name, keys=keys or None, **params)
 
-    return register_node_type(NodeType(name or cls.__name__, "behaviour", build, decl.params, decl.reads, writes,
-                                       doc=_doc(cls), constructor=cls))
+    return NodeType(name or cls.__name__, "behaviour", build, decl.params, decl.reads, writes, doc=_doc(cls),
+                    constructor=cls)
+
+
+def register_behaviour(cls: type, name: str | None = None) -> NodeType:
+    """Register a leaf behaviour class (:func:`behaviour_type`) in :data:`NODE_TYPES`."""
+    return register_node_type(behaviour_type(cls, name))
 
 
 # --------------------------------------------------------------------------- py_trees' nodes, as YAML takes them

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from ..errors import ConfigError
 from ..nodespec import REQUIRED, Param
 from .errors import TreeError, joined, kind_of, suggest, type_of
 from .nodetypes import NODE_TYPES, NodeType
@@ -115,9 +116,10 @@ class Parser:
         tname = substitute(self.budget, raw["type"], scope, file, tline)
         if not isinstance(tname, str) or isinstance(tname, Unresolved):
             raise TreeError(f"'type' must be a node type name, got {kind_of(tname)}", file, tline)
-        if tname not in NODE_TYPES:
-            raise TreeError(str(NODE_TYPES.unknown(tname)), file, tline)
-        return NODE_TYPES.get(tname)
+        try:
+            return NODE_TYPES.get(tname)  # a registered name or package.module:Name
+        except ConfigError as exc:
+            raise TreeError(str(exc), file, tline) from None
 
     @staticmethod
     def check_keys(raw: YMap, nt: NodeType, scope: Scope) -> list[str]:

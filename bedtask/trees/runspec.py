@@ -198,13 +198,19 @@ def signature_params(factory: Callable) -> list[str] | None:
 
 
 def check_node_strategies(tree: TreeNode) -> None:
-    """Check the ``strategy`` and ``params`` of every ``SelectPickPoint`` that names its own strategy."""
+    """Check the ``strategy`` and ``params`` of every ``SelectPickPoint`` that names its own strategy, and the
+    ``params`` of every ``CheckCoverage``'s checker, against their declared ``PARAMS`` (built-in or plug-in)."""
+    from ..checkers import CHECKERS
+
     for node in tree.walk():
-        name = node.params.get("strategy") if node.type.name == "SelectPickPoint" else None
+        kind, registry, key = {"SelectPickPoint": ("strategy", _strategies(), "strategy"),
+                               "CheckCoverage": ("coverage checker", CHECKERS, "checker")
+                               }.get(node.type.name, (None, None, None))
+        name = node.params.get(key, "image" if key == "checker" else None) if kind else None
         if isinstance(name, str):
             params = node.params.get("params")
-            check_params("strategy", _strategies(), name, params if isinstance(params, dict) else None,
-                         getattr(params, "file", None) or node.file, node.line, build=True)
+            check_params(kind, registry, name, params if isinstance(params, dict) else None,
+                         getattr(params, "file", None) or node.file, node.line, build=kind == "strategy")
 
 
 def _strategies() -> Registry:
