@@ -26,8 +26,20 @@ from .types import (
 
 __version__ = "0.1.0"
 
+#: The run API (:mod:`bedtask.run.api`), imported when first used (it brings py_trees and the behaviours).
+_RUN_API = ("Attempt", "Rollout", "RunReport", "run_tree")
+
+
+def __getattr__(name: str):
+    if name in _RUN_API:
+        from .run import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'bedtask' has no attribute {name!r}")
+
+
 __all__ = [
-    "ActionFeedback", "ActionHandle", "ActionState", "BedGeometry", "BedtaskError", "CameraIntrinsics",
+    "ActionFeedback", "ActionHandle", "Attempt", "Rollout", "RunReport", "run_tree", "ActionState", "BedGeometry", "BedtaskError", "CameraIntrinsics",
     "ConfigError", "DriverError", "DriverFault", "DriverTimeout", "GraspMissed", "GraspResult", "GraspSlipped",
     "InvalidTarget", "Manipulator", "Observation", "PickPoint", "Pose", "Side", "TargetUnreachable",
     "check_driver", "wait",

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib.util
 import sys
 from pathlib import Path
 
@@ -61,28 +60,6 @@ def _add_workers(p: argparse.ArgumentParser, what: str) -> None:
     w.add_argument("--ray-address", metavar="ADDRESS",
                    help=f"run the {what} on the Ray cluster at ADDRESS (host:port of its head, or 'auto'; "
                         "an unreachable one is given up after $BEDTASK_RAY_CONNECT_TIMEOUT seconds, default 30)")
-
-
-def _engine(args, driver: str, strategy: str | None, tasks: int, note=None):
-    """The :class:`~bedtask.run.parallel.Engine` for ``tasks`` tasks on ``driver`` with ``strategy``, or ``None``
-    (they run in this process).  ``--workers`` is checked as every command checks it
-    (:func:`~bedtask.run.parallel.local_workers`: capped at the cores, with a note to ``note``)."""
-    from .pickpoints import STRATEGIES
-    from .registry import DRIVERS
-    from .run.parallel import Engine, check_parallel, default_workers, local_workers
-
-    local_workers(args.workers)  # a whole number of at least 1, or one line
-    driver_cls = DRIVERS.get(driver)
-    strategy_cls = STRATEGIES.get(strategy) if strategy is not None else None
-    if args.ray_address is not None:
-        check_parallel(driver, driver_cls, strategy or "", strategy_cls, 2)
-        return Engine(address=args.ray_address)
-    n = args.workers if args.workers is not None else min(default_workers(driver_cls, strategy_cls), tasks)
-    check_parallel(driver, driver_cls, strategy or "", strategy_cls, n)
-    if n > 1 and args.workers is None and importlib.util.find_spec("ray") is None:
-        return None  # Ray is not installed (pip install 'bedtask[dist]'): one after the other, here
-    n = local_workers(n, note)  # at most the cores, with a note
-    return Engine(workers=n) if n > 1 else None
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -333,30 +310,23 @@ def _key_values(items: list[str], option: str) -> dict | None:
 
 
 def _run(args) -> int:
-    from .run import Overrides, Progress, resolve, run_task, takes_blanket
+    from .run import default_out, run_tree
     from .trees import load
 
     task = load(args.file)
-    if task.tree is None:
-        raise ConfigError(f"{args.file}: has no 'tree:' to run (only sub-trees)")
-    spec = resolve(task, Overrides(driver=args.driver, strategy=args.strategy, blanket=args.blanket,
-                                   rollouts=args.rollouts, seed=args.seed, out=args.out, images=args.images,
-                                   max_ticks=args.max_ticks, tick_period=args.tick_period, max_wall=args.max_wall,
-                                   on_fault=args.on_fault, params=_key_values(args.param, "--param")))
-    progress = Progress(quiet=args.quiet)
-    if args.blanket is not None and not takes_blanket(spec.driver):
-        progress.message(f"note: --blanket applies to simulated drivers only; {spec.driver} ignores it")
-    engine = _engine(args, spec.driver, spec.strategy, spec.rollouts, note=_note)
-    with engine or contextlib.nullcontext():
-        result = run_task(task, spec, progress, engine=engine,
-                          existing="resume" if args.resume else "overwrite" if args.overwrite else "refuse",
-                          keep_records=False)  # the rows are in the files: memory stays flat however many
+    result = run_tree(task, driver=args.driver, strategy=args.strategy, blanket=args.blanket,
+                      rollouts=args.rollouts, seed=args.seed, out=args.out or default_out(task), images=args.images,
+                      max_ticks=args.max_ticks, tick_period=args.tick_period, max_wall=args.max_wall,
+                      on_fault=args.on_fault, params=_key_values(args.param, "--param"), workers=args.workers,
+                      ray_address=args.ray_address, note=_note, progress=not args.quiet,
+                      existing="resume" if args.resume else "overwrite" if args.overwrite else "refuse",
+                      keep_records=False)  # the rows are in the files: memory stays flat however many
     print(result.summary, end="")
     print(f"wrote {result.files['results']}, {result.files['timing']}, {result.files['ticks']}, "
           f"{result.files['summary']}"
-          + (f", {Path(spec.out) / 'images'}/" if spec.images else ""))
+          + (f", {result.out / 'images'}/" if (result.out / "images").is_dir() else ""))
     if result.interrupted:
-        print(f"interrupted: {result.rollouts} finished rollout(s) kept", file=sys.stderr)
+        print(f"interrupted: {result.count} finished rollout(s) kept", file=sys.stderr)
         return 130
     if result.fault is not None:
         return _fail(f"the robot faulted in rollout {result.fault['rollout']}: {result.fault['line']}", 1)

@@ -143,6 +143,17 @@ class Registry:
             self._entries[name] = entry
         return entry
 
+    def name_of(self, obj: Any) -> str:
+        """The name ``obj`` (a factory, e.g. a class) is registered under, else its ``package.module:Name`` (which
+        :meth:`get` takes too); nothing is imported."""
+        path = f"{getattr(obj, '__module__', '')}:{getattr(obj, '__qualname__', '')}"
+        self._discover()
+        for name, entry in self._entries.items():
+            value = entry.value if isinstance(entry, importlib.metadata.EntryPoint) else entry
+            if entry is obj or (isinstance(value, str) and value.replace(" ", "") == path):
+                return name
+        return path
+
     def problem(self, name: str) -> str | None:
         """Why ``name`` cannot be used (unknown, or it fails to load), or ``None``: :meth:`get` as a check."""
         try:

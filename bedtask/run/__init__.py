@@ -1,6 +1,7 @@
 """A task run: driver + strategy + tree from a task file, ticked rollout after rollout, logged and summarised.
 
-:func:`run_task` is what ``bedtask run`` calls:
+:func:`run_tree` (also ``bedtask.run_tree``; :mod:`bedtask.run.api`) is the documented call that runs a tree
+for N rollouts and returns the records as objects; ``bedtask run`` is built on it, and it on :func:`run_task`:
 
 1. resolve the run options (the file's ``run:`` section, then command-line overrides);
 2. build the driver (:func:`bedtask.registry.make_driver`; simulated drivers get
@@ -46,6 +47,7 @@ from .options import (
     WAIT_TICK_PERIOD,
     Overrides,
     build_driver,
+    default_out,
     describe,
     resolve,
     run_config,
@@ -66,9 +68,11 @@ from .records import (
 )
 from .runner import RunResult, clear_blackboard, run_task, start_rollout, stop_rollout
 from .summary import format_summary, summarise
+from .api import Attempt, Rollout, RunReport, engine_for, run_tree  # noqa: E402 - after the runner it wraps
 from .ticklog import TickLog, replay
 
 __all__ = [
+    "Attempt", "Rollout", "RunReport", "default_out", "engine_for", "run_tree",
     "ATTEMPTS_KEY", "CONFIG_KEYS", "COVERAGE_END_KEY", "COVERAGE_START_KEY", "EXISTING", "FAILURE_KEY",
     "WAIT_TICK_PERIOD", "LineFile", "Overrides", "Progress", "RunResult", "TickLog", "build_driver",
     "clear_blackboard", "describe", "format_summary", "read_results", "read_run", "read_timing", "record_problem",

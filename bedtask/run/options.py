@@ -87,8 +87,13 @@ def resolve(task: TaskFile, overrides: Overrides | None = None) -> RunSpec:
         spec.strategies = {**spec.strategies,
                            spec.strategy: {**spec.strategies.get(spec.strategy, {}), **overrides.params}}
     if spec.out is None:
-        spec.out = str(Path("runs") / Path(task.path).stem)
+        spec.out = default_out(task)
     return spec
+
+
+def default_out(task: TaskFile) -> str:
+    """The output folder of a run of ``task`` given none: the file's ``run: out``, else ``runs/<file name>``."""
+    return task.run.out or str(Path("runs") / Path(task.path).stem)
 
 
 def _option_error(spec: RunSpec, key: str, message: str) -> ConfigError:

@@ -134,13 +134,15 @@ def stop_after_fault(root: py_trees.behaviour.Behaviour, driver) -> None:
 
 def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, driver=None,
              on_rollout: Callable[[dict], None] | None = None, existing: str = "refuse",
-             engine: Engine | None = None, keep_records: bool = True) -> RunResult:
-    """Run ``spec.rollouts`` rollouts of ``task``'s tree; see :mod:`bedtask.run`.
+             engine: Engine | None = None, keep_records: bool = True, strategy=None) -> RunResult:
+    """Run ``spec.rollouts`` rollouts of ``task``'s tree; see :mod:`bedtask.run` (and :func:`bedtask.run_tree`,
+    the documented call around this one).
 
     ``engine`` runs the rollouts in worker processes (:class:`~bedtask.run.parallel.Engine`: a local Ray,
     or a Ray cluster); without one they run here, one after the other.  The rows are the same either way,
     written in rollout order.  ``driver`` may be given (already built) instead of being built from ``spec``
-    (then the rollouts run here).  ``existing`` says what
+    (then the rollouts run here), and ``strategy`` (a :class:`~bedtask.pickpoints.PickPointStrategy` instance,
+    set to the driver's bed and reach, run here and not closed) instead of ``spec.strategy``'s.  ``existing`` says what
     to do with an output folder that holds results: ``refuse`` (a ConfigError), ``resume`` (keep the
     rollouts recorded there, refusing another configuration, and run the rest), ``overwrite`` (delete them).
     A folder that holds anything but a run's own files (a dataset, a reproduction, files of the user's) is
@@ -177,7 +179,7 @@ def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, dr
             lock = lock_folder(out)
             prior = _prepare_out(out, files, config, existing, progress)  # (another run may have begun there)
         return _run(task, spec, progress, driver, out, files, config, prior, on_rollout,
-                    engine if own_driver else None, keep_records)
+                    engine if own_driver and strategy is None else None, keep_records, strategy)
     finally:
         if own_driver and driver is not None:
             driver.close()
@@ -186,12 +188,16 @@ def run_task(task: TaskFile, spec: RunSpec, progress: Progress | None = None, dr
 
 
 def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rollout, engine,
-         keep_records: bool = True) -> RunResult:
-    try:
-        strategy = make_strategy(spec.strategy, spec.strategies.get(spec.strategy, {}), bed=driver.bed,
-                                 robot_reach=driver.reach_beyond_centre)
-    except ConfigError as exc:
-        raise _option_error(spec, "strategy", str(exc)) from None
+         keep_records: bool = True, given=None) -> RunResult:
+    strategy = given
+    if given is None:
+        try:
+            strategy = make_strategy(spec.strategy, spec.strategies.get(spec.strategy, {}), bed=driver.bed,
+                                     robot_reach=driver.reach_beyond_centre)
+        except ConfigError as exc:
+            raise _option_error(spec, "strategy", str(exc)) from None
+    else:  # the caller's instance, set as make_strategy sets the strategies it builds
+        strategy.bed, strategy.robot_reach = driver.bed, float(driver.reach_beyond_centre)
     root = task.build()
     tree = py_trees.trees.BehaviourTree(root)
     images = ImageSink(out / "images") if spec.images else None
@@ -212,7 +218,8 @@ def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rol
     finally:
         run.close()
         tree.shutdown()
-        _close_strategy(strategy)
+        if given is None:  # the caller's own instance is the caller's to close
+            _close_strategy(strategy)
         progress.close(done=len(done) + run.kept)
     if not run.interrupted:
         sort_outputs(files)  # rollouts finished out of order before an interruption, resumed: in order again
