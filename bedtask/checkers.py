@@ -35,7 +35,7 @@ import numpy as np
 from .coverage import SHEET_HSV, image_coverage
 from .errors import ConfigError
 from .geometry import half_top_corners, project
-from .nodespec import Param, described, params_problem
+from .nodespec import Param, described, params_problem, what_is
 from .pickpoints._common import check_int, integer
 from .pickpoints.base import depth_problem
 from .registry import Registry
@@ -246,7 +246,7 @@ class LearnedChecker(CoverageChecker):
 def _checker_problem(obj) -> str | None:
     """Why a loaded plug-in is not a checker: not a :class:`CoverageChecker` subclass, or bad ``PARAMS``."""
     if not (isinstance(obj, type) and issubclass(obj, CoverageChecker)):
-        return f"is a {type(obj).__name__}, not a CoverageChecker subclass"
+        return f"is {what_is(obj)}, not a CoverageChecker subclass"
     return params_problem(getattr(obj, "PARAMS", None), obj)
 
 

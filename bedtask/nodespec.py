@@ -189,3 +189,8 @@ def params_problem(params: Any, constructor: Callable | None = None) -> str | No
     if missing:
         return f"declares PARAMS {', '.join(map(repr, missing))} that its constructor does not take"
     return None
+
+
+def what_is(obj: Any) -> str:
+    """``obj`` in words, for a plug-in of the wrong kind: ``"a class"`` or ``"a <type name>"``."""
+    return "a class" if isinstance(obj, type) else f"a {type(obj).__name__}"

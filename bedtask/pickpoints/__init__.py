@@ -25,7 +25,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..errors import ConfigError
-from ..nodespec import params_problem
+from ..nodespec import params_problem, what_is
 from ..registry import Registry
 from ..types import BedGeometry
 from .base import PickPointResult, PickPointStrategy, observation_problem
@@ -35,7 +35,7 @@ from .base import PickPointResult, PickPointStrategy, observation_problem
 def _strategy_problem(obj) -> str | None:
     """Why a loaded plug-in is not a strategy: not a :class:`PickPointStrategy` subclass, or bad ``PARAMS``."""
     if not (isinstance(obj, type) and issubclass(obj, PickPointStrategy)):
-        return f"is a {type(obj).__name__}, not a PickPointStrategy subclass"
+        return f"is {what_is(obj)}, not a PickPointStrategy subclass"
     return params_problem(getattr(obj, "PARAMS", None), obj)
 
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 import py_trees
 
 from .. import behaviours as bh
-from ..nodespec import Param, at_least, declarations, params_problem
+from ..nodespec import Param, at_least, declarations, params_problem, what_is
 from ..registry import Registry
 
 
@@ -65,7 +65,7 @@ def _node_problem(obj) -> str | None:
             return f"has kind {obj.kind!r}, not behaviour, composite or decorator"
         return params_problem(obj.params, obj.constructor)
     if not (isinstance(obj, type) and issubclass(obj, bh.BedBehaviour)):
-        return f"is a {type(obj).__name__}, not a NodeType or a bedtask.behaviours.BedBehaviour subclass"
+        return f"is {what_is(obj)}, not a NodeType or a bedtask.behaviours.BedBehaviour subclass"
     for ports in ("READS", "WRITES"):
         value = getattr(obj, ports)
         if not isinstance(value, dict) or not all(isinstance(k, str) and Param("key").problem(v) is None
