@@ -293,4 +293,4 @@ def test_the_example_plugin_installed_with_pip_runs_from_a_task_file_and_the_cli
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "(plug-in from bedtask-broken-plugin 0.2)" in r.stderr
     r = subprocess.run([str(py), "-m", "pytest", "-q", "-p", "no:cacheprovider", "-o", "addopts=", "-n", "0",
                         str(EXAMPLE / "tests")], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
-    assert r.returncode == 0 and " 5 passed" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0 and "5 passed" in r.stdout, r.stdout + r.stderr
