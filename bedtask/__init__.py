@@ -39,7 +39,8 @@ def __getattr__(name: str):
 
 
 __all__ = [
-    "ActionFeedback", "ActionHandle", "Attempt", "Rollout", "RunReport", "run_tree", "ActionState", "BedGeometry", "BedtaskError", "CameraIntrinsics",
+    "ActionFeedback", "ActionHandle", "Attempt", "Rollout", "RunReport", "run_tree",
+    "ActionState", "BedGeometry", "BedtaskError", "CameraIntrinsics",
     "ConfigError", "DriverError", "DriverFault", "DriverTimeout", "GraspMissed", "GraspResult", "GraspSlipped",
     "InvalidTarget", "Manipulator", "Observation", "PickPoint", "Pose", "Side", "TargetUnreachable",
     "check_driver", "wait",

@@ -141,8 +141,10 @@ def test_a_plugins_parameters_are_checked_at_their_line(plugmod):
     with pytest.raises(TreeError, match=r"t.yaml:15: coverage checker 'bedtask_plugmod:Check' has no parameter "
                                         r"'margin' \(accepted: threshold\)"):
         load("t.yaml", text=text)
-    text = _tree().replace("  strategy:", "  strategies:\n    bedtask_plugmod:Pick: {min_pixels: many}\n  strategy:")
-    with pytest.raises(TreeError, match=r"t.yaml:5: strategy 'bedtask_plugmod:Pick': parameter 'min_pixels' must be an integer"):
+    text = _tree().replace("  strategy:",
+                           "  strategies:\n    bedtask_plugmod:Pick: {min_pixels: many}\n  strategy:")
+    with pytest.raises(TreeError, match=r"t.yaml:5: strategy 'bedtask_plugmod:Pick': parameter 'min_pixels' must "
+                                        r"be an integer"):
         load("t.yaml", text=text)
 
 
@@ -207,6 +209,7 @@ def test_a_registry_reads_its_group_only_when_consulted_and_code_names_win(plugm
     reg = Registry("pick-point strategy", group="bedtask.strategies")
     reg.register("a", "bedtask.pickpoints.random:RandomStrategy")  # registered before the group is read: it wins
     import bedtask_plugmod
+
     from bedtask.pickpoints.random import RandomStrategy
 
     assert reg.names() == ["a", "b"]

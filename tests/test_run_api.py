@@ -74,7 +74,8 @@ def test_a_driver_instance_is_used_and_left_open():
 @pytest.mark.parametrize("kwargs, message", [
     ({"tree": 3}, "tree must be a task file's path, YAML text, a mapping or a TaskFile, got int"),
     ({"tree": "nowhere.yaml"}, "task file 'nowhere.yaml' not found"),
-    ({"strategy": AnalyticStrategy}, r"strategy must be a name or a PickPointStrategy instance \(AnalyticStrategy\(\)\)"),
+    ({"strategy": AnalyticStrategy},
+     r"strategy must be a name or a PickPointStrategy instance \(AnalyticStrategy\(\)\)"),
     ({"strategy": AnalyticStrategy(), "workers": 2}, "a strategy instance runs in this process"),
     ({"strategy": AnalyticStrategy(), "params": {"snap": 0}}, "params go with a strategy name"),
     ({"strategy": "analytc"}, "did you mean 'analytic'"),

@@ -31,7 +31,6 @@ from ..types import BedGeometry
 from .base import PickPointResult, PickPointStrategy, observation_problem
 
 
-
 def _strategy_problem(obj) -> str | None:
     """Why a loaded plug-in is not a strategy: not a :class:`PickPointStrategy` subclass, or bad ``PARAMS``."""
     if not (isinstance(obj, type) and issubclass(obj, PickPointStrategy)):

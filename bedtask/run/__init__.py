@@ -42,6 +42,7 @@ configuration a resumed run must match), :mod:`~bedtask.run.output` (the output 
 :mod:`~bedtask.run.runner` (:func:`run_task` and the rollout loop).
 """
 
+from .api import Attempt, Rollout, RunReport, engine_for, run_tree
 from .options import (
     CONFIG_KEYS,
     WAIT_TICK_PERIOD,
@@ -68,7 +69,6 @@ from .records import (
 )
 from .runner import RunResult, clear_blackboard, run_task, start_rollout, stop_rollout
 from .summary import format_summary, summarise
-from .api import Attempt, Rollout, RunReport, engine_for, run_tree  # noqa: E402 - after the runner it wraps
 from .ticklog import TickLog, replay
 
 __all__ = [
