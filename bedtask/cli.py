@@ -4,7 +4,7 @@
 
     bedtask run FILE [--driver NAME] [--strategy NAME] [--blanket NAME] [--rollouts N] [--seed S]
                      [--out DIR] [--images] [--max-ticks N] [--max-wall S] [--tick-period S]
-                     [--on-fault stop|next] [--resume | --overwrite] [--quiet]
+                     [--on-fault stop|next] [--resume | --overwrite] [--dry-run] [--quiet]
     bedtask validate FILE...
     bedtask test [FILE] --scenario SCENARIO... [--verbose]
     bedtask show FILE [--dot] [--ascii] [--wiring]
@@ -118,6 +118,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="a parameter of the run's strategy, over the file's run.strategies entry; repeatable; "
                         "VALUE is read as YAML (e.g. --param model=runs/train/grasp.pt --param snap=0)")
+    r.add_argument("--dry-run", action="store_true",
+                   help="a real robot's first run: observe, select pick points, plan and check every motion, and "
+                        "send nothing to the arm, head, base or gripper; each grasp's planned trajectories and a "
+                        "picture of it over the head image go to OUT/plans/ (the driver's dry_run: true)")
     r.add_argument("--quiet", action="store_true", help="no progress display")
     _add_workers(r, "rollouts")
 
@@ -343,6 +347,8 @@ def _run(args) -> int:
                                    rollouts=args.rollouts, seed=args.seed, out=args.out, images=args.images,
                                    max_ticks=args.max_ticks, tick_period=args.tick_period, max_wall=args.max_wall,
                                    on_fault=args.on_fault, params=_key_values(args.param, "--param")))
+    if args.dry_run:  # a driver parameter, as the file's run: drivers: NAME: {dry_run: true}
+        spec.drivers = {**spec.drivers, spec.driver: {**spec.drivers.get(spec.driver, {}), "dry_run": True}}
     progress = Progress(quiet=args.quiet)
     if args.blanket is not None and not takes_blanket(spec.driver):
         progress.message(f"note: --blanket applies to simulated drivers only; {spec.driver} ignores it")
@@ -354,7 +360,8 @@ def _run(args) -> int:
     print(result.summary, end="")
     print(f"wrote {result.files['results']}, {result.files['timing']}, {result.files['ticks']}, "
           f"{result.files['summary']}"
-          + (f", {Path(spec.out) / 'images'}/" if spec.images else ""))
+          + (f", {Path(spec.out) / 'images'}/" if spec.images else "")
+          + (f", {result.files['plans']}/" if "plans" in result.files else ""))
     if result.interrupted:
         print(f"interrupted: {result.rollouts} finished rollout(s) kept", file=sys.stderr)
         return 130

@@ -103,9 +103,25 @@ def takes_blanket(driver: str) -> bool:
     return BLANKET_PRESETS in driver_capabilities(driver)
 
 
+def dry_run(spec: RunSpec) -> bool:
+    """Whether ``spec`` asks its driver for a dry run (``--dry-run``, or the file's ``drivers: NAME: {dry_run:
+    true}``): everything planned, nothing sent to the robot."""
+    return bool(spec.drivers.get(spec.driver, {}).get("dry_run"))
+
+
 def build_driver(spec: RunSpec):
-    """The driver of ``spec``, with its parameters (and the blanket for a simulated one)."""
+    """The driver of ``spec``, with its parameters (and the blanket for a simulated one).  A dry run's driver
+    writes its plans into the run's ``plans/`` folder; a driver that takes no ``dry_run`` is refused."""
     params = dict(spec.drivers.get(spec.driver, {}))
+    if dry_run(spec):
+        import inspect
+
+        if "dry_run" not in inspect.signature(DRIVERS.get(spec.driver)).parameters:
+            raise ConfigError(f"dry run: driver {spec.driver!r} cannot dry-run (only a real robot's driver plans its "
+                              "motions without sending them; a simulated one moves nothing real: run it without "
+                              "--dry-run)")
+        if params["dry_run"] is True:
+            params["dry_run"] = str(Path(spec.out) / "plans")
     if takes_blanket(spec.driver):
         params.setdefault("blanket", spec.blanket)
     try:
@@ -178,6 +194,7 @@ def run_config(task: TaskFile, spec: RunSpec) -> dict:
         "rollouts": spec.rollouts, "seed": spec.seed, "max_ticks": spec.max_ticks, "max_wall": spec.max_wall,
         "tick_period": spec.tick_period, "images": spec.images,
         "driver_params": spec.drivers.get(spec.driver, {}), "strategy_params": spec.strategies.get(spec.strategy, {}),
+        "dry_run": dry_run(spec),
     }
     return json.loads(json.dumps(cfg))  # as it reads back from run.json
 

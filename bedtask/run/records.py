@@ -44,6 +44,9 @@ def _get(key: str, default: Any = None) -> Any:
 def _record(r: int, seed: int, spec: RunSpec, driver, strategy, blanket, status: str, ticks: int,
             wall: float) -> dict:
     attempts = list(_get(ATTEMPTS_KEY) or [])
+    dry = bool(getattr(driver, "dry_run", False))
+    if dry:
+        attempts = [_dry_attempt(a) for a in attempts]
     cov_start = _get(COVERAGE_START_KEY)
     fault = _get(FAULT_KEY) if status == "fault" else None
     # after a fault the robot is not asked for anything more: the coverage at the end only if the tree measured it
@@ -61,11 +64,40 @@ def _record(r: int, seed: int, spec: RunSpec, driver, strategy, blanket, status:
         "sides": _sides(attempts), "attempts": attempts,
         "robot_time": driver.robot_time, "wall_time": wall, "ticks": ticks,
     }
+    if dry:
+        rec.update(dry_run_counts(attempts))
     if failure:
         rec["failure"] = failure
     if fault:
         rec["fault"] = dict(fault)
     return _round(rec)
+
+
+def _dry_attempt(a: dict) -> dict:
+    """An attempt of a dry run as it was: a grasp-pull that ran is ``planned`` (nothing was sent: no grasp
+    started)."""
+    if a.get("outcome") != "success":
+        return a
+    return {**a, "outcome": "planned", "grasp_started": False}
+
+
+def dry_run_counts(attempts: list[dict]) -> dict:
+    """A dry run's row: ``dry_run``, and of its attempts the grasps ``planned`` and those ``refused`` by reason
+    (the grasp-pull failed: out of reach, an unsafe motion, ...); attempts without a pick point are neither."""
+    refused: dict[str, int] = {}
+    for a in attempts:
+        if a.get("outcome") == "failure" and a.get("pick_xyz") is not None and a.get("status") != "cancelled":
+            reason = str(a.get("failure_reason") or "unknown")
+            refused[reason] = refused.get(reason, 0) + 1
+    return {"dry_run": True, "planned": sum(1 for a in attempts if a.get("outcome") == "planned"),
+            "refused": dict(sorted(refused.items()))}
+
+
+def dry_run_text(planned: int, refused: dict[str, int]) -> str:
+    """``8 grasp(s) planned, 2 refused (unreachable 2)``."""
+    n = sum(refused.values())
+    why = ", ".join(f"{k} {v}" for k, v in refused.items())
+    return f"{planned} grasp(s) planned, {n} refused" + (f" ({why})" if why else "")
 
 
 def split_timing(rec: dict) -> tuple[dict, dict]:
@@ -166,6 +198,8 @@ def _rollout_line(rec: dict, total: int, wall: float | None = None) -> str:
     return (f"rollout {rec['rollout'] + 1}/{total} (seed {rec['seed']}): coverage {pct(rec['coverage_start'])} -> "
             f"{pct(rec['coverage_end'])}, {rec['grasps']} grasps ({sides}), {rec['status']}"
             + (f" ({fault_reason(rec['fault'])})" if isinstance(rec.get("fault"), dict) else "")
+            + (f", dry run: {dry_run_text(rec.get('planned', 0), rec.get('refused') or {})}"
+               if rec.get("dry_run") else "")
             + f", robot {rec['robot_time']:.0f} s" + (f", wall {wall:.1f} s" if wall is not None else ""))
 
 

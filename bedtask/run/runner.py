@@ -219,9 +219,14 @@ def _run(task, spec, progress, driver, out, files, config, prior: _Prior, on_rol
     everything = sorted(prior.records + run.records, key=lambda rec: rec["rollout"]) if keep_records else []
     timing = sorted(prior.timing + run.timing, key=lambda t: t["rollout"]) if keep_records else []
     count = len(done) + run.kept
-    title = (f"{Path(task.path).name}: {count} rollout(s)" + (" (interrupted)" if run.interrupted else "")
+    dry = bool(getattr(driver, "dry_run", False))
+    title = (f"{Path(task.path).name}: {count} rollout(s)" + (" (dry run)" if dry else "")
+             + (" (interrupted)" if run.interrupted else "")
              + (f" (stopped: the robot faulted in rollout {run.fault['rollout']})" if run.fault else ""))
     summary = format_summary(run.summary.rows(), title)
+    if dry:
+        files["plans"] = Path(getattr(driver, "plans_folder", None) or out / "plans")
+        summary += f"\n{run.summary.dry_run_line()}; each grasp's plan and picture in {files['plans']}/\n"
     write_atomic(files["summary"], summary)
     return RunResult(everything, out, run.interrupted, summary, files, resumed=len(done), timing=timing,
                      workers=engine.workers if engine is not None else 1, rollouts=count, fault=run.fault)

@@ -40,8 +40,15 @@ class Summary:
 
     def __init__(self) -> None:
         self.groups: dict[tuple, dict] = {}
+        #: a dry run's rows (``dry_run``): how many, their grasps planned and refused (by reason)
+        self.dry = {"rollouts": 0, "planned": 0, "refused": {}}
 
     def add(self, r: dict) -> None:
+        if r.get("dry_run"):
+            self.dry["rollouts"] += 1
+            self.dry["planned"] += int(r.get("planned") or 0)
+            for k, v in (r.get("refused") or {}).items():
+                self.dry["refused"][k] = self.dry["refused"].get(k, 0) + int(v)
         key = (r.get("strategy"), r.get("robot"), r.get("blanket"))
         g = self.groups.get(key)
         if g is None:
@@ -56,6 +63,15 @@ class Summary:
         sides = r.get("sides", {})
         g["sides_covered"] += sum(1 for s in sides.values() if s.get("covered"))
         g["sides"] += len(sides)
+
+    def dry_run_line(self) -> str | None:
+        """``dry run: nothing was sent to the robot; ...`` for dry-run rows, else ``None``."""
+        if not self.dry["rollouts"]:
+            return None
+        from .records import dry_run_text
+
+        return ("dry run: nothing was sent to the robot (the bed is as it was; grasps and coverage gains are "
+                f"none); {dry_run_text(self.dry['planned'], dict(sorted(self.dry['refused'].items())))}")
 
     def rows(self) -> list[dict]:
         return [{"strategy": strategy, "robot": robot, "blanket": blanket, "rollouts": g["rollouts"],

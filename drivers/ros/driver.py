@@ -24,6 +24,7 @@ naming it.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import select
 import sys
@@ -115,6 +116,23 @@ class Motion:
         return cls(**values)
 
 
+def _records_grasp(start):
+    """Decorator of ``start_grasp_pull``: in a dry run, open the grasp's plan before anything is planned
+    (:mod:`drivers.ros.dryrun`), and write it when the grasp is refused before its action starts."""
+    @functools.wraps(start)
+    def wrapper(self, grasp_point, target):
+        if self._dry is None:
+            return start(self, grasp_point, target)
+        self._dry.begin_grasp(grasp_point, target)
+        try:
+            return start(self, grasp_point, target)
+        except DriverError as exc:
+            self._dry.end_grasp(exc)
+            raise
+
+    return wrapper
+
+
 def _smoothstep_inverse(y: np.ndarray) -> np.ndarray:
     """The inverse of ``3s^2 - 2s^3`` on [0, 1]: the time fraction at which a smooth segment covers ``y``."""
     y = np.clip(y, 0.0, 1.0)
@@ -183,6 +201,9 @@ class RosManipulator(Manipulator):
         :class:`Motion` settings (speeds, heights, the stop force).
     standoff:
         distance (m) from the bed's long edge to the base frame's origin at a side.
+    dry_run:
+        plan and check every motion but send none (:mod:`drivers.ros.dryrun`): ``True`` writes the plans into
+        ``plans/`` (``bedtask run --dry-run``: the run's out folder's), a path into that folder.
     any :class:`~drivers.ros.robots.RobotInterface` field:
         a topic, action or frame name (``camera_rgb: /my_robot/rgb``), or ``timeouts: {sensor: 3}``.
     """
@@ -198,7 +219,7 @@ class RosManipulator(Manipulator):
 
     def __init__(self, bed: BedGeometry | None = None, bed_pose=None, urdf: str | None = None,
                  motion: dict | None = None, standoff: float | None = None, node_name: str = "bedtask",
-                 **ros) -> None:
+                 dry_run: bool | str = False, **ros) -> None:
         super().__init__(bed)
         from .kinematics import ROBOT_KINEMATICS
 
@@ -230,6 +251,16 @@ class RosManipulator(Manipulator):
         self._open_due: float | None = None
         self._goals: list = []
         self._closed = False
+        #: the dry run's goal recorder and virtual state (:mod:`drivers.ros.dryrun`), ``None`` in a real run
+        self.dry_run = bool(dry_run)
+        self._dry = None
+        #: where a dry run writes its plans and pictures (``None`` in a real run)
+        self.plans_folder: Path | None = None
+        if dry_run:
+            from .dryrun import DryRun
+
+            self._dry = DryRun(self, "plans" if dry_run is True else dry_run)
+            self.plans_folder = self._dry.folder
         # connect everything now, so that a missing controller is found before the robot moves
         connect = timeouts.connect
         self.arm = self.t.action_client(self.iface.arm_action, m.FollowJointTrajectoryAction, connect)
@@ -289,6 +320,9 @@ class RosManipulator(Manipulator):
 
     def _timed(self, name: str, steps, on_cancel=None) -> ActionHandle:
         """An :class:`ActionHandle` whose robot time is ROS time from its first poll to its end."""
+        if self._dry is not None:
+            steps = self._dry.action(name, steps)
+
         def run():
             self._action_start = self.t.now()
             highest = 0.0
@@ -320,12 +354,16 @@ class RosManipulator(Manipulator):
 
     # -- goals --------------------------------------------------------------------------------
     def _send(self, client, goal, name: str):
+        if self._dry is not None:  # written down, not sent: a PlannedGoal stands in for the client
+            return self._dry.send(client, goal, name)
         client.send_goal(goal)
         self._goals.append(client)
         return client
 
     def _await(self, clients: list, names: list[str], duration: float, phase: str, progress=(0.0, 1.0)):
         """Yield until every goal of ``clients`` ends; a failed one is a DriverFault naming it and its error."""
+        if self._dry is not None:  # the planned goals end now, the virtual state at their end
+            return (yield from self._dry.await_(clients, names, duration, phase))
         t0_wall, t0 = time.monotonic(), self.t.now()
         limit = duration + self.iface.timeouts.action_slack
         next_check = t0_wall + 1.0
@@ -457,6 +495,8 @@ class RosManipulator(Manipulator):
 
     def _joints(self, fresh: bool = True) -> dict[str, float]:
         """The joint positions: from a joint_states message stamped now or later (``fresh``), or the latest."""
+        if self._dry is not None and self._dry.state is not None:
+            return dict(self._dry.state.joints)
         msg = self.t.wait_message(self.iface.joint_states, self._msgs.JointState, self._now() if fresh else None,
                                   self.iface.timeouts.sensor, keep=2)
         known = self._known_joints
@@ -467,7 +507,7 @@ class RosManipulator(Manipulator):
         the base's pose in the frame ``T_map_root``."""
         q = self._joints(fresh)
         if self.facts.planar_base:
-            T_map_base = self._T_map_base() if fresh else self.t.transform(
+            T_map_base = self._T_map_base() if fresh or self._dry is not None else self.t.transform(
                 self.iface.map_frame, self.iface.base_frame, None, self.iface.timeouts.sensor)
             T = np.linalg.inv(T_map_root) @ T_map_base
             q.update({"odom_x": float(T[0, 3]), "odom_y": float(T[1, 3]), "odom_t": math.atan2(T[1, 0], T[0, 0])})
@@ -475,6 +515,8 @@ class RosManipulator(Manipulator):
 
     def _T_map_base(self) -> np.ndarray:
         """The base's pose in the map frame now (tf stamped now or later: never the pose before a move)."""
+        if self._dry is not None and self._dry.state is not None:
+            return self._dry.state.T_map_base.copy()
         return self.t.transform(self.iface.map_frame, self.iface.base_frame, self._now(), self.iface.timeouts.sensor)
 
     def _T_base_bed(self) -> np.ndarray:
@@ -511,6 +553,8 @@ class RosManipulator(Manipulator):
         else:
             self._reset_operator(seed, side)
         self._mark_state()
+        if self._dry is not None:  # the virtual state starts where the robot really is
+            self._dry.begin_rollout(seed)
         from bedtask.manipulator import wait
 
         if service:
@@ -621,6 +665,7 @@ class RosManipulator(Manipulator):
         T_bed_base = np.linalg.inv(self._T_base_bed())
         return -1.0 if T_bed_base[1, 3] > 0 else 1.0
 
+    @_records_grasp
     def start_grasp_pull(self, grasp_point, target) -> ActionHandle:
         ws = self.workspace()
         p = ws.check(grasp_point, "grasp point")
@@ -808,7 +853,8 @@ class RosManipulator(Manipulator):
     def _tool_in_bed(self) -> np.ndarray:
         """Where the tool point is, from the latest joint_states and tf (no wait: the hand is about to open)."""
         q = self._joints(fresh=False)
-        T_map_base = self.t.transform(self.iface.map_frame, self.iface.base_frame, None, self.iface.timeouts.sensor)
+        T_map_base = self._T_map_base() if self._dry is not None else self.t.transform(
+            self.iface.map_frame, self.iface.base_frame, None, self.iface.timeouts.sensor)
         T_bed_base = np.linalg.inv(self.T_map_bed) @ T_map_base
         return (T_bed_base @ np.append(self.kin.fk(q)[:3, 3], 1.0))[:3]
 
@@ -899,8 +945,11 @@ class RosManipulator(Manipulator):
     def release(self) -> None:
         """Open the gripper now (a goal sent without waiting; safe at any time)."""
         try:
-            client, goal, _ = self._open_goal()
-            client.send_goal(goal)
+            client, goal, name = self._open_goal()
+            if self._dry is not None:
+                self._dry.send(client, goal, name, now=True)
+            else:
+                client.send_goal(goal)
         except Exception:  # noqa: BLE001 - releasing must never raise
             pass
 
@@ -938,8 +987,11 @@ class RosManipulator(Manipulator):
             raise DriverFault("the head camera is pointed at the bed only when the robot stands at a side")
         i = self.iface
         rgb, depth, intr, pose, info = self._capture(i.camera_rgb, i.camera_depth, i.camera_info, self._settled)
-        return Observation(rgb=rgb, depth=depth, intrinsics=intr, camera_pose=pose, robot=self.name,
-                           side=self._side, timestamp=self.robot_time, info=info)
+        obs = Observation(rgb=rgb, depth=depth, intrinsics=intr, camera_pose=pose, robot=self.name,
+                          side=self._side, timestamp=self.robot_time, info=info)
+        if self._dry is not None:
+            self._dry.observed(obs)  # the picture of the next grasp's plan is drawn over it
+        return obs
 
     def observe_top(self) -> Observation:
         if not self.top_ns:
