@@ -151,6 +151,8 @@ class DryRun:
         self._latest[id(client)] = planned
         if now:
             self._apply([planned])
+            if self.attempt is None:
+                self._write_moves()  # a release between actions (the end of a rollout, a fault) is kept too
         return planned
 
     def await_(self, clients: list, names: list[str], duration: float, phase: str):
@@ -196,6 +198,13 @@ class DryRun:
                 i = d.iface
                 value = i.finger_holding if closing else i.finger_open
                 st.joints.update({j: value for j in i.finger_joints})
+
+    def _write_moves(self) -> None:
+        if self.moves:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            write_atomic(self.folder / f"seed_{self.seed}_moves.json",
+                         json.dumps({"dry_run": True, "robot": self.driver.robot, "seed": self.seed,
+                                     "goals": self.moves}, indent=1) + "\n")
 
     def _T_map_odom(self) -> np.ndarray:
         d = self.driver
@@ -267,11 +276,7 @@ class DryRun:
             try:
                 return (yield from steps)
             finally:
-                if self.moves:
-                    self.folder.mkdir(parents=True, exist_ok=True)
-                    write_atomic(self.folder / f"seed_{self.seed}_moves.json",
-                                 json.dumps({"dry_run": True, "robot": self.driver.robot, "seed": self.seed,
-                                             "goals": self.moves}, indent=1) + "\n")
+                self._write_moves()
         try:
             result = yield from steps
         except DriverError as exc:
