@@ -4,7 +4,7 @@
 
     bedtask run FILE [--driver NAME] [--strategy NAME] [--blanket NAME] [--rollouts N] [--seed S]
                      [--out DIR] [--images] [--max-ticks N] [--max-wall S] [--tick-period S]
-                     [--on-fault stop|next] [--resume | --overwrite] [--quiet]
+                     [--on-fault stop|next] [--resume | --overwrite] [--dry-run] [--quiet]
     bedtask validate FILE...
     bedtask test [FILE] --scenario SCENARIO... [--verbose]
     bedtask show FILE [--dot] [--ascii] [--wiring]
@@ -95,6 +95,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="a parameter of the run's strategy, over the file's run.strategies entry; repeatable; "
                         "VALUE is read as YAML (e.g. --param model=runs/train/grasp.pt --param snap=0)")
+    r.add_argument("--dry-run", action="store_true",
+                   help="a real robot's first run: observe, select pick points, plan and check every motion, and "
+                        "send nothing to the arm, head, base or gripper; each grasp's planned trajectories and a "
+                        "picture of it over the head image go to OUT/plans/ (the driver's dry_run: true)")
     r.add_argument("--quiet", action="store_true", help="no progress display")
     _add_workers(r, "rollouts")
 
@@ -320,11 +324,12 @@ def _run(args) -> int:
                       on_fault=args.on_fault, params=_key_values(args.param, "--param"), workers=args.workers,
                       ray_address=args.ray_address, note=_note, progress=not args.quiet,
                       existing="resume" if args.resume else "overwrite" if args.overwrite else "refuse",
-                      keep_records=False)  # the rows are in the files: memory stays flat however many
+                      keep_records=False, dry_run=args.dry_run)  # the rows are in the files: memory stays flat however many
     print(result.summary, end="")
     print(f"wrote {result.files['results']}, {result.files['timing']}, {result.files['ticks']}, "
           f"{result.files['summary']}"
-          + (f", {result.out / 'images'}/" if (result.out / "images").is_dir() else ""))
+          + (f", {result.out / 'images'}/" if (result.out / "images").is_dir() else "")
+          + (f", {result.files['plans']}/" if "plans" in result.files else ""))
     if result.interrupted:
         print(f"interrupted: {result.count} finished rollout(s) kept", file=sys.stderr)
         return 130

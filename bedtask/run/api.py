@@ -115,7 +115,7 @@ def run_tree(tree: str | Path | Mapping | TaskFile, *, driver: str | Manipulator
              params: dict | None = None, images: bool | None = None, max_ticks: int | None = None,
              max_wall: float | None = None, tick_period: float | None = None, existing: str = "refuse",
              progress: Progress | bool = False, keep_records: bool = True,
-             note: Callable[[str], None] | None = None) -> RunReport:
+             note: Callable[[str], None] | None = None, dry_run: bool = False) -> RunReport:
     """Run ``tree`` for ``rollouts`` rollouts with ``driver`` and ``strategy``; see :mod:`bedtask.run.api`.
 
     ``driver``/``strategy``: a name or an instance (an instance runs here, in this process: ``workers`` more
@@ -123,7 +123,7 @@ def run_tree(tree: str | Path | Mapping | TaskFile, *, driver: str | Manipulator
     parameters (by name only), over the file's.  ``workers``/``ray_address``: as ``--workers`` /
     ``--ray-address`` (default: one per core for a simulated robot, else 1).  ``existing``: ``refuse``,
     ``resume`` or ``overwrite`` an output folder that holds a run.  ``progress``: ``True`` for the progress
-    display on stderr (or a :class:`~bedtask.run.Progress`).  Raises :class:`~bedtask.errors.ConfigError` for
+    display on stderr (or a :class:`~bedtask.run.Progress`).  ``dry_run``: as ``--dry-run`` (plan, send nothing).  Raises :class:`~bedtask.errors.ConfigError` for
     bad input (a task file's at its file:line) and :class:`~bedtask.errors.DriverError` for a robot that failed
     outside an action; a fault inside one is a rollout with status ``fault`` (:attr:`RunReport.fault`).
     """
@@ -138,7 +138,11 @@ def run_tree(tree: str | Path | Mapping | TaskFile, *, driver: str | Manipulator
         blanket=blanket, rollouts=rollouts, seed=seed, out=None if out is None else str(out), images=images,
         max_ticks=max_ticks, tick_period=tick_period, max_wall=max_wall, on_fault=on_fault, params=params))
     if isinstance(driver, Manipulator):
+        if dry_run:
+            raise ConfigError("dry_run goes with a driver name; build the driver instance with dry_run=True instead")
         spec.driver = DRIVERS.name_of(type(driver))
+    if dry_run:  # a driver parameter, as the file's run: drivers: NAME: {dry_run: true}
+        spec.drivers = {**spec.drivers, spec.driver: {**spec.drivers.get(spec.driver, {}), "dry_run": True}}
     if isinstance(strategy, PickPointStrategy):
         spec.strategy = STRATEGIES.name_of(type(strategy))
     if blanket is not None and not takes_blanket(spec.driver):
