@@ -324,7 +324,8 @@ def _run(args) -> int:
                       on_fault=args.on_fault, params=_key_values(args.param, "--param"), workers=args.workers,
                       ray_address=args.ray_address, note=_note, progress=not args.quiet,
                       existing="resume" if args.resume else "overwrite" if args.overwrite else "refuse",
-                      keep_records=False, dry_run=args.dry_run)  # the rows are in the files: memory stays flat however many
+                      dry_run=args.dry_run,
+                      keep_records=False)  # the rows are in the files: memory stays flat however many
     print(result.summary, end="")
     print(f"wrote {result.files['results']}, {result.files['timing']}, {result.files['ticks']}, "
           f"{result.files['summary']}"

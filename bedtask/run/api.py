@@ -123,7 +123,8 @@ def run_tree(tree: str | Path | Mapping | TaskFile, *, driver: str | Manipulator
     parameters (by name only), over the file's.  ``workers``/``ray_address``: as ``--workers`` /
     ``--ray-address`` (default: one per core for a simulated robot, else 1).  ``existing``: ``refuse``,
     ``resume`` or ``overwrite`` an output folder that holds a run.  ``progress``: ``True`` for the progress
-    display on stderr (or a :class:`~bedtask.run.Progress`).  ``dry_run``: as ``--dry-run`` (plan, send nothing).  Raises :class:`~bedtask.errors.ConfigError` for
+    display on stderr (or a :class:`~bedtask.run.Progress`).  ``dry_run``: as ``--dry-run`` (plan, send nothing).
+    Raises :class:`~bedtask.errors.ConfigError` for
     bad input (a task file's at its file:line) and :class:`~bedtask.errors.DriverError` for a robot that failed
     outside an action; a fault inside one is a rollout with status ``fault`` (:attr:`RunReport.fault`).
     """
