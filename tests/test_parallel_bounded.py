@@ -5,7 +5,6 @@ local Ray that goes with its parent, leaving no process and no session folder be
 
 from __future__ import annotations
 
-import argparse
 import io
 import itertools
 import json
@@ -260,7 +259,7 @@ def test_local_workers_checks_and_caps():
 
 
 def test_run_caps_workers_at_the_cores_with_a_note(tmp_path, capsys, monkeypatch):
-    import bedtask.run as run_pkg
+    import bedtask.run.api as run_api
 
     seen = {}
 
@@ -268,7 +267,7 @@ def test_run_caps_workers_at_the_cores_with_a_note(tmp_path, capsys, monkeypatch
         seen["workers"] = engine.workers
         raise ConfigError("stopped here")
 
-    monkeypatch.setattr(run_pkg, "run_task", fake_run_task)
+    monkeypatch.setattr(run_api, "run_task", fake_run_task)
     monkeypatch.setattr(Engine, "start", lambda self: None)
     assert main(["run", str(PAPER), "--driver", "sim-hsr", "--rollouts", "5", "--workers", "1000",
                  "--out", str(tmp_path / "o")]) == 2
@@ -315,11 +314,11 @@ def test_reproduce_checks_and_caps_workers_as_run_does(tmp_path, capsys, monkeyp
     assert seen and (seen[-1].workers if seen[-1] is not None else 1) == cores()
 
 
-def test_the_cli_engine_for_run_is_checked_before_anything_starts():
-    from bedtask.cli import _engine
+def test_the_engine_for_run_is_checked_before_anything_starts():
+    from bedtask.run.api import engine_for
 
     with pytest.raises(ConfigError, match="at least 1"):
-        _engine(argparse.Namespace(workers=0, ray_address=None), "stub", "human", 3)
+        engine_for("stub", "human", 3, workers=0)
 
 
 # -- 6. nothing left behind --------------------------------------------------------------------------------
