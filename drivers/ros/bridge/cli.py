@@ -31,8 +31,8 @@ def add_arguments(p) -> None:
     p.add_argument("--hold-speed", type=float, default=1.0,
                    help="at most this many times real time while the hand holds cloth (default 1)")
     p.add_argument("--fault", default="none",
-                   help="start with a fault: none, arm_silent, arm_abort, camera_stop, tf_stale "
-                        "(or publish one to /bedtask_sim/fault)")
+                   help="start with a fault: none, arm_silent, arm_abort, camera_stop, tf_stale; KIND@grasp waits "
+                        "for the hand's next closing (or publish one to /bedtask_sim/fault)")
     p.add_argument("--no-roscore", action="store_true", help="fail instead of starting roscore")
 
 
@@ -58,10 +58,13 @@ def _preflight(args) -> None:
         from drivers.sim.robots import SimRobot  # noqa: F401 - MuJoCo and the simulated robots import
     except ImportError as exc:
         raise ConfigError(f"bedtask ros-sim needs the simulation ({exc}): bash scripts/setup.sh --ros") from None
-    from .node import FAULTS
+    from .node import FAULTS, parse_fault
 
-    if args.fault not in FAULTS:
-        raise ConfigError(f"--fault {args.fault!r} is not one of {', '.join(FAULTS)}")
+    try:
+        parse_fault(args.fault)
+    except ValueError:
+        raise ConfigError(f"--fault {args.fault!r} is not one of {', '.join(FAULTS)} (each optionally "
+                          "KIND@grasp)") from None
     get_blanket(args.blanket)  # an unknown blanket is a ConfigError naming the presets
 
 

@@ -9,6 +9,10 @@ it; fixed: none); mimic joints follow ``multiplier * q[primary] + offset``.
 
 ``RobotModel(urdf_xml, planar_base=True)`` puts the HSR's virtual planar base joints above the URDF's
 root link: ``odom`` -> (``odom_x``, ``odom_y``, ``odom_t``) -> root, the root frame then being ``odom``.
+
+``RobotModel.limits``: each joint's URDF ``<limit>`` (``lower``/``upper`` for revolute and prismatic joints, ``None``
+for continuous ones; ``velocity``), read here too, so that the simulated controllers check goals against the URDF
+without the drivers' own reading of it (``drivers.ros.motion``).
 """
 
 from __future__ import annotations
@@ -53,6 +57,29 @@ class _Joint:
     origin: np.ndarray           # 4x4
     axis: np.ndarray             # unit 3-vector
     mimic: tuple[str, float, float] | None
+    limit: JointLimit | None = None
+
+
+@dataclass(frozen=True)
+class JointLimit:
+    """A joint's URDF ``<limit>``: position range (``None`` for a continuous joint) and speed (rad/s or m/s)."""
+
+    lower: float | None
+    upper: float | None
+    velocity: float | None
+
+
+def _limit(j: ET.Element) -> JointLimit | None:
+    lim = j.find("limit")
+    if lim is None or j.get("type") not in ("revolute", "prismatic", "continuous"):
+        return None
+    bounded = j.get("type") != "continuous"
+
+    def num(key: str) -> float | None:
+        text = lim.get(key)
+        return float(text) if text is not None else None
+
+    return JointLimit(num("lower") if bounded else None, num("upper") if bounded else None, num("velocity"))
 
 
 class RobotModel:
@@ -76,7 +103,7 @@ class RobotModel:
             mimic = (m.get("joint"), float(m.get("multiplier", 1.0)), float(m.get("offset", 0.0))) \
                 if m is not None else None
             joints.append(_Joint(j.get("name"), j.get("type"), j.find("parent").get("link"),
-                                 j.find("child").get("link"), pose, axis, mimic))
+                                 j.find("child").get("link"), pose, axis, mimic, _limit(j)))
         links = [lk.get("name") for lk in robot.findall("link")]
         children = {j.child for j in joints}
         roots = [lk for lk in links if lk not in children]
@@ -109,6 +136,11 @@ class RobotModel:
         """Names of the non-fixed, non-mimic joints (with the planar base joints first, if any)."""
         own = [j.name for j in self.joints if j.type not in ("fixed", "floating", "planar") and j.mimic is None]
         return (list(PLANAR_JOINTS) if self.planar_base else []) + own
+
+    @property
+    def limits(self) -> dict[str, JointLimit]:
+        """``{joint: JointLimit}`` for every joint whose URDF gives a ``<limit>`` (mimic joints included)."""
+        return {j.name: j.limit for j in self.joints if j.limit is not None}
 
     def _value(self, j: _Joint, q: Mapping[str, float]) -> float:
         if j.mimic is not None:

@@ -10,17 +10,32 @@ driver's inverse kinematics is not used here, so a test through the bridge is
 not circular.  Closing the hand pinches the cloth under the fingers as the
 direct simulated robots do; the same seed tosses the same blanket.
 
-It is as strict as the real controllers where a simulator could hide a mistake: a trajectory goal whose
-start has passed when it arrives (by more than one physics step) is refused with ``OLD_HEADER_TIMESTAMP``,
-where a joint_trajectory_controller would skip the points already due and jump (a stamp of 0 is "start
-now"); a ``GripperCommand``'s ``max_effort`` is the squeeze in newtons, and the pinched cloth slips once the
-pull exceeds what it holds.
+It is at least as strict as the real controllers where a simulator could hide a mistake
+(:mod:`drivers.ros.bridge.strict` says which check is the real controller's and which the bridge's own): a
+trajectory goal on joints that are not the controller's is refused with ``INVALID_JOINTS``; one whose times
+do not increase, whose points lie past the URDF's position limits, or whose declared or implied speeds exceed
+the URDF's velocity limits, with ``INVALID_GOAL``; one whose start has passed when it arrives (by more than one
+physics step) with ``OLD_HEADER_TIMESTAMP``, where a joint_trajectory_controller would skip the points already
+due and jump (a stamp of 0 is "start now").  A ``GripperCommand``'s ``max_effort`` is the squeeze in newtons,
+and the pinched cloth slips once the pull exceeds what it holds.
+
+Contact with the bed is a fault: while anything moves, the bridge checks its own coarse model of the robot
+(spheres at link frames, the base as a cylinder) against the mattress, allowing the blanket's thickness
+(:class:`~drivers.ros.bridge.strict.BedContact`).  On contact it stops the robot where it is, aborts every
+running trajectory and ``move_base`` goal with ``PATH_TOLERANCE_VIOLATED`` and the error string ``contact:
+<link> with the bed ...``, logs it, publishes it (latched) on ``/bedtask_sim/contact``, and refuses arm, base
+and ``move_base`` goals with the same code until the next reset (head and gripper goals still run, so that a
+driver can open the hand).
 
 It also serves what a simulator can and a real robot cannot: a top-down
 camera (``/bedtask_sim/top_camera``), a reset service that tosses the blanket
 from a seed (``/bedtask_sim/reset``), and faults injected on demand
-(``/bedtask_sim/fault``: ``arm_silent``, ``arm_abort``, ``camera_stop``,
-``tf_stale``, ``none``) for testing a driver's failure paths.
+(``/bedtask_sim/fault`` or ``--fault``: ``arm_silent``, ``arm_abort``, ``camera_stop``,
+``tf_stale``, ``none``) for testing a driver's failure paths.  A fault named ``KIND@grasp`` waits for the hand's
+next closing: the camera and tf then stop at once, the arm's faults take effect on the next arm goal (the pull).
+Each fault is published (latched) on ``/bedtask_sim/fault_active`` the moment it takes effect, and logged.  A lost
+master is not the bridge's to inject: a test kills its roscore (the bridge logs ``the hand closed`` at each
+grasp for it to time the kill).
 
 Time: the bridge publishes ``/clock`` and sets ``/use_sim_time``.  While
 nothing moves its clock follows the wall clock; while the robot moves it runs
@@ -49,19 +64,22 @@ from bedtask.types import Pose, Side
 from ..robots import INTERFACES
 from ..rosenv import require_ros
 from ..transport import matrix_quat, planar
+from .strict import PATH_TOLERANCE_VIOLATED, BedContact, check_trajectory
 
 #: the simulated robot's clock steps this much per loop iteration while something moves (s): the physics step
 STEP = 0.02
 FAULTS = ("none", "arm_silent", "arm_abort", "camera_stop", "tf_stale")
+#: a fault's trigger (``KIND@TRIGGER``): ``grasp``, the hand's next closing
+TRIGGERS = ("grasp",)
 TOP_NS = "/bedtask_sim/top_camera"
 RESET_SERVICE = "/bedtask_sim/reset"
 FAULT_TOPIC = "/bedtask_sim/fault"
+FAULT_ACTIVE_TOPIC = "/bedtask_sim/fault_active"
+CONTACT_TOPIC = "/bedtask_sim/contact"
 WRENCH_TOPIC = "/bedtask_sim/wrist_wrench"
 #: a short move's speed (m/s): the Fetch driving in to grasp and out again
 BASE_SPEED = 0.3
 _TRACE = os.environ.get("BEDTASK_SIM_TRACE")
-#: FollowJointTrajectoryResult error codes (ROS 1 control_msgs)
-INVALID_JOINTS, OLD_HEADER_TIMESTAMP, PATH_TOLERANCE_VIOLATED = -2, -3, -4
 #: a trajectory goal may start at most this far in the past when it is accepted (s): one physics step, by which
 #: this node's clock can be ahead of the /clock a driver last heard.  A later start is rejected: a
 #: joint_trajectory_controller would drop the points already past and jump to the first one still ahead
@@ -162,8 +180,7 @@ class SimBridge:
 
         if robot not in INTERFACES:
             raise ValueError(f"unknown robot {robot!r} (hsr, fetch)")
-        if fault not in FAULTS:
-            raise ValueError(f"unknown fault {fault!r} ({', '.join(FAULTS)})")
+        fault, pending = parse_fault(fault)
         self.robot = robot
         self.iface = INTERFACES[robot]
         self.facts = ROBOT_KINEMATICS[robot]
@@ -174,9 +191,14 @@ class SimBridge:
         self.T_map_odom = planar(*odom_offset)
         self.hold_speed = float(hold_speed)
         self.camera_period = 1.0 / camera_rate
-        self.fault = fault
+        self.fault, self.fault_pending = fault, pending
+        self.contact: str | None = None
         self.urdf = self.facts.urdf_xml()
         self.model = RobotModel(self.urdf, planar_base=False)
+        self.limits = self.model.limits
+        # a finger through the blanket's own layer is not the bed: its thickness, twice the cloth's radius
+        self.bed_contact = BedContact(robot, self.bed.length, self.bed.width, self.bed.height,
+                                      tolerance=2 * self.world.physics.cloth_radius)
         self.rospy, self.actionlib, self.tf2_ros = rospy, actionlib, tf2_ros
         self._lock = threading.Lock()
         self._requests: list = []
@@ -251,6 +273,8 @@ class SimBridge:
         # the HSR's wrist force-torque sensor; a Fetch has none, and the simulator offers one as a lab's add-on
         self.wrench_topic = i.wrist_wrench or WRENCH_TOPIC
         self.pub_wrench = rospy.Publisher(self.wrench_topic, m.WrenchStamped, queue_size=10)
+        self.pub_contact = rospy.Publisher(CONTACT_TOPIC, m.String, queue_size=10, latch=True)
+        self.pub_fault_active = rospy.Publisher(FAULT_ACTIVE_TOPIC, m.String, queue_size=10, latch=True)
         rospy.Subscriber(FAULT_TOPIC, m.String, self._on_fault, queue_size=10)
         rospy.Service(RESET_SERVICE, m.ResetWorld, self._on_reset)
 
@@ -272,9 +296,20 @@ class SimBridge:
             s.start()
 
     def _on_fault(self, msg) -> None:
-        if msg.data in FAULTS:
-            with self._lock:
-                self.fault = msg.data
+        try:
+            fault, pending = parse_fault(msg.data)
+        except ValueError as exc:
+            self.rospy.logwarn(f"bedtask_sim: {exc}")
+            return
+        with self._lock:
+            self.fault, self.fault_pending = fault, pending
+        if fault not in ("none", "arm_abort", "arm_silent"):
+            self._fault_active(fault)
+
+    def _fault_active(self, kind: str, detail: str = "") -> None:
+        """An injected fault takes effect now: log it and publish it (latched)."""
+        self.rospy.logwarn(f"bedtask_sim: fault {kind} takes effect{detail}")
+        self.pub_fault_active.publish(self.m.String(data=kind))
 
     def _on_reset(self, req):
         """The reset service (runs in a ROS thread): hand the request to the loop and wait for it."""
@@ -369,38 +404,48 @@ class SimBridge:
         if server.is_active():
             server.set_preempted()
 
+    def _own_joints(self, key: str) -> tuple[str, ...]:
+        i = self.iface
+        return {"arm": i.arm_joints, "head": i.head_joints, "base": i.base_joints, "hand": i.finger_joints}[key]
+
+    def _refuse(self, server, code: int, text: str) -> None:
+        self.rospy.logwarn(f"bedtask_sim: refused a goal ({code}): {text}")
+        server.set_aborted(self.m.FollowJointTrajectoryResult(error_code=code, error_string=text), text)
+
     def _start(self, key: str, server, goal) -> None:
         fault = self.fault
+        if self.contact is not None and key in ("arm", "base", "move_base"):
+            text = f"contact: {self.contact} (the robot stays stopped until the next reset)"
+            if key == "move_base":
+                server.set_aborted(self.m.MoveBaseResult(), text)
+            else:
+                self._refuse(server, PATH_TOLERANCE_VIOLATED, text)
+            return
         if key in ("arm", "head", "base", "hand"):
             traj = goal.trajectory
             names = list(traj.joint_names)
-            known = set(self.q) | set(self.iface.base_joints)
-            unknown = [n for n in names if n not in known]
-            if unknown or not traj.points:
-                result = self.m.FollowJointTrajectoryResult(error_code=INVALID_JOINTS,
-                                                            error_string=f"unknown joints {unknown}" if unknown
-                                                            else "empty trajectory")
-                server.set_aborted(result)
-                return
-            if key == "arm" and fault == "arm_abort":
-                server.set_aborted(self.m.FollowJointTrajectoryResult(error_code=PATH_TOLERANCE_VIOLATED,
-                                                                      error_string="emergency stop pressed"))
-                return
+            own = self._own_joints(key)
             stamp = traj.header.stamp.to_sec()
             # stamp 0 is "start now", as joint_trajectory_controller defines it
             start = stamp if stamp > 0 else self.clock
             times = np.array([p.time_from_start.to_sec() for p in traj.points])
-            late = self.clock - start
-            if late > LATE_START_TOLERANCE:
-                past = int(np.sum(times <= late + 1e-9))
-                server.set_aborted(self.m.FollowJointTrajectoryResult(
-                    error_code=OLD_HEADER_TIMESTAMP,
-                    error_string=f"the trajectory starts {late:.3f} s in the past ({past} of its {len(times)} "
-                                 "point(s) already due): a joint_trajectory_controller would skip what is due and "
-                                 "hurry to the next point"))
-                return
-            points = np.array([list(p.positions) for p in traj.points], float)
             begin = np.array([self._joint(n) for n in names])
+            refused = check_trajectory(names, own, times, [list(p.positions) for p in traj.points],
+                                       [list(p.velocities) for p in traj.points], dict(zip(names, begin, strict=True)),
+                                       start, self.clock, self.limits, LATE_START_TOLERANCE)
+            if refused is not None:
+                self._refuse(server, *refused)
+                return
+            if not traj.points:  # empty: "stop here", as joint_trajectory_controller takes it
+                server.set_succeeded(self.m.FollowJointTrajectoryResult(error_code=0))
+                return
+            if key == "arm" and fault == "arm_abort":
+                self._fault_active("arm_abort", ": the arm goal aborts")
+                self._refuse(server, PATH_TOLERANCE_VIOLATED, "emergency stop pressed")
+                return
+            if key == "arm" and fault == "arm_silent":
+                self._fault_active("arm_silent", ": the arm goal is accepted and never moves nor ends")
+            points = np.array([list(p.positions) for p in traj.points], float)
             self.rospy.logdebug(f"bedtask_sim: {key} goal: start {start - self.clock:+.3f} s from now, "
                                 f"{len(points)} points over {times[-1]:.2f} s, first point "
                                 f"{np.max(np.abs(points[0] - begin)):.3f} from the current positions")
@@ -460,6 +505,10 @@ class SimBridge:
                         self.base[list(self.iface.base_joints).index(n)] = v
                     else:
                         self.q[n] = float(v)
+        if self.contact is None and self.motions:
+            found = self.bed_contact.contacts(self.model, self.q, self._bed_from_base(np.eye(4)))
+            if found:
+                self._on_contact(found[0])
         self._hand_step()
         for mo in list(self.motions):
             if self.clock >= mo.end and not mo.silent:
@@ -473,6 +522,23 @@ class SimBridge:
                         mo.server.set_succeeded(self.m.MoveBaseResult())
                     else:
                         mo.server.set_succeeded(self.m.FollowJointTrajectoryResult(error_code=0))
+
+    def _on_contact(self, what: str) -> None:
+        """The robot touches the bed: stop it where it is, abort every running motion, latch and report it."""
+        self.contact = what
+        text = f"contact: {what}"
+        self.rospy.logerr(f"bedtask_sim: {text}")
+        self.pub_contact.publish(self.m.String(data=text))
+        stopped = {id(mo.server) for mo in self.motions}
+        self.motions.clear()
+        self._publish_state(force=True)
+        for key, server in self.servers.items():
+            if id(server) in stopped and server.is_active():
+                if key == "move_base":
+                    server.set_aborted(self.m.MoveBaseResult(), text)
+                else:
+                    server.set_aborted(self.m.FollowJointTrajectoryResult(error_code=PATH_TOLERANCE_VIOLATED,
+                                                                          error_string=text), text)
 
     # -- the hand and the cloth ------------------------------------------------------------
     def _hand_trajectory_begins(self, mo: Trajectory) -> None:
@@ -523,6 +589,11 @@ class SimBridge:
         except GraspMissed:
             verts = []
         g = w.grasp
+        self.rospy.loginfo(f"bedtask_sim: the hand closed ({'on cloth' if verts else 'on nothing'})")
+        if self.fault_pending != "none":
+            self.fault, self.fault_pending = self.fault_pending, "none"
+            if self.fault in ("camera_stop", "tf_stale"):
+                self._fault_active(self.fault, " at the grasp")
         h.closed, h.held, h.held_time = True, verts, 0.0
         h.slip_at = u_slip_at if (g.enabled and u_slip < g.slip_prob) else None
         if verts:
@@ -595,6 +666,11 @@ class SimBridge:
                     if server.is_active():
                         self._preempt(key, server)
                 self.motions.clear()
+                if self.bed_contact.deepest:
+                    self.rospy.loginfo(f"bedtask_sim: closest to the bed since the last reset (m into it; "
+                                       f"tolerance {self.bed_contact.tolerance:g}): {self.bed_contact.closest()}")
+                self.bed_contact.deepest.clear()
+                self.contact = None
                 self._let_go()
                 self.hand = Hand()
                 self.world.abort_grasp(settle=False)
@@ -699,6 +775,15 @@ class SimBridge:
         info.R = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
         info.P = [intr.fx, 0.0, intr.cx, 0.0, 0.0, intr.fy, intr.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
         return info
+
+
+def parse_fault(spec: str) -> tuple[str, str]:
+    """``KIND`` or ``KIND@TRIGGER`` -> ``(fault now, fault pending until the trigger)``; a ValueError names the
+    choices."""
+    kind, _, trigger = str(spec).partition("@")
+    if kind not in FAULTS or (trigger and trigger not in TRIGGERS):
+        raise ValueError(f"unknown fault {spec!r} ({', '.join(FAULTS)}, each optionally @{'/@'.join(TRIGGERS)})")
+    return ("none", kind) if trigger else (kind, "none")
 
 
 def _image(array: np.ndarray, frame: str, stamp, mm: bool = False):
