@@ -380,6 +380,9 @@ class SimBridge:
             self._publish_state(force=False)
             if not moving:
                 self._publish_cameras()
+        if self.bed_contact.deepest:
+            print(f"[ros-sim] closest to the bed since the last reset (m into it; tolerance "
+                  f"{self.bed_contact.tolerance:g}): {self.bed_contact.closest()}", flush=True)
 
     def stop(self) -> None:
         self._running = False
