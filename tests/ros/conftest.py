@@ -202,3 +202,111 @@ def roscore_module(ros_env, tmp_path_factory) -> Iterator[RosMaster]:
     """One private roscore shared by a test module (start-up takes about a second)."""
     with start_roscore(tmp_path_factory.mktemp("ros")) as master:
         yield master
+
+
+#: a ROS node that writes, in the stand-in's record format (``tests/ros/standin/check.py``), every goal, cancel and
+#: result on the robot's actions, with the joint positions when each goal arrived, plus ``ros-sim``'s contact reports
+#: and injected faults (``/bedtask_sim/contact``, ``/bedtask_sim/fault_active``) and the moment the master stops
+#: answering, all on the ROS clock; argv: robot, record path.  It prints ``recording`` once subscribed.
+GOAL_RECORDER = """
+import json, sys, threading, time, xmlrpc.client
+import rospy
+import actionlib_msgs.msg as am, control_msgs.msg as control, move_base_msgs.msg as mb, sensor_msgs.msg as sensor
+import std_msgs.msg as std, tmc_control_msgs.msg as tmc
+from drivers.ros.robots import INTERFACES
+iface = INTERFACES[sys.argv[1]]
+out, lock, state = open(sys.argv[2], "a"), threading.Lock(), {}
+rospy.init_node("goal_recorder", anonymous=True, disable_signals=True)
+STATES = {2: "canceled", 8: "canceled", 3: "succeeded", 4: "aborted", 5: "rejected"}
+
+def write(**ev):
+    with lock:
+        out.write(json.dumps(ev) + "\\n")
+        out.flush()
+
+def on_state(msg):
+    with lock:
+        state.update(zip(msg.name, msg.position))
+
+def on_goal(action, role):
+    def cb(msg):
+        t, g = rospy.get_time(), msg.goal
+        ev = {"type": "goal", "role": role, "action": action, "receipt": t, "id": msg.goal_id.id}
+        if role in ("arm", "head", "base", "hand"):
+            traj = g.trajectory
+            with lock:
+                q0 = [state.get(n) for n in traj.joint_names]
+            ev.update(stamp=traj.header.stamp.to_sec(), joints=list(traj.joint_names), q0=q0,
+                      points=[{"t": p.time_from_start.to_sec(), "p": list(p.positions), "v": list(p.velocities)}
+                              for p in traj.points])
+        elif role == "gripper_command":
+            ev.update(position=g.command.position, max_effort=g.command.max_effort,
+                      opening=g.command.position >= 0.5 * iface.finger_open)
+        elif role == "grasp":
+            ev.update(effort=g.effort)
+        write(**ev)
+    return cb
+
+def on_cancel(action):
+    return lambda msg: write(type="cancel", action=action, t=rospy.get_time(), id=msg.id)
+
+def on_result(action):
+    return lambda msg: write(type="result", action=action, t=rospy.get_time(),
+                             state=STATES.get(msg.status.status, str(msg.status.status)), id=msg.status.goal_id.id,
+                             error_code=getattr(msg.result, "error_code", None),
+                             error_string=getattr(msg.result, "error_string", None))
+
+rospy.Subscriber(iface.joint_states, sensor.JointState, on_state, queue_size=50)
+FJT = (control.FollowJointTrajectoryActionGoal, control.FollowJointTrajectoryActionResult)
+actions = [(iface.arm_action, "arm", *FJT), (iface.head_action, "head", *FJT),
+           (iface.move_base_action, "move_base", mb.MoveBaseActionGoal, mb.MoveBaseActionResult)]
+if iface.base_trajectory_action:
+    actions.append((iface.base_trajectory_action, "base", *FJT))
+if iface.gripper_kind == "apply_effort":
+    actions += [(iface.gripper_action, "grasp", tmc.GripperApplyEffortActionGoal, tmc.GripperApplyEffortActionResult),
+                (iface.gripper_trajectory_action, "hand", *FJT)]
+else:
+    actions.append((iface.gripper_action, "gripper_command", control.GripperCommandActionGoal,
+                    control.GripperCommandActionResult))
+for ns, role, goal_type, result_type in actions:
+    rospy.Subscriber(ns + "/goal", goal_type, on_goal(ns, role), queue_size=50)
+    rospy.Subscriber(ns + "/cancel", am.GoalID, on_cancel(ns), queue_size=50)
+    rospy.Subscriber(ns + "/result", result_type, on_result(ns), queue_size=50)
+rospy.Subscriber("/bedtask_sim/contact", std.String,
+                 lambda m: write(type="contact", t=rospy.get_time(), what=m.data), queue_size=10)
+rospy.Subscriber("/bedtask_sim/fault_active", std.String,
+                 lambda m: write(type="fault", kind=m.data, t=rospy.get_time()), queue_size=10)
+print("recording", flush=True)
+master = xmlrpc.client.ServerProxy(__import__("os").environ["ROS_MASTER_URI"])
+while True:  # the master's death, once (the peer-to-peer topics above go on without it)
+    try:
+        master.getPid("/goal_recorder")
+    except OSError:
+        write(type="fault", kind="master_lost", t=rospy.get_time())
+        break
+    time.sleep(0.1)
+rospy.spin()
+"""
+
+
+@contextlib.contextmanager
+def goal_recorder(env: dict, robot: str, record: Path) -> Iterator[Path]:
+    """:data:`GOAL_RECORDER` on ``env``'s master writing ``record`` until the block ends (subscribed before it
+    begins); read it with ``tests/ros/standin/check.py``'s ``load`` and ``check``."""
+    record.write_text("")
+    proc = subprocess.Popen([sys.executable, "-c", PRELUDE + GOAL_RECORDER, robot, str(record)], cwd=REPO,
+                            env=dict(env), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        line = proc.stdout.readline().strip()
+        assert line == "recording", line + proc.stdout.read()[-3000:]
+        time.sleep(1.0)  # the subscriptions connect
+        yield record
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)

@@ -21,18 +21,20 @@ and the pinched cloth slips once the pull exceeds what it holds.
 
 Contact with the bed is a fault: while anything moves, the bridge checks its own coarse model of the robot
 (spheres at link frames, the base as a cylinder) against the mattress, allowing the blanket's thickness
-(:class:`~drivers.ros.bridge.strict.BedContact`).  On contact it stops the robot where it is, aborts every
-running trajectory and ``move_base`` goal with ``PATH_TOLERANCE_VIOLATED`` and the error string ``contact:
-<link> with the bed ...``, logs it, publishes it (latched) on ``/bedtask_sim/contact``, and refuses arm, base
-and ``move_base`` goals with the same code until the next reset (head and gripper goals still run, so that a
-driver can open the hand).
+(:class:`~drivers.ros.bridge.strict.BedContact`); not during a ``move_base`` from one side's stand to the other,
+which the bridge runs straight through the bed where a real planner goes around it.  On contact it stops the
+robot where it is, aborts every running trajectory and ``move_base`` goal with ``PATH_TOLERANCE_VIOLATED`` and
+the error string ``contact: <link> with the bed ...``, logs it, publishes it (latched) on
+``/bedtask_sim/contact``, and refuses arm, base and ``move_base`` goals with the same code until the next reset
+(head and gripper goals still run, so that a driver can open the hand).
 
 It also serves what a simulator can and a real robot cannot: a top-down
 camera (``/bedtask_sim/top_camera``), a reset service that tosses the blanket
 from a seed (``/bedtask_sim/reset``), and faults injected on demand
 (``/bedtask_sim/fault`` or ``--fault``: ``arm_silent``, ``arm_abort``, ``camera_stop``,
 ``tf_stale``, ``none``) for testing a driver's failure paths.  A fault named ``KIND@grasp`` waits for the hand's
-next closing: the camera and tf then stop at once, the arm's faults take effect on the next arm goal (the pull).
+next closing: the arm's faults then take effect on the next arm goal (the pull), the camera and tf stop when the
+next head goal ends (the robot looks at the bed again, the first moment a driver needs them).
 Each fault is published (latched) on ``/bedtask_sim/fault_active`` the moment it takes effect, and logged.  A lost
 master is not the bridge's to inject: a test kills its roscore (the bridge logs ``the hand closed`` at each
 grasp for it to time the kill).
@@ -130,6 +132,10 @@ class BaseMove:
     start: float
     duration: float
     silent: bool = False
+    #: a move from one side's stand to the other's: a real move_base plans it around the bed, the bridge
+    #: interpolates it straight through (as the direct simulated robots "move to a side"), so it is not checked
+    #: for contact
+    around_the_bed: bool = False
 
     @property
     def end(self) -> float:
@@ -479,7 +485,8 @@ class SimBridge:
             noise = rng.normal(0.0, 1.0, 3)
             target = target + [noise[0] * spec.base_noise_pos, noise[1] * spec.base_noise_pos,
                                noise[2] * spec.base_noise_yaw]
-            self.motions.append(BaseMove(server, self.base.copy(), target, self.clock, duration))
+            self.motions.append(BaseMove(server, self.base.copy(), target, self.clock, duration,
+                                         around_the_bed=side_move and far))
         elif key in ("grasp", "gripper"):
             closing = key == "grasp" or goal.command.position < 0.5 * self.iface.finger_open
             # GripperCommand's max_effort is the squeeze in newtons (0: the gripper's full effort, as the Fetch's
@@ -508,7 +515,8 @@ class SimBridge:
                         self.base[list(self.iface.base_joints).index(n)] = v
                     else:
                         self.q[n] = float(v)
-        if self.contact is None and self.motions:
+        if self.contact is None and self.motions and not any(getattr(mo, "around_the_bed", False)
+                                                             for mo in self.motions):
             found = self.bed_contact.contacts(self.model, self.q, self._bed_from_base(np.eye(4)))
             if found:
                 self._on_contact(found[0])
@@ -520,6 +528,9 @@ class SimBridge:
                 if not any(getattr(m, "kind", "") == "base" or isinstance(m, BaseMove) for m in self.motions):
                     self.base[2] = math.atan2(math.sin(self.base[2]), math.cos(self.base[2]))  # odom_t in [-pi, pi]
                 self._publish_state(force=True)  # the state at the end goes out before the result
+                if getattr(mo, "kind", "") == "head" and self.fault_pending.endswith("@look"):
+                    self.fault, self.fault_pending = self.fault_pending.partition("@")[0], "none"
+                    self._fault_active(self.fault, ": the head's goal after the grasp ends")
                 if mo.server.is_active():
                     if isinstance(mo, BaseMove):
                         mo.server.set_succeeded(self.m.MoveBaseResult())
@@ -593,10 +604,10 @@ class SimBridge:
             verts = []
         g = w.grasp
         self.rospy.loginfo(f"bedtask_sim: the hand closed ({'on cloth' if verts else 'on nothing'})")
-        if self.fault_pending != "none":
+        if self.fault_pending in ("arm_abort", "arm_silent"):
             self.fault, self.fault_pending = self.fault_pending, "none"
-            if self.fault in ("camera_stop", "tf_stale"):
-                self._fault_active(self.fault, " at the grasp")
+        elif self.fault_pending != "none":
+            self.fault_pending += "@look"  # when the next head goal ends
         h.closed, h.held, h.held_time = True, verts, 0.0
         h.slip_at = u_slip_at if (g.enabled and u_slip < g.slip_prob) else None
         if verts:
