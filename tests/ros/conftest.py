@@ -290,7 +290,7 @@ rospy.spin()
 
 
 @contextlib.contextmanager
-def goal_recorder(env: dict, robot: str, record: Path) -> Iterator[Path]:
+def record_goals(env: dict, robot: str, record: Path) -> Iterator[Path]:
     """:data:`GOAL_RECORDER` on ``env``'s master writing ``record`` until the block ends (subscribed before it
     begins); read it with ``tests/ros/standin/check.py``'s ``load`` and ``check``."""
     record.write_text("")
@@ -310,3 +310,9 @@ def goal_recorder(env: dict, robot: str, record: Path) -> Iterator[Path]:
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(10)
+
+
+@pytest.fixture(name="goal_recorder", scope="session")
+def goal_recorder_fixture():
+    """:func:`record_goals` (``with goal_recorder(env, robot, record_path): ...``)."""
+    return record_goals

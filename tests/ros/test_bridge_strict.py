@@ -83,37 +83,42 @@ def moved(**change):
     return [change.get(j, q[j]) for j in arm]
 out["ok"] = send([moved(arm_lift_joint=q["arm_lift_joint"] + 0.02)], [1.0])
 out["position"] = send([moved(arm_lift_joint=0.8)], [10.0])
-out["velocity"] = send([moved(arm_lift_joint=q["arm_lift_joint"] + 0.3)], [0.5])
+lift = q["arm_lift_joint"]
+out["velocity"] = send([moved(arm_lift_joint=lift - 0.3 if lift > 0.3 else lift + 0.3)], [0.5])  # 0.6 m/s
 out["late"] = send([here], [1.0], stamp=d.t.now() - 0.5)
 out["unknown"] = send([here[:4] + [0.0]], [1.0], names=arm[:4] + ["foo_joint"])
 
-# the hand into the bed: the arm reaching forward and down, slowly, from where tf says the robot stands
+# the hand into the bed: the arm held forward with the hand down, below the bed top and off the bed, then the
+# omni base driving it slowly (0.1 m/s) towards the bed's middle
 import numpy as np
 from drivers.ros.bridge.fk import RobotModel
 from drivers.ros.transport import planar
 model = RobotModel(rospy.get_param("/robot_description"))
+low = moved(arm_lift_joint=0.1, arm_flex_joint=-1.57, arm_roll_joint=0.0, wrist_flex_joint=-1.57)
+duration = max(abs(a - b) / (0.5 * model.limits[j].velocity) for j, a, b in zip(arm, low, here)) + 0.5
+out["reach"] = send([low], [duration])
 T_map_bed = planar(*rospy.get_param("/bedtask/bed_pose"))
-T_bed_base = np.linalg.inv(T_map_bed) @ d.t.transform(d.iface.map_frame, d.iface.base_frame, None, 5.0)
+T_map_odom = d.t.transform(d.iface.map_frame, "odom", None, 5.0)
+T_odom_base = d.t.transform("odom", d.iface.base_frame, None, 5.0)
 q = d._joints()
-best = None
-for lift in np.linspace(0.0, 0.6, 7):
-    for flex in np.linspace(-2.5, -0.3, 12):
-        for wrist in np.linspace(-1.8, 1.1, 12):
-            qq = {**q, "arm_lift_joint": lift, "arm_flex_joint": flex, "wrist_flex_joint": wrist}
-            p = (T_bed_base @ model.frame_pose(qq, "hand_l_finger_tip_frame"))[:3, 3]
-            if abs(p[0]) < d.bed.length / 2 - 0.1 and abs(p[1]) < d.bed.width / 2 - 0.1 and p[2] < d.bed.height - 0.05:
-                if best is None or p[2] > best[1][2]:
-                    best = (qq, p)
-out["target"] = [float(v) for v in best[1]]
-target = best[0]
-lim = model.limits
-duration = max(abs(target[j] - q[j]) / (0.5 * lim[j].velocity) for j in arm) + 0.5
+T_bed_base = np.linalg.inv(T_map_bed) @ T_map_odom @ T_odom_base
+tip = (T_bed_base @ model.frame_pose(q, "hand_l_finger_tip_frame"))[:3, 3]
+out["tip"] = [float(v) for v in tip]
+shift_bed = np.array([-tip[0], -tip[1], 0.0])  # the fingertip to the bed's middle, at its height
+shift = (np.linalg.inv(T_map_odom) @ T_map_bed)[:3, :3] @ shift_bed
+x, y = T_odom_base[0, 3], T_odom_base[1, 3]
+yaw = float(np.arctan2(T_odom_base[1, 0], T_odom_base[0, 0]))
 contact = []
 rospy.Subscriber("/bedtask_sim/contact", String, lambda m: contact.append(m.data))
-out["into_bed"] = send([[target[j] for j in arm]], [duration])
+goal = d._trajectory_goal(list(d.iface.base_joints), [[x + shift[0], y + shift[1], yaw]],
+                          [float(np.linalg.norm(shift[:2])) / 0.1], None)
+d.base.send_goal(goal)
+d.base.wait_for_result(rospy.Duration(60))
+r = d.base.get_result()
+out["into_bed"] = [r.error_code, r.error_string]
 rospy.sleep(1.0)
 out["contact_topic"] = contact
-out["after_contact"] = send([[target[j] for j in arm]], [duration + 1.0])
+out["after_contact"] = send([low], [2.0])
 """
 
 
@@ -123,8 +128,8 @@ out["after_contact"] = send([[target[j] for j in arm]], [duration + 1.0])
 def test_the_bridge_refuses_goals_past_the_limits_and_reports_contact(roscore, ros_python):
     """Raw arm goals on the simulated HSR: within the limits succeeds (0); past arm_lift_joint's upper limit, or at
     0.6 m/s against its 0.2 m/s, INVALID_GOAL (-1); 0.5 s late, OLD_HEADER_TIMESTAMP (-3); a joint not the arm's,
-    INVALID_JOINTS (-2).  A slow goal that drives the fingers into the bed is aborted with PATH_TOLERANCE_VIOLATED
-    (-4), "contact: <link> with the bed", published on /bedtask_sim/contact, and the next arm goal is refused."""
+    INVALID_JOINTS (-2).  A slow base goal that drives the lowered hand into the bed is aborted with
+    PATH_TOLERANCE_VIOLATED (-4), "contact: <link> with the bed", published on /bedtask_sim/contact, and the next arm goal is refused."""
     with simulator(roscore, "hsr"):
         proc = ros_python(driver_script("hsr", STRICT), env=roscore, timeout=300)
     out = result(proc)
@@ -133,7 +138,9 @@ def test_the_bridge_refuses_goals_past_the_limits_and_reports_contact(roscore, r
     assert out["velocity"][0] == -1 and "velocity limit 0.2" in out["velocity"][1], out
     assert out["late"][0] == -3, out
     assert out["unknown"][0] == -2 and "foo_joint" in out["unknown"][1], out
+    assert out["reach"][0] == 0, out
     code, text = out["into_bed"]
     assert code == -4 and text.startswith("contact: ") and "with the bed" in text, out
     assert out["contact_topic"] and out["contact_topic"][0] == text, out
+    assert "finger" in text or "hand" in text, out  # the hand leads
     assert out["after_contact"][0] == -4 and "contact" in out["after_contact"][1], out
