@@ -88,20 +88,26 @@ out["velocity"] = send([moved(arm_lift_joint=lift - 0.3 if lift > 0.3 else lift 
 out["late"] = send([here], [1.0], stamp=d.t.now() - 0.5)
 out["unknown"] = send([here[:4] + [0.0]], [1.0], names=arm[:4] + ["foo_joint"])
 
-# the hand into the bed: the arm held forward with the hand down, below the bed top and off the bed, then the
-# omni base driving it slowly (0.1 m/s) towards the bed's middle
+# the hand into the bed: the arm held out with the hand below the bed top and off the bed, then the omni base
+# driving it slowly (0.1 m/s) towards the bed's middle
 import numpy as np
 from drivers.ros.bridge.fk import RobotModel
 from drivers.ros.transport import planar
 model = RobotModel(rospy.get_param("/robot_description"))
-low = moved(arm_lift_joint=0.1, arm_flex_joint=-1.57, arm_roll_joint=0.0, wrist_flex_joint=-1.57)
-duration = max(abs(a - b) / (0.5 * model.limits[j].velocity) for j, a, b in zip(arm, low, here)) + 0.5
-out["reach"] = send([low], [duration])
 T_map_bed = planar(*rospy.get_param("/bedtask/bed_pose"))
 T_map_odom = d.t.transform(d.iface.map_frame, "odom", None, 5.0)
 T_odom_base = d.t.transform("odom", d.iface.base_frame, None, 5.0)
-q = d._joints()
 T_bed_base = np.linalg.inv(T_map_bed) @ T_map_odom @ T_odom_base
+
+def tip_of(qs):
+    return (T_bed_base @ model.frame_pose(dict(zip(arm, qs)), "hand_l_finger_tip_frame"))[:3, 3]
+
+# the upper arm forward, rolled so that the hand points sideways, towards the bed (the HSR stands side-on)
+low = min((moved(arm_lift_joint=0.0, arm_flex_joint=-1.57, arm_roll_joint=r, wrist_flex_joint=-1.57)
+           for r in (-1.57, 1.57)), key=lambda qs: abs(tip_of(qs)[1]))
+duration = max(abs(a - b) / (0.5 * model.limits[j].velocity) for j, a, b in zip(arm, low, here)) + 0.5
+out["reach"] = send([low], [duration])
+q = d._joints()
 tip = (T_bed_base @ model.frame_pose(q, "hand_l_finger_tip_frame"))[:3, 3]
 out["tip"] = [float(v) for v in tip]
 shift_bed = np.array([-tip[0], -tip[1], 0.0])  # the fingertip to the bed's middle, at its height
@@ -139,7 +145,7 @@ def test_the_bridge_refuses_goals_past_the_limits_and_reports_contact(roscore, r
     assert out["velocity"][0] == -1 and "velocity limit 0.2" in out["velocity"][1], out
     assert out["late"][0] == -3, out
     assert out["unknown"][0] == -2 and "foo_joint" in out["unknown"][1], out
-    assert out["reach"][0] == 0, out
+    assert out["reach"][0] == 0 and out["tip"][2] < 0.45 - 0.05, out
     code, text = out["into_bed"]
     assert code == -4 and text.startswith("contact: ") and "with the bed" in text, out
     assert out["contact_topic"] and out["contact_topic"][0] == text, out

@@ -86,6 +86,8 @@ _TRACE = os.environ.get("BEDTASK_SIM_TRACE")
 #: this node's clock can be ahead of the /clock a driver last heard.  A later start is rejected: a
 #: joint_trajectory_controller would drop the points already past and jump to the first one still ahead
 LATE_START_TOLERANCE = STEP
+#: the injected arm_abort lets an arm goal run this long (s) before it aborts
+ARM_ABORT_AFTER = 0.3
 #: the fingers' pads on cloth: a squeeze of F newtons holds a pull of at most 2 * PINCH_FRICTION * F
 PINCH_FRICTION = 0.5
 
@@ -103,6 +105,8 @@ class Trajectory:
     kind: str = "joints"
     silent: bool = False
     began: bool = False
+    #: the injected arm_abort: the clock at which the goal aborts, mid-motion, as a tripped path tolerance does
+    abort_at: float | None = None
 
     @property
     def end(self) -> float:
@@ -448,10 +452,6 @@ class SimBridge:
             if not traj.points:  # empty: "stop here", as joint_trajectory_controller takes it
                 server.set_succeeded(self.m.FollowJointTrajectoryResult(error_code=0))
                 return
-            if key == "arm" and fault == "arm_abort":
-                self._fault_active("arm_abort", ": the arm goal aborts")
-                self._refuse(server, PATH_TOLERANCE_VIOLATED, "emergency stop pressed")
-                return
             if key == "arm" and fault == "arm_silent":
                 self._fault_active("arm_silent", ": the arm goal is accepted and never moves nor ends")
             points = np.array([list(p.positions) for p in traj.points], float)
@@ -459,7 +459,9 @@ class SimBridge:
                                 f"{len(points)} points over {times[-1]:.2f} s, first point "
                                 f"{np.max(np.abs(points[0] - begin)):.3f} from the current positions")
             self.motions.append(Trajectory(server, names, times, points, start, begin,
-                                           kind=key, silent=(key == "arm" and fault == "arm_silent")))
+                                           kind=key, silent=(key == "arm" and fault == "arm_silent"),
+                                           abort_at=start + ARM_ABORT_AFTER if key == "arm" and fault == "arm_abort"
+                                           else None))
         elif key == "move_base":
             p, o = goal.target_pose.pose.position, goal.target_pose.pose.orientation
             T_map_goal = np.eye(4)
@@ -502,6 +504,11 @@ class SimBridge:
     def _advance(self) -> None:
         """One step of every active motion, the physics if the hand holds cloth, and finished goals."""
         for mo in list(self.motions):
+            if getattr(mo, "abort_at", None) is not None and self.clock >= mo.abort_at:
+                self.motions.remove(mo)
+                self._fault_active("arm_abort", ": the arm goal aborts mid-motion")
+                self._refuse(mo.server, PATH_TOLERANCE_VIOLATED, "path tolerance violated (the injected arm_abort)")
+                continue
             if mo.start > self.clock:
                 continue
             if isinstance(mo, BaseMove):

@@ -121,13 +121,14 @@ class Probe:
     radius: float
 
 
-#: the robots' probes: fingertips (points), hand, wrist and forearm links; the base as an upright cylinder
+#: the robots' probes: fingertips (points; the Fetch's gripper_link lies between its fingers), hand, wrist and
+#: forearm links; the base as an upright cylinder
 #: (radius, height): the HSR-B's body is 43 cm across, the Fetch's base 56 cm
 PROBES = {
     "hsr": (Probe("hand_l_finger_tip_frame", 0.0), Probe("hand_r_finger_tip_frame", 0.0),
             Probe("hand_palm_link", 0.03), Probe("wrist_roll_link", 0.04), Probe("wrist_flex_link", 0.04),
             Probe("arm_roll_link", 0.05), Probe("arm_flex_link", 0.05)),
-    "fetch": (Probe("l_gripper_finger_link", 0.0), Probe("r_gripper_finger_link", 0.0), Probe("gripper_link", 0.03),
+    "fetch": (Probe("l_gripper_finger_link", 0.0), Probe("r_gripper_finger_link", 0.0), Probe("gripper_link", 0.0),
               Probe("wrist_roll_link", 0.04), Probe("wrist_flex_link", 0.05), Probe("forearm_roll_link", 0.05),
               Probe("elbow_flex_link", 0.05), Probe("upperarm_roll_link", 0.05)),
 }
