@@ -99,25 +99,25 @@ T_map_odom = d.t.transform(d.iface.map_frame, "odom", None, 5.0)
 T_odom_base = d.t.transform("odom", d.iface.base_frame, None, 5.0)
 T_bed_base = np.linalg.inv(T_map_bed) @ T_map_odom @ T_odom_base
 
-def tip_of(qs):
-    return (T_bed_base @ model.frame_pose(dict(zip(arm, qs)), "hand_l_finger_tip_frame"))[:3, 3]
-
-# the upper arm forward, rolled so that the hand points sideways, towards the bed (the HSR stands side-on)
-low = min((moved(arm_lift_joint=0.0, arm_flex_joint=-1.57, arm_roll_joint=r, wrist_flex_joint=-1.57)
-           for r in (-1.57, 1.57)), key=lambda qs: abs(tip_of(qs)[1]))
+# the arm forward with the hand down, below the bed top; the base turns to face the bed's middle, then drives
+# towards it, stopping 0.1 m before its own body would touch: the hand, half a metre ahead, goes into the bed
+low = moved(arm_lift_joint=0.0, arm_flex_joint=-1.57, arm_roll_joint=0.0, wrist_flex_joint=-1.57)
 duration = max(abs(a - b) / (0.5 * model.limits[j].velocity) for j, a, b in zip(arm, low, here)) + 0.5
 out["reach"] = send([low], [duration])
 q = d._joints()
-tip = (T_bed_base @ model.frame_pose(q, "hand_l_finger_tip_frame"))[:3, 3]
-out["tip"] = [float(v) for v in tip]
-shift_bed = np.array([-tip[0], -tip[1], 0.0])  # the fingertip to the bed's middle, at its height
-shift = (np.linalg.inv(T_map_odom) @ T_map_bed)[:3, :3] @ shift_bed
+out["tip"] = [float(v) for v in (T_bed_base @ model.frame_pose(q, "hand_l_finger_tip_frame"))[:3, 3]]
+centre = (np.linalg.inv(T_map_odom) @ T_map_bed)[:3, 3]
 x, y = T_odom_base[0, 3], T_odom_base[1, 3]
 yaw = float(np.arctan2(T_odom_base[1, 0], T_odom_base[0, 0]))
+face = float(np.arctan2(centre[1] - y, centre[0] - x))
+face = yaw + float(np.arctan2(np.sin(face - yaw), np.cos(face - yaw)))
+edge = abs(T_bed_base[1, 3]) - d.bed.width / 2  # the base's distance from the bed's long edge
+drive = edge - 0.215 - 0.1
+t1 = abs(face - yaw) / 0.3 + 0.5
+points = [[x, y, face], [x + drive * np.cos(face), y + drive * np.sin(face), face]]
 contact = []
 rospy.Subscriber("/bedtask_sim/contact", String, lambda m: contact.append(m.data))
-goal = d._trajectory_goal(list(d.iface.base_joints), [[x + shift[0], y + shift[1], yaw]],
-                          [float(np.linalg.norm(shift[:2])) / 0.1], None)
+goal = d._trajectory_goal(list(d.iface.base_joints), points, [t1, t1 + drive / 0.1], None)
 d.base.send_goal(goal)
 d.base.wait_for_result(rospy.Duration(60))
 r = d.base.get_result()
