@@ -134,7 +134,7 @@ out["after_contact"] = send([low], [2.0])
 def test_the_bridge_refuses_goals_past_the_limits_and_reports_contact(roscore, ros_python):
     """Raw arm goals on the simulated HSR: within the limits succeeds (0); past arm_lift_joint's upper limit, or at
     0.6 m/s against its 0.2 m/s, INVALID_GOAL (-1); 0.5 s late, OLD_HEADER_TIMESTAMP (-3); a joint not the arm's,
-    INVALID_JOINTS (-2).  A slow base goal that drives the lowered hand into the bed is aborted with
+    INVALID_JOINTS (-2).  A slow base goal that drives the lowered arm into the bed is aborted with
     PATH_TOLERANCE_VIOLATED (-4), "contact: <link> with the bed", published on /bedtask_sim/contact, and the next
     arm goal is refused."""
     with simulator(roscore, "hsr"):
