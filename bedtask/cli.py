@@ -14,6 +14,7 @@
     bedtask collect [--out DIR] [--robots hsr,fetch] [--per-robot N] [--pulls K] [--seed S] [--blanket B]
     bedtask relabel DATA [--dry-run]
     bedtask verify DATA [--deep] [--max-lines N]
+    bedtask import-bag BAG... --out DATASET --robot hsr|fetch [--rgb-topic T] [--depth-topic T] [--info-topic T]
     bedtask train [--data DIR] [--out DIR] [--kinds grasp,success] [--folds K] [--lrs ...] [--regs ...] ...
     bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations] [--frames held-out|unseen]
 
@@ -151,6 +152,27 @@ def _parser() -> argparse.ArgumentParser:
     rl.add_argument("data", metavar="DATA", help="dataset folder")
     rl.add_argument("--dry-run", action="store_true", help="only count what would change")
 
+    ib = sub.add_parser("import-bag", help="a labelled dataset from camera recordings (ROS 1/2 bags, MCAP)",
+                        description="Read ROS 1 bags, ROS 2 bags (sqlite3 or mcap storage) and MCAP files; pair "
+                                    "each depth frame with the colour frame nearest in stamp, take the intrinsics "
+                                    "from camera_info and label each frame from the red mark as `bedtask collect` "
+                                    "does. Each bag is one rollout. Unpaired depth frames and unlabelled frames "
+                                    "(with the reason) are reported. The dataset is `bedtask collect`'s format.")
+    ib.add_argument("bags", nargs="+", metavar="BAG", help="a .bag file, a ROS 2 bag folder or an .mcap file")
+    ib.add_argument("--out", required=True, metavar="DATASET", help="dataset folder (new, or an earlier import's)")
+    ib.add_argument("--robot", required=True, choices=("hsr", "fetch"), help="the robot that recorded them")
+    ib.add_argument("--rgb-topic", metavar="TOPIC", help="colour image topic (default: the robot's head camera's)")
+    ib.add_argument("--depth-topic", metavar="TOPIC",
+                    help="depth image topic, registered to the colour image (default: the robot's head camera's)")
+    ib.add_argument("--info-topic", metavar="TOPIC", help="the colour camera_info topic (default: the robot's)")
+    ib.add_argument("--max-dt", type=float, default=0.05, metavar="S",
+                    help="pair a depth frame with a colour frame at most S seconds apart in stamp (default 0.05)")
+    ib.add_argument("--side", choices=("bottom", "top"), default="bottom",
+                    help="the side of the bed the robot stood at (default bottom)")
+    ib.add_argument("--camera-pose", metavar="EX,EY,EZ,AX,AY,AZ",
+                    help="the head camera's eye and look-at point in the bed frame, metres (default: where the "
+                         "robot's head camera is standing at --side in the paper's posture)")
+
     vf = sub.add_parser("verify", help="check a collected dataset: manifest rows, images, meta.json",
                         description="Check every row of DATA's manifest (every column, no duplicate sample id, "
                                     "both images present, values of their kind) and meta.json; with --deep also "
@@ -277,6 +299,7 @@ def main(argv: list[str] | None = None) -> int:
             return plugins[args.command].run(args)
         return {"run": _run, "validate": _validate, "show": _show, "replay": _replay, "summary": _summary,
                 "nodes": _nodes, "test": _test, "collect": _collect, "relabel": _relabel, "verify": _verify,
+                "import-bag": _import_bag,
                 "train": _train, "finetune": _finetune, "evaluate": _evaluate}[args.command](args)
     except ConfigError as exc:
         return _fail(str(exc))
@@ -453,6 +476,25 @@ def _relabel(args) -> int:
           f"{a['over_20px']} (labeller {s['labeller']})")
     if not args.dry_run:
         print(f"the old manifest is {s['backup']}; {Path(args.data) / 'labels.json'} rewritten")
+    return 0
+
+
+def _import_bag(args) -> int:
+    import shlex
+
+    from .learning.bags import ImportConfig, import_bags
+
+    camera = _floats(args.camera_pose, "--camera-pose") if args.camera_pose is not None else None
+    cfg = ImportConfig(robot=args.robot, rgb_topic=args.rgb_topic, depth_topic=args.depth_topic,
+                       info_topic=args.info_topic, max_dt=args.max_dt, side=args.side, camera=camera)
+    s = import_bags(args.bags, args.out, cfg, command="bedtask " + shlex.join(sys.argv[1:]))
+    for b in s["bags"]:
+        print(f"{b['bag']}: rollout {b['rollout']}: {b['frames']} frames, {b['labelled']} labelled, "
+              f"{b['unpaired']} depth frames unpaired, {b['rgb_unused']} colour frames unused")
+    why = "; ".join(f"{n} {reason}" for reason, n in s["unlabelled"].items())
+    print(f"{s['frames']} frames written to {s['out']}: {s['labelled']} labelled, "
+          f"{s['frames'] - s['labelled']} unlabelled" + (f" ({why})" if why else "")
+          + f"; {s['unpaired']} depth frames unpaired (listed in {Path(s['out']) / 'meta.json'})")
     return 0
 
 
