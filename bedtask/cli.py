@@ -188,7 +188,9 @@ def _parser() -> argparse.ArgumentParser:
                                    "frames, choose lr and L2 regularisation by cross-validation grouped by "
                                    "rollout, train on all folds; writes OUT/grasp.pt, OUT/success.pt, "
                                    "cross-validation tables and learning curves.")
-    t.add_argument("--data", default="data/sim", metavar="DIR", help="dataset folder (default: data/sim)")
+    t.add_argument("--data", nargs="+", action="extend", metavar="DIR[:WEIGHT]",
+                   help="dataset folder (default: data/sim); several (e.g. --data real:3 sim:1, or --data repeated) "
+                        "are split apart by rollout and drawn in proportion to their weights (default 1 each)")
     t.add_argument("--out", default="runs/train", metavar="DIR", help="output folder (default: runs/train)")
     t.add_argument("--robots", default="hsr,fetch", help="train on these robots' frames (default: both)")
     t.add_argument("--kinds", default=None,
@@ -251,7 +253,9 @@ def _parser() -> argparse.ArgumentParser:
                        description="L2 pixel error, per-image CSV, label scatter and error heat map, Harris on the "
                                    "same images, success-network accuracy, data-size and frozen-extractor "
                                    "ablations; writes OUT/report.md and PNG plots.")
-    e.add_argument("--data", default="data/sim", metavar="DIR", help="dataset folder (default: data/sim)")
+    e.add_argument("--data", nargs="+", action="extend", metavar="DIR",
+                   help="dataset folder (default: data/sim); the same folders the networks trained on (weights are "
+                        "ignored): each dataset's frames are also reported apart")
     e.add_argument("--models", default="runs/train", metavar="DIR",
                    help="folder with grasp.pt and success.pt from `bedtask train` (default: runs/train)")
     e.add_argument("--out", default="runs/evaluate", metavar="DIR", help="output folder (default: runs/evaluate)")
@@ -528,6 +532,16 @@ def _floats(text: str, what: str) -> tuple[float, ...]:
     return vals
 
 
+def _data_specs(data: list[str] | None):
+    """``--data``: one folder as it is (a run on one dataset, as ever), or several ``(folder, weight)``."""
+    from .learning.dataset import parse_data_spec
+
+    if not data:
+        return "data/sim"
+    specs = [parse_data_spec(d) for d in data]
+    return specs[0][0] if len(specs) == 1 else specs
+
+
 def _train(args) -> int:
     import shlex
 
@@ -554,7 +568,8 @@ def _train(args) -> int:
             raise ConfigError("--members needs the heatmap grasp head")
         cfg.grasp_head["members"] = args.members
     log_to_terminal()
-    summary = train(args.data, args.out, cfg, kinds=kinds, command="bedtask " + shlex.join(sys.argv[1:]))
+    summary = train(_data_specs(args.data), args.out, cfg, kinds=kinds,
+                    command="bedtask " + shlex.join(sys.argv[1:]))
     for k in kinds:
         print(f"{k}: {summary[k]['checkpoint']}  held-out {summary[k]['held_out']}")
     print(f"wrote {Path(args.out) / 'train.json'}, cv_*.csv, learning_curve_*.png")
@@ -603,7 +618,7 @@ def _evaluate(args) -> int:
                      frozen_steps=args.frozen_steps, frozen_batch=args.frozen_batch, size_steps=args.size_steps,
                      threads=args.threads,
                      frames=args.frames)
-    evaluate(args.data, args.models, args.out, cfg, command="bedtask " + shlex.join(sys.argv[1:]))
+    evaluate(_data_specs(args.data), args.models, args.out, cfg, command="bedtask " + shlex.join(sys.argv[1:]))
     print((Path(args.out) / "report.md").read_text(encoding="utf-8"), end="")
     print(f"wrote {args.out}/: report.md, evaluation.json, per_image.csv and the plots")
     return 0

@@ -143,6 +143,8 @@ def extractor_key(extractor, prep: Preprocessing, augmented: bool, ds: Dataset, 
         h.update(v.detach().cpu().numpy().tobytes())
     rows = [s.row for s in ds]
     h.update(json.dumps([prep.to_dict(), augmented, seed, str(Path(ds.root).resolve()), rows]).encode())
+    if ds.sources:  # several datasets: their folders too
+        h.update(json.dumps([str(Path(src.root).resolve()) for src in ds.sources]).encode())
     return h.hexdigest()[:16]
 
 

@@ -11,18 +11,19 @@ import numpy as np
 from ..errors import ConfigError
 from .banks import FeatureBank
 from .config import TrainConfig
-from .dataset import Dataset
+from .dataset import Dataset, sampling_weights
 from .fit import evaluate_head, make_net, train_head
 
 log = logging.getLogger(__name__)
 
 
 def split_rollouts(ds: Dataset, holdout: float, seed: int) -> tuple[list[str], list[str]]:
-    """``(train, test)`` rollout ids: ``holdout`` of each robot's rollouts (at least one) held out."""
+    """``(train, test)`` rollout ids: ``holdout`` of each robot's rollouts (at least one) held out; of a run on
+    several datasets, of each dataset's robot's rollouts."""
     rng = np.random.default_rng([seed, 77])
     train, test = [], []
-    for robot in sorted({s.robot for s in ds}):
-        rids = sorted({s.rollout for s in ds if s.robot == robot})
+    for source, robot in sorted({(s.source, s.robot) for s in ds}):
+        rids = sorted({s.rollout for s in ds if s.robot == robot and s.source == source})
         perm = [rids[i] for i in rng.permutation(len(rids))]
         n = 0 if holdout == 0 else max(1, int(round(holdout * len(rids))))
         test += sorted(perm[:n])
@@ -39,9 +40,11 @@ def grouped_folds(groups: np.ndarray, folds: int, seed: int) -> list[np.ndarray]
     return [np.sort(p) for p in np.array_split(perm, folds)]
 
 
-def cross_validate(bank: FeatureBank, train_mask: np.ndarray, kind: str, extractor, cfg: TrainConfig) -> list[dict]:
+def cross_validate(bank: FeatureBank, train_mask: np.ndarray, kind: str, extractor, cfg: TrainConfig,
+                   ds: Dataset | None = None) -> list[dict]:
     """Grouped ``cfg.folds``-fold cross-validation of every (lr, reg) over the samples in ``train_mask``:
-    one row per setting.  The frames of a rollout all fall in the same fold."""
+    one row per setting.  The frames of a rollout all fall in the same fold.  ``ds``: the bank's dataset, when
+    it is several, whose weights the training draws by (:func:`~bedtask.learning.dataset.sampling_weights`)."""
     labelled = kind == "grasp"
     sample_group = np.empty(len(bank.sample_ids), int)
     sample_group[bank.sample] = bank.group
@@ -55,7 +58,8 @@ def cross_validate(bank: FeatureBank, train_mask: np.ndarray, kind: str, extract
                 tr = bank.rows(train_mask & ~val, labelled=labelled)
                 va = bank.rows(val, labelled=labelled, original_only=True)
                 net = make_net(kind, extractor, cfg.head_for(kind, single=True))
-                train_head(net, bank, tr, kind, lr, reg, cfg.cv_steps, cfg.batch, cfg.seed + k)
+                w = sampling_weights(ds, bank.sample, tr) if ds is not None else None
+                train_head(net, bank, tr, kind, lr, reg, cfg.cv_steps, cfg.batch, cfg.seed + k, weights=w)
                 m = evaluate_head(net, bank, va, kind)
                 scores.append(m["error_px_mean"] if kind == "grasp" else m["accuracy"])
             row = {"kind": kind, "lr": lr, "reg": reg, "folds": cfg.folds, "steps": cfg.cv_steps,

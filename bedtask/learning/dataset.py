@@ -292,6 +292,12 @@ class Sample:
         return self.row["rollout"]
 
     @property
+    def source(self) -> str:
+        """The name of the dataset the sample comes from in a run on several (:func:`open_datasets`: the prefix
+        of its rollout id, ``NAME/ROLLOUT``); ``""`` in a run on one."""
+        return self.rollout.split("/", 1)[0] if "/" in self.rollout else ""
+
+    @property
     def pull(self) -> int:
         return int(self.row["pull"])
 
@@ -355,12 +361,14 @@ class Sample:
 
 
 class Dataset:
-    """A dataset folder, read: its samples in manifest order (see the module docstring)."""
+    """A dataset folder, read: its samples in manifest order (see the module docstring).  One made by
+    :func:`open_datasets` from several folders has their ``sources`` (name, folder, weight, meta)."""
 
-    def __init__(self, root: Path, samples: list[Sample], meta: dict) -> None:
+    def __init__(self, root: Path, samples: list[Sample], meta: dict, sources: tuple[DataSource, ...] = ()) -> None:
         self.root = root
         self.samples = samples
         self.meta = meta
+        self.sources = sources
 
     @classmethod
     def open(cls, root: str | Path) -> Dataset:
@@ -396,7 +404,7 @@ class Dataset:
             keep = [s for s in keep if s.rollout in ro]
         if labelled:
             keep = [s for s in keep if s.label is not None]
-        return Dataset(self.root, keep, self.meta)
+        return Dataset(self.root, keep, self.meta, self.sources)
 
     def rollouts(self) -> list[str]:
         """The rollout ids, in order of first appearance."""
@@ -406,6 +414,81 @@ class Dataset:
         """Per sample, the index of its rollout in :meth:`rollouts` (for grouped cross-validation)."""
         index = {r: i for i, r in enumerate(self.rollouts())}
         return np.array([index[s.rollout] for s in self.samples], int)
+
+
+@dataclass(frozen=True)
+class DataSource:
+    """One dataset of a run on several: its ``name`` (the prefix of its rollout ids), folder, sampling
+    ``weight`` and ``meta.json``; ``truth``: whether its frames have the simulator's truth (coverage), which
+    recorded frames (``bedtask import-bag``) do not."""
+
+    name: str
+    root: Path
+    weight: float
+    meta: dict
+
+    @property
+    def truth(self) -> bool:
+        return self.meta.get("truth", True) is not False
+
+
+def parse_data_spec(text: str) -> tuple[str, float]:
+    """``DIR`` or ``DIR:WEIGHT`` (a positive number) as ``(DIR, weight)``; ``ConfigError`` in one line."""
+    path, sep, w = str(text).rpartition(":")
+    if not sep or os.sep in w or not w:
+        return str(text), 1.0
+    try:
+        weight = float(w)
+    except ValueError:
+        raise ConfigError(f"--data {text}: the weight after ':' must be a number (DIR or DIR:WEIGHT)") from None
+    if not (math.isfinite(weight) and weight > 0):
+        raise ConfigError(f"--data {text}: the weight must be a positive number, got {w}")
+    if not path:
+        raise ConfigError(f"--data {text}: no folder before ':{w}'")
+    return path, weight
+
+
+def open_datasets(specs) -> Dataset:
+    """The dataset(s) of ``specs``: a folder, or a list of folders or ``(folder, weight)`` pairs (``DIR:WEIGHT``
+    strings too, :func:`parse_data_spec`).  One folder is :meth:`Dataset.open` of it, unchanged (its weight
+    is moot).  Several are one :class:`Dataset` whose rollout and sample ids are prefixed by each folder's
+    name (``NAME/ROLLOUT``, so that two collections with the same seeds stay apart) and whose ``sources``
+    give each one's weight: training draws from each dataset in proportion to its weight."""
+    if isinstance(specs, str | Path):
+        specs = [specs]
+    pairs = [parse_data_spec(s) if isinstance(s, str | Path) else (str(s[0]), float(s[1])) for s in specs]
+    if not pairs:
+        raise ConfigError("no dataset given")
+    if len(pairs) == 1:
+        return Dataset.open(pairs[0][0])
+    names = [Path(p).resolve().name for p, _ in pairs]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(f"two datasets are named {dup[0]!r} (a dataset is named by its folder): rename one")
+    samples, sources = [], []
+    for (path, weight), name in zip(pairs, names, strict=True):
+        ds = Dataset.open(path)
+        sources.append(DataSource(name, ds.root, weight, ds.meta))
+        for smp in ds:
+            row = dict(smp.row, rollout=f"{name}/{smp.rollout}", sample=f"{name}/{smp.id}")
+            samples.append(Sample(smp.root, row))
+    return Dataset(sources[0].root, samples, {"sources": [s.name for s in sources]}, tuple(sources))
+
+
+def sampling_weights(ds: Dataset, sample: np.ndarray, rows: np.ndarray) -> np.ndarray | None:
+    """Per row of ``rows`` (rows of a bank whose ``sample`` maps rows to samples of ``ds``), the probability
+    of drawing it: each dataset's rows share its weight equally; ``None`` for one dataset (training then
+    draws every row once an epoch, as it always did)."""
+    if len(ds.sources) < 2:
+        return None
+    weight = {src.name: src.weight for src in ds.sources}
+    src = np.array([ds.samples[i].source for i in sample[rows]])
+    p = np.zeros(len(rows))
+    present = [n for n in weight if np.any(src == n)]
+    for n in present:
+        m = src == n
+        p[m] = weight[n] / m.sum()
+    return p / p.sum()
 
 
 # ----------------------------------------------------------------------------- checks

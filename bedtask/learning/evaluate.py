@@ -45,7 +45,7 @@ from ..errors import ConfigError
 from ..imageio import colorize_depth
 from .banks import ImageBank, compute_features
 from .config import TrainConfig
-from .dataset import Dataset
+from .dataset import Dataset, open_datasets
 from .fit import evaluate_head, evaluate_images, make_net, train_head
 
 log = logging.getLogger(__name__)
@@ -79,13 +79,18 @@ def _stats(x) -> dict:
     return {"n": int(x.size), "mean": float(x.mean()), "std": float(x.std()), "median": float(np.median(x))}
 
 
-def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: EvalConfig | None = None,
+def evaluate(data, model_dir: str | Path, out: str | Path, cfg: EvalConfig | None = None,
              command: str = "") -> dict:
-    """Evaluate the checkpoints in ``model_dir`` (``grasp.pt``, ``success.pt``) on ``data``; write to ``out``."""
+    """Evaluate the checkpoints in ``model_dir`` (``grasp.pt``, ``success.pt``) on ``data``; write to ``out``.
+
+    ``data``: a folder, or the several the networks trained on (:func:`~bedtask.learning.dataset.open_datasets`;
+    weights are ignored): then each dataset's frames are also reported apart (``per_dataset``).  The success
+    network is scored only on frames with the simulator's coverage (not on recorded ones)."""
     import torch
 
     from ..pickpoints.harris import HarrisStrategy
     from .model import load_model
+    from .train import _data_text, _truth_mask
 
     cfg = cfg or EvalConfig()
     if cfg.frames not in FRAMES:
@@ -93,7 +98,8 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     model_dir, out = Path(model_dir), Path(out)
     grasp = load_model(model_dir / "grasp.pt", kind="grasp")
     split = grasp.record.get("split") or {}
-    ds = Dataset.open(data)
+    ds = open_datasets(data)
+    data = _data_text(data)
     if cfg.frames == "unseen":
         scored = ds.rollouts()  # every rollout of the dataset, checked against both networks below
     else:
@@ -169,19 +175,26 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
                  f"{per_robot['all']['harris_error_px']['mean'] or float('nan'):.1f} px otherwise")
 
     # -- success network ---------------------------------------------------------------------------------
-    if success is not None:
-        probs = success.predict_covered([depths[s.id] for s in test])
-        truth = np.array([s.covered for s in test])
+    scored_ok = _truth_mask(test)
+    if success is not None and not scored_ok.any():
+        log.info("success network: not scored (the frames have no coverage truth)")
+    if success is not None and scored_ok.any():
+        cov = [s for s, ok in zip(test, scored_ok, strict=True) if ok]
+        probs = success.predict_covered([depths[s.id] for s in cov])
+        truth = np.array([s.covered for s in cov])
         pred = probs >= 0.5
         res = {}
-        for robot in sorted({s.robot for s in test}) + ["all"]:
-            m = np.array([robot == "all" or s.robot == robot for s in test])
+        for robot in sorted({s.robot for s in cov}) + ["all"]:
+            m = np.array([robot == "all" or s.robot == robot for s in cov])
             t, p = truth[m], pred[m]
             res[robot] = {"frames": int(m.sum()), "covered_frames": int(t.sum()),
                           "accuracy": float((t == p).mean()),
                           "false_covered_rate": float((p & ~t).sum() / max((~t).sum(), 1)),
                           "missed_covered_rate": float((~p & t).sum() / max(t.sum(), 1))}
         report["success"] = res
+        source_of_cov = np.array([s.source for s in cov])
+    if ds.sources:
+        report["per_dataset"] = _per_dataset(ds, test, rows, report.get("success") and (source_of_cov, truth, pred))
         a = res["all"]
         log.info(f"success network: accuracy {a['accuracy']:.3f}, false 'covered' {a['false_covered_rate']:.3f} "
                      f"on {a['frames']} {what} frames ({a['covered_frames']} covered)")
@@ -220,6 +233,29 @@ def evaluate(data: str | Path, model_dir: str | Path, out: str | Path, cfg: Eval
     (out / "evaluation.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     (out / "report.md").write_text(format_report(report), encoding="utf-8")
     return report
+
+
+def _per_dataset(ds: Dataset, test: Dataset, rows: list[dict], success) -> dict:
+    """Each dataset's frames apart: the grasp network's error, and the success network's rates where the
+    dataset has coverage truth (``success``: ``(source per scored frame, truth, prediction)`` or None)."""
+    out = {}
+    for src in ds.sources:
+        rr = [r for r in rows if r["rollout"].split("/", 1)[0] == src.name]
+        d = {"data": str(src.root), "frames": sum(s.source == src.name for s in test),
+             "grasp_error_px": _stats([r["error_px"] for r in rr]), "truth": src.truth}
+        if success and src.truth:
+            sources, t_all, p_all = success
+            m = sources == src.name
+            t, p = t_all[m], p_all[m]
+            d["success"] = {"frames": int(m.sum()), "covered_frames": int(t.sum()),
+                            "accuracy": float((t == p).mean()) if m.any() else float("nan"),
+                            "false_covered_rate": float((p & ~t).sum() / max((~t).sum(), 1)),
+                            "missed_covered_rate": float((~p & t).sum() / max(t.sum(), 1))}
+        out[src.name] = d
+        g = d["grasp_error_px"]
+        log.info(f"{src.name}: grasp network {g['mean'] or float('nan'):.1f} px on {g['n']} frames"
+                 + (f"; success accuracy {d['success']['accuracy']:.3f}" if "success" in d else ""))
+    return out
 
 
 def _refuse_seen(rollouts: list[str], records: list[tuple[Path, dict]], data) -> None:
@@ -517,6 +553,15 @@ def format_report(rep: dict) -> str:
         for robot, s in rep["success"].items():
             lines.append(f"| {robot} | {s['frames']} | {s['covered_frames']} | {s['accuracy']:.3f} | "
                          f"{s['false_covered_rate']:.3f} | {s['missed_covered_rate']:.3f} |")
+    if rep.get("per_dataset"):
+        lines += ["", "| dataset | frames | grasp net L2 (px) | median | success-net accuracy | false 'covered' | "
+                      "missed 'covered' |", "|---|---|---|---|---|---|---|"]
+        for name, d in rep["per_dataset"].items():
+            g, s = d["grasp_error_px"], d.get("success")
+            med = "—" if g.get("median") is None else f"{g['median']:.1f}"
+            succ = (f"{s['accuracy']:.3f} | {s['false_covered_rate']:.3f} | {s['missed_covered_rate']:.3f}" if s
+                    else "— (no coverage truth) | — | —")
+            lines.append(f"| {name} | {d['frames']} | {ms(g)} | {med} | {succ} |")
     if "ablation_size" in rep:
         lines += ["", "| training fraction | rollouts | frames | held-out L2 (px) |", "|---|---|---|---|"]
         for r in rep["ablation_size"]:

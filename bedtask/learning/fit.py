@@ -76,12 +76,15 @@ def cosine_schedule(opt, steps: int):
 
 def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, reg: float, steps: int, batch: int,
                seed: int, val_fn=None, curve_every: int = 0,
-               label: str = "", forward=None, cosine: bool = False, val_name: str = "held-out") -> list[dict]:
+               label: str = "", forward=None, cosine: bool = False, val_name: str = "held-out",
+               weights: np.ndarray | None = None) -> list[dict]:
     """Adam on the trainable parameters of ``net`` over the bank's ``rows`` for ``steps`` steps of ``batch``.
 
     The learning rate is ``lr`` throughout; with ``cosine``, ``lr`` at the first step, then along half a
     cosine to nearly 0 at the last (:func:`cosine_schedule`).  The batches run through the rows in a fresh
-    random order each epoch.
+    random order each epoch; with ``weights`` (the probability of each of ``rows``, from several datasets'
+    weights: :func:`~bedtask.learning.dataset.sampling_weights`) an epoch is ``len(rows)`` rows drawn with
+    those probabilities instead.
 
     By default a batch is the cached features of its rows through the head
     (``net.head_forward``); ``forward(net, rows) -> raw head outputs`` replaces that,
@@ -98,12 +101,15 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
     sched = cosine_schedule(opt, steps) if cosine else None
     ys = torch.from_numpy(bank.target if kind == "grasp" else bank.covered)
     curve, running = [], []
-    order = rng.permutation(rows)
+    def epoch():
+        return rng.permutation(rows) if weights is None else rng.choice(rows, size=len(rows), p=weights)
+
+    order = epoch()
     pos = 0
     bar = progress(total=steps, desc=label.strip() or kind, unit="step")
     for step in range(1, steps + 1):
         if pos + batch > len(order):
-            order, pos = rng.permutation(rows), 0
+            order, pos = epoch(), 0
         idx = np.sort(order[pos:pos + batch])
         pos += batch
         net.train()
@@ -132,7 +138,7 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
     return curve
 
 
-def _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows):
+def _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows, weights=None):
     """Final training on all folds, recording the training loss and the held-out figure every few steps
     (the held-out frames are only watched, never used to choose anything)."""
     val_fn = None
@@ -143,7 +149,7 @@ def _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows):
             return evaluate_head(n, test_bank, val_rows, kind)[key]
 
     return train_head(net, bank, rows, kind, best["lr"], best["reg"], cfg.steps, cfg.batch, cfg.seed,
-                      val_fn=val_fn, curve_every=max(1, cfg.steps // 20), label=f"{kind} ")
+                      val_fn=val_fn, curve_every=max(1, cfg.steps // 20), label=f"{kind} ", weights=weights)
 
 
 _LOSS_NAMES = {("grasp", "regression"): "L2", ("grasp", "heatmap"): "KL divergence over cells",

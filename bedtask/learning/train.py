@@ -55,7 +55,7 @@ from ..errors import ConfigError
 from .banks import FeatureBank, ImageBank, compute_features, extractor_key, image_size_of, network_inputs
 from .config import DEFAULT_HEAD, GRASP_HEADS, TrainConfig
 from .crossval import best_setting, cross_validate, grouped_folds, split_rollouts
-from .dataset import Dataset
+from .dataset import Dataset, open_datasets, sampling_weights
 from .fit import (
     _LOSS_NAMES,
     _train_with_curve,
@@ -78,8 +78,14 @@ __all__ = ["DEFAULT_HEAD", "GRASP_HEADS", "FeatureBank", "ImageBank", "TrainConf
 log = logging.getLogger(__name__)
 
 
-def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "success"), command: str = "") -> dict:
-    """Train ``kinds`` on the dataset ``data``; write checkpoints, CV tables and curves to ``out``."""
+def train(data, out: str | Path, cfg: TrainConfig, kinds=("grasp", "success"), command: str = "") -> dict:
+    """Train ``kinds`` on the dataset ``data``; write checkpoints, CV tables and curves to ``out``.
+
+    ``data`` is a folder, or several as a list of folders or ``(folder, weight)`` pairs
+    (:func:`~bedtask.learning.dataset.open_datasets`): each dataset's rollouts are split apart, and training
+    (cross-validation too) draws each dataset's frames in proportion to its weight.  The success network trains
+    only on datasets whose frames have the simulator's coverage (not on recorded frames, ``bedtask import-bag``).
+    """
     import torch
 
     from .model import save_model
@@ -92,9 +98,17 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
     torch.set_num_threads(cfg.threads)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    ds = Dataset.open(data).filter(robots=cfg.robots)
+    ds = open_datasets(data).filter(robots=cfg.robots)
+    data = _data_text(data)
     if len(ds) == 0:
         raise ConfigError(f"{data}: no samples of robots {', '.join(cfg.robots)}")
+    truth = _truth_mask(ds)
+    if "success" in kinds and not truth.any():
+        raise ConfigError(f"{data}: recorded frames have no coverage truth, so the success network cannot train on "
+                          "them: train the grasp network alone (--kinds grasp), or add a simulated dataset")
+    for src in ds.sources:
+        log.info(f"data: {src.name} ({src.root}), weight {src.weight:g}: "
+                 f"{sum(s.source == src.name for s in ds)} frames" + ("" if src.truth else ", no coverage truth"))
     prep = Preprocessing(size=_input_size(), input=cfg.input)
     if cfg.input != "depth":
         log.info(f"input: the frames' {cfg.input} images (the grasp network's preprocessing records it)")
@@ -110,18 +124,22 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
         if len(test_ds) else None
     t_feat = time.perf_counter() - t0
     everything = np.ones(len(train_ds), bool)
+    train_truth = _truth_mask(train_ds)
     summary = {"command": command, "config": cfg.to_dict(), "frames": len(ds), "train_frames": len(train_ds),
                "test_frames": len(test_ds), "features_s": t_feat, "split": {"train": train_r, "test": test_r}}
     for kind in kinds:
         t1 = time.perf_counter()
-        table = cross_validate(bank, everything, kind, extractor, cfg)
+        mask = everything if kind == "grasp" else train_truth
+        table = cross_validate(bank, mask, kind, extractor, cfg, ds=train_ds if ds.sources else None)
         best = best_setting(table, kind)
         t_cv = time.perf_counter() - t1
         net = make_net(kind, extractor, cfg.head_for(kind))
-        rows = bank.rows(labelled=kind == "grasp")
-        val_rows = test_bank.rows(labelled=kind == "grasp") if test_bank is not None else None
+        rows = bank.rows(mask, labelled=kind == "grasp")
+        val_rows = test_bank.rows(None if kind == "grasp" else _truth_mask(test_ds), labelled=kind == "grasp") \
+            if test_bank is not None else None
         t2 = time.perf_counter()
-        curve = _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows)
+        curve = _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows,
+                                  weights=sampling_weights(train_ds, bank.sample, rows))
         t_final = time.perf_counter() - t2
         held = evaluate_head(net, test_bank, val_rows, kind) if test_bank is not None else {}
         held.pop("errors", None)
@@ -148,8 +166,27 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, kinds=("grasp", "
             res = f"accuracy {held.get('accuracy', nan):.3f}, false-covered {held.get('false_covered_rate', nan):.3f}"
         log.info(f"{kind}: best lr {best['lr']:g}, reg {best['reg']:g}; held-out {res} "
                      f"({t_cv:.0f} s cross-validation, {t_final:.0f} s final training) -> {path}")
+    if ds.sources:
+        summary["datasets"] = [{"name": s.name, "data": str(s.root), "weight": s.weight, "truth": s.truth,
+                                "frames": sum(x.source == s.name for x in ds)} for s in ds.sources]
     (out / "train.json").write_text(json.dumps(summary, indent=2, default=float) + "\n", encoding="utf-8")
     return summary
+
+
+def _data_text(data) -> str:
+    """How a checkpoint records its data: the folder, or several as ``DIR:WEIGHT ...`` (``--data``'s form)."""
+    if isinstance(data, str | Path):
+        return str(data)
+    items = [d if isinstance(d, str | Path) else f"{d[0]}:{float(d[1]):g}" for d in data]
+    return str(items[0]) if len(items) == 1 else " ".join(str(i) for i in items)
+
+
+def _truth_mask(ds: Dataset) -> np.ndarray:
+    """Per sample: whether its dataset has the simulator's truth (the success network's label is real)."""
+    if not ds.sources:
+        return np.full(len(ds), ds.meta.get("truth", True) is not False)
+    truth = {s.name: s.truth for s in ds.sources}
+    return np.array([truth[s.source] for s in ds], bool)
 
 
 def _input_size() -> tuple[int, int]:
