@@ -15,7 +15,7 @@ from ..errors import ConfigError
 from .banks import ImageBank, compute_features
 from .config import TrainConfig
 from .crossval import split_rollouts
-from .dataset import Dataset
+from .dataset import Dataset, sampling_weights
 from .fit import _LOSS_NAMES, _train_with_curve, evaluate_head, evaluate_images, make_net, train_head
 from .outputs import _plot_curve
 from .preprocess import Preprocessing
@@ -24,14 +24,14 @@ log = logging.getLogger(__name__)
 
 
 def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig, reg: float,
-             val_name: str = "held-out") -> list[dict]:
+             val_name: str = "held-out", weights: np.ndarray | None = None) -> list[dict]:
     """Fine-tune the trained grasp network ``net`` whole: its extractor (BatchNorm statistics kept, see
     :meth:`~bedtask.learning.nets.PickNet.unfreeze`) and its head, on the augmented training images of
     ``bank``, for ``cfg.finetune_steps`` Adam steps from ``cfg.finetune_lr`` along a cosine, with L2 ``reg``.
     The extractor is first copied, so an extractor shared with another network
     is not changed.  Returns the learning curve (the error on ``test_bank`` run through the whole network,
-    only watched; ``val_name`` names it in the log: the held-out rollouts, or a validation split).  The network
-    is left frozen again."""
+    only watched; ``val_name`` names it in the log: the held-out rollouts, or a validation split).  ``weights``:
+    the probability of drawing each labelled row (several datasets' weights).  The network is left frozen again."""
     import copy
 
     net.extractor = copy.deepcopy(net.extractor)
@@ -46,7 +46,8 @@ def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig
     steps = cfg.finetune_steps
     curve = train_head(net, bank, bank.rows(labelled=True), "grasp", cfg.finetune_lr, reg, steps, cfg.batch,
                        cfg.seed + 1, val_fn=val_fn, curve_every=max(1, steps // 10),
-                       label="fine-tune ", forward=bank.through_network, cosine=True, val_name=val_name)
+                       label="fine-tune ", forward=bank.through_network, cosine=True, val_name=val_name,
+                       weights=weights)
     net.freeze().eval()
     return curve
 
@@ -57,9 +58,12 @@ def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessin
     (``held_out``, the whole network on the held-out images) and before (the head on cached features)."""
     log.info(f"fine-tuning the whole grasp network for {cfg.finetune_steps} steps from lr {cfg.finetune_lr:g} ...")
     t0 = time.perf_counter()
-    bank = ImageBank.build(train_ds.filter(labelled=True), prep, cfg.augment, cfg.seed)
+    lab = train_ds.filter(labelled=True)
+    bank = ImageBank.build(lab, prep, cfg.augment, cfg.seed)
     test_bank = ImageBank.build(test_ds.filter(labelled=True), prep, False, cfg.seed) if len(test_ds) else None
-    curve = finetune(net, bank, test_bank, cfg, reg)
+    rows = bank.rows(labelled=True)  # the bank's rows are 10 (or 1) per frame, in order
+    weights = sampling_weights(lab, np.repeat(np.arange(len(lab)), len(bank.images) // max(len(lab), 1)), rows)
+    curve = finetune(net, bank, test_bank, cfg, reg, weights=weights)
     held = {}
     if test_bank is not None:
         held = evaluate_images(net, test_bank, test_bank.rows(labelled=True))
