@@ -3,8 +3,6 @@ reporting each dataset's frames apart; one dataset behaves as it always did."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 import torch
@@ -58,13 +56,13 @@ def test_weighted_training_draws_differently_and_the_report_has_each_dataset(two
     from bedtask.learning.evaluate import EvalConfig, evaluate
 
     sim, real, ext = two
+    torch.manual_seed(0)  # the same initial weights: only the weights of the datasets differ
     a = train([(real, 3.0), (sim, 1.0)], tmp_path / "a", _cfg(ext), kinds=("grasp", "success"))
+    torch.manual_seed(0)
     b = train([(real, 1.0), (sim, 3.0)], tmp_path / "b", _cfg(ext), kinds=("grasp", "success"))
     assert a["split"] == b["split"]  # the weights change the draws, not the split
-    wa = torch.load(tmp_path / "a" / "grasp.pt", weights_only=False)
-    wb = torch.load(tmp_path / "b" / "grasp.pt", weights_only=False)
-    state_a, state_b = wa["state_dict"] if "state_dict" in wa else wa, wb["state_dict"] if "state_dict" in wb else wb
-    assert json.dumps(str(state_a)) != json.dumps(str(state_b))
+    assert a["grasp"]["cv"][0]["mean"] != b["grasp"]["cv"][0]["mean"]
+    assert a["grasp"]["held_out"]["error_px_mean"] != b["grasp"]["held_out"]["error_px_mean"]
     assert [d["name"] for d in a["datasets"]] == ["real", "sim"] and a["datasets"][0]["truth"] is False
     rep = evaluate([real, sim], tmp_path / "a", tmp_path / "ev",
                    EvalConfig(ablate_size=False, ablate_frozen=False, threads=1))
