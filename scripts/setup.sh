@@ -48,7 +48,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 # everything: the simulation, the networks, Ray and the statistics ([sim], [learning], [dist], [stats]);
 # --ros adds the robots' kinematics ([ros]), --test the test tools ([test])
-extras="sim,learning,dist,stats"
+extras="sim,learning,dist,stats,bags"
 [ "$WITH_ROS" = 1 ] && extras+=",ros"
 [ "$WITH_TEST" = 1 ] && extras+=",test"
 extras="[$extras]"
