@@ -46,7 +46,7 @@ if [ ! -x .venv/bin/python ]; then
   echo "[setup] creating .venv with $($PY --version)"
   "$PY" -m venv .venv
 fi
-# everything: the simulation, the networks, Ray and the statistics ([sim], [learning], [dist], [stats]);
+# everything: the simulation, the networks, Ray, the statistics and bag reading ([sim], [learning], [dist], [stats], [bags]);
 # --ros adds the robots' kinematics ([ros]), --test the test tools ([test])
 extras="sim,learning,dist,stats,bags"
 [ "$WITH_ROS" = 1 ] && extras+=",ros"
