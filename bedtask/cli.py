@@ -14,7 +14,7 @@
     bedtask collect [--out DIR] [--robots hsr,fetch] [--per-robot N] [--pulls K] [--seed S] [--blanket B]
     bedtask relabel DATA [--dry-run]
     bedtask verify DATA [--deep] [--max-lines N]
-    bedtask import-bag BAG... --out DATASET --robot hsr|fetch [--rgb-topic T] [--depth-topic T] [--info-topic T]
+    bedtask import-bag BAG... --out DATASET --robot hsr|fetch --bed-pose X Y YAW [--fixed-frame F] [--rgb-topic T] ...
     bedtask train [--data DIR] [--out DIR] [--kinds grasp,success] [--folds K] [--lrs ...] [--regs ...] ...
     bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations] [--frames held-out|unseen]
 
@@ -159,9 +159,11 @@ def _parser() -> argparse.ArgumentParser:
     ib = sub.add_parser("import-bag", help="a labelled dataset from camera recordings (ROS 1/2 bags, MCAP)",
                         description="Read ROS 1 bags, ROS 2 bags (sqlite3 or mcap storage) and MCAP files; pair "
                                     "each depth frame with the colour frame nearest in stamp, take the intrinsics "
-                                    "from camera_info and label each frame from the red mark as `bedtask collect` "
-                                    "does. Each bag is one rollout. Unpaired depth frames and unlabelled frames "
-                                    "(with the reason) are reported. The dataset is `bedtask collect`'s format.")
+                                    "from camera_info, the head camera's pose from the bag's /tf and /tf_static at "
+                                    "each image's stamp relative to --bed-pose, and label each frame from the red "
+                                    "mark as `bedtask collect` does. Each bag is one rollout. Unpaired depth "
+                                    "frames and unlabelled frames (with the reason) are reported. The dataset is "
+                                    "`bedtask collect`'s format.")
     ib.add_argument("bags", nargs="+", metavar="BAG", help="a .bag file, a ROS 2 bag folder or an .mcap file")
     ib.add_argument("--out", required=True, metavar="DATASET", help="dataset folder (new, or an earlier import's)")
     ib.add_argument("--robot", required=True, choices=("hsr", "fetch"), help="the robot that recorded them")
@@ -173,9 +175,17 @@ def _parser() -> argparse.ArgumentParser:
                     help="pair a depth frame with a colour frame at most S seconds apart in stamp (default 0.05)")
     ib.add_argument("--side", choices=("bottom", "top"), default="bottom",
                     help="the side of the bed the robot stood at (default bottom)")
+    ib.add_argument("--bed-pose", nargs=3, type=float, metavar=("X", "Y", "YAW"),
+                    help="the bed's pose in the fixed frame: the floor point under its centre (m) and the yaw of "
+                         "its long axis (rad), as the ROS drivers' bed_pose (docs/robots.md)")
+    ib.add_argument("--fixed-frame", metavar="FRAME",
+                    help="the tf frame --bed-pose is given in (default: map, or odom when a bag has no map frame)")
+    ib.add_argument("--tf-tolerance", type=float, default=0.1, metavar="S",
+                    help="a frame whose camera pose has no tf message within S seconds of its stamp is kept "
+                         "unlabelled (default 0.1); between two messages the pose is interpolated")
     ib.add_argument("--camera-pose", metavar="EX,EY,EZ,AX,AY,AZ",
-                    help="the head camera's eye and look-at point in the bed frame, metres (default: where the "
-                         "robot's head camera is standing at --side in the paper's posture)")
+                    help="instead of tf: the head camera's eye and look-at point in the bed frame, metres, for "
+                         "every frame")
 
     vf = sub.add_parser("verify", help="check a collected dataset: manifest rows, images, meta.json",
                         description="Check every row of DATA's manifest (every column, no duplicate sample id, "
@@ -496,11 +506,13 @@ def _import_bag(args) -> int:
 
     camera = _floats(args.camera_pose, "--camera-pose") if args.camera_pose is not None else None
     cfg = ImportConfig(robot=args.robot, rgb_topic=args.rgb_topic, depth_topic=args.depth_topic,
-                       info_topic=args.info_topic, max_dt=args.max_dt, side=args.side, camera=camera)
+                       info_topic=args.info_topic, max_dt=args.max_dt, side=args.side, camera=camera,
+                       bed_pose=tuple(args.bed_pose) if args.bed_pose else None, fixed_frame=args.fixed_frame,
+                       tf_tolerance=args.tf_tolerance)
     s = import_bags(args.bags, args.out, cfg, command="bedtask " + shlex.join(sys.argv[1:]))
     for b in s["bags"]:
         print(f"{b['bag']}: rollout {b['rollout']}: {b['frames']} frames, {b['labelled']} labelled, "
-              f"{b['unpaired']} depth frames unpaired, {b['rgb_unused']} colour frames unused")
+              f"{b['unpaired']} depth frames unpaired, {b['rgb_unused']} colour frames unused; {b['camera_pose']}")
     why = "; ".join(f"{n} {reason}" for reason, n in s["unlabelled"].items())
     print(f"{s['frames']} frames written to {s['out']}: {s['labelled']} labelled, "
           f"{s['frames'] - s['labelled']} unlabelled" + (f" ({why})" if why else "")

@@ -14,18 +14,24 @@ From the head camera's three topics (:data:`ROBOT_TOPICS`, or the ones given):
    (:func:`bedtask.learning.labels.label_from_rgb`); a frame where the mark is not found, or only specks or
    marks off the robot's half are, is kept unlabelled with the reason.
 
-The labeller places the mark on the bed, so it needs the head camera's pose in the bed frame.  A recording
-does not say where the bed was, so the pose is the one the robot's head camera has when it stands at
-``side`` in the paper's posture (:data:`STANDING_CAMERA`, as the simulated robots stand), or the one given
-(``camera`` = eye and look-at point in the bed frame, ``--camera-pose``).  Every frame of an import has it.
+The labeller places the mark on the bed, so it needs the head camera's pose in the bed frame, which comes
+from the recording as a real robot's does (:class:`TfTree`): the bag's ``/tf`` and ``/tf_static`` make the
+transform tree, and the pose of the colour image's ``header.frame_id`` in the fixed frame (``map``, or
+``odom`` when the bag has no map frame; ``fixed_frame`` to choose) at the image's stamp, interpolated between
+tf messages, is taken relative to the bed, whose pose in the fixed frame is ``bed_pose`` (``[x, y, yaw]``:
+the floor point under the bed's centre and the yaw of its long axis, as the ROS drivers' ``bed_pose``).  A
+frame with no tf within ``tf_tolerance`` seconds of its stamp on some link of the chain is kept unlabelled,
+without a pose, with the reason.  ``camera`` (eye and look-at point in the bed frame, ``--camera-pose``)
+overrides the tf for every frame; a bag with neither is refused in one line.
 
 Each bag is one **rollout** (record one bag per toss and its pulls, as the paper's protocol does), so that
 training holds out and cross-validates whole recordings; its frames are its pulls, in stamp order.  The
 dataset is written as ``bedtask collect`` writes one (:mod:`bedtask.learning.dataset`: images renamed into
 place before their manifest row, the folder locked, ``meta.json`` and ``labels.json`` replaced atomically),
 so ``bedtask verify``, ``train``, ``finetune``, ``evaluate`` and ``relabel`` take it.  The frames have no
-simulator truth: the ``true_*`` columns are empty and ``meta.json`` says ``"truth": false``, so the coverage
-columns (0) are placeholders -- the success network does not train on such a dataset.
+simulator truth: the ``true_*``, seed and coverage columns (``side_coverage``, ``coverage``,
+``coverage_threshold``, ``covered``) are empty and ``meta.json`` says ``"truth": false`` -- the success
+network does not train on such frames.
 """
 
 from __future__ import annotations
@@ -53,7 +59,7 @@ from .dataset import (
     sample_id,
     write_images,
 )
-from .labels import LABELLER, label_from_rgb
+from .labels import LABELLER, Label, label_from_rgb
 
 #: The head camera's topics of each robot: the registered colour image, the depth image registered to it and
 #: the colour camera_info.  Mirrors ``camera_rgb``/``camera_depth``/``camera_info`` of ``HSR_INTERFACE`` and
@@ -68,11 +74,8 @@ ROBOT_TOPICS = {
               "info": "/head_camera/rgb/camera_info"},
 }
 
-#: Where each robot's head camera is when it stands at a side of the bed and looks: (height above the floor,
-#: distance out from the bed's long edge, look-at point's distance from the centre line towards the robot),
-#: metres.  Mirrors ``camera_height``, ``camera_standoff`` and ``look_at_y`` of the simulated robots
-#: (drivers/sim/robots.py; checked by tests/test_import_bag.py).
-STANDING_CAMERA = {"hsr": (1.20, 0.60, 0.0), "fetch": (1.30, 0.70, -0.03)}
+#: The transform topics read for the camera's pose.
+TF_TOPICS = ("/tf", "/tf_static")
 
 #: Image encodings each topic may have (the robot drivers read these).
 _COLOUR = ("rgb8", "bgr8")
@@ -85,8 +88,10 @@ BLANKET = "recorded"
 @dataclass
 class ImportConfig:
     """What to import: ``robot`` (its default topics), the topics (``None``: the robot's), the pairing
-    tolerance ``max_dt`` (s), the side the robot stood at and the camera pose (``camera``: eye and look-at
-    point in the bed frame; ``None``: the robot's standing pose at ``side``)."""
+    tolerance ``max_dt`` (s), the side the robot stood at; the camera's pose from tf: the bed's pose
+    ``bed_pose`` (x, y, yaw) in ``fixed_frame`` (``None``: ``map``, else ``odom``) and how far from an image's
+    stamp a tf message may be (``tf_tolerance``, s); or ``camera`` (eye and look-at point in the bed frame)
+    for every frame instead."""
 
     robot: str
     rgb_topic: str | None = None
@@ -95,6 +100,9 @@ class ImportConfig:
     max_dt: float = 0.05
     side: str = "bottom"
     camera: tuple[float, ...] | None = None
+    bed_pose: tuple[float, ...] | None = None
+    fixed_frame: str | None = None
+    tf_tolerance: float = 0.1
 
     def validate(self) -> None:
         if self.robot not in ROBOT_TOPICS:
@@ -106,6 +114,10 @@ class ImportConfig:
         if self.camera is not None and (len(self.camera) != 6 or not np.all(np.isfinite(self.camera))):
             raise ConfigError(f"the camera pose takes six numbers EYE_X,EYE_Y,EYE_Z,AT_X,AT_Y,AT_Z, got "
                               f"{self.camera}")
+        if self.bed_pose is not None and (len(self.bed_pose) != 3 or not np.all(np.isfinite(self.bed_pose))):
+            raise ConfigError(f"the bed's pose takes three finite numbers X Y YAW (m, m, rad), got {self.bed_pose}")
+        if not self.tf_tolerance > 0:
+            raise ConfigError(f"the tf tolerance must be positive seconds, got {self.tf_tolerance}")
 
     @property
     def topics(self) -> dict[str, str]:
@@ -113,16 +125,123 @@ class ImportConfig:
         return {"rgb": self.rgb_topic or d["rgb"], "depth": self.depth_topic or d["depth"],
                 "info": self.info_topic or d["info"]}
 
-    def camera_pose(self, bed: BedGeometry) -> Pose:
-        """The head camera's pose in the bed frame for every frame of the import."""
-        if self.camera is not None:
-            try:
-                return look_at(np.array(self.camera[:3], float), np.array(self.camera[3:], float))
-            except ValueError as exc:
-                raise ConfigError(f"the camera pose: {exc}") from None
-        height, standoff, at_y = STANDING_CAMERA[self.robot]
-        s = Side.parse(self.side).sign
-        return look_at(np.array([0.0, s * (bed.width / 2 + standoff), height]), np.array([0.0, s * at_y, bed.height]))
+    def given_pose(self) -> Pose | None:
+        """The head camera's pose in the bed frame given for every frame (``camera``), or ``None``: from tf."""
+        if self.camera is None:
+            return None
+        try:
+            return look_at(np.array(self.camera[:3], float), np.array(self.camera[3:], float))
+        except ValueError as exc:
+            raise ConfigError(f"the camera pose: {exc}") from None
+
+    def bed_matrix(self) -> np.ndarray:
+        """The bed frame in the fixed frame, 4x4 (``bed_pose``: the floor point under its centre, its yaw)."""
+        x, y, yaw = (float(v) for v in self.bed_pose)
+        m = np.eye(4)
+        m[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        m[:2, 3] = (x, y)
+        return m
+
+
+def _frame(name: str) -> str:
+    return str(name).lstrip("/")  # ROS 1's tf allowed a leading slash
+
+
+class TfTree:
+    """The transform tree of one recording's ``/tf`` and ``/tf_static`` (``tf2_msgs/TFMessage``): per child
+    frame its parent and its transforms in stamp order (a static one holds at every time).  :meth:`lookup`
+    gives a frame's pose in another at a time, as tf2's buffer does: each link of the chain interpolated
+    between the two messages around the time (rotations by :class:`scipy.spatial.transform.Slerp`), or the
+    nearest message where only one is within the tolerance; a link with none that near is no pose."""
+
+    def __init__(self) -> None:
+        self.parent: dict[str, str] = {}
+        self.static: dict[str, np.ndarray] = {}
+        self._samples: dict[str, list[tuple[float, tuple, tuple]]] = {}
+        self._sorted: dict[str, tuple] = {}
+
+    def __len__(self) -> int:
+        return len(self.parent)
+
+    def add(self, msg, static: bool) -> None:
+        """Add the transforms of one ``TFMessage``."""
+        for tr in msg.transforms:
+            child, parent = _frame(tr.child_frame_id), _frame(tr.header.frame_id)
+            self.parent[child] = parent
+            t, q = tr.transform.translation, tr.transform.rotation
+            trans, quat = (t.x, t.y, t.z), (q.x, q.y, q.z, q.w)
+            if static:
+                self.static[child] = _matrix(np.array(trans), np.array(quat))
+            else:
+                self._samples.setdefault(child, []).append((_stamp(tr), trans, quat))
+                self._sorted.pop(child, None)
+
+    @property
+    def frames(self) -> set[str]:
+        return set(self.parent) | set(self.parent.values())
+
+    def chain(self, frame: str) -> list[str]:
+        """``frame`` and its ancestors up to the tree's root."""
+        out = [frame]
+        while out[-1] in self.parent and self.parent[out[-1]] not in out:
+            out.append(self.parent[out[-1]])
+        return out
+
+    def connected(self, target: str, source: str) -> bool:
+        return bool(set(self.chain(target)) & set(self.chain(source)))
+
+    def lookup(self, target: str, source: str, t: float, tol: float) -> tuple[np.ndarray | None, str]:
+        """``(T, "")``: the 4x4 pose of frame ``source`` in frame ``target`` at time ``t``; or ``(None, why)``
+        when some link has no transform within ``tol`` seconds of ``t``."""
+        up_s, up_t = self.chain(source), self.chain(target)
+        common = next(f for f in up_s if f in up_t)  # callers check :meth:`connected` first
+        to_common = []
+        for chain in (up_s, up_t):
+            m = np.eye(4)
+            for child in chain[: chain.index(common)]:
+                link, why = self._link(child, t, tol)
+                if link is None:
+                    return None, why
+                m = link @ m
+            to_common.append(m)
+        return np.linalg.inv(to_common[1]) @ to_common[0], ""
+
+    def _link(self, child: str, t: float, tol: float) -> tuple[np.ndarray | None, str]:
+        """The transform of ``child`` in its parent at ``t`` (see :meth:`lookup`)."""
+        if child in self.static:
+            return self.static[child], ""
+        if child not in self._sorted:
+            samples = sorted(self._samples[child], key=lambda x: x[0])
+            self._sorted[child] = (np.array([x[0] for x in samples]), np.array([x[1] for x in samples], float),
+                                   np.array([x[2] for x in samples], float))
+        ts, trans, quats = self._sorted[child]
+        j = int(np.searchsorted(ts, t))
+        before, after = j - 1 if j > 0 else None, j if j < len(ts) else None
+        near = [k for k in (before, after) if k is not None and abs(ts[k] - t) <= tol]
+        if not near:
+            gap = min(abs(ts[k] - t) for k in (before, after) if k is not None)
+            return None, (f"no tf {self.parent[child]} -> {child} within {tol:g} s of its stamp (the nearest is "
+                          f"{gap:.3f} s away)")
+        if len(near) == 1 or ts[after] == ts[before]:
+            k = near[0]
+            return _matrix(trans[k], quats[k]), ""
+        from scipy.spatial.transform import Rotation, Slerp
+
+        a = (t - ts[before]) / (ts[after] - ts[before])
+        rot = Slerp(ts[[before, after]], Rotation.from_quat(quats[[before, after]]))([t])[0]
+        m = np.eye(4)
+        m[:3, :3] = rot.as_matrix()
+        m[:3, 3] = (1 - a) * trans[before] + a * trans[after]
+        return m, ""
+
+
+def _matrix(trans: np.ndarray, quat: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    m = np.eye(4)
+    m[:3, :3] = Rotation.from_quat(quat).as_matrix()
+    m[:3, 3] = trans
+    return m
 
 
 def _encoding(msg, topic: str, allowed: tuple[str, ...]) -> str:
@@ -197,9 +316,10 @@ def _open(bag: Path):
     return reader
 
 
-def _read_bag(bag: Path, topics: dict[str, str]):
-    """Pass 1 over ``bag``: the header stamps of its colour and depth images and its camera_info messages
-    (decoded), in bag order."""
+def _read_bag(bag: Path, topics: dict[str, str], cfg: ImportConfig):
+    """Pass 1 over ``bag``: the header stamps of its colour and depth images, the colour images' frame ids,
+    its camera_info messages (decoded), in bag order, and how the camera's pose is found (:func:`_pose_source`,
+    with the bag's :class:`TfTree` unless ``cfg`` gives the pose)."""
     reader = _open(bag)
     try:
         have = {c.topic for c in reader.connections}
@@ -208,23 +328,60 @@ def _read_bag(bag: Path, topics: dict[str, str]):
                 listed = ", ".join(sorted(have)) or "none"
                 raise ConfigError(f"{bag}: no {role} topic {topic} in it (its topics: {listed}); name it with "
                                   f"--{role}-topic")
-        stamps: dict[str, list[float]] = {"rgb": [], "depth": []}
+        stamps: dict[str, list[float]] = {"rgb": [], "depth": [], "rgb_frame": []}
         infos: list[tuple[float, CameraIntrinsics]] = []
         role_of = {t: r for r, t in topics.items()}
+        tf = TfTree()
+        if cfg.camera is None:
+            role_of.update({t: t for t in TF_TOPICS})
         for con, _t, raw in reader.messages([c for c in reader.connections if c.topic in role_of]):
             role = role_of[con.topic]
             msg = reader.deserialize(raw, con.msgtype)
-            if role == "info":
+            if role in TF_TOPICS:
+                tf.add(msg, static=role == "/tf_static")
+            elif role == "info":
                 infos.append((_stamp(msg), intrinsics_from_info(msg)))
             else:
                 _encoding(msg, con.topic, _COLOUR if role == "rgb" else _DEPTH)
                 stamps[role].append(_stamp(msg))
+                if role == "rgb":
+                    stamps["rgb_frame"].append(_frame(msg.header.frame_id))
         for role in ("rgb", "depth", "info"):
             if not (infos if role == "info" else stamps[role]):
                 raise ConfigError(f"{bag}: no message on the {role} topic {topics[role]}")
-        return stamps, infos
+        return stamps, infos, _pose_source(bag, tf, set(stamps["rgb_frame"]), cfg)
     finally:
         reader.close()
+
+
+def _pose_source(bag: Path, tf: TfTree, cameras: set[str], cfg: ImportConfig) -> dict:
+    """How the camera's pose of ``bag``'s frames is found: ``{"given": Pose}`` (``cfg.camera``), or ``{"tf":
+    tree, "fixed": frame, "note": ...}``; one line for a bag whose frames cannot get a pose (no tf, no bed pose,
+    no fixed frame, a camera frame not in the tree)."""
+    given = cfg.given_pose()
+    if given is not None:
+        return {"given": given, "note": "the camera pose given (--camera-pose)"}
+    if not len(tf):
+        raise ConfigError(f"{bag}: no /tf or /tf_static in it, so the head camera's pose is unknown: record them "
+                          "with the images, or give the pose with --camera-pose")
+    if cfg.bed_pose is None:
+        raise ConfigError(f"{bag}: the bed's pose is needed to place the camera relative to it: --bed-pose X Y YAW "
+                          f"(in the {cfg.fixed_frame or 'map'} frame, as the ROS drivers' bed_pose)")
+    frames = tf.frames
+    fixed, note = cfg.fixed_frame, ""
+    if fixed is None:
+        fixed = "map" if "map" in frames else "odom"
+        if fixed == "odom":
+            note = " (the bag has no map frame: --bed-pose is taken in odom)"
+    if fixed not in frames:
+        listed = ", ".join(sorted(frames))
+        raise ConfigError(f"{bag}: no {fixed} frame in its tf (its frames: {listed}); name the frame --bed-pose is "
+                          "given in with --fixed-frame")
+    for cam in sorted(cameras):
+        if not tf.connected(fixed, cam):
+            raise ConfigError(f"{bag}: the camera frame {cam!r} (the colour images' frame_id) is not connected to "
+                              f"{fixed} in the bag's tf (its chain: {' -> '.join(tf.chain(cam))})")
+    return {"tf": tf, "fixed": fixed, "note": f"poses from tf in {fixed}{note}"}
 
 
 def _pair(rgb: list[float], depth: list[float], max_dt: float) -> tuple[dict[int, int], list[dict]]:
@@ -272,9 +429,8 @@ def import_bags(bags, out: str | Path, cfg: ImportConfig, command: str = "", str
         again = sorted(set(rollouts) & set(Dataset.open(out).rollouts() if (out / MANIFEST).is_file() else ()))
         if again:
             raise ConfigError(f"{out} already holds rollout {again[0]} (imported before)")
-    read = [(b, *_read_bag(b, topics)) for b in bags]  # every bag checked before anything is written
+    read = [(b, *_read_bag(b, topics, cfg)) for b in bags]  # every bag checked before anything is written
     bed = BedGeometry()
-    pose = cfg.camera_pose(bed)
     side = Side.parse(cfg.side)
     reach = robot_reach(cfg.robot)
     per_bag, all_unpaired = [], []
@@ -284,21 +440,25 @@ def import_bags(bags, out: str | Path, cfg: ImportConfig, command: str = "", str
         old = read_meta(out)
         meta = {"format": "bedtask-dataset/1", "source": "import-bag", "robot": cfg.robot, "command": command,
                 "labeller": dict(LABELLER), "truth": False,
-                "truth_note": "recorded frames: no simulator truth (true_* columns empty; side_coverage, "
-                              "coverage and covered are placeholders, not measurements)",
+                "truth_note": "recorded frames: no simulator truth (the true_*, seed and coverage columns are "
+                              "empty)",
                 "config": {"robots": [cfg.robot], "blanket": BLANKET, "max_dt": cfg.max_dt, "topics": topics,
-                           "side": side.value, "camera_pose": pose.to_dict(),
-                           "camera_pose_source": "given" if cfg.camera is not None else
-                           f"the {cfg.robot}'s standing head-camera pose at the {side.value} side (assumed)"},
+                           "side": side.value,
+                           "camera_pose": "given (--camera-pose)" if cfg.camera is not None else
+                           "tf: the colour image frame's pose in the fixed frame at its stamp, relative to the bed",
+                           "given_camera_pose": None if cfg.camera is None else cfg.given_pose().to_dict(),
+                           "bed_pose": None if cfg.bed_pose is None else [float(v) for v in cfg.bed_pose],
+                           "tf_tolerance": cfg.tf_tolerance},
                 "bags": old.get("bags", []), "unpaired": old.get("unpaired", [])}
         write_json(meta_path, meta)  # first, so that an import cut short is still known as one
-        for (bag, stamps, infos), rid in zip(read, rollouts, strict=True):
+        for (bag, stamps, infos, poses), rid in zip(read, rollouts, strict=True):
             pairs, unpaired = _pair(stamps["rgb"], stamps["depth"], cfg.max_dt)
             for u in unpaired:
                 u["bag"] = str(bag)
             all_unpaired += unpaired
-            rec = _write_bag(bag, rid, topics, pairs, stamps["depth"], infos, pose, side, bed, reach, cfg, out, writer)
-            rec.update(unpaired=len(unpaired), rgb_unused=len(stamps["rgb"]) - len(set(pairs.values())))
+            rec = _write_bag(bag, rid, topics, pairs, stamps, infos, poses, side, bed, reach, cfg, out, writer)
+            rec.update(unpaired=len(unpaired), rgb_unused=len(stamps["rgb"]) - len(set(pairs.values())),
+                       camera_pose=poses["note"], fixed_frame=poses.get("fixed"))
             per_bag.append(rec)
             for u in unpaired:
                 stream.write(f"{bag}: depth frame {u['depth_index']} (stamp {u['stamp']:.3f}) is unpaired: the "
@@ -315,12 +475,24 @@ def import_bags(bags, out: str | Path, cfg: ImportConfig, command: str = "", str
     return {**total, "unlabelled": reasons, "bags": per_bag, "unpaired_frames": all_unpaired, "out": str(out)}
 
 
-def _write_bag(bag: Path, rid: str, topics: dict, pairs: dict[int, int], depth_stamps: list[float], infos,
-               pose: Pose, side: Side, bed: BedGeometry, reach: float, cfg: ImportConfig, out: Path,
+def _camera_pose(poses: dict, frame: str, t: float, cfg: ImportConfig) -> tuple[Pose | None, str]:
+    """The camera's pose in the bed frame of a colour image of ``frame`` stamped ``t``, or ``(None, why)``."""
+    if "given" in poses:
+        return poses["given"], ""
+    fixed_cam, why = poses["tf"].lookup(poses["fixed"], frame, t, cfg.tf_tolerance)
+    if fixed_cam is None:
+        return None, why
+    bed_cam = np.linalg.inv(cfg.bed_matrix()) @ fixed_cam
+    return Pose(bed_cam[:3, 3].copy(), bed_cam[:3, :3].copy()), ""
+
+
+def _write_bag(bag: Path, rid: str, topics: dict, pairs: dict[int, int], stamps: dict, infos, poses: dict,
+               side: Side, bed: BedGeometry, reach: float, cfg: ImportConfig, out: Path,
                writer: ManifestWriter) -> dict:
     """Pass 2 over ``bag``: decode, label and write each paired frame as soon as both its images are read (its
     pull: its rank in depth stamp).  A colour image is kept only until the depth frames paired with it are
-    written."""
+    written.  The camera's pose is the colour image's (its frame at its stamp, as the robot drivers take it)."""
+    depth_stamps = stamps["depth"]
     need_rgb: dict[int, list[int]] = {}
     for d, r in pairs.items():
         need_rgb.setdefault(r, []).append(d)
@@ -359,12 +531,15 @@ def _write_bag(bag: Path, rid: str, topics: dict, pairs: dict[int, int], depth_s
                     raise ConfigError(f"{bag}: colour {rgb.shape[1]}x{rgb.shape[0]}, depth {depth.shape[1]}x"
                                       f"{depth.shape[0]} and {topics['info']} ({intr.width}x{intr.height}) do not "
                                       "match (record the depth image registered to the colour camera)")
+                r = pairs[d]
+                pose, why = _camera_pose(poses, stamps["rgb_frame"][r], stamps["rgb"][r], cfg)
                 obs = Observation(rgb=rgb, depth=depth, intrinsics=intr, camera_pose=pose, robot=cfg.robot,
                                   side=side, timestamp=t, info={})
-                label = label_from_rgb(obs, side, bed, reach_beyond_centre=reach)
-                row = make_row(robot=cfg.robot, blanket=BLANKET, seed=0, rollout=rid, pull=pull_of[d], obs=obs,
-                               label=label, truth_uv=None, truth_visible=False, side_coverage=0.0, coverage=0.0,
-                               threshold=1.0)
+                label = label_from_rgb(obs, side, bed, reach_beyond_centre=reach) if pose is not None else \
+                    Label(found=False, reason=f"no camera pose: {why}")
+                row = make_row(robot=cfg.robot, blanket=BLANKET, seed=None, rollout=rid, pull=pull_of[d], obs=obs,
+                               label=label, truth_uv=None, truth_visible=False, side_coverage=None, coverage=None,
+                               threshold=None)
                 write_images(out, row, rgb, depth)
                 writer.append(row)
                 if label.found:

@@ -62,6 +62,12 @@ class FeatureBank:
         return np.flatnonzero(keep)
 
 
+def covered_of(ds: Dataset) -> np.ndarray:
+    """Per sample its ``covered`` label as 1.0/0.0, NaN where coverage was not measured (a recorded frame;
+    the success network's rows skip it, :func:`~bedtask.learning.train._truth_mask`)."""
+    return np.array([np.nan if s.covered is None else float(s.covered) for s in ds], np.float32)
+
+
 def network_inputs(ds: Dataset, prep: Preprocessing, augmented: bool, seed: int):
     """Yield ``(sample index, variant index, network input H×W×3, label (u, v))`` for every frame of ``ds``:
     10 variants per frame with ``augmented`` (:func:`~bedtask.learning.preprocess.augment`), else the
@@ -105,7 +111,7 @@ class ImageBank:
         images = np.empty((n, 3, prep.size[1], prep.size[0]) if rgb else (n, prep.size[1], prep.size[0]),
                           np.float16)
         target = np.full((n, 2), np.nan, np.float32)
-        covered = np.repeat(np.array([s.covered for s in ds], np.float32), per)
+        covered = np.repeat(covered_of(ds), per)
         w, h = image_size_of(ds)
         t0 = time.perf_counter()
         for j, (i, _, img, lab) in enumerate(network_inputs(ds, prep, augmented, seed)):
@@ -194,7 +200,7 @@ def compute_features(ds: Dataset, extractor, prep: Preprocessing, augmented: boo
     sample = np.repeat(np.arange(len(ds)), per)
     aug = np.tile(np.arange(per), len(ds))
     target = np.full((n, 2), np.nan, np.float32)
-    covered = np.repeat(np.array([s.covered for s in ds], np.float32), per)
+    covered = np.repeat(covered_of(ds), per)
     group = np.repeat(np.array([rindex[s.rollout] for s in ds], int), per)
     pending: list[np.ndarray] = []
     row = 0

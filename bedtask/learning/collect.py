@@ -564,6 +564,9 @@ def _relabel(root: Path, dry_run: bool, stream: TextIO) -> dict:
     t0 = time.perf_counter()
     rows, changed = [], 0
     for i, s in enumerate(ds):
+        if s.camera_pose() is None:  # a recorded frame without tf near its stamp: nothing to place a mark with
+            rows.append(s.row)
+            continue
         label = label_from_rgb(s.observation(), s.side, reach_beyond_centre=robot_reach(s.robot))
         new = with_label(s.row, label)
         changed += _label_moved(s.row, new)

@@ -14,6 +14,9 @@ nearest corner beside it (``true_u``/``true_v``, ``true_visible``) to measure
 the labeller; the near side's coverage and the success label ``covered``
 (``side_coverage >= coverage_threshold``); and the head camera's intrinsics and
 pose, so a sample can be turned back into an :class:`~bedtask.types.Observation`.
+What was not measured is empty, never a stand-in number: a recorded frame (``bedtask import-bag``) has no
+seed, no coverage and no ``covered`` label, and a frame whose camera pose is unknown (no tf near its stamp)
+has no pose and no label.
 
 Writes are append-only and crash-safe: a sample's images are written to
 temporary names, fsynced and renamed into place, and their folder fsynced,
@@ -105,12 +108,15 @@ def _fmt(x) -> str:
     return str(x)
 
 
-def make_row(*, robot: str, blanket: str, seed: int, rollout: str, pull: int, obs: Observation,
-             label, truth_uv, truth_visible: bool, side_coverage: float, coverage: float,
-             threshold: float) -> dict:
-    """A manifest row (all values as strings) for one sample; ``label`` is a :class:`~bedtask.learning.labels.Label`."""
+def make_row(*, robot: str, blanket: str, seed: int | None, rollout: str, pull: int, obs: Observation,
+             label, truth_uv, truth_visible: bool, side_coverage: float | None, coverage: float | None,
+             threshold: float | None) -> dict:
+    """A manifest row (all values as strings) for one sample; ``label`` is a :class:`~bedtask.learning.labels.Label`.
+    ``None`` (not measured: the seed, coverage and threshold of a recorded frame; ``obs.camera_pose`` of a
+    frame whose pose is unknown) is an empty column, and so is ``covered`` without a coverage."""
     sid = sample_id(rollout, pull)
     intr, pose = obs.intrinsics, obs.camera_pose
+    measured = side_coverage is not None and threshold is not None
     err = _label_error(label, truth_uv)
     row = {
         "sample": sid, "robot": robot, "blanket": blanket, "seed": seed, "rollout": rollout, "pull": pull,
@@ -120,15 +126,20 @@ def make_row(*, robot: str, blanket: str, seed: int, rollout: str, pull: int, ob
         "true_u": None if truth_uv is None else float(truth_uv[0]),
         "true_v": None if truth_uv is None else float(truth_uv[1]),
         "true_visible": bool(truth_visible), "label_error_px": err,
-        "side_coverage": float(side_coverage), "coverage": float(coverage), "coverage_threshold": float(threshold),
-        "covered": bool(side_coverage >= threshold),
+        "side_coverage": _opt(side_coverage), "coverage": _opt(coverage), "coverage_threshold": _opt(threshold),
+        "covered": bool(side_coverage >= threshold) if measured else None,
         "fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy,
-        "cam_x": pose.position[0], "cam_y": pose.position[1], "cam_z": pose.position[2],
     }
+    for i, k in enumerate(("cam_x", "cam_y", "cam_z")):
+        row[k] = None if pose is None else float(pose.position[i])
     for i in range(3):
         for j in range(3):
-            row[f"r{i}{j}"] = float(pose.rotation[i, j])
+            row[f"r{i}{j}"] = None if pose is None else float(pose.rotation[i, j])
     return {k: _fmt(row[k]) for k in COLUMNS}
+
+
+def _opt(x) -> float | None:
+    return None if x is None else float(x)
 
 
 def _label_error(label, truth_uv) -> float | None:
@@ -319,13 +330,15 @@ class Sample:
         return None if u is None or v is None else (u, v)
 
     @property
-    def side_coverage(self) -> float:
-        return float(self.row["side_coverage"])
+    def side_coverage(self) -> float | None:
+        """The near side's coverage, ``None`` where it was not measured (a recorded frame)."""
+        return _float(self.row["side_coverage"])
 
     @property
-    def covered(self) -> bool:
-        """The success network's label: the near side is covered enough."""
-        return self.row["covered"] == "1"
+    def covered(self) -> bool | None:
+        """The success network's label: the near side is covered enough; ``None`` where coverage was not
+        measured (a recorded frame: the success network does not train on it)."""
+        return None if self.row["covered"] == "" else self.row["covered"] == "1"
 
     @property
     def size(self) -> tuple[int, int]:
@@ -344,15 +357,20 @@ class Sample:
         r = self.row
         return CameraIntrinsics(w, h, float(r["fx"]), float(r["fy"]), float(r["cx"]), float(r["cy"]))
 
-    def camera_pose(self) -> Pose:
+    def camera_pose(self) -> Pose | None:
+        """The head camera's pose in the bed frame; ``None`` where it is unknown (a recorded frame without tf
+        near its stamp)."""
         r = self.row
+        if r["cam_x"] == "":
+            return None
         pos = np.array([float(r["cam_x"]), float(r["cam_y"]), float(r["cam_z"])])
         rot = np.array([[float(r[f"r{i}{j}"]) for j in range(3)] for i in range(3)])
         return Pose(pos, rot)
 
     def observation(self, rgb: bool = True, depth: np.ndarray | None = None) -> Observation:
         """The sample as the head-camera observation it was (``rgb=False``: a black image instead;
-        ``depth``: the sample's depth image if already loaded)."""
+        ``depth``: the sample's depth image if already loaded).  Its ``camera_pose`` is ``None`` where the
+        sample has none (:meth:`camera_pose`)."""
         depth = self.depth() if depth is None else depth
         img = self.rgb() if rgb else np.zeros((*depth.shape, 3), np.uint8)
         return Observation(rgb=img, depth=depth, intrinsics=self.intrinsics(), camera_pose=self.camera_pose(),
@@ -512,7 +530,7 @@ def _read_manifest(root: Path) -> tuple[list[tuple[int, dict]], bool, list[int]]
         raise ConfigError(f"{path}: not a bedtask manifest (its header has other columns)")
     rows, short = [], []
     for r in reader:
-        if r.get(COLUMNS[-1]) in (None, "") or None in r:
+        if r.get(COLUMNS[-1]) is None or None in r:  # fewer or more fields than columns (empty ones are values)
             short.append(reader.line_num)
         else:
             rows.append((reader.line_num, r))
@@ -558,17 +576,22 @@ def _row_problems(root: Path, rows: list[tuple[int, dict]]) -> list[tuple[int, s
     return problems
 
 
-#: Columns that must hold an integer, and columns that must hold a number (empty where allowed).
+#: Columns that must hold an integer, and columns that must hold a number (empty where allowed: not measured).
 _INT_COLUMNS = ("seed", "pull", "width", "height")
-_FLOAT_COLUMNS = ("side_coverage", "coverage", "coverage_threshold", "fx", "fy", "cx", "cy", "cam_x", "cam_y",
-                  "cam_z", "r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22")
-_OPTIONAL_FLOATS = ("label_u", "label_v", "true_u", "true_v", "label_error_px")
+_OPTIONAL_INTS = ("seed",)
+_POSE_COLUMNS = ("cam_x", "cam_y", "cam_z", "r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22")
+_COVERAGE_COLUMNS = ("side_coverage", "coverage", "coverage_threshold")
+_FLOAT_COLUMNS = ("fx", "fy", "cx", "cy", *_COVERAGE_COLUMNS, *_POSE_COLUMNS)
+_OPTIONAL_FLOATS = ("label_u", "label_v", "true_u", "true_v", "label_error_px", *_COVERAGE_COLUMNS, *_POSE_COLUMNS)
 _FLAGS = ("label_found", "true_visible", "covered")
+_OPTIONAL_FLAGS = ("covered",)
 
 
 def _value_problem(r: dict) -> str | None:
     """The first column of a row whose value is not of its kind, or ``None``."""
     for k in _INT_COLUMNS:
+        if r[k] == "" and k in _OPTIONAL_INTS:
+            continue
         try:
             int(r[k])
         except ValueError:
@@ -583,10 +606,17 @@ def _value_problem(r: dict) -> str | None:
         if not math.isfinite(v) and k not in ("true_u", "true_v"):
             return f"{k} is not finite ({r[k]!r})"
     for k in _FLAGS:
-        if r[k] not in ("0", "1"):
+        if r[k] not in ("0", "1") and not (r[k] == "" and k in _OPTIONAL_FLAGS):
             return f"{k} is not 0 or 1 ({r[k]!r})"
     if r["label_found"] == "1" and (r["label_u"] == "" or r["label_v"] == ""):
         return "label_found is 1 without label_u and label_v"
+    pose = [r[k] == "" for k in _POSE_COLUMNS]
+    if any(pose) and not all(pose):
+        return "the camera pose columns are partly empty (all or none)"
+    if all(pose) and r["label_found"] == "1":
+        return "label_found is 1 without a camera pose"
+    if (r["covered"] == "") != (r["side_coverage"] == "" or r["coverage_threshold"] == ""):
+        return "covered must be empty exactly when side_coverage or coverage_threshold is"
     try:
         Side.parse(r["side"])
     except ValueError:

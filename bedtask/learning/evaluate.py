@@ -389,7 +389,7 @@ def _representative(test: Dataset):
     """A typical held-out frame: the HSR frame (if any) taken right after a toss, of median coverage."""
     cands = [s for s in test if s.pull == 0 and s.robot == "hsr" and s.side.value == "bottom"] or \
         [s for s in test if s.pull == 0] or list(test)
-    cands.sort(key=lambda s: s.side_coverage)
+    cands.sort(key=lambda s: (s.side_coverage is None, s.side_coverage or 0.0))  # measured ones first
     return cands[len(cands) // 2]
 
 

@@ -182,11 +182,13 @@ def _data_text(data) -> str:
 
 
 def _truth_mask(ds: Dataset) -> np.ndarray:
-    """Per sample: whether its dataset has the simulator's truth (the success network's label is real)."""
+    """Per sample: whether it has the simulator's truth, so that the success network's label is real: its
+    dataset is not marked ``"truth": false`` (recorded frames) and its ``covered`` column is not empty."""
+    measured = np.array([s.covered is not None for s in ds], bool)
     if not ds.sources:
-        return np.full(len(ds), ds.meta.get("truth", True) is not False)
+        return measured & (ds.meta.get("truth", True) is not False)
     truth = {s.name: s.truth for s in ds.sources}
-    return np.array([truth[s.source] for s in ds], bool)
+    return measured & np.array([truth[s.source] for s in ds], bool)
 
 
 def _input_size() -> tuple[int, int]:
