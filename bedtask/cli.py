@@ -238,12 +238,20 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
 
     f = sub.add_parser("finetune", help="fine-tune a trained grasp network whole, extractor included",
-                       description="What `bedtask train --finetune N` does after its final fit, for a checkpoint "
-                                   "trained with the frozen extractor: the extractor (BatchNorm statistics kept) "
-                                   "and the head train on the augmented images of the checkpoint's own training "
-                                   "rollouts; the held-out rollouts stay held out.")
-    f.add_argument("--model", required=True, metavar="FILE", help="grasp checkpoint from `bedtask train`")
-    f.add_argument("--data", required=True, metavar="DIR", help="the dataset it was trained on")
+                       description="Go on training a grasp checkpoint (one of `bedtask train`, or the shipped "
+                                   "network) whole, from its weights: the extractor (BatchNorm statistics kept) and "
+                                   "the head train on the augmented images of --data, as `bedtask train --finetune "
+                                   "N` does. Rollouts the checkpoint trained on are trained on again, those it held "
+                                   "out stay held out, and --holdout of every other rollout (frames it never saw) "
+                                   "is held out; the output names them.")
+    f.add_argument("--model", required=True, metavar="FILE",
+                   help="grasp checkpoint: from `bedtask train`, or the shipped bedtask/models/grasp.pt")
+    f.add_argument("--data", required=True, nargs="+", action="extend", metavar="DIR[:WEIGHT]",
+                   help="dataset folder(s) to fine-tune on, e.g. the one it was trained on, or --data real:3 sim:1 "
+                        "(drawn in proportion to the weights, default 1 each)")
+    f.add_argument("--holdout", type=float, default=None, metavar="F",
+                   help="fraction of each dataset's rollouts the checkpoint never trained on to hold out (default: "
+                        "the checkpoint's, 0.1 for the shipped network)")
     f.add_argument("--out", required=True, metavar="DIR",
                    help="output folder: writes grasp.pt there, and copies the success.pt beside --model")
     f.add_argument("--steps", type=int, default=2000, metavar="N", help="Adam steps (default 2000)")
@@ -602,9 +610,10 @@ def _finetune(args) -> int:
 
     log_to_terminal()
     command = "bedtask " + shlex.join(sys.argv[1:])
+    data = _data_specs(args.data)
     lr, selection = args.lr, None
     if args.select_lr is not None:
-        selection = select_finetune_lr(args.model, args.data, args.out, lrs=_floats(args.select_lr, "--select-lr"),
+        selection = select_finetune_lr(args.model, data, args.out, lrs=_floats(args.select_lr, "--select-lr"),
                                        steps=args.steps, val=args.val_fraction, threads=args.threads,
                                        command=command)
         for r in selection["table"]:
@@ -616,9 +625,15 @@ def _finetune(args) -> int:
         lr = selection["best_lr"]
     elif args.select_only:
         raise ConfigError("--select-only needs --select-lr")
-    s = finetune_checkpoint(args.model, args.data, args.out, steps=args.steps, lr=lr, threads=args.threads,
-                            command=command, selection=selection)
+    s = finetune_checkpoint(args.model, data, args.out, steps=args.steps, lr=lr, threads=args.threads,
+                            command=command, selection=selection, holdout=args.holdout)
     before, after = s["held_out_before"], s["held_out"]
+    rollouts = s["held_out_rollouts"]
+    shown = ", ".join(rollouts[:10]) + (f" and {len(rollouts) - 10} more" if len(rollouts) > 10 else "")
+    print(f"held out: {len(rollouts)} rollouts, {s['held_out_frames']} frames the checkpoint never trained on"
+          + (" (its own held-out rollouts)" if s["own_split"] else "") + (f": {shown}" if rollouts else "")
+          + f"; trained on {s['trained_before']} rollouts it had trained on before and the rest "
+          f"(listed in {Path(args.out) / 'finetune.json'})")
     print(f"grasp: {s['checkpoint']}  held-out {before.get('error_px_mean', float('nan')):.1f} -> "
           f"{after.get('error_px_mean', float('nan')):.1f} px ({s['steps']} steps, {s['s']:.0f} s)")
     print(f"wrote {Path(args.out) / 'finetune.json'}, learning_curve_grasp_finetune.png")

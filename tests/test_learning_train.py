@@ -337,14 +337,12 @@ def test_bedtask_finetune_tunes_a_checkpoint_on_its_own_split(trained, data, tmp
     assert load_model(tmp_path / "success.pt", kind="success").record == load_model(out / "success.pt").record
     rec = json.loads((tmp_path / "finetune.json").read_text())
     assert rec["held_out"]["n"] == src.record["metrics"]["held_out"]["n"]
-    # a fine-tuned checkpoint is not fine-tuned twice; a dataset without its rollouts is refused
+    # a fine-tuned checkpoint goes on from its weights (the shipped network is one), on the same split
     assert main(["finetune", "--model", str(tmp_path / "grasp.pt"), "--data", str(data), "--out",
-                 str(tmp_path / "again")]) == 2
-    assert "already fine-tuned" in capsys.readouterr().err
-    other = make_dataset(tmp_path / "other", rollouts=2, frames=1, robots=("hsr",))
-    assert main(["finetune", "--model", str(out / "grasp.pt"), "--data", str(other), "--out",
-                 str(tmp_path / "o")]) == 2
-    assert "does not hold the rollouts" in capsys.readouterr().err
+                 str(tmp_path / "again"), "--steps", "2", "--threads", "1"]) == 0
+    again = load_model(tmp_path / "again" / "grasp.pt", kind="grasp")
+    assert again.record["split"] == src.record["split"] and again.record["metrics"]["finetune"]["steps_before"] == 4
+    assert again.record["finetuned_from"] == str(tmp_path / "grasp.pt")
 
 
 def _dots(targets: np.ndarray, size: int = 64) -> torch.Tensor:

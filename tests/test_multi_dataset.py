@@ -1,5 +1,5 @@
-"""Training on several datasets with weights (`--data real:3 sim:1`), split apart by rollout, and `bedtask evaluate`
-reporting each dataset's frames apart; one dataset behaves as it always did."""
+"""Training and fine-tuning on several datasets with weights (`--data real:3 sim:1`), split apart by rollout, and
+`bedtask evaluate` reporting each dataset's frames apart; one dataset behaves as it always did."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from learning_data import make_dataset
 from bedtask.cli import main
 from bedtask.fileio import write_json
 from bedtask.learning.dataset import open_datasets, read_meta, sampling_weights
+from bedtask.learning.model import load_model
 from bedtask.learning.nets import ExtractorSpec, build_extractor, save_extractor
 from bedtask.learning.train import TrainConfig, split_rollouts, train
 
@@ -88,6 +89,44 @@ def test_one_dataset_trains_as_before_whatever_its_weight(two, tmp_path):
     assert "datasets" not in a and a["split"] == b["split"] and not a["split"]["test"][0].count("/")
 
 
+def test_finetune_goes_on_from_a_finetuned_checkpoint_on_new_datasets(two, tmp_path, capsys):
+    from bedtask.learning.evaluate import EvalConfig, evaluate
+
+    sim, _, ext = two
+    torch.manual_seed(0)  # a checkpoint trained and fine-tuned on sim alone, as the shipped network was
+    train(sim, tmp_path / "base", _cfg(ext, finetune_steps=2), kinds=("grasp", "success"))
+    src = load_model(tmp_path / "base" / "grasp.pt")
+    robot = make_dataset(tmp_path / "robot", rollouts=4, frames=2, robots=("hsr",), seed=3, first=100)
+    out = tmp_path / "tuned"
+    assert main(["finetune", "--model", str(tmp_path / "base" / "grasp.pt"), "--data", f"{robot}:3", f"{sim}:1",
+                 "--out", str(out), "--steps", "2", "--threads", "1"]) == 0
+    printed = capsys.readouterr().out
+    tuned = load_model(out / "grasp.pt", kind="grasp")
+    split, old = tuned.record["split"], src.record["split"]
+    # what the checkpoint trained on is trained on again, what it held out stays held out, and a share of the new
+    # dataset's rollouts (frames it never saw) is held out, named in the output
+    assert [f"sim/{r}" for r in old["train"]] == split["train"][:len(old["train"])]
+    assert [f"sim/{r}" for r in old["test"]] == split["test"][:len(old["test"])]
+    new_test = [r for r in split["test"] if r.startswith("robot/")]
+    assert len(new_test) == 1 and not set(new_test) & set(split["train"])
+    assert sum(r.startswith("robot/") for r in split["train"]) == 3
+    assert f"held out: 2 rollouts, 4 frames the checkpoint never trained on: {old['test'][0]}".replace(
+        old["test"][0], f"sim/{old['test'][0]}") in printed and new_test[0] in printed
+    rec = json_of(out / "finetune.json")
+    assert rec["held_out_rollouts"] == split["test"] and rec["trained_before"] == len(old["train"])
+    assert tuned.record["metrics"]["finetune"]["steps_before"] == 2 and tuned.record["data"] == f"{robot}:3 {sim}:1"
+    assert any(not torch.equal(a, b) for a, b in zip(tuned.net.extractor.state_dict().values(),
+                                                     src.net.extractor.state_dict().values(), strict=True))
+    rep = evaluate([robot, sim], out, tmp_path / "ev", EvalConfig(ablate_size=False, ablate_frozen=False, threads=1))
+    assert set(rep["per_dataset"]) == {"robot", "sim"} and rep["per_dataset"]["robot"]["frames"] == 2
+
+
+def json_of(path):
+    import json
+
+    return json.loads(path.read_text())
+
+
 @pytest.mark.parametrize("argv, message", [
     (["train", "--data", "{sim}:0"], "the weight must be a positive number, got 0"),
     (["train", "--data", "{sim}:many"], "the weight after ':' must be a number"),
@@ -99,3 +138,18 @@ def test_data_syntax_errors_are_one_line(argv, message, two, capsys):
     code = main([a.replace("{sim}", str(sim)).replace("{real}", str(real)) for a in argv])
     err = capsys.readouterr().err
     assert code == 2 and message in err and err.count("\n") == 1, err
+
+
+def test_the_shipped_network_fine_tunes_on_a_robots_frames(two, tmp_path, capsys):
+    from bedtask.learning.model import DEFAULT_MODELS
+
+    sim, _, _ = two
+    shipped = DEFAULT_MODELS["grasp"]
+    robot = make_dataset(tmp_path / "robot", rollouts=3, frames=1, robots=("hsr",), seed=4, first=9000)
+    out = tmp_path / "tuned"
+    assert main(["finetune", "--model", str(shipped), "--data", f"{robot}:3", f"{sim}:1", "--out", str(out),
+                 "--steps", "1", "--holdout", "0.34", "--threads", "1"]) == 0
+    tuned = load_model(out / "grasp.pt", kind="grasp")
+    held = [r for r in tuned.record["split"]["test"] if r.startswith("robot/")]
+    assert len(held) == 1 and held[0] in capsys.readouterr().out  # of the robot's 3 rollouts, named
+    assert tuned.record["finetuned_from"] == str(shipped) and (out / "success.pt").is_file()

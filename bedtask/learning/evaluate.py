@@ -193,11 +193,11 @@ def evaluate(data, model_dir: str | Path, out: str | Path, cfg: EvalConfig | Non
                           "missed_covered_rate": float((~p & t).sum() / max(t.sum(), 1))}
         report["success"] = res
         source_of_cov = np.array([s.source for s in cov])
-    if ds.sources:
-        report["per_dataset"] = _per_dataset(ds, test, rows, report.get("success") and (source_of_cov, truth, pred))
         a = res["all"]
         log.info(f"success network: accuracy {a['accuracy']:.3f}, false 'covered' {a['false_covered_rate']:.3f} "
-                     f"on {a['frames']} {what} frames ({a['covered_frames']} covered)")
+                 f"on {a['frames']} {what} frames ({a['covered_frames']} covered)")
+    if ds.sources:
+        report["per_dataset"] = _per_dataset(ds, test, rows, report.get("success") and (source_of_cov, truth, pred))
 
     # -- plots ------------------------------------------------------------------------------------------------
     rep = _representative(test)

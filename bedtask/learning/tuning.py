@@ -1,6 +1,7 @@
 """Fine-tuning the grasp network whole, extractor included (:func:`finetune`), after ``bedtask train`` or on a
-checkpoint of it (``bedtask finetune``: :func:`finetune_checkpoint`), and the choice of its learning rate on a
-validation split of the training rollouts (``bedtask finetune --select-lr``: :func:`select_finetune_lr`)."""
+checkpoint of it (``bedtask finetune``: :func:`finetune_checkpoint`, the shipped network too, on new datasets),
+and the choice of its learning rate on a validation split of the training rollouts (``bedtask finetune
+--select-lr``: :func:`select_finetune_lr`)."""
 
 from __future__ import annotations
 
@@ -12,10 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from .banks import ImageBank, compute_features
+from .banks import ImageBank, compute_features, image_size_of
 from .config import TrainConfig
 from .crossval import split_rollouts
-from .dataset import Dataset, sampling_weights
+from .dataset import Dataset, open_datasets, sampling_weights
 from .fit import _LOSS_NAMES, _train_with_curve, evaluate_head, evaluate_images, make_net, train_head
 from .outputs import _plot_curve
 from .preprocess import Preprocessing
@@ -53,9 +54,10 @@ def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig
 
 
 def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessing, cfg: TrainConfig, reg: float,
-                    held_before: dict) -> dict:
+                    held_before: dict | None) -> dict:
     """:func:`finetune` on the augmented training images; the record of it, with the held-out figure after
-    (``held_out``, the whole network on the held-out images) and before (the head on cached features)."""
+    (``held_out``, the whole network on the held-out images) and before (``held_before``: the head on cached
+    features; ``None``: the whole network on the held-out images, measured here)."""
     log.info(f"fine-tuning the whole grasp network for {cfg.finetune_steps} steps from lr {cfg.finetune_lr:g} ...")
     t0 = time.perf_counter()
     lab = train_ds.filter(labelled=True)
@@ -63,6 +65,11 @@ def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessin
     test_bank = ImageBank.build(test_ds.filter(labelled=True), prep, False, cfg.seed) if len(test_ds) else None
     rows = bank.rows(labelled=True)  # the bank's rows are 10 (or 1) per frame, in order
     weights = sampling_weights(lab, np.repeat(np.arange(len(lab)), len(bank.images) // max(len(lab), 1)), rows)
+    if held_before is None:
+        held_before = {}
+        if test_bank is not None:
+            held_before = evaluate_images(net, test_bank, test_bank.rows(labelled=True))
+            held_before.pop("errors")
     curve = finetune(net, bank, test_bank, cfg, reg, weights=weights)
     held = {}
     if test_bank is not None:
@@ -76,23 +83,32 @@ def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessin
     return rec
 
 
-def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, steps: int = 2000, lr: float = 1e-3,
+def finetune_checkpoint(model: str | Path, data, out: str | Path, steps: int = 2000, lr: float = 1e-3,
                         threads: int = 2, command: str = "",
-                        selection: dict | None = None) -> dict:
-    """``bedtask finetune``: fine-tune the grasp checkpoint ``model`` (trained by :func:`train` with a frozen
-    extractor) as ``bedtask train --finetune`` would have, on the training rollouts of its own split of
-    ``data``, and write ``out/grasp.pt`` and the fine-tuning curve; the ``success.pt`` beside ``model`` is
-    copied to ``out`` when ``out`` has none, so that ``out`` is a models folder for ``bedtask evaluate``.
-    ``selection``: the record of :func:`select_finetune_lr` that chose ``lr``, kept in the checkpoint's
-    fine-tuning record.  Returns the fine-tuning record."""
-    from .model import save_model
+                        selection: dict | None = None, holdout: float | None = None) -> dict:
+    """``bedtask finetune``: go on training the grasp checkpoint ``model`` whole (extractor included), from its
+    weights, as ``bedtask train --finetune`` does, on ``data`` -- a folder, or several with weights (``DIR:WEIGHT``,
+    :func:`~bedtask.learning.dataset.open_datasets`) -- and write ``out/grasp.pt`` and the fine-tuning curve;
+    the ``success.pt`` beside ``model`` is copied to ``out`` when ``out`` has none, so that ``out`` is a models
+    folder for ``bedtask evaluate``.  ``model`` may be fine-tuned already (the shipped network is).
 
-    src, cfg, ds, split = _finetune_source(model, data, steps, threads, lr)
+    The split (:func:`_finetune_split`): the rollouts of ``data`` that the checkpoint trained on are trained on
+    again, never held out; those it held out stay held out; of the others, the frames it never saw, a fraction
+    ``holdout`` (default: the checkpoint's) of each dataset's robot's rollouts is held out.  On the dataset the
+    checkpoint was trained on this is its own split.  ``selection``: the record of :func:`select_finetune_lr`
+    that chose ``lr``, kept in the checkpoint's fine-tuning record.  Returns the fine-tuning record, with the
+    split (``held_out_rollouts``, ``held_out_frames``, ``trained_before``)."""
+    from .model import save_model
+    from .train import _data_text
+
+    src, cfg, ds, split = _finetune_source(model, data, steps, threads, lr, holdout=holdout)
     rec = src.record
     net, prep = src.net, src.prep
-    held_before = rec.get("metrics", {}).get("held_out", {})
+    held_before = rec.get("metrics", {}).get("held_out", {}) if split["own"] else None
     tuned = _finetune_stage(net, ds.filter(rollouts=split["train"]), ds.filter(rollouts=split["test"]), prep, cfg,
                             float(rec.get("metrics", {}).get("best", {}).get("reg", 0.0)), held_before)
+    if src.record.get("config", {}).get("finetune_steps"):
+        tuned["steps_before"] = int(src.record["config"]["finetune_steps"])
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if selection is not None:
@@ -101,13 +117,16 @@ def finetune_checkpoint(model: str | Path, data: str | Path, out: str | Path, st
     metrics = dict(rec.get("metrics", {}), held_out=tuned.pop("held_out"), finetune=tuned)
     keep = {k: v for k, v in rec.items() if k not in ("format", "kind", "extractor", "head", "input_size",
                                                        "image_size", "preprocessing", "mirror", "config",
-                                                       "metrics", "command", "data")}
-    path = save_model(net, out / "grasp.pt", prep, image_size=src.image_size, **keep, config=cfg.to_dict(),
-                      metrics=metrics, data=str(data), command=command, finetuned_from=str(model))
+                                                       "metrics", "command", "data", "split", "finetuned_from")}
+    path = save_model(net, out / "grasp.pt", prep, image_size=image_size_of(ds), **keep, config=cfg.to_dict(),
+                      split={"train": split["train"], "test": split["test"]}, metrics=metrics,
+                      data=_data_text(data), command=command, finetuned_from=str(model))
     _plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], "grasp", _LOSS_NAMES["grasp", net.head_type],
                 "fine-tuning everything (extractor included)")
     _copy_success(model, out)
     summary = {"command": command, "from": str(model), "checkpoint": str(path), "held_out": metrics["held_out"],
+               "held_out_rollouts": split["test"], "held_out_frames": len(ds.filter(rollouts=split["test"])),
+               "trained_before": split["trained_before"], "own_split": split["own"],
                **{k: v for k, v in tuned.items() if k != "curve"}}
     (out / "finetune.json").write_text(json.dumps(summary, indent=2, default=float) + "\n", encoding="utf-8")
     return summary
@@ -133,13 +152,14 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     from dataclasses import replace
 
     from .model import save_model
+    from .train import _data_text
 
     lrs = tuple(float(x) for x in lrs)
     if not lrs or any(not x > 0 for x in lrs):
         raise ConfigError(f"the learning rates to choose from must be positive, got {lrs}")
     if not 0.0 < val < 0.9:
         raise ConfigError(f"the validation fraction must be in (0, 0.9), got {val}")
-    src, cfg, ds, split = _finetune_source(model, data, steps, threads)
+    src, cfg, ds, split = _finetune_source(model, data, steps, threads, fresh=True)
     rec = src.record
     train_ds = ds.filter(rollouts=split["train"])
     fit_r, val_r = split_rollouts(train_ds, val, cfg.seed + 1)
@@ -164,7 +184,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     save_model(net, out / "fit-head.pt", prep, image_size=src.image_size,
                config=replace(cfg, finetune_steps=0).to_dict(),
                split={"train": fit_r, "test": split["test"]},
-               validation=val_r, data=str(data), metrics={"best": best, "validation": head_val},
+               validation=val_r, data=_data_text(data), metrics={"best": best, "validation": head_val},
                command=command, fit_head_of=str(model))
     t_head = time.perf_counter() - t0
     log.info(f"selection: head on the fit rollouts, validation {head_val['error_px_mean']:.1f} px "
@@ -187,7 +207,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
         table.append(row)
         folder.mkdir(exist_ok=True)
         save_model(cand, folder / "grasp.pt", prep, image_size=src.image_size, config=c_cfg.to_dict(),
-                   split={"train": fit_r, "test": split["test"]}, validation=val_r, data=str(data),
+                   split={"train": fit_r, "test": split["test"]}, validation=val_r, data=_data_text(data),
                    metrics={"best": best, "validation": row,
                             "finetune": {"steps": int(steps), "lr": lr, "reg": reg, "schedule": "cosine",
                                          "curve": curve, "validation_before": head_val}},
@@ -198,7 +218,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
         log.info(f"selection: lr {lr:g}: validation {m['error_px_mean']:.1f} ± {m['error_px_std']:.1f} px, "
                      f"median {row['error_px_median']:.1f} ({row['s']:.0f} s) -> {row['checkpoint']}")
     winner = min(table, key=lambda r: r["error_px_mean"])
-    summary = {"command": command, "from": str(model), "data": str(data), "steps": int(steps), "val": val,
+    summary = {"command": command, "from": str(model), "data": _data_text(data), "steps": int(steps), "val": val,
                "fit_rollouts": fit_r, "validation_rollouts": val_r, "head_s": t_head, "head_validation": head_val,
                "table": table, "best_lr": winner["lr"], "best_checkpoint": winner["checkpoint"]}
     (out / "finetune_selection.json").write_text(json.dumps(summary, indent=2, default=float) + "\n",
@@ -211,40 +231,71 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     return summary
 
 
-def _finetune_source(model, data, steps: int, threads: int, lr: float | None = None):
+def _finetune_source(model, data, steps: int, threads: int, lr: float | None = None, holdout: float | None = None,
+                     fresh: bool = False):
     """``(checkpoint, config, dataset, split)`` for fine-tuning the grasp checkpoint ``model`` on ``data``:
-    the checkpoint's configuration with ``steps`` fine-tuning steps (and ``lr``, if given), checked; a
-    checkpoint already fine-tuned is refused (fine-tune the one it came from)."""
+    the checkpoint's configuration with ``steps`` fine-tuning steps (and ``lr``, ``holdout`` if given), checked,
+    and the split of :func:`_finetune_split`.  ``fresh`` (the lr selection, which refits the head on the
+    pre-trained extractor): a checkpoint already fine-tuned is refused."""
     import torch
 
     from .model import load_model
 
     src = load_model(model, kind="grasp")
     cfg = TrainConfig.from_dict(src.record.get("config", {}))
-    if cfg.finetune_steps:
-        raise ConfigError(f"{model} is already fine-tuned ({cfg.finetune_steps} steps); fine-tune the "
-                          "checkpoint it was fine-tuned from")
+    if fresh and cfg.finetune_steps:
+        raise ConfigError(f"{model} is already fine-tuned ({cfg.finetune_steps} steps): --select-lr refits its head "
+                          "on the pre-trained extractor, so choose the lr on the checkpoint it was fine-tuned from, "
+                          "or go on fine-tuning this one with --lr")
     cfg.finetune_steps, cfg.threads = int(steps), int(threads)
     if lr is not None:
         cfg.finetune_lr = float(lr)
+    if holdout is not None:
+        cfg.holdout = float(holdout)
     cfg.validate()
     if not cfg.finetune_steps:
         raise ConfigError("fine-tuning needs at least one step")
     torch.set_num_threads(cfg.threads)
-    ds, split = _checkpoint_data(model, data, src.record, cfg)
+    ds = open_datasets(data).filter(robots=cfg.robots)
+    if not len(ds):
+        raise ConfigError(f"{data}: no frames of the robots {model} takes ({', '.join(cfg.robots)})")
+    split = _finetune_split(ds, src.record, cfg)
+    test = ds.filter(rollouts=split["test"])
+    log.info(f"split: {len(split['train'])} rollouts to fine-tune on ({split['trained_before']} of them {model} "
+             f"trained on before), {len(split['test'])} held out ({len(test)} frames it never trained on): "
+             + ", ".join(split["test"][:8]) + (" ..." if len(split["test"]) > 8 else ""))
     return src, cfg, ds, split
 
 
-def _checkpoint_data(model, data, rec: dict, cfg: TrainConfig) -> tuple[Dataset, dict]:
-    """The dataset ``data`` (the checkpoint's robots) and the checkpoint's split, checked to be in it."""
-    split = rec.get("split") or {}
-    ds = Dataset.open(data).filter(robots=cfg.robots)
-    known = set(ds.rollouts())
-    missing = [r for r in split.get("train", []) + split.get("test", []) if r not in known]
-    if not split.get("train") or missing:
-        raise ConfigError(f"{data} does not hold the rollouts {model} was trained on "
-                          f"({len(missing)} of its split missing, e.g. {missing[:3]})")
-    return ds, split
+def _finetune_split(ds: Dataset, rec: dict, cfg: TrainConfig) -> dict:
+    """The split of a fine-tuning of the checkpoint whose record is ``rec`` on ``ds``: ``train`` -- the rollouts
+    of ``ds`` the checkpoint trained (or validated) on, which are never held out, then the training part of the
+    others; ``test`` -- the rollouts it held out, then ``cfg.holdout`` of each dataset's robot's other rollouts
+    (:func:`~bedtask.learning.crossval.split_rollouts`): frames the checkpoint never saw.  A rollout is the
+    checkpoint's if its id, or its id in its own dataset (without ``NAME/``), is in the checkpoint's split,
+    so a collection whose rollout ids are the checkpoint's is taken as trained on.  ``own``: ``ds`` holds
+    nothing else (the checkpoint's own split, whose held-out figure its record has); ``trained_before``: how
+    many training rollouts the checkpoint trained on."""
+    old = rec.get("split") or {}
+    by_key: dict[str, list[str]] = {}
+    for r in ds.rollouts():
+        by_key.setdefault(r, []).append(r)
+        if ds.sources:
+            by_key.setdefault(r.split("/", 1)[1], []).append(r)
+
+    def present(ids):
+        return list(dict.fromkeys(x for r in ids for x in by_key.get(r, [])))
+
+    seen = present(list(old.get("train", [])) + list(rec.get("validation") or []))
+    kept_test = [r for r in present(old.get("test", [])) if r not in seen]
+    new = [r for r in ds.rollouts() if r not in seen and r not in kept_test]
+    new_train, new_test = split_rollouts(ds.filter(rollouts=new), cfg.holdout, cfg.seed) if new else ([], [])
+    train, test = seen + new_train, kept_test + new_test
+    if not ds.filter(rollouts=train, labelled=True).samples:
+        raise ConfigError("no labelled frame to fine-tune on: every rollout is held out (add rollouts, or lower "
+                          "--holdout)")
+    own = not new and len(seen) == len(old.get("train", [])) and len(kept_test) == len(old.get("test", []))
+    return {"train": train, "test": test, "own": own, "trained_before": len(seen)}
 
 
 def _copy_success(model, out: Path) -> None:
