@@ -11,7 +11,7 @@
     bedtask replay RUN_DIR|ticks.jsonl [--rollout N] [--tree]
     bedtask summary RUN_DIR|results.jsonl...
     bedtask nodes
-    bedtask collect [--out DIR] [--robots hsr,fetch] [--per-robot N] [--pulls K] [--seed S] [--blanket B]
+    bedtask collect [--out DIR] [--robots hsr,fetch | --driver hsr|fetch] [--per-robot N] [--pulls K] [--seed S]
     bedtask relabel DATA [--dry-run]
     bedtask verify DATA [--deep] [--max-lines N]
     bedtask import-bag BAG... --out DATASET --robot hsr|fetch --bed-pose X Y YAW [--fixed-frame F] [--rgb-topic T] ...
@@ -147,6 +147,11 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--threshold", type=float, default=0.9,
                    help="side coverage at which a frame is labelled 'covered' (default 0.9)")
     c.add_argument("--quiet", action="store_true", help="no progress display")
+    c.add_argument("--driver", metavar="NAME",
+                   help="collect on a robot through this driver (hsr, fetch) with an operator, who tosses the "
+                        "blanket and makes the short pulls, confirming each (Enter, or /bedtask/operator_ready); "
+                        "the robot's frames carry no simulator truth. --robots, --threshold and the workers are "
+                        "not used")
     _add_workers(c, "collection rollouts")
 
     rl = sub.add_parser("relabel", help="label a collected dataset again with the current labeller",
@@ -464,6 +469,8 @@ def _summary(args) -> int:
 
 
 def _collect(args) -> int:
+    if args.driver is not None:
+        return _collect_robot(args)
     import shlex
 
     from .fileio import write_json
@@ -490,6 +497,37 @@ def _collect(args) -> int:
            f"median {a['error_px_median']:.1f} px, mean {a['error_px_mean']:.1f} px")
     print(f"labels: {a['labelled']}/{a['samples']} frames have a red mark; labeller error vs the simulator's "
           f"corner: {err}; {a['covered']} frames 'covered' (written to {Path(args.out) / 'labels.json'})")
+    return 0
+
+
+def _collect_robot(args) -> int:
+    """``bedtask collect --driver NAME``: the protocol on a robot, with its operator."""
+    import shlex
+
+    from .fileio import write_json
+    from .learning.collect import label_report
+    from .learning.dataset import MANIFEST, Dataset
+    from .learning.robot_collect import RobotCollectConfig, collect_robot
+
+    cfg = RobotCollectConfig(driver=args.driver, per_robot=args.per_robot, pulls=args.pulls, seed=args.seed,
+                             blanket=args.blanket)
+    out = Path(args.out)
+
+    def kept() -> str:
+        n = len(Dataset.open(out)) if (out / MANIFEST).is_file() else 0
+        return f"{n} frames in {out} are kept: run the same command again to continue"
+
+    try:
+        s = collect_robot(out, cfg, quiet=args.quiet, command="bedtask " + shlex.join(sys.argv[1:]))
+    except DriverError as exc:
+        return _fail(f"collection stopped: the robot failed: {exc.reason}: {exc}; {kept()}", 1)
+    except KeyboardInterrupt:
+        print(f"interrupted: {kept()}", file=sys.stderr)
+        return 130
+    write_json(out / "labels.json", label_report(Dataset.open(out)))
+    why = "; ".join(f"{n} {reason}" for reason, n in s["unlabelled"].items())
+    print(f"{s['frames']} frames in {out} ({s['new']} new from {s['tosses']} toss(es): {s['labelled']} labelled, "
+          f"{s['new'] - s['labelled']} unlabelled" + (f" ({why})" if why else "") + ")")
     return 0
 
 

@@ -181,11 +181,15 @@ SIMULATED_TRUTH = "simulated_truth"
 BLANKET_PRESETS = "blanket_presets"
 #: ``reset(seed)`` reproduces the same initial state for the same seed (a real robot's operator cannot).
 SEEDED_RESET = "seeded_reset"
+#: The driver has an operator beside the robot: :meth:`Manipulator.wait_for_operator` asks them to do something
+#: and returns once they confirm it (``bedtask collect --driver``: the operator's short pulls).
+OPERATOR = "operator"
 #: Every capability a driver may declare, with what it means.
 CAPABILITIES = {
     SIMULATED_TRUTH: "observations carry simulator truth",
     BLANKET_PRESETS: "takes a blanket= preset",
     SEEDED_RESET: "the same seed gives the same initial state",
+    OPERATOR: "wait_for_operator(prompt) asks the operator and waits for the confirmation",
 }
 
 
@@ -273,6 +277,14 @@ class Manipulator(abc.ABC):
     @abc.abstractmethod
     def observe_top(self) -> Observation:
         """Capture the top-down camera image used to measure coverage (``side`` is ``None``)."""
+
+    # -- optional ------------------------------------------------------------
+    def wait_for_operator(self, prompt: str) -> None:
+        """Ask the operator to do ``prompt`` and return once they confirm it is done; only a driver that declares
+        :data:`OPERATOR` has one.  The robot stays where it is; the next :meth:`observe` is a frame taken after the
+        confirmation.  A confirmation that does not come in the driver's time is a
+        :class:`~bedtask.errors.DriverTimeout`."""
+        raise DriverFault(f"{type(self).__name__} has no operator to ask (it does not declare {OPERATOR!r})")
 
     # -- helpers every driver gets ----------------------------------------
     def workspace(self, side: Side | None = None) -> Workspace:

@@ -133,6 +133,20 @@ def _make_robot(robot: str, blanket: str):
     return DRIVERS.create(ROBOT_DRIVERS[robot], blanket=blanket)
 
 
+def short_pull_goal(corner, target, rng: np.random.Generator, cfg: CollectConfig, workspace) -> np.ndarray:
+    """Where the supervisor's short pull of ``corner`` ends: a random fraction (``cfg.fraction``, drawn from
+    ``rng``) of the way to ``target`` (the ideal pull's), scattered sideways by ``cfg.scatter`` (m), at the
+    target's height, inside ``workspace`` (a :class:`~bedtask.geometry.Workspace`).  Simulated collection's
+    supervisor and ``bedtask ros-sim``'s operator pulls both draw their pulls with it."""
+    corner, target = np.asarray(corner, float), np.asarray(target, float)
+    f = rng.uniform(*cfg.fraction)
+    goal = corner + f * (target - corner)
+    goal[:2] += rng.normal(0.0, cfg.scatter, 2)
+    goal[2] = target[2]
+    lo, hi = workspace.bounds()
+    return np.clip(goal, lo + 1e-3, hi - 1e-3)
+
+
 def run_rollout(driver, robot: str, seed: int, cfg: CollectConfig, skip: set[str], root: Path, emit,
                 limit: int | None = None) -> int:
     """One rollout of the protocol on ``driver``; ``emit(row)`` for every new sample (images already
@@ -153,13 +167,8 @@ def run_rollout(driver, robot: str, seed: int, cfg: CollectConfig, skip: set[str
             break
         if pull > 0:
             corner, target = driver.ideal_pull()
-            f = sup.uniform(*cfg.fraction)
-            goal = corner + f * (target - corner)
-            goal[:2] += sup.normal(0.0, cfg.scatter, 2)
-            goal[2] = target[2]
             try:
-                lo, hi = driver.workspace().bounds()
-                goal = np.clip(goal, lo + 1e-3, hi - 1e-3)
+                goal = short_pull_goal(corner, target, sup, cfg, driver.workspace())
                 wait(driver.start_grasp_pull(corner, goal))
             except (GraspMissed, GraspSlipped):
                 pass  # the frame after a failed grasp is still a frame

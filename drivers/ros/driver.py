@@ -45,7 +45,7 @@ from bedtask.errors import (
     NoTopCamera,
     TargetUnreachable,
 )
-from bedtask.manipulator import ActionHandle, Manipulator
+from bedtask.manipulator import OPERATOR, ActionHandle, Manipulator
 from bedtask.types import BedGeometry, CameraIntrinsics, GraspResult, Observation, Pose, Side
 
 from .motion import limits_from_urdf, parameterise
@@ -209,6 +209,8 @@ class RosManipulator(Manipulator):
     """
 
     tick_period = 0.02
+    #: an operator beside the robot confirms what it is asked (:meth:`wait_for_operator`)
+    capabilities = frozenset({OPERATOR})
     interface: RobotInterface = HSR_INTERFACE
     robot: str = "hsr"
     #: the head looks at the bed top this far from its centre line towards the robot (m), as the simulated robots
@@ -284,7 +286,7 @@ class RosManipulator(Manipulator):
                        if wrench and self.motion.stop_force > 0 else None)
         # the robot side's offers, read once: a master that goes away later must not change what a reset does
         self.reset_service = self.iface.reset_service or self.t.param("/bedtask/reset_service", "") or ""
-        if not self.reset_service and self.iface.operator_ready:
+        if self.iface.operator_ready:
             # subscribed now, so that a confirmation right after the first prompt is not lost while connecting
             self.t.latest(self.iface.operator_ready, m.Empty, keep=1)
         top = self.iface.top_camera or self.t.param("/bedtask/top_camera", "") or ""
@@ -585,14 +587,28 @@ class RosManipulator(Manipulator):
             raise DriverFault(f"reset service {name}: {box['response'].message}")
 
     def _reset_operator(self, seed: int | None, side: Side) -> None:
+        self._await_operator(f"reset (seed {seed}): spread the blanket, put the robot near the {side.value} side",
+                             "the reset")
+
+    def wait_for_operator(self, prompt: str) -> None:
+        """Ask the operator to do ``prompt`` (on stderr) and wait for Enter on a terminal or a message on
+        ``operator_ready`` (:meth:`~bedtask.manipulator.Manipulator.wait_for_operator`); the next ``observe`` takes
+        a frame newer than the confirmation."""
+        self.t.check_master()
+        self._await_operator(prompt, "it")
+        self._settled = self._now()
+
+    def _await_operator(self, prompt: str, what: str) -> None:
+        """Print ``prompt`` with how to confirm it, and wait for the confirmation: Enter on a terminal, or a
+        std_msgs/Empty on ``operator_ready`` that arrives after the prompt; within ``timeouts.operator``."""
         topic = self.iface.operator_ready
         cache = self.t.latest(topic, self._msgs.Empty, keep=1) if topic else None
         since = time.time()
         # only a confirmation that arrives after this prompt counts: the arrivals are counted (the cache keeps
-        # one message, so its length stops growing after the first), and an earlier one is the last reset's
+        # one message, so its length stops growing after the first), and an earlier one is the last prompt's
         seen = cache.count if cache else 0
-        print(f"[{self.robot}] reset (seed {seed}): spread the blanket, put the robot near the {side.value} side, "
-              f"then press Enter" + (f" or publish to {topic}" if topic else ""), file=sys.stderr, flush=True)
+        print(f"[{self.robot}] {prompt}, then press Enter" + (f" or publish to {topic}" if topic else ""),
+              file=sys.stderr, flush=True)
         deadline = since + self.iface.timeouts.operator
         interactive = sys.stdin is not None and sys.stdin.isatty()
         while time.time() < deadline:
@@ -603,7 +619,7 @@ class RosManipulator(Manipulator):
                 return
             time.sleep(0.05)
             self.t.check_master()
-        raise DriverTimeout(f"the operator did not confirm the reset within {self.iface.timeouts.operator:.0f} s")
+        raise DriverTimeout(f"the operator did not confirm {what} within {self.iface.timeouts.operator:.0f} s")
 
     # -- actions -------------------------------------------------------------------------
     def start_move_to_side(self, side: Side) -> ActionHandle:
