@@ -18,7 +18,9 @@ import urllib.parse
 HELP = "serve the simulated bed as a real robot's ROS 1 interfaces (for --driver hsr|fetch)"
 DESCRIPTION = (
     "Start a ROS node that is the HSR (or the Fetch) to a driver: its controllers, gripper, move_base, head "
-    "camera, joint_states and tf, from the MuJoCo bed; plus a top-down camera and a seeded reset service. "
+    "camera, joint_states and tf, from the MuJoCo bed; plus a top-down camera, a seeded reset service, the "
+    "operator's short pulls for `bedtask collect --driver` (/bedtask_sim/operator_pull) and the red mark's true "
+    "pixel (/bedtask_sim/mark). "
     "Starts roscore first when no master answers at ROS_MASTER_URI. Then, in another shell: "
     "bedtask run trees/bed_making.yaml --driver hsr")
 

@@ -30,7 +30,13 @@ the error string ``contact: <link> with the bed ...``, logs it, publishes it (la
 
 It also serves what a simulator can and a real robot cannot: a top-down
 camera (``/bedtask_sim/top_camera``), a reset service that tosses the blanket
-from a seed (``/bedtask_sim/reset``), and faults injected on demand
+from a seed (``/bedtask_sim/reset``), the operator's short pulls for ``bedtask collect --driver``
+(``/bedtask_sim/operator_pull``, a ``bedtask_msgs/ResetWorld`` service whose request fields are unused: one
+short random pull of the nearest free corner, drawn as simulated collection's supervisor draws it,
+:func:`bedtask.learning.collect.short_pull_goal`, from the reset's seed; a test's "operator" calls it, then
+publishes ``/bedtask/operator_ready``), the red mark's true pixel (``/bedtask_sim/mark``, latched
+``std_msgs/String`` JSON with each head frame while someone listens: the seed, the operator pulls since the
+reset, and the nearest free corner's pixel and visibility in that frame), and faults injected on demand
 (``/bedtask_sim/fault`` or ``--fault``: ``arm_silent``, ``arm_abort``, ``camera_stop``,
 ``tf_stale``, ``none``) for testing a driver's failure paths.  A fault named ``KIND@grasp`` waits for the hand's
 next closing: the arm's faults then take effect on the next arm goal (the pull), the camera and tf stop when the
@@ -75,6 +81,10 @@ FAULTS = ("none", "arm_silent", "arm_abort", "camera_stop", "tf_stale")
 TRIGGERS = ("grasp",)
 TOP_NS = "/bedtask_sim/top_camera"
 RESET_SERVICE = "/bedtask_sim/reset"
+OPERATOR_PULL_SERVICE = "/bedtask_sim/operator_pull"
+MARK_TOPIC = "/bedtask_sim/mark"
+#: the operator's short pulls are drawn from this stream of the reset's seed (simulated collection's supervisor's)
+OPERATOR_STREAM = 1000003
 FAULT_TOPIC = "/bedtask_sim/fault"
 FAULT_ACTIVE_TOPIC = "/bedtask_sim/fault_active"
 CONTACT_TOPIC = "/bedtask_sim/contact"
@@ -212,6 +222,9 @@ class SimBridge:
         self.rospy, self.actionlib, self.tf2_ros = rospy, actionlib, tf2_ros
         self._lock = threading.Lock()
         self._requests: list = []
+        self._pull_requests: list = []
+        self.operator_pulls = 0
+        self._operator_rng = np.random.default_rng([0, OPERATOR_STREAM])
 
         # this node is the clock: it runs on the wall clock itself, and tells every other node to use /clock
         master = rosgraph.Master("/" + node_name)
@@ -287,6 +300,8 @@ class SimBridge:
         self.pub_fault_active = rospy.Publisher(FAULT_ACTIVE_TOPIC, m.String, queue_size=10, latch=True)
         rospy.Subscriber(FAULT_TOPIC, m.String, self._on_fault, queue_size=10)
         rospy.Service(RESET_SERVICE, m.ResetWorld, self._on_reset)
+        self.pub_mark = rospy.Publisher(MARK_TOPIC, m.String, queue_size=2, latch=True)
+        rospy.Service(OPERATOR_PULL_SERVICE, m.ResetWorld, self._on_operator_pull)
 
     def _servers(self) -> None:
         sa, m, i = self.actionlib.SimpleActionServer, self.m, self.iface
@@ -333,6 +348,71 @@ class SimBridge:
         resp.message = box.get("message", "the simulator did not reset in time")
         return resp
 
+    def _on_operator_pull(self, _req):
+        """The operator-pull service (a ROS thread): hand it to the loop and wait."""
+        done = threading.Event()
+        box: dict = {}
+        with self._lock:
+            self._pull_requests.append((box, done))
+        done.wait(120.0)
+        resp = self.m.ResetWorldResponse()
+        resp.success = bool(box.get("ok", False))
+        resp.message = box.get("message", "the simulator did not pull in time")
+        return resp
+
+    def _serve_pulls(self) -> None:
+        """The operator's short pulls asked for: each the simulated supervisor's (the true nearest free corner, a
+        random part of the way to past the foot corner of the robot's side), run to the end, the cloth settled."""
+        from bedtask.errors import DriverError
+        from bedtask.learning.collect import CollectConfig, short_pull_goal
+
+        with self._lock:
+            requests, self._pull_requests = self._pull_requests, []
+        for box, done in requests:
+            try:
+                if self.motions or self.hand.held or self.hand.settling is not None:
+                    raise RuntimeError("the robot is moving or holding the cloth: pull when it stands still")
+                self._sim_camera()
+                corner, target = self.sim.ideal_pull()
+                goal = short_pull_goal(corner, target, self._operator_rng, CollectConfig(), self.sim.workspace())
+                pull_rng = np.random.default_rng(self._operator_rng.integers(2**63))
+                self.operator_pulls += 1
+                try:
+                    for _ in self.world.grasp_pull_steps(corner, goal, pull_rng):
+                        pass
+                    outcome = "pulled"
+                except DriverError as exc:  # a miss or a slip: the cloth lies where it fell
+                    outcome = f"{exc.reason}: {exc}"
+                self.motion_count += 1  # the scene changed: the sensor noise is drawn afresh
+                self._last_camera = self._last_top = -1e9
+                box["ok"], box["message"] = True, (f"operator pull {self.operator_pulls} from "
+                                                   f"{np.round(corner, 3).tolist()} to {np.round(goal, 3).tolist()}: "
+                                                   f"{outcome}")
+                self.rospy.loginfo(f"bedtask_sim: {box['message']}")
+            except Exception as exc:  # noqa: BLE001 - reported to the caller
+                box["ok"], box["message"] = False, f"{type(exc).__name__}: {exc}"
+            done.set()
+
+    def _sim_camera(self) -> Pose:
+        """The head camera's pose, given to the simulated robot too, so that its truth (the nearest free corner,
+        its pixel) is the camera's the driver sees through."""
+        pose = self.camera_pose()
+        self.sim._camera_pose = pose
+        return pose
+
+    def _publish_mark(self, ideal_depth: np.ndarray, stamp) -> None:
+        """The red-marked corner's truth in the head frame just published (the nearest free corner to the camera:
+        the one the labeller is to find)."""
+        import json
+
+        if self.pub_mark.get_num_connections() == 0 or self.sim.side is None:
+            return
+        truth = self.sim.corner_truth(ideal_depth)
+        k = truth["nearest"]
+        self.pub_mark.publish(self.m.String(data=json.dumps({
+            "stamp": stamp.to_sec(), "seed": self.seed, "operator_pulls": self.operator_pulls,
+            "uv": truth["uv"][k], "visible": truth["visible"][k], "xyz": truth["xyz"][k]})))
+
     # -- geometry ----------------------------------------------------------------------------
     def _side_base(self, side: Side) -> np.ndarray:
         """The base pose in odom at ``side`` (where a driver's move to that side sends it)."""
@@ -370,6 +450,7 @@ class SimBridge:
         wall = time.monotonic()
         while self._running and not self.rospy.is_shutdown():
             self._serve_requests()
+            self._serve_pulls()
             self._accept_goals()
             moving = self._active()
             if moving:
@@ -697,6 +778,8 @@ class SimBridge:
                 self.world.abort_grasp(settle=False)
                 self.sim.reset(seed=None if req.seed < 0 else int(req.seed), side=side)
                 self.seed, self.motion_count, self.other_moves = int(req.seed), 0, 0
+                self.operator_pulls = 0
+                self._operator_rng = np.random.default_rng([max(self.seed, 0), OPERATOR_STREAM])
                 self._place_at(side)
                 self.q.update(dict(self.facts.observe_posture))
                 for j in self.iface.finger_joints:
@@ -754,8 +837,9 @@ class SimBridge:
 
     def _publish_head(self) -> None:
         sim, stamp = self.sim, self._stamp()
-        self.world.set_head_camera(self.camera_pose(), sim.sensor.fovy_deg)
+        self.world.set_head_camera(self._sim_camera(), sim.sensor.fovy_deg)
         rgb, ideal = self.world.render("head")
+        self._publish_mark(ideal, stamp)
         rng = self._noise_rng(7919)
         depth = sim.sensor.apply(ideal, rng)
         rgb = sim.sensor.apply_rgb(rgb, rng)
