@@ -112,7 +112,6 @@ def test_collect_on_the_simulated_hsr_with_an_operator_labels_as_the_simulator_m
             errors.append(float(np.hypot(*(np.array(s.label) - mark["uv"]))))
         elif s.label is None:
             assert s.row["label_reason"], s.id
-    print("LABEL_ERRORS", errors)
     assert len(errors) >= 6 and max(errors) < 15.0, errors
 
     done = subprocess.run([BEDTASK, "verify", str(data), "--deep"], cwd=REPO, env=env, capture_output=True,
