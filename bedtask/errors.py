@@ -39,6 +39,12 @@ class TargetUnreachable(DriverError):
     reason = "unreachable"
 
 
+class UnsafeMotion(DriverError):
+    """A planned motion would bring the robot into contact with the bed or with itself: it is not sent."""
+
+    reason = "unsafe_motion"
+
+
 class GraspMissed(DriverError):
     """The gripper closed on no cloth."""
 

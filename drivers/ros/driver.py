@@ -24,6 +24,7 @@ naming it.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import select
 import sys
@@ -43,10 +44,12 @@ from bedtask.errors import (
     GraspSlipped,
     NoTopCamera,
     TargetUnreachable,
+    UnsafeMotion,
 )
 from bedtask.manipulator import ActionHandle, Manipulator
 from bedtask.types import BedGeometry, CameraIntrinsics, GraspResult, Observation, Pose, Side
 
+from .collision import CollisionChecker
 from .motion import limits_from_urdf, parameterise
 from .robots import FETCH_INTERFACE, HSR_INTERFACE, RobotInterface
 from .transport import Transport, matrix_quat, planar
@@ -98,6 +101,11 @@ class Motion:
     #: points already due and jumps to the next).  A goal that moves one controller at once is stamped 0,
     #: which joint_trajectory_controller takes as "start now"
     start_lead: float = 0.3
+    #: the collision check (:mod:`drivers.ros.collision`): the fingers may go this far (m) into the bed's top
+    #: within ``touch_radius`` (m, in the plane) of the pick point and the pull's target (the blanket they pinch);
+    #: every other link, and the fingers elsewhere, must clear the top
+    blanket: float = 0.03
+    touch_radius: float = 0.06
 
     @classmethod
     def from_params(cls, robot: str, params: dict | None) -> Motion:
@@ -217,6 +225,10 @@ class RosManipulator(Manipulator):
         self.kin = self.facts.kinematics(urdf_xml)
         #: every trajectory is timed by ruckig within these limits (the description's) at ``iface.speed_scale``
         self.limits = limits_from_urdf(urdf_xml)
+        #: every motion is checked against the bed and the robot itself before it is sent (:meth:`_check_motion`)
+        self.collision = CollisionChecker(self.kin, urdf_xml, self.robot, self.bed, home=[self.facts.observe_posture],
+                                          blanket=self.motion.blanket, touch_radius=self.motion.touch_radius)
+        logging.getLogger(__name__).info("driver %r: %s", self.robot, self.collision.describe())
         self._known_joints = set(self.kin.joint_limits) - set(self.facts.base_joints)
         self._msgs = _messages()
         m = self._msgs
@@ -324,8 +336,12 @@ class RosManipulator(Manipulator):
         self._goals.append(client)
         return client
 
-    def _await(self, clients: list, names: list[str], duration: float, phase: str, progress=(0.0, 1.0)):
-        """Yield until every goal of ``clients`` ends; a failed one is a DriverFault naming it and its error."""
+    def _await(self, clients: list, names: list[str], duration: float, phase: str, progress=(0.0, 1.0),
+               start: float | None = None):
+        """Yield until every goal of ``clients`` ends; a failed one is a DriverFault naming it and its error, every
+        other goal cancelled at once.  ``start``: the ROS time the goals are stamped to start together at (a
+        whole-body motion): one not accepted a tick before it is a DriverFault, every goal cancelled before any
+        part moves."""
         t0_wall, t0 = time.monotonic(), self.t.now()
         limit = duration + self.iface.timeouts.action_slack
         next_check = t0_wall + 1.0
@@ -334,7 +350,16 @@ class RosManipulator(Manipulator):
             states = [c.get_state() for c in clients]
             for c, s, n in zip(clients, states, names, strict=True):
                 if s in _STATE_NAMES:
-                    raise DriverFault(f"{n}: goal {_STATE_NAMES[s]}{_error_text(c.get_result())}")
+                    self._cancel_all(clients, c)
+                    raise DriverFault(f"{n}: goal {_STATE_NAMES[s]}{_error_text(c.get_result())}"
+                                      + (" (the motion's other parts cancelled)" if len(clients) > 1 else ""))
+            if start is not None and PENDING in states and self.t.now() >= start - self.tick_period:
+                late = [n for s, n in zip(states, names, strict=True) if s == PENDING]
+                self._cancel_all(clients)
+                raise DriverFault(f"{', '.join(late)}: goal not accepted before its start (the motion's other parts "
+                                  "cancelled before they moved)")
+            if start is not None and PENDING not in states:
+                start = None
             if all(s == SUCCEEDED for s in states):
                 for c in clients:
                     if c in self._goals:
@@ -351,6 +376,15 @@ class RosManipulator(Manipulator):
                 next_check = now + 1.0
             frac = min(1.0, (self.t.now() - t0) / max(duration, 1e-6))
             yield phase, lo + (hi - lo) * frac, self.robot_time
+
+    def _cancel_all(self, clients: list, failed=None) -> None:
+        """Cancel every goal of ``clients`` but the ``failed`` one's, at once (best effort)."""
+        for c in clients:
+            if c is not failed:
+                try:
+                    c.cancel_goal()
+                except Exception:  # noqa: BLE001 - best effort on the way to a fault
+                    pass
 
     def _cancel_goals(self) -> None:
         """Cancel every goal still running (the controllers then hold where they are)."""
@@ -393,12 +427,28 @@ class RosManipulator(Manipulator):
         (its planned duration) allows (:func:`drivers.ros.motion.parameterise`)."""
         return parameterise(joints, qs, self.limits, self.iface.speed_scale, min_times)
 
-    def _send_motion(self, qs: list[dict], times: list[float], T_map_root: np.ndarray | None = None):
+    def _check_motion(self, joints: list[str], positions, T_map_root: np.ndarray | None, phase: str,
+                      fixed: dict | None = None, touch=()) -> None:
+        """Refuse a motion that would touch the bed or the robot itself: the timed path ``positions`` (rows in the
+        order of ``joints``, as they will be sent) in the frame ``T_map_root`` (``None``: the base's pose now), the
+        other joints at ``fixed`` (default: as last heard); the fingers may touch the blanket near the bed-frame
+        points ``touch``.  Raises :class:`~bedtask.errors.UnsafeMotion` naming the contact, point and phase."""
+        if T_map_root is None:
+            T_map_root = self.t.transform(self.iface.map_frame, self.iface.base_frame, None, self.iface.timeouts.sensor)
+        if fixed is None:
+            fixed = self._joints(fresh=False)
+        fixed = {k: v for k, v in fixed.items() if k not in joints}
+        self.collision.check(joints, positions, np.linalg.inv(T_map_root) @ self.T_map_bed, f"{self.robot} {phase}",
+                             fixed=fixed, touch_allowed=touch)
+
+    def _send_motion(self, qs: list[dict], times: list[float], T_map_root: np.ndarray | None = None,
+                     phase: str = "motion", touch=()):
         """Send the joint path ``qs`` to the arm (and to a planar base, its joints being the base's pose in the
         frame ``T_map_root``), from the measured joints (which replace ``qs[0]``), timed by ruckig within the
-        limits with ``times`` as each segment's least duration, stamped to start together
-        :attr:`Motion.start_lead` from now (both goals are built before either is sent); returns the clients,
-        their names and the duration."""
+        limits with ``times`` as each segment's least duration, checked against collisions (:meth:`_check_motion`;
+        the fingers may touch the blanket near the bed-frame points ``touch``), stamped to start together
+        :attr:`Motion.start_lead` from now (both goals are built before either is sent, the base's first, so that
+        the arm's is never sent alone); returns the clients, their names and the duration."""
         arm_joints = list(self.iface.arm_joints)
         sends = []
         use_base = self.base is not None and T_map_root is not None
@@ -406,6 +456,7 @@ class RosManipulator(Manipulator):
         here = self._q_in(T_map_root, fresh=False) if use_base else self._joints(fresh=False)
         rows = [[here.get(j, qs[0].get(j, 0.0)) for j in joints]] + [[q.get(j, 0.0) for j in joints] for q in qs[1:]]
         path = self._timed_path(joints, rows, list(np.diff(np.asarray(times, float))))
+        self._check_motion(joints, path.positions, T_map_root if use_base else None, phase, fixed=here, touch=touch)
         n_arm = len(arm_joints)
         if use_base:
             T_map_odom = self.t.transform(self.iface.map_frame, "odom", None, self.iface.timeouts.sensor)
@@ -422,8 +473,8 @@ class RosManipulator(Manipulator):
         sends.append((self.arm, self._trajectory_goal(arm_joints, path.positions[:, :n_arm], path.times, start,
                                                       path.velocities[:, :n_arm]), self.iface.arm_action))
         if use_base:
-            sends.append((self.base, self._trajectory_goal(list(self.iface.base_joints), base_odom, path.times,
-                                                           start, base_vel), self.iface.base_trajectory_action))
+            sends.insert(0, (self.base, self._trajectory_goal(list(self.iface.base_joints), base_odom, path.times,
+                                                              start, base_vel), self.iface.base_trajectory_action))
         clients = [self._send(client, goal, name) for client, goal, name in sends]
         return clients, [name for _, _, name in sends], path.duration + 0.05
 
@@ -593,6 +644,7 @@ class RosManipulator(Manipulator):
             return
         path = self._timed_path(joints, [[q_now.get(j, posture[j]) for j in joints], [posture[j] for j in joints]],
                                 [max(1.0, delta / self.motion.joint_speed)])
+        self._check_motion(joints, path.positions, None, phase, fixed=q_now)
         duration = path.duration
         goal = self._trajectory_goal(joints, path.positions, path.times, None, path.velocities)  # start now
         self._send(self.arm, goal, self.iface.arm_action)
@@ -611,6 +663,7 @@ class RosManipulator(Manipulator):
         path = self._timed_path(joints, [start, [head[j] for j in joints]],
                                 [max(0.5, max(abs(head[j] - s) for j, s in zip(joints, start, strict=True))
                                      / self.motion.joint_speed)])
+        self._check_motion(joints, path.positions, None, phase, fixed=here)
         duration = path.duration
         goal = self._trajectory_goal(joints, path.positions, path.times, None, path.velocities)  # start now
         self._send(self.head, goal, self.iface.head_action)
@@ -630,6 +683,9 @@ class RosManipulator(Manipulator):
         drive = not self.facts.planar_base  # a robot whose base stays put while grasping drives in first
         # every joint goal from inverse kinematics, refused before anything moves
         plan = self._plan_grasp(p, t, stand, None if drive else self._q_in(stand))
+        # ... and checked against the bed and the robot itself (from the tucked arm, for a robot that drives in)
+        self._check_plan(plan, {**plan["approach_q"][0], **{k: v for k, v in self.facts.observe_posture.items()
+                                                             if k in self.iface.arm_joints}} if drive else None)
         wall0 = time.perf_counter()
 
         def steps():
@@ -640,8 +696,9 @@ class RosManipulator(Manipulator):
                 yield from self._drive(stand, "drive in", (0.05, 0.15))
                 # plan again from where the base really stopped (base motion is imperfect)
                 plan = self._plan_grasp(p, t, self._T_map_base(), self._q_in(self._T_map_base()))
-            clients, names, dur = self._send_motion(plan["approach_q"], plan["approach_t"], plan["root"])
-            yield from self._await(clients, names, dur, "approach", (0.15, 0.35))
+            clients, names, dur = self._send_motion(plan["approach_q"], plan["approach_t"], plan["root"], "approach",
+                                                    plan["touch"])
+            yield from self._await(clients, names, dur, "approach", (0.15, 0.35), start=self._motion_start)
             held = yield from self._close_gripper("close", (0.35, 0.4))
             if not held:
                 yield from self._recover(plan, side)
@@ -694,13 +751,25 @@ class RosManipulator(Manipulator):
             raise TargetUnreachable(f"{self.robot}: cannot grasp at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) and pull "
                                     f"to ({t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}): {error}") from None
         t_free = self._free_time(q_now, q_pre)
-        return {"root": T_map_root, "bounds": bounds, "down_z": float(to_root(down)[2]), "approach": approach,
+        return {"root": T_map_root, "touch": (p, t), "bounds": bounds, "down_z": float(to_root(down)[2]), "approach": approach,
                 "tilt_deg": round(math.degrees(tilt), 1),
                 "approach_q": [q_now, q_pre] + descend,
                 "approach_t": [0.0, t_free] + list(t_free + self._segment_times([q_pre] + descend,
                                                                                  mo.descend_speed, 0.3)[1:]),
                 "hold_q": [descend[-1]] + hold,
                 "hold_t": self._hold_times([descend[-1]] + hold, lift, over, down, p)}
+
+    def _check_plan(self, plan: dict, start: dict | None = None) -> None:
+        """Check a grasp's approach and pull as :meth:`_send_motion` will time them (the approach from ``start``,
+        default the plan's own start), before anything moves: an unsafe one is an :class:`UnsafeMotion`."""
+        joints = list(self.iface.arm_joints) + (list(self.facts.base_joints) if self.base is not None else [])
+        for phase, qs, times in (("approach", plan["approach_q"], plan["approach_t"]),
+                                 ("pull", plan["hold_q"], plan["hold_t"])):
+            first = start if phase == "approach" and start is not None else qs[0]
+            rows = [[first.get(j, 0.0) for j in joints]] + [[q.get(j, 0.0) for j in joints] for q in qs[1:]]
+            path = self._timed_path(joints, rows, list(np.diff(np.asarray(times, float))))
+            self._check_motion(joints, path.positions, plan["root"], f"planned {phase}", fixed=qs[0],
+                               touch=plan["touch"])
 
     def _free_time(self, a: dict, b: dict) -> float:
         delta = max((abs(b[j] - a.get(j, b[j])) for j in b), default=0.0)
@@ -740,9 +809,9 @@ class RosManipulator(Manipulator):
         lower from there.  The hand's opening is scheduled for the end of the motion where the gripper takes
         a start time (the HSR's hand trajectory), so the cloth is let go the moment the hand arrives.  Returns
         ``(stopped early, slipped, release point)``."""
-        clients, names, dur = self._send_motion(plan["hold_q"], plan["hold_t"], plan["root"])
+        clients, names, dur = self._at_bed(plan["hold_q"], plan["hold_t"], plan, "pull")
         self._schedule_open(self._motion_start + dur - 0.05)
-        gen = self._await(clients, names, dur, "pull", (0.4, 0.8))
+        gen = self._await(clients, names, dur, "pull", (0.4, 0.8), start=self._motion_start)
         stopped = False
         while True:
             try:
@@ -772,14 +841,24 @@ class RosManipulator(Manipulator):
                     self._cancel_goals()
                     break
                 times = self._segment_times([q] + path, 1e3, self.motion.lower_time)  # as the simulated robots
-                clients, names, dur = self._send_motion([q] + path, list(times), plan["root"])
+                clients, names, dur = self._at_bed([q] + path, list(times), plan, "lower")
                 self._schedule_open(self._motion_start + dur - 0.05)
-                gen = self._await(clients, names, dur, "lower", (0.75, 0.8))
+                gen = self._await(clients, names, dur, "lower", (0.75, 0.8), start=self._motion_start)
                 continue
             yield step
         if not self._holding():
             return stopped, True, None
         return stopped, False, self._tool_in_bed()
+
+    def _at_bed(self, qs: list[dict], times: list[float], plan: dict, phase: str):
+        """:meth:`_send_motion` for a motion of the hand at the bed (holding the cloth, or just let go of it): an
+        unsafe one is a :class:`DriverFault`, the robot stopped where it is (nothing is sent; the goals are
+        cancelled and the gripper opened on the way out): no motion is known safe from there, so the operator
+        takes over."""
+        try:
+            return self._send_motion(qs, times, plan["root"], phase, plan["touch"])
+        except UnsafeMotion as exc:
+            raise DriverFault(f"{exc} (the hand is at the bed: the robot is stopped there)") from None
 
     def _schedule_open(self, at: float) -> None:
         """Send the hand's opening now, to start at ROS time ``at`` (a gripper with a trajectory controller);
@@ -883,8 +962,8 @@ class RosManipulator(Manipulator):
             home.update({"odom_x": float(T[0, 3]), "odom_y": float(T[1, 3]), "odom_t": math.atan2(T[1, 0], T[0, 0])})
         times = list(self._segment_times([q] + up, 0.25, 0.3)) if up else [0.0]
         times.append(times[-1] + self._free_time(up[-1] if up else q, home))
-        clients, names, dur = self._send_motion([q] + up + [home], times, root)
-        yield from self._await(clients, names, dur, "retreat", (0.85, 0.95))
+        clients, names, dur = self._at_bed([q] + up + [home], times, plan, "retreat")
+        yield from self._await(clients, names, dur, "retreat", (0.85, 0.95), start=self._motion_start)
         if not f.planar_base:
             yield from self._drive(self._side_pose_map(side), "drive out", (0.95, 0.98))
         yield from self._look("look")
