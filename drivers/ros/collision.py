@@ -69,7 +69,8 @@ def _load_geometry(model, urdf_xml: str, robot: str) -> tuple[object, str]:
     """The URDF's collision geometry if it has some Pinocchio loads, else the shipped primitives; and which."""
     if ET.fromstring(urdf_xml).find("link/collision") is not None:
         try:
-            geom = pin.buildGeomFromUrdfString(model, urdf_xml, pin.GeometryType.COLLISION, _package_dirs())
+            geom = pin.buildGeomFromUrdfString(model, urdf_xml, pin.GeometryType.COLLISION,
+                                               package_dirs=_package_dirs())
             if geom.ngeoms:
                 return geom, "the URDF's collision geometry"
         except (RuntimeError, ValueError, OSError) as exc:
@@ -260,8 +261,8 @@ class CollisionChecker:
                 a, b = (self._name(p.first), self._name(p.second))
                 what = (f"{a} would touch {b}" if p.second not in (self._bed, self._under) else
                         f"{a} would hit the {'bed below the blanket layer' if p.second == self._under else 'bed'}")
-                where = f"point {k} of {n}" if frac >= 1.0 or k == 0 else f"between points {k - 1} and {k}"
-                return f"{phase}: {what} at {where}; the motion is not sent"
+                where = f"at point {k} of {n}" if frac >= 1.0 or k == 0 else f"between points {k - 1} and {k} of {n}"
+                return f"{phase}: {what} {where}; the motion is not sent"
         return f"{phase}: a contact at point {k} of {n}; the motion is not sent"  # pragma: no cover
 
     def _name(self, i: int) -> str:

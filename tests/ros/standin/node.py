@@ -5,7 +5,7 @@ Run: ``python tests/ros/standin/node.py --config cfg.json`` with ROS_MASTER_URI 
 serving`` once everything is advertised.  The config (JSON) keys: ``robot`` (hsr | fetch), ``record`` (the JSONL
 file every goal, cancel, result, fault and fingertip clearance is appended to), ``bed_pose`` ([x, y, yaw] of the bed
 in map), ``bed`` ({width, length, height}), ``start`` ([x, y, yaw] of the base in map), ``map_odom`` ([x, y, yaw]),
-``fault`` ({kind: arm_abort | arm_silent | camera_stop | tf_stop, trigger: now | grasp}), ``taut_after`` (m of
+``fault`` ({kind: arm_abort | arm_silent | base_reject | camera_stop | tf_stop, trigger: now | grasp}), ``taut_after`` (m of
 horizontal pull after which the HSR's wrist reads 10 N; 0: never), ``rate`` (joint_states Hz).
 
 What it implements, from the interface definitions and the real controllers' documented behaviour
@@ -120,7 +120,9 @@ class Recorder:
 class Fault:
     """The injected fault: ``arm_abort`` (the next arm goal is accepted, moves 0.3 s, then aborts with
     PATH_TOLERANCE_VIOLATED, -4, as a tripped path tolerance or an e-stop does), ``arm_silent`` (the next arm goal
-    is accepted and never moves nor finishes), ``camera_stop`` (no more images), ``tf_stop`` (no more tf).
+    is accepted and never moves nor finishes), ``base_reject`` (the HSR's next omni-base goal is rejected with
+    INVALID_GOAL, -1, as a base controller refusing a trajectory does), ``camera_stop`` (no more images), ``tf_stop``
+    (no more tf).
     Trigger ``now``: at once; ``grasp``: armed when the gripper first closes, the arm faults taking effect on the
     next arm goal (the pull), the camera and tf when the next head goal ends (the robot looks at the bed again)."""
 
@@ -181,6 +183,11 @@ class Controller:
                     if lim is not None and lim.lower is not None and not lim.lower - 1e-6 <= x <= lim.upper + 1e-6:
                         code, text = INVALID_GOAL, f"{n} {x:.4f} outside [{lim.lower}, {lim.upper}]"
         start = stamp if stamp > 0 else receipt
+        fault = node.fault
+        if code == 0 and self.role == "base" and fault.armed and fault.kind == "base_reject":
+            fault.armed = False
+            code, text = INVALID_GOAL, "base_reject fault: the base controller refuses the trajectory"
+            node.rec.write(type="fault", kind="base_reject", t=receipt)
         if code == 0:
             keep = [p for p in traj.points if start + p.time_from_start.to_sec() >= receipt]
             if not keep:

@@ -1,0 +1,182 @@
+# ruff: noqa: N806  (T_a_b: the pose of frame b in frame a, as in drivers/ros)
+"""Issue 33, build items 2 and 3: every motion of the ``hsr`` and ``fetch`` drivers checked against the bed and the
+robot itself before it is sent (:mod:`drivers.ros.collision`), and the HSR's whole-body motion run whole or not at
+all.  The collision tests plan with the real driver code, without ROS (:func:`offline`); the whole-body test runs
+the HSR driver through a real roscore against the stand-in robot (:mod:`tests.ros.standin`)."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+
+pytest.importorskip("pinocchio")
+
+from bedtask.errors import UnsafeMotion  # noqa: E402
+from bedtask.types import BedGeometry, Side  # noqa: E402
+from drivers.ros.collision import CollisionChecker  # noqa: E402
+from drivers.ros.driver import HSR, Fetch, Motion  # noqa: E402
+from drivers.ros.kinematics import ROBOT_KINEMATICS  # noqa: E402
+from drivers.ros.motion import limits_from_urdf  # noqa: E402
+
+
+def offline(cls):
+    """A driver of class ``cls`` with its planning, timing and collision check, but no ROS connection (the bed at
+    the map's origin): for :meth:`_plan_grasp`, :meth:`_check_plan` and :meth:`_check_motion` with explicit frames."""
+    d = cls.__new__(cls)
+    d.bed, d.robot, d.iface, d.motion = BedGeometry(), cls.robot, cls.interface, Motion()
+    d.facts = ROBOT_KINEMATICS[d.robot]
+    xml = d.facts.urdf_xml()
+    d.kin = d.facts.kinematics(xml)
+    d.limits = limits_from_urdf(xml)
+    d._known_joints = set(d.kin.joint_limits) - set(d.facts.base_joints)
+    d.collision = CollisionChecker(d.kin, xml, d.robot, d.bed, home=[d.facts.observe_posture])
+    d.T_map_bed = np.eye(4)
+    d.base = object() if d.facts.planar_base else None
+    d.standoff = d.facts.observe_standoff
+    return d
+
+
+def hsr_at_side(d):
+    """The HSR's joints at the bottom side's observation stand, its base in the grasp stand's frame."""
+    stand = d._grasp_stand(Side.BOTTOM)
+    T = np.linalg.inv(stand) @ d._side_pose_map(Side.BOTTOM)
+    q = dict(d.facts.observe_posture)
+    q.update(odom_x=T[0, 3], odom_y=T[1, 3], odom_t=math.atan2(T[1, 0], T[0, 0]))
+    return stand, q
+
+
+def test_the_shipped_primitives_are_used_and_home_contacts_disabled():
+    for cls in (HSR, Fetch):
+        d = offline(cls)
+        c = d.collision
+        assert "shipped primitives" in c.source and "no collision geometry" in c.source, c.source
+        assert c.geom.ngeoms > 10
+        whys = {w for _, _, w in c.disabled}
+        assert "same or adjacent link" in whys, c.disabled
+        # nothing touches anything at the tucked posture: the check passes there
+        joints = list(d.iface.arm_joints)
+        posture = [d.facts.observe_posture[j] for j in joints]
+        d._check_motion(joints, [posture, posture], d._side_pose_map(Side.BOTTOM), "still",
+                        fixed=dict(d.facts.observe_posture))
+
+
+def test_the_urdf_collision_geometry_is_used_where_it_loads():
+    f = ROBOT_KINEMATICS["hsr"]
+    xml = f.urdf_xml().replace('<link name="arm_flex_link" />', '<link name="arm_flex_link"><collision><geometry>'
+                                '<box size="0.1 0.1 0.3"/></geometry></collision></link>')
+    c = CollisionChecker(f.kinematics(xml), xml, "hsr", BedGeometry())
+    assert c.source == "the URDF's collision geometry" and c.geom.ngeoms == 1 + 2  # its box and the two beds
+
+
+def test_a_fetch_tuck_from_the_all_zero_arm_is_refused():
+    """The stand-in's finding: from the all-zero arm at a side, the tuck swings the open fingers below the bed top
+    (8.5 cm there).  The check refuses that motion, naming the link, the bed and the phase."""
+    d = offline(Fetch)
+    joints = list(d.iface.arm_joints)
+    zero = [0.0] * len(joints)
+    path = d._timed_path(joints, [zero, [d.facts.observe_posture[j] for j in joints]], [1.0])
+    with pytest.raises(UnsafeMotion, match=r"fetch tuck: .* would hit the bed (at|between) point") as err:
+        d._check_motion(joints, path.positions, d._side_pose_map(Side.BOTTOM), "tuck",
+                        fixed={"l_gripper_finger_joint": 0.05, "r_gripper_finger_joint": 0.05})
+    assert err.value.reason == "unsafe_motion"
+
+
+def test_the_hsr_paper_grasps_pass_and_take_little_time():
+    """Grasps over the reachable near half, pulled to the foot corner: every planned approach and pull passes (no
+    false positive on the blanket layer at the pick point and the target)."""
+    import time
+
+    d = offline(HSR)
+    stand, q0 = hsr_at_side(d)
+    target = d.bed.side_corners(Side.BOTTOM)[1] + [0.03, -0.03, 0.01]
+    ws, spent, n = d.workspace(Side.BOTTOM), [], 0
+    for x in np.linspace(-0.4, 0.4, 4):
+        for y in (-0.3, -0.15):
+            p = ws.check([x, y, d.bed.height + 0.005], "grasp point")
+            plan = d._plan_grasp(p, target, stand, q0)
+            t0 = time.perf_counter()
+            d._check_plan(plan)
+            spent.append(time.perf_counter() - t0)
+            n += 1
+    assert n == 8 and max(spent) < 1.0, spent
+
+
+@pytest.mark.parametrize("where", ["into the top", "into the side"])
+def test_a_grasp_into_the_bed_is_refused_before_anything_moves(where):
+    """A grasp whose hand would go below the blanket layer (6 cm into the top), or into the bed's side below the
+    top: ``start_grasp_pull`` refuses it with ``unsafe_motion`` and sends nothing."""
+    d = offline(HSR)
+    stand, q0 = hsr_at_side(d)
+    sent = []
+    d._side = Side.BOTTOM
+    d._q_in = lambda T, fresh=True: dict(q0)
+    d._send = lambda *a: sent.append(a)
+    d.workspace = lambda side=None: type("W", (), {"check": staticmethod(lambda p, what: np.asarray(p, float))})()
+    h = d.bed.height
+    p = [0.0, -0.2, h - 0.06] if where == "into the top" else [0.0, -d.bed.width / 2 + 0.01, h - 0.1]
+    target = d.bed.side_corners(Side.BOTTOM)[1] + [0.03, -0.03, 0.01]
+    with pytest.raises(UnsafeMotion, match=r"hsr planned approach: .*bed") as err:
+        d.start_grasp_pull(np.array(p), target)
+    assert err.value.reason == "unsafe_motion" and "\n" not in str(err.value)
+    assert sent == []
+
+
+def test_an_obviously_self_colliding_posture_is_caught():
+    """The HSR's arm folded down into its own base (arm_flex at its lower limit, the lift down)."""
+    d = offline(HSR)
+    joints = ["arm_lift_joint", "arm_flex_joint"]
+    far = planar_far_from_bed()
+    with pytest.raises(UnsafeMotion, match=r"hsr self: base_link would touch arm_flex_link"):
+        d._check_motion(joints, [[0.3, 0.0], [0.0, -2.6]], far, "self", fixed={"wrist_flex_joint": -1.57})
+
+
+def planar_far_from_bed():
+    T = np.eye(4)
+    T[:2, 3] = (5.0, 5.0)
+    return T
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+@pytest.mark.usefixtures("cores_to_ourselves")
+def test_a_rejected_base_part_cancels_the_arm_before_it_moves(roscore, ros_python, tmp_path):
+    """A whole-body HSR motion (arm and base stamped to start together) whose base goal the stand-in rejects: the
+    arm's goal, already accepted, is cancelled at once, before its start; the motion ends in a DriverFault naming
+    the base, and nothing else is sent."""
+    from test_ros_drivers import driver_script, result
+
+    from tests.ros.standin import check as standin_check
+    from tests.ros.test_standin import standin
+
+    body = """
+from drivers.ros.driver import DriverFault
+root = d._grasp_stand(Side.BOTTOM)
+q = d._q_in(root)
+q2 = dict(q); q2["arm_lift_joint"] = q["arm_lift_joint"] + 0.05; q2["odom_x"] = q["odom_x"] + 0.02
+clients, names, dur = d._send_motion([q, q2], [0.0, 1.0], root, "pull")
+out["start"] = d._motion_start
+try:
+    wait(d._timed("move", d._await(clients, names, dur, "pull", start=d._motion_start)))
+    out["error"] = None
+except DriverError as exc:
+    out["error"] = f"{type(exc).__name__}: {exc}"
+"""
+    with standin(roscore, tmp_path, "hsr", {"kind": "base_reject", "trigger": "now"}) as record:
+        out = result(ros_python(driver_script("hsr", body), env=roscore, timeout=200))
+        events = standin_check.load(record)
+    assert out["error"] and out["error"].startswith("DriverFault") and "omni_base" in out["error"], out
+    goals = [e for e in events if e["type"] == "goal"]
+    base = [g for g in goals if g["role"] == "base"]
+    arm = [g for g in goals if g["role"] == "arm"]
+    assert len(base) == 1 and not base[0]["accepted"], base
+    assert len(arm) == 1 and arm[0]["accepted"], arm
+    cancels = [e for e in events if e["type"] == "cancel" and e["action"] == arm[0]["action"]]
+    assert cancels and cancels[0]["t"] < arm[0]["stamp"], (cancels, arm[0]["stamp"])  # before the arm moved
+    assert len(goals) == 2, [g["role"] for g in goals]  # nothing else sent
