@@ -139,8 +139,8 @@ class CollisionChecker:
         self.gdata = pin.GeometryData(self.geom)
         pairs = list(self.geom.collisionPairs)
         self._strict = [k for k, p in enumerate(pairs) if self._under not in (p.first, p.second)]
-        self._touch = [k for k, p in enumerate(pairs) if not (self._bed in (p.first, p.second)
-                                                              and (p.first in self._finger or p.second in self._finger))]
+        self._touch = [k for k, p in enumerate(pairs)
+                       if not (self._bed in (p.first, p.second) and self._finger & {p.first, p.second})]
         self._mode = None
 
     # ------------------------------------------------------------------ building

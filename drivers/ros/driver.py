@@ -751,7 +751,8 @@ class RosManipulator(Manipulator):
             raise TargetUnreachable(f"{self.robot}: cannot grasp at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) and pull "
                                     f"to ({t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}): {error}") from None
         t_free = self._free_time(q_now, q_pre)
-        return {"root": T_map_root, "touch": (p, t), "bounds": bounds, "down_z": float(to_root(down)[2]), "approach": approach,
+        return {"root": T_map_root, "touch": (p, t), "bounds": bounds, "down_z": float(to_root(down)[2]),
+                "approach": approach,
                 "tilt_deg": round(math.degrees(tilt), 1),
                 "approach_q": [q_now, q_pre] + descend,
                 "approach_t": [0.0, t_free] + list(t_free + self._segment_times([q_pre] + descend,

@@ -116,7 +116,7 @@ def test_a_grasp_into_the_bed_is_refused_before_anything_moves(where):
     stand, q0 = hsr_at_side(d)
     sent = []
     d._side = Side.BOTTOM
-    d._q_in = lambda T, fresh=True: dict(q0)
+    d._q_in = lambda root, fresh=True: dict(q0)
     d._send = lambda *a: sent.append(a)
     d.workspace = lambda side=None: type("W", (), {"check": staticmethod(lambda p, what: np.asarray(p, float))})()
     h = d.bed.height

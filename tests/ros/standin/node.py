@@ -5,7 +5,8 @@ Run: ``python tests/ros/standin/node.py --config cfg.json`` with ROS_MASTER_URI 
 serving`` once everything is advertised.  The config (JSON) keys: ``robot`` (hsr | fetch), ``record`` (the JSONL
 file every goal, cancel, result, fault and fingertip clearance is appended to), ``bed_pose`` ([x, y, yaw] of the bed
 in map), ``bed`` ({width, length, height}), ``start`` ([x, y, yaw] of the base in map), ``map_odom`` ([x, y, yaw]),
-``fault`` ({kind: arm_abort | arm_silent | base_reject | camera_stop | tf_stop, trigger: now | grasp}), ``taut_after`` (m of
+``fault`` ({kind: arm_abort | arm_silent | base_reject | camera_stop | tf_stop, trigger: now |
+grasp}), ``taut_after`` (m of
 horizontal pull after which the HSR's wrist reads 10 N; 0: never), ``rate`` (joint_states Hz).
 
 What it implements, from the interface definitions and the real controllers' documented behaviour
