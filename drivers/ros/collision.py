@@ -44,8 +44,11 @@ except ImportError:  # pragma: no cover - the extra 'ros' is missing
 #: the primitive collision shapes shipped per robot
 PRIMITIVES = {"hsr": URDF_DIR / "hsrb_collision.urdf", "fetch": URDF_DIR / "fetch_collision.urdf"}
 #: the finger links per robot: the only links that may touch the blanket at the grasp
-FINGER_LINKS = {"hsr": ("hand_l_proximal_link", "hand_r_proximal_link", "hand_l_distal_link", "hand_r_distal_link"),
+FINGER_LINKS = {"hsr": ("hand_l_spring_proximal_link", "hand_r_spring_proximal_link", "hand_l_distal_link",
+                        "hand_r_distal_link"),
                 "fetch": ("l_gripper_finger_link", "r_gripper_finger_link")}
+#: the robot's own allowed-collision list (its MoveIt SRDF's disable_collisions pairs among the shaped links)
+ALLOWED = {"hsr": URDF_DIR / "hsrb_disable_collisions.srdf", "fetch": URDF_DIR / "fetch_disable_collisions.srdf"}
 BED, BED_UNDER_BLANKET = "bed", "bed_under_blanket"
 
 
@@ -131,17 +134,23 @@ class CollisionChecker:
         self._bed = self._add_bed(BED, bed.height)
         self._under = self._add_bed(BED_UNDER_BLANKET, bed.height - blanket)
         self._extent = np.array([self._radius(i) for i in robot_ids])
-        self.disabled = self._self_pairs(robot_ids, [{}] + list(home))
+        self.disabled = self._self_pairs(robot_ids, [{}] + list(home), ALLOWED[robot].read_text())
         for i in robot_ids:
             self.geom.addCollisionPair(pin.CollisionPair(i, self._bed))
             if i in self._finger:
                 self.geom.addCollisionPair(pin.CollisionPair(i, self._under))
-        self.gdata = pin.GeometryData(self.geom)
-        pairs = list(self.geom.collisionPairs)
-        self._strict = [k for k, p in enumerate(pairs) if self._under not in (p.first, p.second)]
-        self._touch = [k for k, p in enumerate(pairs)
-                       if not (self._bed in (p.first, p.second) and self._finger & {p.first, p.second})]
-        self._mode = None
+        pairs = [(p.first, p.second) for p in self.geom.collisionPairs]
+        # two geometry datas, one per set of active pairs: the strict one (every link must clear the top) and
+        # the one near an allowed touch point (the fingers may go ``blanket`` into it)
+        strict = [self._under not in p for p in pairs]
+        touch = [not (self._bed in p and self._finger & set(p)) for p in pairs]
+        self._gd = {mode: pin.GeometryData(self.geom) for mode in ("strict", "touch")}
+        for mode, active in (("strict", strict), ("touch", touch)):
+            for k, on in enumerate(active):
+                (self._gd[mode].activateCollisionPair if on else self._gd[mode].deactivateCollisionPair)(k)
+        self._active = {mode: np.array(a) for mode, a in (("strict", strict), ("touch", touch))}
+        self._pairs = pairs
+        self._lever = self._levers()
 
     # ------------------------------------------------------------------ building
     def _link(self, i: int) -> str:
@@ -160,8 +169,9 @@ class CollisionChecker:
         obj = pin.GeometryObject(name, 0, 0, pin.SE3(np.eye(3), np.array([0.0, 0.0, top / 2])), shape)
         return self.geom.addGeometryObject(obj)
 
-    def _self_pairs(self, ids: list[int], home: list[Mapping[str, float]]) -> list[tuple[str, str, str]]:
-        """Add every robot-robot pair worth checking; return the disabled ones as ``(link, link, why)``."""
+    def _self_pairs(self, ids: list[int], home: list[Mapping[str, float]], srdf: str) -> list[tuple[str, str, str]]:
+        """Add every robot-robot pair worth checking; return the disabled ones as ``(link, link, why)``: same or
+        adjacent links, the robot's SRDF's disabled pairs, pairs in contact at a home posture."""
         m, objs = self.model, self.geom.geometryObjects
         disabled = []
         for i in ids:
@@ -172,6 +182,10 @@ class CollisionChecker:
                     disabled.append((a, b, "same or adjacent link"))
                     continue
                 self.geom.addCollisionPair(pin.CollisionPair(i, j))
+        before = {(p.first, p.second) for p in self.geom.collisionPairs}
+        pin.removeCollisionPairsFromXML(m, self.geom, srdf)
+        after = {(p.first, p.second) for p in self.geom.collisionPairs}
+        disabled += [(self._link(a), self._link(b), "the robot's SRDF") for a, b in sorted(before - after)]
         gdata = pin.GeometryData(self.geom)
         in_contact = set()
         for q in home:
@@ -184,49 +198,118 @@ class CollisionChecker:
         return disabled
 
     # ------------------------------------------------------------------ checking
-    def _set_mode(self, touch: bool) -> None:
-        if self._mode == touch:
-            return
-        active = set(self._touch if touch else self._strict)
-        for k in range(len(self.geom.collisionPairs)):
-            if k in active:
-                self.gdata.activateCollisionPair(k)
+    def _levers(self) -> np.ndarray:
+        """Per Pinocchio joint, a bound on how far (m) any shape it carries moves per unit of its motion: 1 for a
+        prismatic joint, else the joint offsets from it to the farthest shape plus that shape's reach."""
+        m, objs = self.model, self.geom.geometryObjects
+        lever = np.zeros(m.njoints)
+        for i in range(len(self._extent)):
+            chain = list(m.supports[objs[i].parentJoint])
+            for pos, J in enumerate(chain[1:], start=1):
+                prismatic = "P" in m.joints[J].shortname().replace("JointModel", "")[:1]
+                reach = sum(float(np.linalg.norm(m.jointPlacements[k].translation)) for k in chain[pos + 1:])
+                lever[J] = max(lever[J], 1.0 if prismatic else reach + self._extent[i])
+        return lever
+
+    def _driven(self, name: str, mult: float = 1.0, off: float = 0.0) -> list[tuple[str, float, float]]:
+        """``(joint, factor, offset)`` of every joint ``name`` sets: itself and its mimic joints, recursively."""
+        out = [(name, mult, off)]
+        for mj, (prim, k, o) in self.kin.mimic.items():
+            if prim == name:
+                out += self._driven(mj, mult * k, k * off + o)
+        return out
+
+    def prepare(self, joints: Sequence[str], T_root_bed: np.ndarray, fixed: Mapping[str, float] | None = None,
+                touch_allowed: Sequence[Sequence[float]] = ()) -> None:
+        """Set up :meth:`first_contact` for paths of ``joints`` (the other joints at ``fixed``), the bed at
+        ``T_root_bed`` in the model's root frame, the fingers allowed into the blanket near ``touch_allowed``."""
+        T_root_bed = np.asarray(T_root_bed, float)
+        for obj, top in ((self._bed, self.bed.height), (self._under, self.bed.height - self.blanket)):
+            self.geom.geometryObjects[obj].placement = pin.SE3(T_root_bed) * pin.SE3(np.eye(3), np.array(
+                [0.0, 0.0, top / 2]))
+        self._T_bed_root = np.linalg.inv(T_root_bed)
+        self._touch_xy = np.array([p[:2] for p in touch_allowed], float).reshape(-1, 2)
+        self._joints = list(joints)
+        self._base = self.kin._qvec({k: v for k, v in (fixed or {}).items() if k not in self._joints})
+        m, info = self.model, self.kin._jinfo
+        self._cols, lever, moving = [], np.zeros(len(self._joints)), set()
+        for c, name in enumerate(self._joints):
+            for n, k, o in self._driven(name):
+                iq, _, nq = info[n][:3]
+                self._cols.append((c, iq, nq, k, o))
+                jid = m.getJointId(n)
+                lever[c] += abs(k) * self._lever[jid]
+                moving.add(jid)
+        self._col_lever = lever
+        # pairs whose two shapes move together (or not at all) keep their result along the path: checked at its
+        # first sample only
+        objs = self.geom.geometryObjects
+        moves = [frozenset(m.supports[objs[i].parentJoint]) & moving for i in range(self.geom.ngeoms)]
+        self._rigid = np.array([moves[a] == moves[b] for a, b in self._pairs])
+
+    def configurations(self, positions) -> np.ndarray:
+        """Pinocchio configurations (rows) of the path ``positions`` (rows in the order of the prepared joints)."""
+        pos = np.atleast_2d(np.asarray(positions, float))
+        Q = np.tile(self._base, (len(pos), 1))
+        for c, iq, nq, k, o in self._cols:
+            v = k * pos[:, c] + o
+            if nq == 2:
+                Q[:, iq], Q[:, iq + 1] = np.cos(v), np.sin(v)
             else:
-                self.gdata.deactivateCollisionPair(k)
-        self._mode = touch
+                Q[:, iq] = v
+        return Q
 
-    def _placements(self, qv: np.ndarray) -> np.ndarray:
-        """(n_robot_geoms, 4, 4) placements of the robot's shapes at ``qv`` (also updates ``gdata``)."""
-        pin.updateGeometryPlacements(self.model, self.data, self.geom, self.gdata, qv)
-        return np.array([self.gdata.oMg[i].homogeneous for i in range(len(self._extent))])
+    def samples(self, positions) -> tuple[np.ndarray, np.ndarray]:
+        """The path ``positions`` filled in (joint-space interpolation) so that no shape moves more than ``step``
+        between two samples, by the joints' lever bounds; and each sample's place on the path (point index, with
+        the fraction of the segment before it)."""
+        pos = np.atleast_2d(np.asarray(positions, float))
+        travel = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(pos, axis=0)) @ self._col_lever)])
+        if travel[-1] <= 0.0:
+            return pos[:1], np.zeros(1)
+        s = np.linspace(0.0, travel[-1], max(1, math.ceil(travel[-1] / self.step)) + 1)
+        place = np.interp(s, travel, np.arange(len(pos), dtype=float))
+        return np.column_stack([np.interp(s, travel, pos[:, c]) for c in range(pos.shape[1])]), place
 
-    def _subdivisions(self, a: np.ndarray, b: np.ndarray) -> int:
-        """How many pieces the move between two placements needs so that no shape moves more than ``step``."""
-        move = np.linalg.norm(b[:, :3, 3] - a[:, :3, 3], axis=1)
-        rot = np.einsum("nij,nij->n", a[:, :3, :3], b[:, :3, :3])
-        angle = np.arccos(np.clip((rot - 1.0) / 2.0, -1.0, 1.0))
-        return max(1, math.ceil(float(np.max(move + angle * self._extent)) / self.step))
+    def first_contact(self, positions) -> tuple[int, str] | None:
+        """The first sample of :meth:`samples` in contact and the mode (``strict``, ``touch``) that found it, or
+        ``None`` for a free path (after :meth:`prepare`)."""
+        Q = self.configurations(positions)
+        m, data, geom, tool = self.model, self.data, self.geom, self.kin._tool
+        try:
+            for k in range(len(Q)):
+                if k == 1:
+                    self._set_rigid(False)
+                if not pin.computeCollisions(m, data, geom, self._gd["strict"], Q[k], True):
+                    continue
+                if len(self._touch_xy):
+                    tip = self._T_bed_root[:2, :3] @ pin.updateFramePlacement(m, data, tool).translation
+                    near = np.min(np.linalg.norm(self._touch_xy - (tip + self._T_bed_root[:2, 3]), axis=1))
+                    if near <= self.touch_radius:
+                        if not pin.computeCollisions(m, data, geom, self._gd["touch"], Q[k], True):
+                            continue
+                        return k, "touch"
+                return k, "strict"
+        finally:
+            self._set_rigid(True)
+        return None
 
-    def _samples(self, joints: Sequence[str], positions: np.ndarray, fixed: Mapping[str, float]):
-        """``(index, fraction, q dict)`` along the path, dense enough for ``step``."""
-        q = dict(fixed)
+    def set_margin(self, margin: float) -> None:
+        """Count shapes nearer than ``margin`` (m) as in contact (a planner's clearance; 0: touching only)."""
+        for gd in self._gd.values():
+            for req in gd.collisionRequests:
+                req.security_margin = margin
 
-        def at(row):
-            q.update(zip(joints, (float(x) for x in row), strict=True))
-            return dict(q)
+    def _set_rigid(self, on: bool) -> None:
+        for mode, gd in self._gd.items():
+            for k in np.flatnonzero(self._rigid & self._active[mode]):
+                (gd.activateCollisionPair if on else gd.deactivateCollisionPair)(int(k))
 
-        prev_row, prev_q = positions[0], at(positions[0])
-        yield 0, 0.0, prev_q
-        prev_pl = self._placements(self.kin._qvec(prev_q))
-        for k in range(1, len(positions)):
-            row = positions[k]
-            qk = at(row)
-            pl = self._placements(self.kin._qvec(qk))
-            n = self._subdivisions(prev_pl, pl)
-            for s in range(1, n):
-                yield k, s / n, at(prev_row + (row - prev_row) * (s / n))
-            yield k, 1.0, qk
-            prev_row, prev_pl = row, pl
+    def free(self, joints: Sequence[str], positions, T_root_bed: np.ndarray, fixed: Mapping[str, float] | None = None,
+             touch_allowed: Sequence[Sequence[float]] = ()) -> bool:
+        """Whether :meth:`check` would pass the path (without raising)."""
+        self.prepare(joints, T_root_bed, fixed, touch_allowed)
+        return self.first_contact(self.samples(positions)[0]) is None
 
     def check(self, joints: Sequence[str], positions, T_root_bed: np.ndarray, phase: str,
               fixed: Mapping[str, float] | None = None, touch_allowed: Sequence[Sequence[float]] = ()) -> int:
@@ -236,32 +319,23 @@ class CollisionChecker:
         pos = np.atleast_2d(np.asarray(positions, float))
         if pos.shape[1] != len(joints):
             raise ValueError(f"positions have {pos.shape[1]} columns for {len(joints)} joints")
-        T_root_bed = np.asarray(T_root_bed, float)
-        T_bed_root = np.linalg.inv(T_root_bed)
-        for obj, top in ((self._bed, self.bed.height), (self._under, self.bed.height - self.blanket)):
-            self.geom.geometryObjects[obj].placement = pin.SE3(T_root_bed) * pin.SE3(np.eye(3), np.array(
-                [0.0, 0.0, top / 2]))
-        touch_xy = np.array([p[:2] for p in touch_allowed], float).reshape(-1, 2)
-        tool = self.kin._tool
-        n = 0
-        for k, frac, q in self._samples(joints, pos, fixed or {}):
-            qv = self.kin._qvec(q)
-            pin.forwardKinematics(self.model, self.data, qv)
-            tip = (T_bed_root @ np.append(pin.updateFramePlacement(self.model, self.data, tool).translation, 1))[:2]
-            self._set_mode(bool(len(touch_xy)) and float(np.min(np.linalg.norm(touch_xy - tip, axis=1)))
-                           <= self.touch_radius)
-            n += 1
-            if pin.computeCollisions(self.model, self.data, self.geom, self.gdata, qv, True):
-                raise UnsafeMotion(self._describe(phase, k, frac, len(pos)))
-        return n
+        self.prepare(joints, T_root_bed, fixed, touch_allowed)
+        rows, place = self.samples(pos)
+        hit = self.first_contact(rows)
+        if hit is not None:
+            k, mode = hit
+            idx = int(math.ceil(place[k] - 1e-9))
+            raise UnsafeMotion(self._describe(phase, mode, idx, float(place[k]) == idx, len(pos)))
+        return len(rows)
 
-    def _describe(self, phase: str, k: int, frac: float, n: int) -> str:
-        for p, r in zip(self.geom.collisionPairs, self.gdata.collisionResults, strict=True):
-            if r.isCollision():
-                a, b = (self._name(p.first), self._name(p.second))
-                what = (f"{a} would touch {b}" if p.second not in (self._bed, self._under) else
-                        f"{a} would hit the {'bed below the blanket layer' if p.second == self._under else 'bed'}")
-                where = f"at point {k} of {n}" if frac >= 1.0 or k == 0 else f"between points {k - 1} and {k} of {n}"
+    def _describe(self, phase: str, mode: str, k: int, at_point: bool, n: int) -> str:
+        gd = self._gd[mode]
+        for (first, second), r, on in zip(self._pairs, gd.collisionResults, gd.activeCollisionPairs, strict=True):
+            if on and r.isCollision():
+                a, b = self._name(first), self._name(second)
+                what = (f"{a} would touch {b}" if second not in (self._bed, self._under) else
+                        f"{a} would hit the {'bed below the blanket layer' if second == self._under else 'bed'}")
+                where = f"at point {k} of {n}" if at_point or k == 0 else f"between points {k - 1} and {k} of {n}"
                 return f"{phase}: {what} {where}; the motion is not sent"
         return f"{phase}: a contact at point {k} of {n}; the motion is not sent"  # pragma: no cover
 
@@ -270,7 +344,7 @@ class CollisionChecker:
 
     def describe(self) -> str:
         """One line: the geometry's source, the shapes and the pairs checked and disabled."""
-        n_self = len(self.geom.collisionPairs) - len(self._extent) - len(self._finger)
+        n_self = len(self._pairs) - len(self._extent) - len(self._finger)
         return (f"collision check: {self.source}, {len(self._extent)} shapes, {n_self} self pairs checked, "
                 f"{len(self.disabled)} disabled (same or adjacent links, in contact at home), the bed as a box to "
                 f"its top (the fingers {self.blanket * 100:.0f} cm into it near the grasp)")

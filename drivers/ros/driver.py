@@ -51,6 +51,7 @@ from bedtask.types import BedGeometry, CameraIntrinsics, GraspResult, Observatio
 
 from .collision import CollisionChecker
 from .motion import limits_from_urdf, parameterise
+from .planning import VIAS, FreeSpacePlanner
 from .robots import FETCH_INTERFACE, HSR_INTERFACE, RobotInterface
 from .transport import Transport, matrix_quat, planar
 
@@ -106,6 +107,10 @@ class Motion:
     #: every other link, and the fingers elsewhere, must clear the top
     blanket: float = 0.03
     touch_radius: float = 0.06
+    #: a part of a whole-body motion still not accepted this long (s) after the parts' common start is a fault
+    #: (every part cancelled).  Past the start, not before it: the acceptance of a healthy goal can be heard late
+    #: on a loaded master; a part that did start meanwhile has moved little (the jerk-limited start from rest)
+    accept_margin: float = 0.2
 
     @classmethod
     def from_params(cls, robot: str, params: dict | None) -> Motion:
@@ -229,6 +234,8 @@ class RosManipulator(Manipulator):
         self.collision = CollisionChecker(self.kin, urdf_xml, self.robot, self.bed, home=[self.facts.observe_posture],
                                           blanket=self.motion.blanket, touch_radius=self.motion.touch_radius)
         logging.getLogger(__name__).info("driver %r: %s", self.robot, self.collision.describe())
+        #: free-space moves (to the pre-grasp, back to the tucked arm) planned collision-free
+        self.planner = FreeSpacePlanner(self.collision, self.kin.joint_limits, VIAS[self.robot])
         self._known_joints = set(self.kin.joint_limits) - set(self.facts.base_joints)
         self._msgs = _messages()
         m = self._msgs
@@ -340,8 +347,9 @@ class RosManipulator(Manipulator):
                start: float | None = None):
         """Yield until every goal of ``clients`` ends; a failed one is a DriverFault naming it and its error, every
         other goal cancelled at once.  ``start``: the ROS time the goals are stamped to start together at (a
-        whole-body motion): one not accepted a tick before it is a DriverFault, every goal cancelled before any
-        part moves."""
+        whole-body motion): one still not accepted :attr:`Motion.accept_margin` after it is a DriverFault, every
+        goal cancelled (a rejected one is at once).  The margin is past the start, in ROS time, so that a healthy
+        but slow master (its acceptance heard late) never trips it."""
         t0_wall, t0 = time.monotonic(), self.t.now()
         limit = duration + self.iface.timeouts.action_slack
         next_check = t0_wall + 1.0
@@ -353,11 +361,11 @@ class RosManipulator(Manipulator):
                     self._cancel_all(clients, c)
                     raise DriverFault(f"{n}: goal {_STATE_NAMES[s]}{_error_text(c.get_result())}"
                                       + (" (the motion's other parts cancelled)" if len(clients) > 1 else ""))
-            if start is not None and PENDING in states and self.t.now() >= start - self.tick_period:
+            if start is not None and PENDING in states and self.t.now() >= start + self.motion.accept_margin:
                 late = [n for s, n in zip(states, names, strict=True) if s == PENDING]
                 self._cancel_all(clients)
-                raise DriverFault(f"{', '.join(late)}: goal not accepted before its start (the motion's other parts "
-                                  "cancelled before they moved)")
+                raise DriverFault(f"{', '.join(late)}: goal not accepted {self.motion.accept_margin:g} s after its "
+                                  "start (the motion's other parts cancelled)")
             if start is not None and PENDING not in states:
                 start = None
             if all(s == SUCCEEDED for s in states):
@@ -433,13 +441,43 @@ class RosManipulator(Manipulator):
         order of ``joints``, as they will be sent) in the frame ``T_map_root`` (``None``: the base's pose now), the
         other joints at ``fixed`` (default: as last heard); the fingers may touch the blanket near the bed-frame
         points ``touch``.  Raises :class:`~bedtask.errors.UnsafeMotion` naming the contact, point and phase."""
-        if T_map_root is None:
-            T_map_root = self.t.transform(self.iface.map_frame, self.iface.base_frame, None, self.iface.timeouts.sensor)
         if fixed is None:
             fixed = self._joints(fresh=False)
         fixed = {k: v for k, v in fixed.items() if k not in joints}
-        self.collision.check(joints, positions, np.linalg.inv(T_map_root) @ self.T_map_bed, f"{self.robot} {phase}",
+        self.collision.check(joints, positions, self._root_bed(T_map_root), f"{self.robot} {phase}",
                              fixed=fixed, touch_allowed=touch)
+
+    def _root_bed(self, T_map_root: np.ndarray | None) -> np.ndarray:
+        """The bed's pose in the frame ``T_map_root`` (``None``: the base's pose now)."""
+        if T_map_root is None:
+            T_map_root = self.t.transform(self.iface.map_frame, self.iface.base_frame, None, self.iface.timeouts.sensor)
+        return np.linalg.inv(T_map_root) @ self.T_map_bed
+
+    def _free_route(self, a: dict, b: dict, T_map_root: np.ndarray | None, phase: str, touch=(),
+                    joints: list[str] | None = None) -> tuple[list[dict], list[float]]:
+        """A collision-free free-space move from the joints ``a`` to ``b`` (:mod:`drivers.ros.planning`: the
+        straight path, else via postures, else RRTConnect), in the frame ``T_map_root``: its waypoints (joint
+        dicts, ``a`` first, ``b`` last) and their least times from the start.  None found: UnsafeMotion."""
+        if joints is None:
+            joints = list(self.iface.arm_joints) + (list(self.facts.base_joints) if self.base is not None else [])
+        fixed, T_root_bed = {k: v for k, v in a.items() if k not in joints}, self._root_bed(T_map_root)
+
+        def timed(rows):
+            qs = [{**a, **dict(zip(joints, (float(x) for x in r), strict=True))} for r in rows]
+            qs[-1] = {**a, **b}
+            times = [0.0]
+            for q0, q1 in zip(qs, qs[1:], strict=False):
+                times.append(times[-1] + self._free_time(q0, q1))
+            return qs, times
+
+        def accept(rows):  # the route timed as it will be sent (ruckig may stray from a straight segment)
+            qs, times = timed(rows)
+            path = self._timed_path(joints, [[q.get(j, 0.0) for j in joints] for q in qs], list(np.diff(times)))
+            return self.collision.free(joints, path.positions, T_root_bed, fixed, touch)
+
+        rows = self.planner.route(joints, [a.get(j, b.get(j, 0.0)) for j in joints], [b.get(j, 0.0) for j in joints],
+                                  T_root_bed, f"{self.robot} {phase}", fixed=fixed, touch=touch, accept=accept)
+        return timed(rows)
 
     def _send_motion(self, qs: list[dict], times: list[float], T_map_root: np.ndarray | None = None,
                      phase: str = "motion", touch=()):
@@ -642,8 +680,8 @@ class RosManipulator(Manipulator):
         delta = max(abs(posture[j] - q_now.get(j, posture[j])) for j in joints)
         if delta < 1e-3:
             return
-        path = self._timed_path(joints, [[q_now.get(j, posture[j]) for j in joints], [posture[j] for j in joints]],
-                                [max(1.0, delta / self.motion.joint_speed)])
+        qs, times = self._free_route(q_now, posture, None, phase, joints=joints)
+        path = self._timed_path(joints, [[q.get(j, posture[j]) for j in joints] for q in qs], list(np.diff(times)))
         self._check_motion(joints, path.positions, None, phase, fixed=q_now)
         duration = path.duration
         goal = self._trajectory_goal(joints, path.positions, path.times, None, path.velocities)  # start now
@@ -682,10 +720,10 @@ class RosManipulator(Manipulator):
         stand = self._grasp_stand(side)
         drive = not self.facts.planar_base  # a robot whose base stays put while grasping drives in first
         # every joint goal from inverse kinematics, refused before anything moves
-        plan = self._plan_grasp(p, t, stand, None if drive else self._q_in(stand))
-        # ... and checked against the bed and the robot itself (from the tucked arm, for a robot that drives in)
-        self._check_plan(plan, {**plan["approach_q"][0], **{k: v for k, v in self.facts.observe_posture.items()
-                                                             if k in self.iface.arm_joints}} if drive else None)
+        # (from the tucked arm, for a robot that drives in) and checked against the bed and the robot itself
+        tucked = {k: v for k, v in self.facts.observe_posture.items() if k in self.iface.arm_joints}
+        plan = self._plan_grasp(p, t, stand, None if drive else self._q_in(stand), tucked if drive else None)
+        self._check_plan(plan)
         wall0 = time.perf_counter()
 
         def steps():
@@ -716,9 +754,11 @@ class RosManipulator(Manipulator):
 
         return self._timed("grasp_pull", steps(), self._abort)
 
-    def _plan_grasp(self, p: np.ndarray, t: np.ndarray, T_map_root: np.ndarray, q_now: dict | None) -> dict:
+    def _plan_grasp(self, p: np.ndarray, t: np.ndarray, T_map_root: np.ndarray, q_now: dict | None,
+                    start: dict | None = None) -> dict:
         """Every joint goal of a grasp-pull, planned in the frame ``T_map_root`` from the joints ``q_now``
-        (``None``: from the grasp posture, for a base that will drive to ``T_map_root`` first)."""
+        (``None``: from the grasp posture, for a base that will drive to ``T_map_root`` first; ``start``: joints
+        that replace them where the free-space move to the pre-grasp begins, e.g. the tucked arm)."""
         mo, f = self.motion, self.facts
         to_root = lambda x: (np.linalg.inv(T_map_root) @ self.T_map_bed @ np.append(x, 1.0))[:3]  # noqa: E731
         seed = dict(f.grasp_posture)
@@ -750,24 +790,21 @@ class RosManipulator(Manipulator):
         else:
             raise TargetUnreachable(f"{self.robot}: cannot grasp at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) and pull "
                                     f"to ({t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}): {error}") from None
-        t_free = self._free_time(q_now, q_pre)
+        free, t_free = self._free_route({**q_now, **(start or {})}, q_pre, T_map_root, "approach", (p, t))
         return {"root": T_map_root, "touch": (p, t), "bounds": bounds, "down_z": float(to_root(down)[2]),
-                "approach": approach,
-                "tilt_deg": round(math.degrees(tilt), 1),
-                "approach_q": [q_now, q_pre] + descend,
-                "approach_t": [0.0, t_free] + list(t_free + self._segment_times([q_pre] + descend,
-                                                                                 mo.descend_speed, 0.3)[1:]),
+                "approach": approach, "tilt_deg": round(math.degrees(tilt), 1), "approach_q": free + descend,
+                "approach_t": t_free + list(t_free[-1] + self._segment_times([q_pre] + descend,
+                                                                             mo.descend_speed, 0.3)[1:]),
                 "hold_q": [descend[-1]] + hold,
                 "hold_t": self._hold_times([descend[-1]] + hold, lift, over, down, p)}
 
-    def _check_plan(self, plan: dict, start: dict | None = None) -> None:
-        """Check a grasp's approach and pull as :meth:`_send_motion` will time them (the approach from ``start``,
-        default the plan's own start), before anything moves: an unsafe one is an :class:`UnsafeMotion`."""
+    def _check_plan(self, plan: dict) -> None:
+        """Check a grasp's approach and pull as :meth:`_send_motion` will time them, before anything moves: an
+        unsafe one is an :class:`UnsafeMotion`."""
         joints = list(self.iface.arm_joints) + (list(self.facts.base_joints) if self.base is not None else [])
         for phase, qs, times in (("approach", plan["approach_q"], plan["approach_t"]),
                                  ("pull", plan["hold_q"], plan["hold_t"])):
-            first = start if phase == "approach" and start is not None else qs[0]
-            rows = [[first.get(j, 0.0) for j in joints]] + [[q.get(j, 0.0) for j in joints] for q in qs[1:]]
+            rows = [[q.get(j, 0.0) for j in joints] for q in qs]
             path = self._timed_path(joints, rows, list(np.diff(np.asarray(times, float))))
             self._check_motion(joints, path.positions, plan["root"], f"planned {phase}", fixed=qs[0],
                                touch=plan["touch"])
@@ -962,8 +999,12 @@ class RosManipulator(Manipulator):
             T = np.linalg.inv(root) @ self._side_pose_map(side)
             home.update({"odom_x": float(T[0, 3]), "odom_y": float(T[1, 3]), "odom_t": math.atan2(T[1, 0], T[0, 0])})
         times = list(self._segment_times([q] + up, 0.25, 0.3)) if up else [0.0]
-        times.append(times[-1] + self._free_time(up[-1] if up else q, home))
-        clients, names, dur = self._at_bed([q] + up + [home], times, plan, "retreat")
+        try:
+            free, t_free = self._free_route(up[-1] if up else q, home, root, "retreat", plan["touch"])
+        except UnsafeMotion as exc:
+            raise DriverFault(f"{exc} (the hand is at the bed: the robot is stopped there)") from None
+        times += [times[-1] + t for t in t_free[1:]]
+        clients, names, dur = self._at_bed([q] + up + free[1:], times, plan, "retreat")
         yield from self._await(clients, names, dur, "retreat", (0.85, 0.95), start=self._motion_start)
         if not f.planar_base:
             yield from self._drive(self._side_pose_map(side), "drive out", (0.95, 0.98))

@@ -24,6 +24,7 @@ from drivers.ros.collision import CollisionChecker  # noqa: E402
 from drivers.ros.driver import HSR, Fetch, Motion  # noqa: E402
 from drivers.ros.kinematics import ROBOT_KINEMATICS  # noqa: E402
 from drivers.ros.motion import limits_from_urdf  # noqa: E402
+from drivers.ros.planning import VIAS, FreeSpacePlanner  # noqa: E402
 
 
 def offline(cls):
@@ -37,6 +38,7 @@ def offline(cls):
     d.limits = limits_from_urdf(xml)
     d._known_joints = set(d.kin.joint_limits) - set(d.facts.base_joints)
     d.collision = CollisionChecker(d.kin, xml, d.robot, d.bed, home=[d.facts.observe_posture])
+    d.planner = FreeSpacePlanner(d.collision, d.kin.joint_limits, VIAS[d.robot])
     d.T_map_bed = np.eye(4)
     d.base = object() if d.facts.planar_base else None
     d.standoff = d.facts.observe_standoff
@@ -129,12 +131,85 @@ def test_a_grasp_into_the_bed_is_refused_before_anything_moves(where):
 
 
 def test_an_obviously_self_colliding_posture_is_caught():
-    """The HSR's arm folded down into its own base (arm_flex at its lower limit, the lift down)."""
+    """The HSR's arm folded down to its own base (arm_flex at its lower limit, the lift down): the fingers hit the
+    base (the upper arm against the base is a pair the robot's SRDF disables: it never touches with the real
+    meshes)."""
     d = offline(HSR)
     joints = ["arm_lift_joint", "arm_flex_joint"]
     far = planar_far_from_bed()
-    with pytest.raises(UnsafeMotion, match=r"hsr self: base_link would touch arm_flex_link"):
+    with pytest.raises(UnsafeMotion, match=r"hsr self: base_link would touch hand_._(spring_proximal|distal)_link"):
         d._check_motion(joints, [[0.3, 0.0], [0.0, -2.6]], far, "self", fixed={"wrist_flex_joint": -1.57})
+
+
+def test_the_robots_srdf_pairs_are_not_checked():
+    """The MoveIt SRDF's disable_collisions pairs (the robot's real allowed-collision list) are off."""
+    for cls, pair in ((HSR, {"arm_flex_link", "base_link"}), (Fetch, {"head_tilt_link", "torso_lift_link"})):
+        srdf = {frozenset((a, b)) for a, b, why in offline(cls).collision.disabled if why == "the robot's SRDF"}
+        assert frozenset(pair) in srdf, (cls.robot, sorted(srdf))
+
+
+def fetch_grasps(d, xs=(-0.4, -0.2, 0.0, 0.2, 0.4), ys=(-0.3, -0.2, -0.1, 0.0)):
+    """The Fetch's grasp plans over the near half, from the tucked arm (``None`` where none is found)."""
+    stand = d._grasp_stand(Side.BOTTOM)
+    target = d.bed.side_corners(Side.BOTTOM)[1] + [0.03, -0.03, 0.01]
+    tucked = {k: v for k, v in d.facts.observe_posture.items() if k in d.iface.arm_joints}
+    ws = d.workspace(Side.BOTTOM)
+    for x in xs:
+        for y in ys:
+            try:
+                yield d._plan_grasp(ws.check([x, y, d.bed.height + 0.005], "p"), target, stand, None, tucked)
+            except UnsafeMotion:
+                yield None
+
+
+def test_fetch_reaches_from_the_tucked_arm_to_the_pre_grasp_collision_free():
+    """The stand-in's finding: the straight joint path from the tucked arm to the pre-grasp sweeps the gripper
+    into the bed or the torso in about half the grasps.  The free-space move is planned (via postures, else
+    RRTConnect) and the whole approach, timed as it will be sent, passes the check."""
+    d = offline(Fetch)
+    ways, ok = [], 0
+    for plan in fetch_grasps(d):
+        ways.append(d.planner.last if plan is not None else "none found")
+        if plan is None:
+            continue
+        d._check_plan(plan)  # every route found passes the check as it will be sent
+        ok += 1
+        assert plan["approach_q"][0]["shoulder_pan_joint"] == d.facts.observe_posture["shoulder_pan_joint"]
+    # (a via posture or RRTConnect only where the straight path was found unsafe)
+    assert ok >= 18 and "straight" in ways and any(w.startswith("via") for w in ways) and "RRTConnect" in ways, ways
+
+
+PLAN_ONE = """
+import sys; sys.path.insert(0, {repo!r})
+from tests.ros.test_collision import Fetch, fetch_grasps, offline
+d = offline(Fetch)
+for plan in fetch_grasps(d, xs=[0.0, 0.2], ys=[-0.2]):
+    print(d.planner.last, [round(q["shoulder_lift_joint"], 9) for q in plan["approach_q"]])
+"""
+
+
+def test_sampled_plans_are_reproducible():
+    """OMPL's fixed seed: the same grasps planned in a fresh process give the same sampled paths."""
+    import subprocess
+
+    runs = [subprocess.run([sys.executable, "-c", PLAN_ONE.format(repo=str(REPO))], capture_output=True, text=True,
+                           timeout=120, check=True).stdout for _ in range(2)]
+    assert runs[0].count("RRTConnect") == 2 and runs[0] == runs[1], runs
+
+
+def test_no_free_path_is_unsafe_motion():
+    """A goal posture inside the bed: no route exists; the straight path's contact is named."""
+    d = offline(Fetch)
+    joints = list(d.iface.arm_joints)
+    plan = next(fetch_grasps(d, xs=[0.0], ys=[-0.1]))
+    goal = dict(plan["approach_q"][-1])  # at the grasp point, the fingers in the blanket layer
+    T = np.linalg.inv(plan["root"]) @ d.T_map_bed
+    T[2, 3] += 0.1  # the bed 10 cm higher: the fingers at the goal 10 cm into it
+    start = plan["approach_q"][0]
+    d.planner.time_limit = 0.3
+    with pytest.raises(UnsafeMotion, match=r"fetch approach: .* would (touch|hit) .*; the motion is not sent"):
+        d.planner.route(joints, [start[j] for j in joints], [goal[j] for j in joints], T, "fetch approach",
+                        fixed=start)
 
 
 def planar_far_from_bed():

@@ -18,9 +18,10 @@
   - the arm: arm_flex_link a cylinder over its 0.345 m (arm_roll_joint's origin), 0.05 m radius; the wrist a
     sphere at wrist_flex_joint and a cylinder along wrist_roll_link to hand_palm_joint (0.1405 m);
   - the hand: the palm a box behind the finger joints (hand_l/r_proximal_joint at z -0.0175, y -+0.0245);
-    each proximal finger a cylinder over its 0.07 m (hand_*_mimic_distal_joint), each distal finger spheres
+    each proximal finger (on hand_*_spring_proximal_link, the finger link the robot's SRDF names; its
+    passive spring joint at 0) a cylinder over its 0.07 m (hand_*_mimic_distal_joint), each distal finger spheres
     from its joint to hand_*_finger_tip_frame (x 0.01675, y +-0.01865, z 0.04289), radius 0.012 m.
-  The finger links (hand_*_proximal_link, hand_*_distal_link) are the ones allowed to touch the blanket.
+  The finger links (hand_*_spring_proximal_link, hand_*_distal_link) are the ones allowed to touch the blanket.
 -->
 <robot name="hsrb_collision">
   <link name="base_link">
@@ -45,10 +46,10 @@
   <link name="hand_palm_link">
     <collision name="palm"><origin xyz="0 0 -0.035" rpy="0 0 0"/><geometry><box size="0.08 0.10 0.05"/></geometry></collision>
   </link>
-  <link name="hand_l_proximal_link">
+  <link name="hand_l_spring_proximal_link">
     <collision name="l_proximal"><origin xyz="0 0 0.035" rpy="0 0 0"/><geometry><cylinder radius="0.012" length="0.07"/></geometry></collision>
   </link>
-  <link name="hand_r_proximal_link">
+  <link name="hand_r_spring_proximal_link">
     <collision name="r_proximal"><origin xyz="0 0 0.035" rpy="0 0 0"/><geometry><cylinder radius="0.012" length="0.07"/></geometry></collision>
   </link>
   <link name="hand_l_distal_link">
