@@ -696,11 +696,10 @@ class RosManipulator(Manipulator):
         q = {**here, **dict(self.facts.observe_posture)}
         head = self.kin.look_at(q, target, self.facts.camera_frame)
         joints = list(self.iface.head_joints)
-        # from where the head is (measured), not from the observe posture's head
-        start = [here.get(j, head[j]) for j in joints]
-        path = self._timed_path(joints, [start, [head[j] for j in joints]],
-                                [max(0.5, max(abs(head[j] - s) for j, s in zip(joints, start, strict=True))
-                                     / self.motion.joint_speed)])
+        # from where the head is (measured), not from the observe posture's head; round the raised arm
+        qs, times = self._free_route({**here, **{j: here.get(j, head[j]) for j in joints}}, head, None, phase,
+                                     joints=joints)
+        path = self._timed_path(joints, [[q[j] for j in joints] for q in qs], list(np.diff(times)))
         self._check_motion(joints, path.positions, None, phase, fixed=here)
         duration = path.duration
         goal = self._trajectory_goal(joints, path.positions, path.times, None, path.velocities)  # start now
@@ -722,7 +721,8 @@ class RosManipulator(Manipulator):
         # every joint goal from inverse kinematics, refused before anything moves
         # (from the tucked arm, for a robot that drives in) and checked against the bed and the robot itself
         tucked = {k: v for k, v in self.facts.observe_posture.items() if k in self.iface.arm_joints}
-        plan = self._plan_grasp(p, t, stand, None if drive else self._q_in(stand), tucked if drive else None)
+        plan = self._plan_grasp(p, t, stand, None if drive else self._q_in(stand),
+                                {**(tucked if drive else {}), **self._fingers_open()})
         self._check_plan(plan)
         wall0 = time.perf_counter()
 
@@ -808,6 +808,10 @@ class RosManipulator(Manipulator):
             path = self._timed_path(joints, rows, list(np.diff(np.asarray(times, float))))
             self._check_motion(joints, path.positions, plan["root"], f"planned {phase}", fixed=qs[0],
                                touch=plan["touch"])
+
+    def _fingers_open(self) -> dict[str, float]:
+        """The finger joints open (a free-space move is planned with the gripper as it will be)."""
+        return {g: self.iface.finger_open for g in self.facts.gripper_joints}
 
     def _free_time(self, a: dict, b: dict) -> float:
         delta = max((abs(b[j] - a.get(j, b[j])) for j in b), default=0.0)
@@ -999,8 +1003,9 @@ class RosManipulator(Manipulator):
             T = np.linalg.inv(root) @ self._side_pose_map(side)
             home.update({"odom_x": float(T[0, 3]), "odom_y": float(T[1, 3]), "odom_t": math.atan2(T[1, 0], T[0, 0])})
         times = list(self._segment_times([q] + up, 0.25, 0.3)) if up else [0.0]
-        try:
-            free, t_free = self._free_route(up[-1] if up else q, home, root, "retreat", plan["touch"])
+        try:  # (the fingers as they will be: open)
+            free, t_free = self._free_route({**(up[-1] if up else q), **self._fingers_open()}, home, root, "retreat",
+                                            plan["touch"])
         except UnsafeMotion as exc:
             raise DriverFault(f"{exc} (the hand is at the bed: the robot is stopped there)") from None
         times += [times[-1] + t for t in t_free[1:]]

@@ -163,17 +163,60 @@ def parameterise(joints: Sequence[str], waypoints, limits: Mapping[str, JointLim
         if result not in (Result.Working, Result.Finished):
             raise TargetUnreachable(f"ruckig could not time segment {k} of the path ({result})")
         n = max(1, math.ceil(traj.duration / sample_period))
-        for t in np.linspace(0.0, traj.duration, n + 1)[1:]:
-            p, v, _ = traj.at_time(float(t))
+        ts = np.linspace(0.0, traj.duration, n + 1)[1:]
+        seg = [traj.at_time(float(t))[:2] for t in ts]
+        if not _straight(a, b, [p for p, _ in seg]):
+            # ruckig falls back to time synchronisation where it finds no phase-synchronised profile: the joints
+            # then leave the straight segment (which the collision check and a controller assume).  Time the
+            # segment as one degree of freedom along it instead, each limit divided by the joint's share
+            ts, seg = _along(a, b, inp, min_durations[k - 1], sample_period, k)
+        for t, (p, v) in zip(ts, seg, strict=True):
             times.append(t0 + float(t))
             pos.append(np.asarray(p, float))
             vel.append(np.asarray(v, float))
+        traj_duration = float(ts[-1])
         pos[-1], vel[-1] = b.copy(), np.zeros(dofs)  # exactly the waypoint, at rest
-        t0 += traj.duration
+        t0 += traj_duration
     positions = np.array(pos)
     # a sample may not stray past a limit by rounding (the segments are straight between waypoints in limits)
     positions[1:] = np.clip(positions[1:], lo, hi)
     return TimedPath(joints, np.array(times), positions, np.array(vel))
+
+
+def _straight(a: np.ndarray, b: np.ndarray, points, tol: float = 1e-6) -> bool:
+    """Whether ``points`` lie on the segment from ``a`` to ``b``."""
+    d = b - a
+    P = np.asarray(points, float) - a
+    t = np.clip(P @ d / max(float(d @ d), 1e-18), 0.0, 1.0)
+    return float(np.max(np.abs(P - t[:, None] * d), initial=0.0)) <= tol
+
+
+def _along(a: np.ndarray, b: np.ndarray, inp, min_duration: float, sample_period: float, k: int):
+    """The segment ``a`` -> ``b`` (segment ``k``) timed by ruckig as one degree of freedom ``s`` in [0, 1] along
+    it (``inp``'s limits divided by each joint's share of the move): ``(times, [(position, velocity)])``, exactly
+    straight and within every joint's limits."""
+    from ruckig import InputParameter, Result, Ruckig, Trajectory
+
+    d = b - a
+    share = np.abs(d)
+    moving = share > 1e-12
+    limit = lambda xs: float(np.min(np.asarray(xs, float)[moving] / share[moving]))  # noqa: E731
+    one = InputParameter(1)
+    one.max_velocity, one.max_acceleration = [limit(inp.max_velocity)], [limit(inp.max_acceleration)]
+    one.max_jerk = [limit(inp.max_jerk)]
+    one.current_position, one.target_position = [0.0], [1.0]
+    one.current_velocity = one.current_acceleration = one.target_velocity = one.target_acceleration = [0.0]
+    one.minimum_duration = float(min_duration) if min_duration > 0 else None
+    traj = Trajectory(1)
+    result = Ruckig(1).calculate(one, traj)
+    if result not in (Result.Working, Result.Finished):
+        raise TargetUnreachable(f"ruckig could not time segment {k} of the path ({result})")
+    ts = np.linspace(0.0, traj.duration, max(1, math.ceil(traj.duration / sample_period)) + 1)[1:]
+    out = []
+    for t in ts:
+        s, v, _ = traj.at_time(float(t))
+        out.append((a + s[0] * d, v[0] * d))
+    return ts, out
 
 
 def point_to_point(joints: Sequence[str], start, goal, limits: Mapping[str, JointLimit],

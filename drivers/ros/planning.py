@@ -171,5 +171,5 @@ class FreeSpacePlanner:
 #: raised over the bed's top (shoulder_lift negative lifts the elbow); the HSR's lift raised
 VIAS = {
     "fetch": ({"torso_lift_joint": 0.38}, {"torso_lift_joint": 0.38, "shoulder_lift_joint": -1.0}),
-    "hsr": ({"arm_lift_joint": 0.5},),
+    "hsr": ({"arm_lift_joint": 0.5}, {"head_tilt_joint": 0.4}),
 }

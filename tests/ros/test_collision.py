@@ -23,7 +23,7 @@ from bedtask.types import BedGeometry, Side  # noqa: E402
 from drivers.ros.collision import CollisionChecker  # noqa: E402
 from drivers.ros.driver import HSR, Fetch, Motion  # noqa: E402
 from drivers.ros.kinematics import ROBOT_KINEMATICS  # noqa: E402
-from drivers.ros.motion import limits_from_urdf  # noqa: E402
+from drivers.ros.motion import check_path, limits_from_urdf, parameterise  # noqa: E402
 from drivers.ros.planning import VIAS, FreeSpacePlanner  # noqa: E402
 
 
@@ -255,3 +255,23 @@ except DriverError as exc:
     cancels = [e for e in events if e["type"] == "cancel" and e["action"] == arm[0]["action"]]
     assert cancels and cancels[0]["t"] < arm[0]["stamp"], (cancels, arm[0]["stamp"])  # before the arm moved
     assert len(goals) == 2, [g["role"] for g in goals]  # nothing else sent
+
+
+def test_every_timed_segment_stays_on_its_straight_joint_path():
+    """The collision check and the planner assume the joints move along the straight segment between two
+    waypoints (as a joint_trajectory_controller interpolates); ruckig's phase synchronisation falls back to time
+    synchronisation on some segments and left them by up to 0.14 rad (30 random Fetch arm segments)."""
+    limits = limits_from_urdf(ROBOT_KINEMATICS["fetch"].urdf_xml())
+    joints = list(Fetch.interface.arm_joints)
+    lo = np.array([max(limits[j].lower, -3.0) for j in joints])
+    hi = np.array([min(limits[j].upper, 3.0) for j in joints])
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for _ in range(30):
+        a, b = lo + rng.random(len(joints)) * (hi - lo), lo + rng.random(len(joints)) * (hi - lo)
+        path = parameterise(joints, [a, b], limits, 0.5)
+        d = b - a
+        s = np.clip((path.positions - a) @ d / (d @ d), 0.0, 1.0)
+        worst = max(worst, float(np.max(np.linalg.norm(path.positions - (a + s[:, None] * d), axis=1))))
+        assert check_path(path, limits, 0.5) == []
+    assert worst < 1e-6, worst
