@@ -124,7 +124,8 @@ def test_a_grasp_into_the_bed_is_refused_before_anything_moves(where):
     h = d.bed.height
     p = [0.0, -0.2, h - 0.06] if where == "into the top" else [0.0, -d.bed.width / 2 + 0.01, h - 0.1]
     target = d.bed.side_corners(Side.BOTTOM)[1] + [0.03, -0.03, 0.01]
-    with pytest.raises(UnsafeMotion, match=r"hsr planned approach: .*bed") as err:
+    # (into the top: the open fingers may clear the layer where the approach ends, the closed ones not)
+    with pytest.raises(UnsafeMotion, match=r"hsr planned (approach|pull): .*bed") as err:
         d.start_grasp_pull(np.array(p), target)
     assert err.value.reason == "unsafe_motion" and "\n" not in str(err.value)
     assert sent == []
