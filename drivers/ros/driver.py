@@ -883,6 +883,9 @@ class RosManipulator(Manipulator):
                     self._cancel_goals()
                     break
                 times = self._segment_times([q] + path, 1e3, self.motion.lower_time)  # as the simulated robots
+                # the cloth is laid down here: the fingers may touch the blanket here too (and lift off it after)
+                at = (np.linalg.inv(self.T_map_bed) @ plan["root"] @ np.append(here, 1.0))[:3]
+                plan["touch"] = (*plan["touch"], at)
                 clients, names, dur = self._at_bed([q] + path, list(times), plan, "lower")
                 self._schedule_open(self._motion_start + dur - 0.05)
                 gen = self._await(clients, names, dur, "lower", (0.75, 0.8), start=self._motion_start)
