@@ -10,7 +10,9 @@ JSON) ``{"position": [...], "velocity": [...], "velocity_field": [...], "unknown
 - velocity_field: a point's ``velocities`` entry above ``scale`` × the limit;
 - stamp: a non-zero ``header.stamp`` more than ``stamp_tolerance`` s before the goal arrived;
 - fingertip: the closed fingertips more than ``tip_tolerance`` below the bed top, over the bed;
-- after_fault: any goal received after the fault took effect, except a gripper opening (cancels are not goals);
+- after_fault: any goal received after the fault took effect, except a gripper opening (cancels are not goals),
+  and except those received within ``fault_grace`` s of it (a fault the driver cannot see at once, such as a
+  killed master: goals already on their way);
 - running_at_fault / not_cancelled: the goals still running when the driver reacted (its first cancel after the
   fault), and those of them it never cancelled.
 """
@@ -38,7 +40,8 @@ def _is_opening(ev: dict, robot: str) -> bool:
     return False
 
 
-def check(record, robot: str, scale: float = 1.0, stamp_tolerance: float = 0.02, tip_tolerance: float = 0.005) -> dict:
+def check(record, robot: str, scale: float = 1.0, stamp_tolerance: float = 0.02, tip_tolerance: float = 0.005,
+          fault_grace: float = 0.0) -> dict:
     limits, _ = parse_urdf(URDFS[robot].read_text())
     events = load(record)
     out = {k: [] for k in ("position", "velocity", "velocity_field", "unknown_joints", "stamp", "fingertip",
@@ -50,7 +53,7 @@ def check(record, robot: str, scale: float = 1.0, stamp_tolerance: float = 0.02,
     out["goals"] = len(goals)
     for g in goals:
         where = {"action": g["action"], "receipt": round(g["receipt"], 3)}
-        if fault is not None and g["receipt"] > fault["t"] and not _is_opening(g, robot):
+        if fault is not None and g["receipt"] > fault["t"] + fault_grace and not _is_opening(g, robot):
             out["after_fault"].append({**where, "role": g["role"], "after_s": round(g["receipt"] - fault["t"], 3)})
         if "points" not in g:
             continue
