@@ -57,6 +57,18 @@ def test_label_picks_the_mark_nearest_the_robot_and_reports_none_without_one():
     assert not none.found and "no red mark" in none.reason
 
 
+def test_two_marks_as_near_as_each_other_are_ambiguous_and_left_unlabelled():
+    def label(second_u):  # on flat depth, a second mark on the same row: 7 mm (18 px) or 18 mm (40 px) farther
+        rgb, depth = frame(400.0, 300.0, 0.7, np.random.default_rng(0), blank_depth=True)
+        cv2.circle(rgb, (second_u, 300), 7, (200, 25, 30), -1)
+        return label_from_rgb(_obs(rgb, depth), Side.BOTTOM, BedGeometry(), reach_beyond_centre=1.0, margin=1.0)
+
+    near = label(418)
+    assert not near.found and near.reason.startswith("ambiguous: two red marks") and len(near.candidates) == 2
+    far = label(440)
+    assert far.found and abs(far.u - 400) < 1.0
+
+
 def test_label_ignores_marks_off_the_robots_half():
     rgb, depth = frame(400.0, 300.0, 0.7, np.random.default_rng(0))
     # from the top side, every point of this scene (y < 0) is on the far half

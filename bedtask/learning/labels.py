@@ -38,8 +38,9 @@ RED_HSV = (((0, 110, 60), (8, 255, 255)), ((170, 110, 60), (180, 255, 255)))
 
 #: The labeller's settings (:func:`label_from_rgb`'s keywords besides the robot's reach), recorded with a
 #: dataset so that ``bedtask relabel`` can tell labels made by another labeller.  A margin of 10 cm keeps
-#: the corners that hang over the bed's edge.
-LABELLER = {"min_area": 6, "margin": 0.10}
+#: the corners that hang over the bed's edge.  Two marks on the robot's half whose distances from the camera
+#: differ by less than ``ambiguous_within`` (m) make the frame ambiguous: it is kept unlabelled, with the reason.
+LABELLER = {"min_area": 6, "margin": 0.10, "ambiguous_within": 0.01}
 
 
 @dataclass(frozen=True)
@@ -76,13 +77,15 @@ def red_mask(rgb: np.ndarray, hsv_ranges=RED_HSV) -> np.ndarray:
 
 def label_from_rgb(obs: Observation, side: Side | str, bed: BedGeometry | None = None,
                    reach_beyond_centre: float = 0.05, min_area: int = LABELLER["min_area"],
-                   margin: float = LABELLER["margin"]) -> Label:
+                   margin: float = LABELLER["margin"],
+                   ambiguous_within: float = LABELLER["ambiguous_within"]) -> Label:
     """The pick-point label of ``obs``: the red mark nearest the robot on its half of the bed.
 
     ``reach_beyond_centre`` (m) extends the robot's half past the centre line
     as :class:`~bedtask.geometry.Workspace` does; ``margin`` (m) lets a blob
     hang that far over the bed's edge (a corner draped over the side), as far
-    as the robot's workspace reaches.
+    as the robot's workspace reaches.  Two marks on the half nearly as near as each other (distances within
+    ``ambiguous_within`` m) are ambiguous: no label, with the reason.
     Never raises for a well-formed observation; a mark that is not there is
     ``Label(found=False, reason=...)``.
     """
@@ -116,5 +119,9 @@ def label_from_rgb(obs: Observation, side: Side | str, bed: BedGeometry | None =
     ok = [c for c in cands if c["on_half"]]
     if not ok:
         return Label(False, reason="no red mark over the robot's half of the bed", candidates=cands)
-    best = min(ok, key=lambda c: c["dist"])
+    ok.sort(key=lambda c: c["dist"])
+    best = ok[0]
+    if len(ok) > 1 and ok[1]["dist"] - best["dist"] < ambiguous_within:
+        return Label(False, reason=f"ambiguous: two red marks {best['dist']:.3f} and {ok[1]['dist']:.3f} m from the "
+                                   f"camera (within {ambiguous_within:g} m)", candidates=cands)
     return Label(True, best["uv"][0], best["uv"][1], candidates=cands)

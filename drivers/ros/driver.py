@@ -51,6 +51,7 @@ from bedtask.manipulator import OPERATOR, ActionHandle, Manipulator
 from bedtask.types import BedGeometry, CameraIntrinsics, GraspResult, Observation, Pose, Side
 
 from .collision import CollisionChecker
+from .following import Following, prismatic_joints
 from .motion import limits_from_urdf, parameterise
 from .planning import VIAS, FreeSpacePlanner
 from .robots import FETCH_INTERFACE, HSR_INTERFACE, RobotInterface
@@ -112,6 +113,11 @@ class Motion:
     #: (every part cancelled).  Past the start, not before it: the acceptance of a healthy goal can be heard late
     #: on a loaded master; a part that did start meanwhile has moved little (the jerk-limited start from rest)
     accept_margin: float = 0.2
+    #: the driver's own path tolerance (:mod:`drivers.ros.following`): a joint off its trajectory by more than
+    #: this (rad; ``_m``: m, a prismatic joint) for ``follow_time`` s is a fault, the motion stopped; 0: unchecked
+    follow_tolerance: float = 0.15
+    follow_tolerance_m: float = 0.04
+    follow_time: float = 0.5
 
     @classmethod
     def from_params(cls, robot: str, params: dict | None) -> Motion:
@@ -222,6 +228,8 @@ class RosManipulator(Manipulator):
     """
 
     tick_period = 0.02
+    #: the dry run (:mod:`drivers.ros.dryrun`) when ``dry_run`` is set, else ``None``: goals are sent
+    _dry = None
     #: an operator beside the robot confirms what it is asked (:meth:`wait_for_operator`)
     capabilities = frozenset({OPERATOR})
     interface: RobotInterface = HSR_INTERFACE
@@ -271,6 +279,9 @@ class RosManipulator(Manipulator):
         self._scheduled_open = None
         self._open_due: float | None = None
         self._goals: list = []
+        #: the last goal sent on each client, and the ROS time it was sent at (for the path tolerance)
+        self._sent: dict[int, tuple[object, float]] = {}
+        self._prismatic = prismatic_joints(urdf_xml)
         self._closed = False
         #: the dry run's goal recorder and virtual state (:mod:`drivers.ros.dryrun`), ``None`` in a real run
         self.dry_run = bool(dry_run)
@@ -381,6 +392,7 @@ class RosManipulator(Manipulator):
         # looked only between waits would go on sending goals for up to a second
         self.t.check_master()
         client.send_goal(goal)
+        self._sent[id(client)] = (goal, self.t.now())
         self._goals.append(client)
         return client
 
@@ -397,6 +409,10 @@ class RosManipulator(Manipulator):
         limit = duration + self.iface.timeouts.action_slack
         next_check = t0_wall + 1.0
         lo, hi = progress
+        mo = self.motion
+        follow = Following(mo.follow_tolerance, mo.follow_tolerance_m, mo.follow_time, self._prismatic)
+        watched = [(n, *self._sent[id(c)]) for c, n in zip(clients, names, strict=True)
+                   if c is not self.grip_open and id(c) in self._sent and hasattr(self._sent[id(c)][0], "trajectory")]
         while True:
             states = [c.get_state() for c in clients]
             for c, s, n in zip(clients, states, names, strict=True):
@@ -425,6 +441,12 @@ class RosManipulator(Manipulator):
             if now >= next_check:
                 self.t.check_master()
                 next_check = now + 1.0
+            if watched:
+                try:
+                    follow.check(watched, self._joints(fresh=False), self.t.now())
+                except DriverFault:
+                    self._cancel_all(clients)
+                    raise
             frac = min(1.0, (self.t.now() - t0) / max(duration, 1e-6))
             yield phase, lo + (hi - lo) * frac, self.robot_time
 

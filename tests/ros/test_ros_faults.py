@@ -64,6 +64,8 @@ def test_a_fault_at_the_first_grasp_stops_the_run_safely_and_truthfully(roscore,
     v = standin_check.check(record, robot, fault_grace=MASTER_GRACE if fault == "master" else 0.0)
     standin_check.write(v, tmp_path / "violations.json")
     events = standin_check.load(record)
+    print(f"{robot} {fault}: the driver cancelled {v.get('reaction_s')} s after the fault; running then: "
+          f"{v.get('running_at_fault')}")  # the figure docs/robots.md quotes (pytest -s)
     assert v["fault"] is not None, "the fault never took effect (no grasp?)\n" + proc.stderr[-2000:]
     assert proc.returncode == 1, (proc.returncode, proc.stderr[-3000:])
     errors = [x for x in proc.stderr.splitlines() if x.startswith("error")]

@@ -590,7 +590,7 @@ class SimBridge:
                 self._fault_active("arm_abort", ": the arm goal aborts mid-motion")
                 self._refuse(mo.server, PATH_TOLERANCE_VIOLATED, "path tolerance violated (the injected arm_abort)")
                 continue
-            if mo.start > self.clock:
+            if mo.start > self.clock or getattr(mo, "silent", False):  # a silent controller moves nothing
                 continue
             if isinstance(mo, BaseMove):
                 self.base = mo.at(self.clock)

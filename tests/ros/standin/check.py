@@ -13,6 +13,7 @@ JSON) ``{"position": [...], "velocity": [...], "velocity_field": [...], "unknown
 - after_fault: any goal received after the fault took effect, except a gripper opening (cancels are not goals),
   and except those received within ``fault_grace`` s of it (a fault the driver cannot see at once, such as a
   killed master: goals already on their way);
+- reaction_s: from the fault taking effect to the driver's first cancel (``None``: no cancel);
 - running_at_fault / not_cancelled: the goals still running when the driver reacted (its first cancel after the
   fault), and those of them it never cancelled.
 """
@@ -93,12 +94,16 @@ def check(record, robot: str, scale: float = 1.0, stamp_tolerance: float = 0.02,
     # driver cancelled each of them
     out["running_at_fault"], out["not_cancelled"] = [], []
     if fault is not None:
-        cancels = [e for e in events if e["type"] == "cancel" and e["t"] >= fault["t"] - 0.5]
+        # a silent arm's fault is dated at its goal's planned end (when a result is overdue); a driver may see it
+        # sooner (the joints not following), from the goal's receipt on
+        since = min(fault["t"], fault.get("goal_receipt", fault["t"]))
+        cancels = [e for e in events if e["type"] == "cancel" and e["t"] >= since - 0.5]
         react = min((e["t"] for e in cancels), default=float("inf"))
+        out["reaction_s"] = round(react - since, 3) if cancels else None
         for action in sorted({g["action"] for g in goals if "points" in g or g["role"] == "move_base"}):
             before = [g for g in goals
-                      if g["action"] == action and g["receipt"] <= min(react, fault["t"] + 1e9)
-                      and g.get("accepted", True)]
+                      if g["action"] == action and g["receipt"] <= react and g.get("accepted", True)
+                      and not (g["receipt"] > fault["t"] and _is_opening(g, robot))]  # the safe opening runs on
             if not before:
                 continue
             last = before[-1]["receipt"]
