@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 from test_ros_drivers import simulator
-from test_standin import rows, run_task
+from test_standin import assert_stopped_truthfully, rows, run_task
 
 from tests.ros.standin import check as standin_check
 
@@ -67,11 +67,7 @@ def test_a_fault_at_the_first_grasp_stops_the_run_safely_and_truthfully(roscore,
     print(f"{robot} {fault}: the driver cancelled {v.get('reaction_s')} s after the fault; running then: "
           f"{v.get('running_at_fault')}")  # the figure docs/robots.md quotes (pytest -s)
     assert v["fault"] is not None, "the fault never took effect (no grasp?)\n" + proc.stderr[-2000:]
-    assert proc.returncode == 1, (proc.returncode, proc.stderr[-3000:])
-    errors = [x for x in proc.stderr.splitlines() if x.startswith("error")]
-    assert len(errors) == 1 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
-    assert v["after_fault"] == [], v["after_fault"]
-    assert v["not_cancelled"] == [], (v["running_at_fault"], v["not_cancelled"])
+    assert_stopped_truthfully(proc, v)
     grips = [e for e in events if e["type"] == "goal" and e["role"] in GRIPPER_ROLES]
     assert grips and standin_check._is_opening(grips[-1], robot), grips[-3:]
     assert not [e for e in events if e["type"] == "contact"], [e for e in events if e["type"] == "contact"]

@@ -137,6 +137,17 @@ def test_the_closed_fingertips_never_go_below_the_bed_top(clean_rollout):
     assert v["fingertip"] == [], v["fingertip"][:5]
 
 
+def assert_stopped_truthfully(proc, v: dict) -> None:
+    """After a fault, ``bedtask run`` exited 1 with one error line and no traceback, and the record ``v``
+    (:func:`standin_check.check`) shows nothing sent after the fault but cancels and openings, and every goal
+    running when the driver reacted cancelled."""
+    assert proc.returncode == 1, (proc.returncode, proc.stderr[-3000:])
+    errors = [x for x in proc.stderr.splitlines() if x.startswith("error")]
+    assert len(errors) == 1 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert v["after_fault"] == [], v["after_fault"]
+    assert v["not_cancelled"] == [], (v["running_at_fault"], v["not_cancelled"])
+
+
 @pytest.mark.parametrize("robot,fault", [("hsr", "arm_abort"), ("hsr", "arm_silent"), ("hsr", "camera_stop"),
                                          ("fetch", "arm_abort")])
 def test_a_fault_mid_grasp_stops_the_run_truthfully(roscore, tmp_path, robot, fault):
@@ -148,11 +159,7 @@ def test_a_fault_mid_grasp_stops_the_run_truthfully(roscore, tmp_path, robot, fa
     v = standin_check.check(record, robot)
     standin_check.write(v, tmp_path / "violations.json")
     assert v["fault"] is not None, "the fault never took effect (no grasp?)\n" + proc.stderr[-2000:]
-    assert proc.returncode == 1, (proc.returncode, proc.stderr[-3000:])
-    errors = [x for x in proc.stderr.splitlines() if x.startswith("error")]
-    assert len(errors) == 1 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
-    assert v["after_fault"] == [], v["after_fault"]
-    assert v["not_cancelled"] == [], (v["running_at_fault"], v["not_cancelled"])
+    assert_stopped_truthfully(proc, v)
     (rec,) = rows(tmp_path)
     assert rec["status"] == "fault" and rec["fault"] and "\n" not in rec["fault"]["message"], rec
     attempts = rec["attempts"]
