@@ -960,6 +960,9 @@ class RosManipulator(Manipulator):
                 gen.close()
                 self._cancel_goals()
                 stopped = True
+                # the lowering starts where the arm holds: the joint state after the controllers have stopped, not
+                # one heard while it still moved (a first point off the arm's position at time 0 is a jump)
+                self._stopped(clients, names)
                 q = self._q_in(plan["root"], fresh=False)
                 here = self.kin.fk(q)[:3, 3]
                 try:
@@ -990,6 +993,17 @@ class RosManipulator(Manipulator):
             return self._send_motion(qs, times, plan["root"], phase, plan["touch"])
         except UnsafeMotion as exc:
             raise DriverFault(f"{exc} (the hand is at the bed: the robot is stopped there)") from None
+
+    def _stopped(self, clients: list, names: list[str]) -> None:
+        """Wait until the cancelled goals of ``clients`` have ended (the controllers hold), then for the joint state
+        after that; a controller that does not end its goal within ``timeouts.sensor`` is a fault."""
+        if self._dry is not None:
+            return
+        from .transport import _wait
+
+        _wait(lambda: all(c.get_state() not in (PENDING, ACTIVE, PREEMPTING, RECALLING) for c in clients),
+              self.iface.timeouts.sensor, f"{', '.join(names)}: the cancelled goal did not end", self.t)
+        self._mark_state()
 
     def _schedule_open(self, at: float) -> None:
         """Send the hand's opening now, to start at ROS time ``at`` (a gripper with a trajectory controller);

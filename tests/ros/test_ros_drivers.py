@@ -109,7 +109,9 @@ def test_the_paper_tree_through_ros(roscore, tmp_path, robot, strategy):
     assert "the robot failed" not in proc.stderr and "Traceback" not in proc.stderr
 
 
-def test_a_controller_that_never_answers_times_out_and_leaves_the_robot_safe(roscore, ros_python):
+def test_a_controller_that_stops_is_a_fault_and_leaves_the_robot_safe(roscore, ros_python):
+    """A silent arm (its goal accepted, nothing moving, no result): the driver's own path tolerance sees the joints
+    off the trajectory long before the result is overdue."""
     with simulator(roscore, "hsr"):
         body = """
 d.reset(seed=0, side=Side.BOTTOM)
@@ -125,7 +127,8 @@ pub.publish("none"); time.sleep(0.5)
 """ + SAFE
         proc = ros_python(driver_script("hsr", body), env=roscore, timeout=200)
     out = result(proc)
-    assert out["error"].startswith("DriverTimeout") and "arm_trajectory_controller" in out["error"], out
+    assert out["error"].startswith("DriverFault") and "arm_trajectory_controller" in out["error"], out
+    assert "is not following its trajectory" in out["error"], out
     assert out["open"] and out["running_goals"] == [], out
 
 
@@ -147,7 +150,7 @@ pub.publish("none"); time.sleep(0.5)
         proc = ros_python(driver_script("fetch", body), env=roscore, timeout=200)
     out = result(proc)
     assert out["state"] == "failed"
-    assert "aborted" in out["error"] and "error_code -4" in out["error"] and "emergency stop" in out["error"], out
+    assert "aborted" in out["error"] and "error_code -4" in out["error"] and "path tolerance violated" in out["error"], out
     assert out["open"] and out["running_goals"] == [], out
 
 
