@@ -50,10 +50,8 @@ from bedtask.errors import (
 from bedtask.manipulator import OPERATOR, ActionHandle, Manipulator
 from bedtask.types import BedGeometry, CameraIntrinsics, GraspResult, Observation, Pose, Side
 
-from .collision import CollisionChecker
 from .following import Following, prismatic_joints
 from .motion import limits_from_urdf, parameterise
-from .planning import VIAS, FreeSpacePlanner
 from .robots import FETCH_INTERFACE, HSR_INTERFACE, RobotInterface
 from .transport import Transport, matrix_quat, planar
 
@@ -244,7 +242,9 @@ class RosManipulator(Manipulator):
                  motion: dict | None = None, standoff: float | None = None, node_name: str = "bedtask",
                  dry_run: bool | str = False, **ros) -> None:
         super().__init__(bed)
+        from .collision import CollisionChecker  # Pinocchio, coal and OMPL: imported once a driver is built
         from .kinematics import ROBOT_KINEMATICS
+        from .planning import VIAS, FreeSpacePlanner
 
         self.name = self.robot
         self.iface = self.interface.with_overrides(ros)
