@@ -80,6 +80,8 @@ TF_TOPICS = ("/tf", "/tf_static")
 #: Image encodings each topic may have (the robot drivers read these).
 _COLOUR = ("rgb8", "bgr8")
 _DEPTH = ("16uc1", "mono16", "32fc1")
+#: every encoding :func:`decode_image` reads
+IMAGE_ENCODINGS = _COLOUR + _DEPTH
 
 #: The blanket column of imported frames.
 BLANKET = "recorded"
@@ -248,7 +250,7 @@ def _encoding(msg, topic: str, allowed: tuple[str, ...]) -> str:
     """The image's encoding, lower case; :class:`ConfigError` naming ``topic`` when it is not ``allowed``."""
     enc = str(msg.encoding).lower()
     if enc not in allowed:
-        want = "rgb8 or bgr8" if allowed == _COLOUR else "16UC1 (mm) or 32FC1 (m)"
+        want = {_COLOUR: "rgb8 or bgr8", _DEPTH: "16UC1 (mm) or 32FC1 (m)"}.get(allowed, "rgb8, bgr8, 16UC1, 32FC1")
         raise ConfigError(f"{topic}: unsupported image encoding {msg.encoding!r} (expected {want})")
     return enc
 
@@ -261,7 +263,9 @@ def decode_image(msg, topic: str, allowed: tuple[str, ...]) -> np.ndarray:
     dtype, ch = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), "16uc1": (np.uint16, 1), "mono16": (np.uint16, 1),
                  "32fc1": (np.float32, 1)}[enc]
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    data = np.asarray(msg.data, np.uint8)
+    raw = msg.data  # bytes from rospy, a uint8 array from rosbags
+    data = (np.frombuffer(raw, np.uint8) if isinstance(raw, (bytes, bytearray, memoryview))
+            else np.asarray(raw, np.uint8))
     item = np.dtype(dtype).itemsize
     if step < w * ch * item or data.size < h * step:
         raise ConfigError(f"{topic}: malformed image ({w}x{h}, step {step}, {data.size} bytes)")

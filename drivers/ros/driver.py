@@ -47,8 +47,9 @@ from bedtask.errors import (
     TargetUnreachable,
     UnsafeMotion,
 )
+from bedtask.learning.bags import intrinsics_from_info
 from bedtask.manipulator import OPERATOR, ActionHandle, Manipulator
-from bedtask.types import BedGeometry, CameraIntrinsics, GraspResult, Observation, Pose, Side
+from bedtask.types import BedGeometry, GraspResult, Observation, Pose, Side
 
 from .following import Following, prismatic_joints
 from .motion import limits_from_urdf, parameterise
@@ -172,37 +173,16 @@ def _bed_pose_matrix(value, robot: str) -> np.ndarray:
 
 
 def decode_image(msg, what: str) -> np.ndarray:
-    """An ``sensor_msgs/Image`` as an array: ``rgb8``/``bgr8`` -> HxWx3 uint8 RGB, ``16UC1`` (mm) and ``32FC1`` (m)
-    -> HxW float32 metres with 0 for no return.  Another encoding is a :class:`DriverFault`."""
-    enc = msg.encoding.lower()
-    h, w, step = msg.height, msg.width, msg.step
-    kinds = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), "16uc1": (np.uint16, 1), "mono16": (np.uint16, 1),
-             "32fc1": (np.float32, 1)}
-    if enc not in kinds:
-        raise DriverFault(f"{what}: unsupported image encoding {msg.encoding!r} (rgb8, bgr8, 16UC1, 32FC1)")
-    dtype, ch = kinds[enc]
-    item = np.dtype(dtype).itemsize
-    if step < w * ch * item or len(msg.data) < h * step:
-        raise DriverFault(f"{what}: malformed image ({w}x{h}, step {step}, {len(msg.data)} bytes)")
-    rows = np.frombuffer(msg.data, np.uint8, h * step).reshape(h, step)[:, : w * ch * item]
-    dt = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
-    img = rows.copy().view(dt).reshape(h, w, ch) if ch > 1 else rows.copy().view(dt).reshape(h, w)
-    if enc == "bgr8":
-        return np.ascontiguousarray(img[..., ::-1])
-    if ch == 3:
-        return np.ascontiguousarray(img)
-    if dtype is np.uint16:
-        return (img.astype(np.float32) / 1000.0).astype(np.float32)
-    depth = img.astype(np.float32)
-    depth[~np.isfinite(depth)] = 0.0
-    return depth
+    """An ``sensor_msgs/Image`` as an array (:func:`bedtask.learning.bags.decode_image`, the one decoder for live
+    images and recorded ones): ``rgb8``/``bgr8`` -> HxWx3 uint8 RGB, ``16UC1`` (mm) and ``32FC1`` (m) -> HxW
+    float32 metres with 0 for no return.  Another encoding, or a malformed image, is a :class:`DriverFault`."""
+    from bedtask.learning.bags import IMAGE_ENCODINGS
+    from bedtask.learning.bags import decode_image as decode
 
-
-def intrinsics_from_info(info) -> CameraIntrinsics:
-    """Pinhole intrinsics from an ``sensor_msgs/CameraInfo`` (``K``)."""
-    k = info.K
-    return CameraIntrinsics(width=int(info.width), height=int(info.height), fx=float(k[0]), fy=float(k[4]),
-                            cx=float(k[2]), cy=float(k[5]))
+    try:
+        return decode(msg, what, IMAGE_ENCODINGS)
+    except ConfigError as exc:
+        raise DriverFault(str(exc)) from None
 
 
 class RosManipulator(Manipulator):
