@@ -150,7 +150,8 @@ pub.publish("none"); time.sleep(0.5)
         proc = ros_python(driver_script("fetch", body), env=roscore, timeout=200)
     out = result(proc)
     assert out["state"] == "failed"
-    assert "aborted" in out["error"] and "error_code -4" in out["error"] and "path tolerance violated" in out["error"], out
+    assert "aborted" in out["error"] and "error_code -4" in out["error"], out
+    assert "path tolerance violated" in out["error"], out
     assert out["open"] and out["running_goals"] == [], out
 
 

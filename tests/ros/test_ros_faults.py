@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 from test_ros_drivers import simulator
-from test_standin import assert_stopped_truthfully, rows, run_task
+from test_standin import assert_fault_row, assert_stopped_truthfully, run_task
 
 from tests.ros.standin import check as standin_check
 
@@ -71,9 +71,4 @@ def test_a_fault_at_the_first_grasp_stops_the_run_safely_and_truthfully(roscore,
     grips = [e for e in events if e["type"] == "goal" and e["role"] in GRIPPER_ROLES]
     assert grips and standin_check._is_opening(grips[-1], robot), grips[-3:]
     assert not [e for e in events if e["type"] == "contact"], [e for e in events if e["type"] == "contact"]
-    (rec,) = rows(tmp_path)
-    assert rec["status"] == "fault" and rec["fault"] and "\n" not in rec["fault"]["message"], rec
-    attempts = rec["attempts"]
-    assert attempts and attempts[-1]["status"] == "fault", attempts
-    assert all(a["status"] != "fault" for a in attempts[:-1]), attempts
-    assert not any(a.get("failure_reason") == "no_pick_point" for a in attempts), attempts
+    assert_fault_row(tmp_path)

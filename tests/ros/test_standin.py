@@ -148,6 +148,17 @@ def assert_stopped_truthfully(proc, v: dict) -> None:
     assert v["not_cancelled"] == [], (v["running_at_fault"], v["not_cancelled"])
 
 
+def assert_fault_row(tmp_path: Path) -> None:
+    """The run's one row says ``fault`` with a one-line message; only its last attempt faulted, and no attempt is
+    recorded as a strategy's outcome it was not (``no_pick_point`` from a robot left in its grasp stance)."""
+    (rec,) = rows(tmp_path)
+    assert rec["status"] == "fault" and rec["fault"] and "\n" not in rec["fault"]["message"], rec
+    attempts = rec["attempts"]
+    assert attempts and attempts[-1]["status"] == "fault", attempts
+    assert all(a["status"] != "fault" for a in attempts[:-1]), attempts
+    assert not any(a.get("failure_reason") == "no_pick_point" for a in attempts), attempts
+
+
 @pytest.mark.parametrize("robot,fault", [("hsr", "arm_abort"), ("hsr", "arm_silent"), ("hsr", "camera_stop"),
                                          ("fetch", "arm_abort")])
 def test_a_fault_mid_grasp_stops_the_run_truthfully(roscore, tmp_path, robot, fault):
@@ -160,9 +171,4 @@ def test_a_fault_mid_grasp_stops_the_run_truthfully(roscore, tmp_path, robot, fa
     standin_check.write(v, tmp_path / "violations.json")
     assert v["fault"] is not None, "the fault never took effect (no grasp?)\n" + proc.stderr[-2000:]
     assert_stopped_truthfully(proc, v)
-    (rec,) = rows(tmp_path)
-    assert rec["status"] == "fault" and rec["fault"] and "\n" not in rec["fault"]["message"], rec
-    attempts = rec["attempts"]
-    assert attempts and attempts[-1]["status"] == "fault", attempts
-    assert all(a["status"] != "fault" for a in attempts[:-1]), attempts
-    assert not any(a.get("failure_reason") == "no_pick_point" for a in attempts), attempts
+    assert_fault_row(tmp_path)
