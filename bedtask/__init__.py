@@ -23,8 +23,7 @@ from .types import (
     Pose,
     Side,
 )
-
-__version__ = "0.1.0"
+from .version import __version__ as __version__
 
 #: The run API (:mod:`bedtask.run.api`), imported when first used (it brings py_trees and the behaviours).
 _RUN_API = ("Attempt", "Rollout", "RunReport", "run_tree")

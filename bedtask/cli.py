@@ -305,7 +305,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _plugin_commands() -> dict:
     """Commands other packages add through the ``bedtask.commands`` entry-point group (e.g. ``ros-sim`` from
-    ``drivers.ros``): each a module with ``HELP``, ``DESCRIPTION``, ``add_arguments(parser)`` and ``run(args)``.
+    ``bedtask_drivers.ros``): each a module with ``HELP``, ``DESCRIPTION``, ``add_arguments(parser)`` and ``run(args)``.
     A module that fails to import is left out rather than breaking every other command."""
     import importlib.metadata
 

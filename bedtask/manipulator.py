@@ -196,7 +196,7 @@ CAPABILITIES = {
 class Manipulator(abc.ABC):
     """What the bed-making task needs from a mobile manipulator with a head RGB-D camera.
 
-    Implementations: ``drivers.sim`` (MuJoCo HSR and Fetch), ``drivers.stub``
+    Implementations: ``bedtask_drivers.sim`` (MuJoCo HSR and Fetch), ``bedtask_drivers.stub``
     (scripted, for unit tests).  All points are in the bed frame
     (:mod:`bedtask.types`).
 

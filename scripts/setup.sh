@@ -58,8 +58,8 @@ echo "[setup] pip install -e .${extras} -c scripts/constraints.txt"
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 .venv/bin/python -c "import mujoco, bedtask; print('[setup] ok: bedtask', bedtask.__version__, '| mujoco', mujoco.__version__)"
 if [ "$WITH_ROS" = 1 ]; then
-  .venv/bin/python -m drivers.ros.genmsgs
-  .venv/bin/python -c "from drivers.ros.rosenv import require_ros; require_ros('setup.sh --ros')
+  .venv/bin/python -m bedtask_drivers.ros.genmsgs
+  .venv/bin/python -c "from bedtask_drivers.ros.rosenv import require_ros; require_ros('setup.sh --ros')
 import rospy, actionlib, tf2_ros, control_msgs.msg, tmc_control_msgs.msg, bedtask_msgs.srv, pinocchio
 print('[setup] ok: ROS 1 (rospy, actionlib, tf2_ros, messages) | pinocchio', pinocchio.__version__)"
 fi

@@ -4,7 +4,7 @@
   optional raised boxes ("flaps") and smooth Gaussian bumps on the bed top —
   for any camera, so each test knows exactly where the highest point or a
   corner is.  Optionally with the simulated PrimeSense noise.
-* :func:`sim_observations` gives a few seeded :class:`~drivers.sim.SimHSR`
+* :func:`sim_observations` gives a few seeded :class:`~bedtask_drivers.sim.SimHSR`
   head observations (computed once per test session: each toss costs ~2-5 s).
 """
 
@@ -104,7 +104,7 @@ def render(side: Side = Side.BOTTOM, flaps=(), bumps=(), pose: Pose | None = Non
     rgb[missed] = 0
     depth = np.where(missed, 0.0, depth).astype(np.float32)
     if noise_seed is not None:
-        from drivers.sim.sensor import DepthSensorModel
+        from bedtask_drivers.sim.sensor import DepthSensorModel
 
         depth = DepthSensorModel().apply(depth, np.random.default_rng(noise_seed))
     return Observation(rgb=np.ascontiguousarray(rgb), depth=depth, intrinsics=intr, camera_pose=pose,
@@ -132,7 +132,7 @@ SIM_CASES = ((0, Side.BOTTOM), (0, Side.TOP), (1, Side.BOTTOM), (2, Side.TOP))
 def sim_observations() -> tuple[tuple[Observation, ...], Observation]:
     """``(observations, empty)``: SimHSR head observations for :data:`SIM_CASES`, and one of the bed with
     the blanket hidden from the cameras (an empty bed with the real sensor model and the headboard)."""
-    from drivers.sim.robots import SimHSR
+    from bedtask_drivers.sim.robots import SimHSR
 
     robot = SimHSR()
     try:

@@ -4,6 +4,7 @@ pre-emption (the running driver action is cancelled), retry counts of the paper'
 import numpy as np
 import py_trees
 import pytest
+from bedtask_drivers.stub import StubDriver
 from py_trees.common import Status
 
 from bedtask.behaviours import (
@@ -18,7 +19,6 @@ from bedtask.behaviours import (
 from bedtask.errors import ConfigError
 from bedtask.pickpoints import PickPointResult, PickPointStrategy, make_strategy
 from bedtask.types import PickPoint, Side
-from drivers.stub import StubDriver
 
 BB = py_trees.blackboard.Blackboard
 

@@ -93,7 +93,8 @@ def test_extras_are_really_absent(core_python):
     for module in sorted(EXTRA_ONLY):
         r = _run(core_python, "-c", f"import {module}")
         assert r.returncode != 0 and "ModuleNotFoundError" in r.stderr, (module, r.stderr)
-    r = _run(core_python, "-c", "import bedtask, drivers.stub, numpy, cv2, yaml, py_trees; print(bedtask.__version__)")
+    r = _run(core_python, "-c", "import bedtask, bedtask_drivers.stub, numpy, cv2, yaml, py_trees; "
+             "print(bedtask.__version__)")
     assert r.returncode == 0, r.stderr
     r = _run(core_python, "-c", "import sys, bedtask.cli; print(sorted(m for m in sys.modules if m in "
                                 f"{sorted(EXTRA_ONLY)!r}))")
@@ -156,4 +157,4 @@ def test_bedtask_never_imports_drivers():
 def test_drivers_come_from_the_entry_point_group():
     eps = {ep.name: ep.value for ep in importlib.metadata.entry_points(group="bedtask.drivers")}
     assert {"sim-hsr", "sim-fetch", "stub"} <= set(eps)
-    assert eps["stub"] == "drivers.stub:StubDriver"
+    assert eps["stub"] == "bedtask_drivers.stub:StubDriver"

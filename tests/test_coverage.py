@@ -1,4 +1,4 @@
-"""Tests of coverage: the simulation's mesh ground truth (drivers.sim.coverage) and image coverage
+"""Tests of coverage: the simulation's mesh ground truth (bedtask_drivers.sim.coverage) and image coverage
 (bedtask.coverage) on synthetic top-down images.
 
 The images are rendered here with numpy: every (super-sampled) pixel's ray is
@@ -14,6 +14,7 @@ import functools
 import cv2
 import numpy as np
 import pytest
+from bedtask_drivers.sim.coverage import coverage_grid, coverage_of_sides, mesh_coverage, side_coverage
 
 from bedtask.coverage import (
     SHEET_HSV,
@@ -25,7 +26,6 @@ from bedtask.coverage import (
 )
 from bedtask.geometry import look_at, project
 from bedtask.types import BedGeometry, CameraIntrinsics, Observation, Pose, Side
-from drivers.sim.coverage import coverage_grid, coverage_of_sides, mesh_coverage, side_coverage
 
 BED = BedGeometry()
 L, W, H = BED.length, BED.width, BED.height

@@ -24,7 +24,7 @@ PAGES = [ROOT / "README.md", *sorted(p for p in (ROOT / "docs").glob("*.md") if 
 FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```", re.S | re.M)
 QUICK = {"validate", "show", "nodes", "test"}
 #: python blocks that build a simulated robot take about 15 s or more on 2 cores
-SLOW_PYTHON = ("drivers.sim", "SimHSR", "SimFetch")
+SLOW_PYTHON = ("bedtask_drivers.sim", "SimHSR", "SimFetch")
 
 
 def _blocks(lang: set[str]):

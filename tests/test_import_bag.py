@@ -423,7 +423,7 @@ def test_bad_input_is_one_line(case, message, tmp_path, capsys):
 
 
 def test_default_topics_mirror_the_drivers():
-    from drivers.ros.robots import INTERFACES
+    from bedtask_drivers.ros.robots import INTERFACES
 
     for robot, iface in INTERFACES.items():
         assert ROBOT_TOPICS[robot] == {"rgb": iface.camera_rgb, "depth": iface.camera_depth,

@@ -78,7 +78,7 @@ def test_label_ignores_marks_off_the_robots_half():
 
 @pytest.mark.slow
 def test_label_of_a_simulated_frame_is_near_the_true_corner():
-    from drivers.sim.robots import SimHSR
+    from bedtask_drivers.sim.robots import SimHSR
 
     errors = []
     with SimHSR() as robot:

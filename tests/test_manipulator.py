@@ -4,11 +4,11 @@ import time
 
 import numpy as np
 import pytest
+from bedtask_drivers.stub import StubDriver
 
 from bedtask.errors import DriverConformanceError, DriverFault, DriverTimeout, GraspSlipped
 from bedtask.manipulator import ActionHandle, check_driver, wait
 from bedtask.types import ActionState
-from drivers.stub import StubDriver
 
 
 class Spy:

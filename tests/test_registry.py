@@ -1,10 +1,10 @@
 """Name -> factory registries: lazy imports, "did you mean", parameter errors."""
 
 import pytest
+from bedtask_drivers.stub import StubDriver
 
 from bedtask.errors import ConfigError
 from bedtask.registry import DRIVERS, Registry, make_driver
-from drivers.stub import StubDriver
 
 
 def test_known_drivers():
@@ -77,14 +77,14 @@ def test_lazy_import_only_when_used_and_missing_module_is_config_error():
 
 def test_missing_attribute_is_config_error():
     reg = Registry("driver")
-    reg.register("typo", "drivers.stub:StubDrvier")
-    with pytest.raises(ConfigError, match="module 'drivers.stub' has no attribute 'StubDrvier'"):
+    reg.register("typo", "bedtask_drivers.stub:StubDrvier")
+    with pytest.raises(ConfigError, match="module 'bedtask_drivers.stub' has no attribute 'StubDrvier'"):
         reg.get("typo")
 
 
 def test_lazy_entry_resolved_once():
     reg = Registry("driver")
-    reg.register("stub", "drivers.stub:StubDriver")
+    reg.register("stub", "bedtask_drivers.stub:StubDriver")
     assert reg.get("stub") is StubDriver
     assert reg._entries["stub"] is StubDriver  # cached: no second import lookup
 
@@ -109,8 +109,8 @@ def test_drivers_are_the_entry_points_of_their_group_loaded_only_when_used():
 
     code = ("import sys; from bedtask.registry import DRIVERS\n"
             "assert {'sim-hsr', 'sim-fetch', 'stub'} <= set(DRIVERS.names())\n"
-            "assert 'drivers.sim' not in sys.modules and 'mujoco' not in sys.modules\n"
-            "DRIVERS.get('stub'); assert 'drivers.stub' in sys.modules and 'mujoco' not in sys.modules\n")
+            "assert 'bedtask_drivers.sim' not in sys.modules and 'mujoco' not in sys.modules\n"
+            "DRIVERS.get('stub'); assert 'bedtask_drivers.stub' in sys.modules and 'mujoco' not in sys.modules\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import py_trees
 import pytest
+from bedtask_drivers.stub import StubDriver
 
 from bedtask import cli
 from bedtask.run import (
@@ -25,7 +26,6 @@ from bedtask.run import (
     summarise,
 )
 from bedtask.trees import load
-from drivers.stub import StubDriver
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "trees" / "bed_making.yaml"

@@ -63,7 +63,7 @@ def test_a_tree_from_yaml_text_or_a_mapping_with_no_output_folder(tree, tmp_path
 
 
 def test_a_driver_instance_is_used_and_left_open():
-    from drivers.stub import StubDriver
+    from bedtask_drivers.stub import StubDriver
 
     driver = StubDriver()
     report = bedtask.run_tree(SMALL, driver=driver, strategy="analytic")

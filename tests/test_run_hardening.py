@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import py_trees
 import pytest
+from bedtask_drivers.stub import StubDriver
 
 from bedtask import cli
 from bedtask import run as bedrun
@@ -26,7 +27,6 @@ from bedtask.manipulator import ActionHandle
 from bedtask.run import Overrides, read_results, read_timing, replay, resolve, run_task
 from bedtask.trees import load
 from bedtask.types import Side
-from drivers.stub import StubDriver
 
 ROOT = Path(__file__).resolve().parents[1]
 STUB = ROOT / "tests" / "data" / "trees" / "stub_truth.yaml"

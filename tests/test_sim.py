@@ -8,6 +8,7 @@ import textwrap
 
 import numpy as np
 import pytest
+from bedtask_drivers.sim import FETCH, HSR, BedWorld, GraspModel, SimFetch, SimHSR, TimeModel, get_blanket
 
 from bedtask import (
     ActionState,
@@ -21,7 +22,6 @@ from bedtask import (
     wait,
 )
 from bedtask.errors import ConfigError
-from drivers.sim import FETCH, HSR, BedWorld, GraspModel, SimFetch, SimHSR, TimeModel, get_blanket
 
 NO_FAILURES = GraspModel(miss_prob=0.0, slip_prob=0.0)
 
@@ -152,7 +152,7 @@ def test_same_seed_bit_identical_observations_and_state():
 def _obs_digest_script(seed: int) -> str:
     return textwrap.dedent(f"""
         import hashlib
-        from drivers.sim import SimHSR
+        from bedtask_drivers.sim import SimHSR
         from bedtask import wait
         r = SimHSR(); r.reset(seed={seed})
         c = r.world.vertices()[r.nearest_corner()]
@@ -370,8 +370,7 @@ def test_the_mujoco_version_is_the_calibrated_one_pinned_and_checked():
     from pathlib import Path
 
     import mujoco
-
-    from drivers.sim.world import CALIBRATED_MUJOCO, check_mujoco_version
+    from bedtask_drivers.sim.world import CALIBRATED_MUJOCO, check_mujoco_version
 
     root = Path(__file__).resolve().parents[1]
     assert f'"mujoco=={CALIBRATED_MUJOCO}"' in (root / "pyproject.toml").read_text(encoding="utf-8")

@@ -1,6 +1,6 @@
 """``oracle``: the simulator's own answer — the free blanket corner nearest the robot.
 
-Simulation only.  :class:`~drivers.sim.robots.SimRobot` puts the truth in every
+Simulation only.  :class:`~bedtask_drivers.sim.robots.SimRobot` puts the truth in every
 head observation as ``obs.info["truth"]`` (``uv`` of each free corner,
 ``visible``, and ``nearest``: the index of the free corner nearest the robot);
 the stub driver puts its blanket corner's pixel in ``obs.info["corner_uv"]``.

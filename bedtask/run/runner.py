@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING
 import py_trees
 from py_trees.common import Status
 
-from .. import __version__
 from ..behaviours import NAMESPACE, latch_fault, latched_fault
 from ..errors import BedtaskError, ConfigError, DriverFault
 from ..fileio import OutputError, write_atomic
@@ -25,6 +24,7 @@ from ..media import ImageSink
 from ..pickpoints import make_strategy
 from ..trees import RunSpec, TaskFile
 from ..types import Side
+from ..version import __version__
 from .options import (
     _option_error,
     _waiting,

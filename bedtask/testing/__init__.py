@@ -7,7 +7,7 @@ What a test needs, without a simulator or a robot:
 * :func:`make_stub` -- the ``stub`` driver with a script of what each action
   does, in order: grasps that miss, slip, or succeed with a given coverage
   gain; moves that time out; head-camera frames that are synthetic, garbage, a
-  dead camera or a saved image pair (see :mod:`drivers.stub`);
+  dead camera or a saved image pair (see :mod:`bedtask_drivers.stub`);
 * :func:`load_tree` -- a task file or YAML text, validated as
   ``bedtask validate`` does, set up on that driver with a strategy (a name or
   your own instance) and optional node substitutions, as a :class:`TreeRun`

@@ -1,7 +1,7 @@
 """A task tree set up on a scripted driver and ticked by hand: :class:`TreeRun`, :func:`load_tree`, :func:`tick_until`.
 
 Everything here runs on the ``stub`` driver (physics-free, scripted; see
-:mod:`drivers.stub`), found through the driver registry, so a test needs no
+:mod:`bedtask_drivers.stub`), found through the driver registry, so a test needs no
 simulator, no robot and no network::
 
     run = load_tree(PAPER_TREE, driver={"outcomes": ["slip", "success"]})

@@ -2,7 +2,8 @@
 """The collision check of every motion the ROS drivers send: the bed and the robot itself.
 
 :class:`CollisionChecker` puts a robot's collision geometry on the Pinocchio model of its
-:class:`~drivers.ros.kinematics.Kinematics` (``pin.GeometryModel``; ``pin.computeCollisions`` runs coal) and adds
+:class:`~bedtask_drivers.ros.kinematics.Kinematics` (``pin.GeometryModel``; ``pin.computeCollisions`` runs
+coal) and adds
 the bed: a box from the floor to the top surface (:class:`~bedtask.types.BedGeometry`, in the bed frame).  Its
 :meth:`~CollisionChecker.check` takes a timed joint path as it will be sent (the points of the trajectory),
 fills in samples wherever any collision shape would move more than ``step`` between two points (joint-space

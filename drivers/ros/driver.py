@@ -4,8 +4,8 @@ One class, :class:`RosManipulator`, drives both robots through what they
 ship: joint-trajectory controllers for the arm, head and (HSR) omni base,
 ``move_base`` between the sides of the bed, the robot's own gripper action,
 the head RGB-D camera with its ``camera_info``, ``joint_states`` and tf.
-What differs is data: the names (:mod:`drivers.ros.robots`) and the
-kinematics over the robot's URDF (:mod:`drivers.ros.kinematics`).
+What differs is data: the names (:mod:`bedtask_drivers.ros.robots`) and the
+kinematics over the robot's URDF (:mod:`bedtask_drivers.ros.kinematics`).
 
 Geometry comes from the robot: the camera's pose is tf's at the image's
 stamp, joint goals come from inverse kinematics of the URDF the robot
@@ -103,7 +103,7 @@ class Motion:
     #: points already due and jumps to the next).  A goal that moves one controller at once is stamped 0,
     #: which joint_trajectory_controller takes as "start now"
     start_lead: float = 0.3
-    #: the collision check (:mod:`drivers.ros.collision`): the fingers may go this far (m) into the bed's top
+    #: the collision check (:mod:`bedtask_drivers.ros.collision`): the fingers may go this far (m) into the bed's top
     #: within ``touch_radius`` (m, in the plane) of the pick point and the pull's target (the blanket they pinch);
     #: every other link, and the fingers elsewhere, must clear the top
     blanket: float = 0.03
@@ -112,7 +112,7 @@ class Motion:
     #: (every part cancelled).  Past the start, not before it: the acceptance of a healthy goal can be heard late
     #: on a loaded master; a part that did start meanwhile has moved little (the jerk-limited start from rest)
     accept_margin: float = 0.2
-    #: the driver's own path tolerance (:mod:`drivers.ros.following`): a joint off its trajectory by more than
+    #: the driver's own path tolerance (:mod:`bedtask_drivers.ros.following`): a joint off its trajectory by more than
     #: this (rad; ``_m``: m, a prismatic joint) for ``follow_time`` s is a fault, the motion stopped; 0: unchecked
     follow_tolerance: float = 0.15
     follow_tolerance_m: float = 0.04
@@ -136,7 +136,7 @@ class Motion:
 
 def _records_grasp(start):
     """Decorator of ``start_grasp_pull``: in a dry run, open the grasp's plan before anything is planned
-    (:mod:`drivers.ros.dryrun`), and write it when the grasp is refused before its action starts."""
+    (:mod:`bedtask_drivers.ros.dryrun`), and write it when the grasp is refused before its action starts."""
     @functools.wraps(start)
     def wrapper(self, grasp_point, target):
         if self._dry is None:
@@ -199,14 +199,14 @@ class RosManipulator(Manipulator):
     standoff:
         distance (m) from the bed's long edge to the base frame's origin at a side.
     dry_run:
-        plan and check every motion but send none (:mod:`drivers.ros.dryrun`): ``True`` writes the plans into
+        plan and check every motion but send none (:mod:`bedtask_drivers.ros.dryrun`): ``True`` writes the plans into
         ``plans/`` (``bedtask run --dry-run``: the run's out folder's), a path into that folder.
-    any :class:`~drivers.ros.robots.RobotInterface` field:
+    any :class:`~bedtask_drivers.ros.robots.RobotInterface` field:
         a topic, action or frame name (``camera_rgb: /my_robot/rgb``), or ``timeouts: {sensor: 3}``.
     """
 
     tick_period = 0.02
-    #: the dry run (:mod:`drivers.ros.dryrun`) when ``dry_run`` is set, else ``None``: goals are sent
+    #: the dry run (:mod:`bedtask_drivers.ros.dryrun`) when ``dry_run`` is set, else ``None``: goals are sent
     _dry = None
     #: an operator beside the robot confirms what it is asked (:meth:`wait_for_operator`)
     capabilities = frozenset({OPERATOR})
@@ -263,7 +263,7 @@ class RosManipulator(Manipulator):
         self._sent: dict[int, tuple[object, float]] = {}
         self._prismatic = prismatic_joints(urdf_xml)
         self._closed = False
-        #: the dry run's goal recorder and virtual state (:mod:`drivers.ros.dryrun`), ``None`` in a real run
+        #: the dry run's goal recorder and virtual state (:mod:`bedtask_drivers.ros.dryrun`), ``None`` in a real run
         self.dry_run = bool(dry_run)
         self._dry = None
         #: where a dry run writes its plans and pictures (``None`` in a real run)
@@ -477,7 +477,7 @@ class RosManipulator(Manipulator):
     def _timed_path(self, joints: list[str], qs, min_times=None):
         """The joint path ``qs`` (rows in the order of ``joints``, the first where the joints are, measured)
         timed by ruckig within the URDF's limits at the speed scale, each segment no faster than ``min_times``
-        (its planned duration) allows (:func:`drivers.ros.motion.parameterise`)."""
+        (its planned duration) allows (:func:`bedtask_drivers.ros.motion.parameterise`)."""
         return parameterise(joints, qs, self.limits, self.iface.speed_scale, min_times)
 
     def _check_motion(self, joints: list[str], positions, T_map_root: np.ndarray | None, phase: str,
@@ -500,7 +500,7 @@ class RosManipulator(Manipulator):
 
     def _free_route(self, a: dict, b: dict, T_map_root: np.ndarray | None, phase: str, touch=(),
                     joints: list[str] | None = None) -> tuple[list[dict], list[float]]:
-        """A collision-free free-space move from the joints ``a`` to ``b`` (:mod:`drivers.ros.planning`: the
+        """A collision-free free-space move from the joints ``a`` to ``b`` (:mod:`bedtask_drivers.ros.planning`: the
         straight path, else via postures, else RRTConnect), in the frame ``T_map_root``: its waypoints (joint
         dicts, ``a`` first, ``b`` last) and their least times from the start.  None found: UnsafeMotion."""
         if joints is None:
@@ -621,7 +621,7 @@ class RosManipulator(Manipulator):
     def _stand_pose(self, side: Side, standoff: float, lateral: float = 0.0, yaw: float = 0.0) -> np.ndarray:
         """A base pose (map frame) at ``side``: ``standoff`` outside the long edge's middle, ``lateral`` to the
         left of a robot facing the bed, turned ``yaw`` from facing it (the stand frame of
-        :mod:`drivers.ros.kinematics`)."""
+        :mod:`bedtask_drivers.ros.kinematics`)."""
         s = side.sign
         return self.T_map_bed @ planar(s * lateral, s * (self.bed.width / 2 + standoff), -s * math.pi / 2 + yaw)
 
@@ -894,7 +894,7 @@ class RosManipulator(Manipulator):
 
     def _hold_times(self, hold: list[dict], lift, over, down, p) -> list[float]:
         """The simulated robots' pull timing over the held path: lift, pull and lower, each with a smooth start
-        and stop (:meth:`drivers.sim.grasping.Grasping._pull_path`)."""
+        and stop (:meth:`bedtask_drivers.sim.grasping.Grasping._pull_path`)."""
         mo = self.motion
         pos = np.array([self.kin.fk(q)[:3, 3] for q in hold])
         cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos, axis=0), axis=1))])

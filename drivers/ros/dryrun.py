@@ -1,6 +1,6 @@
 """The dry run of the ``hsr`` and ``fetch`` drivers: every motion planned and checked, none sent.
 
-A :class:`~drivers.ros.driver.RosManipulator` built with ``dry_run`` runs the tree as it would on the robot: it
+A :class:`~bedtask_drivers.ros.driver.RosManipulator` built with ``dry_run`` runs the tree as it would on the robot: it
 observes with the real cameras and tf, the strategy selects pick points, and every motion is built by the same
 code as in a real run (inverse kinematics, ruckig's timing within the URDF's limits, the collision check) up
 to the moment it would be sent.  There :class:`DryRun` takes it: ``_send`` hands the goal to :meth:`DryRun.send`,

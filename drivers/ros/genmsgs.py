@@ -1,6 +1,6 @@
 """Generate the Python message packages Debian does not ship, from the definitions in drivers/ros/msg/.
 
-``python -m drivers.ros.genmsgs [--out DIR] [--force]`` writes the packages ``control_msgs``,
+``python -m bedtask_drivers.ros.genmsgs [--out DIR] [--force]`` writes the packages ``control_msgs``,
 ``tmc_control_msgs`` and ``bedtask_msgs`` (``<pkg>/msg`` and ``<pkg>/srv``) into DIR, by default the running
 environment's purelib (the venv's site-packages).  Each ``.action`` becomes its seven ``.msg`` files the way
 actionlib's ``genaction.py`` does it, then genpy (Debian's ``python3-genpy``) writes the classes.  A stamp in
@@ -117,7 +117,7 @@ def generate(out: Path | str | None = None, force: bool = False) -> bool:
 
     Safe to run from several processes at once (a lock file in ``out``); each package is swapped in whole.
     """
-    from drivers.ros.rosenv import add_system_path
+    from bedtask_drivers.ros.rosenv import add_system_path
 
     add_system_path()
     out = Path(out or default_out())
@@ -142,7 +142,7 @@ def generate(out: Path | str | None = None, force: bool = False) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m drivers.ros.genmsgs", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m bedtask_drivers.ros.genmsgs", description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: this Python's purelib)")
     parser.add_argument("--force", action="store_true", help="regenerate even when the stamp says current")
     args = parser.parse_args(argv)

@@ -3,7 +3,7 @@ pull) to a posture planned by inverse kinematics (the pre-grasp, the tucked post
 
 :class:`FreeSpacePlanner` does what robot labs do before they reach over a bed:
 
-1. the straight joint-space path, if the collision check (:class:`~drivers.ros.collision.CollisionChecker`)
+1. the straight joint-space path, if the collision check (:class:`~bedtask_drivers.ros.collision.CollisionChecker`)
    finds it free;
 2. else through each of a short list of via postures, in order (the robot's own untuck: torso up, arm raised
    above the bed before reaching over): start, start with the via's joints, goal with the via's joints, goal;
@@ -15,7 +15,7 @@ pull) to a posture planned by inverse kinematics (the pre-grasp, the tucked post
    the timed path may stray from the straight segments, then without.
 
 Every segment of the result has been found free by the same check, and each candidate is accepted only when
-the driver's test (``accept``: the waypoints timed with ruckig, :mod:`drivers.ros.motion`, as they will be sent)
+the driver's test (``accept``: the waypoints timed with ruckig, :mod:`bedtask_drivers.ros.motion`, as they will be sent)
 passes too; the driver checks the timed path once more before anything is sent.  Where no free path is found,
 :class:`~bedtask.errors.UnsafeMotion`, naming the straight path's contact.
 """

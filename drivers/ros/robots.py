@@ -5,8 +5,8 @@ defaults are what the robots ship with (HSR: ``hsrb_common`` controllers;
 Fetch: ``fetch_bringup``); a lab with remapped topics overrides any of them
 from the run's YAML (``run: drivers: hsr: {camera_rgb: /my/rgb, ...}``).
 
-This module names things only: the kinematics are in :mod:`drivers.ros.kinematics`
-(the driver's) and :mod:`drivers.ros.bridge.fk` (the simulator's).
+This module names things only: the kinematics are in :mod:`bedtask_drivers.ros.kinematics`
+(the driver's) and :mod:`bedtask_drivers.ros.bridge.fk` (the simulator's).
 """
 
 from __future__ import annotations
@@ -82,7 +82,7 @@ class RobotInterface:
     #: a ``std_msgs/Empty`` topic the operator publishes to when the bed is ready (besides Enter on a terminal)
     operator_ready: str = "/bedtask/operator_ready"
     #: every joint trajectory moves within this fraction, in (0, 1], of the URDF's velocity limits (and of
-    #: :mod:`drivers.ros.motion`'s acceleration limits): well below them by default, as labs run new code
+    #: :mod:`bedtask_drivers.ros.motion`'s acceleration limits): well below them by default, as labs run new code
     speed_scale: float = DEFAULT_SPEED_SCALE
     timeouts: Timeouts = field(default_factory=Timeouts)
 

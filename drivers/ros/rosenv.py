@@ -43,7 +43,8 @@ def missing() -> list[str]:
 def require_ros(what: str = "the ROS drivers") -> None:
     """Make rospy, actionlib, tf2_ros and every message package importable, or raise a one-line ConfigError.
 
-    Generates the control_msgs / tmc_control_msgs / bedtask_msgs packages (drivers.ros.genmsgs) into the venv when
+    Generates the control_msgs / tmc_control_msgs / bedtask_msgs packages (bedtask_drivers.ros.genmsgs) into
+    the venv when
     they are missing or older than their definitions.  Cheap after the first call.
     """
     global _ready
@@ -53,7 +54,7 @@ def require_ros(what: str = "the ROS drivers") -> None:
     if gone:  # without rospy nothing of ROS is there: name just it
         names = "rospy" if "rospy" in gone else ", ".join(gone)
         raise ConfigError(f"{what} needs ROS 1 ({names}), which is not installed: {SETUP_HINT}")
-    from drivers.ros import genmsgs
+    from bedtask_drivers.ros import genmsgs
 
     out = genmsgs.default_out()
     if not genmsgs.is_current(out):

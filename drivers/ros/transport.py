@@ -83,7 +83,7 @@ class Transport:
 
     def __init__(self, what: str, node_name: str = "bedtask", connect_timeout: float = 10.0) -> None:
         require_ros(what)
-        import actionlib  # noqa: F401 - imported here so that drivers.ros imports without ROS
+        import actionlib  # noqa: F401 - imported here so that bedtask_drivers.ros imports without ROS
         import rosgraph
         import rospy
         import tf2_ros

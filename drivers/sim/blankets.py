@@ -8,7 +8,7 @@
   beneath it (``underside_rgb``): its underside and its edge render off-white
   where they face the camera (folds turned over, the rim), as in the paper,
   where that white misled the RGB-trained network.  The sheet is render-only
-  (:class:`drivers.sim.cameras.UndersideLayer`): physics and depth are those of
+  (:class:`bedtask_drivers.sim.cameras.UndersideLayer`): physics and depth are those of
   the blanket alone; ``with_(underside_rgb=None)`` removes it.
 
 Textures are made procedurally (no files to ship) and are deterministic.

@@ -29,7 +29,7 @@ class UndersideLayer:
     MuJoCo draws a 2-D flex as a shell of thickness ``2 * radius``: per triangle a top face and a bottom
     face, plus side faces along the boundary, all in one material.  After each ``mjv_updateScene`` this
     regroups the shell's faces, top faces first, then bottom and side faces, and draws the first group
-    with the blanket's material and the second with the sheet's (:data:`~drivers.sim.scene.UNDERSIDE_MATERIAL`)
+    with the blanket's material and the second with the sheet's (:data:`~bedtask_drivers.sim.scene.UNDERSIDE_MATERIAL`)
     as a second "material slice" of the same flex, MuJoCo's mechanism for multi-material flexes.  The
     triangles are the same, so depth and physics are the blanket's alone, and the cost is a copy of
     the face arrays (~0.1 ms).  The faces are classified once, on the flat blanket at rest: bottom
@@ -93,7 +93,7 @@ class UndersideLayer:
 
 
 class Cameras:
-    """The world's two cameras and its offscreen renderer (a part of :class:`~drivers.sim.world.BedWorld`)."""
+    """The world's two cameras and its offscreen renderer (a part of :class:`~bedtask_drivers.sim.world.BedWorld`)."""
 
     @property
     def renderer(self) -> mujoco.Renderer:

@@ -1,9 +1,9 @@
-"""The cloth's state and its physics: what :class:`~drivers.sim.world.BedWorld` knows of the blanket.
+"""The cloth's state and its physics: what :class:`~bedtask_drivers.sim.world.BedWorld` knows of the blanket.
 
 :class:`ClothPhysics` holds the ground truth (vertex positions, the free
 corners, the geometric coverage), snapshots that restore a state exactly, and
 the stepping: one physics step, and settling until the cloth is at rest.  It
-is a part of :class:`~drivers.sim.world.BedWorld`, which builds the model
+is a part of :class:`~bedtask_drivers.sim.world.BedWorld`, which builds the model
 (``model``, ``data``, ``triangles``, ``pinned``, ...) it works on.
 """
 
@@ -19,7 +19,7 @@ from .coverage import coverage_of_sides, mesh_coverage, side_coverage
 
 
 class ClothPhysics:
-    """The blanket's state, ground truth and stepping (a part of :class:`~drivers.sim.world.BedWorld`)."""
+    """The blanket's state, ground truth and stepping (a part of :class:`~bedtask_drivers.sim.world.BedWorld`)."""
 
     # ------------------------------------------------------------- state
     @property

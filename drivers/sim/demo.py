@@ -15,7 +15,7 @@ supervisor), and capture everything again.  Writes, per robot and blanket::
 and prints a table of coverage (image metric and mesh ground truth), robot
 time and wall time.
 
-Usage: ``python -m drivers.sim.demo --out docs/images``
+Usage: ``python -m bedtask_drivers.sim.demo --out docs/images``
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ def demo_one(robot_name: str, blanket: str, seed: int, out: Path | None, raw: bo
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point."""
-    ap = argparse.ArgumentParser(prog="python -m drivers.sim.demo", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m bedtask_drivers.sim.demo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("out/demo"), help="folder for the images")
     ap.add_argument("--robots", nargs="+", default=["hsr", "fetch"], choices=sorted(ROBOTS))
     ap.add_argument("--blankets", nargs="+", default=["white", "yb", "teal"])

@@ -2,7 +2,7 @@
 
 The pinch holds the anchor vertex and its material neighbours through
 MuJoCo equality constraints re-targeted at each grasp; the grasp model
-(:class:`~drivers.sim.config.GraspModel`) decides misses and slips from dice
+(:class:`~bedtask_drivers.sim.config.GraspModel`) decides misses and slips from dice
 drawn up front, so the sequence of random draws never depends on the outcome.
 """
 
@@ -32,7 +32,7 @@ class PullTrace:
 
 
 class Grasping:
-    """The gripper and the cloth it holds (a part of :class:`~drivers.sim.world.BedWorld`)."""
+    """The gripper and the cloth it holds (a part of :class:`~bedtask_drivers.sim.world.BedWorld`)."""
 
     # ------------------------------------------------------------- the pinch
     def _release_all(self) -> None:

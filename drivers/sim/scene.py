@@ -1,6 +1,6 @@
 """The MuJoCo scene of the simulated bed, as MJCF: the bed, the pinned blanket, a gripper, lights, cameras.
 
-:func:`scene_xml` writes the model that :class:`~drivers.sim.world.BedWorld`
+:func:`scene_xml` writes the model that :class:`~bedtask_drivers.sim.world.BedWorld`
 compiles, with the textures of :func:`scene_assets`.  Bed frame as in
 :mod:`bedtask.types`: origin on the floor under the bed centre, ``x`` from head
 (-L/2) to foot (+L/2), ``y`` from the bottom side to the top side.
@@ -47,7 +47,8 @@ def _rgb(rgb: tuple[int, int, int]) -> str:
 
 
 def _underside_xml(blanket: BlanketPreset) -> str:
-    """The underside sheet's texture and material (render only: :class:`~drivers.sim.cameras.UndersideLayer`)."""
+    """The underside sheet's texture and material (render only:
+    :class:`~bedtask_drivers.sim.cameras.UndersideLayer`)."""
     if blanket.underside_rgb is None:
         return ""
     return f"""    <texture name="blanket_underside_tex" type="2d" file="blanket_underside.png"/>

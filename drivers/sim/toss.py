@@ -8,7 +8,7 @@ from ._mujoco import mujoco
 
 
 class Toss:
-    """Tossing the blanket from a seed (a part of :class:`~drivers.sim.world.BedWorld`)."""
+    """Tossing the blanket from a seed (a part of :class:`~bedtask_drivers.sim.world.BedWorld`)."""
 
     #: how often the supervisor throws the blanket per toss
     THROWS = 2

@@ -1,22 +1,22 @@
 """The simulated bed: a MuJoCo world with the bed, a pinned blanket, a gripper and cameras.
 
 This module knows nothing of robots or of the Manipulator interface
-(``drivers.sim.robots`` presents it as one).  :class:`BedWorld` is assembled
+(``bedtask_drivers.sim.robots`` presents it as one).  :class:`BedWorld` is assembled
 from one part per concept, each in its own module:
 
-* :mod:`~drivers.sim.scene` — the MJCF model it compiles;
-* :mod:`~drivers.sim.cloth` — ground truth for tests and oracles (cloth
+* :mod:`~bedtask_drivers.sim.scene` — the MJCF model it compiles;
+* :mod:`~bedtask_drivers.sim.cloth` — ground truth for tests and oracles (cloth
   vertices and triangles, the free corners, the geometric coverage), state
   snapshots, stepping and settling;
-* :mod:`~drivers.sim.toss` — :meth:`BedWorld.toss`, the paper's initialisation:
+* :mod:`~bedtask_drivers.sim.toss` — :meth:`BedWorld.toss`, the paper's initialisation:
   the blanket, fixed at the head end, is thrown onto the bed from a seed;
-* :mod:`~drivers.sim.grasping` — :meth:`BedWorld.grasp_pull_steps`: grasp a pinch
+* :mod:`~bedtask_drivers.sim.grasping` — :meth:`BedWorld.grasp_pull_steps`: grasp a pinch
   of cloth at a 3-D point, lift, pull along a path to a target, lower and
   release, as a generator of small physics steps (so a driver can run it
   non-blocking);
-* :mod:`~drivers.sim.cameras` — :meth:`BedWorld.render`: RGB and ideal depth from
+* :mod:`~bedtask_drivers.sim.cameras` — :meth:`BedWorld.render`: RGB and ideal depth from
   any camera pose, and the fixed top-down camera; the white sheet under the teal
-  blanket (:class:`~drivers.sim.cameras.UndersideLayer`, render only).
+  blanket (:class:`~bedtask_drivers.sim.cameras.UndersideLayer`, render only).
 
 Bed frame as in :mod:`bedtask.types`: origin on the floor under the bed centre,
 ``x`` from head (-L/2) to foot (+L/2), ``y`` from the bottom side to the top side.
@@ -83,7 +83,7 @@ class BedWorld(ClothPhysics, Toss, Grasping, Cameras):
         self._scene_option = mujoco.MjvOption()
 
     def _xml(self) -> str:
-        """The MJCF model of this world (:func:`drivers.sim.scene.scene_xml`)."""
+        """The MJCF model of this world (:func:`bedtask_drivers.sim.scene.scene_xml`)."""
         return scene_xml(self.blanket, self.bed, self.physics, self.width, self.height)
 
     def _build(self) -> None:

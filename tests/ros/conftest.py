@@ -22,7 +22,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 #: run first by ros_python for code given as a string: Debian's ROS and the generated messages importable
-PRELUDE = "from drivers.ros.rosenv import require_ros; require_ros('the ROS tests')\n"
+PRELUDE = "from bedtask_drivers.ros.rosenv import require_ros; require_ros('the ROS tests')\n"
 
 
 def _run_group(cmd: Sequence[str], env: dict | None, timeout: float) -> subprocess.CompletedProcess:
@@ -45,7 +45,8 @@ def ros_python(code_or_args: str | Sequence[str], env: dict | None = None, timeo
     """Run the venv's Python (the one running pytest) in the repository root, in its own process group.
 
     ``code_or_args``: a string is run with ``-c`` (after PRELUDE unless ``prelude=False``); a sequence is passed as
-    the arguments (``["-m", "drivers.ros.genmsgs", "--out", d]``).  ``env``: usually the ``roscore`` fixture's dict
+    the arguments (``["-m", "bedtask_drivers.ros.genmsgs", "--out", d]``).  ``env``: usually the ``roscore``
+    fixture's dict
     (default: this process's environment).  Returns the CompletedProcess (text stdout/stderr); with ``check`` a
     non-zero exit fails the test showing the output; a timeout always does (and kills the group).
     """
@@ -213,7 +214,7 @@ import json, sys, threading, time, xmlrpc.client
 import rospy
 import actionlib_msgs.msg as am, control_msgs.msg as control, move_base_msgs.msg as mb, sensor_msgs.msg as sensor
 import std_msgs.msg as std, tmc_control_msgs.msg as tmc
-from drivers.ros.robots import INTERFACES
+from bedtask_drivers.ros.robots import INTERFACES
 iface = INTERFACES[sys.argv[1]]
 out, lock, state = open(sys.argv[2], "a"), threading.Lock(), {}
 rospy.init_node("goal_recorder", anonymous=True, disable_signals=True)

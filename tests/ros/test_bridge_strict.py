@@ -10,10 +10,9 @@ robot stands.
 from __future__ import annotations
 
 import pytest
+from bedtask_drivers.ros.bridge.fk import RobotModel
+from bedtask_drivers.ros.bridge.strict import POSITION_SLACK, BedContact, check_trajectory
 from test_ros_drivers import REPO, driver_script, result, simulator
-
-from drivers.ros.bridge.fk import RobotModel
-from drivers.ros.bridge.strict import POSITION_SLACK, BedContact, check_trajectory
 
 ARM = ("arm_lift_joint", "arm_flex_joint", "arm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
 
@@ -91,8 +90,8 @@ out["unknown"] = send([here[:4] + [0.0]], [1.0], names=arm[:4] + ["foo_joint"])
 # the hand into the bed: the arm held out with the hand below the bed top and off the bed, then the omni base
 # driving it slowly (0.1 m/s) towards the bed's middle
 import numpy as np
-from drivers.ros.bridge.fk import RobotModel
-from drivers.ros.transport import planar
+from bedtask_drivers.ros.bridge.fk import RobotModel
+from bedtask_drivers.ros.transport import planar
 model = RobotModel(rospy.get_param("/robot_description"))
 T_map_bed = planar(*rospy.get_param("/bedtask/bed_pose"))
 T_map_odom = d.t.transform(d.iface.map_frame, "odom", None, 5.0)

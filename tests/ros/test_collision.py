@@ -1,6 +1,7 @@
 # ruff: noqa: N806  (T_a_b: the pose of frame b in frame a, as in drivers/ros)
 """Issue 33, build items 2 and 3: every motion of the ``hsr`` and ``fetch`` drivers checked against the bed and the
-robot itself before it is sent (:mod:`drivers.ros.collision`), and the HSR's whole-body motion run whole or not at
+robot itself before it is sent (:mod:`bedtask_drivers.ros.collision`), and the HSR's whole-body motion run
+whole or not at
 all.  The collision tests plan with the real driver code, without ROS (:func:`offline`); the whole-body test runs
 the HSR driver through a real roscore against the stand-in robot (:mod:`tests.ros.standin`)."""
 
@@ -18,13 +19,14 @@ sys.path.insert(0, str(REPO))
 
 pytest.importorskip("pinocchio")
 
+from bedtask_drivers.ros.collision import CollisionChecker  # noqa: E402
+from bedtask_drivers.ros.driver import HSR, Fetch, Motion  # noqa: E402
+from bedtask_drivers.ros.kinematics import ROBOT_KINEMATICS  # noqa: E402
+from bedtask_drivers.ros.motion import check_path, limits_from_urdf, parameterise  # noqa: E402
+from bedtask_drivers.ros.planning import VIAS, FreeSpacePlanner  # noqa: E402
+
 from bedtask.errors import UnsafeMotion  # noqa: E402
 from bedtask.types import BedGeometry, Side  # noqa: E402
-from drivers.ros.collision import CollisionChecker  # noqa: E402
-from drivers.ros.driver import HSR, Fetch, Motion  # noqa: E402
-from drivers.ros.kinematics import ROBOT_KINEMATICS  # noqa: E402
-from drivers.ros.motion import check_path, limits_from_urdf, parameterise  # noqa: E402
-from drivers.ros.planning import VIAS, FreeSpacePlanner  # noqa: E402
 
 
 def offline(cls):
@@ -232,7 +234,7 @@ def test_a_rejected_base_part_cancels_the_arm_before_it_moves(roscore, ros_pytho
     from tests.ros.test_standin import standin
 
     body = """
-from drivers.ros.driver import DriverFault
+from bedtask_drivers.ros.driver import DriverFault
 root = d._grasp_stand(Side.BOTTOM)
 q = d._q_in(root)
 q2 = dict(q); q2["arm_lift_joint"] = q["arm_lift_joint"] + 0.05; q2["odom_x"] = q["odom_x"] + 0.02

@@ -18,7 +18,7 @@ import time
 import pytest
 from test_ros_drivers import BEDTASK, REPO, simulator  # tests/ros is on sys.path (pytest's rootdir-less import)
 
-PRELUDE = "from drivers.ros.rosenv import require_ros; require_ros('the ROS tests')\n"
+PRELUDE = "from bedtask_drivers.ros.rosenv import require_ros; require_ros('the ROS tests')\n"
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600), pytest.mark.usefixtures("cores_to_ourselves")]
 
@@ -26,7 +26,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(600), pytest.mark.usefixture
 COUNTER = """
 import json, signal, sys, threading
 import rospy
-from drivers.ros.robots import INTERFACES
+from bedtask_drivers.ros.robots import INTERFACES
 iface = INTERFACES[sys.argv[1]]
 actions = [a for a in (iface.arm_action, iface.head_action, iface.base_trajectory_action, iface.move_base_action,
                        iface.gripper_action, iface.gripper_trajectory_action) if a]
@@ -117,7 +117,7 @@ import json, rospy
 from control_msgs.msg import FollowJointTrajectoryGoal, GripperCommandGoal
 from move_base_msgs.msg import MoveBaseGoal
 from trajectory_msgs.msg import JointTrajectoryPoint
-from drivers.ros.dryrun import message_dict
+from bedtask_drivers.ros.dryrun import message_dict
 g = FollowJointTrajectoryGoal()
 g.trajectory.header.stamp = rospy.Time.from_sec(12.5)
 g.trajectory.joint_names = ["a", "b"]

@@ -1,4 +1,5 @@
-"""The ROS drivers' own path tolerance (:mod:`drivers.ros.following`): where a goal puts each joint at a time, and
+"""The ROS drivers' own path tolerance (:mod:`bedtask_drivers.ros.following`): where a goal puts each joint at
+a time, and
 the fault for a joint that stays off it (no ROS needed: goals are plain objects with the message's fields)."""
 
 from __future__ import annotations
@@ -6,9 +7,9 @@ from __future__ import annotations
 from types import SimpleNamespace as NS  # noqa: N814 - short, as the messages nest deeply
 
 import pytest
+from bedtask_drivers.ros.following import Following, expected, prismatic_joints
 
 from bedtask.errors import DriverFault
-from drivers.ros.following import Following, expected, prismatic_joints
 
 
 def goal(stamp: float, times, positions, joints=("arm_flex_joint", "arm_lift_joint")):

@@ -1,5 +1,5 @@
-"""The ROS drivers' kinematics (drivers.ros.kinematics, on Pinocchio) and the bridge's forward kinematics
-(drivers.ros.bridge.fk, plain NumPy): round trips, limits, refusals, straight paths, look-at, agreement of
+"""The ROS drivers' kinematics (bedtask_drivers.ros.kinematics, on Pinocchio) and the bridge's forward kinematics
+(bedtask_drivers.ros.bridge.fk, plain NumPy): round trips, limits, refusals, straight paths, look-at, agreement of
 the two implementations, and the feasibility of the bed workspace from the default stands."""
 
 from __future__ import annotations
@@ -12,14 +12,15 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
-from bedtask.errors import TargetUnreachable  # noqa: E402
-from drivers.ros.bridge.fk import RobotModel  # noqa: E402
-from drivers.ros.kinematics import (  # noqa: E402
+from bedtask_drivers.ros.bridge.fk import RobotModel  # noqa: E402
+from bedtask_drivers.ros.kinematics import (  # noqa: E402
     ROBOT_KINEMATICS,
     Kinematics,
     bed_to_stand,
     stand_to_bed,
 )
+
+from bedtask.errors import TargetUnreachable  # noqa: E402
 
 ROBOTS = ("hsr", "fetch")
 HALF_W, HALF_L, TOP = 0.335, 0.455, 0.45

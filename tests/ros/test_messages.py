@@ -10,8 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from drivers.ros.genmsgs import MSG_ROOT, PACKAGES, STAMP, action_to_msgs
+from bedtask_drivers.ros.genmsgs import MSG_ROOT, PACKAGES, STAMP, action_to_msgs
 
 GENACTION = Path("/usr/lib/actionlib_msgs/genaction.py")
 
@@ -87,7 +86,7 @@ def md5s(ros_env, ros_python, tmp_path_factory) -> dict:
         out = gen_dir / action.parent.parent.name
         subprocess.run(["/usr/bin/python3", str(GENACTION), str(action), "-o", str(out)], check=True,
                        capture_output=True, timeout=60)
-    done = ros_python([ "-c", "from drivers.ros.rosenv import require_ros; require_ros()\n" + _MD5_PROBE,
+    done = ros_python([ "-c", "from bedtask_drivers.ros.rosenv import require_ros; require_ros()\n" + _MD5_PROBE,
                        json.dumps(sorted(UPSTREAM_MD5)), str(gen_dir), str(MSG_ROOT)], timeout=120)
     return {**json.loads(done.stdout.strip().splitlines()[-1]), "genaction_dir": gen_dir}
 
@@ -103,7 +102,7 @@ def test_genmsg_over_genaction_output_agrees(md5s):
 
 
 def test_action_expansion_is_genaction_verbatim(md5s):
-    """drivers.ros.genmsgs.action_to_msgs writes, byte for byte, the seven files genaction.py writes."""
+    """bedtask_drivers.ros.genmsgs.action_to_msgs writes, byte for byte, the seven files genaction.py writes."""
     for action in sorted(MSG_ROOT.glob("*/action/*.action")):
         ours = action_to_msgs(action.stem, action.read_text())
         theirs = {f.stem: f.read_text() for f in (md5s["genaction_dir"] / action.parent.parent.name).glob(
@@ -117,24 +116,24 @@ def _tree(root: Path) -> dict[str, int]:
 
 def test_genmsgs_idempotent(ros_env, ros_python, tmp_path):
     out = tmp_path / "site"
-    first = ros_python(["-m", "drivers.ros.genmsgs", "--out", str(out)], timeout=120).stdout
+    first = ros_python(["-m", "bedtask_drivers.ros.genmsgs", "--out", str(out)], timeout=120).stdout
     assert "generated in" in first
     tree = _tree(out)
     assert {f"{p}/{STAMP}" for p in PACKAGES} <= set(tree)
     assert "control_msgs/msg/_FollowJointTrajectoryActionGoal.py" in tree
     assert "bedtask_msgs/srv/_ResetWorld.py" in tree
-    again = ros_python(["-m", "drivers.ros.genmsgs", "--out", str(out)], timeout=120).stdout
+    again = ros_python(["-m", "bedtask_drivers.ros.genmsgs", "--out", str(out)], timeout=120).stdout
     assert "up to date" in again
     assert _tree(out) == tree  # nothing rewritten
     # a stale stamp (definitions changed) regenerates
     (out / "tmc_control_msgs" / STAMP).write_text("stale\n")
-    assert "generated in" in ros_python(["-m", "drivers.ros.genmsgs", "--out", str(out)], timeout=120).stdout
-    assert "up to date" in ros_python(["-m", "drivers.ros.genmsgs", "--out", str(out)], timeout=120).stdout
+    assert "generated in" in ros_python(["-m", "bedtask_drivers.ros.genmsgs", "--out", str(out)], timeout=120).stdout
+    assert "up to date" in ros_python(["-m", "bedtask_drivers.ros.genmsgs", "--out", str(out)], timeout=120).stdout
 
 
 def test_genmsgs_parallel_runs_generate_once(ros_env, tmp_path):
     """pytest-xdist workers calling require_ros() at once: one generates, the others wait and find it current."""
-    cmd = [sys.executable, "-m", "drivers.ros.genmsgs", "--out", str(tmp_path / "site")]
+    cmd = [sys.executable, "-m", "bedtask_drivers.ros.genmsgs", "--out", str(tmp_path / "site")]
     procs = [subprocess.Popen(cmd, cwd=MSG_ROOT.parents[2], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                               text=True) for _ in range(4)]
     outs = [p.communicate(timeout=120)[0] for p in procs]
@@ -191,7 +190,7 @@ def test_roscore_fixture_is_private_and_killable(roscore):
 
 _WITHOUT_ROS = """
 import os, sys
-import drivers.ros.rosenv as rosenv
+import bedtask_drivers.ros.rosenv as rosenv
 assert "rospy" not in sys.modules, "importing rosenv imported rospy"
 assert rosenv.SYSTEM_DIST not in sys.path, "importing rosenv changed sys.path"
 sys.path[:] = [p for p in sys.path if not os.path.isdir(os.path.join(p or ".", "rospy"))]

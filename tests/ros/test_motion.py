@@ -1,4 +1,5 @@
-"""drivers.ros.motion without ROS: ruckig-timed paths within the URDF's limits at a speed scale, from the measured
+"""bedtask_drivers.ros.motion without ROS: ruckig-timed paths within the URDF's limits at a speed scale, from
+the measured
 state, ending at the goal; goals past the limits refused; the scale validated."""
 
 from __future__ import annotations
@@ -8,8 +9,7 @@ import pytest
 
 pytest.importorskip("ruckig")
 
-from bedtask.errors import ConfigError, TargetUnreachable  # noqa: E402
-from drivers.ros.motion import (  # noqa: E402
+from bedtask_drivers.ros.motion import (  # noqa: E402
     DEFAULT_SPEED_SCALE,
     check_path,
     check_scale,
@@ -17,7 +17,9 @@ from drivers.ros.motion import (  # noqa: E402
     parameterise,
     point_to_point,
 )
-from drivers.ros.robots import FETCH_INTERFACE, HSR_INTERFACE  # noqa: E402
+from bedtask_drivers.ros.robots import FETCH_INTERFACE, HSR_INTERFACE  # noqa: E402
+
+from bedtask.errors import ConfigError, TargetUnreachable  # noqa: E402
 
 URDF = {"hsr": "drivers/ros/urdf/hsrb.urdf", "fetch": "drivers/ros/urdf/fetch.urdf"}
 
@@ -121,7 +123,7 @@ def test_the_speed_scale_is_validated(bad):
 
 
 def test_check_path_reports_what_a_hand_timed_trajectory_breaks():
-    from drivers.ros.motion import TimedPath
+    from bedtask_drivers.ros.motion import TimedPath
 
     lim = _limits("hsr")
     bad = TimedPath(("head_pan_joint",), np.array([0.0, 0.5]), np.array([[0.0], [-1.571]]), np.zeros((2, 1)))

@@ -11,10 +11,10 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from bedtask_drivers.ros.driver import Motion, _bed_pose_matrix, _smoothstep_inverse, decode_image, intrinsics_from_info
+from bedtask_drivers.ros.robots import FETCH_INTERFACE, HSR_INTERFACE
 
 from bedtask.errors import ConfigError, DriverFault
-from drivers.ros.driver import Motion, _bed_pose_matrix, _smoothstep_inverse, decode_image, intrinsics_from_info
-from drivers.ros.robots import FETCH_INTERFACE, HSR_INTERFACE
 
 REPO = Path(__file__).resolve().parents[2]
 BEDTASK = str(Path(sys.executable).with_name("bedtask"))
@@ -97,7 +97,8 @@ def test_intrinsics_come_from_camera_info():
 def test_the_ros_drivers_import_nothing_of_ros_until_built():
     code = textwrap.dedent("""
         import sys
-        import drivers.ros, drivers.ros.driver, drivers.ros.robots, drivers.ros.transport, drivers.ros.bridge.cli
+        import bedtask_drivers.ros, bedtask_drivers.ros.driver, bedtask_drivers.ros.robots, \
+            bedtask_drivers.ros.transport, bedtask_drivers.ros.bridge.cli
         from bedtask.registry import DRIVERS
         assert {"hsr", "fetch"} <= set(DRIVERS.names())
         bad = [m for m in ("rospy", "actionlib", "tf2_ros", "mujoco", "pinocchio") if m in sys.modules]
@@ -118,7 +119,7 @@ def test_ros_sim_is_a_bedtask_command():
 def test_no_master_is_one_line_naming_it(tmp_path):
     """``--driver hsr`` with no roscore running: exit 1 and one line naming the master, within the connect limit."""
     pytest.importorskip("pinocchio")
-    from drivers.ros.rosenv import missing
+    from bedtask_drivers.ros.rosenv import missing
 
     if missing():
         pytest.skip(f"ROS 1 is not installed ({', '.join(missing())}): bash scripts/setup.sh --ros")

@@ -1,6 +1,6 @@
 """Issue 33, finding 1: every joint trajectory a full rollout sends, as the robot's controllers receive it, lies
 within the URDF's position and velocity limits at the driver's speed scale (and within the accelerations
-:mod:`drivers.ros.motion` allows, where the goal's points carry velocities).
+:mod:`bedtask_drivers.ros.motion` allows, where the goal's points carry velocities).
 
 The goals are read where the controllers would read them: a separate ROS node subscribes to every
 FollowJointTrajectory action's goal topic (arm, head, the HSR's omni base and hand) and to joint_states, and
@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from test_ros_drivers import BEDTASK, REPO, simulator  # tests/ros is on sys.path (pytest's rootdir-less import)
 
-PRELUDE = "from drivers.ros.rosenv import require_ros; require_ros('the ROS tests')\n"
+PRELUDE = "from bedtask_drivers.ros.rosenv import require_ros; require_ros('the ROS tests')\n"
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900), pytest.mark.usefixtures("cores_to_ourselves")]
 
@@ -34,7 +34,7 @@ import json, sys, threading
 import rospy
 import control_msgs.msg as control
 import sensor_msgs.msg as sensor
-from drivers.ros.robots import INTERFACES
+from bedtask_drivers.ros.robots import INTERFACES
 iface = INTERFACES[sys.argv[1]]
 out = open(sys.argv[2], "w")
 state, lock = {}, threading.Lock()
@@ -66,7 +66,7 @@ rospy.spin()
 
 
 def _urdf_limits(robot: str):
-    from drivers.ros.motion import limits_from_urdf
+    from bedtask_drivers.ros.motion import limits_from_urdf
 
     name = {"hsr": "hsrb.urdf", "fetch": "fetch.urdf"}[robot]
     return limits_from_urdf((REPO / "drivers" / "ros" / "urdf" / name).read_text())
@@ -118,7 +118,7 @@ def _violations(goals: list[dict], limits, scale: float) -> list[str]:
 
 @pytest.mark.parametrize("robot", ["hsr", "fetch"])
 def test_every_trajectory_of_a_rollout_is_within_the_urdf_limits_at_the_speed_scale(roscore, tmp_path, robot):
-    from drivers.ros.motion import DEFAULT_SPEED_SCALE
+    from bedtask_drivers.ros.motion import DEFAULT_SPEED_SCALE
 
     record = tmp_path / "goals.jsonl"
     out = tmp_path / "run"

@@ -77,7 +77,7 @@ def test_a_bad_option_starts_no_roscore(tmp_path):
 
 _BRIDGE_FAILS = """
 import sys
-import drivers.ros.bridge.node as node
+import bedtask_drivers.ros.bridge.node as node
 class Broken:
     def __init__(self, **kw):
         raise RuntimeError("the bridge failed to start")

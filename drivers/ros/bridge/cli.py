@@ -56,8 +56,8 @@ def _preflight(args) -> None:
 
     require_ros("bedtask ros-sim")
     try:
-        from drivers.sim.blankets import get_blanket
-        from drivers.sim.robots import SimRobot  # noqa: F401 - MuJoCo and the simulated robots import
+        from bedtask_drivers.sim.blankets import get_blanket
+        from bedtask_drivers.sim.robots import SimRobot  # noqa: F401 - MuJoCo and the simulated robots import
     except ImportError as exc:
         raise ConfigError(f"bedtask ros-sim needs the simulation ({exc}): bash scripts/setup.sh --ros") from None
     from .node import FAULTS, parse_fault

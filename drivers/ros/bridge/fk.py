@@ -1,6 +1,6 @@
 """The bridge's forward kinematics: link poses from a URDF and joint values, in plain NumPy.
 
-Written separately from the drivers' kinematics (``drivers.ros.kinematics``, on Pinocchio) on purpose:
+Written separately from the drivers' kinematics (``bedtask_drivers.ros.kinematics``, on Pinocchio) on purpose:
 the simulated robot moves its gripper by this module's forward kinematics, so a test that drives it
 through the driver's inverse kinematics checks one implementation against another, not against
 itself.  It is what ``robot_state_publisher`` does: every joint's transform is its URDF origin times
@@ -12,7 +12,7 @@ root link: ``odom`` -> (``odom_x``, ``odom_y``, ``odom_t``) -> root, the root fr
 
 ``RobotModel.limits``: each joint's URDF ``<limit>`` (``lower``/``upper`` for revolute and prismatic joints, ``None``
 for continuous ones; ``velocity``), read here too, so that the simulated controllers check goals against the URDF
-without the drivers' own reading of it (``drivers.ros.motion``).
+without the drivers' own reading of it (``bedtask_drivers.ros.motion``).
 """
 
 from __future__ import annotations

@@ -1,17 +1,17 @@
 """The simulated bed behind a robot's ROS 1 interfaces: one node that is the HSR (or the Fetch) to a driver.
 
-:class:`SimBridge` serves, from the MuJoCo world of :mod:`drivers.sim`, what
+:class:`SimBridge` serves, from the MuJoCo world of :mod:`bedtask_drivers.sim`, what
 the real robot serves: its joint-trajectory controllers (arm, head, the HSR's
 omni base and hand), its gripper action, ``move_base``, the head RGB-D camera
 with ``camera_info``, ``joint_states`` and tf — under the real names
-(:mod:`drivers.ros.robots`).  Joint goals move the simulated gripper by
-*forward* kinematics of the robot's URDF (:mod:`drivers.ros.bridge.fk`); the
+(:mod:`bedtask_drivers.ros.robots`).  Joint goals move the simulated gripper by
+*forward* kinematics of the robot's URDF (:mod:`bedtask_drivers.ros.bridge.fk`); the
 driver's inverse kinematics is not used here, so a test through the bridge is
 not circular.  Closing the hand pinches the cloth under the fingers as the
 direct simulated robots do; the same seed tosses the same blanket.
 
 It is at least as strict as the real controllers where a simulator could hide a mistake
-(:mod:`drivers.ros.bridge.strict` says which check is the real controller's and which the bridge's own): a
+(:mod:`bedtask_drivers.ros.bridge.strict` says which check is the real controller's and which the bridge's own): a
 trajectory goal on joints that are not the controller's is refused with ``INVALID_JOINTS``; one whose times
 do not increase, whose points lie past the URDF's position limits, or whose declared or implied speeds exceed
 the URDF's velocity limits, with ``INVALID_GOAL``; one whose start has passed when it arrives (by more than one
@@ -21,7 +21,7 @@ and the pinched cloth slips once the pull exceeds what it holds.
 
 Contact with the bed is a fault: while anything moves, the bridge checks its own coarse model of the robot
 (spheres at link frames, the base as a cylinder) against the mattress, allowing the blanket's thickness
-(:class:`~drivers.ros.bridge.strict.BedContact`); not during a ``move_base`` from one side's stand to the other,
+(:class:`~bedtask_drivers.ros.bridge.strict.BedContact`); not during a ``move_base`` from one side's stand to the other,
 which the bridge runs straight through the bed where a real planner goes around it.  On contact it stops the
 robot where it is, aborts every running trajectory and ``move_base`` goal with ``PATH_TOLERANCE_VIOLATED`` and
 the error string ``contact: <link> with the bed ...``, logs it, publishes it (latched) on
@@ -192,8 +192,7 @@ class SimBridge:
         import rosgraph
         import rospy
         import tf2_ros
-
-        from drivers.sim.robots import FETCH, HSR, SimRobot
+        from bedtask_drivers.sim.robots import FETCH, HSR, SimRobot
 
         from ..kinematics import ROBOT_KINEMATICS
         from .fk import RobotModel
@@ -753,7 +752,7 @@ class SimBridge:
         except StopIteration:
             h.settling = None
             w.data.mocap_pos[w.gripper_mocap] = w.park
-            from drivers.sim._mujoco import mujoco
+            from bedtask_drivers.sim._mujoco import mujoco
 
             mujoco.mj_kinematics(w.model, w.data)
 

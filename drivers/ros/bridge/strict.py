@@ -1,6 +1,7 @@
 """What the simulated controllers refuse and what they report: goal checks and contact with the bed (no ROS here).
 
-``check_trajectory`` is the check a FollowJointTrajectory goal passes before :class:`~drivers.ros.bridge.node.SimBridge`
+``check_trajectory`` is the check a FollowJointTrajectory goal passes before
+:class:`~bedtask_drivers.ros.bridge.node.SimBridge`
 runs it, in this order, with the ``control_msgs/FollowJointTrajectoryResult`` codes:
 
 - real-controller behaviour (ROS 1 ``joint_trajectory_controller``, ``goalCB`` / ``updateTrajectoryCommand``): joint
@@ -25,7 +26,7 @@ runs it, in this order, with the ``control_msgs/FollowJointTrajectoryResult`` co
   limits on the virtual joints, so neither does the bridge.
 
 ``BedContact`` is the bridge's own coarse model of the robot against the bed (not the drivers' collision model):
-spheres at link frames from the bridge's forward kinematics (:mod:`drivers.ros.bridge.fk`) and the base as an
+spheres at link frames from the bridge's forward kinematics (:mod:`bedtask_drivers.ros.bridge.fk`) and the base as an
 upright cylinder, against the mattress box (``[-length/2, length/2] x [-width/2, width/2] x [0, height]`` in the
 bed frame).  A probe is in contact when it reaches more than ``tolerance`` into the box: the blanket's thickness
 in the simulated world (twice the cloth's collision radius), so that fingers pinching the blanket down through its

@@ -45,7 +45,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(REPO))
 
-from drivers.ros.rosenv import require_ros  # noqa: E402  (Debian's ROS and the generated messages on the path)
+from bedtask_drivers.ros.rosenv import require_ros  # noqa: E402  (Debian's ROS and the generated messages on the path)
 
 require_ros("the stand-in robot")
 
