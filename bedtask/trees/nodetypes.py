@@ -2,12 +2,12 @@
 
 A node type says what a YAML node of that ``type`` may hold (its declared parameters, blackboard ports and
 kind: behaviour, composite, decorator or the ``Subtree`` include) and how to build its py_trees node.  The
-task's behaviours (:data:`bedtask.behaviours.BEHAVIOURS`) register themselves from their ``PARAMS`` /
-``READS`` / ``WRITES`` (:func:`register_behaviour`); py_trees' composites, decorators and placeholders are
-registered here with the parameters their YAML form takes.  Other packages add node types through the
-``bedtask.nodes`` entry-point group (a :class:`NodeType`, or a behaviour class following the
-:class:`~bedtask.behaviours.BedBehaviour` conventions: :func:`node_type_of`), and a task file's ``type:``
-may name one as ``package.module:Name``.
+task's behaviours and its ``RecordAttempt`` decorator are registered by name with lazy
+``"module:Class"`` entries, as the strategies are, and loaded the way another package's are (the
+``bedtask.nodes`` entry-point group: a :class:`NodeType`, or a class following the
+:class:`~bedtask.behaviours.BedBehaviour` conventions, :func:`node_type_of`); a task file's ``type:`` may
+name one as ``package.module:Name``.  py_trees' composites, decorators and placeholders are registered here
+with the parameters their YAML form takes.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from dataclasses import dataclass, field, replace
 
 import py_trees
 
-from .. import behaviours as bh
+from ..behaviours import BedBehaviour, BlackboardNode
 from ..nodespec import Param, at_least, declarations, params_problem, what_is
 from ..registry import Registry
 
@@ -57,6 +57,12 @@ class NodeType:
         return (self.doc.strip().splitlines() or [""])[0]
 
 
+def _is_task_decorator(cls: type) -> bool:
+    """Whether ``cls`` is a py_trees decorator with the task's node set-up (ports, driver: as
+    :class:`~bedtask.behaviours.RecordAttempt`)."""
+    return issubclass(cls, BlackboardNode) and issubclass(cls, py_trees.decorators.Decorator)
+
+
 def _node_problem(obj) -> str | None:
     """Why a loaded plug-in is not a node type: neither a :class:`NodeType` nor a behaviour class, or bad
     ``PARAMS``, ``READS`` or ``WRITES``."""
@@ -64,7 +70,7 @@ def _node_problem(obj) -> str | None:
         if obj.kind not in ("behaviour", "composite", "decorator"):
             return f"has kind {obj.kind!r}, not behaviour, composite or decorator"
         return params_problem(obj.params, obj.constructor)
-    if not (isinstance(obj, type) and issubclass(obj, bh.BedBehaviour)):
+    if not (isinstance(obj, type) and (issubclass(obj, BedBehaviour) or _is_task_decorator(obj))):
         return f"is {what_is(obj)}, not a NodeType or a bedtask.behaviours.BedBehaviour subclass"
     for ports in ("READS", "WRITES"):
         value = getattr(obj, ports)
@@ -101,10 +107,18 @@ def _doc(cls: type) -> str:
 
 
 def behaviour_type(cls: type, name: str | None = None) -> NodeType:
-    """The node type of a leaf behaviour class that follows the :class:`~bedtask.behaviours.BedBehaviour`
-    conventions: ``cls(name=..., keys=..., **params)`` with ``PARAMS``/``READS``/``WRITES`` declared."""
+    """The node type of a class that follows the :class:`~bedtask.behaviours.BedBehaviour` conventions:
+    ``cls(name=..., keys=..., **params)`` with ``PARAMS``/``READS``/``WRITES`` declared; a task decorator
+    (:class:`~bedtask.behaviours.RecordAttempt`) takes its ``child=`` too, and ``CLEARS`` its write ports that
+    only reset a key."""
     decl = declarations(cls)
     writes = {**decl.writes, **getattr(cls, "COMMON_WRITES", {})}
+    if _is_task_decorator(cls):
+        def build(name, params, keys, children):
+            return cls(name=name, child=children[0], keys=keys or None, **params)
+
+        return NodeType(name or cls.__name__, "decorator", build, decl.params, decl.reads, writes,
+                        clears=tuple(getattr(cls, "CLEARS", ())), doc=_doc(cls), constructor=cls)
 
     def build(name, params, keys, children):
         return cls(name=name, keys=keys or None, **params)
@@ -181,14 +195,6 @@ def _register_composites() -> None:
         constructor=parallel))
 
 
-def _register_record_attempt() -> None:
-    ra = bh.RecordAttempt
-    register_node_type(NodeType(
-        "RecordAttempt", "decorator",
-        lambda name, params, keys, children: ra(name=name, child=children[0], keys=keys or None, **params),
-        dict(ra.PARAMS), {}, dict(ra.WRITES), clears=ra.CLEARS, doc=_doc(ra), constructor=ra))
-
-
 def _register_decorators() -> None:
     register_node_type(NodeType(
         "Retry", "decorator", _decorator(retry),
@@ -225,11 +231,22 @@ def _register_placeholders() -> None:
         doc="Expand a named sub-tree (or another file's tree) here, filling its ${arg} placeholders."))
 
 
+#: The task's own node types, by name: lazy ``module:Class`` entries, loaded (and checked) when first used.
+TASK_NODES = {
+    "MoveToSide": "bedtask.behaviours.move:MoveToSide",
+    "Perceive": "bedtask.behaviours.move:Perceive",
+    "SelectPickPoint": "bedtask.behaviours.select:SelectPickPoint",
+    "GraspPull": "bedtask.behaviours.grasp:GraspPull",
+    "CheckCoverage": "bedtask.behaviours.coverage:CheckCoverage",
+    "MeasureCoverage": "bedtask.behaviours.coverage:MeasureCoverage",
+    "RecordAttempt": "bedtask.behaviours.record:RecordAttempt",
+}
+
+
 def _register_builtins() -> None:
-    """The task's behaviours first, then py_trees' nodes (the order ``bedtask nodes`` lists them in)."""
-    for cls in bh.BEHAVIOURS.values():
-        register_behaviour(cls)
-    _register_record_attempt()
+    """The task's node types first, then py_trees' nodes."""
+    for name, path in TASK_NODES.items():
+        NODE_TYPES.register(name, path)
     _register_composites()
     _register_decorators()
     _register_placeholders()
