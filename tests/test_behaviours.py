@@ -8,6 +8,7 @@ from bedtask_drivers.stub import StubDriver
 from py_trees.common import Status
 
 from bedtask.behaviours import (
+    BlackboardNode,
     CheckCoverage,
     GraspPull,
     MeasureCoverage,
@@ -516,3 +517,44 @@ def test_the_attempt_records_the_strategy_that_chose_the_point():
     _tick_until_done(root)
     (a,) = BB.get("/bed/attempts")
     assert a["strategy"] == "random" and a["strategy_info"] == {"candidates": a["strategy_info"]["candidates"]}
+
+
+class _Sink:
+    """An ImageSink that keeps the images by name."""
+
+    def __init__(self):
+        self.saved = {}
+
+    def save(self, name, rgb):
+        self.saved[name] = rgb
+
+
+def test_an_attempts_image_is_labelled_with_the_attempts_outcome(monkeypatch):
+    """A grasp-pull that succeeded on a side the check then found not covered is a failed attempt: its head
+    image says so, and why (it was labelled with the grasp's outcome, "success")."""
+    import cv2
+
+    texts, put = [], cv2.putText
+    monkeypatch.setattr(cv2, "putText", lambda img, text, *a, **k: (texts.append(text), put(img, text, *a, **k))[1])
+    d = _driver(coverage=[0.6, 0.7, 0.95])
+    root, sink = _side_tree(), _Sink()
+    for n in root.iterate():
+        n.setup(driver=d, strategy=make_strategy("oracle", bed=d.bed), images=sink)
+    _tick_until_done(root)
+    first, second = BB.get("/bed/attempts")
+    assert first["outcome"] == "success" and first["status"] == "failure" and second["status"] == "success"
+    heads = [t for t in texts if t.startswith("bottom #")]  # (the top-down images say their coverage)
+    assert heads == ["bottom #1: failure (not_covered), near side 70.0% < 90%",
+                     "bottom #2: success, near side 95.0% >= 90%"], heads
+    assert set(sink.saved) == {"bottom_a1_head", "bottom_a1_top", "bottom_a2_head", "bottom_a2_top"}
+
+
+def test_record_attempt_shares_the_behaviours_set_up():
+    """RecordAttempt's ports, blackboard client and setup are BedBehaviour's (BlackboardNode), not a copy."""
+    ra = RecordAttempt("Attempt", Perceive(), keys={"attempts": "/bed/other_attempts"})
+    assert isinstance(ra, BlackboardNode) and isinstance(Perceive(), BlackboardNode)
+    assert ra.keys["attempts"] == "/bed/other_attempts" and ra.keys["check"] == "/bed/check"
+    with pytest.raises(ConfigError, match=r"Attempt: setup\(\) needs driver=<a Manipulator>, got NoneType"):
+        ra.setup()
+    with pytest.raises(ConfigError, match="RecordAttempt has no blackboard port 'atempts'"):
+        RecordAttempt("Attempt", Perceive(), keys={"atempts": "/bed/x"})

@@ -199,3 +199,18 @@ def test_every_node_type_is_documented():
     doc = (ROOT / "docs" / "yaml-format.md").read_text()
     for name in NODE_TYPES.names():
         assert f"`{name}`" in doc, f"{name} is missing from docs/yaml-format.md"
+
+
+def test_the_task_node_types_are_registered_by_name_and_loaded_as_a_plugins_are():
+    """The task's behaviours and RecordAttempt are lazy module:Class entries of NODE_TYPES (as the strategies
+    are), each naming the class bedtask.behaviours lists, loaded and checked when first used."""
+    from bedtask.behaviours import BEHAVIOURS, DECORATORS
+    from bedtask.trees.nodetypes import TASK_NODES
+
+    classes = {**BEHAVIOURS, **DECORATORS}
+    assert TASK_NODES == {name: f"{cls.__module__}:{cls.__qualname__}" for name, cls in classes.items()}
+    for name, cls in classes.items():
+        nt = NODE_TYPES.get(name)
+        assert nt.constructor is cls and nt.kind == ("decorator" if name in DECORATORS else "behaviour")
+    ra = NODE_TYPES.get("RecordAttempt")
+    assert ra.clears == DECORATORS["RecordAttempt"].CLEARS and "attempts" in ra.writes and not ra.reads
