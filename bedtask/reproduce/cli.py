@@ -119,7 +119,7 @@ def _split(option: str, text: str) -> list[str]:
 def _check_options(option: str, argv: list[str]) -> None:
     """Refuse options of ``option`` that the ``bedtask`` command ``argv[0]`` would refuse (after hours of
     stages): an unknown option, a value of the wrong type."""
-    from ..cli import _parser
+    from ..cli import build_parser as _parser
 
     err = io.StringIO()
     try:

@@ -1,38 +1,9 @@
-"""The ``bedtask`` command line.
-
-::
-
-    bedtask run FILE [--driver NAME] [--strategy NAME] [--blanket NAME] [--rollouts N] [--seed S]
-                     [--out DIR] [--images] [--max-ticks N] [--max-wall S] [--tick-period S]
-                     [--on-fault stop|next] [--resume | --overwrite] [--dry-run] [--quiet]
-    bedtask validate FILE...
-    bedtask test [FILE] --scenario SCENARIO... [--verbose]
-    bedtask show FILE [--dot] [--ascii] [--wiring]
-    bedtask replay RUN_DIR|ticks.jsonl [--rollout N] [--tree]
-    bedtask summary RUN_DIR|results.jsonl...
-    bedtask nodes
-    bedtask collect [--out DIR] [--robots hsr,fetch | --driver hsr|fetch] [--per-robot N] [--pulls K] [--seed S]
-    bedtask relabel DATA [--dry-run]
-    bedtask verify DATA [--deep] [--max-lines N]
-    bedtask import-bag BAG... --out DATASET --robot hsr|fetch --bed-pose X Y YAW [--fixed-frame F] [--rgb-topic T] ...
-    bedtask train [--data DIR] [--out DIR] [--kinds grasp,success] [--folds K] [--lrs ...] [--regs ...] ...
-    bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations] [--frames held-out|unseen]
-
-Exit status: 0 on success, 2 for a user error (bad file, option or name; one
-line on stderr, never a traceback), 1 when the robot faulted (``run``: the faulted
-rollout's row written, then one line ``error: the robot faulted in rollout R: ...``,
-unless the file's ``on_fault: next`` or ``--on-fault next`` goes on) or failed
-outside an action, 130 when interrupted.
-"""
+"""The ``bedtask`` command line's parser: :func:`build_parser`, one function per command's arguments, and the
+commands other packages add (:func:`plugin_commands`)."""
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import sys
-from pathlib import Path
-
-from .errors import BedtaskError, ConfigError, DriverError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -40,16 +11,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # noqa: D102 - argparse hook
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
-def _fail(message: str, code: int = 2) -> int:
-    print(f"error: {message}", file=sys.stderr)
-    return code
-
-
-def _note(message: str) -> None:
-    """A note on stderr, shown with ``--quiet`` too (it says what the command changed of what was asked)."""
-    print(message, file=sys.stderr)
 
 
 def _add_workers(p: argparse.ArgumentParser, what: str) -> None:
@@ -63,10 +24,32 @@ def _add_workers(p: argparse.ArgumentParser, what: str) -> None:
                         "an unreachable one is given up after $BEDTASK_RAY_CONNECT_TIMEOUT seconds, default 30)")
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``bedtask`` and all its commands, those of plug-ins included (usage errors are one line
+    and exit status 2)."""
     p = _Parser(prog="bedtask", description="Robot bed-making: behaviour trees, pick-point strategies, robots.")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    _run_arguments(sub)
+    _validate_arguments(sub)
+    _test_arguments(sub)
+    _show_arguments(sub)
+    _replay_arguments(sub)
+    _summary_arguments(sub)
+    _nodes_arguments(sub)
+    _collect_arguments(sub)
+    _relabel_arguments(sub)
+    _import_bag_arguments(sub)
+    _verify_arguments(sub)
+    _train_arguments(sub)
+    _finetune_arguments(sub)
+    _evaluate_arguments(sub)
+    for name, command in plugin_commands().items():
+        command.add_arguments(sub.add_parser(name, help=command.HELP, description=command.DESCRIPTION))
+    return p
 
+
+def _run_arguments(sub) -> None:
+    """The arguments of ``bedtask run``."""
     r = sub.add_parser("run", help="run a task file's tree for some rollouts",
                        description="Run the tree of FILE rollout after rollout; options override the file's run: "
                                    "section.")
@@ -103,9 +86,15 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress display")
     _add_workers(r, "rollouts")
 
+
+def _validate_arguments(sub) -> None:
+    """The arguments of ``bedtask validate``."""
     v = sub.add_parser("validate", help="check task files without running them")
     v.add_argument("files", nargs="+", metavar="FILE")
 
+
+def _test_arguments(sub) -> None:
+    """The arguments of ``bedtask test``."""
     te = sub.add_parser("test", help="run scenarios: a tree on a scripted robot, checked against expectations",
                         description="Run each SCENARIO (a driver script, node substitutions and the expected "
                                     "outcome) on the tree of FILE (default: the scenario's tree:) with the stub "
@@ -114,20 +103,33 @@ def _parser() -> argparse.ArgumentParser:
     te.add_argument("file", metavar="FILE", nargs="?", help="the task file (default: each scenario's tree:)")
     te.add_argument("--scenario", "-s", nargs="+", required=True, metavar="SCENARIO", help="scenario files")
     te.add_argument("--verbose", "-v", action="store_true", help="print the driver's actions of each scenario")
+
+
+def _show_arguments(sub) -> None:
+    """The arguments of ``bedtask show``."""
     s = sub.add_parser("show", help="print a task file's tree as text or Graphviz dot")
     s.add_argument("file", metavar="FILE")
     s.add_argument("--dot", action="store_true", help="Graphviz dot text instead (render: dot -Tsvg)")
     s.add_argument("--ascii", action="store_true", help="ASCII instead of Unicode")
     s.add_argument("--wiring", action="store_true", help="also list blackboard keys and who writes/reads them")
 
+
+def _replay_arguments(sub) -> None:
+    """The arguments of ``bedtask replay``."""
     rp = sub.add_parser("replay", help="print a run's tick log (status transitions) as text")
     rp.add_argument("path", metavar="RUN_DIR|ticks.jsonl")
     rp.add_argument("--rollout", type=int, metavar="N", help="only rollout N")
     rp.add_argument("--tree", action="store_true", help="draw the tree with statuses after every tick")
 
+
+def _summary_arguments(sub) -> None:
+    """The arguments of ``bedtask summary``."""
     sm = sub.add_parser("summary", help="the summary table of one or more runs")
     sm.add_argument("paths", nargs="+", metavar="RUN_DIR|results.jsonl")
 
+
+def _nodes_arguments(sub) -> None:
+    """The arguments of ``bedtask nodes``."""
     nd = sub.add_parser("nodes", help="list node types, pick-point strategies, coverage checkers and drivers")
     nd.add_argument("--markdown", action="store_true",
                     help="Markdown tables of their parameters instead (the docs' generated tables)")
@@ -135,6 +137,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="with --markdown: only node types, strategies or checkers")
     nd.add_argument("--name", action="append", metavar="NAME", help="with --section: only this one (repeatable)")
 
+
+def _collect_arguments(sub) -> None:
+    """The arguments of ``bedtask collect``."""
     c = sub.add_parser("collect", help="collect labelled pick-point data on the simulated robots",
                        description="The paper's protocol: toss, short supervisor pulls, a head RGB-D frame after "
                                    "each, labelled from the red corner mark. Resumable: run it again to continue.")
@@ -154,6 +159,9 @@ def _parser() -> argparse.ArgumentParser:
                         "not used")
     _add_workers(c, "collection rollouts")
 
+
+def _relabel_arguments(sub) -> None:
+    """The arguments of ``bedtask relabel``."""
     rl = sub.add_parser("relabel", help="label a collected dataset again with the current labeller",
                         description="Find the red mark in every frame's RGB image again (e.g. after the "
                                     "labeller changed) and rewrite the manifest's label columns; the old "
@@ -161,6 +169,9 @@ def _parser() -> argparse.ArgumentParser:
     rl.add_argument("data", metavar="DATA", help="dataset folder")
     rl.add_argument("--dry-run", action="store_true", help="only count what would change")
 
+
+def _import_bag_arguments(sub) -> None:
+    """The arguments of ``bedtask import-bag``."""
     ib = sub.add_parser("import-bag", help="a labelled dataset from camera recordings (ROS 1/2 bags, MCAP)",
                         description="Read ROS 1 bags, ROS 2 bags (sqlite3 or mcap storage) and MCAP files; pair "
                                     "each depth frame with the colour frame nearest in stamp, take the intrinsics "
@@ -192,6 +203,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="instead of tf: the head camera's eye and look-at point in the bed frame, metres, for "
                          "every frame")
 
+
+def _verify_arguments(sub) -> None:
+    """The arguments of ``bedtask verify``."""
     vf = sub.add_parser("verify", help="check a collected dataset: manifest rows, images, meta.json",
                         description="Check every row of DATA's manifest (every column, no duplicate sample id, "
                                     "both images present, values of their kind) and meta.json; with --deep also "
@@ -202,6 +216,9 @@ def _parser() -> argparse.ArgumentParser:
     vf.add_argument("--max-lines", type=int, default=20, metavar="N",
                     help="print at most N problems (default 20), then how many more there are")
 
+
+def _train_arguments(sub) -> None:
+    """The arguments of ``bedtask train``."""
     t = sub.add_parser("train", help="train the grasp and success networks on a collected dataset",
                        description="Hold out rollouts, cache frozen-extractor features of the 10x augmented "
                                    "frames, choose lr and L2 regularisation by cross-validation grouped by "
@@ -242,6 +259,9 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
 
+
+def _finetune_arguments(sub) -> None:
+    """The arguments of ``bedtask finetune``."""
     f = sub.add_parser("finetune", help="fine-tune a trained grasp network whole, extractor included",
                        description="Go on training a grasp checkpoint (one of `bedtask train`, or the shipped "
                                    "network) whole, from its weights: the extractor (BatchNorm statistics kept) and "
@@ -276,6 +296,9 @@ def _parser() -> argparse.ArgumentParser:
                         "on the fit rollouts only)")
     f.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
 
+
+def _evaluate_arguments(sub) -> None:
+    """The arguments of ``bedtask evaluate``."""
     e = sub.add_parser("evaluate", help="evaluate trained networks on their held-out rollouts",
                        description="L2 pixel error, per-image CSV, label scatter and error heat map, Harris on the "
                                    "same images, success-network accuracy, data-size and frozen-extractor "
@@ -298,12 +321,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="Adam steps of each fit of the data-size ablation (default: the checkpoint's own training "
                         "steps)")
     e.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
-    for name, command in _plugin_commands().items():
-        command.add_arguments(sub.add_parser(name, help=command.HELP, description=command.DESCRIPTION))
-    return p
 
 
-def _plugin_commands() -> dict:
+def plugin_commands() -> dict:
     """Commands other packages add through the ``bedtask.commands`` entry-point group (e.g. ``ros-sim`` from
     ``bedtask_drivers.ros``): each a module with ``HELP``, ``DESCRIPTION``, ``add_arguments(parser)`` and ``run(args)``.
     A module that fails to import is left out rather than breaking every other command."""
@@ -317,431 +337,3 @@ def _plugin_commands() -> dict:
             continue
     return commands
 
-
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``bedtask`` console script; returns the exit status."""
-    args = _parser().parse_args(argv)
-    if args.command is None:
-        _parser().print_help(sys.stderr)
-        return 2
-    plugins = _plugin_commands()
-    try:
-        if args.command in plugins:
-            return plugins[args.command].run(args)
-        return {"run": _run, "validate": _validate, "show": _show, "replay": _replay, "summary": _summary,
-                "nodes": _nodes, "test": _test, "collect": _collect, "relabel": _relabel, "verify": _verify,
-                "import-bag": _import_bag,
-                "train": _train, "finetune": _finetune, "evaluate": _evaluate}[args.command](args)
-    except ConfigError as exc:
-        return _fail(str(exc))
-    except DriverError as exc:
-        return _fail(f"the robot failed: {exc.reason}: {exc}", 1)
-    except BedtaskError as exc:
-        return _fail(str(exc), 1)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:  # `bedtask replay ... | head`
-        return 0
-
-
-def _key_values(items: list[str], option: str) -> dict | None:
-    """``["k=v", ...]`` as a dict, each value read as YAML (``snap=0`` is a number, ``fallback=true`` a bool);
-    ``None`` for none."""
-    import yaml
-
-    out = {}
-    for item in items:
-        key, eq, text = item.partition("=")
-        if not eq or not key.strip():
-            raise ConfigError(f"{option} expects KEY=VALUE, got {item!r}")
-        try:
-            out[key.strip()] = yaml.safe_load(text) if text.strip() else None
-        except yaml.YAMLError as exc:
-            why = getattr(exc, "problem", None) or exc
-            raise ConfigError(f"{option} {key.strip()}: the value {text!r} is not YAML ({why})") from None
-    return out or None
-
-
-def _run(args) -> int:
-    from .run import default_out, run_tree
-    from .trees import load
-
-    task = load(args.file)
-    result = run_tree(task, driver=args.driver, strategy=args.strategy, blanket=args.blanket,
-                      rollouts=args.rollouts, seed=args.seed, out=args.out or default_out(task), images=args.images,
-                      max_ticks=args.max_ticks, tick_period=args.tick_period, max_wall=args.max_wall,
-                      on_fault=args.on_fault, params=_key_values(args.param, "--param"), workers=args.workers,
-                      ray_address=args.ray_address, note=_note, progress=not args.quiet,
-                      existing="resume" if args.resume else "overwrite" if args.overwrite else "refuse",
-                      dry_run=args.dry_run,
-                      keep_records=False)  # the rows are in the files: memory stays flat however many
-    print(result.summary, end="")
-    print(f"wrote {result.files['results']}, {result.files['timing']}, {result.files['ticks']}, "
-          f"{result.files['summary']}"
-          + (f", {result.out / 'images'}/" if (result.out / "images").is_dir() else "")
-          + (f", {result.files['plans']}/" if "plans" in result.files else ""))
-    if result.interrupted:
-        print(f"interrupted: {result.count} finished rollout(s) kept", file=sys.stderr)
-        return 130
-    if result.fault is not None:
-        return _fail(f"the robot faulted in rollout {result.fault['rollout']}: {result.fault['line']}", 1)
-    return 0
-
-
-def _validate(args) -> int:
-    from .trees import load
-
-    bad = 0
-    for f in args.files:
-        try:
-            t = load(f)
-        except ConfigError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            bad += 1
-            continue
-        n = sum(1 for _ in t.tree.walk()) if t.tree else 0
-        print(f"{f}: ok ({n} nodes" + (f", sub-trees: {', '.join(t.subtrees)}" if t.subtrees else "") + ")")
-    return 2 if bad else 0
-
-
-def _test(args) -> int:
-    from .testing import run_scenario
-
-    failed = bad = 0
-    for f in args.scenario:
-        try:
-            result = run_scenario(f, tree=args.file)
-        except ConfigError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            bad += 1
-            continue
-        print(result.line())
-        if args.verbose and result.run is not None:
-            print("      actions: " + ", ".join(f"{a}@{t}" for a, t in result.run.action_ticks()))
-        failed += not result.passed
-    total = len(args.scenario)
-    print(f"{total - failed - bad} passed, {failed} failed" + (f", {bad} not run (bad input)" if bad else ""))
-    return 2 if bad else 1 if failed else 0
-
-
-def _show(args) -> int:
-    from .trees import ascii_or_unicode_tree, load, to_dot
-
-    task = load(args.file)
-    root = task.build()
-    if args.dot:
-        print(to_dot(root, Path(args.file).stem), end="")
-        return 0
-    unicode = not args.ascii and (sys.stdout.encoding or "").lower().replace("-", "") == "utf8"
-    print(ascii_or_unicode_tree(root, unicode=unicode), end="")
-    if args.wiring:
-        print("\nblackboard:")
-        for key, who in task.wiring().items():
-            w = ", ".join(dict.fromkeys(who["writers"])) or "-"
-            r = ", ".join(dict.fromkeys(who["readers"])) or "-"
-            print(f"  {key}\n      written by: {w}\n      read by:    {r}")
-    return 0
-
-
-def _replay(args) -> int:
-    from .run import replay
-
-    replay(args.path, rollout=args.rollout, tree=args.tree)
-    return 0
-
-
-def _summary(args) -> int:
-    from .run import format_summary, read_results, read_run, read_timing, results_path, summarise, with_timing
-
-    records, seen = [], set()
-    for p in args.paths:
-        real = results_path(p).resolve()
-        if real in seen:  # the same run given twice (a folder and its results.jsonl, a link, ...)
-            print(f"note: {p}: already counted", file=sys.stderr)
-            continue
-        seen.add(real)
-        # a run folder's rows are checked against its run.json (as --resume checks them); a bare file is taken as is
-        rows = read_run(p) if real.with_name("run.json").is_file() else read_results(p)
-        records += with_timing(rows, read_timing(p))
-    print(format_summary(summarise(records)), end="")
-    return 0
-
-
-def _collect(args) -> int:
-    if args.driver is not None:
-        return _collect_robot(args)
-    import shlex
-
-    from .fileio import write_json
-    from .learning.collect import CollectConfig, collect, collect_engine, label_report
-    from .learning.dataset import Dataset
-    from .run.parallel import WorkerLost
-
-    robots = tuple(r.strip() for r in args.robots.split(",") if r.strip())
-    cfg = CollectConfig(robots=robots, per_robot=args.per_robot, pulls=args.pulls, seed=args.seed,
-                        blanket=args.blanket, threshold=args.threshold)
-    command = "bedtask " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    engine = collect_engine(args.out, cfg, workers=args.workers, address=args.ray_address)
-    try:
-        with engine or contextlib.nullcontext():
-            summary = collect(args.out, cfg, quiet=args.quiet, command=command, engine=engine)
-    except (RuntimeError, WorkerLost) as exc:
-        return _fail(f"collection stopped: {exc}", 1)
-    print(f"{summary['samples']} samples in {args.out} ({summary['new']} new in {summary['wall_s']:.0f} s, "
-          f"{summary['rate']:.2f} samples/s): " + ", ".join(f"{r} {n}" for r, n in summary["per_robot"].items()))
-    report = label_report(Dataset.open(args.out))
-    write_json(Path(args.out) / "labels.json", report)
-    a = report["all"]
-    err = ("no label to compare" if a["error_px_median"] is None else
-           f"median {a['error_px_median']:.1f} px, mean {a['error_px_mean']:.1f} px")
-    print(f"labels: {a['labelled']}/{a['samples']} frames have a red mark; labeller error vs the simulator's "
-          f"corner: {err}; {a['covered']} frames 'covered' (written to {Path(args.out) / 'labels.json'})")
-    return 0
-
-
-def _collect_robot(args) -> int:
-    """``bedtask collect --driver NAME``: the protocol on a robot, with its operator."""
-    import shlex
-
-    from .fileio import write_json
-    from .learning.collect import label_report
-    from .learning.dataset import MANIFEST, Dataset
-    from .learning.robot_collect import RobotCollectConfig, collect_robot
-
-    cfg = RobotCollectConfig(driver=args.driver, per_robot=args.per_robot, pulls=args.pulls, seed=args.seed,
-                             blanket=args.blanket)
-    out = Path(args.out)
-
-    def kept() -> str:
-        n = len(Dataset.open(out)) if (out / MANIFEST).is_file() else 0
-        return f"{n} frames in {out} are kept: run the same command again to continue"
-
-    try:
-        s = collect_robot(out, cfg, quiet=args.quiet, command="bedtask " + shlex.join(sys.argv[1:]))
-    except DriverError as exc:
-        return _fail(f"collection stopped: the robot failed: {exc.reason}: {exc}; {kept()}", 1)
-    except KeyboardInterrupt:
-        print(f"interrupted: {kept()}", file=sys.stderr)
-        return 130
-    write_json(out / "labels.json", label_report(Dataset.open(out)))
-    why = "; ".join(f"{n} {reason}" for reason, n in s["unlabelled"].items())
-    print(f"{s['frames']} frames in {out} ({s['new']} new from {s['tosses']} toss(es): {s['labelled']} labelled, "
-          f"{s['new'] - s['labelled']} unlabelled" + (f" ({why})" if why else "") + ")")
-    return 0
-
-
-def _relabel(args) -> int:
-    from .learning.collect import relabel
-
-    s = relabel(args.data, dry_run=args.dry_run)
-    b, a = s["before"], s["after"]
-    verb = "would change" if args.dry_run else "changed"
-    print(f"{args.data}: {s['frames']} frames, {s['changed']} labels {verb} ({s['wall_s']:.0f} s); "
-          f"labelled {b['found']} -> {a['found']}, more than 20 px from the true corner {b['over_20px']} -> "
-          f"{a['over_20px']} (labeller {s['labeller']})")
-    if not args.dry_run:
-        print(f"the old manifest is {s['backup']}; {Path(args.data) / 'labels.json'} rewritten")
-    return 0
-
-
-def _import_bag(args) -> int:
-    import shlex
-
-    from .learning.bags import ImportConfig, import_bags
-
-    camera = _floats(args.camera_pose, "--camera-pose") if args.camera_pose is not None else None
-    cfg = ImportConfig(robot=args.robot, rgb_topic=args.rgb_topic, depth_topic=args.depth_topic,
-                       info_topic=args.info_topic, max_dt=args.max_dt, side=args.side, camera=camera,
-                       bed_pose=tuple(args.bed_pose) if args.bed_pose else None, fixed_frame=args.fixed_frame,
-                       tf_tolerance=args.tf_tolerance)
-    s = import_bags(args.bags, args.out, cfg, command="bedtask " + shlex.join(sys.argv[1:]))
-    for b in s["bags"]:
-        print(f"{b['bag']}: rollout {b['rollout']}: {b['frames']} frames, {b['labelled']} labelled, "
-              f"{b['unpaired']} depth frames unpaired, {b['rgb_unused']} colour frames unused; {b['camera_pose']}")
-    why = "; ".join(f"{n} {reason}" for reason, n in s["unlabelled"].items())
-    print(f"{s['frames']} frames written to {s['out']}: {s['labelled']} labelled, "
-          f"{s['frames'] - s['labelled']} unlabelled" + (f" ({why})" if why else "")
-          + f"; {s['unpaired']} depth frames unpaired (listed in {Path(s['out']) / 'meta.json'})")
-    return 0
-
-
-def _verify(args) -> int:
-    from .learning.dataset import verify_dataset
-
-    v = verify_dataset(args.data, deep=args.deep)
-    for note in v["notes"]:
-        print(f"{args.data}: note: {note}")
-    problems = v["problems"]
-    shown = max(args.max_lines, 0)
-    for line in problems[:shown]:
-        print(f"{args.data}: {line}")
-    if len(problems) > shown:
-        print(f"{args.data}: ... and {len(problems) - shown} more")
-    what = "images decoded and sized" if args.deep else "images present"
-    if problems:
-        print(f"{args.data}: {len(problems)} problem{'s' if len(problems) > 1 else ''} ({v['samples']} samples)")
-        return 2
-    print(f"{args.data}: ok ({v['samples']} samples, {what})")
-    return 0
-
-
-def _floats(text: str, what: str) -> tuple[float, ...]:
-    try:
-        vals = tuple(float(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise ConfigError(f"{what} must be comma-separated numbers, got {text!r}") from None
-    if not vals:
-        raise ConfigError(f"{what} is empty")
-    return vals
-
-
-def _data_specs(data: list[str] | None):
-    """``--data``: one folder as it is (a run on one dataset, as ever), or several ``(folder, weight)``."""
-    from .learning.dataset import parse_data_spec
-
-    if not data:
-        return "data/sim"
-    specs = [parse_data_spec(d) for d in data]
-    return specs[0][0] if len(specs) == 1 else specs
-
-
-def _train(args) -> int:
-    import shlex
-
-    from .learning.log import log_to_terminal
-    from .learning.train import GRASP_HEADS, TrainConfig, train
-
-    if args.kinds is None:
-        args.kinds = "grasp,success" if args.input == "depth" else "grasp"
-    kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
-    bad = [k for k in kinds if k not in ("grasp", "success")]
-    if bad or not kinds:
-        raise ConfigError(f"--kinds takes grasp and/or success, got {args.kinds!r}")
-    if args.input != "depth" and "success" in kinds:
-        raise ConfigError(f"--input {args.input} trains the grasp network only (the success network takes depth): "
-                          "use --kinds grasp, and train the success network in a depth run")
-    cfg = TrainConfig(robots=tuple(r.strip() for r in args.robots.split(",") if r.strip()), holdout=args.holdout,
-                      folds=args.folds, lrs=_floats(args.lrs, "--lrs"), regs=_floats(args.regs, "--regs"),
-                      batch=args.batch, cv_steps=args.cv_steps, steps=args.steps,
-                      finetune_steps=args.finetune, finetune_lr=args.finetune_lr, augment=not args.no_augment,
-                      seed=args.seed, extractor=args.extractor, threads=args.threads,
-                      grasp_head=dict(GRASP_HEADS[args.grasp_head]), input=args.input)
-    if args.members is not None:
-        if cfg.grasp_head["type"] != "heatmap":
-            raise ConfigError("--members needs the heatmap grasp head")
-        cfg.grasp_head["members"] = args.members
-    log_to_terminal()
-    summary = train(_data_specs(args.data), args.out, cfg, kinds=kinds,
-                    command="bedtask " + shlex.join(sys.argv[1:]))
-    for k in kinds:
-        print(f"{k}: {summary[k]['checkpoint']}  held-out {summary[k]['held_out']}")
-    print(f"wrote {Path(args.out) / 'train.json'}, cv_*.csv, learning_curve_*.png")
-    return 0
-
-
-def _finetune(args) -> int:
-    import shlex
-
-    from .learning.log import log_to_terminal
-    from .learning.train import finetune_checkpoint, select_finetune_lr
-
-    log_to_terminal()
-    command = "bedtask " + shlex.join(sys.argv[1:])
-    data = _data_specs(args.data)
-    lr, selection = args.lr, None
-    if args.select_lr is not None:
-        selection = select_finetune_lr(args.model, data, args.out, lrs=_floats(args.select_lr, "--select-lr"),
-                                       steps=args.steps, val=args.val_fraction, threads=args.threads,
-                                       command=command)
-        for r in selection["table"]:
-            print(f"lr {r['lr']:g}: validation {r['error_px_mean']:.1f} ± {r['error_px_std']:.1f} px "
-                  f"(median {r['error_px_median']:.1f})")
-        print(f"chose lr {selection['best_lr']:g}; wrote {Path(args.out) / 'finetune_selection.json'}, .csv")
-        if args.select_only:
-            return 0
-        lr = selection["best_lr"]
-    elif args.select_only:
-        raise ConfigError("--select-only needs --select-lr")
-    s = finetune_checkpoint(args.model, data, args.out, steps=args.steps, lr=lr, threads=args.threads,
-                            command=command, selection=selection, holdout=args.holdout)
-    before, after = s["held_out_before"], s["held_out"]
-    rollouts = s["held_out_rollouts"]
-    shown = ", ".join(rollouts[:10]) + (f" and {len(rollouts) - 10} more" if len(rollouts) > 10 else "")
-    print(f"held out: {len(rollouts)} rollouts, {s['held_out_frames']} frames the checkpoint never trained on"
-          + (" (its own held-out rollouts)" if s["own_split"] else "") + (f": {shown}" if rollouts else "")
-          + f"; trained on {s['trained_before']} rollouts it had trained on before and the rest "
-          f"(listed in {Path(args.out) / 'finetune.json'})")
-    print(f"grasp: {s['checkpoint']}  held-out {before.get('error_px_mean', float('nan')):.1f} -> "
-          f"{after.get('error_px_mean', float('nan')):.1f} px ({s['steps']} steps, {s['s']:.0f} s)")
-    print(f"wrote {Path(args.out) / 'finetune.json'}, learning_curve_grasp_finetune.png")
-    return 0
-
-
-def _evaluate(args) -> int:
-    import shlex
-
-    from .learning.evaluate import EvalConfig, evaluate
-    from .learning.log import log_to_terminal
-
-    log_to_terminal()
-    cfg = EvalConfig(ablate_size=not args.no_ablations, ablate_frozen=not args.no_ablations,
-                     frozen_steps=args.frozen_steps, frozen_batch=args.frozen_batch, size_steps=args.size_steps,
-                     threads=args.threads,
-                     frames=args.frames)
-    evaluate(_data_specs(args.data), args.models, args.out, cfg, command="bedtask " + shlex.join(sys.argv[1:]))
-    print((Path(args.out) / "report.md").read_text(encoding="utf-8"), end="")
-    print(f"wrote {args.out}/: report.md, evaluation.json, per_image.csv and the plots")
-    return 0
-
-
-def _nodes(args) -> int:
-    from .checkers import CHECKERS
-    from .pickpoints import STRATEGIES
-    from .registry import DRIVERS, driver_capabilities
-    from .trees import NODE_TYPES, markdown
-    from .trees.display import usable
-
-    if args.markdown:
-        if args.name and not args.section:
-            raise ConfigError("--name needs --section")
-        for name in args.name or ():
-            registry = {"node-types": NODE_TYPES, "strategies": STRATEGIES, "checkers": CHECKERS}[args.section]
-            if name not in registry:
-                raise registry.unknown(name)
-        print(markdown(args.section, args.name), end="")
-        return 0
-    if args.section or args.name:
-        raise ConfigError("--section and --name go with --markdown")
-    print("node types:")
-    for name in usable(NODE_TYPES):
-        nt = NODE_TYPES.get(name)
-        params = ", ".join(f"{p}={'REQUIRED' if s.required else s.default!r}" for p, s in nt.params.items())
-        print(f"  {name:18s} {nt.kind:10s} {nt.summary()}")
-        if params:
-            print(f"  {'':18s} {'':10s} params: {params}")
-    print("pick-point strategies: " + ", ".join(usable(STRATEGIES)))
-    print("coverage checkers:     " + ", ".join(usable(CHECKERS)))
-    print("drivers (capabilities):")
-    for name in DRIVERS.names():
-        try:
-            caps = ", ".join(sorted(driver_capabilities(name))) or "none"
-        except ConfigError as exc:
-            caps = f"unavailable: {exc}"
-        print(f"  {name:18s} {caps}")
-    _print_plugins({"strategy": STRATEGIES, "checker": CHECKERS, "node type": NODE_TYPES})
-    return 0
-
-
-def _print_plugins(registries: dict) -> None:
-    """The plug-ins of ``bedtask nodes``: each entry point with its distribution; a broken one in one line."""
-    rows = [(kind, *row) for kind, registry in registries.items() for row in registry.plugins()]
-    if not rows:
-        return
-    print("plug-ins (entry points of installed packages):")
-    for kind, name, dist, problem in rows:
-        print(f"  broken: {problem}" if problem else f"  {kind:10s} {name:18s} {dist}")
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

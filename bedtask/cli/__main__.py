@@ -1,0 +1,7 @@
+"""``python -m bedtask.cli``: the ``bedtask`` command."""
+
+import sys
+
+from . import main
+
+sys.exit(main())
