@@ -11,7 +11,7 @@ from .errors import (
     InvalidTarget,
     TargetUnreachable,
 )
-from .manipulator import ActionHandle, Manipulator, check_driver, wait
+from .manipulator import ActionHandle, Manipulator, wait
 from .types import (
     ActionFeedback,
     ActionState,
@@ -34,6 +34,10 @@ def __getattr__(name: str):
         from .run import api
 
         return getattr(api, name)
+    if name == "check_driver":  # the testing kit's (bedtask.testing.conformance), imported when first used
+        from .testing.conformance import check_driver
+
+        return check_driver
     raise AttributeError(f"module 'bedtask' has no attribute {name!r}")
 
 

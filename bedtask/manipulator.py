@@ -1,4 +1,5 @@
-"""The Manipulator interface every driver implements, and its conformance checker.
+"""The Manipulator interface every driver implements (its conformance checker, :func:`bedtask.testing.check_driver`,
+is beside the testing kit).
 
 A behaviour needs five things from a robot, real or simulated:
 
@@ -27,9 +28,9 @@ from collections.abc import Callable, Generator
 
 import numpy as np
 
-from .errors import DriverConformanceError, DriverError, DriverFault, DriverTimeout, InvalidTarget, TargetUnreachable
-from .geometry import Workspace, grasp_point_from_depth, project
-from .types import ActionFeedback, ActionState, BedGeometry, GraspResult, Observation, Side
+from .errors import DriverError, DriverFault, DriverTimeout, TargetUnreachable
+from .geometry import Workspace, grasp_point_from_depth
+from .types import ActionFeedback, ActionState, BedGeometry, Observation, Side
 
 #: What an action generator yields on each step: (phase, progress in [0, 1], robot seconds so far).
 Step = tuple[str, float, float]
@@ -47,7 +48,7 @@ class ActionHandle:
     ``timeout`` (robot seconds) turns an action that runs too long into a
     :class:`~bedtask.errors.DriverTimeout`.  ``period`` (wall seconds) is how
     often it is to be polled: the driver's :attr:`Manipulator.tick_period`, which
-    :func:`wait` and :func:`check_driver` keep to.
+    :func:`wait` and :func:`bedtask.testing.check_driver` keep to.
     """
 
     def __init__(
@@ -150,7 +151,7 @@ def wait(handle: ActionHandle, max_polls: int = 1_000_000):
     error.  An action still running after ``max_polls`` is cancelled and raises
     :class:`~bedtask.errors.DriverTimeout`.
     """
-    pace = _Pace(getattr(handle, "period", 0.0))  # (a handle-like object may have none)
+    pace = Pace(getattr(handle, "period", 0.0))  # (a handle-like object may have none)
     for _ in range(max_polls):
         pace()
         if handle.poll().state.done:
@@ -161,8 +162,10 @@ def wait(handle: ActionHandle, max_polls: int = 1_000_000):
     return handle.result()
 
 
-class _Pace:
-    """Called before each poll: sleeps what is left of ``period`` since the previous call."""
+class Pace:
+    """Called before each poll of an action: sleeps what is left of ``period`` (wall seconds) since the previous
+    call, so that :func:`wait` and :func:`bedtask.testing.check_driver` poll no faster than the driver's
+    :attr:`~Manipulator.tick_period`."""
 
     def __init__(self, period: float) -> None:
         self.period = max(0.0, float(period or 0.0))
@@ -219,7 +222,7 @@ class Manipulator(abc.ABC):
     default_workers: int | str = 1
     #: Wall seconds between two polls of a running action: ``0`` for a simulation that advances one step per
     #: poll; a real-time driver (ROS) sets the period its controllers need, and gives it to its action handles
-    #: (:attr:`ActionHandle.period`); the runner, :func:`wait` and :func:`check_driver` poll no faster,
+    #: (:attr:`ActionHandle.period`); the runner, :func:`wait` and :func:`bedtask.testing.check_driver` poll no faster,
     #: instead of spinning a core the robot's own software needs.
     tick_period: float = 0.0
 
@@ -308,158 +311,6 @@ class Manipulator(abc.ABC):
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def check_driver(driver: Manipulator, seed: int = 0, max_polls: int = 100_000,
-                 check_determinism: bool = True) -> list[str]:
-    """Check that ``driver`` honours the :class:`Manipulator` contract.
-
-    In the spirit of Gymnasium's ``check_env``: exercises every method with
-    good and bad input and raises :class:`~bedtask.errors.DriverConformanceError`
-    listing every breach.  Returns the list of checks that passed.  Actions are
-    polled at their handle's period (which must be the driver's
-    :attr:`~Manipulator.tick_period`); one still running after ``max_polls``
-    polls is cancelled.
-    """
-    passed: list[str] = []
-    problems: list[str] = []
-
-    def check(cond: bool, what: str) -> bool:
-        (passed if cond else problems).append(what)
-        return cond
-
-    def run(handle: ActionHandle, what: str):
-        last = -1.0
-        monotone, polls = True, 0
-        period = getattr(handle, "period", 0.0)
-        check(period == getattr(driver, "tick_period", 0.0), f"{what}: the handle's period is the driver's tick_period")
-        pace = _Pace(period)
-        while polls < max_polls:
-            pace()
-            fb = handle.poll()
-            polls += 1
-            if not check(isinstance(fb, ActionFeedback), f"{what}: poll() returns ActionFeedback"):
-                return None
-            monotone &= fb.progress >= last - 1e-9 and 0.0 <= fb.progress <= 1.0
-            last = fb.progress
-            if fb.state.done:
-                break
-        check(monotone, f"{what}: progress stays in [0, 1] and never decreases")
-        if not check(handle.state.done, f"{what}: finishes within {max_polls} polls"):
-            handle.cancel()  # leave the robot safe before the next check
-            return None
-        return handle
-
-    check(isinstance(driver, Manipulator), "is a Manipulator")
-    check(isinstance(driver.name, str) and driver.name != "robot", "has its own robot name")
-    driver.reset(seed=seed, side=Side.BOTTOM)
-    check(driver.side is Side.BOTTOM, "reset(side=BOTTOM) leaves the robot at the bottom side")
-    check(abs(driver.robot_time) < 1e-9, "robot_time is 0 after reset")
-
-    obs = driver.observe()
-    try:
-        obs.validate()
-        check(True, "observe(): shapes and dtypes")
-    except ValueError as exc:
-        check(False, f"observe(): {exc}")
-    check(obs.robot == driver.name, "observe(): robot name recorded")
-    check(obs.side is Side.BOTTOM, "observe(): side recorded")
-    check(bool(np.all(np.isfinite(obs.depth)) and np.all(obs.depth >= 0)), "observe(): depth finite, >= 0")
-    check(float((obs.depth > 0).mean()) > 0.5, "observe(): depth has returns on most pixels")
-    r = obs.camera_pose.rotation
-    check(np.allclose(r.T @ r, np.eye(3), atol=1e-6) and np.linalg.det(r) > 0, "observe(): camera rotation is proper")
-
-    # deprojection round trip on the bed centre
-    centre = np.array([0.0, 0.0, driver.bed.height])
-    uv, z = project(centre, obs.intrinsics, obs.camera_pose)
-    if check(z > 0 and 0 <= uv[0] < obs.intrinsics.width and 0 <= uv[1] < obs.intrinsics.height,
-             "observe(): the bed centre is in view"):
-        p = driver.deproject(obs, float(uv[0]), float(uv[1]))
-        check(p.shape == (3,) and bool(np.all(np.isfinite(p))), "deproject(): finite 3-vector")
-        uv2, _ = project(p, obs.intrinsics, obs.camera_pose)
-        check(float(np.linalg.norm(uv2 - uv)) < 1.5, "deproject(): projects back onto its pixel")
-    try:
-        driver.deproject(obs, float("nan"), 10.0)
-        check(False, "deproject(NaN) raises InvalidTarget")
-    except InvalidTarget:
-        check(True, "deproject(NaN) raises InvalidTarget")
-
-    top = driver.observe_top()
-    try:
-        top.validate()
-        check(top.side is None, "observe_top(): side is None")
-    except ValueError as exc:
-        check(False, f"observe_top(): {exc}")
-
-    # bad targets are refused at once and leave the driver usable
-    ws = driver.workspace()
-    good_pick = np.array([0.0, -driver.bed.width / 4, driver.bed.height + 0.01])
-    good_target = driver.bed.side_corners(Side.BOTTOM)[1] + [0.0, 0.0, 0.02]
-    check(ws.contains(good_pick) and ws.contains(good_target), "workspace() contains the near half of the bed")
-    for bad, exc_type, what in [
-        ([np.nan, 0.0, 0.5], InvalidTarget, "NaN target"),
-        ([0.0, 0.0], InvalidTarget, "2-vector target"),
-        ([0.0, 5.0, 0.5], TargetUnreachable, "target 5 m away"),
-        ([0.0, driver.bed.width / 2 + 0.02, driver.bed.height], TargetUnreachable, "target on the far side"),
-    ]:
-        try:
-            driver.start_grasp_pull(good_pick, bad)
-            check(False, f"start_grasp_pull({what}) raises {exc_type.__name__}")
-        except exc_type:
-            check(True, f"start_grasp_pull({what}) raises {exc_type.__name__}")
-        except Exception as exc:  # noqa: BLE001 - reported, not swallowed
-            check(False, f"start_grasp_pull({what}) raised {type(exc).__name__} instead of {exc_type.__name__}")
-    try:
-        driver.observe().validate()
-        check(True, "driver usable after refused targets")
-    except Exception as exc:  # noqa: BLE001
-        check(False, f"driver usable after refused targets: {exc}")
-
-    # one full grasp-pull
-    t0 = driver.robot_time
-    h = run(driver.start_grasp_pull(good_pick, good_target), "grasp_pull")
-    if h is not None:
-        if h.state is ActionState.SUCCEEDED:
-            check(isinstance(h.result(), GraspResult), "grasp_pull: result is a GraspResult")
-        else:
-            check(h.state is ActionState.FAILED and isinstance(h.error, DriverError),
-                  "grasp_pull: a failure is a typed DriverError")
-    check(driver.robot_time > t0, "grasp_pull advances robot_time")
-
-    # cancellation
-    h = driver.start_grasp_pull(good_pick, good_target)
-    h.poll()
-    h.cancel()
-    check(h.state in (ActionState.CANCELLED, ActionState.FAILED, ActionState.SUCCEEDED),
-          "cancel(): the action ends")
-    check(h.poll().state.done, "cancel(): polling a cancelled action is harmless")
-    driver.release()
-    try:
-        driver.observe().validate()
-        check(True, "driver usable after cancel")
-    except Exception as exc:  # noqa: BLE001
-        check(False, f"driver usable after cancel: {exc}")
-
-    # move to the other side
-    t0 = driver.robot_time
-    h = run(driver.start_move_to_side(Side.TOP), "move_to_side")
-    if h is not None:
-        check(h.state is ActionState.SUCCEEDED and driver.side is Side.TOP, "move_to_side(TOP) arrives")
-        check(driver.robot_time > t0, "move_to_side advances robot_time")
-        check(driver.observe().side is Side.TOP, "observe() after moving reports the new side")
-
-    if check_determinism:
-        driver.reset(seed=seed, side=Side.BOTTOM)
-        a = driver.observe()
-        driver.reset(seed=seed, side=Side.BOTTOM)
-        b = driver.observe()
-        check(np.array_equal(a.depth, b.depth) and np.array_equal(a.rgb, b.rgb),
-              "reset(seed) twice gives identical observations")
-
-    if problems:
-        raise DriverConformanceError(
-            f"{type(driver).__name__} breaks the Manipulator contract:\n  - " + "\n  - ".join(problems))
-    return passed
 
 
 def wall_clock() -> float:

@@ -7,7 +7,8 @@ import pytest
 from bedtask_drivers.stub import StubDriver
 
 from bedtask.errors import DriverConformanceError, DriverFault, DriverTimeout, GraspSlipped
-from bedtask.manipulator import ActionHandle, check_driver, wait
+from bedtask.manipulator import ActionHandle, wait
+from bedtask.testing import check_driver
 from bedtask.types import ActionState
 
 
@@ -293,3 +294,12 @@ class UnpacedHandles(RealTime):
 def test_check_driver_finds_handles_without_the_drivers_period():
     with pytest.raises(DriverConformanceError, match="grasp_pull: the handle's period is the driver's tick_period"):
         check_driver(UnpacedHandles(), max_polls=100_000)
+
+
+def test_check_driver_is_the_testing_kits():
+    """The conformance checker lives beside the testing kit; bedtask.check_driver is the same function."""
+    import bedtask
+    import bedtask.testing
+
+    assert bedtask.check_driver is bedtask.testing.check_driver is check_driver
+    assert check_driver.__module__ == "bedtask.testing.conformance"

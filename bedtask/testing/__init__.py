@@ -20,6 +20,8 @@ What a test needs, without a simulator or a robot:
 * :func:`run_scenario` / :func:`load_scenario` -- scenario files (what
   ``bedtask test`` runs): a tree, a driver script, substitutions and the
   expected outcome;
+* :func:`check_driver` -- the conformance checker every driver must pass (in the spirit of Gymnasium's
+  ``check_env``): it drives a :class:`~bedtask.manipulator.Manipulator` through the contract;
 * the assertions :func:`assert_status`, :func:`assert_blackboard`,
   :func:`assert_attempts` and :func:`assert_actions`, whose messages say what
   happened instead.
@@ -39,6 +41,7 @@ otherwise means the tree did something else than the test expected.
 
 from ..run import clear_blackboard
 from .asserts import assert_actions, assert_attempts, assert_blackboard, assert_status, same
+from .conformance import check_driver
 from .harness import (
     PAPER_TREE,
     NotLiveError,
@@ -58,6 +61,6 @@ from .scenario import Scenario, ScenarioResult, load_scenario, run_scenario
 __all__ = [
     "PAPER_TREE", "NotLiveError", "Scenario", "ScenarioResult", "SetupError", "Substitute", "TreeRun",
     "UnknownNodeError", "as_status",
-    "assert_actions", "assert_attempts", "assert_blackboard", "assert_status", "clear_blackboard",
+    "assert_actions", "assert_attempts", "assert_blackboard", "assert_status", "check_driver", "clear_blackboard",
     "load_scenario", "load_tree", "make_stub", "paper_tree", "run_scenario", "same", "substitute", "tick_until",
 ]

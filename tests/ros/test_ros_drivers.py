@@ -56,7 +56,8 @@ def driver_script(robot: str, body: str) -> str:
     return f"""
 import json, numpy as np
 from bedtask.registry import make_driver
-from bedtask.manipulator import wait, check_driver
+from bedtask.manipulator import wait
+from bedtask.testing import check_driver
 from bedtask.types import Side
 from bedtask.errors import DriverError
 d = make_driver({robot!r}, timeouts={FAST!r})
