@@ -40,23 +40,12 @@ otherwise means the tree did something else than the test expected.
 """
 
 from ..run import clear_blackboard
+from .arguments import NotLiveError, SetupError, UnknownNodeError, as_status
 from .asserts import assert_actions, assert_attempts, assert_blackboard, assert_status, same
 from .conformance import check_driver
-from .harness import (
-    PAPER_TREE,
-    NotLiveError,
-    SetupError,
-    Substitute,
-    TreeRun,
-    UnknownNodeError,
-    as_status,
-    load_tree,
-    make_stub,
-    paper_tree,
-    substitute,
-    tick_until,
-)
+from .harness import PAPER_TREE, TreeRun, load_tree, make_stub, paper_tree, tick_until
 from .scenario import Scenario, ScenarioResult, load_scenario, run_scenario
+from .substitution import Substitute, substitute
 
 __all__ = [
     "PAPER_TREE", "NotLiveError", "Scenario", "ScenarioResult", "SetupError", "Substitute", "TreeRun",

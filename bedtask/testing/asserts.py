@@ -14,7 +14,8 @@ from py_trees.common import Status
 
 from ..errors import ConfigError
 from ..trees.errors import suggest
-from .harness import ACTIONS, TreeRun, as_status, check_int, check_side, misuse
+from .arguments import as_status, check_int, check_side, misuse
+from .harness import ACTIONS, TreeRun
 
 
 def same(expected: Any, actual: Any) -> bool:

@@ -15,18 +15,15 @@ ticking it is an error).
 Misuse -- an argument of the wrong type, shape or value, an unknown name, a
 run ticked after :meth:`TreeRun.close` -- raises one
 :class:`~bedtask.errors.ConfigError` (a ``ValueError``) whose message names
-the argument, what was given and what was expected; an ``AssertionError``
+the argument, what was given and what was expected (:mod:`bedtask.testing.arguments`); an ``AssertionError``
 means the tree did something else than the test expected.
 """
 
 from __future__ import annotations
 
-import fnmatch
-import numbers
 import os
 import sys
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -39,126 +36,25 @@ from ..manipulator import Manipulator
 from ..pickpoints import STRATEGIES, PickPointStrategy, make_strategy
 from ..registry import make_driver
 from ..run import ATTEMPTS_KEY, FAILURE_KEY, clear_blackboard, start_rollout, stop_rollout
-from ..trees import NodeType, TaskFile, TreeError, TreeNode, load
-from ..trees.errors import short, suggest
-from ..types import BedGeometry, Side
+from ..trees import TaskFile, TreeError, TreeNode, load
+from ..trees.errors import suggest
+from ..types import Side
+from .arguments import (
+    NotLiveError,
+    SetupError,
+    UnknownNodeError,
+    as_status,
+    check_folder,
+    check_int,
+    check_script,
+    check_side,
+    given,
+    misuse,
+)
+from .substitution import SUBSTITUTION_RULES, substitute
 
 _MISSING = object()
 _TERMINAL = (Status.SUCCESS, Status.FAILURE)
-
-
-# --------------------------------------------------------------------------- checking what a test passes in
-
-
-def given(value: Any) -> str:
-    """What a caller passed, in words for a message: ``"list ['a', 'b']"``, ``"None"``, ``"the class X"``."""
-    if value is None:
-        return "None"
-    if isinstance(value, type):
-        return f"the class {value.__name__}"
-    return f"{type(value).__name__} {short(value)}"
-
-
-def misuse(arg: str, expected: str, value: Any) -> ConfigError:
-    """The kit's one error for a wrong argument: ``"<arg>: expected <expected>, got <what was given>"``."""
-    return ConfigError(f"{arg}: expected {expected}, got {given(value)}")
-
-
-def check_int(value: Any, arg: str, lo: int = 0) -> int:
-    """``value`` as an ``int`` if it is an integer (not a bool) >= ``lo``; :func:`misuse` otherwise."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < lo:
-        raise misuse(arg, f"an integer >= {lo}", value)
-    return int(value)
-
-
-def check_side(value: Any, arg: str = "side") -> Side:
-    """The :class:`Side` named ``value``; a ``ConfigError`` naming ``arg`` otherwise."""
-    try:
-        return Side.parse(value)
-    except ValueError as exc:
-        raise ConfigError(f"{arg}: {exc}") from None
-
-
-def _check_folder(value: Any, arg: str) -> None:
-    if value is not None and not isinstance(value, str | os.PathLike):
-        raise misuse(arg, "a folder (a str or a Path) or None", value)
-
-
-def _number(value: Any, arg: str, expected: str, positive: bool = False) -> None:
-    """``value`` is a real number (not a bool, not a numeric string); the stub checks the range, except
-    ``positive`` here (the stub's own message for ``action_timeout`` names ``robot_times``)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or (positive and not float(value) > 0):
-        raise misuse(arg, expected, value)
-
-
-_FRACTION = "a number in [0, 1]"
-_SECONDS = "a positive number of robot seconds"
-
-
-def check_script(script: Any, arg: str = "script") -> dict[str, Any]:
-    """The stub driver's script as a dict, its values' types checked (a string where a number belongs, a
-    list where a mapping does, ...); the stub itself checks the names, outcomes and ranges."""
-    if not isinstance(script, Mapping):
-        raise misuse(arg, "a mapping of the stub's parameters (outcomes, moves, observations, coverage, ...)",
-                     script)
-    p = "stub driver: "
-    outcomes = script.get("outcomes")
-    entries = [outcomes] if isinstance(outcomes, Mapping) else outcomes if isinstance(outcomes, list | tuple) else []
-    for i, entry in enumerate(entries):
-        if isinstance(entry, Mapping):
-            for key in ("gain", "coverage"):
-                if key in entry:
-                    _number(entry[key], f"{p}outcomes[{i}].{key}", _FRACTION)
-    coverage = script.get("coverage")
-    if _items(coverage) is not None:
-        for i, c in enumerate(_items(coverage)):
-            _number(c, f"{p}coverage[{i}]", _FRACTION)
-    elif coverage is not None:
-        _number(coverage, f"{p}coverage", f"{_FRACTION} or a list of them")
-    if "action_timeout" in script:
-        _number(script["action_timeout"], f"{p}action_timeout", _SECONDS, positive=True)
-    times = script.get("robot_times")
-    if times is not None:
-        if not isinstance(times, Mapping):
-            raise misuse(f"{p}robot_times", "a mapping of action (move, grasp) -> robot seconds", times)
-        for key, value in times.items():
-            _number(value, f"{p}robot_times.{key}", _SECONDS)
-    if "image_size" in script:
-        size = script["image_size"]
-        items = _items(size)
-        if items is None or len(items) != 2 or not all(_whole(n) for n in items):
-            raise misuse(f"{p}image_size", "(width, height) in whole pixels", size)
-    flag = script.get("fail_observe", False)
-    if not (isinstance(flag, bool | _np_bool()) or (_whole(flag) and flag in (0, 1))):
-        raise misuse(f"{p}fail_observe", "true or false", flag)
-    if script.get("bed") is not None and not isinstance(script["bed"], BedGeometry):
-        raise misuse(f"{p}bed", "a BedGeometry (bedtask.types) or None", script["bed"])
-    _check_folder(script.get("files_base"), f"{p}files_base")
-    return dict(script)
-
-
-def _items(value: Any) -> list | None:
-    """The entries of a list-like ``value`` (a list, a tuple, an array, ...); ``None`` for a scalar, a
-    string or a mapping."""
-    if value is None or isinstance(value, str | bytes | Mapping):
-        return None
-    try:
-        return list(value)
-    except TypeError:
-        return None
-
-
-def _whole(value: Any) -> bool:
-    """Whether ``value`` is a whole number (an integer, or a float such as 640.0), not a bool or a string."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        return False
-    return isinstance(value, numbers.Integral) or float(value).is_integer()
-
-
-def _np_bool() -> type:
-    import numpy as np
-
-    return np.bool_
 
 
 def paper_tree(name: str = "bed_making.yaml") -> Path:
@@ -176,160 +72,6 @@ def paper_tree(name: str = "bed_making.yaml") -> Path:
 
 #: The paper's tree (``trees/bed_making.yaml``): both long sides, at most 4 attempts each, the image check.
 PAPER_TREE = paper_tree()
-
-
-def as_status(value: Status | str, arg: str | None = None) -> Status:
-    """``Status.SUCCESS`` from ``"SUCCESS"``, ``"success"`` or the status itself (``ConfigError`` otherwise,
-    its message starting with ``arg:`` when given)."""
-    if isinstance(value, Status):
-        return value
-    try:
-        return Status[str(value).upper()]
-    except KeyError:
-        where = f"{arg}: " if arg else ""
-        raise ConfigError(f"{where}unknown status {value!r}; expected one of: SUCCESS, FAILURE, RUNNING") from None
-
-
-class SetupError(ConfigError):
-    """A problem while setting a run up, with the ``step`` it came from (``tree``, ``driver``, ``strategy``,
-    ``substitute``, ``seed``) and, for a substitution, the ``rule``; ``str()`` is the problem's own line."""
-
-    def __init__(self, step: str, error: Exception, rule: str | None = None) -> None:
-        super().__init__(str(error))
-        self.step, self.error, self.rule = step, error, rule
-
-
-class NotLiveError(ConfigError, AssertionError):
-    """A :class:`TreeRun` ticked after :meth:`TreeRun.close`, or after another run took the blackboard
-    (a ``ConfigError``, and an ``AssertionError`` as a detached run's tick always was)."""
-
-
-class UnknownNodeError(ConfigError, KeyError):
-    """:meth:`TreeRun.node` of a name no node has (a ``ConfigError``, and the ``KeyError`` it always was)."""
-
-    def __str__(self) -> str:
-        return str(self.args[0]) if self.args else ""
-
-
-# --------------------------------------------------------------------------- substitution
-
-
-@dataclass(frozen=True)
-class Substitute:
-    """What a substituted node does instead, tick by tick: ``queue`` first, then ``eventually`` forever.
-
-    ``Substitute.parse`` reads the forms a rule may take:
-
-    ``SUCCESS`` / ``FAILURE`` / ``RUNNING``
-        that status at every tick;
-    ``{running: N, then: SUCCESS}``
-        ``RUNNING`` for ``N`` ticks, then ``then`` (default ``SUCCESS``);
-    ``{statuses: [RUNNING, FAILURE, SUCCESS], eventually: SUCCESS}``
-        one status per tick, in order; after the list ``eventually``
-        (default: the list again from its start).
-    """
-
-    queue: tuple[Status, ...]
-    eventually: Status | None
-
-    @classmethod
-    def parse(cls, rule: Any) -> Substitute:
-        if isinstance(rule, Substitute):
-            return rule
-        if isinstance(rule, str | Status):
-            status = as_status(rule)
-            return cls((status,), status)
-        if not isinstance(rule, Mapping):
-            raise ConfigError(f"a substitution is a status (SUCCESS, FAILURE, RUNNING), {{running: N, then: "
-                              f"STATUS}} or {{statuses: [...]}}, got {rule!r}")
-        keys = set(rule)
-        if keys <= {"running", "then"} and "running" in keys:
-            n = rule["running"]
-            if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-                raise ConfigError(f"a substitution's 'running' must be a number of ticks >= 0, got {n!r}")
-            then = as_status(rule.get("then", "SUCCESS"))
-            return cls((Status.RUNNING,) * n + (then,), then)
-        if keys <= {"statuses", "eventually"} and "statuses" in keys:
-            seq = rule["statuses"]
-            if not isinstance(seq, list | tuple) or not seq:
-                raise ConfigError(f"a substitution's 'statuses' must be a non-empty list, got {seq!r}")
-            eventually = as_status(rule["eventually"]) if rule.get("eventually") is not None else None
-            return cls(tuple(as_status(s) for s in seq), eventually)
-        raise ConfigError(f"a substitution mapping has 'running' (with 'then') or 'statuses' (with "
-                          f"'eventually'), got keys {sorted(map(str, keys))}")
-
-    def build(self, name: str) -> py_trees.behaviour.Behaviour:
-        return py_trees.behaviours.StatusQueue(name=name, queue=list(self.queue), eventually=self.eventually)
-
-    def describe(self) -> str:
-        if len(set(self.queue)) == 1 and self.eventually == self.queue[0]:
-            return self.eventually.name
-        return f"{[s.name for s in self.queue]} then {self.eventually.name if self.eventually else 'again'}"
-
-
-_RULES = "a mapping of node name -> test double"
-
-
-def _matches(pattern: str, node: TreeNode, path: str) -> bool:
-    return any(fnmatch.fnmatchcase(x, pattern) for x in (node.name, node.type.name, path))
-
-
-def substitute(tree: TreeNode, rules: Mapping[str, Any]) -> TreeNode:
-    """A copy of ``tree`` with every node that a rule matches replaced by that rule's :class:`Substitute`.
-
-    A rule's key is a pattern (``fnmatch``: ``*`` and ``?``) matched against a
-    node's name, its type and its path of names from the root
-    (``"Make the bed/Make the top side/Move to the top side"``); the first rule
-    that matches a node wins, and the node's children go with it.  A rule that
-    matches no node is an error (a misspelt name would otherwise test nothing),
-    and so is one whose nodes all went with a node another rule replaced.
-    """
-    if not isinstance(tree, TreeNode):
-        raise SetupError("substitute", misuse("tree", "a TreeNode (a loaded task file's .tree)", tree))
-    if not isinstance(rules, Mapping):
-        raise SetupError("substitute", misuse("rules", _RULES, rules))
-    parsed: dict[str, Substitute] = {}
-    for key, value in rules.items():
-        try:
-            parsed[str(key)] = Substitute.parse(value)
-        except ConfigError as exc:
-            raise SetupError("substitute", ConfigError(f"substitution {str(key)!r}: {exc}"), str(key)) from None
-    used: set[str] = set()
-    replaced_by: dict[str, str] = {}  # pattern -> the rule whose node it lay under
-
-    def shadowed(node: TreeNode, parents: tuple[str, ...], by: str) -> None:
-        for pattern in parsed:
-            if pattern != by and _matches(pattern, node, "/".join((*parents, node.name))):
-                replaced_by.setdefault(pattern, by)
-        for c in node.children:
-            shadowed(c, (*parents, node.name), by)
-
-    def visit(node: TreeNode, parents: tuple[str, ...]) -> TreeNode:
-        path = "/".join((*parents, node.name))
-        for pattern, sub in parsed.items():
-            if _matches(pattern, node, path):
-                used.add(pattern)
-                for c in node.children:
-                    shadowed(c, (*parents, node.name), pattern)
-                nt = NodeType(f"Substitute({node.type.name})", "behaviour",
-                              lambda name, params, keys, children, s=sub: s.build(name),
-                              doc=f"test double: {sub.describe()}")
-                return TreeNode(nt, node.name, {}, {}, [], node.file, node.line)
-        return replace(node, children=[visit(c, (*parents, node.name)) for c in node.children])
-
-    out = visit(tree, ())
-    for pattern in parsed:
-        if pattern in used:
-            continue
-        if pattern in replaced_by:
-            msg = (f"substitution {pattern!r} matches only nodes under a node that rule {replaced_by[pattern]!r} "
-                   "replaced")
-        else:
-            names = sorted({n.name for n in tree.walk()})
-            msg = f"substitution {pattern!r} matches no node of the tree (nodes: {', '.join(names)})"
-        raise SetupError("substitute", ConfigError(msg), pattern)
-    return out
-
 
 # --------------------------------------------------------------------------- ticking
 
@@ -399,7 +141,7 @@ def make_stub(script: Mapping[str, Any] | None = None, *, seed: int = 0, side: S
     script = check_script({} if script is None else script)
     seed = check_int(seed, "seed")
     side = check_side(side)
-    _check_folder(base, "base")
+    check_folder(base, "base")
     return _stub(script, seed, side, base)
 
 
@@ -621,7 +363,6 @@ def _task(source: str | Path) -> tuple[TaskFile, bool]:
         return load(Path("<yaml>"), text=text), True
     return load(Path(text)), False
 
-
 def load_tree(source: str | Path, *, driver: Manipulator | Mapping[str, Any] | None = None,
               strategy: str | PickPointStrategy | None = None, strategy_params: Mapping[str, Any] | None = None,
               seed: int = 0, substitutions: Mapping[str, Any] | None = None,
@@ -645,8 +386,24 @@ def load_tree(source: str | Path, *, driver: Manipulator | Mapping[str, Any] | N
         seed = check_int(seed, "seed")
     except ConfigError as exc:
         raise SetupError("seed", exc) from None
+    _check_setup(strategy, strategy_params, substitutions)
+    driver = _driver(task, driver, seed, files_base)
+    if not isinstance(strategy, PickPointStrategy):
+        strategy = _strategy(task, strategy, strategy_params, driver)
+    tree = substitute(task.tree, substitutions) if substitutions and task.tree is not None else None
+    try:
+        return TreeRun(task, driver, strategy, seed=seed, tree=tree)
+    except TreeError:
+        raise
+    except ConfigError as exc:  # a node refused the driver or strategy at setup
+        raise SetupError("tree", exc) from None
+
+
+def _check_setup(strategy: Any, strategy_params: Any, substitutions: Any) -> None:
+    """:func:`load_tree`'s ``substitutions``, ``strategy`` and ``strategy_params`` are of their kinds (a
+    :class:`SetupError` naming the step otherwise)."""
     if substitutions is not None and not isinstance(substitutions, Mapping):
-        raise SetupError("substitute", misuse("substitutions", _RULES, substitutions))
+        raise SetupError("substitute", misuse("substitutions", SUBSTITUTION_RULES, substitutions))
     if strategy is not None and not isinstance(strategy, str | PickPointStrategy):
         hint = f" ({strategy.__name__}())" if isinstance(strategy, type) else ""
         raise SetupError("strategy", misuse(
@@ -659,8 +416,13 @@ def load_tree(source: str | Path, *, driver: Manipulator | Mapping[str, Any] | N
         raise SetupError("strategy", ConfigError(
             f"strategy_params: only for a strategy given by name, got {given(dict(strategy_params))} with the "
             f"instance {type(strategy).__name__} (give its parameters when you build it)"))
+
+
+def _driver(task: TaskFile, driver: Any, seed: int, files_base: Any) -> Manipulator:
+    """:func:`load_tree`'s driver: the one given, or the stub with the task file's ``drivers: stub:``
+    parameters under the given script, reset with ``seed`` at the bottom side."""
     try:
-        _check_folder(files_base, "files_base")
+        check_folder(files_base, "files_base")
     except ConfigError as exc:
         raise SetupError("driver", exc) from None
     if driver is None or isinstance(driver, Mapping):
@@ -671,18 +433,17 @@ def load_tree(source: str | Path, *, driver: Manipulator | Mapping[str, Any] | N
             raise SetupError("driver", exc) from None
     if not isinstance(driver, Manipulator):
         raise SetupError("driver", misuse("driver", "a Manipulator or the stub's script (a mapping)", driver))
-    if not isinstance(strategy, PickPointStrategy):
-        name = strategy or task.run.strategy
-        params = dict(task.run.strategies.get(name, {})) if strategy is None else {}
-        params.update(strategy_params or {})
-        try:
-            strategy = make_strategy(name, params, bed=driver.bed, robot_reach=driver.reach_beyond_centre)
-        except ConfigError as exc:
-            raise SetupError("strategy", exc) from None
-    tree = substitute(task.tree, substitutions) if substitutions and task.tree is not None else None
+    return driver
+
+
+def _strategy(task: TaskFile, name: str | None, strategy_params: Mapping[str, Any] | None,
+              driver: Manipulator) -> PickPointStrategy:
+    """:func:`load_tree`'s strategy by ``name`` (default: the file's ``run: strategy`` with its parameters),
+    with ``strategy_params`` over them, for ``driver``'s bed and reach."""
+    chosen = name or task.run.strategy
+    params = dict(task.run.strategies.get(chosen, {})) if name is None else {}
+    params.update(strategy_params or {})
     try:
-        return TreeRun(task, driver, strategy, seed=seed, tree=tree)
-    except TreeError:
-        raise
-    except ConfigError as exc:  # a node refused the driver or strategy at setup
-        raise SetupError("tree", exc) from None
+        return make_strategy(chosen, params, bed=driver.bed, robot_reach=driver.reach_beyond_centre)
+    except ConfigError as exc:
+        raise SetupError("strategy", exc) from None

@@ -42,8 +42,9 @@ from py_trees.common import Status
 from ..run import FAILURE_KEY
 from ..trees import TreeError, YList, YMap, load_yaml
 from ..types import Side
+from .arguments import SetupError, as_status, misuse
 from .asserts import same
-from .harness import ACTIONS, SetupError, TreeRun, as_status, load_tree, misuse, still_running
+from .harness import ACTIONS, TreeRun, load_tree, still_running
 
 FIELDS = ("version", "name", "description", "tree", "strategy", "strategy_params", "seed", "max_ticks", "driver",
           "substitute", "expect")
