@@ -9,7 +9,7 @@ A scenario (``bedtask test TREE --scenario SCENARIO.yaml``)::
     strategy_params: {}
     seed: 0
     max_ticks: 2000
-    driver:                                   # the stub driver's script (drivers/stub.py)
+    driver:                                   # the stub driver's script (drivers/stub/)
       outcomes: [miss]
     substitute:                               # node -> test double (name, type or path; * and ? match)
       "Coverage at start": SUCCESS
