@@ -9,7 +9,7 @@ A scenario (``bedtask test TREE --scenario SCENARIO.yaml``)::
     strategy_params: {}
     seed: 0
     max_ticks: 2000
-    driver:                                   # the stub driver's script (drivers/stub.py)
+    driver:                                   # the stub driver's script (drivers/stub/)
       outcomes: [miss]
     substitute:                               # node -> test double (name, type or path; * and ? match)
       "Coverage at start": SUCCESS
@@ -42,8 +42,9 @@ from py_trees.common import Status
 from ..run import FAILURE_KEY
 from ..trees import TreeError, YList, YMap, load_yaml
 from ..types import Side
+from .arguments import SetupError, as_status, misuse
 from .asserts import same
-from .harness import ACTIONS, SetupError, TreeRun, as_status, load_tree, misuse, still_running
+from .harness import ACTIONS, TreeRun, load_tree, still_running
 
 FIELDS = ("version", "name", "description", "tree", "strategy", "strategy_params", "seed", "max_ticks", "driver",
           "substitute", "expect")
