@@ -1,0 +1,184 @@
+"""The report's section on the networks: ``bedtask evaluate``'s pixel errors, Harris corners, the ablations
+and the success network, beside the paper's."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+from . import paper
+from .document import NOT_RUN, Difference, Report
+from .formatting import ROBOT_NAME, interval, is_number, pct, pixels, sample_size, table
+from .plots import plot_size
+from .runs import relative_name
+from .stats import Estimate, counts_estimate, estimate, verdict
+
+
+def _read_per_image(path: Path) -> list[dict] | None:
+    if not path.is_file():
+        return None
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            return list(csv.DictReader(f))
+    except (OSError, csv.Error, UnicodeDecodeError):
+        return None
+
+
+def _float(x) -> float | None:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def _read_evaluation(rep: Report) -> tuple[Path, dict] | None:
+    """The evaluate folder and its ``evaluation.json``; None (said in the report) where there is none."""
+    rel = (rep.plan.get("learning") or {}).get("evaluate")
+    ev_dir = rep.out / rel if rel else None
+    ev_file = ev_dir / "evaluation.json" if ev_dir else None
+    if ev_file is None or not ev_file.is_file():
+        rep.add(f"The network evaluation was {NOT_RUN}"
+                + (f" (no `{relative_name(ev_file, rep.out)}`)" if ev_file is not None else "") + ".", "")
+        return None
+    try:
+        return ev_dir, json.loads(ev_file.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        rep.add(f"The network evaluation could not be read ({relative_name(ev_file, rep.out)}: {exc}).", "")
+        return None
+
+
+def section_learning(rep: Report) -> None:
+    """The networks' section: what was evaluated, the table of figures beside the paper's, the data-size
+    ablation."""
+    rep.add("## The networks (paper Sec. 3.2, 5.1, 5.2; Fig. 6, 7)", "")
+    found = _read_evaluation(rep)
+    if found is None:
+        return
+    ev_dir, ev = found
+    per = _read_per_image(ev_dir / "per_image.csv")
+    if (rep.plan.get("learning") or {}).get("evaluated") == "trained":
+        rep.add("The dataset of this reproduction is smaller than the shipped networks' and holds none of their "
+                "held-out rollouts, so the networks evaluated are a depth pair trained on it here, with the RGB "
+                "network's settings (`depth-train/`), on their own held-out rollouts.", "")
+    what = ev.get("frames", "held-out")
+    if ev.get("grasp_input", "depth") != "depth":
+        what += f" ({str(ev['grasp_input']).upper()} input)"
+    rep.add(f"`bedtask evaluate` on {ev.get('test_frames', '?')} {what} frames of {ev.get('test_rollouts', '?')} "
+            f"rollouts" + (f" (`{ev['command']}`)" if ev.get("command") else "") + ". Pixel errors are L2 at "
+                         "640 × 480, against the labels (the red mark seen in RGB), as the paper measures.", "")
+    g = (ev.get("grasp") or {}).get("all") or {}
+    rows = _grasp_rows(rep, ev, g, per) + _harris_rows(rep, g, per) + _frozen_rows(rep, ev) + _success_rows(ev)
+    rep.add(*table(["figure", "paper", "ours", "frames", "95 % CI", "verdict"], rows), "")
+    if per is not None:
+        rep.add(f"Intervals: bootstrap over the frames of `{relative_name(ev_dir / 'per_image.csv', rep.out)}`; "
+                "rates from their counts.", "")
+    _data_size(rep, ev.get("ablation_size"))
+
+
+def _grasp_rows(rep: Report, ev: dict, g: dict, per: list[dict] | None) -> list[list[str]]:
+    """The grasp network's pixel error against the paper's two figures, per robot, and against the truth."""
+    rows = []
+    ge = g.get("grasp_error_px") or {}
+    if per is not None:
+        err = estimate([_float(r.get("error_px")) for r in per])
+        ci, n = interval(err, 1), sample_size(err)
+    else:
+        err = Estimate(int(ge.get("n") or 0), 0, ge.get("mean"), ge.get("std"), median=ge.get("median"))
+        ci, n = "not available (no per_image.csv)", str(ge.get("n", "—"))
+    ours = pixels(ge.get("mean"), ge.get("std"), ge.get("median"))
+    for pv, label in ((paper.PIXEL_HELD_OUT, "grasp network, held-out error"),
+                      (paper.PIXEL_CONVERGED, "grasp network vs the converged validation error")):
+        v = verdict(err, pv.mean, pv.std, unit=" px")
+        rows.append([label, f"{pv.mean:.0f} px ({pv.where}; {pv.note})", ours, n, ci,
+                     rep.judge(v, "pixel_error", label, f"{pv.mean:.0f} px", ours)])
+    for robot in paper.ROBOTS:
+        gr = ((ev.get("grasp") or {}).get(robot) or {}).get("grasp_error_px")
+        if gr and gr.get("n"):
+            rr = [_float(r.get("error_px")) for r in per if r.get("robot") == robot] if per is not None else None
+            e = estimate(rr) if rr is not None else None
+            rows.append([f"… {ROBOT_NAME[robot]} frames", "—", pixels(gr.get("mean"), gr.get("std"),
+                                                                        gr.get("median")),
+                         str(gr.get("n")), interval(e, 1) if e is not None else "not available", "no paper figure"])
+    gt = g.get("grasp_error_vs_truth_px") or {}
+    if gt.get("n"):
+        rows.append(["… against the simulator's true corner", "—", pixels(gt.get("mean"), gt.get("std"),
+                                                                          gt.get("median")),
+                     str(gt.get("n")), "—", "no paper counterpart"])
+    return rows
+
+
+def _harris_rows(rep: Report, g: dict, per: list[dict] | None) -> list[list[str]]:
+    """Harris corners on the same frames: how often none is found, and the error when one is."""
+    rows = []
+    nc = g.get("harris_no_corner")
+    if isinstance(nc, str) and "/" in nc:
+        k, n_all = (int(x) for x in nc.split("/"))
+        e = counts_estimate(k, n_all)
+        pv = paper.HARRIS_NO_CORNER
+        v = verdict(e, pv.mean, pv.std, scale=100, unit=" pp")
+        rows.append(["Harris corners: no corner found", f"10 % ({pv.note}; {pv.where})", f"{pct(e.mean)} ({nc})",
+                     str(n_all), interval(e), rep.judge(v, "harris_no_corner", "Harris: images without a corner",
+                                                        "10 %", pct(e.mean))])
+    he = g.get("harris_error_px") or {}
+    if he.get("n"):
+        pv = paper.HARRIS_ERROR
+        if per is not None:
+            e = estimate([_float(r.get("harris_error_px")) for r in per if r.get("harris_status") == "found"])
+            ci = interval(e, 1)
+        else:
+            e = Estimate(int(he["n"]), 0, he.get("mean"), he.get("std"))
+            ci = "not available (no per_image.csv)"
+        ours_h = pixels(he.get("mean"), he.get("std"), he.get("median"))
+        rows.append(["Harris corners: error when found", f"175 px ({pv.where})", ours_h, str(he["n"]), ci,
+                     rep.judge(verdict(e, pv.mean, pv.std, unit=" px"), "harris_error", "Harris: error when found",
+                               "175 px", ours_h)])
+    return rows
+
+
+def _frozen_rows(rep: Report, ev: dict) -> list[list[str]]:
+    """The ablation of the frozen extractor against training everything, as the paper's error ratio."""
+    fz = ev.get("ablation_frozen")
+    if not (isinstance(fz, dict) and is_number((fz.get("frozen") or {}).get("error_px_mean"))
+            and is_number((fz.get("full") or {}).get("error_px_mean"))):
+        return []
+    f_err, u_err = fz["frozen"]["error_px_mean"], fz["full"]["error_px_mean"]
+    ratio = u_err / f_err if f_err > 0 else None
+    pv = paper.FULL_OVER_FROZEN
+    ours_f = f"{ratio:.2f} × ({u_err:.1f} / {f_err:.1f} px)" if ratio is not None else "—"
+    v = verdict(ratio, pv.mean, pv.std, digits=2, unit=" ×")
+    text = v.text
+    if ratio is not None and ratio < 1:  # the paper's direction reversed: training everything did better
+        text += "; training everything did better here, worse in the paper"
+        rep.diffs.append(Difference("frozen_full", "training everything over the frozen extractor, pixel error",
+                                    "about 2 × (worse)", ours_f, "the opposite direction", v.difference))
+    return [["training everything / extractor frozen (error ratio)", f"about 2 × ({pv.where})", ours_f,
+             f"{fz.get('steps', '?')} steps each", "not available (one training run each)", text]]
+
+
+def _success_rows(ev: dict) -> list[list[str]]:
+    """The success network's accuracy and error rates (the paper gives none)."""
+    s = (ev.get("success") or {}).get("all")
+    if not (isinstance(s, dict) and s.get("frames")):
+        return []
+    k = round(s["accuracy"] * s["frames"])
+    e = counts_estimate(k, s["frames"])
+    return [["success network accuracy", "not given", f"{pct(s['accuracy'])} (false 'covered' "
+             f"{pct(s.get('false_covered_rate'))}, missed {pct(s.get('missed_covered_rate'))})",
+             str(s["frames"]), interval(e), paper.SUCCESS_NOTE]]
+
+
+def _data_size(rep: Report, size) -> None:
+    """The data-size ablation (the paper's Fig. 7): a table and its plot."""
+    rep.add("### Training-set size (Fig. 7)", "")
+    if isinstance(size, list) and size:
+        srows = [[str(r.get("fraction")), str(r.get("rollouts")), str(r.get("frames")),
+                  pixels(r.get("error_px_mean"), r.get("error_px_std"))] for r in size]
+        rep.add(*table(["fraction of the training rollouts", "rollouts", "frames", "held-out error"], srows), "",
+                f"The paper: {paper.DATA_SIZE_NOTE}. Ours can be compared by its shape only.", "")
+        plot_size(rep.images / "data_size.png", size)
+        rep.add(rep.image("data_size.png", "Held-out pixel error against the fraction of the training set"), "")
+    else:
+        rep.add(f"The data-size ablation was {NOT_RUN} (`bedtask evaluate` ran without it).", "")
