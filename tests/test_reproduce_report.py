@@ -377,3 +377,21 @@ def test_every_cause_names_a_source_that_exists():
         if "/" in c.source:
             assert (ROOT / c.source).is_file(), c.source
     assert paper.causes_for("coverage:oracle") and paper.causes_for("timing:grasp")[0].kind == "by construction"
+
+
+def test_the_report_writes_its_figures_and_opens_with_the_headline(made):
+    """Every figure the pages include comes from the figures file the report writes beside itself; the report's
+    first screen is the headline table made from the same figures."""
+    from bedtask.reproduce.figures import headline_table
+
+    out, doc, _, md = made
+    saved = json.loads((doc.parent / "figures" / "reproduction.json").read_text(encoding="utf-8"))
+    assert saved["meta"]["made_by"] == "the report of `bedtask reproduce --out OUT --rollouts 6`"
+    figs = saved["figures"]
+    learned = figs["coverage.hsr.learned.net"]
+    assert f"**{learned['text']}** {learned['ci']}" in _row(md, "| HSR | learned | net |")
+    assert f"Wall time per rollout, all runs: {figs['wall_per_rollout']['text']} over" in md
+    head = md[:md.index("## How it was made")]
+    table = headline_table(figs)
+    assert "\n".join(table) in head and len(head.splitlines()) <= 30
+    assert any(line.startswith("| HSR, learned | 93 ± 7 % (n 24) |") for line in table)

@@ -17,9 +17,9 @@ from ..fileio import OutputError, why
 HELP = "rerun the paper's experiments in simulation and write the report beside the paper's numbers"
 DESCRIPTION = ("Run the paper's experiments (main result on the HSR and the Fetch, transfer to other blankets, "
                "the RGB-trained network, the pick-point error and its ablations, the timing table) into OUT, "
-               "then write the report (docs/reproduction.md by default) with the paper's number beside each of "
-               "ours, 95 % bootstrap intervals and a verdict.  Seeded and resumable: run the same command again "
-               "and it goes on where it stopped, rerunning nothing already done.")
+               "then write the report (docs/reference/reproduction.md by default, its figures in figures/ beside it) "
+               "with the paper's number beside each of ours, 95 % bootstrap intervals and a verdict.  Seeded and "
+               "resumable: run the same command again and it goes on where it stopped, rerunning nothing already done.")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -27,9 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--out", default="runs/reproduce", metavar="DIR",
                    help="where the experiments' runs, dataset and networks go (default: runs/reproduce)")
-    p.add_argument("--report", default="docs/reproduction.md", metavar="FILE",
-                   help="the report to write (default: docs/reproduction.md; its plots go to images/reproduction/ "
-                        "beside it)")
+    p.add_argument("--report", default="docs/reference/reproduction.md", metavar="FILE",
+                   help="the report to write (default: docs/reference/reproduction.md; its plots go to "
+                        "images/reproduction/ and its figures to figures/ beside it)")
     p.add_argument("--experiments", default=",".join(EXPERIMENTS), metavar="LIST",
                    help=f"comma-separated, some of: {', '.join(EXPERIMENTS)} (default: all)")
     p.add_argument("--quick", action="store_true",

@@ -59,17 +59,20 @@ def section_method(rep: Report) -> None:
         rep.add("Learning: " + "; ".join(bits) + ".", "")
     wall = plan.get("wall_s") or {}
     if wall:
+        for k, v in wall.items():
+            rep.figure(f"wall.{k}", duration(v))
+        rep.figure("wall.total", duration(sum(v for v in wall.values() if is_number(v))))
         rep.add(*table(["stage", "wall time"], [[str(k), duration(v)] for k, v in wall.items()]
                         + [["total", duration(sum(v for v in wall.values() if is_number(v)))]]), "")
     bad = sum(r.bad_lines for r in rep.runs.values())
     rep.add("- **The oracle stands in for the paper's human supervisor**: it picks the simulator's true nearest "
-            f"free corner ({rep.link('docs/strategies.md')}); the paper's human clicked on the depth image.",
+            f"free corner ({rep.link('docs/reference/strategies.md')}); the paper's human clicked on the depth image.",
             "- `net` runs decide whether a side is covered with the success network, as the paper did for every "
             "method; `image` runs with the top-down image check (a side passes at 90 %).",
             "- The same seed tosses the same blanket for every strategy and both robots, so runs on the same "
             "seeds are compared pair by pair as well.",
             "- Coverage is the paper's top-down image metric; it agrees with the simulator's cloth mesh to within "
-            f"2 percentage points ({rep.link('docs/simulation.md')}).",
+            f"2 percentage points ({rep.link('docs/reference/simulation.md')}).",
             "- What the rollouts did (`results.jsonl`) is the same on any machine and with any number of workers, "
             "except that learned runs vary slightly with the CPU (about ±1–2 pp). Robot time is simulated; wall "
             "times (`timing.jsonl`, the tick log) are this machine's.",
@@ -115,12 +118,16 @@ def section_main(rep: Report) -> dict:
                 plotted[(r, m, c)] = (start, end)
                 v = verdict(end, pv.mean, pv.std, scale=100, unit=" pp")
                 text = rep.judge(v, f"coverage:{m}", f"{label}: end coverage", paper_value(pv), mean_std(end))
+                rep.figure(f"coverage.{r}.{m}.{c}", mean_std(end), ci=interval(end), n=end.n, start=mean_std(start),
+                           paper=paper_value(pv), verdict=text)
                 rows.append([ROBOT_NAME[r], method_name(m), c, sample_size(end), mean_std(start),
                              f"**{mean_std(end)}** {interval(end)}", paper_value(pv), text])
                 g = estimate(run.values("grasps"))
                 gvd = verdict(g, gv.mean, gv.std, digits=1)
                 gtext = rep.judge(gvd, f"grasps:{m}", f"{label}: grasps per rollout", paper_value(gv, 1, "", 1),
                                   mean_std(g, 1, "", 1))
+                rep.figure(f"grasps.{r}.{m}.{c}", mean_std(g, 1, "", 1), ci=interval(g, 1, 1), n=g.n,
+                           paper=paper_value(gv, 1, "", 1), verdict=gtext)
                 grows.append([ROBOT_NAME[r], method_name(m), c, str(g.n),
                               f"{mean_std(g, 1, '', 1)} {interval(g, 1, 1)}", paper_value(gv, 1, "", 1), gtext])
     start_note = f"The start coverage has no paper figure: {paper.COVERAGE_START_NOTE}."
@@ -198,9 +205,11 @@ def section_transfer(rep: Report) -> dict:
         e = estimate(run.values("coverage_end"))
         plotted[("depth", b)] = e
         v = verdict(e, pv.mean, pv.std, scale=100, unit=" pp")
+        text = rep.judge(v, f"transfer:{b}", f"depth network on the {paper.BLANKET_NAME[b]} blanket",
+                         paper_value(pv), mean_std(e))
+        rep.figure(f"transfer.{b}", mean_std(e), ci=interval(e), n=e.n, paper=paper_value(pv), verdict=text)
         rows.append([paper.BLANKET_NAME[b], sample_size(e), f"**{mean_std(e)}** {interval(e)}", paper_value(pv),
-                     rep.judge(v, f"transfer:{b}", f"depth network on the {paper.BLANKET_NAME[b]} blanket",
-                               paper_value(pv), mean_std(e))])
+                     text])
     rep.add(*table(["blanket", "rollouts", "end coverage (95 % CI)", "paper", "verdict"], rows), "")
     mrows = []
     for (a, b), pv in paper.TRANSFER_MANN_WHITNEY.items():
@@ -286,6 +295,7 @@ def _rgb_table(rep: Report, depth_runs: dict, plotted: dict) -> None:
         if pv is not None:
             text = rep.judge(verdict(e, pv.mean, pv.std, scale=100, unit=" pp"), f"rgb:{b}",
                              f"RGB network on the {paper.BLANKET_NAME[b]} blanket", paper_value(pv), mean_std(e))
+        rep.figure(f"rgb.{b}", mean_std(e), ci=interval(e), n=e.n, paper=paper_value(pv), verdict=text)
         vs = "—"
         if b in depth_runs:
             mw = mann_whitney(depth_runs[b].values("coverage_end"), run.values("coverage_end"))

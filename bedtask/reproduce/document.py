@@ -37,6 +37,7 @@ class Report:
     diffs: list[Difference] = field(default_factory=list)
     judged: int = 0
     within: int = 0
+    figures: dict[str, dict] = field(default_factory=dict)
 
     def add(self, *lines: str) -> None:
         self.lines.extend(lines)
@@ -48,6 +49,11 @@ class Report:
     def missing(self, key: str) -> str:
         r = self.runs.get(key)
         return NOT_RUN if r is None else f"planned, but {r.problem}"
+
+    def figure(self, name: str, text: str, **fields) -> None:
+        """Keep figure ``name`` (its text as the report writes it, and its other fields) for the figures file
+        that pages include (:mod:`.figures`)."""
+        self.figures[name] = {"text": text, **fields}
 
     def judge(self, v: Verdict, topic: str, label: str, theirs: str, ours: str) -> str:
         if v.difference is not None:

@@ -66,11 +66,15 @@ def section_learning(rep: Report) -> None:
     what = ev.get("frames", "held-out")
     if ev.get("grasp_input", "depth") != "depth":
         what += f" ({str(ev['grasp_input']).upper()} input)"
+    g = (ev.get("grasp") or {}).get("all") or {}
+    labelled = (g.get("grasp_error_px") or {}).get("n")
     rep.add(f"`bedtask evaluate` on {ev.get('test_frames', '?')} {what} frames of {ev.get('test_rollouts', '?')} "
             f"rollouts" + (f" (`{ev['command']}`)" if ev.get("command") else "") + ". Pixel errors are L2 at "
-                         "640 × 480, against the labels (the red mark seen in RGB), as the paper measures.", "")
-    g = (ev.get("grasp") or {}).get("all") or {}
-    rows = _grasp_rows(rep, ev, g, per) + _harris_rows(rep, g, per) + _frozen_rows(rep, ev) + _success_rows(ev)
+                         "640 × 480, against the labels (the red mark seen in RGB), as the paper measures"
+            + (f": the grasp network's and Harris's figures are on the {labelled} frames with a label, the success "
+               "network's on all of them" if labelled and labelled != ev.get("test_frames") else "") + ".", "")
+    rep.figure("test_frames", str(ev.get("test_frames", "?")))
+    rows = _grasp_rows(rep, ev, g, per) + _harris_rows(rep, g, per) + _frozen_rows(rep, ev) + _success_rows(rep, ev)
     rep.add(*table(["figure", "paper", "ours", "frames", "95 % CI", "verdict"], rows), "")
     if per is not None:
         rep.add(f"Intervals: bootstrap over the frames of `{relative_name(ev_dir / 'per_image.csv', rep.out)}`; "
@@ -89,11 +93,14 @@ def _grasp_rows(rep: Report, ev: dict, g: dict, per: list[dict] | None) -> list[
         err = Estimate(int(ge.get("n") or 0), 0, ge.get("mean"), ge.get("std"), median=ge.get("median"))
         ci, n = "not available (no per_image.csv)", str(ge.get("n", "—"))
     ours = pixels(ge.get("mean"), ge.get("std"), ge.get("median"))
+    rep.figure("grasp_frames", n)
     for pv, label in ((paper.PIXEL_HELD_OUT, "grasp network, held-out error"),
                       (paper.PIXEL_CONVERGED, "grasp network vs the converged validation error")):
         v = verdict(err, pv.mean, pv.std, unit=" px")
-        rows.append([label, f"{pv.mean:.0f} px ({pv.where}; {pv.note})", ours, n, ci,
-                     rep.judge(v, "pixel_error", label, f"{pv.mean:.0f} px", ours)])
+        text = rep.judge(v, "pixel_error", label, f"{pv.mean:.0f} px", ours)
+        rows.append([label, f"{pv.mean:.0f} px ({pv.where}; {pv.note})", ours, n, ci, text])
+        name = "pixel_error" if pv is paper.PIXEL_HELD_OUT else "pixel_error_converged"
+        rep.figure(name, ours, n=n, ci=ci, paper=f"{pv.mean:.0f} px", verdict=text)
     for robot in paper.ROBOTS:
         gr = ((ev.get("grasp") or {}).get(robot) or {}).get("grasp_error_px")
         if gr and gr.get("n"):
@@ -119,9 +126,10 @@ def _harris_rows(rep: Report, g: dict, per: list[dict] | None) -> list[list[str]
         e = counts_estimate(k, n_all)
         pv = paper.HARRIS_NO_CORNER
         v = verdict(e, pv.mean, pv.std, scale=100, unit=" pp")
+        text = rep.judge(v, "harris_no_corner", "Harris: images without a corner", "10 %", pct(e.mean))
+        rep.figure("harris_no_corner", f"{pct(e.mean)} ({nc})", n=n_all, ci=interval(e), paper="10 %", verdict=text)
         rows.append(["Harris corners: no corner found", f"10 % ({pv.note}; {pv.where})", f"{pct(e.mean)} ({nc})",
-                     str(n_all), interval(e), rep.judge(v, "harris_no_corner", "Harris: images without a corner",
-                                                        "10 %", pct(e.mean))])
+                     str(n_all), interval(e), text])
     he = g.get("harris_error_px") or {}
     if he.get("n"):
         pv = paper.HARRIS_ERROR
@@ -132,9 +140,10 @@ def _harris_rows(rep: Report, g: dict, per: list[dict] | None) -> list[list[str]
             e = Estimate(int(he["n"]), 0, he.get("mean"), he.get("std"))
             ci = "not available (no per_image.csv)"
         ours_h = pixels(he.get("mean"), he.get("std"), he.get("median"))
-        rows.append(["Harris corners: error when found", f"175 px ({pv.where})", ours_h, str(he["n"]), ci,
-                     rep.judge(verdict(e, pv.mean, pv.std, unit=" px"), "harris_error", "Harris: error when found",
-                               "175 px", ours_h)])
+        text = rep.judge(verdict(e, pv.mean, pv.std, unit=" px"), "harris_error", "Harris: error when found",
+                         "175 px", ours_h)
+        rep.figure("harris_error", ours_h, n=he["n"], ci=ci, paper="175 px", verdict=text)
+        rows.append(["Harris corners: error when found", f"175 px ({pv.where})", ours_h, str(he["n"]), ci, text])
     return rows
 
 
@@ -158,13 +167,15 @@ def _frozen_rows(rep: Report, ev: dict) -> list[list[str]]:
              f"{fz.get('steps', '?')} steps each", "not available (one training run each)", text]]
 
 
-def _success_rows(ev: dict) -> list[list[str]]:
+def _success_rows(rep: Report, ev: dict) -> list[list[str]]:
     """The success network's accuracy and error rates (the paper gives none)."""
     s = (ev.get("success") or {}).get("all")
     if not (isinstance(s, dict) and s.get("frames")):
         return []
     k = round(s["accuracy"] * s["frames"])
     e = counts_estimate(k, s["frames"])
+    rep.figure("success_accuracy", pct(s["accuracy"]), n=s["frames"], ci=interval(e),
+               false_covered=pct(s.get("false_covered_rate")), missed=pct(s.get("missed_covered_rate")))
     return [["success network accuracy", "not given", f"{pct(s['accuracy'])} (false 'covered' "
              f"{pct(s.get('false_covered_rate'))}, missed {pct(s.get('missed_covered_rate'))})",
              str(s["frames"]), interval(e), paper.SUCCESS_NOTE]]

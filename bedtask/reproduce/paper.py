@@ -139,18 +139,18 @@ class Cause:
 CAUSES: tuple[Cause, ...] = (
     Cause(("coverage:oracle",),
           "about 30 % of the oracle's attempts find the nearest corner folded under, and a diagonal fold often "
-          "survives the first side's pull", "docs/comparison.md"),
+          "survives the first side's pull", "docs/reference/comparison.md"),
     Cause(("coverage:analytic",),
           "why the highest point loses to the oracle here (measured against the oracle, not against the real "
           "robots): it is usually the middle of a fold, and pulling it draws the blanket taut against its "
-          "pinned head, so 90 % of its HSR pulls stop early (26 % of the oracle's)", "docs/comparison.md",
+          "pinned head, so 90 % of its HSR pulls stop early (26 % of the oracle's)", "docs/reference/comparison.md",
           kind="context"),
     Cause(("coverage:learned", "transfer", "rgb"),
           "learned runs vary with the CPU: the same 20-seed learned HSR run gave 84.3, 84.5 and 86.1 % on three "
-          "machines", "docs/simulation.md", bound=0.02),
+          "machines", "docs/reference/simulation.md", bound=0.02),
     Cause(("coverage:learned",),
           "not the grasp network's pixel error: every network recipe tried ended within about 2 percentage "
-          "points of task coverage on 20 seeds, from 60 px to 20 px held-out error", "docs/history.md",
+          "points of task coverage on 20 seeds, from 60 px to 20 px held-out error", "docs/reference/history.md",
           kind="context"),
     Cause(("coverage:oracle", "grasps:oracle", "mann_whitney:learned-oracle"),
           "the oracle is not a person: it picks the simulator's true nearest free corner (the nearest visible "
@@ -158,44 +158,45 @@ CAUSES: tuple[Cause, ...] = (
           "reach)", "bedtask/pickpoints/oracle.py", kind="context"),
     Cause(("coverage", "mann_whitney"),
           "the cloth model matters: before the simulation's calibration (a stiff pinch, fabric-on-fabric "
-          "friction) the oracle led the highest point by 7.0 ± 2.9 pp on the HSR, after it by 13.6 ± 4.7 pp",
-          "docs/history.md", kind="context"),
+          "friction) the oracle led the highest point by 7.0 ± 2.9 pp on the HSR, after it by 13.4 ± 4.7 pp",
+          "docs/reference/history.md", kind="context"),
     Cause(("grasps",),
           "the number of grasps follows the coverage check: the image check passes a side at 90 % of its "
-          "top-down coverage; the success network misses 10.4 % of covered frames and calls 4.4 % of uncovered "
-          "ones covered", "docs/learning.md", kind="context"),
+          "top-down coverage; the success network misses some covered frames and calls some uncovered ones "
+          "covered (its rates: the success network's row of the networks' table)", "docs/reference/learning.md",
+          kind="context"),
     Cause(("mann_whitney", "transfer_mw"),
           "a p-value depends on the number of rollouts: the paper had 24 per HSR method (15-19 on the Fetch)",
           "the paper, Sec. 5.3.2", kind="context"),
     Cause(("transfer", "rgb"),
           "the simulated Y&B and teal blankets are presets (Y&B thinner and lighter, teal stiffer and less "
           "elastic) following the paper's description, not measurements of the real blankets",
-          "docs/simulation.md", kind="context"),
+          "docs/reference/simulation.md", kind="context"),
     Cause(("transfer:teal", "rgb:teal"),
           "the teal blanket's white sheet underneath is modelled in its look only (its underside and edge render "
           "off-white, as the sheet the paper's RGB network picked along), not as a second cloth",
-          "docs/simulation.md", kind="context"),
+          "docs/reference/simulation.md", kind="context"),
     Cause(("pixel_error", "frozen_full", "forward"),
           "the grasp network is not the paper's: a 388 k-parameter extractor pre-trained on synthetic depth "
           "scenes (no YOLO weights are downloaded) with five heatmap heads, not YOLO's 32 M frozen parameters "
-          "with a regression head", "docs/learning-extractor.md", kind="context"),
+          "with a regression head", "docs/reference/learning-extractor.md", kind="context"),
     Cause(("pixel_error",),
           "labels come from the simulated red mark seen in RGB, median 8.2 px (mean 21.2 ± 54.7 px) from the "
           "simulator's true corner; a few wrong-corner picks set the mean (7 % of frames over 50 px)",
-          "docs/learning.md", kind="context"),
+          "docs/reference/learning.md", kind="context"),
     Cause(("pixel_error",),
           "the held-out frames are rollouts of the training collection; on rollouts collected apart (new seeds) "
-          "the shipped network's error is about 29 px", "docs/history.md", kind="context"),
+          "the shipped network's error is about 29 px", "docs/reference/history.md", kind="context"),
     Cause(("harris_error",),
-          "simulated corners are sharper in depth than real ones: Harris does far better here (about 117 px "
-          "against 175 px)", "docs/comparison.md"),
+          "simulated corners are sharper in depth than real ones, so Harris does far better here than on the "
+          "paper's real images", "docs/reference/comparison.md"),
     Cause(("harris_no_corner",),
           "the harris strategy fills no-return pixels and drops corners weaker than an ideal 2 cm depth step "
-          "(its defaults), beyond the paper's OpenCV settings", "docs/strategies.md", kind="context"),
+          "(its defaults), beyond the paper's OpenCV settings", "docs/reference/strategies.md", kind="context"),
     Cause(("frozen_full",),
           "here fine-tuning the whole grasp network lowers the held-out error (31.8 to about 20 px), and the "
           "extractor was pre-trained on depth-like images, while the paper's YOLO was trained on RGB",
-          "docs/learning.md", kind="context"),
+          "docs/reference/learning.md", kind="context"),
     Cause(("timing:move", "timing:grasp"),
           "the simulated robots draw each move between the sides and each grasp-pull's robot time from a "
           "log-normal with the paper's Table 1 mean and std: agreement checks the bookkeeping, not a robot",
@@ -205,9 +206,9 @@ CAUSES: tuple[Cause, ...] = (
           "slip what was done until it, so failed grasps shorten the mean", "drivers/sim/robots.py",
           kind="by construction"),
     Cause(("forward",),
-          "a different network on a different machine: this one takes a median 11.5 ms on one CPU core (14.9 ms "
-          "inside a run, preprocessing of the 640 × 480 image included); the paper's YOLO ran on a Titan Xp",
-          "docs/performance.md"),
+          "a different network on a different machine: this one runs on one CPU core, in double precision "
+          "(its time alone and inside a run: the performance page); the paper's YOLO ran on a Titan Xp",
+          "docs/reference/performance.md"),
 )
 
 

@@ -1,7 +1,7 @@
 """The reproduction report: what ``bedtask reproduce`` left in its output folder, beside the paper's numbers.
 
 :func:`write_report` reads ``OUT/plan.json``, every run folder it names (:mod:`.runs`) and the ``bedtask
-evaluate`` folder, and writes one Markdown page (normally ``docs/reproduction.md``) with PNG plots beside it
+evaluate`` folder, and writes one Markdown page (normally ``docs/reference/reproduction.md``) with PNG plots beside it
 (:mod:`.plots`).  Each figure: the paper's number, ours, the number of rollouts or frames, a 95 % bootstrap
 interval and a verdict (:mod:`.stats`); where ours differs beyond the paper's spread, the measured cause from
 :data:`.paper.CAUSES`, or "cause unknown" (:mod:`.differences`).
@@ -17,6 +17,7 @@ from ..fileio import OutputError, why, write_atomic
 from .coverage_sections import section_main, section_method, section_transfer
 from .differences import section_differences
 from .document import NOT_RUN, Report
+from .figures import headline_table, write_figures
 from .learning_section import section_learning
 from .phases import record_phases, tick_phases
 from .runs import load_run
@@ -45,6 +46,12 @@ def write_report(out: Path, doc: Path, images: Path) -> str:
         raise OutputError(f"cannot write the report {doc} or its plots in {images}: {why(exc)}") from None
 
 
+def figures_path(doc: Path) -> Path:
+    """Where the report at ``doc`` keeps its figures: ``figures/<its name>.json`` beside it (for
+    ``docs/reference/reproduction.md``, the ``docs/reference/figures/reproduction.json`` that pages include)."""
+    return doc.parent / "figures" / f"{doc.stem}.json"
+
+
 def _write_report(out: Path, doc: Path, images: Path, plan: dict, runs: dict) -> str:
     doc.parent.mkdir(parents=True, exist_ok=True)
     images.mkdir(parents=True, exist_ok=True)
@@ -62,10 +69,19 @@ def _write_report(out: Path, doc: Path, images: Path, plan: dict, runs: dict) ->
     if rep.judged or rep.diffs:
         tests = sum(1 for d in rep.diffs if d.topic.startswith(("mann_whitney", "transfer_mw")))
         other = len(rep.diffs) - tests - (rep.judged - rep.within)
-        head += [f"**{rep.within} of {rep.judged} figures compared agree with the paper**; {rep.judged - rep.within} "
+        agree = f"{rep.within} of {rep.judged}"
+        rep.figure("agree", agree, differ=rep.judged - rep.within, tests=tests)
+        head += [f"**{agree} figures compared agree with the paper**; {rep.judged - rep.within} "
                  f"differ" + (f", {other} other(s) in direction" if other else "")
                  + (f", and {tests} significance test(s) reach another conclusion" if tests else "")
                  + " (see [the last section](#where-ours-differs-from-the-paper)).", ""]
+    headline = headline_table(rep.figures)
+    if headline:
+        head += [*headline, "", "The sections below give every figure, how it was measured and where ours differs.",
+                 ""]
     text = "\n".join(head + rep.lines).rstrip() + "\n"
+    write_figures(figures_path(doc), rep.figures,
+                  {"made_by": f"the report of `{plan.get('command') or 'bedtask reproduce'}`",
+                   "size": plan.get("size"), "seed": plan.get("seed")})
     write_atomic(doc, text)
     return text

@@ -2,7 +2,7 @@
 project's paired test on the same seeds, and the verdict against a paper's figure.
 
 * :func:`estimate`: mean, standard deviation and a 95 % **percentile** bootstrap interval of the mean
-  (:func:`scipy.stats.bootstrap`, 10 000 resamples, seeded), the interval ``docs/comparison.md`` draws.
+  (:func:`scipy.stats.bootstrap`, 10 000 resamples, seeded), the interval ``docs/reference/comparison.md`` draws.
   ``None`` values (an unmeasured coverage) are left out and counted.
 * :func:`mann_whitney`: the two-sided Mann-Whitney U test the paper used (:func:`scipy.stats.mannwhitneyu`).
 * :func:`paired_test`: the paired comparison ``experiments/paired_differences.py`` makes of two runs on the

@@ -50,6 +50,7 @@ def section_timing(rep: Report) -> None:
             walls += [t.get("wall_time") for t in run.timing_rows()]
     w = estimate(walls)
     if w.n:
+        rep.figure("wall_per_rollout", mean_std(w, 1, " s", 1), n=w.n)
         rep.add(f"Wall time per rollout, all runs: {mean_std(w, 1, ' s', 1)} over {w.n} rollouts.", "")
 
 
@@ -73,6 +74,8 @@ def _phase_rows(rep: Report, robot: str, runs: list[Run]) -> tuple[list[list[str
         v = verdict(e, pv.mean, pv.std, unit=" s")
         theirs, ours = paper_value(pv, 1, " s", 0), mean_std(e, 1, " s", 1)
         text = rep.judge(v, f"timing:{ph}", f"{ROBOT_NAME[robot]} {paper.PHASES[ph]} (robot time)", theirs, ours)
+        rep.figure(f"timing.{robot}.{ph}", ours, n=e.n, ci=interval(e, 1, 1), paper=theirs, verdict=text,
+                   wall=mean_std(w, 1, " s", 2))
         rows.append([ROBOT_NAME[robot], paper.PHASES[ph], theirs, ours, str(e.n), interval(e, 1, 1), text,
                      mean_std(w, 1, " s", 2) + (f" (n {w.n})" if w.n else "")])
     return rows, no_wall
