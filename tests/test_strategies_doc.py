@@ -1,4 +1,4 @@
-"""The worked example of docs/strategies.md runs as written."""
+"""The worked example of docs/reference/strategies.md runs as written."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pickpoint_scenes import render
 from bedtask.pickpoints import STRATEGIES
 from bedtask.types import Side
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "strategies.md"
+DOC = Path(__file__).resolve().parents[1] / "docs" / "reference" / "strategies.md"
 
 
 def test_the_worked_example_registers_a_working_strategy():

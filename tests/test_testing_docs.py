@@ -1,5 +1,5 @@
-"""docs/testing.md's examples run as written: its Python blocks as a user's test files in a folder of their own
-(outside the project), its scenario and its `bedtask test` command."""
+"""docs/reference/testing.md's examples run as written: its Python blocks as a user's test files in a folder of
+their own (outside the project), its scenario and its `bedtask test` command."""
 
 import os
 import re
@@ -14,7 +14,7 @@ from bedtask.cli import main
 from bedtask.testing import run_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
-DOC = ROOT / "docs" / "testing.md"
+DOC = ROOT / "docs" / "reference" / "testing.md"
 
 
 def _blocks(lang: str) -> list[str]:
