@@ -200,14 +200,15 @@ def _runnable(cmd: list[str]) -> bool:
     """Whether the path's test runs ``cmd`` (else it is only parsed, above)."""
     exe, args = Path(cmd[0]).name, cmd[1:]
     if exe == "bedtask":
-        if not args or args[0] in ONLY_PARSED or any(a.startswith(("runs/", "data/")) for a in args):
+        if not args or args[0] in ONLY_PARSED or any(("runs/" in a or "data/" in a) for a in args):
             return False
         if args[0] == "run":  # tiny runs only; no robot over ROS, no person to click
             return ("--rollouts" in args and args[args.index("--rollouts") + 1] == "1" and "--dry-run" not in args
                     and not {"hsr", "fetch", "human"} & set(args))
         return True
-    if exe.startswith("python") and args[:2] == ["-m", "pytest"]:
-        return not any(a.startswith("tests") for a in args) and "not slow" not in args  # not the project's suite
+    if exe.startswith("python") and args[:2] == ["-m", "pytest"]:  # the reader's tests, not the project's suite
+        paths = [a for a in args[2:] if not a.startswith("-") and a != "not slow"]
+        return bool(paths) and not any(a.startswith("tests") for a in paths)
     return exe == "pip" and args[:2] == ["install", "-e"]
 
 
@@ -273,6 +274,8 @@ def test_the_newcomer_path_runs(page, tmp_path):
         if m.group(1) not in ("bash", "sh"):
             continue
         for raw in m.group(2).replace("\\\n", " ").splitlines():
+            if "scripts/setup.sh" in raw:
+                continue  # the set-up installs system packages: this checkout is set up already
             for cmd in _commands(raw):
                 if not _runnable(cmd):
                     continue
@@ -292,4 +295,12 @@ def test_the_newcomer_path_runs(page, tmp_path):
                            env={k: v for k, v in env.items() if not k.startswith("PYTEST")}, capture_output=True,
                            text=True, timeout=600)
         assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
-    assert ran or tests or page.name in ("robots.md",), f"{page.name}: nothing on it was run"
+    # README's commands are the set-up's (its Python runs in test_python_example_runs); robots.md's need ROS
+    assert ran or tests or page.name in ("README.md", "robots.md"), f"{page.name}: nothing on it was run"
+
+
+def test_the_citation_names_the_packages_version():
+    import bedtask
+
+    text = (ROOT / "CITATION.cff").read_text(encoding="utf-8")
+    assert re.search(r"^version: (\S+)$", text, re.M).group(1) == bedtask.__version__

@@ -196,6 +196,6 @@ def test_every_node_type_is_documented():
         assert nt.summary(), name
         for pname, p in nt.params.items():
             assert p.doc, f"{name}.{pname}"
-    doc = (ROOT / "docs" / "yaml-format.md").read_text()
+    doc = (ROOT / "docs" / "reference" / "parameters.md").read_text()
     for name in NODE_TYPES.names():
-        assert f"`{name}`" in doc, f"{name} is missing from docs/yaml-format.md"
+        assert f"`{name}`" in doc, f"{name} is missing from docs/reference/parameters.md"
