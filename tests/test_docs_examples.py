@@ -125,7 +125,9 @@ def test_bedtask_command_parses(args):
     assert ns.command is not None
 
 
-QUICK_CLI = [p for p in CLI if p.values[0] and (p.values[0][0] in QUICK or "--help" in p.values[0])]
+QUICK_CLI = [p for p in CLI if p.values[0] and (p.values[0][0] in QUICK or "--help" in p.values[0])
+             # a file the reader writes on the newcomer path (its test runs the command there)
+             and not any(a.endswith(".yaml") and not _expand([a])[0].startswith("trees") for a in p.values[0])]
 
 
 @pytest.mark.slow
