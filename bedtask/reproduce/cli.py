@@ -119,12 +119,12 @@ def _split(option: str, text: str) -> list[str]:
 def _check_options(option: str, argv: list[str]) -> None:
     """Refuse options of ``option`` that the ``bedtask`` command ``argv[0]`` would refuse (after hours of
     stages): an unknown option, a value of the wrong type."""
-    from ..cli import build_parser as _parser
+    from ..cli import build_parser
 
     err = io.StringIO()
     try:
         with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-            _parser().parse_args(argv)
+            build_parser().parse_args(argv)
     except SystemExit:
         said = [re.sub(r"\s*\(see [^()]* --help\)$", "", ln.split("error: ", 1)[1])
                 for ln in err.getvalue().splitlines() if "error: " in ln]
