@@ -36,8 +36,8 @@ from .coverage import SHEET_HSV, image_coverage
 from .errors import ConfigError
 from .geometry import half_top_corners, project
 from .nodespec import Param, described, params_problem, what_is
-from .pickpoints._common import check_int, integer
 from .pickpoints.base import depth_problem
+from .pickpoints.params import check_int, integer
 from .registry import Registry
 from .types import BedGeometry, Observation, Side
 

@@ -36,8 +36,9 @@ import cv2
 import numpy as np
 
 from ..types import Observation, Side
-from ._common import check_int, check_number, integer, number, on_half, over_bed, scene_points
 from .base import PickPointResult, PickPointStrategy
+from .params import check_int, check_number, integer, number
+from .scene import on_half, over_bed, scene_points
 
 _LOW = -1.0  # filtered "height" of pixels that are not candidates (m)
 

@@ -47,20 +47,9 @@ import numpy as np
 
 from ..geometry import project
 from ..types import Observation, Side
-from ._common import (
-    check_bool,
-    check_choice,
-    check_int,
-    check_number,
-    choice,
-    flag,
-    integer,
-    number,
-    on_half,
-    over_bed,
-    scene_points,
-)
 from .base import PickPointResult, PickPointStrategy
+from .params import check_bool, check_choice, check_int, check_number, choice, flag, integer, number
+from .scene import on_half, over_bed, scene_points
 
 ANCHORS = ("auto", "bottom-right", "bottom-left", "foot-corner")
 

@@ -49,8 +49,8 @@ import numpy as np
 from ..geometry import project
 from ..imageio import colorize_depth
 from ..types import Observation, Side
-from ._common import check_bool, check_int, check_number, flag, integer, number, text
 from .base import PickPointResult, PickPointStrategy
+from .params import check_bool, check_int, check_number, flag, integer, number, text
 from .webclick import ClickRequest, ClickServer, encode_png
 
 log = logging.getLogger(__name__)

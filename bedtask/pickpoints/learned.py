@@ -70,20 +70,10 @@ import numpy as np
 from ..errors import ConfigError, InvalidTarget
 from ..geometry import grasp_point_from_depth
 from ..types import Observation, Side
-from ._common import (
-    check_bool,
-    check_choice,
-    check_int,
-    check_number,
-    choice,
-    flag,
-    integer,
-    nearest_reachable_blanket,
-    number,
-    text,
-)
 from .analytic import AnalyticStrategy
 from .base import PickPointResult, PickPointStrategy
+from .params import check_bool, check_choice, check_int, check_number, choice, flag, integer, number, text
+from .scene import nearest_reachable_blanket
 
 
 class LearnedStrategy(PickPointStrategy):

@@ -28,17 +28,9 @@ import numpy as np
 
 from ..geometry import Workspace
 from ..types import Observation, Side
-from ._common import (
-    check_bool,
-    check_choice,
-    check_number,
-    choice,
-    flag,
-    grasp_within_reach,
-    nearest_reachable_blanket,
-    number,
-)
 from .base import PickPointResult, PickPointStrategy
+from .params import check_bool, check_choice, check_number, choice, flag, number
+from .scene import grasp_within_reach, nearest_reachable_blanket
 
 
 class OracleStrategy(PickPointStrategy):

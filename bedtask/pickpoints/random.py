@@ -17,8 +17,8 @@ import numpy as np
 from ..coverage import SHEET_HSV, segment_sheet
 from ..geometry import half_top_corners, project
 from ..types import Observation, Side
-from ._common import integer
 from .base import PickPointResult, PickPointStrategy
+from .params import integer
 
 
 class RandomStrategy(PickPointStrategy):
