@@ -171,6 +171,18 @@ def detect_bed_region(
     Raises ``ValueError`` if no sheet-coloured region covers ``min_area_frac`` of the
     image or none is close to a quadrilateral.
     """
+    cnt = _largest_sheet_region(rgb, sheet_hsv, morph_kernel, min_area_frac)
+    hull = cv2.convexHull(cnt)
+    peri = cv2.arcLength(hull, True)
+    quad = _order_image_corners(_quadrilateral(hull, peri))
+    if not refine:
+        return quad
+    return _refined_corners(quad, cnt.reshape(-1, 2).astype(float), peri)
+
+
+def _largest_sheet_region(rgb: np.ndarray, sheet_hsv, morph_kernel: int, min_area_frac: float) -> np.ndarray:
+    """The outer contour of the largest sheet-coloured region of ``rgb``; ``ValueError`` if there is none that
+    covers ``min_area_frac`` of the image."""
     mask = segment_sheet(rgb, sheet_hsv, morph_kernel).astype(np.uint8)
     h, w = mask.shape
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
@@ -183,43 +195,32 @@ def detect_bed_region(
             f"detect_bed_region: the largest sheet-coloured region is {area:.0f} px, under "
             f"{min_area_frac:.0%} of the {w}x{h} image (is the bed in view, uncovered?)"
         )
-    hull = cv2.convexHull(cnt)
-    peri = cv2.arcLength(hull, True)
-    quad = None
+    return cnt
+
+
+def _quadrilateral(hull: np.ndarray, peri: float) -> np.ndarray:
+    """The convex ``hull`` (of perimeter ``peri``) approximated by four corners (``cv2.approxPolyDP``, the
+    finest tolerance that gives four); ``ValueError`` if none does."""
     for eps in (0.01, 0.02, 0.03, 0.05, 0.08):
         approx = cv2.approxPolyDP(hull, eps * peri, True)
         if len(approx) == 4:
-            quad = approx.reshape(4, 2).astype(float)
-            break
-    if quad is None:
-        raise ValueError(
-            "detect_bed_region: the largest sheet-coloured region is not a quadrilateral "
-            f"({len(approx)} sides at the coarsest approximation); is the bed fully in view and uncovered?"
-        )
-    quad = _order_image_corners(quad)
-    if not refine:
-        return quad
-    pts = cnt.reshape(-1, 2).astype(float)
+            return approx.reshape(4, 2).astype(float)
+    raise ValueError(
+        "detect_bed_region: the largest sheet-coloured region is not a quadrilateral "
+        f"({len(approx)} sides at the coarsest approximation); is the bed fully in view and uncovered?"
+    )
+
+
+def _refined_corners(quad: np.ndarray, pts: np.ndarray, peri: float) -> np.ndarray:
+    """``quad``'s corners as the intersections of its sides re-fitted to the contour points ``pts`` along them
+    (``cv2.fitLine``); ``quad`` itself where a side is too short or too thinly supported, or a corner would
+    move more than 5 % of the perimeter ``peri``."""
     centre = quad.mean(axis=0)
     lines = []
     for i in range(4):
-        a, b = quad[i], quad[(i + 1) % 4]
-        d = b - a
-        length = float(np.hypot(*d))
-        if length < 4:
+        line = _fit_side(quad[i], quad[(i + 1) % 4], pts, centre)
+        if line is None:
             return quad
-        n = np.array([-d[1], d[0]]) / length
-        t = (pts - a) @ d / length**2
-        off = (pts - a) @ n
-        sel = pts[(t > 0.1) & (t < 0.9) & (np.abs(off) < max(2.0, 0.01 * length))]
-        if len(sel) < 5:
-            return quad
-        line = cv2.fitLine(sel.astype(np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01).reshape(4).astype(float)
-        # contour points are the centres of the outermost sheet pixels: the edge is half a pixel further out
-        nrm = np.array([-line[1], line[0]])
-        if (centre - line[2:]) @ nrm > 0:
-            nrm = -nrm
-        line[2:] += 0.5 * nrm
         lines.append(line)
     refined = []
     for i in range(4):
@@ -228,6 +229,28 @@ def detect_bed_region(
             return quad
         refined.append(p)
     return np.array(refined)
+
+
+def _fit_side(a: np.ndarray, b: np.ndarray, pts: np.ndarray, centre: np.ndarray) -> np.ndarray | None:
+    """The line (vx, vy, x0, y0) fitted to the contour points ``pts`` along the side ``a`` -> ``b`` (its middle
+    80 %), moved half a pixel away from ``centre``; ``None`` for a side under 4 px or with under 5 points."""
+    d = b - a
+    length = float(np.hypot(*d))
+    if length < 4:
+        return None
+    n = np.array([-d[1], d[0]]) / length
+    t = (pts - a) @ d / length**2
+    off = (pts - a) @ n
+    sel = pts[(t > 0.1) & (t < 0.9) & (np.abs(off) < max(2.0, 0.01 * length))]
+    if len(sel) < 5:
+        return None
+    line = cv2.fitLine(sel.astype(np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01).reshape(4).astype(float)
+    # contour points are the centres of the outermost sheet pixels: the edge is half a pixel further out
+    nrm = np.array([-line[1], line[0]])
+    if (centre - line[2:]) @ nrm > 0:
+        nrm = -nrm
+    line[2:] += 0.5 * nrm
+    return line
 
 
 def _bed_polygon_from_camera(obs: Observation, bed: BedGeometry, h: int, w: int, tol: float) -> np.ndarray:
@@ -319,72 +342,89 @@ def image_coverage(
     Raises ``ValueError`` with the reason for a malformed image, a bed top not
     fully in the image (within ``view_tolerance_px``), or invalid parameters.
     """
-    if isinstance(obs, Observation):
-        rgb = _check_rgb(obs.rgb, "observation rgb")
-    elif isinstance(obs, np.ndarray):
-        rgb = _check_rgb(obs)
-        if bed_polygon is None:
-            raise ValueError(
-                "image_coverage of a bare image needs bed_polygon (e.g. detect_bed_region(image_of_uncovered_bed)); "
-                "or pass an Observation with the calibrated camera"
-            )
-    else:
-        raise ValueError(f"obs must be an Observation or an HxWx3 uint8 array, got {type(obs).__name__}")
+    rgb = _coverage_image(obs, bed_polygon)
     if not 0 <= min_area < 1:
         raise ValueError(f"min_area must be a fraction of the bed area in [0, 1), got {min_area}")
     if edge_px < 0:
         raise ValueError(f"edge_px must be >= 0, got {edge_px}")
     h, w = rgb.shape[:2]
-    if bed_polygon is not None:
-        poly = _check_polygon(bed_polygon, h, w, view_tolerance_px)
-    else:
-        poly = _bed_polygon_from_camera(obs, bed, h, w, view_tolerance_px)
-
-    bed_mask = np.zeros((h, w), np.uint8)
-    cv2.fillPoly(bed_mask, [np.round(poly * (1 << _SHIFT)).astype(np.int32)], 1, cv2.LINE_8, _SHIFT)
-    n_bed = int(bed_mask.sum())
-    if n_bed < 100:
-        raise ValueError(f"bed not in view: the bed top covers only {n_bed} px of the {w}x{h} image")
-
+    poly = (_check_polygon(bed_polygon, h, w, view_tolerance_px) if bed_polygon is not None
+            else _bed_polygon_from_camera(obs, bed, h, w, view_tolerance_px))
+    bed_mask = _bed_mask(poly, h, w)
     # work in the bed's bounding box (plus room for the morphology) for speed
-    pad = int(max(morph_kernel, 2 * edge_px + 1)) + 2
-    x0 = max(0, int(np.floor(poly[:, 0].min())) - pad)
-    y0 = max(0, int(np.floor(poly[:, 1].min())) - pad)
-    x1 = min(w, int(np.ceil(poly[:, 0].max())) + pad + 1)
-    y1 = min(h, int(np.ceil(poly[:, 1].max())) + pad + 1)
-    crop = np.ascontiguousarray(rgb[y0:y1, x0:x1])
-    sheet = segment_sheet(crop, sheet_hsv, morph_kernel).astype(np.uint8)
+    box = x0, y0, x1, y1 = _bed_box(poly, h, w, pad=int(max(morph_kernel, 2 * edge_px + 1)) + 2)
+    sheet = segment_sheet(np.ascontiguousarray(rgb[y0:y1, x0:x1]), sheet_hsv, morph_kernel).astype(np.uint8)
     bmask = bed_mask[y0:y1, x0:x1]
-
-    if edge_px > 0:
-        k = np.ones((2 * edge_px + 1, 2 * edge_px + 1), np.uint8)
-        inner = cv2.erode(bmask, k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
-        unc = sheet & inner
-        unc |= cv2.dilate(unc, k) & bmask & (1 - inner)
-    else:
-        unc = sheet & bmask
-
-    weights = _area_weights(poly, (x0, y0, x1, y1))
+    weights = _area_weights(poly, box)
     bed_area = float((weights * bmask).sum())
-    n, labels, _, _ = cv2.connectedComponentsWithStats(unc, connectivity=8)
-    if n > 1:
-        comp_area = np.bincount(labels.ravel(), weights=weights.ravel(), minlength=n)
-        keep = comp_area >= min_area * bed_area
-        keep[0] = False
-        unc = keep[labels].astype(np.uint8)
+    unc = _without_specks(_uncovered_in_bed(sheet, bmask, edge_px), weights, min_area * bed_area)
     unc_area = float((weights * unc).sum())
     coverage = float(np.clip(1.0 - unc_area / bed_area, 0.0, 1.0))
 
     contours, _ = cv2.findContours(unc, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE, offset=(x0, y0))
     uncovered = np.zeros((h, w), bool)
     uncovered[y0:y1, x0:x1] = unc > 0
-    return CoverageResult(
-        coverage=coverage,
-        bed_polygon=poly,
-        uncovered_contours=[c.reshape(-1, 2).astype(np.int32) for c in contours],
-        uncovered_mask=uncovered,
-        bed_mask=bed_mask > 0,
-    )
+    return CoverageResult(coverage=coverage, bed_polygon=poly,
+                          uncovered_contours=[c.reshape(-1, 2).astype(np.int32) for c in contours],
+                          uncovered_mask=uncovered, bed_mask=bed_mask > 0)
+
+
+def _coverage_image(obs, bed_polygon) -> np.ndarray:
+    """The RGB image :func:`image_coverage` measures: an :class:`Observation`'s, or a bare image (with a
+    ``bed_polygon``); ``ValueError`` naming what is wrong."""
+    if isinstance(obs, Observation):
+        return _check_rgb(obs.rgb, "observation rgb")
+    if isinstance(obs, np.ndarray):
+        rgb = _check_rgb(obs)
+        if bed_polygon is None:
+            raise ValueError(
+                "image_coverage of a bare image needs bed_polygon (e.g. detect_bed_region(image_of_uncovered_bed)); "
+                "or pass an Observation with the calibrated camera"
+            )
+        return rgb
+    raise ValueError(f"obs must be an Observation or an HxWx3 uint8 array, got {type(obs).__name__}")
+
+
+def _bed_mask(poly: np.ndarray, h: int, w: int) -> np.ndarray:
+    """H×W uint8, 1 on the pixels of the bed top ``poly``; ``ValueError`` if it covers under 100 pixels."""
+    bed_mask = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(bed_mask, [np.round(poly * (1 << _SHIFT)).astype(np.int32)], 1, cv2.LINE_8, _SHIFT)
+    n_bed = int(bed_mask.sum())
+    if n_bed < 100:
+        raise ValueError(f"bed not in view: the bed top covers only {n_bed} px of the {w}x{h} image")
+    return bed_mask
+
+
+def _bed_box(poly: np.ndarray, h: int, w: int, pad: int) -> tuple[int, int, int, int]:
+    """The bounding box ``(x0, y0, x1, y1)`` of ``poly`` grown by ``pad`` pixels, inside the H×W image."""
+    x0 = max(0, int(np.floor(poly[:, 0].min())) - pad)
+    y0 = max(0, int(np.floor(poly[:, 1].min())) - pad)
+    x1 = min(w, int(np.ceil(poly[:, 0].max())) + pad + 1)
+    y1 = min(h, int(np.ceil(poly[:, 1].max())) + pad + 1)
+    return x0, y0, x1, y1
+
+
+def _uncovered_in_bed(sheet: np.ndarray, bmask: np.ndarray, edge_px: int) -> np.ndarray:
+    """The uncovered sheet inside the bed top (uint8 masks); in the band of ``edge_px`` pixels along its
+    outline, a pixel is uncovered when uncovered sheet lies within ``edge_px`` pixels inside the band."""
+    if edge_px <= 0:
+        return sheet & bmask
+    k = np.ones((2 * edge_px + 1, 2 * edge_px + 1), np.uint8)
+    inner = cv2.erode(bmask, k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    unc = sheet & inner
+    unc |= cv2.dilate(unc, k) & bmask & (1 - inner)
+    return unc
+
+
+def _without_specks(unc: np.ndarray, weights: np.ndarray, min_area: float) -> np.ndarray:
+    """``unc`` without its connected regions (8-connected) of bed-plane area (``weights``) under ``min_area``."""
+    n, labels, _, _ = cv2.connectedComponentsWithStats(unc, connectivity=8)
+    if n <= 1:
+        return unc
+    comp_area = np.bincount(labels.ravel(), weights=weights.ravel(), minlength=n)
+    keep = comp_area >= min_area
+    keep[0] = False
+    return keep[labels].astype(np.uint8)
 
 
 def draw_coverage(rgb: np.ndarray, result: CoverageResult) -> np.ndarray:

@@ -20,19 +20,13 @@ import pytest
 pytestmark = pytest.mark.usefixtures("cores_to_ourselves")  # both cores: not beside the ROS tests
 pytest.importorskip("ray")
 
-import bedtask.learning.collect as collect_mod  # noqa: E402
+import bedtask.learning.collect.collection as collection_mod  # noqa: E402
+import bedtask.learning.collect.workers as workers_mod  # noqa: E402
 from bedtask.cli import main  # noqa: E402
 from bedtask.errors import ConfigError, DriverFault, GraspMissed, TargetUnreachable  # noqa: E402
 from bedtask.geometry import Workspace, look_at  # noqa: E402
-from bedtask.learning.collect import (  # noqa: E402
-    CollectConfig,
-    Episode,
-    _existing,
-    _run_rollouts,
-    collect,
-    collect_engine,
-    useful_workers,
-)
+from bedtask.learning.collect import CollectConfig, Episode, collect, collect_engine, useful_workers  # noqa: E402
+from bedtask.learning.collect.collection import _existing, _run_rollouts  # noqa: E402
 from bedtask.learning.dataset import MANIFEST, Dataset  # noqa: E402
 from bedtask.run.parallel import Engine, WorkerLost  # noqa: E402
 from bedtask.types import BedGeometry, CameraIntrinsics, Observation, Side  # noqa: E402
@@ -141,7 +135,7 @@ def engine(tmp_path_factory, cores_to_ourselves):
 @pytest.fixture
 def fakes(monkeypatch):
     def use(**kw):
-        monkeypatch.setattr(collect_mod, "_make_robot", Fakes(**kw))
+        monkeypatch.setattr(workers_mod, "_make_robot", Fakes(**kw))
     use()
     return use
 
@@ -164,8 +158,8 @@ def _ids(root: Path) -> list[str]:
 
 def test_one_process_and_ray_write_the_same_dataset(tmp_path, engine, fakes, monkeypatch):
     removed = []
-    remove = collect_mod._remove_images
-    monkeypatch.setattr(collect_mod, "_remove_images", lambda root, rows: (removed.extend(rows), remove(root, rows)))
+    remove = collection_mod._remove_images
+    monkeypatch.setattr(collection_mod, "_remove_images", lambda root, rows: (removed.extend(rows), remove(root, rows)))
     cfg = CollectConfig(per_robot=12, **CFG)
     here = collect(tmp_path / "here", cfg, quiet=True)
     assert not removed  # in this process a rollout runs when it is wanted: never past what its robot needs
