@@ -19,7 +19,8 @@ import time
 
 import pytest
 
-from bedtask.pickpoints.webclick import MAX_BODY, ClickRequest, ClickServer
+from bedtask.pickpoints.clickhttp import MAX_BODY
+from bedtask.pickpoints.webclick import ClickRequest, ClickServer
 
 TIMEOUT = 0.4  # the server's client_timeout in these tests, seconds
 W, H = 64, 48

@@ -12,7 +12,7 @@ on the first request on ``host``:``port`` (default ``127.0.0.1`` and a free
 port); its address, with the server's access token, is logged (and printed to
 stderr with ``announce``).  Open it in a browser and leave the page open: it
 follows the requests by itself.  Requests without the token, from another
-origin or for another Host are refused (see :mod:`bedtask.pickpoints.webclick`).
+origin or for another Host are refused (see :mod:`bedtask.pickpoints.clickhttp`).
 
 * :meth:`HumanStrategy.start` publishes a request with a unique id: the
   colourised depth image (:func:`bedtask.imageio.colorize_depth`; also the RGB
