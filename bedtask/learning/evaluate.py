@@ -21,6 +21,8 @@ Given the checkpoints ``bedtask train`` wrote and the dataset, this reports:
 Everything goes to ``OUT/``: ``evaluation.json``, ``per_image.csv``,
 ``scatter.png``, ``heatmap.png``, ``harris_examples.png``,
 ``ablation_size.png``/``.csv``, ``ablation_frozen.png``, ``report.md``.
+The plots are drawn by :mod:`bedtask.learning.evalplots`, the ablations run by
+:mod:`bedtask.learning.ablations`.
 
 A grasp network trained on RGB images (its checkpoint's preprocessing records ``"input": "rgb"``) is fed
 the frames' RGB images, and everything else is the same (Harris and the success network keep the depth
