@@ -23,7 +23,8 @@ import time
 import numpy as np
 import torch
 
-from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, FeatureExtractor, PickNet, build_extractor, load_extractor
+from bedtask.learning.extractor import ExtractorSpec, FeatureExtractor, build_extractor, load_extractor
+from bedtask.learning.nets import INPUT_SIZE, PickNet
 from bedtask.learning.train import GRASP_HEADS
 
 

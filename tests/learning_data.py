@@ -49,8 +49,9 @@ def tiny_checkpoint(path: Path, kind: str = "grasp", bias=(0.1, -0.2), input: st
     the image its preprocessing records (``"rgb"``: an RGB network)."""
     import torch
 
+    from bedtask.learning.extractor import ExtractorSpec, build_extractor
     from bedtask.learning.model import save_model
-    from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, build_extractor
+    from bedtask.learning.nets import INPUT_SIZE
     from bedtask.learning.preprocess import Preprocessing
     from bedtask.learning.train import DEFAULT_HEAD, make_net
 

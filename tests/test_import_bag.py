@@ -336,7 +336,7 @@ def test_a_bag_without_tf_is_one_line_unless_the_pose_is_given(tmp_path, capsys)
 def test_the_grasp_network_trains_on_an_imported_dataset(imported, tmp_path, capsys):
     import torch
 
-    from bedtask.learning.nets import ExtractorSpec, build_extractor, save_extractor
+    from bedtask.learning.extractor import ExtractorSpec, build_extractor, save_extractor
 
     torch.manual_seed(0)
     ext = save_extractor(build_extractor(ExtractorSpec(widths=(8, 8, 8), blocks=(1, 1, 1), strides=(2, 2, 1),

@@ -24,8 +24,8 @@ from learning_data import tiny_checkpoint
 from pickpoint_scenes import BED, render
 
 from bedtask.checkers import make_checker
+from bedtask.learning.heads import HeatmapHead
 from bedtask.learning.model import SCORE_TIE
-from bedtask.learning.nets import HeatmapHead
 from bedtask.pickpoints import make_strategy
 from bedtask.types import Side
 

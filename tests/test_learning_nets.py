@@ -9,21 +9,16 @@ import pytest
 import torch
 
 from bedtask.errors import ConfigError
-from bedtask.learning.nets import (
-    INPUT_SIZE,
+from bedtask.learning.extractor import (
     SHIPPED_EXTRACTOR,
     ExtractorSpec,
     FeatureExtractor,
-    Head,
-    HeatmapHead,
-    PickNet,
     build_extractor,
-    from_target,
-    images_to_tensor,
     load_extractor,
     save_extractor,
-    to_target,
 )
+from bedtask.learning.heads import Head, HeatmapHead
+from bedtask.learning.nets import INPUT_SIZE, PickNet, from_target, images_to_tensor, to_target
 
 SMALL = ExtractorSpec("bedtask-tiny", 2, (8, 16), (1, 1), (2, 2), 8)  # fast: stride 8, 16 channels
 

@@ -14,8 +14,9 @@ from learning_data import make_dataset, tiny_checkpoint
 from bedtask.cli import main
 from bedtask.errors import ConfigError
 from bedtask.learning.dataset import Dataset
+from bedtask.learning.extractor import ExtractorSpec, build_extractor, save_extractor
 from bedtask.learning.model import load_model
-from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, build_extractor, save_extractor
+from bedtask.learning.nets import INPUT_SIZE
 from bedtask.learning.preprocess import (
     Preprocessing,
     augment,

@@ -11,8 +11,9 @@ from learning_data import make_dataset
 
 from bedtask.errors import ConfigError
 from bedtask.learning.dataset import Dataset
+from bedtask.learning.extractor import ExtractorSpec, build_extractor, save_extractor
 from bedtask.learning.model import load_model
-from bedtask.learning.nets import INPUT_SIZE, ExtractorSpec, build_extractor, save_extractor
+from bedtask.learning.nets import INPUT_SIZE
 from bedtask.learning.preprocess import Preprocessing
 from bedtask.learning.train import (
     TrainConfig,
@@ -75,7 +76,7 @@ def test_network_inputs_are_the_ten_augmentations_with_mirrored_labels(data):
 
 @pytest.mark.slow
 def test_feature_bank_rows_and_cache(data, extractor_file, tmp_path):
-    from bedtask.learning.nets import load_extractor
+    from bedtask.learning.extractor import load_extractor
 
     ds = Dataset.open(data).filter(rollouts=["hsr-00000", "hsr-00001"])
     ext = load_extractor(extractor_file)
@@ -298,7 +299,7 @@ def test_the_default_grasp_network_is_the_heatmap_head(trained):
 
 @pytest.mark.slow
 def test_finetuning_trains_the_extractor_of_the_grasp_network_only(data, extractor_file, tmp_path):
-    from bedtask.learning.nets import load_extractor
+    from bedtask.learning.extractor import load_extractor
 
     cfg = TrainConfig(holdout=0.2, folds=2, lrs=(1e-3,), regs=(0.0,), cv_steps=5, steps=20, batch=8, head=HEAD,
                       grasp_head={"type": "heatmap", "width": 8, "dilations": [1, 2], "members": 2},

@@ -11,8 +11,8 @@ from learning_data import make_dataset
 from bedtask.cli import main
 from bedtask.fileio import write_json
 from bedtask.learning.dataset import open_datasets, read_meta, sampling_weights
+from bedtask.learning.extractor import ExtractorSpec, build_extractor, save_extractor
 from bedtask.learning.model import load_model
-from bedtask.learning.nets import ExtractorSpec, build_extractor, save_extractor
 from bedtask.learning.train import TrainConfig, split_rollouts, train
 
 pytestmark = pytest.mark.slow  # trains tiny networks

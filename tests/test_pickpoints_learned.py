@@ -15,7 +15,7 @@ from pickpoint_scenes import BED, pixel_of, render
 
 from bedtask.errors import ConfigError
 from bedtask.geometry import Workspace, grasp_point_from_depth
-from bedtask.learning.nets import ExtractorSpec
+from bedtask.learning.extractor import ExtractorSpec
 from bedtask.pickpoints import STRATEGIES, make_strategy
 from bedtask.types import CameraIntrinsics, Observation, Side
 

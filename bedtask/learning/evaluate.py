@@ -215,7 +215,7 @@ def evaluate(data, model_dir: str | Path, out: str | Path, cfg: EvalConfig | Non
     tcfg.grasp_head = dict(grasp.net.head_kwargs)  # the ablations retrain one member of the network's own head
     best = grasp.record["metrics"]["best"]
     if cfg.ablate_size or cfg.ablate_frozen:
-        from .nets import load_extractor
+        from .extractor import load_extractor
 
         extractor = load_extractor(tcfg.extractor)
         # `bedtask train`'s feature cache beside its networks is reused; networks without one (the shipped ones,
@@ -335,7 +335,7 @@ def _ablate_size(train: Dataset, bank, tbank, val_rows, extractor, tcfg, best, s
 
 def _ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, best, cfg: EvalConfig, out) -> dict:
     """Frozen extractor vs training everything: same frames, setting, steps and batch size."""
-    from .nets import load_extractor
+    from .extractor import load_extractor
 
     steps, batch = cfg.frozen_steps, cfg.frozen_batch
     # frozen: the head on cached features

@@ -237,12 +237,12 @@ def load_model(path: str | Path | None = None, kind: str | None = None) -> Loade
                           + (" (train one with `bedtask train`)" if path.suffix in (".pt", ".pth") else ""))
     import torch
 
-    from .nets import _load_failure
+    from .weights import load_failure
 
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
-        raise ConfigError(f"model checkpoint {path} cannot be read: {_load_failure(exc)}") from None
+        raise ConfigError(f"model checkpoint {path} cannot be read: {load_failure(exc)}") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
         if isinstance(found, str) and len(found) > 60:
@@ -347,7 +347,8 @@ def _check_state(expected: dict, state: dict, what: str) -> None:
 def _build_checked(ckpt: dict):
     """``(net, prep, image_size)`` of a checkpoint dict, every part checked (``ConfigError`` for the first
     problem): the network its record describes is built, and the weights must be exactly its own."""
-    from .nets import KINDS, ExtractorSpec, PickNet, build_extractor
+    from .extractor import ExtractorSpec, build_extractor
+    from .nets import KINDS, PickNet
 
     if ckpt.get("kind") not in KINDS:
         raise ConfigError(f"kind must be one of {', '.join(KINDS)}, got {_short(ckpt.get('kind'))}")

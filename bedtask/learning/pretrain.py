@@ -58,14 +58,14 @@ import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
 from bedtask.errors import ConfigError
-from bedtask.learning.nets import (
-    INPUT_SIZE,
+from bedtask.learning.extractor import (
     ExtractorSpec,
     FeatureExtractor,
     build_extractor,
     load_extractor,
     save_extractor,
 )
+from bedtask.learning.nets import INPUT_SIZE
 
 log = logging.getLogger(__name__)
 

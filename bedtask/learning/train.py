@@ -88,8 +88,8 @@ def train(data, out: str | Path, cfg: TrainConfig, kinds=("grasp", "success"), c
     """
     import torch
 
+    from .extractor import load_extractor
     from .model import save_model
-    from .nets import load_extractor
 
     cfg.validate()
     if cfg.input != "depth" and any(k != "grasp" for k in kinds):

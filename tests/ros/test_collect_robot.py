@@ -119,7 +119,7 @@ def test_collect_on_the_simulated_hsr_with_an_operator_labels_as_the_simulator_m
     assert done.returncode == 0, done.stdout + done.stderr
     import torch
 
-    from bedtask.learning.nets import ExtractorSpec, build_extractor, save_extractor
+    from bedtask.learning.extractor import ExtractorSpec, build_extractor, save_extractor
 
     torch.manual_seed(0)
     ext = save_extractor(build_extractor(ExtractorSpec(widths=(8, 8, 8), blocks=(1, 1, 1), strides=(2, 2, 1),
