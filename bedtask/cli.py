@@ -567,7 +567,7 @@ def _import_bag(args) -> int:
 
 
 def _verify(args) -> int:
-    from .learning.dataset import verify_dataset
+    from .learning.verify import verify_dataset
 
     v = verify_dataset(args.data, deep=args.deep)
     for note in v["notes"]:

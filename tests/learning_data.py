@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from bedtask.geometry import look_at
-from bedtask.learning.dataset import ManifestWriter, make_row, write_images
+from bedtask.learning.dataset_writer import ManifestWriter, make_row, write_images
 from bedtask.learning.labels import Label
 from bedtask.types import CameraIntrinsics, Observation, Side
 

@@ -17,7 +17,8 @@ from bedtask_drivers.stub import StubDriver
 
 from bedtask.cli import main
 from bedtask.errors import ConfigError, DriverTimeout
-from bedtask.learning.dataset import Dataset, verify_dataset
+from bedtask.learning.dataset import Dataset
+from bedtask.learning.verify import verify_dataset
 from bedtask.learning.robot_collect import RobotCollectConfig, collect_robot
 from bedtask.manipulator import OPERATOR
 

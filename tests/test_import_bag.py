@@ -264,9 +264,9 @@ def test_an_imported_dataset_has_no_made_up_numbers(imported):
     for s in ds:
         assert all(s.row[k] == "" for k in ("seed", "side_coverage", "coverage", "coverage_threshold", "covered"))
         assert s.covered is None and s.side_coverage is None
-    from bedtask.learning.train import _truth_mask
+    from bedtask.learning.dataset import truth_mask
 
-    assert not _truth_mask(ds).any()
+    assert not truth_mask(ds).any()
 
 
 def test_without_a_map_frame_the_bed_pose_is_taken_in_odom(tmp_path, capsys):

@@ -17,7 +17,8 @@ from learning_data import INTR, POSE, frame, make_dataset
 
 from bedtask.errors import ConfigError
 from bedtask.learning.collect import CollectConfig, collect, label_report, rollout_side
-from bedtask.learning.dataset import COLUMNS, MANIFEST, Dataset, ManifestWriter
+from bedtask.learning.dataset import COLUMNS, MANIFEST, Dataset
+from bedtask.learning.dataset_writer import ManifestWriter
 from bedtask.learning.labels import label_from_rgb, red_mask
 from bedtask.types import BedGeometry, Observation, Side
 

@@ -23,7 +23,8 @@ from learning_data import INTR, POSE, frame, make_dataset, tiny_checkpoint
 from bedtask.cli import main
 from bedtask.errors import ConfigError
 from bedtask.learning.collect import CollectConfig, collect, relabel
-from bedtask.learning.dataset import MANIFEST, META, Dataset, ManifestWriter, make_row, write_images
+from bedtask.learning.dataset import MANIFEST, META, Dataset
+from bedtask.learning.dataset_writer import ManifestWriter, make_row, write_images
 from bedtask.learning.labels import LABELLER, Label
 from bedtask.learning.model import load_model
 from bedtask.pickpoints import make_strategy
@@ -242,7 +243,7 @@ def test_a_second_writer_is_refused_with_the_first_ones_pid(tmp_path):
     make_dataset(tmp_path, rollouts=2, frames=2, robots=("hsr",))
     code = textwrap.dedent(f"""
         import sys
-        from bedtask.learning.dataset import ManifestWriter
+        from bedtask.learning.dataset_writer import ManifestWriter
         with ManifestWriter({str(tmp_path)!r}):
             print("writing", flush=True)
             sys.stdin.readline()

@@ -48,17 +48,8 @@ from ..errors import ConfigError
 from ..fileio import write_json
 from ..geometry import look_at
 from ..types import BedGeometry, CameraIntrinsics, Observation, Pose, Side
-from .dataset import (
-    MANIFEST,
-    META,
-    Dataset,
-    DatasetLock,
-    ManifestWriter,
-    make_row,
-    read_meta,
-    sample_id,
-    write_images,
-)
+from .dataset import MANIFEST, META, Dataset, read_meta
+from .dataset_writer import DatasetLock, ManifestWriter, make_row, sample_id, write_images
 from .labels import LABELLER, Label, label_from_rgb
 
 #: The head camera's topics of each robot: the registered colour image, the depth image registered to it and

@@ -60,15 +60,11 @@ import numpy as np
 from ..errors import BedtaskError, ConfigError, DriverError, DriverFault, GraspMissed, GraspSlipped
 from ..fileio import write_json
 from ..types import Side
-from .dataset import (
-    MANIFEST,
-    META,
-    Dataset,
+from .dataset import MANIFEST, META, Dataset, Sample, read_meta
+from .dataset_writer import (
     DatasetLock,
     ManifestWriter,
-    Sample,
     make_row,
-    read_meta,
     rewrite_manifest,
     sample_id,
     with_label,

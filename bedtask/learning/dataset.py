@@ -18,22 +18,10 @@ What was not measured is empty, never a stand-in number: a recorded frame (``bed
 seed, no coverage and no ``covered`` label, and a frame whose camera pose is unknown (no tf near its stamp)
 has no pose and no label.
 
-Writes are append-only and crash-safe: a sample's images are written to
-temporary names, fsynced and renamed into place, and their folder fsynced,
-*before* its manifest row is appended, flushed and fsynced, so killing the
-writer (or losing power) at any moment loses at most the sample being written.
-A torn last row (no newline) is cut off when the manifest is next opened for
-appending, and images without a row are simply rewritten.  ``meta.json`` and
-every other whole file are replaced atomically (:func:`bedtask.fileio.write_atomic`: a temporary
-file, fsynced, renamed over the old one), and only when their content changes.
-
-One process at a time writes a dataset: :class:`ManifestWriter` (so ``bedtask
-collect``) and ``bedtask relabel`` hold an exclusive lock on ``DATA/.lock``
-(:class:`DatasetLock`, a :class:`bedtask.fileio.FolderLock`); another writer is refused with the lock
-holder's pid, host and command line.
-:meth:`Dataset.open` checks the manifest's rows (no duplicate sample id, every
-row's images present) and refuses a damaged dataset in one line;
-:func:`verify_dataset` (``bedtask verify``) lists every problem.
+:mod:`bedtask.learning.dataset_writer` writes a dataset (append-only, crash-safe, one writer at a time);
+:meth:`Dataset.open` reads one, checking the manifest's rows (no duplicate sample id, every
+row's images present) and refusing a damaged dataset in one line;
+:func:`~bedtask.learning.verify.verify_dataset` (``bedtask verify``) lists every problem.
 """
 
 from __future__ import annotations
@@ -51,8 +39,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..fileio import LOCK as _LOCK
-from ..fileio import FolderLock, fsync_dir, fsync_file
-from ..imageio import load_depth, load_rgb, save_depth, save_rgb
+from ..imageio import load_depth, load_rgb
 from ..types import CameraIntrinsics, Observation, Pose, Side
 
 MANIFEST = "manifest.csv"
@@ -83,203 +70,8 @@ def read_meta(root: str | Path) -> dict:
     return meta
 
 
-class DatasetLock(FolderLock):
-    """An exclusive lock on a dataset folder for the one process that writes it (``with DatasetLock(root):``):
-    a :class:`~bedtask.fileio.FolderLock` on ``root/.lock``; another writer is refused in one line naming the
-    holder (``dataset DATA is being written by another process (pid N) ...``).  Re-entrant within a process
-    (collect's writer inside its own lock)."""
-
-    def __init__(self, root: str | Path) -> None:
-        super().__init__(root, what="dataset", reentrant=True)
-
-
-def sample_id(rollout: str, pull: int) -> str:
-    """The id of pull ``pull`` of rollout ``rollout`` (also the stem of its image files)."""
-    return f"{rollout}_p{int(pull):02d}"
-
-
-def _fmt(x) -> str:
-    if x is None:
-        return ""
-    if isinstance(x, bool | np.bool_):
-        return "1" if x else "0"
-    if isinstance(x, float | np.floating):
-        return f"{float(x):.6g}"
-    return str(x)
-
-
-def make_row(*, robot: str, blanket: str, seed: int | None, rollout: str, pull: int, obs: Observation,
-             label, truth_uv, truth_visible: bool, side_coverage: float | None, coverage: float | None,
-             threshold: float | None) -> dict:
-    """A manifest row (all values as strings) for one sample; ``label`` is a :class:`~bedtask.learning.labels.Label`.
-    ``None`` (not measured: the seed, coverage and threshold of a recorded frame; ``obs.camera_pose`` of a
-    frame whose pose is unknown) is an empty column, and so is ``covered`` without a coverage."""
-    sid = sample_id(rollout, pull)
-    intr, pose = obs.intrinsics, obs.camera_pose
-    measured = side_coverage is not None and threshold is not None
-    err = _label_error(label, truth_uv)
-    row = {
-        "sample": sid, "robot": robot, "blanket": blanket, "seed": seed, "rollout": rollout, "pull": pull,
-        "side": Side.parse(obs.side).value, "rgb": f"images/{robot}/{sid}_rgb.png",
-        "depth": f"images/{robot}/{sid}_depth.png", "width": intr.width, "height": intr.height,
-        "label_found": bool(label.found), "label_u": label.u, "label_v": label.v, "label_reason": label.reason,
-        "true_u": None if truth_uv is None else float(truth_uv[0]),
-        "true_v": None if truth_uv is None else float(truth_uv[1]),
-        "true_visible": bool(truth_visible), "label_error_px": err,
-        "side_coverage": _opt(side_coverage), "coverage": _opt(coverage), "coverage_threshold": _opt(threshold),
-        "covered": bool(side_coverage >= threshold) if measured else None,
-        "fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy,
-    }
-    for i, k in enumerate(("cam_x", "cam_y", "cam_z")):
-        row[k] = None if pose is None else float(pose.position[i])
-    for i in range(3):
-        for j in range(3):
-            row[f"r{i}{j}"] = None if pose is None else float(pose.rotation[i, j])
-    return {k: _fmt(row[k]) for k in COLUMNS}
-
-
-def _opt(x) -> float | None:
-    return None if x is None else float(x)
-
-
-def _label_error(label, truth_uv) -> float | None:
-    """Pixel distance of a found label from the true corner (``None`` without either)."""
-    if not label.found or truth_uv is None:
-        return None
-    return float(np.hypot(label.u - truth_uv[0], label.v - truth_uv[1]))
-
-
-def with_label(row: dict, label) -> dict:
-    """A copy of manifest ``row`` with its label columns replaced by ``label`` (a
-    :class:`~bedtask.learning.labels.Label`), the error against the row's true corner included."""
-    u, v = _float(row["true_u"]), _float(row["true_v"])
-    new = dict(row)
-    new.update({"label_found": _fmt(bool(label.found)), "label_u": _fmt(label.u), "label_v": _fmt(label.v),
-                "label_reason": _fmt(label.reason),
-                "label_error_px": _fmt(_label_error(label, None if u is None or v is None else (u, v)))})
-    return new
-
-
-def rewrite_manifest(root: str | Path, rows: list[dict], backup_stem: str) -> Path:
-    """Replace ``root``'s whole manifest with ``rows`` (dicts with the :data:`COLUMNS`), keeping the old one
-    as ``BACKUP_STEM-TIME.csv`` beside it; returns that path.  The new manifest is written to a temporary
-    file, fsynced and renamed into place, so a kill at any moment leaves one complete manifest."""
-    import shutil
-    import time
-
-    root = Path(root)
-    with DatasetLock(root):
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        backup, n = root / f"{backup_stem}-{stamp}.csv", 1
-        while backup.exists():
-            n += 1
-            backup = root / f"{backup_stem}-{stamp}-{n}.csv"
-        shutil.copyfile(root / MANIFEST, backup)
-        fsync_file(backup)
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        w.writerow(COLUMNS)
-        for r in rows:
-            w.writerow([r[k] for k in COLUMNS])
-        tmp = root / (MANIFEST + ".tmp")
-        with open(tmp, "w", newline="", encoding="utf-8") as f:
-            f.write(buf.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, root / MANIFEST)
-        fsync_dir(root)
-    return backup
-
-
-def _make_dirs(folder: Path) -> None:
-    """``folder`` and its missing parents, each new one's parent fsynced so that the new name lasts."""
-    if folder.is_dir():
-        return
-    _make_dirs(folder.parent)
-    try:
-        folder.mkdir()
-    except FileExistsError:
-        return
-    fsync_dir(folder.parent)
-
-
-def write_images(root: str | Path, row: dict, rgb: np.ndarray, depth: np.ndarray) -> None:
-    """Write a sample's images durably to the paths its row names: each to a temporary name, fsynced, renamed
-    into place, then their folder fsynced — all before the caller appends the row."""
-    root = Path(root)
-    folders = []
-    for key, data, save in (("rgb", rgb, save_rgb), ("depth", depth, save_depth)):
-        final = root / row[key]
-        _make_dirs(final.parent)
-        tmp = final.with_name(final.stem + ".tmp.png")
-        save(tmp, data)
-        fsync_file(tmp)
-        os.replace(tmp, final)
-        if final.parent not in folders:
-            folders.append(final.parent)
-    for folder in folders:
-        fsync_dir(folder)
-
-
-class ManifestWriter:
-    """Appends rows to ``DATA/manifest.csv``, one fsynced line at a time (see the module docstring)."""
-
-    def __init__(self, root: str | Path) -> None:
-        self.root = Path(root)
-        self.root.mkdir(parents=True, exist_ok=True)
-        self.path = self.root / MANIFEST
-        self._f = None
-        self._lock = DatasetLock(self.root).acquire()  # refuses a folder another process writes
-        try:
-            self._repair()
-            new = not self.path.exists() or self.path.stat().st_size == 0
-            self._f = open(self.path, "a", newline="", encoding="utf-8")  # noqa: SIM115 - closed in close()
-            if new:
-                self._write_line(",".join(COLUMNS))
-                fsync_dir(self.root)
-            else:
-                header = self.path.read_text(encoding="utf-8").split("\n", 1)[0]
-                if tuple(header.split(",")) != COLUMNS:
-                    raise ConfigError(f"{self.path}: not a bedtask manifest (its header has other columns)")
-        except BaseException:
-            self.close()
-            raise
-
-    def _repair(self) -> None:
-        """Cut off a torn last line (a write killed half-way)."""
-        if not self.path.exists():
-            return
-        data = self.path.read_bytes()
-        if data and not data.endswith(b"\n"):
-            keep = data.rfind(b"\n") + 1
-            with open(self.path, "r+b") as f:
-                f.truncate(keep)
-
-    def _write_line(self, line: str) -> None:
-        self._f.write(line + "\n")
-        self._f.flush()
-        os.fsync(self._f.fileno())
-
-    def append(self, row: dict) -> None:
-        """Append one row (a dict with the :data:`COLUMNS`)."""
-        buf = io.StringIO()
-        csv.writer(buf, lineterminator="").writerow([row[k] for k in COLUMNS])
-        self._write_line(buf.getvalue())
-
-    def close(self) -> None:
-        if self._f is not None:
-            self._f.close()
-            self._f = None
-        self._lock.release()
-
-    def __enter__(self) -> ManifestWriter:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-def _float(s: str) -> float | None:
+def optional_float(s: str) -> float | None:
+    """A manifest value as a number; ``None`` for an empty column (not measured)."""
     return float(s) if s not in ("", None) else None
 
 
@@ -326,13 +118,13 @@ class Sample:
     @property
     def truth(self) -> tuple[float, float] | None:
         """The simulator's true nearest corner ``(u, v)`` (may lie outside the image), or ``None``."""
-        u, v = _float(self.row["true_u"]), _float(self.row["true_v"])
+        u, v = optional_float(self.row["true_u"]), optional_float(self.row["true_v"])
         return None if u is None or v is None else (u, v)
 
     @property
     def side_coverage(self) -> float | None:
         """The near side's coverage, ``None`` where it was not measured (a recorded frame)."""
-        return _float(self.row["side_coverage"])
+        return optional_float(self.row["side_coverage"])
 
     @property
     def covered(self) -> bool | None:
@@ -395,8 +187,8 @@ class Dataset:
         the first problem and how many there are; ``bedtask verify`` lists them all).  A torn last line (a
         row being written, or cut short by a kill) is not a sample yet and is left out."""
         root = Path(root)
-        rows, _, _ = _read_manifest(root)
-        problems = _row_problems(root, rows)
+        rows, _, _ = read_manifest(root)
+        problems = row_problems(root, rows)
         if problems:
             more = f" (and {len(problems) - 1} more problem{'s' if len(problems) > 2 else ''})" if len(problems) > 1 \
                 else ""
@@ -509,10 +301,28 @@ def sampling_weights(ds: Dataset, sample: np.ndarray, rows: np.ndarray) -> np.nd
     return p / p.sum()
 
 
-# ----------------------------------------------------------------------------- checks
+def data_text(data) -> str:
+    """How a checkpoint records its data: the folder, or several as ``DIR:WEIGHT ...`` (``--data``'s form)."""
+    if isinstance(data, str | Path):
+        return str(data)
+    items = [d if isinstance(d, str | Path) else f"{d[0]}:{float(d[1]):g}" for d in data]
+    return str(items[0]) if len(items) == 1 else " ".join(str(i) for i in items)
 
 
-def _read_manifest(root: Path) -> tuple[list[tuple[int, dict]], bool, list[int]]:
+def truth_mask(ds: Dataset) -> np.ndarray:
+    """Per sample: whether it has the simulator's truth, so that the success network's label is real: its
+    dataset is not marked ``"truth": false`` (recorded frames) and its ``covered`` column is not empty."""
+    measured = np.array([s.covered is not None for s in ds], bool)
+    if not ds.sources:
+        return measured & (ds.meta.get("truth", True) is not False)
+    truth = {s.name: s.truth for s in ds.sources}
+    return measured & np.array([truth[s.source] for s in ds], bool)
+
+
+# ----------------------------------------------------------------------------- reading the manifest
+
+
+def read_manifest(root: Path) -> tuple[list[tuple[int, dict]], bool, list[int]]:
     """``root``'s manifest rows as ``(line number, row)``, whether its last line is torn (left out), and the
     line numbers of rows without every column (left out too, as a reader always did)."""
     path = root / MANIFEST
@@ -547,7 +357,7 @@ def _image_problem(rel: str) -> str | None:
     return None
 
 
-def _row_problems(root: Path, rows: list[tuple[int, dict]]) -> list[tuple[int, str]]:
+def row_problems(root: Path, rows: list[tuple[int, dict]]) -> list[tuple[int, str]]:
     """The problems ``(line, text)`` of manifest rows that :meth:`Dataset.open` refuses: duplicate sample ids
     and images that are missing (each folder is listed once, not every file looked up)."""
     problems: list[tuple[int, str]] = []
@@ -574,120 +384,3 @@ def _row_problems(root: Path, rows: list[tuple[int, dict]]) -> list[tuple[int, s
             if name not in listed[folder]:
                 problems.append((line, f"line {line} ({sid}): its {key} image {rel} is missing"))
     return problems
-
-
-#: Columns that must hold an integer, and columns that must hold a number (empty where allowed: not measured).
-_INT_COLUMNS = ("seed", "pull", "width", "height")
-_OPTIONAL_INTS = ("seed",)
-_POSE_COLUMNS = ("cam_x", "cam_y", "cam_z", "r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22")
-_COVERAGE_COLUMNS = ("side_coverage", "coverage", "coverage_threshold")
-_FLOAT_COLUMNS = ("fx", "fy", "cx", "cy", *_COVERAGE_COLUMNS, *_POSE_COLUMNS)
-_OPTIONAL_FLOATS = ("label_u", "label_v", "true_u", "true_v", "label_error_px", *_COVERAGE_COLUMNS, *_POSE_COLUMNS)
-_FLAGS = ("label_found", "true_visible", "covered")
-_OPTIONAL_FLAGS = ("covered",)
-
-
-def _value_problem(r: dict) -> str | None:
-    """The first column of a row whose value is not of its kind, or ``None``."""
-    for k in _INT_COLUMNS:
-        if r[k] == "" and k in _OPTIONAL_INTS:
-            continue
-        try:
-            int(r[k])
-        except ValueError:
-            return f"{k} is not an integer ({r[k]!r})"
-    for k in _FLOAT_COLUMNS + _OPTIONAL_FLOATS:
-        if r[k] == "" and k in _OPTIONAL_FLOATS:
-            continue
-        try:
-            v = float(r[k])
-        except ValueError:
-            return f"{k} is not a number ({r[k]!r})"
-        if not math.isfinite(v) and k not in ("true_u", "true_v"):
-            return f"{k} is not finite ({r[k]!r})"
-    for k in _FLAGS:
-        if r[k] not in ("0", "1") and not (r[k] == "" and k in _OPTIONAL_FLAGS):
-            return f"{k} is not 0 or 1 ({r[k]!r})"
-    if r["label_found"] == "1" and (r["label_u"] == "" or r["label_v"] == ""):
-        return "label_found is 1 without label_u and label_v"
-    pose = [r[k] == "" for k in _POSE_COLUMNS]
-    if any(pose) and not all(pose):
-        return "the camera pose columns are partly empty (all or none)"
-    if all(pose) and r["label_found"] == "1":
-        return "label_found is 1 without a camera pose"
-    if (r["covered"] == "") != (r["side_coverage"] == "" or r["coverage_threshold"] == ""):
-        return "covered must be empty exactly when side_coverage or coverage_threshold is"
-    try:
-        Side.parse(r["side"])
-    except ValueError:
-        return f"side is not a side of the bed ({r['side']!r})"
-    if int(r["width"]) < 1 or int(r["height"]) < 1:
-        return f"the image size {r['width']}x{r['height']} is not positive"
-    return None
-
-
-def _decode_problem(root: Path, r: dict) -> str | None:
-    """Why a row's images cannot be used (unreadable, or not of the row's size and kind), or ``None``."""
-    w, h = int(r["width"]), int(r["height"])
-    for key, load, shape in (("rgb", load_rgb, (h, w, 3)), ("depth", load_depth, (h, w))):
-        try:
-            img = load(root / r[key])
-        except (OSError, ValueError) as exc:
-            return f"its {key} image {r[key]} cannot be decoded ({str(exc).splitlines()[0]})"
-        if img.shape != shape:
-            got = "x".join(str(n) for n in (img.shape[1], img.shape[0], *img.shape[2:]))
-            return f"its {key} image {r[key]} is {got}, the row says {w}x{h}"
-    return None
-
-
-def _empty_problem(root: Path, r: dict) -> str | None:
-    """An image file of row ``r`` that is empty (a cheap check; ``deep`` decodes them)."""
-    for key in ("rgb", "depth"):
-        try:
-            if (root / r[key]).stat().st_size == 0:
-                return f"its {key} image {r[key]} is an empty file"
-        except OSError:
-            pass  # missing: reported with the rows' problems
-    return None
-
-
-def verify_dataset(root: str | Path, deep: bool = False) -> dict:
-    """Check a dataset folder whole, as :meth:`Dataset.open` and more; never raises for a damaged dataset.
-
-    Returns ``{"samples": n, "problems": [...], "notes": [...]}``: ``problems`` (one line each) are a
-    manifest that is missing or foreign, rows without every column, duplicate sample ids, missing images,
-    values that are not of their column's kind, empty image files, and a ``meta.json`` that is not a JSON
-    object; with ``deep`` also images that cannot be decoded or are not of their row's size.  ``notes`` are
-    what is tolerated: a torn last line (a row being written or cut short by a kill, left out and cut off by
-    the next writer)."""
-    root = Path(root)
-    out: dict = {"samples": 0, "problems": [], "notes": []}
-    if not root.is_dir():
-        out["problems"].append("no such folder" if not root.exists() else "not a folder (a dataset is a folder)")
-        return out
-    try:
-        rows, torn, short = _read_manifest(root)
-    except ConfigError as exc:
-        out["problems"].append(str(exc).removeprefix(f"{root}: "))
-        return out
-    out["samples"] = len(rows)
-    if torn:
-        out["notes"].append("the manifest's last line is torn (a row being written, or cut short by a kill): "
-                            "it is not a sample, and the next `bedtask collect` cuts it off")
-    out["problems"] += [f"line {n}: not every column has a value (a damaged row; it is left out)" for n in short]
-    found = _row_problems(root, rows)
-    out["problems"] += [text for _, text in found]
-    damaged = {line for line, _ in found}
-    for line, r in rows:
-        bad = _value_problem(r)
-        if bad:
-            out["problems"].append(f"line {line} ({r['sample']}): {bad}")
-        elif line not in damaged:
-            bad = _decode_problem(root, r) if deep else _empty_problem(root, r)
-            if bad:
-                out["problems"].append(f"line {line} ({r['sample']}): {bad}")
-    try:
-        read_meta(root)
-    except ConfigError as exc:
-        out["problems"].append(str(exc))
-    return out

@@ -89,8 +89,8 @@ def evaluate(data, model_dir: str | Path, out: str | Path, cfg: EvalConfig | Non
     import torch
 
     from ..pickpoints.harris import HarrisStrategy
+    from .dataset import data_text, truth_mask
     from .model import load_model
-    from .train import _data_text, _truth_mask
 
     cfg = cfg or EvalConfig()
     if cfg.frames not in FRAMES:
@@ -99,7 +99,7 @@ def evaluate(data, model_dir: str | Path, out: str | Path, cfg: EvalConfig | Non
     grasp = load_model(model_dir / "grasp.pt", kind="grasp")
     split = grasp.record.get("split") or {}
     ds = open_datasets(data)
-    data = _data_text(data)
+    data = data_text(data)
     if cfg.frames == "unseen":
         scored = ds.rollouts()  # every rollout of the dataset, checked against both networks below
     else:
@@ -175,7 +175,7 @@ def evaluate(data, model_dir: str | Path, out: str | Path, cfg: EvalConfig | Non
                  f"{per_robot['all']['harris_error_px']['mean'] or float('nan'):.1f} px otherwise")
 
     # -- success network ---------------------------------------------------------------------------------
-    scored_ok = _truth_mask(test)
+    scored_ok = truth_mask(test)
     if success is not None and not scored_ok.any():
         log.info("success network: not scored (the frames have no coverage truth)")
     if success is not None and scored_ok.any():

@@ -39,7 +39,8 @@ from ..errors import ConfigError
 from ..fileio import write_json
 from ..manipulator import OPERATOR, wait
 from .collect import ROBOT_DRIVERS, rollout_id, rollout_side
-from .dataset import MANIFEST, META, Dataset, DatasetLock, ManifestWriter, make_row, read_meta, sample_id, write_images
+from .dataset import MANIFEST, META, Dataset, read_meta
+from .dataset_writer import DatasetLock, ManifestWriter, make_row, sample_id, write_images
 from .labels import LABELLER, label_from_rgb
 
 #: ``meta.json``'s ``source`` of a dataset collected on a robot.

@@ -55,7 +55,7 @@ from ..errors import ConfigError
 from .banks import FeatureBank, ImageBank, compute_features, extractor_key, image_size_of, network_inputs
 from .config import DEFAULT_HEAD, GRASP_HEADS, TrainConfig
 from .crossval import best_setting, cross_validate, grouped_folds, split_rollouts
-from .dataset import Dataset, open_datasets, sampling_weights
+from .dataset import data_text, open_datasets, sampling_weights, truth_mask
 from .fit import (
     _LOSS_NAMES,
     _train_with_curve,
@@ -99,10 +99,10 @@ def train(data, out: str | Path, cfg: TrainConfig, kinds=("grasp", "success"), c
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ds = open_datasets(data).filter(robots=cfg.robots)
-    data = _data_text(data)
+    data = data_text(data)
     if len(ds) == 0:
         raise ConfigError(f"{data}: no samples of robots {', '.join(cfg.robots)}")
-    truth = _truth_mask(ds)
+    truth = truth_mask(ds)
     if "success" in kinds and not truth.any():
         raise ConfigError(f"{data}: recorded frames have no coverage truth, so the success network cannot train on "
                           "them: train the grasp network alone (--kinds grasp), or add a simulated dataset")
@@ -124,7 +124,7 @@ def train(data, out: str | Path, cfg: TrainConfig, kinds=("grasp", "success"), c
         if len(test_ds) else None
     t_feat = time.perf_counter() - t0
     everything = np.ones(len(train_ds), bool)
-    train_truth = _truth_mask(train_ds)
+    train_truth = truth_mask(train_ds)
     summary = {"command": command, "config": cfg.to_dict(), "frames": len(ds), "train_frames": len(train_ds),
                "test_frames": len(test_ds), "features_s": t_feat, "split": {"train": train_r, "test": test_r}}
     for kind in kinds:
@@ -135,7 +135,7 @@ def train(data, out: str | Path, cfg: TrainConfig, kinds=("grasp", "success"), c
         t_cv = time.perf_counter() - t1
         net = make_net(kind, extractor, cfg.head_for(kind))
         rows = bank.rows(mask, labelled=kind == "grasp")
-        val_rows = test_bank.rows(None if kind == "grasp" else _truth_mask(test_ds), labelled=kind == "grasp") \
+        val_rows = test_bank.rows(None if kind == "grasp" else truth_mask(test_ds), labelled=kind == "grasp") \
             if test_bank is not None else None
         t2 = time.perf_counter()
         curve = _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows,
@@ -171,24 +171,6 @@ def train(data, out: str | Path, cfg: TrainConfig, kinds=("grasp", "success"), c
                                 "frames": sum(x.source == s.name for x in ds)} for s in ds.sources]
     (out / "train.json").write_text(json.dumps(summary, indent=2, default=float) + "\n", encoding="utf-8")
     return summary
-
-
-def _data_text(data) -> str:
-    """How a checkpoint records its data: the folder, or several as ``DIR:WEIGHT ...`` (``--data``'s form)."""
-    if isinstance(data, str | Path):
-        return str(data)
-    items = [d if isinstance(d, str | Path) else f"{d[0]}:{float(d[1]):g}" for d in data]
-    return str(items[0]) if len(items) == 1 else " ".join(str(i) for i in items)
-
-
-def _truth_mask(ds: Dataset) -> np.ndarray:
-    """Per sample: whether it has the simulator's truth, so that the success network's label is real: its
-    dataset is not marked ``"truth": false`` (recorded frames) and its ``covered`` column is not empty."""
-    measured = np.array([s.covered is not None for s in ds], bool)
-    if not ds.sources:
-        return measured & (ds.meta.get("truth", True) is not False)
-    truth = {s.name: s.truth for s in ds.sources}
-    return measured & np.array([truth[s.source] for s in ds], bool)
 
 
 def _input_size() -> tuple[int, int]:

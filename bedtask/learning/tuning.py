@@ -16,7 +16,7 @@ from ..errors import ConfigError
 from .banks import ImageBank, compute_features, image_size_of
 from .config import TrainConfig
 from .crossval import split_rollouts
-from .dataset import Dataset, open_datasets, sampling_weights
+from .dataset import Dataset, data_text, open_datasets, sampling_weights
 from .fit import _LOSS_NAMES, _train_with_curve, evaluate_head, evaluate_images, make_net, train_head
 from .outputs import _plot_curve
 from .preprocess import Preprocessing
@@ -99,7 +99,6 @@ def finetune_checkpoint(model: str | Path, data, out: str | Path, steps: int = 2
     that chose ``lr``, kept in the checkpoint's fine-tuning record.  Returns the fine-tuning record, with the
     split (``held_out_rollouts``, ``held_out_frames``, ``trained_before``)."""
     from .model import save_model
-    from .train import _data_text
 
     src, cfg, ds, split = _finetune_source(model, data, steps, threads, lr, holdout=holdout)
     rec = src.record
@@ -120,7 +119,7 @@ def finetune_checkpoint(model: str | Path, data, out: str | Path, steps: int = 2
                                                        "metrics", "command", "data", "split", "finetuned_from")}
     path = save_model(net, out / "grasp.pt", prep, image_size=image_size_of(ds), **keep, config=cfg.to_dict(),
                       split={"train": split["train"], "test": split["test"]}, metrics=metrics,
-                      data=_data_text(data), command=command, finetuned_from=str(model))
+                      data=data_text(data), command=command, finetuned_from=str(model))
     _plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], "grasp", _LOSS_NAMES["grasp", net.head_type],
                 "fine-tuning everything (extractor included)")
     _copy_success(model, out)
@@ -152,7 +151,6 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     from dataclasses import replace
 
     from .model import save_model
-    from .train import _data_text
 
     lrs = tuple(float(x) for x in lrs)
     if not lrs or any(not x > 0 for x in lrs):
@@ -184,7 +182,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     save_model(net, out / "fit-head.pt", prep, image_size=src.image_size,
                config=replace(cfg, finetune_steps=0).to_dict(),
                split={"train": fit_r, "test": split["test"]},
-               validation=val_r, data=_data_text(data), metrics={"best": best, "validation": head_val},
+               validation=val_r, data=data_text(data), metrics={"best": best, "validation": head_val},
                command=command, fit_head_of=str(model))
     t_head = time.perf_counter() - t0
     log.info(f"selection: head on the fit rollouts, validation {head_val['error_px_mean']:.1f} px "
@@ -207,7 +205,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
         table.append(row)
         folder.mkdir(exist_ok=True)
         save_model(cand, folder / "grasp.pt", prep, image_size=src.image_size, config=c_cfg.to_dict(),
-                   split={"train": fit_r, "test": split["test"]}, validation=val_r, data=_data_text(data),
+                   split={"train": fit_r, "test": split["test"]}, validation=val_r, data=data_text(data),
                    metrics={"best": best, "validation": row,
                             "finetune": {"steps": int(steps), "lr": lr, "reg": reg, "schedule": "cosine",
                                          "curve": curve, "validation_before": head_val}},
@@ -218,7 +216,7 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
         log.info(f"selection: lr {lr:g}: validation {m['error_px_mean']:.1f} ± {m['error_px_std']:.1f} px, "
                      f"median {row['error_px_median']:.1f} ({row['s']:.0f} s) -> {row['checkpoint']}")
     winner = min(table, key=lambda r: r["error_px_mean"])
-    summary = {"command": command, "from": str(model), "data": _data_text(data), "steps": int(steps), "val": val,
+    summary = {"command": command, "from": str(model), "data": data_text(data), "steps": int(steps), "val": val,
                "fit_rollouts": fit_r, "validation_rollouts": val_r, "head_s": t_head, "head_validation": head_val,
                "table": table, "best_lr": winner["lr"], "best_checkpoint": winner["checkpoint"]}
     (out / "finetune_selection.json").write_text(json.dumps(summary, indent=2, default=float) + "\n",
