@@ -64,7 +64,7 @@ class FeatureBank:
 
 def covered_of(ds: Dataset) -> np.ndarray:
     """Per sample its ``covered`` label as 1.0/0.0, NaN where coverage was not measured (a recorded frame;
-    the success network's rows skip it, :func:`~bedtask.learning.train._truth_mask`)."""
+    the success network's rows skip it, :func:`~bedtask.learning.dataset.truth_mask`)."""
     return np.array([np.nan if s.covered is None else float(s.covered) for s in ds], np.float32)
 
 
@@ -175,10 +175,6 @@ def compute_features(ds: Dataset, extractor, prep: Preprocessing, augmented: boo
     With ``cache_dir``, the bank is saved there and reused when the same
     extractor, preprocessing and frames ask for it again.
     """
-    import torch
-
-    from .nets import images_to_tensor, to_target
-
     ids = [s.id for s in ds]
     per = 10 if augmented else 1
     key = extractor_key(extractor, prep, augmented, ds, seed)
@@ -190,6 +186,21 @@ def compute_features(ds: Dataset, extractor, prep: Preprocessing, augmented: boo
             log.info(f"features: reusing {f_path.name} ({len(m['sample'])} images)")
             return FeatureBank(feats, m["sample"], m["aug"], m["target"], m["covered"], m["group"], ids,
                                ds.rollouts())
+    t0 = time.perf_counter()
+    bank = _extract(ds, extractor, prep, augmented, seed, batch)
+    if cache_dir is not None:
+        _save_cached(bank, f_path, m_path)
+    log.info(f"features: {len(bank.feats)} images of {len(ds)} frames ({time.perf_counter() - t0:.0f} s)")
+    return bank
+
+
+def _extract(ds: Dataset, extractor, prep: Preprocessing, augmented: bool, seed: int, batch: int) -> FeatureBank:
+    """Run every network input of ``ds`` (:func:`network_inputs`) through ``extractor``, ``batch`` at a time."""
+    import torch
+
+    from .nets import images_to_tensor, to_target
+
+    per = 10 if augmented else 1
     rollouts = ds.rollouts()
     rindex = {r: i for i, r in enumerate(rollouts)}
     n = len(ds) * per
@@ -197,14 +208,9 @@ def compute_features(ds: Dataset, extractor, prep: Preprocessing, augmented: boo
     w, h = image_size_of(ds)
     fw, fh = extractor.feature_size(*prep.size)
     feats = np.empty((n, extractor.out_channels, fh, fw), np.float16)
-    sample = np.repeat(np.arange(len(ds)), per)
-    aug = np.tile(np.arange(per), len(ds))
     target = np.full((n, 2), np.nan, np.float32)
-    covered = np.repeat(covered_of(ds), per)
-    group = np.repeat(np.array([rindex[s.rollout] for s in ds], int), per)
     pending: list[np.ndarray] = []
     row = 0
-    t0 = time.perf_counter()
 
     def flush():
         nonlocal row
@@ -224,14 +230,17 @@ def compute_features(ds: Dataset, extractor, prep: Preprocessing, augmented: boo
             bar.update(1)
     if pending:
         flush()
-    bank = FeatureBank(feats, sample, aug, target, covered, group, ids, rollouts)
-    if cache_dir is not None:
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        # temporary names, then renamed into place (the metadata last): a kill never leaves a torn cache
-        tmp_f, tmp_m = f_path.with_suffix(".tmp.npy"), m_path.with_suffix(".tmp.npz")
-        np.save(tmp_f, feats)
-        np.savez(tmp_m, sample=sample, aug=aug, target=target, covered=covered, group=group)
-        os.replace(tmp_f, f_path)
-        os.replace(tmp_m, m_path)
-    log.info(f"features: {n} images of {len(ds)} frames ({time.perf_counter() - t0:.0f} s)")
-    return bank
+    return FeatureBank(feats, np.repeat(np.arange(len(ds)), per), np.tile(np.arange(per), len(ds)), target,
+                       np.repeat(covered_of(ds), per), np.repeat(np.array([rindex[s.rollout] for s in ds], int), per),
+                       [s.id for s in ds], rollouts)
+
+
+def _save_cached(bank: FeatureBank, f_path: Path, m_path: Path) -> None:
+    """Save ``bank`` where :func:`_load_cached` finds it: to temporary names, then renamed into place (the
+    metadata last), so a kill never leaves a torn cache."""
+    f_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp_f, tmp_m = f_path.with_suffix(".tmp.npy"), m_path.with_suffix(".tmp.npz")
+    np.save(tmp_f, bank.feats)
+    np.savez(tmp_m, sample=bank.sample, aug=bank.aug, target=bank.target, covered=bank.covered, group=bank.group)
+    os.replace(tmp_f, f_path)
+    os.replace(tmp_m, m_path)

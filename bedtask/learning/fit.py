@@ -101,17 +101,10 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
     sched = cosine_schedule(opt, steps) if cosine else None
     ys = torch.from_numpy(bank.target if kind == "grasp" else bank.covered)
     curve, running = [], []
-    def epoch():
-        return rng.permutation(rows) if weights is None else rng.choice(rows, size=len(rows), p=weights)
-
-    order = epoch()
-    pos = 0
+    batches = _batches(rows, batch, rng, weights)
     bar = progress(total=steps, desc=label.strip() or kind, unit="step")
     for step in range(1, steps + 1):
-        if pos + batch > len(order):
-            order, pos = epoch(), 0
-        idx = np.sort(order[pos:pos + batch])
-        pos += batch
+        idx = next(batches)
         net.train()
         y = ys[idx]
         if forward is None:
@@ -138,7 +131,22 @@ def train_head(net, bank: FeatureBank, rows: np.ndarray, kind: str, lr: float, r
     return curve
 
 
-def _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows, weights=None):
+def _batches(rows: np.ndarray, batch: int, rng: np.random.Generator, weights: np.ndarray | None):
+    """Endless batches of ``rows`` (each sorted): through the rows in a fresh random order each epoch, or with
+    ``weights`` an epoch of ``len(rows)`` rows drawn with those probabilities; a last part-batch is dropped."""
+
+    def epoch():
+        return rng.permutation(rows) if weights is None else rng.choice(rows, size=len(rows), p=weights)
+
+    order, pos = epoch(), 0
+    while True:
+        if pos + batch > len(order):
+            order, pos = epoch(), 0
+        yield np.sort(order[pos:pos + batch])
+        pos += batch
+
+
+def train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows, weights=None):
     """Final training on all folds, recording the training loss and the held-out figure every few steps
     (the held-out frames are only watched, never used to choose anything)."""
     val_fn = None
@@ -152,5 +160,6 @@ def _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows, wei
                       val_fn=val_fn, curve_every=max(1, cfg.steps // 20), label=f"{kind} ", weights=weights)
 
 
-_LOSS_NAMES = {("grasp", "regression"): "L2", ("grasp", "heatmap"): "KL divergence over cells",
+#: What each network's training loss is, by ``(kind, head type)`` (the learning curves' axis label).
+LOSS_NAMES = {("grasp", "regression"): "L2", ("grasp", "heatmap"): "KL divergence over cells",
                ("success", "regression"): "BCE"}

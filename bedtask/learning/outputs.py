@@ -7,7 +7,9 @@ from pathlib import Path
 import numpy as np
 
 
-def _write_cv_csv(path: Path, table: list[dict]) -> None:
+def write_cv_csv(path: Path, table: list[dict]) -> None:
+    """Write a cross-validation table (:func:`~bedtask.learning.crossval.cross_validate`'s rows) as CSV: one
+    line per setting, its mean and spread over the folds, its time and each fold's figure."""
     lines = ["kind,lr,reg,folds,steps,mean,std,wall_s," + ",".join(f"fold{i}" for i in range(table[0]["folds"]))]
     for r in table:
         lines.append(f"{r['kind']},{r['lr']:g},{r['reg']:g},{r['folds']},{r['steps']},{r['mean']:.4f},{r['std']:.4f},"
@@ -15,8 +17,11 @@ def _write_cv_csv(path: Path, table: list[dict]) -> None:
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
-def _plot_curve(path: Path, curve: list[dict], kind: str, loss_name: str = "L2", stage: str = "learning curve",
+def plot_curve(path: Path, curve: list[dict], kind: str, loss_name: str = "L2", stage: str = "learning curve",
                 val_name: str = "held-out") -> None:
+    """Plot a learning curve (:func:`~bedtask.learning.fit.train_head`'s points) to the PNG ``path``: the
+    training loss (``loss_name``), and where the points have one the watched ``val_name`` figure (pixel error
+    for the grasp network, accuracy for the success network) on a second axis; ``stage`` titles it."""
     import matplotlib
 
     matplotlib.use("Agg")

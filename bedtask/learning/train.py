@@ -47,7 +47,9 @@ from __future__ import annotations
 import json
 import logging
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -55,20 +57,20 @@ from ..errors import ConfigError
 from .banks import FeatureBank, ImageBank, compute_features, extractor_key, image_size_of, network_inputs
 from .config import DEFAULT_HEAD, GRASP_HEADS, TrainConfig
 from .crossval import best_setting, cross_validate, grouped_folds, split_rollouts
-from .dataset import data_text, open_datasets, sampling_weights, truth_mask
+from .dataset import Dataset, data_text, open_datasets, sampling_weights, truth_mask
 from .fit import (
-    _LOSS_NAMES,
-    _train_with_curve,
+    LOSS_NAMES,
     cosine_schedule,
     evaluate_head,
     evaluate_images,
     make_net,
     metrics_of,
     train_head,
+    train_with_curve,
 )
-from .outputs import _plot_curve, _write_cv_csv
+from .outputs import plot_curve, write_cv_csv
 from .preprocess import Preprocessing
-from .tuning import _finetune_stage, finetune, finetune_checkpoint, select_finetune_lr
+from .tuning import finetune, finetune_checkpoint, finetune_stage, select_finetune_lr
 
 __all__ = ["DEFAULT_HEAD", "GRASP_HEADS", "FeatureBank", "ImageBank", "TrainConfig", "best_setting",
            "compute_features", "cosine_schedule", "cross_validate", "evaluate_head", "evaluate_images",
@@ -76,6 +78,21 @@ __all__ = ["DEFAULT_HEAD", "GRASP_HEADS", "FeatureBank", "ImageBank", "TrainConf
            "metrics_of", "network_inputs", "select_finetune_lr", "split_rollouts", "train", "train_head"]
 
 log = logging.getLogger(__name__)
+
+
+@dataclass
+class _Frames:
+    """The frames of a training run: the dataset, its training and held-out parts (``split``: their rollout
+    ids), the extractor, and the feature banks (the training part's augmented, the held-out part's not;
+    ``test_bank`` is ``None`` without held-out frames)."""
+
+    ds: Dataset
+    train: Dataset
+    test: Dataset
+    split: dict
+    extractor: Any
+    bank: FeatureBank
+    test_bank: FeatureBank | None
 
 
 def train(data, out: str | Path, cfg: TrainConfig, kinds=("grasp", "success"), command: str = "") -> dict:
@@ -88,9 +105,6 @@ def train(data, out: str | Path, cfg: TrainConfig, kinds=("grasp", "success"), c
     """
     import torch
 
-    from .extractor import load_extractor
-    from .model import save_model
-
     cfg.validate()
     if cfg.input != "depth" and any(k != "grasp" for k in kinds):
         raise ConfigError(f"only the grasp network can take {cfg.input} images (the success network takes depth); "
@@ -100,77 +114,101 @@ def train(data, out: str | Path, cfg: TrainConfig, kinds=("grasp", "success"), c
     out.mkdir(parents=True, exist_ok=True)
     ds = open_datasets(data).filter(robots=cfg.robots)
     data = data_text(data)
-    if len(ds) == 0:
-        raise ConfigError(f"{data}: no samples of robots {', '.join(cfg.robots)}")
-    truth = truth_mask(ds)
-    if "success" in kinds and not truth.any():
-        raise ConfigError(f"{data}: recorded frames have no coverage truth, so the success network cannot train on "
-                          "them: train the grasp network alone (--kinds grasp), or add a simulated dataset")
-    for src in ds.sources:
-        log.info(f"data: {src.name} ({src.root}), weight {src.weight:g}: "
-                 f"{sum(s.source == src.name for s in ds)} frames" + ("" if src.truth else ", no coverage truth"))
+    _check_data(ds, data, cfg, kinds)
     prep = Preprocessing(size=_input_size(), input=cfg.input)
     if cfg.input != "depth":
         log.info(f"input: the frames' {cfg.input} images (the grasp network's preprocessing records it)")
-    train_r, test_r = split_rollouts(ds, cfg.holdout, cfg.seed)
-    log.info(f"data: {len(ds)} frames, {len(ds.rollouts())} rollouts; {len(train_r)} rollouts for training, "
-                 f"{len(test_r)} held out")
-    extractor = load_extractor(cfg.extractor)
-    train_ds = ds.filter(rollouts=train_r)
-    t0 = time.perf_counter()
-    bank = compute_features(train_ds, extractor, prep, cfg.augment, cfg.seed, cache_dir=out / "cache")
-    test_ds = ds.filter(rollouts=test_r)
-    test_bank = compute_features(test_ds, extractor, prep, False, cfg.seed, cache_dir=out / "cache") \
-        if len(test_ds) else None
-    t_feat = time.perf_counter() - t0
-    everything = np.ones(len(train_ds), bool)
-    train_truth = truth_mask(train_ds)
-    summary = {"command": command, "config": cfg.to_dict(), "frames": len(ds), "train_frames": len(train_ds),
-               "test_frames": len(test_ds), "features_s": t_feat, "split": {"train": train_r, "test": test_r}}
+    frames, t_feat = _frames(ds, cfg, prep, out / "cache")
+    summary = {"command": command, "config": cfg.to_dict(), "frames": len(ds), "train_frames": len(frames.train),
+               "test_frames": len(frames.test), "features_s": t_feat, "split": frames.split}
     for kind in kinds:
-        t1 = time.perf_counter()
-        mask = everything if kind == "grasp" else train_truth
-        table = cross_validate(bank, mask, kind, extractor, cfg, ds=train_ds if ds.sources else None)
-        best = best_setting(table, kind)
-        t_cv = time.perf_counter() - t1
-        net = make_net(kind, extractor, cfg.head_for(kind))
-        rows = bank.rows(mask, labelled=kind == "grasp")
-        val_rows = test_bank.rows(None if kind == "grasp" else truth_mask(test_ds), labelled=kind == "grasp") \
-            if test_bank is not None else None
-        t2 = time.perf_counter()
-        curve = _train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows,
-                                  weights=sampling_weights(train_ds, bank.sample, rows))
-        t_final = time.perf_counter() - t2
-        held = evaluate_head(net, test_bank, val_rows, kind) if test_bank is not None else {}
-        held.pop("errors", None)
-        tuned = None
-        if kind == "grasp" and cfg.finetune_steps:
-            tuned = _finetune_stage(net, train_ds, test_ds, prep, cfg, best["reg"], held)
-            held = tuned.pop("held_out")
-            _plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], kind,
-                        _LOSS_NAMES[kind, net.head_type], "fine-tuning everything (extractor included)")
-        metrics = {"cv": [{k: v for k, v in r.items()} for r in table], "best": {"lr": best["lr"], "reg": best["reg"]},
-                   "held_out": held, "cv_s": t_cv, "train_s": t_final, "curve": curve}
-        if tuned is not None:
-            metrics["finetune"] = tuned
-        path = save_model(net, out / f"{kind}.pt", prep, image_size=image_size_of(ds), config=cfg.to_dict(),
-                          split={"train": train_r, "test": test_r},
-                          metrics=metrics, data=str(data), command=command)
-        _write_cv_csv(out / f"cv_{kind}.csv", table)
-        _plot_curve(out / f"learning_curve_{kind}.png", curve, kind, _LOSS_NAMES[kind, net.head_type])
-        summary[kind] = {"checkpoint": str(path), **{k: v for k, v in metrics.items() if k != "curve"}}
-        nan = float("nan")
-        if kind == "grasp":
-            res = f"{held.get('error_px_mean', nan):.1f} ± {held.get('error_px_std', nan):.1f} px"
-        else:
-            res = f"accuracy {held.get('accuracy', nan):.3f}, false-covered {held.get('false_covered_rate', nan):.3f}"
-        log.info(f"{kind}: best lr {best['lr']:g}, reg {best['reg']:g}; held-out {res} "
-                     f"({t_cv:.0f} s cross-validation, {t_final:.0f} s final training) -> {path}")
+        summary[kind] = _train_network(kind, frames, prep, cfg, out, data, command)
     if ds.sources:
         summary["datasets"] = [{"name": s.name, "data": str(s.root), "weight": s.weight, "truth": s.truth,
                                 "frames": sum(x.source == s.name for x in ds)} for s in ds.sources]
     (out / "train.json").write_text(json.dumps(summary, indent=2, default=float) + "\n", encoding="utf-8")
     return summary
+
+
+def _check_data(ds: Dataset, data: str, cfg: TrainConfig, kinds) -> None:
+    """Refuse data with nothing to train ``kinds`` on (no frames of the robots; the success network without
+    coverage truth), and say what each dataset brings."""
+    if len(ds) == 0:
+        raise ConfigError(f"{data}: no samples of robots {', '.join(cfg.robots)}")
+    if "success" in kinds and not truth_mask(ds).any():
+        raise ConfigError(f"{data}: recorded frames have no coverage truth, so the success network cannot train on "
+                          "them: train the grasp network alone (--kinds grasp), or add a simulated dataset")
+    for src in ds.sources:
+        log.info(f"data: {src.name} ({src.root}), weight {src.weight:g}: "
+                 f"{sum(s.source == src.name for s in ds)} frames" + ("" if src.truth else ", no coverage truth"))
+
+
+def _frames(ds: Dataset, cfg: TrainConfig, prep: Preprocessing, cache_dir: Path) -> tuple[_Frames, float]:
+    """Hold out rollouts and compute the feature banks of both parts (:func:`compute_features`); the frames
+    and the seconds the features took."""
+    from .extractor import load_extractor
+
+    train_r, test_r = split_rollouts(ds, cfg.holdout, cfg.seed)
+    log.info(f"data: {len(ds)} frames, {len(ds.rollouts())} rollouts; {len(train_r)} rollouts for training, "
+             f"{len(test_r)} held out")
+    extractor = load_extractor(cfg.extractor)
+    train_ds = ds.filter(rollouts=train_r)
+    t0 = time.perf_counter()
+    bank = compute_features(train_ds, extractor, prep, cfg.augment, cfg.seed, cache_dir=cache_dir)
+    test_ds = ds.filter(rollouts=test_r)
+    test_bank = compute_features(test_ds, extractor, prep, False, cfg.seed, cache_dir=cache_dir) \
+        if len(test_ds) else None
+    frames = _Frames(ds, train_ds, test_ds, {"train": train_r, "test": test_r}, extractor, bank, test_bank)
+    return frames, time.perf_counter() - t0
+
+
+def _train_network(kind: str, frames: _Frames, prep: Preprocessing, cfg: TrainConfig, out: Path, data: str,
+                   command: str) -> dict:
+    """One network of a run: cross-validate its setting, train it on all folds (and fine-tune a grasp network
+    when ``cfg`` asks), write its checkpoint, CV table and curves to ``out``; its entry of ``train.json``."""
+    from .model import save_model
+
+    bank, test_bank, extractor = frames.bank, frames.test_bank, frames.extractor
+    t1 = time.perf_counter()
+    mask = np.ones(len(frames.train), bool) if kind == "grasp" else truth_mask(frames.train)
+    table = cross_validate(bank, mask, kind, extractor, cfg, ds=frames.train if frames.ds.sources else None)
+    best = best_setting(table, kind)
+    t_cv = time.perf_counter() - t1
+    net = make_net(kind, extractor, cfg.head_for(kind))
+    rows = bank.rows(mask, labelled=kind == "grasp")
+    val_rows = test_bank.rows(None if kind == "grasp" else truth_mask(frames.test), labelled=kind == "grasp") \
+        if test_bank is not None else None
+    t2 = time.perf_counter()
+    curve = train_with_curve(net, bank, rows, kind, best, cfg, test_bank, val_rows,
+                             weights=sampling_weights(frames.train, bank.sample, rows))
+    t_final = time.perf_counter() - t2
+    held = evaluate_head(net, test_bank, val_rows, kind) if test_bank is not None else {}
+    held.pop("errors", None)
+    tuned = None
+    if kind == "grasp" and cfg.finetune_steps:
+        tuned = finetune_stage(net, frames.train, frames.test, prep, cfg, best["reg"], held)
+        held = tuned.pop("held_out")
+        plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], kind,
+                   LOSS_NAMES[kind, net.head_type], "fine-tuning everything (extractor included)")
+    metrics = {"cv": [{k: v for k, v in r.items()} for r in table], "best": {"lr": best["lr"], "reg": best["reg"]},
+               "held_out": held, "cv_s": t_cv, "train_s": t_final, "curve": curve}
+    if tuned is not None:
+        metrics["finetune"] = tuned
+    path = save_model(net, out / f"{kind}.pt", prep, image_size=image_size_of(frames.ds), config=cfg.to_dict(),
+                      split=dict(frames.split), metrics=metrics, data=str(data), command=command)
+    write_cv_csv(out / f"cv_{kind}.csv", table)
+    plot_curve(out / f"learning_curve_{kind}.png", curve, kind, LOSS_NAMES[kind, net.head_type])
+    log.info(f"{kind}: best lr {best['lr']:g}, reg {best['reg']:g}; held-out {_held_out_text(kind, held)} "
+             f"({t_cv:.0f} s cross-validation, {t_final:.0f} s final training) -> {path}")
+    return {"checkpoint": str(path), **{k: v for k, v in metrics.items() if k != "curve"}}
+
+
+def _held_out_text(kind: str, held: dict) -> str:
+    """The held-out figure of a network as the log says it."""
+    nan = float("nan")
+    if kind == "grasp":
+        return f"{held.get('error_px_mean', nan):.1f} ± {held.get('error_px_std', nan):.1f} px"
+    return f"accuracy {held.get('accuracy', nan):.3f}, false-covered {held.get('false_covered_rate', nan):.3f}"
 
 
 def _input_size() -> tuple[int, int]:

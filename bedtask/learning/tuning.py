@@ -5,10 +5,13 @@ and the choice of its learning rate on a validation split of the training rollou
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -17,8 +20,8 @@ from .banks import ImageBank, compute_features, image_size_of
 from .config import TrainConfig
 from .crossval import split_rollouts
 from .dataset import Dataset, data_text, open_datasets, sampling_weights
-from .fit import _LOSS_NAMES, _train_with_curve, evaluate_head, evaluate_images, make_net, train_head
-from .outputs import _plot_curve
+from .fit import LOSS_NAMES, evaluate_head, evaluate_images, make_net, train_head, train_with_curve
+from .outputs import plot_curve
 from .preprocess import Preprocessing
 
 log = logging.getLogger(__name__)
@@ -33,8 +36,6 @@ def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig
     is not changed.  Returns the learning curve (the error on ``test_bank`` run through the whole network,
     only watched; ``val_name`` names it in the log: the held-out rollouts, or a validation split).  ``weights``:
     the probability of drawing each labelled row (several datasets' weights).  The network is left frozen again."""
-    import copy
-
     net.extractor = copy.deepcopy(net.extractor)
     net.unfreeze(fixed_bn=True)
     val_fn = None
@@ -53,7 +54,7 @@ def finetune(net, bank: ImageBank, test_bank: ImageBank | None, cfg: TrainConfig
     return curve
 
 
-def _finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessing, cfg: TrainConfig, reg: float,
+def finetune_stage(net, train_ds: Dataset, test_ds: Dataset, prep: Preprocessing, cfg: TrainConfig, reg: float,
                     held_before: dict | None) -> dict:
     """:func:`finetune` on the augmented training images; the record of it, with the held-out figure after
     (``held_out``, the whole network on the held-out images) and before (``held_before``: the head on cached
@@ -104,7 +105,7 @@ def finetune_checkpoint(model: str | Path, data, out: str | Path, steps: int = 2
     rec = src.record
     net, prep = src.net, src.prep
     held_before = rec.get("metrics", {}).get("held_out", {}) if split["own"] else None
-    tuned = _finetune_stage(net, ds.filter(rollouts=split["train"]), ds.filter(rollouts=split["test"]), prep, cfg,
+    tuned = finetune_stage(net, ds.filter(rollouts=split["train"]), ds.filter(rollouts=split["test"]), prep, cfg,
                             float(rec.get("metrics", {}).get("best", {}).get("reg", 0.0)), held_before)
     if src.record.get("config", {}).get("finetune_steps"):
         tuned["steps_before"] = int(src.record["config"]["finetune_steps"])
@@ -120,7 +121,7 @@ def finetune_checkpoint(model: str | Path, data, out: str | Path, steps: int = 2
     path = save_model(net, out / "grasp.pt", prep, image_size=image_size_of(ds), **keep, config=cfg.to_dict(),
                       split={"train": split["train"], "test": split["test"]}, metrics=metrics,
                       data=data_text(data), command=command, finetuned_from=str(model))
-    _plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], "grasp", _LOSS_NAMES["grasp", net.head_type],
+    plot_curve(out / "learning_curve_grasp_finetune.png", tuned["curve"], "grasp", LOSS_NAMES["grasp", net.head_type],
                 "fine-tuning everything (extractor included)")
     _copy_success(model, out)
     summary = {"command": command, "from": str(model), "checkpoint": str(path), "held_out": metrics["held_out"],
@@ -138,8 +139,9 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     without looking at its held-out rollouts.
 
     A fraction ``val`` of each robot's *training* rollouts (of the checkpoint's own split) becomes a
-    validation set.  The head is trained again, as :func:`train`'s final fit did (the checkpoint's
-    configuration, its cross-validated lr and reg, the pre-trained extractor), on the rest (``fit``), so
+    validation set.  The head is trained again, as :func:`~bedtask.learning.train.train`'s final fit did
+    (the checkpoint's configuration, its cross-validated lr and reg, the pre-trained extractor), on the rest
+    (``fit``), so
     that no validation frame has been trained on; then each ``lr`` fine-tunes a copy of it for ``steps``
     steps on the fit rollouts' augmented images, and is scored on the validation frames.  The lowest mean
     error wins.  Writes ``out/finetune_selection.json``, ``.csv``, every candidate as
@@ -147,86 +149,120 @@ def select_finetune_lr(model: str | Path, data: str | Path, out: str | Path, lrs
     checkpoint's, untouched) and the refitted head before any fine-tuning as ``out/fit-head.pt``.
     Returns the selection record
     (``best_lr``, ``table``)."""
-    import copy
-    from dataclasses import replace
-
-    from .model import save_model
-
     lrs = tuple(float(x) for x in lrs)
     if not lrs or any(not x > 0 for x in lrs):
         raise ConfigError(f"the learning rates to choose from must be positive, got {lrs}")
     if not 0.0 < val < 0.9:
         raise ConfigError(f"the validation fraction must be in (0, 0.9), got {val}")
     src, cfg, ds, split = _finetune_source(model, data, steps, threads, fresh=True)
-    rec = src.record
     train_ds = ds.filter(rollouts=split["train"])
     fit_r, val_r = split_rollouts(train_ds, val, cfg.seed + 1)
     log.info(f"selection: {len(fit_r)} training rollouts to fit, {len(val_r)} to validate on; "
-                 f"the {len(split['test'])} held-out rollouts are not touched")
-    best = rec.get("metrics", {}).get("best", {})
+             f"the {len(split['test'])} held-out rollouts are not touched")
+    best = src.record.get("metrics", {}).get("best", {})
     best = {"lr": float(best.get("lr", cfg.lrs[0])), "reg": float(best.get("reg", 0.0))}
-    reg = best["reg"]
-    extractor, prep = src.net.extractor, src.prep
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    sel = _Selection(model, data, out, src, cfg, fit_r, val_r, split["test"], best, command)
     t0 = time.perf_counter()
-    bank = compute_features(train_ds, extractor, prep, cfg.augment, cfg.seed,
-                            cache_dir=Path(model).parent / "cache")
-    fit_mask = np.isin(np.array([s.rollout for s in train_ds]), fit_r)
-    net = make_net("grasp", extractor, cfg.head_for("grasp"))
-    log.info("selection: training the head on the fit rollouts, as the checkpoint's final fit ...")
-    _train_with_curve(net, bank, bank.rows(fit_mask, labelled=True), "grasp", best, cfg, None, None)
-    head_val = evaluate_head(net, bank, bank.rows(~fit_mask, labelled=True, original_only=True), "grasp")
-    head_val.pop("errors")
-    del bank
-    save_model(net, out / "fit-head.pt", prep, image_size=src.image_size,
-               config=replace(cfg, finetune_steps=0).to_dict(),
-               split={"train": fit_r, "test": split["test"]},
-               validation=val_r, data=data_text(data), metrics={"best": best, "validation": head_val},
-               command=command, fit_head_of=str(model))
+    net, head_val = _refit_head(sel, train_ds)
     t_head = time.perf_counter() - t0
     log.info(f"selection: head on the fit rollouts, validation {head_val['error_px_mean']:.1f} px "
-                 f"({t_head:.0f} s)")
-    fit_bank = ImageBank.build(train_ds.filter(rollouts=fit_r, labelled=True), prep, cfg.augment, cfg.seed)
-    val_bank = ImageBank.build(train_ds.filter(rollouts=val_r, labelled=True), prep, False, cfg.seed)
-    table = []
-    for lr in lrs:
-        t1 = time.perf_counter()
-        cand = copy.deepcopy(net)
-        c_cfg = replace(cfg, finetune_lr=lr)
-        log.info(f"selection: fine-tuning from lr {lr:g} for {steps} steps ...")
-        curve = finetune(cand, fit_bank, val_bank, c_cfg, reg, val_name="validation")
-        m = evaluate_images(cand, val_bank, val_bank.rows(labelled=True))
-        errors = m.pop("errors")
-        folder = out / f"lr-{lr:g}"
-        row = {"lr": lr, "steps": int(steps), **m, "error_px_median": float(np.median(errors)),
-               "within_20px": float(np.mean(errors <= 20)), "s": time.perf_counter() - t1,
-               "checkpoint": str(folder / "grasp.pt")}
-        table.append(row)
-        folder.mkdir(exist_ok=True)
-        save_model(cand, folder / "grasp.pt", prep, image_size=src.image_size, config=c_cfg.to_dict(),
-                   split={"train": fit_r, "test": split["test"]}, validation=val_r, data=data_text(data),
-                   metrics={"best": best, "validation": row,
-                            "finetune": {"steps": int(steps), "lr": lr, "reg": reg, "schedule": "cosine",
-                                         "curve": curve, "validation_before": head_val}},
-                   command=command, finetuned_from=str(model))
-        _plot_curve(folder / "learning_curve_grasp_finetune.png", curve, "grasp", _LOSS_NAMES["grasp", cand.head_type],
-                    f"fine-tuning from lr {lr:g}", val_name="validation")
-        _copy_success(model, folder)
-        log.info(f"selection: lr {lr:g}: validation {m['error_px_mean']:.1f} ± {m['error_px_std']:.1f} px, "
-                     f"median {row['error_px_median']:.1f} ({row['s']:.0f} s) -> {row['checkpoint']}")
+             f"({t_head:.0f} s)")
+    fit_bank = ImageBank.build(train_ds.filter(rollouts=fit_r, labelled=True), src.prep, cfg.augment, cfg.seed)
+    val_bank = ImageBank.build(train_ds.filter(rollouts=val_r, labelled=True), src.prep, False, cfg.seed)
+    table = [_try_lr(sel, net, lr, steps, fit_bank, val_bank, head_val) for lr in lrs]
     winner = min(table, key=lambda r: r["error_px_mean"])
     summary = {"command": command, "from": str(model), "data": data_text(data), "steps": int(steps), "val": val,
                "fit_rollouts": fit_r, "validation_rollouts": val_r, "head_s": t_head, "head_validation": head_val,
                "table": table, "best_lr": winner["lr"], "best_checkpoint": winner["checkpoint"]}
+    _write_selection(out, summary)
+    log.info(f"selection: lr {winner['lr']:g} wins ({winner['error_px_mean']:.1f} px on validation)")
+    return summary
+
+
+@dataclass
+class _Selection:
+    """What a learning-rate selection works from: the checkpoint ``model`` (its path as given, and ``src``,
+    loaded), the data (as given), the output folder, the configuration, the rollouts to fit on, to validate
+    on and held out (the checkpoint's, never touched), the checkpoint's cross-validated setting, the command."""
+
+    model: Any
+    data: Any
+    out: Path
+    src: Any
+    cfg: TrainConfig
+    fit: list[str]
+    val: list[str]
+    test: list[str]
+    best: dict
+    command: str
+
+
+def _refit_head(sel: _Selection, train_ds: Dataset) -> tuple[Any, dict]:
+    """The head trained again on the fit rollouts, as the checkpoint's final fit was, and its validation
+    figures; written as ``out/fit-head.pt``."""
+    from .model import save_model
+
+    cfg, extractor, prep = sel.cfg, sel.src.net.extractor, sel.src.prep
+    bank = compute_features(train_ds, extractor, prep, cfg.augment, cfg.seed,
+                            cache_dir=Path(sel.model).parent / "cache")
+    fit_mask = np.isin(np.array([s.rollout for s in train_ds]), sel.fit)
+    net = make_net("grasp", extractor, cfg.head_for("grasp"))
+    log.info("selection: training the head on the fit rollouts, as the checkpoint's final fit ...")
+    train_with_curve(net, bank, bank.rows(fit_mask, labelled=True), "grasp", sel.best, cfg, None, None)
+    head_val = evaluate_head(net, bank, bank.rows(~fit_mask, labelled=True, original_only=True), "grasp")
+    head_val.pop("errors")
+    del bank
+    save_model(net, sel.out / "fit-head.pt", prep, image_size=sel.src.image_size,
+               config=replace(cfg, finetune_steps=0).to_dict(),
+               split={"train": sel.fit, "test": sel.test},
+               validation=sel.val, data=data_text(sel.data), metrics={"best": sel.best, "validation": head_val},
+               command=sel.command, fit_head_of=str(sel.model))
+    return net, head_val
+
+
+def _try_lr(sel: _Selection, net, lr: float, steps: int, fit_bank: ImageBank, val_bank: ImageBank,
+            head_val: dict) -> dict:
+    """Fine-tune a copy of the refitted ``net`` from ``lr`` and score it on the validation frames; written as
+    ``out/lr-<lr>/`` (a models folder); its row of the selection table."""
+    from .model import save_model
+
+    t1 = time.perf_counter()
+    cand = copy.deepcopy(net)
+    c_cfg = replace(sel.cfg, finetune_lr=lr)
+    reg = sel.best["reg"]
+    log.info(f"selection: fine-tuning from lr {lr:g} for {steps} steps ...")
+    curve = finetune(cand, fit_bank, val_bank, c_cfg, reg, val_name="validation")
+    m = evaluate_images(cand, val_bank, val_bank.rows(labelled=True))
+    errors = m.pop("errors")
+    folder = sel.out / f"lr-{lr:g}"
+    row = {"lr": lr, "steps": int(steps), **m, "error_px_median": float(np.median(errors)),
+           "within_20px": float(np.mean(errors <= 20)), "s": time.perf_counter() - t1,
+           "checkpoint": str(folder / "grasp.pt")}
+    folder.mkdir(exist_ok=True)
+    save_model(cand, folder / "grasp.pt", sel.src.prep, image_size=sel.src.image_size, config=c_cfg.to_dict(),
+               split={"train": sel.fit, "test": sel.test}, validation=sel.val, data=data_text(sel.data),
+               metrics={"best": sel.best, "validation": row,
+                        "finetune": {"steps": int(steps), "lr": lr, "reg": reg, "schedule": "cosine",
+                                     "curve": curve, "validation_before": head_val}},
+               command=sel.command, finetuned_from=str(sel.model))
+    plot_curve(folder / "learning_curve_grasp_finetune.png", curve, "grasp", LOSS_NAMES["grasp", cand.head_type],
+               f"fine-tuning from lr {lr:g}", val_name="validation")
+    _copy_success(sel.model, folder)
+    log.info(f"selection: lr {lr:g}: validation {m['error_px_mean']:.1f} ± {m['error_px_std']:.1f} px, "
+             f"median {row['error_px_median']:.1f} ({row['s']:.0f} s) -> {row['checkpoint']}")
+    return row
+
+
+def _write_selection(out: Path, summary: dict) -> None:
+    """``out/finetune_selection.json`` (the whole record) and ``.csv`` (its table)."""
     (out / "finetune_selection.json").write_text(json.dumps(summary, indent=2, default=float) + "\n",
                                                  encoding="utf-8")
     lines = ["lr,steps,val_mean_px,val_std_px,val_median_px,within_20px,s"]
     lines += [f"{r['lr']:g},{r['steps']},{r['error_px_mean']:.2f},{r['error_px_std']:.2f},{r['error_px_median']:.2f},"
-              f"{r['within_20px']:.3f},{r['s']:.0f}" for r in table]
+              f"{r['within_20px']:.3f},{r['s']:.0f}" for r in summary["table"]]
     (out / "finetune_selection.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    log.info(f"selection: lr {winner['lr']:g} wins ({winner['error_px_mean']:.1f} px on validation)")
-    return summary
 
 
 def _finetune_source(model, data, steps: int, threads: int, lr: float | None = None, holdout: float | None = None,
