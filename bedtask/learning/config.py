@@ -12,7 +12,7 @@ from .preprocess import INPUTS as _INPUTS
 DEFAULT_HEAD = {"conv_channels": [32, 32], "conv_strides": [2, 1], "fc": [128, 128], "dropout": 0.5}
 
 #: The grasp network's heads: ``heatmap`` (the default; a score per feature cell, see
-#: :class:`~bedtask.learning.nets.HeatmapHead`) and ``regression`` (the paper's: :data:`DEFAULT_HEAD`
+#: :class:`~bedtask.learning.heads.HeatmapHead`) and ``regression`` (the paper's: :data:`DEFAULT_HEAD`
 #: regressing ``(x, y)``).  The success network always uses :data:`DEFAULT_HEAD`'s form (``TrainConfig.head``).
 GRASP_HEADS = {
     "heatmap": {"type": "heatmap", "width": 32, "dilations": [1, 2, 4, 1], "sigma": 1.0, "members": 5},

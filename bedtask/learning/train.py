@@ -19,7 +19,7 @@
 
 The grasp network's head is ``grasp_head`` (:data:`GRASP_HEADS`): by default a
 heatmap head, a score per feature cell trained with the KL divergence to a
-Gaussian at the label (:class:`~bedtask.learning.nets.HeatmapHead`); or the
+Gaussian at the label (:class:`~bedtask.learning.heads.HeatmapHead`); or the
 paper's head, regressing the pick point ``(x/640 - 0.5, y/480 - 0.5)`` with the
 L2 loss.  The default heatmap head is an ensemble of 5 such heads (``members``)
 whose score maps are averaged.  The held-out figures ``train`` prints are the
