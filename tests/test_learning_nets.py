@@ -418,6 +418,34 @@ def _conv_weights(ex) -> dict:
     return {k: v.clone() for k, v in ex.state_dict().items() if k.endswith("weight") and v.dim() == 4}
 
 
+
+#: Of the first six pre-training scenes of ``default_rng(0)``, as the generator drew them before it was split into
+#: one step per element: the element labels, the image's mean, the heat's sum, the edge cells, the mean depth
+#: target and the gradient's absolute sum (OpenCV's filters may round differently elsewhere: hence the tolerances)
+SCENES = [
+    ([0, 1, 1, 1, 0, 0, 0], 191.2478, 87.1302, 156, 0.2525, 281.023),
+    ([1, 0, 0, 1, 0, 1, 1], 84.8135, 12.046, 0, -0.16189, 123.51),
+    ([1, 1, 0, 1, 1, 0, 0], 75.2852, 54.8647, 142, -0.20318, 185.389),
+    ([0, 1, 1, 0, 1, 1, 1], 125.0642, 51.2948, 134, -0.0028, 171.231),
+    ([1, 0, 1, 0, 1, 1, 1], 163.3635, 82.0412, 174, 0.15236, 244.871),
+    ([0, 1, 0, 0, 1, 1, 0], 112.82, 35.1728, 123, -0.0565, 139.76),
+]
+
+
+def test_the_pretraining_scenes_are_drawn_as_they_were():
+    from bedtask.learning.scenes import ELEMENTS, make_scene
+
+    rng = np.random.default_rng(0)
+    for labels, image, heat, edges, depth, grad in SCENES:
+        x = make_scene(rng)
+        assert x.image.shape == (224, 224) and x.heat.shape == (2, 28, 28) and len(x.labels) == len(ELEMENTS)
+        assert x.labels.astype(int).tolist() == labels
+        assert float(x.image.mean()) == pytest.approx(image, rel=1e-3)
+        assert float(x.heat.sum()) == pytest.approx(heat, rel=1e-3, abs=1e-3)
+        assert abs(int(x.edge.sum()) - edges) <= 2
+        assert float(x.depth.mean()) == pytest.approx(depth, rel=1e-3, abs=1e-4)
+        assert float(np.abs(x.grad).sum()) == pytest.approx(grad, rel=1e-3)
+
 @pytest.mark.slow
 def test_pretraining_continues_from_an_extractor_file(tmp_path):
     from bedtask.learning.pretrain import pretrain

@@ -10,7 +10,7 @@ from learning_data import make_dataset
 
 from bedtask.cli import main
 from bedtask.fileio import write_json
-from bedtask.learning.dataset import open_datasets, read_meta, sampling_weights
+from bedtask.learning.dataset import data_text, open_datasets, read_meta, sampling_weights, truth_mask
 from bedtask.learning.extractor import ExtractorSpec, build_extractor, save_extractor
 from bedtask.learning.model import load_model
 from bedtask.learning.train import TrainConfig, split_rollouts, train
@@ -52,6 +52,17 @@ def test_weights_set_each_datasets_share_of_the_draws(two):
     train_r, test_r = split_rollouts(ds, 0.25, 0)
     assert {r.split("/")[0] for r in test_r} == {"real", "sim"}  # each dataset holds out its own rollouts
 
+
+
+def test_a_checkpoint_names_its_data_as_data_does_and_only_simulated_frames_have_truth(two):
+    sim, real, _ = two
+    assert data_text(str(sim)) == str(sim) and data_text([sim]) == str(sim)
+    assert data_text([(real, 3.0), (sim, 1)]) == f"{real}:3 {sim}:1"  # the form `--data` takes back
+    assert data_text([str(real), (sim, 0.5)]) == f"{real} {sim}:0.5"
+    ds = open_datasets([(real, 3.0), (sim, 1.0)])
+    mask = truth_mask(ds)
+    assert mask.tolist() == [s.source == "sim" for s in ds]  # recorded frames: the success network skips them
+    assert not truth_mask(open_datasets(real)).any() and truth_mask(open_datasets(sim)).all()
 
 def test_weighted_training_draws_differently_and_the_report_has_each_dataset(two, tmp_path):
     from bedtask.learning.evaluate import EvalConfig, evaluate
