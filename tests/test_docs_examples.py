@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from bedtask.cli import _parser
+from bedtask.cli import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted(p for p in (ROOT / "docs").rglob("*.md") if p.relative_to(ROOT).as_posix()
@@ -118,7 +118,7 @@ def _expand(args: list[str]) -> list[str]:
 @pytest.mark.parametrize("args", CLI)
 def test_bedtask_command_parses(args):
     try:
-        ns = _parser().parse_args(_expand(args))
+        ns = build_parser().parse_args(_expand(args))
     except SystemExit as exc:  # --help exits 0; anything else is a parse error
         assert exc.code == 0, f"bedtask {' '.join(args)}: not accepted by the CLI"
         return

@@ -264,9 +264,9 @@ def test_an_imported_dataset_has_no_made_up_numbers(imported):
     for s in ds:
         assert all(s.row[k] == "" for k in ("seed", "side_coverage", "coverage", "coverage_threshold", "covered"))
         assert s.covered is None and s.side_coverage is None
-    from bedtask.learning.train import _truth_mask
+    from bedtask.learning.dataset import truth_mask
 
-    assert not _truth_mask(ds).any()
+    assert not truth_mask(ds).any()
 
 
 def test_without_a_map_frame_the_bed_pose_is_taken_in_odom(tmp_path, capsys):
@@ -336,7 +336,7 @@ def test_a_bag_without_tf_is_one_line_unless_the_pose_is_given(tmp_path, capsys)
 def test_the_grasp_network_trains_on_an_imported_dataset(imported, tmp_path, capsys):
     import torch
 
-    from bedtask.learning.nets import ExtractorSpec, build_extractor, save_extractor
+    from bedtask.learning.extractor import ExtractorSpec, build_extractor, save_extractor
 
     torch.manual_seed(0)
     ext = save_extractor(build_extractor(ExtractorSpec(widths=(8, 8, 8), blocks=(1, 1, 1), strides=(2, 2, 1),

@@ -58,7 +58,7 @@ def ablate_frozen(train, test, bank, tbank, val_rows, extractor, prep, tcfg, bes
                   out: Path) -> dict:
     """Frozen extractor vs training everything: same frames, setting, ``steps`` and ``batch`` size; writes
     ``ablation_frozen.png`` to ``out``."""
-    from .nets import load_extractor
+    from .extractor import load_extractor
 
     # frozen: the head on cached features
     net_f = make_net("grasp", extractor, tcfg.head_for("grasp", single=True))

@@ -88,7 +88,7 @@ def evaluate(data, model_dir: str | Path, out: str | Path, cfg: EvalConfig | Non
     import torch
 
     from .model import load_model
-    from .train import _data_text, _truth_mask
+    from .dataset import data_text, truth_mask
 
     cfg = cfg or EvalConfig()
     if cfg.frames not in FRAMES:
@@ -97,7 +97,7 @@ def evaluate(data, model_dir: str | Path, out: str | Path, cfg: EvalConfig | Non
     grasp = load_model(model_dir / "grasp.pt", kind="grasp")
     split = grasp.record.get("split") or {}
     ds = open_datasets(data)
-    data = _data_text(data)
+    data = data_text(data)
     scored = ds.rollouts() if cfg.frames == "unseen" else _held_out(split, model_dir)
     what = cfg.frames
     if what != "held-out" and (cfg.ablate_size or cfg.ablate_frozen):
@@ -124,7 +124,7 @@ def evaluate(data, model_dir: str | Path, out: str | Path, cfg: EvalConfig | Non
     depths = {s.id: s.depth() for s in test}  # each held-out image is read once
     labelled = [s for s in test if s.label is not None]
     rows = _score_grasp(report, grasp, labelled, depths, out, what)
-    scored_success = _score_success(report, success, test, _truth_mask(test), depths, what)
+    scored_success = _score_success(report, success, test, truth_mask(test), depths, what)
     if ds.sources:
         report["per_dataset"] = _per_dataset(ds, test, rows, scored_success)
     _plot(out, test, train, labelled, rows, grasp, what)
@@ -251,7 +251,7 @@ def _ablate(report: dict, cfg: EvalConfig, grasp, model_dir: Path, out: Path, tr
     best = grasp.record["metrics"]["best"]
     if not (cfg.ablate_size or cfg.ablate_frozen):
         return
-    from .nets import load_extractor
+    from .extractor import load_extractor
 
     extractor = load_extractor(tcfg.extractor)
     # `bedtask train`'s feature cache beside its networks is reused; networks without one (the shipped ones,

@@ -16,17 +16,8 @@ from ...errors import ConfigError
 from ...fileio import write_json
 from ...geometry import look_at
 from ...types import BedGeometry, CameraIntrinsics, Observation, Pose, Side
-from ..dataset import (
-    MANIFEST,
-    META,
-    Dataset,
-    DatasetLock,
-    ManifestWriter,
-    make_row,
-    read_meta,
-    sample_id,
-    write_images,
-)
+from ..dataset import MANIFEST, META, Dataset, read_meta
+from ..dataset_writer import DatasetLock, ManifestWriter, make_row, sample_id, write_images
 from ..labels import LABELLER, Label, label_from_rgb
 from .images import COLOUR_ENCODINGS, DEPTH_ENCODINGS, decode_image, image_encoding, intrinsics_from_info, stamp_of
 from .tf import TfTree, frame_name

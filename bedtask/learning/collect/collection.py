@@ -13,7 +13,8 @@ from typing import TextIO
 
 from ...errors import BedtaskError, ConfigError
 from ...fileio import write_json
-from ..dataset import MANIFEST, META, Dataset, DatasetLock, ManifestWriter, read_meta
+from ..dataset import MANIFEST, META, Dataset, read_meta
+from ..dataset_writer import DatasetLock, ManifestWriter
 from ..labels import LABELLER
 from .protocol import ROBOT_DRIVERS, CollectConfig, rollout_id
 from .workers import Episode, LocalRunner, RayRunner

@@ -11,7 +11,8 @@ from typing import TextIO
 import numpy as np
 
 from ...fileio import write_json
-from ..dataset import META, Dataset, DatasetLock, Sample, read_meta, rewrite_manifest, with_label
+from ..dataset import META, Dataset, Sample, read_meta
+from ..dataset_writer import DatasetLock, rewrite_manifest, with_label
 from ..labels import LABELLER, label_from_rgb
 from .protocol import robot_reach
 

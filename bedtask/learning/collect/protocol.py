@@ -11,7 +11,7 @@ import numpy as np
 
 from ...errors import ConfigError, DriverError, DriverFault, GraspMissed, GraspSlipped
 from ...types import Side
-from ..dataset import make_row, sample_id, write_images
+from ..dataset_writer import make_row, sample_id, write_images
 from ..labels import label_from_rgb
 
 #: Simulated robots collection knows, by the name used in sample rows.
