@@ -21,13 +21,20 @@ COMMAND = "bash scripts/setup.sh --test && .venv/bin/python -m pytest -q -n auto
 FAST = '.venv/bin/python -m pytest -q -n auto --dist loadfile -m "not slow"'
 
 
+def test_file(classname: str) -> str:
+    """``tests.ros.test_x.TestY`` -> ``tests/ros/test_x.py``."""
+    parts = classname.split(".")
+    n = next((i + 1 for i, p in enumerate(parts) if p.startswith("test_")), len(parts))
+    return "/".join(parts[:n]) + ".py"
+
+
 def read(path: Path) -> dict:
     """A JUnit report's totals: wall seconds, tests run, failed, skipped, and the seconds per test file."""
     root = ET.parse(path).getroot()
     suites = [root] if root.tag == "testsuite" else list(root.iter("testsuite"))
     per_file: dict[str, float] = defaultdict(float)
     for case in root.iter("testcase"):
-        per_file[case.get("classname", "").rsplit(".", 1)[0].replace(".", "/") + ".py"] += float(case.get("time", 0))
+        per_file[test_file(case.get("classname", ""))] += float(case.get("time", 0))
     return {"wall_s": sum(float(s.get("time", 0)) for s in suites),
             "tests": sum(int(s.get("tests", 0)) for s in suites),
             "failed": sum(int(s.get("failures", 0)) + int(s.get("errors", 0)) for s in suites),
