@@ -11,7 +11,7 @@ A node type (a behaviour, composite or decorator usable from YAML) declares
 
 :mod:`bedtask.trees` validates YAML against these declarations before it builds
 anything, so a mistake is reported with its file and line, and the generated
-listing (``bedtask nodes``) and docs/yaml-format.md lists them.
+listing (``bedtask nodes``) and docs/reference/parameters.md lists them.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
-"""The bed-making tree through ROS against the same seeds run directly: the table in docs/robots.md.
+"""The bed-making tree through ROS against the same seeds run directly: the table in docs/reference/robots.md.
 
-    .venv/bin/python experiments/ros_vs_direct.py runs/ros-vs-direct [--write docs/robots.md]
+    .venv/bin/python experiments/ros_vs_direct.py runs/ros-vs-direct [--write docs/reference/robots.md]
 
 Reads ``DIR/<driver>-<strategy>/results.jsonl`` as ``benchmarks/ros_vs_direct.sh`` writes them (drivers
 ``hsr``/``sim-hsr``, ``fetch``/``sim-fetch``), matches rollouts by seed, and prints per robot and strategy the

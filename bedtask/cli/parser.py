@@ -193,7 +193,7 @@ def _import_bag_arguments(sub) -> None:
                     help="the side of the bed the robot stood at (default bottom)")
     ib.add_argument("--bed-pose", nargs=3, type=float, metavar=("X", "Y", "YAW"),
                     help="the bed's pose in the fixed frame: the floor point under its centre (m) and the yaw of "
-                         "its long axis (rad), as the ROS drivers' bed_pose (docs/robots.md)")
+                         "its long axis (rad), as the ROS drivers' bed_pose (docs/reference/robots.md)")
     ib.add_argument("--fixed-frame", metavar="FRAME",
                     help="the tf frame --bed-pose is given in (default: map, or odom when a bag has no map frame)")
     ib.add_argument("--tf-tolerance", type=float, default=0.1, metavar="S",

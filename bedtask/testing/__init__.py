@@ -28,7 +28,7 @@ What a test needs, without a simulator or a robot:
 
 Installing bedtask registers a pytest plugin (:mod:`bedtask.testing.plugin`)
 with the fixtures ``bedtask_stub``, ``bedtask_tree`` and ``bedtask_blackboard``.
-``docs/testing.md`` has worked examples.
+``docs/testing.md`` and ``docs/reference/testing.md`` have worked examples.
 
 A misuse of the kit (an argument of the wrong type, shape or value, an unknown
 name, a run ticked after ``close()``) raises one

@@ -22,7 +22,7 @@ Every node is a mapping with ``type`` (a registered node type, see
 children: ``children: [...]`` for a composite, ``child: {...}`` for a decorator
 (none for a behaviour).  ``Subtree`` nodes are expanded in place: ``use`` names
 a sub-tree of this file (or of ``file``, a path relative to this one), ``args``
-fill its ``${arg}`` placeholders.  The full reference is ``docs/yaml-format.md``.
+fill its ``${arg}`` placeholders.  The full reference is ``docs/reference/yaml-format.md``.
 
 Validation happens before anything is built and stops at the first problem,
 reported as one :class:`TreeError` line ``file:line: message``: YAML syntax,

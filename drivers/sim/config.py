@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class PhysicsConfig:
-    """Simulation settings.  ``dt`` and ``iterations`` trade accuracy for speed (docs/performance.md)."""
+    """Simulation settings.  ``dt`` and ``iterations`` trade accuracy for speed (docs/reference/performance.md)."""
 
     dt: float = 0.02
     iterations: int = 25

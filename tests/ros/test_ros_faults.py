@@ -65,7 +65,7 @@ def test_a_fault_at_the_first_grasp_stops_the_run_safely_and_truthfully(roscore,
     standin_check.write(v, tmp_path / "violations.json")
     events = standin_check.load(record)
     print(f"{robot} {fault}: the driver cancelled {v.get('reaction_s')} s after the fault; running then: "
-          f"{v.get('running_at_fault')}")  # the figure docs/robots.md quotes (pytest -s)
+          f"{v.get('running_at_fault')}")  # the figure docs/reference/robots.md quotes (pytest -s)
     assert v["fault"] is not None, "the fault never took effect (no grasp?)\n" + proc.stderr[-2000:]
     assert_stopped_truthfully(proc, v)
     grips = [e for e in events if e["type"] == "goal" and e["role"] in GRIPPER_ROLES]
