@@ -19,7 +19,7 @@ pytest.importorskip("ray")
 
 from bedtask.errors import ConfigError  # noqa: E402
 from bedtask.run import Overrides, read_results, resolve, run_task  # noqa: E402
-from bedtask.run.output import sort_outputs  # noqa: E402
+from bedtask.run.output import RunFiles, sort_outputs  # noqa: E402
 from bedtask.run.parallel import Engine, check_parallel, default_workers  # noqa: E402
 from bedtask.trees import load  # noqa: E402
 
@@ -131,7 +131,7 @@ def test_rollouts_that_finished_out_of_order_are_put_back_in_order(tmp_path):
         else:
             lines = text.splitlines(keepends=True)
             p.write_text(lines[2] + lines[0] + lines[1])
-    sort_outputs(files)
+    sort_outputs(RunFiles(out))
     assert {k: p.read_bytes() for k, p in files.items()} == before
 
 

@@ -38,8 +38,11 @@ and the summary of the finished ones is written.  A second Ctrl-C aborts at once
 The package, one concept a module: :mod:`~bedtask.run.options` (the options, the driver, the tick periods, the
 configuration a resumed run must match), :mod:`~bedtask.run.output` (the output files and folder),
 :mod:`~bedtask.run.ticklog` (the tick log and its replay), :mod:`~bedtask.run.progress` (the display),
-:mod:`~bedtask.run.records` (a rollout's record), :mod:`~bedtask.run.summary` (the summary table) and
-:mod:`~bedtask.run.runner` (:func:`run_task` and the rollout loop).
+:mod:`~bedtask.run.records` (a rollout's record), :mod:`~bedtask.run.summary` (the summary table),
+:mod:`~bedtask.run.rollouts` (the rollout loop over a :class:`~bedtask.run.rollouts.RunContext`),
+:mod:`~bedtask.run.runner` (:func:`run_task`), and for rollouts in worker processes :mod:`~bedtask.run.parallel`
+(the Ray engine), :mod:`~bedtask.run.tasks` (Ray tasks in a bounded window), :mod:`~bedtask.run.raysession` (a
+local Ray's session folder and its warden) and :mod:`~bedtask.run.distributed` (a run's rollouts as tasks).
 """
 
 from .api import Attempt, Rollout, RunReport, engine_for, run_tree
@@ -67,7 +70,8 @@ from .records import (
     split_timing,
     with_timing,
 )
-from .runner import RunResult, clear_blackboard, run_task, start_rollout, stop_rollout
+from .rollouts import clear_blackboard, start_rollout, stop_rollout
+from .runner import RunResult, run_task
 from .summary import format_summary, summarise
 from .ticklog import TickLog, replay
 

@@ -72,11 +72,11 @@ def resolve(task: TaskFile, overrides: Overrides | None = None) -> RunSpec:
         setattr(spec, key, value)
         spec.lines.pop(key, None)
     if spec.driver not in DRIVERS:
-        raise _option_error(spec, "driver", str(DRIVERS.unknown(spec.driver)))
+        raise option_error(spec, "driver", str(DRIVERS.unknown(spec.driver)))
     from ..pickpoints import STRATEGIES
 
     if spec.strategy not in STRATEGIES:
-        raise _option_error(spec, "strategy", str(STRATEGIES.unknown(spec.strategy)))
+        raise option_error(spec, "strategy", str(STRATEGIES.unknown(spec.strategy)))
     if overrides.params:
         from ..trees import check_strategy
 
@@ -96,7 +96,9 @@ def default_out(task: TaskFile) -> str:
     return task.run.out or str(Path("runs") / Path(task.path).stem)
 
 
-def _option_error(spec: RunSpec, key: str, message: str) -> ConfigError:
+def option_error(spec: RunSpec, key: str, message: str) -> ConfigError:
+    """The error for a bad run option ``key``: at its task-file line (a :class:`~bedtask.trees.TreeError`) if the
+    file set it, else naming the command-line option (``--key: message``)."""
     line = spec.line(key)
     if line is not None:
         return TreeError(message, spec.file, line)
@@ -133,7 +135,7 @@ def build_driver(spec: RunSpec):
         return make_driver(spec.driver, **params)
     except ConfigError as exc:
         key = "blanket" if "blanket" in str(exc) else "driver"
-        raise _option_error(spec, key, str(exc)) from None
+        raise option_error(spec, key, str(exc)) from None
 
 
 def describe(spec: RunSpec, path: str) -> str:
@@ -161,7 +163,9 @@ def tick_periods(spec: RunSpec, driver, strategy) -> tuple[float, float]:
     return base, max(base, wait)
 
 
-def _waiting(tip) -> bool:
+def waiting_for_pick(tip) -> bool:
+    """Whether the tree's running node ``tip`` waits for a pick point (a :class:`~bedtask.behaviours.SelectPickPoint`
+    still running: its strategy answered ``pending``), so that the tick is padded to the waiting period."""
     return isinstance(tip, SelectPickPoint) and tip.status == Status.RUNNING
 
 
@@ -204,7 +208,9 @@ def run_config(task: TaskFile, spec: RunSpec) -> dict:
     return json.loads(json.dumps(cfg))  # as it reads back from run.json
 
 
-def _config_mismatch(old: dict, new: dict) -> str | None:
+def config_mismatch(old: dict, new: dict) -> str | None:
+    """How run configuration ``new`` differs from ``old`` (a ``run.json``) in the first of :data:`CONFIG_KEYS` that
+    differs, in words naming the option; ``None`` if a resumed run may continue ``old``."""
     for key, option in CONFIG_KEYS.items():
         if key in old and old.get(key) != new.get(key):
             if key == "file_sha256":

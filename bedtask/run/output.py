@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING, Any
 from ..errors import ConfigError
 from ..fileio import LOCK, FolderLock, OutputError, write_atomic
 from ..fileio import why as _why
-from .options import _config_mismatch
-from .records import _is_int, record_problem
+from .options import config_mismatch
+from .records import is_int, record_problem
 
 if TYPE_CHECKING:
     from .progress import Progress
@@ -36,6 +36,38 @@ _TEMP = re.compile(r"\.(" + "|".join(re.escape(f) for f in RUN_FILES) + r")\.\d+
 #: What makes a folder another command's: its file -> what the folder is.
 _OTHERS = {"manifest.csv": "a dataset", "meta.json": "a dataset", "plan.json": "a reproduction"}
 _ONLY = "bedtask run writes only into an empty folder or a run folder of its own"
+
+
+@dataclass(frozen=True)
+class RunFiles:
+    """The files of the run folder ``out`` (:data:`RUN_FILES`): the resolved options (``run``), the rows
+    (``results``), the tick log (``ticks``), the wall times (``timing``) and the summary table (``summary``)."""
+
+    out: Path
+
+    @property
+    def run(self) -> Path:
+        return self.out / "run.json"
+
+    @property
+    def results(self) -> Path:
+        return self.out / "results.jsonl"
+
+    @property
+    def ticks(self) -> Path:
+        return self.out / "ticks.jsonl"
+
+    @property
+    def timing(self) -> Path:
+        return self.out / "timing.jsonl"
+
+    @property
+    def summary(self) -> Path:
+        return self.out / "summary.md"
+
+    def as_dict(self) -> dict[str, Path]:
+        """``{"run": ..., "results": ..., "ticks": ..., "timing": ..., "summary": ...}`` (:attr:`RunResult.files`)."""
+        return {key: getattr(self, key) for key in ("run", "results", "ticks", "timing", "summary")}
 
 
 class LineFile:
@@ -88,7 +120,7 @@ class LineFile:
 
 
 @dataclass
-class _Line:
+class JsonLine:
     """One line of a JSON-lines file: its number, byte span and value (``error`` if it is not JSON)."""
 
     ln: int
@@ -99,7 +131,7 @@ class _Line:
     terminated: bool = True
 
 
-def _read_jsonl(p: Path, what: str) -> list[_Line]:
+def read_jsonl(p: Path, what: str) -> list[JsonLine]:
     """The non-blank lines of JSON-lines file ``p``, each parsed or with the reason it is not a JSON line."""
     try:
         data = p.read_bytes()
@@ -112,7 +144,7 @@ def _read_jsonl(p: Path, what: str) -> list[_Line]:
         end = len(data) if nl < 0 else nl + 1
         raw = data[pos:end]
         if raw.strip():
-            line = _Line(ln, pos, end, terminated=nl >= 0)
+            line = JsonLine(ln, pos, end, terminated=nl >= 0)
             try:
                 line.value = json.loads(raw.decode("utf-8"))
             except UnicodeDecodeError:
@@ -124,14 +156,15 @@ def _read_jsonl(p: Path, what: str) -> list[_Line]:
     return out
 
 
-def _torn_last(lines: list[_Line]) -> _Line | None:
+def torn_last(lines: list[JsonLine]) -> JsonLine | None:
     """The last line if a crash tore it (not UTF-8 or not JSON), else ``None``."""
     if lines and lines[-1].error is not None:
         return lines[-1]
     return None
 
 
-def _note(warn: Callable[[str], None] | None, text: str) -> None:
+def note(warn: Callable[[str], None] | None, text: str) -> None:
+    """Give ``text`` to ``warn``, or print it as ``note: text`` on stderr when ``warn`` is ``None``."""
     if warn is None:
         print(f"note: {text}", file=sys.stderr)
     else:
@@ -139,14 +172,14 @@ def _note(warn: Callable[[str], None] | None, text: str) -> None:
 
 
 
-def _scan_results(p: Path, warn: Callable[[str], None] | None = None) -> tuple[list[dict], list[_Line]]:
+def _scan_results(p: Path, warn: Callable[[str], None] | None = None) -> tuple[list[dict], list[JsonLine]]:
     """The records of results file ``p`` and their lines; a torn last line is reported and skipped, any other
     bad line is a ConfigError naming it."""
-    lines = _read_jsonl(p, "results")
-    torn = _torn_last(lines)
+    lines = read_jsonl(p, "results")
+    torn = torn_last(lines)
     if torn is not None:
         lines = lines[:-1]
-        _note(warn, f"{p}:{torn.ln}: a torn last line (a crash mid-write?) skipped")
+        note(warn, f"{p}:{torn.ln}: a torn last line (a crash mid-write?) skipped")
     for line in lines:
         if line.error is not None:
             raise ConfigError(f"{p}:{line.ln}: {line.error} (is this a bedtask results file?)")
@@ -190,7 +223,7 @@ def read_run(path: str | Path, warn: Callable[[str], None] | None = None, *, rol
     if cfg.is_file():
         old = _read_run_json(cfg)
         rollouts, seed = old.get("rollouts"), old.get("seed")
-        if not _is_int(rollouts) or not _is_int(seed):
+        if not is_int(rollouts) or not is_int(seed):
             raise ConfigError(f"{cfg}: not a bedtask run's configuration (no integer 'rollouts' and 'seed')")
     return _scan_run(p, rollouts, seed, warn)[0]
 
@@ -207,7 +240,7 @@ def _read_run_json(path: Path) -> dict:
 
 
 def _scan_run(p: Path, rollouts: int | None, seed: int | None,
-              warn: Callable[[str], None] | None) -> tuple[list[dict], list[_Line]]:
+              warn: Callable[[str], None] | None) -> tuple[list[dict], list[JsonLine]]:
     """:func:`_scan_results`, then each row checked against the run (see :func:`read_run`)."""
     records, lines = _scan_results(p, warn)
     first: dict[int, int] = {}
@@ -281,7 +314,7 @@ def lock_folder(out: Path) -> FolderLock:
 
 
 @dataclass
-class _Prior:
+class Prior:
     """What an output folder already holds that the run keeps, and what must change in it when the run
     starts (nothing is deleted or cut before the driver, the strategy and the tree are all set up)."""
 
@@ -299,30 +332,32 @@ class _Prior:
     timing: list[dict] = field(default_factory=list)
 
 
-def _prepare_out(out: Path, files: dict[str, Path], config: dict, existing: str, progress: Progress) -> _Prior:
-    """Check ``existing`` against what ``out`` holds; with ``resume``, keep the whole rollouts of a run of the
-    same configuration (a torn last results line is cut off, the tick log is cut back to those rollouts)."""
+def prepare_out(files: RunFiles, config: dict, existing: str, progress: Progress) -> Prior:
+    """Check ``existing`` against what the run folder ``files.out`` holds; with ``resume``, keep the whole rollouts
+    of a run of the same configuration (a torn last results line is cut off, the tick log is cut back to those
+    rollouts); what the run keeps and what must change when it starts."""
+    out = files.out
     if existing not in EXISTING:
         raise ValueError(f"existing must be one of {EXISTING}, got {existing!r}")
     check_folder(out)
-    res = files["results"]
+    res = files.results
     has_results = res.is_file() and res.stat().st_size > 0
     if existing == "refuse" and has_results:
         raise ConfigError(f"{out} already holds the results of a run: add --resume to continue it, or "
                           "--overwrite to delete them and start again")
     if existing != "resume" or not has_results:  # a new run: nothing finished is deleted unless asked
-        return _Prior()
-    old = _read_run_json(files["run"])
-    why = _config_mismatch(old, config)
+        return Prior()
+    old = _read_run_json(files.run)
+    why = config_mismatch(old, config)
     if why is not None:
         raise ConfigError(f"--resume: {out} holds a run of another configuration: {why}; resume with the same "
                           "options, or start again with --overwrite")
     records, lines = _scan_run(res, config["rollouts"], config["seed"], warn=progress.message)
     seen = {rec["rollout"] for rec in records}
     good = lines[-1].end if lines else 0
-    return _Prior(records, old.get("started"), list(old.get("resumed") or []), fresh=False, results_size=good,
+    return Prior(records, old.get("started"), list(old.get("resumed") or []), fresh=False, results_size=good,
                   terminate=bool(lines) and not lines[-1].terminated, ticks_kept=seen,
-                  timing=_timing_rows(files["timing"], seen))
+                  timing=_timing_rows(files.timing, seen))
 
 
 def _timing_rows(path: Path, done: set[int]) -> list[dict]:
@@ -330,7 +365,7 @@ def _timing_rows(path: Path, done: set[int]) -> list[dict]:
     if not path.is_file():
         return []
     rows, have = [], set()
-    for line in _read_jsonl(path, "the timing rows"):
+    for line in read_jsonl(path, "the timing rows"):
         rec = line.value if line.error is None else None
         if isinstance(rec, dict) and rec.get("rollout") in done and rec["rollout"] not in have:
             rows.append(rec)
@@ -343,17 +378,17 @@ def read_timing(path: str | Path) -> list[dict]:
     if it has none (a run made before wall times moved out of ``results.jsonl``)."""
     p = Path(path)
     p = p / "timing.jsonl" if p.is_dir() else p.with_name("timing.jsonl")
-    rows = [ln.value for ln in _read_jsonl(p, "the timing rows") if ln.error is None] if p.is_file() else []
-    return [r for r in rows if isinstance(r, dict) and _is_int(r.get("rollout"))]
+    rows = [ln.value for ln in read_jsonl(p, "the timing rows") if ln.error is None] if p.is_file() else []
+    return [r for r in rows if isinstance(r, dict) and is_int(r.get("rollout"))]
 
 
-def _start_out(out: Path, files: dict[str, Path], prior: _Prior) -> None:
-    """Make the output folder what the run starts from (see :class:`_Prior`): called once everything is set up."""
-    res = files["results"]
+def start_out(files: RunFiles, prior: Prior) -> None:
+    """Make the run folder what the run starts from (see :class:`Prior`): called once everything is set up."""
+    out, res = files.out, files.results
     try:
         if prior.fresh:  # only what a run wrote (check_folder refused anything else)
-            for key in ("results", "ticks", "timing", "summary"):
-                files[key].unlink(missing_ok=True)
+            for path in (files.results, files.ticks, files.timing, files.summary):
+                path.unlink(missing_ok=True)
             images = out / "images"
             if images.is_dir() and not images.is_symlink():
                 for p in images.iterdir():
@@ -369,26 +404,25 @@ def _start_out(out: Path, files: dict[str, Path], prior: _Prior) -> None:
                 fh.write(b"\n")
     except OSError as exc:
         raise OutputError(f"cannot prepare {out}: {_why(exc)}") from None
-    _keep_ticks(files["ticks"], prior.ticks_kept)
-    write_atomic(files["timing"], "".join(json.dumps(t) + "\n" for t in prior.timing))
+    _keep_ticks(files.ticks, prior.ticks_kept)
+    write_atomic(files.timing, "".join(json.dumps(t) + "\n" for t in prior.timing))
 
 
-def sort_outputs(files: dict[str, Path]) -> None:
+def sort_outputs(files: RunFiles) -> None:
     """Put ``results.jsonl``, ``timing.jsonl`` and the tick log's rollout sections in rollout order, if they are
     not (rollouts that finished out of order before an interruption, then a resumed run): the same bytes as
     a run that was never interrupted.  Nothing is rewritten when they are in order already."""
-    for key in ("results", "timing"):
-        p = files[key]
+    for key, p in (("results", files.results), ("timing", files.timing)):
         if not p.is_file():
             continue
         data = p.read_bytes()
-        lines = [ln for ln in _read_jsonl(p, key) if ln.error is None and isinstance(ln.value, dict)]
+        lines = [ln for ln in read_jsonl(p, key) if ln.error is None and isinstance(ln.value, dict)]
         order = [ln.value.get("rollout") for ln in lines]
         if all(isinstance(r, int) for r in order) and order != sorted(order):
             raw = sorted((data[ln.start:ln.end].rstrip(b"\n") + b"\n" for ln in lines),
                          key=lambda b: json.loads(b)["rollout"])
             write_atomic(p, b"".join(raw).decode("utf-8"))
-    _sort_ticks(files["ticks"])
+    _sort_ticks(files.ticks)
 
 
 def _sort_ticks(path: Path) -> None:
@@ -396,10 +430,10 @@ def _sort_ticks(path: Path) -> None:
         return
     data = path.read_bytes()
     sections: list[tuple[int, bytes]] = []
-    for line in _read_jsonl(path, "the tick log"):
+    for line in read_jsonl(path, "the tick log"):
         raw = data[line.start:line.end].rstrip(b"\n") + b"\n"
         rec = line.value if line.error is None else None
-        if isinstance(rec, dict) and rec.get("event") == "rollout" and _is_int(rec.get("rollout")):
+        if isinstance(rec, dict) and rec.get("event") == "rollout" and is_int(rec.get("rollout")):
             sections.append((rec["rollout"], raw))
         elif sections:
             sections[-1] = (sections[-1][0], sections[-1][1] + raw)
@@ -412,7 +446,7 @@ def _keep_ticks(path: Path, done: set[int]) -> None:
     """Cut the tick log back to the sections of the rollouts in ``done`` that ended (each once)."""
     if not path.is_file():
         return
-    lines = _read_jsonl(path, "the tick log")
+    lines = read_jsonl(path, "the tick log")
     data = path.read_bytes()
     kept: list[bytes] = []
     section: list[bytes] | None = None

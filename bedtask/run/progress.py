@@ -76,7 +76,7 @@ def _hms(seconds: float) -> str:
     return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
 
 
-def _eta(mean: float | None, total: int, r: int, elapsed: float) -> float | None:
+def eta_seconds(mean: float | None, total: int, r: int, elapsed: float) -> float | None:
     """Seconds left: the rollout running for ``elapsed`` s and ``total - r - 1`` more, each of ``mean`` wall
     seconds (``None``: none has finished yet)."""
     if mean is None:

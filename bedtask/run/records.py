@@ -29,11 +29,13 @@ def _round(x: Any, nd: int = 6) -> Any:
     return x
 
 
-def _is_int(x: Any) -> bool:
+def is_int(x: Any) -> bool:
+    """Whether ``x`` is an integer (a JSON whole number; ``True`` and ``False`` are not)."""
     return isinstance(x, int) and not isinstance(x, bool)
 
 
-def _is_num(x: Any) -> bool:
+def is_num(x: Any) -> bool:
+    """Whether ``x`` is a number (an integer or a float; ``True`` and ``False`` are not)."""
     return isinstance(x, int | float) and not isinstance(x, bool)
 
 
@@ -41,8 +43,11 @@ def _get(key: str, default: Any = None) -> Any:
     return py_trees.blackboard.Blackboard.storage.get(key, default)
 
 
-def _record(r: int, seed: int, spec: RunSpec, driver, strategy, blanket, status: str, ticks: int,
-            wall: float) -> dict:
+def rollout_record(r: int, seed: int, spec: RunSpec, driver, strategy, blanket, status: str, ticks: int,
+                   wall: float) -> dict:
+    """The record of rollout ``r`` (seed ``seed``) that ended with ``status`` after ``ticks`` ticks and ``wall``
+    seconds, from what the tree left on the blackboard (the attempts, the coverage, a failure or fault) and the
+    driver (the coverage at the end, if the tree did not measure it); floats rounded to 6 places."""
     attempts = list(_get(ATTEMPTS_KEY) or [])
     dry = bool(getattr(driver, "dry_run", False))
     if dry:
@@ -159,13 +164,13 @@ def record_problem(rec: Any) -> str | None:
     """Why ``rec`` is not a rollout record that :func:`summarise` can use, or ``None``."""
     if not isinstance(rec, dict):
         return f"a JSON {type(rec).__name__}, not an object"
-    if not _is_int(rec.get("rollout")) or not _is_int(rec.get("seed")):
+    if not is_int(rec.get("rollout")) or not is_int(rec.get("seed")):
         return "no integer 'rollout' and 'seed'"
     for key in ("strategy", "robot", "blanket", "status"):
         if rec.get(key) is not None and not isinstance(rec[key], str):
             return f"'{key}' is not text"
     for key in ("coverage_start", "coverage_end", "grasps", "robot_time", "wall_time", "ticks"):
-        if rec.get(key) is not None and not _is_num(rec[key]):
+        if rec.get(key) is not None and not is_num(rec[key]):
             return f"'{key}' is not a number"
     sides = rec.get("sides", {})
     if not isinstance(sides, dict) or not all(isinstance(v, dict) for v in sides.values()):
@@ -190,7 +195,9 @@ def fault_reason(fault: dict) -> str:
     return f"{fault.get('type')} in {where}: {fault.get('message')}"
 
 
-def _rollout_line(rec: dict, total: int, wall: float | None = None) -> str:
+def rollout_line(rec: dict, total: int, wall: float | None = None) -> str:
+    """A finished rollout's line on the console, from its record (``total``: the run's rollouts; ``wall``: its
+    wall seconds, if known)."""
     def pct(x):
         return "n/a" if x is None else f"{100 * x:.1f}%"
     sides = ", ".join(f"{k} {'covered' if v['covered'] else 'given up'} in {v['attempts']}"
@@ -203,7 +210,7 @@ def _rollout_line(rec: dict, total: int, wall: float | None = None) -> str:
             + f", robot {rec['robot_time']:.0f} s" + (f", wall {wall:.1f} s" if wall is not None else ""))
 
 
-def _running_attempt(root: py_trees.behaviour.Behaviour, side: str | None) -> int | None:
+def running_attempt(root: py_trees.behaviour.Behaviour, side: str | None) -> int | None:
     """The attempt in progress, else the last one recorded on ``side``."""
     for node in root.iterate():
         if isinstance(node, RecordAttempt) and node.status == Status.RUNNING and node.record is not None:

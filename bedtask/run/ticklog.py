@@ -12,8 +12,8 @@ from typing import Any, TextIO
 import py_trees
 
 from ..errors import ConfigError
-from .output import LineFile, _note, _read_jsonl, _torn_last
-from .records import _is_int, _is_num
+from .output import LineFile, note, read_jsonl, torn_last
+from .records import is_int, is_num
 
 
 def _node_table(root: py_trees.behaviour.Behaviour) -> list[py_trees.behaviour.Behaviour]:
@@ -130,15 +130,15 @@ def _tick_problem(rec: Any, nodes: list[dict] | None) -> str | None:
     event = rec.get("event")
     if event == "rollout":
         table = rec.get("nodes")
-        if not _is_int(rec.get("rollout")) or not isinstance(table, list):
+        if not is_int(rec.get("rollout")) or not isinstance(table, list):
             return "a rollout line needs an integer 'rollout' and a 'nodes' list"
         for k, n in enumerate(table):
             if not (isinstance(n, dict) and n.get("i") == k and isinstance(n.get("name"), str)
-                    and (n.get("parent") is None or (_is_int(n["parent"]) and 0 <= n["parent"] < k))):
+                    and (n.get("parent") is None or (is_int(n["parent"]) and 0 <= n["parent"] < k))):
                 return f"node {k} of the rollout line is not {{i: {k}, name, parent (an earlier node or null)}}"
         return None
     if event == "end":
-        if not (_is_int(rec.get("rollout")) and isinstance(rec.get("status"), str) and _is_int(rec.get("ticks"))):
+        if not (is_int(rec.get("rollout")) and isinstance(rec.get("status"), str) and is_int(rec.get("ticks"))):
             return "an end line needs an integer 'rollout', a 'status' and integer 'ticks'"
         return None
     if event is not None:
@@ -147,10 +147,10 @@ def _tick_problem(rec: Any, nodes: list[dict] | None) -> str | None:
         if "attempts" in rec and "seed" in rec:
             return "a rollout's result, not a tick line (replay reads a run folder or its ticks.jsonl)"
         return "a tick line before any rollout line"
-    if not (_is_int(rec.get("tick")) and _is_num(rec.get("robot_time")) and isinstance(rec.get("changes"), list)):
+    if not (is_int(rec.get("tick")) and is_num(rec.get("robot_time")) and isinstance(rec.get("changes"), list)):
         return "a tick line needs an integer 'tick', a number 'robot_time' and a 'changes' list"
     for c in rec["changes"]:
-        if not (isinstance(c, list) and len(c) == 4 and _is_int(c[0]) and 0 <= c[0] < len(nodes)
+        if not (isinstance(c, list) and len(c) == 4 and is_int(c[0]) and 0 <= c[0] < len(nodes)
                 and c[1] in _STATUSES and c[2] in _STATUSES and (c[3] is None or isinstance(c[3], str))):
             return f"a change {json.dumps(c)[:60]} is not [node index, old status, new status, feedback]"
     return None
@@ -183,8 +183,8 @@ def replay(path: str | Path, rollout: int | None = None, tree: bool = False, out
         p = p / "ticks.jsonl"
     if not p.is_file():
         raise ConfigError(f"{p}: no such tick log (run `bedtask run` first)")
-    lines = _read_jsonl(p, "the tick log")
-    torn = _torn_last(lines)
+    lines = read_jsonl(p, "the tick log")
+    torn = torn_last(lines)
     if torn is not None:
         lines = lines[:-1]
     records = _checked_ticks(p, lines)  # check every line first: an error prints nothing
@@ -192,7 +192,7 @@ def replay(path: str | Path, rollout: int | None = None, tree: bool = False, out
     if rollout is not None and rollout not in present:
         raise ConfigError(f"{p}: no rollout {rollout} in this tick log (rollouts: {_rollout_list(present)})")
     if torn is not None:
-        _note(warn, f"{p}:{torn.ln}: a torn last line (a crash mid-write?) skipped")
+        note(warn, f"{p}:{torn.ln}: a torn last line (a crash mid-write?) skipped")
     return _print_ticks(records, rollout, tree, out)
 
 
