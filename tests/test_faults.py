@@ -9,7 +9,6 @@ from pathlib import Path
 
 import py_trees
 import pytest
-from bedtask_drivers.stub import StubDriver, move_step, view_step
 
 from bedtask import cli
 from bedtask.errors import ConfigError, DriverFault
@@ -18,6 +17,7 @@ from bedtask.run.records import record_problem
 from bedtask.run.summary import format_summary, summarise
 from bedtask.trees import TreeError, load
 from bedtask.types import Side
+from bedtask_drivers.stub import StubDriver, move_step, view_step
 
 ROOT = Path(__file__).resolve().parents[1]
 STUB = ROOT / "tests" / "data" / "trees" / "stub_truth.yaml"

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import py_trees
 import pytest
-from bedtask_drivers.stub import StubDriver
 
 from bedtask import cli
 from bedtask.run import (
@@ -26,6 +25,7 @@ from bedtask.run import (
     summarise,
 )
 from bedtask.trees import load
+from bedtask_drivers.stub import StubDriver
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "trees" / "bed_making.yaml"
@@ -110,8 +110,9 @@ def test_summary_table(tmp_path):
     res = _run(STUB, tmp_path)
     text = (tmp_path / "summary.md").read_text()
     assert text == res.summary
-    assert "| oracle | stub | - | 2 | 0 | 59.8 ± 0.0 % |" in text and "grasps / rollout" in text
-    rows = summarise(read_results(tmp_path) + [dict(r, strategy="random") for r in read_results(tmp_path)])
+    assert "| oracle | stub | - | 2 | 0 | 2/2 | 4/4 | 59.8 ± 0.0 % |" in text and "grasps / rollout" in text
+    relabel = [dict(r, attempts=[dict(a, strategy="random") for a in r["attempts"]]) for r in read_results(tmp_path)]
+    rows = summarise(read_results(tmp_path) + relabel)  # labelled by what picked
     assert {r["strategy"] for r in rows} == {"oracle", "random"}
     assert "| random |" in format_summary(rows)
 
@@ -242,7 +243,7 @@ def _cli(*args, cwd=ROOT):
 def test_cli_run_on_the_stub(tmp_path):
     p = _cli("run", str(STUB), "--rollouts", "1", "--out", str(tmp_path))
     assert p.returncode == 0, p.stderr
-    assert "| oracle | stub |" in p.stdout and "rollout 1/1 (seed 0): coverage" in p.stderr
+    assert "| oracle | stub |" in p.stdout and "rollout 0 (seed 0; 1/1 done): bed made" in p.stderr
     assert len(read_results(tmp_path)) == 1
 
 

@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 import py_trees
 import pytest
-from bedtask_drivers.stub import StubDriver
 
 from bedtask import cli
 from bedtask import run as bedrun
@@ -27,6 +26,7 @@ from bedtask.manipulator import ActionHandle
 from bedtask.run import Overrides, read_results, read_timing, replay, resolve, run_task
 from bedtask.trees import load
 from bedtask.types import Side
+from bedtask_drivers.stub import StubDriver
 
 ROOT = Path(__file__).resolve().parents[1]
 STUB = ROOT / "tests" / "data" / "trees" / "stub_truth.yaml"
@@ -252,8 +252,8 @@ def test_resume_runs_only_the_missing_rollouts_with_their_seeds(tmp_path, capsys
     _one_line_error(code, err, "--seed was 7, now 8")
     code, _, err = _main(capsys, "run", STUB, "--rollouts", 4, "--seed", 7, "--out", out, "--resume")
     assert code == 0, err
-    assert "resuming: 2 of 4 rollout(s) already in" in err and "rollout 3/4 (seed 9)" in err
-    assert "rollout 1/4" not in err  # rollouts 0 and 1 did not run again
+    assert "resuming: 2 of 4 rollout(s) already in" in err and "rollout 2 (seed 9; 3/4 done)" in err
+    assert "rollout 0 (" not in err and "rollout 1 (" not in err  # rollouts 0 and 1 did not run again
     got, want = read_results(out), read_results(ref)
     assert [r["rollout"] for r in got] == [0, 1, 2, 3] and [r["seed"] for r in got] == [7, 8, 9, 10]
     assert _no_wall(got) == _no_wall(want)

@@ -54,7 +54,10 @@ class Attempt:
 
 @dataclass(frozen=True)
 class Rollout:
-    """One rollout's record, as ``results.jsonl`` holds it (``row``), with its main fields as attributes."""
+    """One rollout's record, as ``results.jsonl`` holds it (``row``), with its main fields as attributes.
+    ``rollout`` is numbered from 0, as on the console and in ``bedtask replay``; ``status`` is the tree's, and
+    ``bed_made``/``sides_covered`` say whether the bed was made (:func:`~bedtask.run.records.bed_verdict`;
+    ``None`` in rows of runs made before they were recorded)."""
 
     rollout: int
     seed: int
@@ -62,6 +65,8 @@ class Rollout:
     driver: str
     strategy: str
     status: str
+    bed_made: bool | None = None
+    sides_covered: int | None = None
     blanket: str | None = None
     coverage_start: float | None = None
     coverage_end: float | None = None
@@ -106,6 +111,21 @@ class RunReport:
     resumed: int = 0
     workers: int = 1
     count: int = 0
+
+    def written(self) -> list[Path]:
+        """What the run wrote into its folder: ``run.json``, ``results.jsonl``, ``timing.jsonl``, ``ticks.jsonl``,
+        ``summary.md``, and the ``images/`` and ``plans/`` folders where it made them (none for ``out=None``)."""
+        paths = [self.files[k] for k in ("run", "results", "timing", "ticks", "summary") if k in self.files]
+        if self.out is not None and (self.out / "images").is_dir():
+            paths.append(self.out / "images")
+        if "plans" in self.files:
+            paths.append(self.files["plans"])
+        return paths
+
+    def wrote_line(self) -> str:
+        """The closing line of ``bedtask run``: ``wrote RUN/run.json, RUN/results.jsonl, ..., RUN/images/``."""
+        files = {self.files.get(k) for k in ("run", "results", "timing", "ticks", "summary")}
+        return "wrote " + ", ".join(str(p) if p in files else f"{p}/" for p in self.written())
 
 
 def run_tree(tree: str | Path | Mapping | TaskFile, *, driver: str | Manipulator | None = None,

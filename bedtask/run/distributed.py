@@ -80,7 +80,7 @@ class _Show:
         elapsed = time.perf_counter() - self.t0
         left = self.total - self.before - done
         eta = elapsed / done * left if done else None
-        self.progress.update(min(self.before + done, self.total - 1), self.total, None, None,
+        self.progress.update(None, self.total, None, None,
                              f"{running} rollout(s) to go", eta, done=self.before + done)
 
 

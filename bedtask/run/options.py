@@ -139,10 +139,12 @@ def build_driver(spec: RunSpec):
 
 
 def describe(spec: RunSpec, path: str) -> str:
-    """One line saying what a run will do."""
+    """One line saying what a run will do (its rollouts numbered from 0, as everywhere)."""
     blanket = f" ({spec.blanket} blanket)" if takes_blanket(spec.driver) else ""
-    return (f"running {path}: {spec.rollouts} rollout(s) on {spec.driver}{blanket}, strategy {spec.strategy}, "
-            f"seeds {spec.seed}..{spec.seed + spec.rollouts - 1} -> {spec.out}")
+    last = spec.rollouts - 1
+    which = (f"rollouts 0..{last} (seeds {spec.seed}..{spec.seed + last})" if last else
+             f"rollout 0 (seed {spec.seed})")
+    return f"running {path}: {which} on {spec.driver}{blanket}, strategy {spec.strategy} -> {spec.out}"
 
 
 def tick_periods(spec: RunSpec, driver, strategy) -> tuple[float, float]:

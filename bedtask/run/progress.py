@@ -28,23 +28,26 @@ class Progress:
         self._last_key: tuple | None = None
         self._bar: tqdm | None = None
 
-    def update(self, rollout: int, total: int, side: str | None, attempt: int | None, action: str,
+    def update(self, rollout: int | None, total: int, side: str | None, attempt: int | None, action: str,
                eta: float | None, done: int | None = None) -> None:
-        """Rollout ``rollout`` (0-based) of ``total`` is on ``side`` in ``attempt`` doing ``action``; ``done``
-        rollouts (default ``rollout``) are finished, and ``eta`` seconds are left (the plain lines' estimate;
-        the bar makes its own from the rollouts' rate)."""
+        """Rollout ``rollout`` (numbered from 0, as ``results.jsonl`` and ``bedtask replay`` number them; ``None``:
+        rollouts on several workers) of ``total`` is on ``side`` in ``attempt`` doing ``action``; ``done`` rollouts
+        (default ``rollout``) are finished, and ``eta`` seconds are left (the plain lines' estimate; the bar makes
+        its own from the rollouts' rate)."""
         if self.quiet:
             return
         where = f"{side} side" if side else "moving"
         att = f"attempt {attempt}" if attempt else "-"
+        done = (rollout or 0) if done is None else done
         if self.tty:
-            self._show(total, rollout if done is None else done, f"{where} | {att} | {action}")
+            self._show(total, done, f"{where} | {att} | {action}")
             return
         key = (rollout, side, attempt, action.split(":")[0])
         if key != self._last_key:
             self._last_key = key
             eta_s = "--" if eta is None else _hms(eta)
-            self.stream.write(f"rollout {rollout + 1}/{total} | {where} | {att} | {action} | ETA {eta_s}\n")
+            which = "rollouts" if rollout is None else f"rollout {rollout}"
+            self.stream.write(f"{which} ({done}/{total} done) | {where} | {att} | {action} | ETA {eta_s}\n")
             self.stream.flush()
 
     def _show(self, total: int, done: int, postfix: str) -> None:

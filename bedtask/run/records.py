@@ -17,6 +17,8 @@ COVERAGE_START_KEY = f"{NAMESPACE}/coverage_start"
 COVERAGE_END_KEY = f"{NAMESPACE}/coverage_end"
 ATTEMPTS_KEY = f"{NAMESPACE}/attempts"
 FAILURE_KEY = f"{NAMESPACE}/failure"
+#: The bed's two long sides: a made bed has both covered.
+LONG_SIDES = ("bottom", "top")
 
 
 def _round(x: Any, nd: int = 6) -> Any:
@@ -61,7 +63,7 @@ def rollout_record(r: int, seed: int, spec: RunSpec, driver, strategy, blanket, 
     failure = _get(FAILURE_KEY) if status != "success" else None
     rec = {
         "rollout": r, "seed": seed, "robot": driver.name, "driver": spec.driver, "strategy": strategy.name,
-        "blanket": blanket, "status": status,
+        "blanket": blanket, "status": status, **bed_verdict(attempts),
         "coverage_start": cov_start, "coverage_end": cov_end,
         "coverage_gain": None if cov_start is None or cov_end is None else cov_end - cov_start,
         "coverage_measure": "top-down image (bedtask.coverage.image_coverage)", "coverage_end_by": end_by,
@@ -76,6 +78,30 @@ def rollout_record(r: int, seed: int, spec: RunSpec, driver, strategy, blanket, 
     if fault:
         rec["fault"] = dict(fault)
     return _round(rec)
+
+
+def covered_sides(attempts: list[dict]) -> dict[str, bool]:
+    """Whether each long side of the bed (:data:`LONG_SIDES`) is covered at the end of a rollout with these
+    attempts, as the tree last judged it: a side is covered when the last coverage check the tree made on it
+    passed, i.e. the value its checker measured (the near side's coverage for the ``image`` and ``truth``
+    checkers, the success network's P(covered) for ``learned``) was at least the threshold of its
+    ``CheckCoverage`` node (the attempt's ``check.passed``).  A side the tree never checked (the rollout faulted
+    or stopped before, no attempt reached the check, or the tree has no ``CheckCoverage``) is not covered."""
+    last = {side: False for side in LONG_SIDES}
+    for a in attempts:
+        check = a.get("check") if isinstance(a, dict) else None
+        if isinstance(check, dict) and a.get("side") in last:
+            last[a["side"]] = check.get("passed") is True
+    return last
+
+
+def bed_verdict(attempts: list[dict]) -> dict:
+    """A rollout's ``sides_covered`` (how many of the 2 long sides are covered at the end, see
+    :func:`covered_sides`) and ``bed_made`` (both are), beside the tree's ``status``: the tree of the paper gives
+    a side up after its 4th attempt and still succeeds, so ``status: success`` alone does not say the bed was
+    made."""
+    n = sum(covered_sides(attempts).values())
+    return {"bed_made": n == len(LONG_SIDES), "sides_covered": n}
 
 
 def _dry_attempt(a: dict) -> dict:
@@ -108,7 +134,13 @@ def dry_run_text(planned: int, refused: dict[str, int]) -> str:
 def split_timing(rec: dict) -> tuple[dict, dict]:
     """Split a rollout record into what the run did (``results.jsonl``: the same on any machine, with any
     number of workers) and what the machine took (``timing.jsonl``: the rollout's and each attempt's wall
-    time, the strategy's and the checker's milliseconds)."""
+    time, and the strategy's and the checker's own milliseconds).
+
+    ``strategy_ms`` and ``check_ms`` are there only for an attempt whose strategy or checker timed itself: the
+    learned ones (``learned``: the grasp network, its preprocessing included; the ``learned`` checker: the success
+    network), whose time is the network's.  The others (``oracle``, ``analytic``, ``harris``, ``random``, ``human``,
+    the ``image`` and ``truth`` checkers) report no time of their own: a geometric rule or a person's click, not a
+    network's inference; the attempt's ``wall_time`` covers them."""
     out = {k: v for k, v in rec.items() if k != "wall_time"}
     timing = {"rollout": rec["rollout"], "seed": rec["seed"], "wall_time": rec.get("wall_time"), "attempts": []}
     attempts = []
@@ -117,10 +149,12 @@ def split_timing(rec: dict) -> tuple[dict, dict]:
         strategy_info = a.get("strategy_info")
         check = a.get("check")
         check_info = check.get("info") if isinstance(check, dict) else None
-        timing["attempts"].append({
-            "wall_time": a.pop("wall_time", None),
-            "strategy_ms": strategy_info.get("ms") if isinstance(strategy_info, dict) else None,
-            "check_ms": check_info.get("ms") if isinstance(check_info, dict) else None})
+        row = {"wall_time": a.pop("wall_time", None)}
+        if isinstance(strategy_info, dict) and "ms" in strategy_info:
+            row["strategy_ms"] = strategy_info["ms"]
+        if isinstance(check_info, dict) and "ms" in check_info:
+            row["check_ms"] = check_info["ms"]
+        timing["attempts"].append(row)
         if isinstance(strategy_info, dict) and "ms" in strategy_info:
             a["strategy_info"] = {k: v for k, v in strategy_info.items() if k != "ms"}
         if isinstance(check_info, dict) and "ms" in check_info:
@@ -195,16 +229,26 @@ def fault_reason(fault: dict) -> str:
     return f"{fault.get('type')} in {where}: {fault.get('message')}"
 
 
-def rollout_line(rec: dict, total: int, wall: float | None = None) -> str:
-    """A finished rollout's line on the console, from its record (``total``: the run's rollouts; ``wall``: its
-    wall seconds, if known)."""
+def rollout_line(rec: dict, done: int, total: int, wall: float | None = None) -> str:
+    """A finished rollout's line on the console, from its record: its number (``rollout``, as in
+    ``results.jsonl`` and ``bedtask replay``, from 0) and seed, ``done`` of ``total`` rollouts finished, whether
+    the bed was made and the sides covered, the tree's status, the coverage, grasps and times (``wall``: its wall
+    seconds, if known)::
+
+        rollout 0 (seed 0; 1/2 done): bed not made, sides covered 1/2 (bottom covered after 2 attempts, top not
+        covered after 4), tree success; coverage 60.0% -> 80.0%, 6 grasps, robot 140 s, wall 0.1 s
+    """
     def pct(x):
         return "n/a" if x is None else f"{100 * x:.1f}%"
-    sides = ", ".join(f"{k} {'covered' if v['covered'] else 'given up'} in {v['attempts']}"
-                      for k, v in rec["sides"].items())
-    return (f"rollout {rec['rollout'] + 1}/{total} (seed {rec['seed']}): coverage {pct(rec['coverage_start'])} -> "
-            f"{pct(rec['coverage_end'])}, {rec['grasps']} grasps ({sides}), {rec['status']}"
+    verdict = rec if "sides_covered" in rec else bed_verdict(rec.get("attempts") or [])
+    covered = covered_sides(rec.get("attempts") or [])
+    sides = ", ".join(f"{k} {'covered' if covered.get(k) else 'not covered'} after {v['attempts']}"
+                      + (" attempt(s)" if i == 0 else "") for i, (k, v) in enumerate(rec["sides"].items()))
+    return (f"rollout {rec['rollout']} (seed {rec['seed']}; {done}/{total} done): "
+            f"bed {'made' if verdict['bed_made'] else 'not made'}, sides covered {verdict['sides_covered']}/"
+            f"{len(LONG_SIDES)}" + (f" ({sides})" if sides else "") + f", tree {rec['status']}"
             + (f" ({fault_reason(rec['fault'])})" if isinstance(rec.get("fault"), dict) else "")
+            + f"; coverage {pct(rec['coverage_start'])} -> {pct(rec['coverage_end'])}, {rec['grasps']} grasps"
             + (f", dry run: {dry_run_text(rec.get('planned', 0), rec.get('refused') or {})}"
                if rec.get("dry_run") else "")
             + f", robot {rec['robot_time']:.0f} s" + (f", wall {wall:.1f} s" if wall is not None else ""))

@@ -243,7 +243,8 @@ class Rollouts:
         if timing.get("wall_time") is not None:
             self.wall_sum += timing["wall_time"]
             self.wall_n += 1
-        self.progress.message(rollout_line(row, self.spec.rollouts, timing.get("wall_time")))
+        done = len(self.done) + self.kept
+        self.progress.message(rollout_line(row, done, self.spec.rollouts, timing.get("wall_time")))
         if self.on_rollout is not None:
             self.on_rollout(row)
 

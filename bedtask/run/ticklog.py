@@ -171,6 +171,8 @@ def _rollout_list(rollouts: list[int]) -> str:
 def replay(path: str | Path, rollout: int | None = None, tree: bool = False, out: TextIO | None = None,
            warn: Callable[[str], None] | None = None) -> int:
     """Print a ``ticks.jsonl`` (or the one in run folder ``path``) as text; returns the number of ticks shown.
+    Rollouts are numbered from 0, as in ``results.jsonl`` and on the console; each transition is shown with its
+    tick and the robot time (the driver's clock, seconds since the rollout's reset).
 
     With ``tree``, the whole tree with each node's status is drawn after every tick that changed something.
     A line of the wrong shape, or not UTF-8 JSON, is a :class:`~bedtask.errors.ConfigError` naming it
@@ -237,8 +239,8 @@ def _print_ticks(records: list[dict], rollout: int | None, tree: bool, out: Text
             status[i] = new
             msg = f"  [{fb}]" if fb else ""
             again = " (again)" if old == new else ""
-            print(f"tick {rec['tick']:6d}  t={rec['robot_time']:8.1f}s  {nodes[i]['name']}: {old} -> {new}{again}{msg}",
-                  file=out)
+            print(f"tick {rec['tick']:6d}  robot time {rec['robot_time']:8.1f} s  {nodes[i]['name']}: {old} -> {new}"
+                  f"{again}{msg}", file=out)
         if tree:
             _print_tree(nodes, status, marks, out)
     return shown
