@@ -148,3 +148,13 @@ def test_the_closing_line_lists_run_json_and_timing_has_no_null_milliseconds(tmp
     (timing,) = read_timing(tmp_path / "run")
     # the oracle and the truth checker time nothing of their own: no strategy_ms/check_ms (was null)
     assert timing["attempts"] and all(set(a) == {"wall_time"} for a in timing["attempts"])
+
+
+def test_the_progress_lines_number_rollouts_from_0_and_count_those_done():
+    stream = io.StringIO()
+    progress = Progress(stream, tty=False)
+    progress.update(3, 5, "bottom", 2, "GraspPull: approach", 4.0, done=3)
+    progress.update(None, 5, None, None, "2 rollout(s) to go", None, done=3)  # rollouts on workers
+    assert stream.getvalue().splitlines() == [
+        "rollout 3 (3/5 done) | bottom side | attempt 2 | GraspPull: approach | ETA 0:04",
+        "rollouts (3/5 done) | moving | - | 2 rollout(s) to go | ETA --"]
