@@ -105,4 +105,4 @@ def test_bedtask_run_is_built_on_run_tree(tmp_path, monkeypatch, capsys):
     assert {k: kwargs[k] for k in ("driver", "strategy", "rollouts", "seed", "out", "on_fault", "workers")} == {
         "driver": "stub", "strategy": "random", "rollouts": 1, "seed": 5, "out": str(out), "on_fault": "next",
         "workers": 1}
-    assert f"wrote {out / 'results.jsonl'}" in capsys.readouterr().out
+    assert f"wrote {out / 'run.json'}, {out / 'results.jsonl'}" in capsys.readouterr().out

@@ -42,10 +42,7 @@ def _run(args) -> int:
                       dry_run=args.dry_run,
                       keep_records=False)  # the rows are in the files: memory stays flat however many
     print(result.summary, end="")
-    print(f"wrote {result.files['results']}, {result.files['timing']}, {result.files['ticks']}, "
-          f"{result.files['summary']}"
-          + (f", {result.out / 'images'}/" if (result.out / "images").is_dir() else "")
-          + (f", {result.files['plans']}/" if "plans" in result.files else ""))
+    print(result.wrote_line())
     if result.interrupted:
         print(f"interrupted: {result.count} finished rollout(s) kept", file=sys.stderr)
         return 130
