@@ -54,7 +54,7 @@ from bedtask.imageio import save_rgb
 from bedtask.media import draw_attempt
 from bedtask.types import GraspResult, Observation
 
-from .driver import ACTIVE, PREEMPTED, SUCCEEDED
+from .goals import ACTIVE, PREEMPTED, SUCCEEDED
 from .transport import planar
 
 

@@ -19,6 +19,8 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
+from .systempath import add_system_path
+
 MSG_ROOT = Path(__file__).resolve().parent / "msg"
 #: the packages generated here, each a folder of MSG_ROOT with action/, msg/ and srv/ definitions
 PACKAGES = ("control_msgs", "tmc_control_msgs", "bedtask_msgs")
@@ -117,8 +119,6 @@ def generate(out: Path | str | None = None, force: bool = False) -> bool:
 
     Safe to run from several processes at once (a lock file in ``out``); each package is swapped in whole.
     """
-    from bedtask_drivers.ros.rosenv import add_system_path
-
     add_system_path()
     out = Path(out or default_out())
     if not force and is_current(out):

@@ -14,8 +14,8 @@ import sys
 
 from bedtask.errors import ConfigError
 
-#: where Debian 12 installs ROS 1's Python modules (apt: python3-rospy, python3-*-msgs, ...)
-SYSTEM_DIST = "/usr/lib/python3/dist-packages"
+from .systempath import add_system_path
+
 #: the fix printed by every error here
 SETUP_HINT = "bash scripts/setup.sh --ros"
 #: the Python modules the ROS drivers and the bridge use, from Debian's packages
@@ -23,14 +23,6 @@ SYSTEM_MODULES = ("rospy", "actionlib", "tf2_ros", "genpy", "genmsg", "std_msgs"
                   "sensor_msgs", "trajectory_msgs", "nav_msgs", "move_base_msgs", "tf2_msgs")
 
 _ready = False
-
-
-def add_system_path() -> None:
-    """Append Debian's dist-packages to ``sys.path`` (last, so the venv's numpy etc. keep priority), if rospy is
-    not importable already (a sourced ROS workspace wins)."""
-    if importlib.util.find_spec("rospy") is None and SYSTEM_DIST not in sys.path:
-        sys.path.append(SYSTEM_DIST)
-        importlib.invalidate_caches()
 
 
 def missing() -> list[str]:

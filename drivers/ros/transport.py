@@ -24,9 +24,11 @@ from bedtask.errors import DriverFault, DriverTimeout
 from .rosenv import require_ros
 
 
-def _wait(cond: Callable[[], object], timeout: float, what: str, transport: Transport | None = None,
-          period: float = 0.005):
-    """Poll ``cond`` until it returns something truthy (returned) or ``timeout`` wall seconds pass."""
+def wait_until(cond: Callable[[], object], timeout: float, what: str, transport: Transport | None = None,
+               period: float = 0.005):
+    """Poll ``cond`` every ``period`` s until it returns something truthy (returned); past ``timeout`` wall seconds
+    a :class:`DriverTimeout` saying ``what`` did not happen.  With ``transport``, its master is checked once a
+    second meanwhile (a lost master is a :class:`DriverFault` at once)."""
     deadline = time.monotonic() + timeout
     next_master_check = time.monotonic() + 1.0
     while True:
@@ -141,7 +143,7 @@ class Transport:
         ``timeout`` wall seconds; a :class:`DriverTimeout` naming the topic otherwise."""
         cache = self.latest(topic, msg_type, keep)
         age = "" if newer_than is None else " newer than the robot's last motion"
-        return _wait(lambda: cache.latest(newer_than), timeout, f"no message on {topic}{age}", self)
+        return wait_until(lambda: cache.latest(newer_than), timeout, f"no message on {topic}{age}", self)
 
     def publisher(self, topic: str, msg_type, latch: bool = False):
         return self.rospy.Publisher(topic, msg_type, queue_size=4, latch=latch)
@@ -152,7 +154,7 @@ class Transport:
         import actionlib
 
         client = actionlib.SimpleActionClient(name, action_type)
-        _wait(lambda: _server_ready(client.action_client), timeout or self.connect_timeout,
+        wait_until(lambda: _server_ready(client.action_client), timeout or self.connect_timeout,
               f"no action server {name} answered", self)
         return client
 
@@ -166,7 +168,7 @@ class Transport:
             except Exception:  # noqa: BLE001
                 return False
 
-        _wait(available, timeout, f"no service {name} appeared", self, period=0.05)
+        wait_until(available, timeout, f"no service {name} appeared", self, period=0.05)
         return self.rospy.ServiceProxy(name, srv_type)
 
     # -- tf -----------------------------------------------------------------------
@@ -184,7 +186,7 @@ class Transport:
                 return False
 
         when = "latest" if stamp is None else f"at {stamp:.3f}"
-        _wait(ready, timeout, f"no tf {target} -> {source} ({when})", self)
+        wait_until(ready, timeout, f"no tf {target} -> {source} ({when})", self)
         tr = self.tf.lookup_transform(target, source, t, zero).transform
         return pose_matrix((tr.translation.x, tr.translation.y, tr.translation.z),
                            (tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w))

@@ -17,7 +17,7 @@ from bedtask.errors import DriverFault
 from bedtask.geometry import look_at
 from bedtask.types import BedGeometry, CameraIntrinsics, Pose, Side
 
-from ._mujoco import mujoco
+from .mujoco_gl import mujoco
 
 #: Converts an optical camera frame (x right, y down, z forward) to MuJoCo's (x right, y up, -z forward).
 _OPTICAL_TO_MJ = np.diag([1.0, -1.0, -1.0])

@@ -14,8 +14,8 @@ import numpy as np
 from bedtask.errors import DriverFault
 from bedtask.types import Side
 
-from ._mujoco import mujoco
 from .coverage import coverage_of_sides, mesh_coverage, side_coverage
+from .mujoco_gl import mujoco
 
 
 class ClothPhysics:

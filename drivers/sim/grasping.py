@@ -14,7 +14,7 @@ import numpy as np
 
 from bedtask.errors import GraspMissed, GraspSlipped
 
-from ._mujoco import mujoco
+from .mujoco_gl import mujoco
 
 
 @dataclass

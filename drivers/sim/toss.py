@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._mujoco import mujoco
+from .mujoco_gl import mujoco
 
 
 class Toss:

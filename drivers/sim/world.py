@@ -30,12 +30,12 @@ import numpy as np
 
 from bedtask.types import BedGeometry
 
-from ._mujoco import mujoco
 from .blankets import BlanketPreset, get_blanket
 from .cameras import Cameras, UndersideLayer, head_camera_pose
 from .cloth import ClothPhysics
 from .config import GraspModel, PhysicsConfig
 from .grasping import Grasping, PullTrace
+from .mujoco_gl import mujoco
 from .scene import FLOOR_RGB, FRAME_RGB, SHEET_RGB, UNDERSIDE_MATERIAL, scene_assets, scene_xml
 from .toss import Toss
 

@@ -177,7 +177,7 @@ def test_fetch_reaches_from_the_tucked_arm_to_the_pre_grasp_collision_free():
             continue
         d._check_plan(plan)  # every route found passes the check as it will be sent
         ok += 1
-        assert plan["approach_q"][0]["shoulder_pan_joint"] == d.facts.observe_posture["shoulder_pan_joint"]
+        assert plan.approach_q[0]["shoulder_pan_joint"] == d.facts.observe_posture["shoulder_pan_joint"]
     # (a via posture or RRTConnect only where the straight path was found unsafe)
     assert ok >= 18 and "straight" in ways and any(w.startswith("via") for w in ways) and "RRTConnect" in ways, ways
 
@@ -187,7 +187,7 @@ import sys; sys.path.insert(0, {repo!r})
 from tests.ros.test_collision import Fetch, fetch_grasps, offline
 d = offline(Fetch)
 for plan in fetch_grasps(d, xs=[0.0, 0.2], ys=[-0.2]):
-    print(d.planner.last, [round(q["shoulder_lift_joint"], 9) for q in plan["approach_q"]])
+    print(d.planner.last, [round(q["shoulder_lift_joint"], 9) for q in plan.approach_q])
 """
 
 
@@ -205,10 +205,10 @@ def test_no_free_path_is_unsafe_motion():
     d = offline(Fetch)
     joints = list(d.iface.arm_joints)
     plan = next(fetch_grasps(d, xs=[0.0], ys=[-0.1]))
-    goal = dict(plan["approach_q"][-1])  # at the grasp point, the fingers in the blanket layer
-    T = np.linalg.inv(plan["root"]) @ d.T_map_bed
+    goal = dict(plan.approach_q[-1])  # at the grasp point, the fingers in the blanket layer
+    T = np.linalg.inv(plan.root) @ d.T_map_bed
     T[2, 3] += 0.1  # the bed 10 cm higher: the fingers at the goal 10 cm into it
-    start = plan["approach_q"][0]
+    start = plan.approach_q[0]
     d.planner.time_limit = 0.3
     with pytest.raises(UnsafeMotion, match=r"fetch approach: .* would (touch|hit) .*; the motion is not sent"):
         d.planner.route(joints, [start[j] for j in joints], [goal[j] for j in joints], T, "fetch approach",
@@ -234,7 +234,7 @@ def test_a_rejected_base_part_cancels_the_arm_before_it_moves(roscore, ros_pytho
     from tests.ros.test_standin import standin
 
     body = """
-from bedtask_drivers.ros.driver import DriverFault
+from bedtask.errors import DriverFault
 root = d._grasp_stand(Side.BOTTOM)
 q = d._q_in(root)
 q2 = dict(q); q2["arm_lift_joint"] = q["arm_lift_joint"] + 0.05; q2["odom_x"] = q["odom_x"] + 0.02

@@ -191,10 +191,11 @@ def test_roscore_fixture_is_private_and_killable(roscore):
 _WITHOUT_ROS = """
 import os, sys
 import bedtask_drivers.ros.rosenv as rosenv
+import bedtask_drivers.ros.systempath as systempath
 assert "rospy" not in sys.modules, "importing rosenv imported rospy"
-assert rosenv.SYSTEM_DIST not in sys.path, "importing rosenv changed sys.path"
+assert systempath.SYSTEM_DIST not in sys.path, "importing rosenv changed sys.path"
 sys.path[:] = [p for p in sys.path if not os.path.isdir(os.path.join(p or ".", "rospy"))]
-rosenv.SYSTEM_DIST = "/nonexistent/dist-packages"  # as on a machine without Debian's ROS packages
+systempath.SYSTEM_DIST = "/nonexistent/dist-packages"  # as on a machine without Debian's ROS packages
 from bedtask.errors import ConfigError
 try:
     rosenv.require_ros("driver 'hsr'")

@@ -11,8 +11,10 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from bedtask_drivers.ros.driver import Motion, _bed_pose_matrix, _smoothstep_inverse, decode_image, intrinsics_from_info
+from bedtask_drivers.ros.grasp import smoothstep_inverse
+from bedtask_drivers.ros.perception import decode_image, intrinsics_from_info
 from bedtask_drivers.ros.robots import FETCH_INTERFACE, HSR_INTERFACE
+from bedtask_drivers.ros.settings import Motion, bed_pose_matrix
 
 from bedtask.errors import ConfigError, DriverFault
 
@@ -48,17 +50,17 @@ def test_motion_settings_and_the_bed_pose_are_checked():
     with pytest.raises(ConfigError, match="unknown motion setting 'stop_forc'"):
         Motion.from_params("hsr", {"stop_forc": 5})
     with pytest.raises(ConfigError, match="bed_pose"):
-        _bed_pose_matrix(None, "hsr")
+        bed_pose_matrix(None, "hsr")
     with pytest.raises(ConfigError, match=r"\[x, y, yaw\]"):
-        _bed_pose_matrix([1.0, 2.0], "hsr")
-    m = _bed_pose_matrix([1.0, 2.0, np.pi / 2], "hsr")
+        bed_pose_matrix([1.0, 2.0], "hsr")
+    m = bed_pose_matrix([1.0, 2.0, np.pi / 2], "hsr")
     assert np.allclose(m[:3, 3], [1, 2, 0]) and np.allclose(m[:2, 0], [0, 1])
 
 
 def test_a_smooth_segment_is_timed_as_the_simulated_pull():
     s = np.linspace(0, 1, 11)
     y = 3 * s**2 - 2 * s**3
-    assert np.allclose(_smoothstep_inverse(y), s, atol=1e-9)
+    assert np.allclose(smoothstep_inverse(y), s, atol=1e-9)
 
 
 def _msg(array: np.ndarray, encoding: str, pad: int = 0, bigendian: bool = False):

@@ -192,6 +192,7 @@ class SimBridge:
         import rosgraph
         import rospy
         import tf2_ros
+
         from bedtask_drivers.sim.robots import FETCH, HSR, SimRobot
 
         from ..kinematics import ROBOT_KINEMATICS
@@ -752,7 +753,7 @@ class SimBridge:
         except StopIteration:
             h.settling = None
             w.data.mocap_pos[w.gripper_mocap] = w.park
-            from bedtask_drivers.sim._mujoco import mujoco
+            from bedtask_drivers.sim.mujoco_gl import mujoco
 
             mujoco.mj_kinematics(w.model, w.data)
 
