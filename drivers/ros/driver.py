@@ -85,7 +85,7 @@ class RosManipulator(Perception, Episode, Moves, GraspPull, Gripper, Goals, Mani
                  motion: dict | None = None, standoff: float | None = None, node_name: str = "bedtask",
                  dry_run: bool | str = False, **ros) -> None:
         super().__init__(bed)
-        from .kinematics import ROBOT_KINEMATICS
+        from .bodies import ROBOT_KINEMATICS
 
         self.name = self.robot
         self.iface = self.interface.with_overrides(ros)

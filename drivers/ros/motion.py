@@ -113,7 +113,7 @@ def parameterise(joints: Sequence[str], waypoints, limits: Mapping[str, JointLim
     of waypoints, each taking at least ``min_durations[k]`` (the plan's own timing; default: as fast as the
     limits allow).  A waypoint after the first outside the position limits raises :class:`TargetUnreachable`;
     the first may lie up to :data:`START_TOLERANCE` past them (a joint resting at its stop)."""
-    from ruckig import InputParameter, Result, Ruckig, Synchronization, Trajectory
+    from ruckig import Ruckig
 
     scale = check_scale(scale)
     joints = tuple(joints)
@@ -126,25 +126,14 @@ def parameterise(joints: Sequence[str], waypoints, limits: Mapping[str, JointLim
     lim = [limits[j] for j in joints]
     lo = np.array([x.lower for x in lim])
     hi = np.array([x.upper for x in lim])
-    for k, q in enumerate(qs):
-        tol = START_TOLERANCE if k == 0 else 1e-9
-        bad = np.flatnonzero((q < lo - tol) | (q > hi + tol))
-        if bad.size:
-            i = int(bad[0])
-            what = "the measured start" if k == 0 else f"waypoint {k}"
-            raise TargetUnreachable(f"{what}: {joints[i]} at {q[i]:.4f} is outside its limits "
-                                    f"[{lo[i]:.4f}, {hi[i]:.4f}]")
+    _check_positions(joints, qs, lo, hi)
     if min_durations is None:
         min_durations = [0.0] * (len(qs) - 1)
     if len(min_durations) != len(qs) - 1:
         raise ValueError(f"{len(min_durations)} segment durations for {len(qs) - 1} segments")
     dofs = len(joints)
     otg = Ruckig(dofs)
-    inp = InputParameter(dofs)
-    inp.max_velocity = [x.velocity * scale for x in lim]
-    inp.max_acceleration = [x.acceleration * scale for x in lim]
-    inp.max_jerk = [x.jerk for x in lim]
-    inp.synchronization = Synchronization.Phase
+    inp = _ruckig_limits(lim, scale)
     times, pos, vel = [0.0], [qs[0]], [np.zeros(dofs)]
     t0 = 0.0
     for k in range(1, len(qs)):
@@ -154,22 +143,7 @@ def parameterise(joints: Sequence[str], waypoints, limits: Mapping[str, JointLim
                 t0 += float(min_durations[k - 1])
                 times.append(t0), pos.append(b), vel.append(np.zeros(dofs))
             continue
-        inp.current_position, inp.target_position = list(a), list(b)
-        inp.current_velocity = inp.current_acceleration = [0.0] * dofs
-        inp.target_velocity = inp.target_acceleration = [0.0] * dofs
-        inp.minimum_duration = float(min_durations[k - 1]) if min_durations[k - 1] > 0 else None
-        traj = Trajectory(dofs)
-        result = otg.calculate(inp, traj)
-        if result not in (Result.Working, Result.Finished):
-            raise TargetUnreachable(f"ruckig could not time segment {k} of the path ({result})")
-        n = max(1, math.ceil(traj.duration / sample_period))
-        ts = np.linspace(0.0, traj.duration, n + 1)[1:]
-        seg = [traj.at_time(float(t))[:2] for t in ts]
-        if not _straight(a, b, [p for p, _ in seg]):
-            # ruckig falls back to time synchronisation where it finds no phase-synchronised profile: the joints
-            # then leave the straight segment (which the collision check and a controller assume).  Time the
-            # segment as one degree of freedom along it instead, each limit divided by the joint's share
-            ts, seg = _along(a, b, inp, min_durations[k - 1], sample_period, k)
+        ts, seg = _segment(otg, inp, a, b, min_durations[k - 1], sample_period, k)
         for t, (p, v) in zip(ts, seg, strict=True):
             times.append(t0 + float(t))
             pos.append(np.asarray(p, float))
@@ -181,6 +155,57 @@ def parameterise(joints: Sequence[str], waypoints, limits: Mapping[str, JointLim
     # a sample may not stray past a limit by rounding (the segments are straight between waypoints in limits)
     positions[1:] = np.clip(positions[1:], lo, hi)
     return TimedPath(joints, np.array(times), positions, np.array(vel))
+
+
+def _check_positions(joints: tuple[str, ...], qs: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """A :class:`TargetUnreachable` naming the first waypoint and joint outside ``[lo, hi]``; the first waypoint
+    (the measured start) may lie up to :data:`START_TOLERANCE` past them."""
+    for k, q in enumerate(qs):
+        tol = START_TOLERANCE if k == 0 else 1e-9
+        bad = np.flatnonzero((q < lo - tol) | (q > hi + tol))
+        if bad.size:
+            i = int(bad[0])
+            what = "the measured start" if k == 0 else f"waypoint {k}"
+            raise TargetUnreachable(f"{what}: {joints[i]} at {q[i]:.4f} is outside its limits "
+                                    f"[{lo[i]:.4f}, {hi[i]:.4f}]")
+
+
+def _ruckig_limits(lim: list[JointLimit], scale: float):
+    """ruckig's input with the joints' velocity and acceleration limits at ``scale`` (jerk unscaled), phase
+    synchronised."""
+    from ruckig import InputParameter, Synchronization
+
+    inp = InputParameter(len(lim))
+    inp.max_velocity = [x.velocity * scale for x in lim]
+    inp.max_acceleration = [x.acceleration * scale for x in lim]
+    inp.max_jerk = [x.jerk for x in lim]
+    inp.synchronization = Synchronization.Phase
+    return inp
+
+
+def _segment(otg, inp, a: np.ndarray, b: np.ndarray, min_duration: float, sample_period: float, k: int):
+    """The rest-to-rest segment ``a`` -> ``b`` (segment ``k``) timed by ruckig, no shorter than ``min_duration``
+    (0: as fast as the limits allow), sampled every ``sample_period``: ``(times, [(position, velocity)])``."""
+    from ruckig import Result, Trajectory
+
+    dofs = len(a)
+    inp.current_position, inp.target_position = list(a), list(b)
+    inp.current_velocity = inp.current_acceleration = [0.0] * dofs
+    inp.target_velocity = inp.target_acceleration = [0.0] * dofs
+    inp.minimum_duration = float(min_duration) if min_duration > 0 else None
+    traj = Trajectory(dofs)
+    result = otg.calculate(inp, traj)
+    if result not in (Result.Working, Result.Finished):
+        raise TargetUnreachable(f"ruckig could not time segment {k} of the path ({result})")
+    n = max(1, math.ceil(traj.duration / sample_period))
+    ts = np.linspace(0.0, traj.duration, n + 1)[1:]
+    seg = [traj.at_time(float(t))[:2] for t in ts]
+    if not _straight(a, b, [p for p, _ in seg]):
+        # ruckig falls back to time synchronisation where it finds no phase-synchronised profile: the joints
+        # then leave the straight segment (which the collision check and a controller assume).  Time the
+        # segment as one degree of freedom along it instead, each limit divided by the joint's share
+        ts, seg = _along(a, b, inp, min_duration, sample_period, k)
+    return ts, seg
 
 
 def _straight(a: np.ndarray, b: np.ndarray, points, tol: float = 1e-6) -> bool:

@@ -12,13 +12,9 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
+from bedtask_drivers.ros.bodies import ROBOT_KINEMATICS, bed_to_stand, stand_to_bed  # noqa: E402
 from bedtask_drivers.ros.bridge.fk import RobotModel  # noqa: E402
-from bedtask_drivers.ros.kinematics import (  # noqa: E402
-    ROBOT_KINEMATICS,
-    Kinematics,
-    bed_to_stand,
-    stand_to_bed,
-)
+from bedtask_drivers.ros.kinematics import Kinematics  # noqa: E402
 
 from bedtask.errors import TargetUnreachable  # noqa: E402
 

@@ -195,7 +195,7 @@ class SimBridge:
 
         from bedtask_drivers.sim.robots import FETCH, HSR, SimRobot
 
-        from ..kinematics import ROBOT_KINEMATICS
+        from ..bodies import ROBOT_KINEMATICS
         from .fk import RobotModel
 
         if robot not in INTERFACES:
