@@ -19,6 +19,15 @@ cancelling it, or any failure, cancels the goals (the controllers hold where
 they are) and opens the gripper.  Every wait is bounded on the wall clock and
 a silent topic, controller or tf is a :class:`~bedtask.errors.DriverFault`
 naming it.
+
+This module holds the class, its construction, its robot time and the robot's
+measured state; its parts, one concept each, are mixed in: sending and awaiting
+goals (:mod:`~bedtask_drivers.ros.goals`), planned and checked motions
+(:mod:`~bedtask_drivers.ros.moves`), the grasp-pull and its
+:class:`~bedtask_drivers.ros.grasp.GraspPlan` (:mod:`~bedtask_drivers.ros.grasp`),
+the gripper (:mod:`~bedtask_drivers.ros.gripper`), the cameras
+(:mod:`~bedtask_drivers.ros.perception`), resets and the operator
+(:mod:`~bedtask_drivers.ros.episode`).
 """
 
 from __future__ import annotations
@@ -37,7 +46,7 @@ from bedtask.types import BedGeometry, Side
 from .episode import Episode
 from .following import prismatic_joints
 from .goals import Goals
-from .grasp import GraspPull
+from .grasp import GraspPullAction
 from .gripper import Gripper
 from .messages import Messages
 from .motion import limits_from_urdf
@@ -48,7 +57,7 @@ from .settings import Motion, bed_pose_matrix
 from .transport import Transport, wait_until
 
 
-class RosManipulator(Perception, Episode, Moves, GraspPull, Gripper, Goals, Manipulator):
+class RosManipulator(Perception, Episode, Moves, GraspPullAction, Gripper, Goals, Manipulator):
     """A mobile manipulator with a head RGB-D camera, driven through its ROS 1 interfaces.
 
     Parameters (all optional, from ``run: drivers: hsr: ...`` in YAML)

@@ -3,7 +3,7 @@
 A grasp-pull is planned whole before anything moves (:class:`GraspPlan`: every joint goal from inverse
 kinematics, timed as the simulated robots time a pull, checked against collisions), then run as a sequence of
 controller goals: open, approach, close, pull (stopped early on a taut blanket), release, retreat.
-:class:`GraspPull` is a part of :class:`~bedtask_drivers.ros.driver.RosManipulator`.
+:class:`GraspPullAction` is a part of :class:`~bedtask_drivers.ros.driver.RosManipulator`.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from bedtask.types import GraspResult, Side
 
 @dataclass
 class GraspPlan:
-    """Every joint goal of one grasp-pull, planned before anything moves (:meth:`GraspPull._plan_grasp`).
+    """Every joint goal of one grasp-pull, planned before anything moves (:meth:`GraspPullAction._plan_grasp`).
 
     Joint dicts name the arm's joints (and, for a robot that moves its base while grasping, the planar base
     joints ``odom_x, odom_y, odom_t``: the base's pose in the frame ``root``)."""
@@ -72,7 +72,7 @@ def smoothstep_inverse(y: np.ndarray) -> np.ndarray:
     return 0.5 - np.sin(np.arcsin(1.0 - 2.0 * y) / 3.0)
 
 
-class GraspPull:
+class GraspPullAction:
     """The grasp-pull action (a part of :class:`~bedtask_drivers.ros.driver.RosManipulator`)."""
 
     @records_grasp
