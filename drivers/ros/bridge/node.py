@@ -105,8 +105,7 @@ class SimBridge(Controllers, SimHand, Publishing):
         import rospy
         import tf2_ros
 
-        from bedtask_drivers.sim.robots import FETCH, HSR, SimRobot
-
+        from ...sim.robots import FETCH, HSR, SimRobot
         from ..bodies import ROBOT_KINEMATICS
         from .fk import RobotModel
 
