@@ -16,10 +16,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bedtask_drivers.ros.driver import HSR, Fetch  # noqa: E402
-
 from bedtask.errors import UnsafeMotion  # noqa: E402
 from bedtask.types import Side  # noqa: E402
+from bedtask_drivers.ros.driver import HSR, Fetch  # noqa: E402
 from tests.ros.test_collision import hsr_at_side, offline  # noqa: E402
 
 

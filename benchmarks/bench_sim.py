@@ -20,9 +20,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
-from bedtask_drivers.sim import GraspModel, SimFetch, SimHSR  # noqa: E402
 
 from bedtask import DriverError, wait  # noqa: E402
+from bedtask_drivers.sim import GraspModel, SimFetch, SimHSR  # noqa: E402
 
 
 def stats(xs: list[float], scale: float = 1.0, unit: str = "s") -> str:

@@ -21,10 +21,10 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
-from bedtask_drivers.sim import SimFetch, SimHSR  # noqa: E402
 
 from bedtask.pickpoints import make_strategy  # noqa: E402
 from bedtask.types import Side  # noqa: E402
+from bedtask_drivers.sim import SimFetch, SimHSR  # noqa: E402
 
 
 def main() -> None:

@@ -3,9 +3,9 @@
 import fcntl
 
 import pytest
-from bedtask_drivers.stub import StubDriver
 
 from bedtask.types import Side
+from bedtask_drivers.stub import StubDriver
 
 
 @pytest.fixture

@@ -4,7 +4,6 @@ pre-emption (the running driver action is cancelled), retry counts of the paper'
 import numpy as np
 import py_trees
 import pytest
-from bedtask_drivers.stub import StubDriver
 from py_trees.common import Status
 
 from bedtask.behaviours import (
@@ -20,6 +19,7 @@ from bedtask.behaviours import (
 from bedtask.errors import ConfigError
 from bedtask.pickpoints import PickPointResult, PickPointStrategy, make_strategy
 from bedtask.types import PickPoint, Side
+from bedtask_drivers.stub import StubDriver
 
 BB = py_trees.blackboard.Blackboard
 

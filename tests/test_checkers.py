@@ -4,13 +4,13 @@ import math
 
 import numpy as np
 import pytest
-from bedtask_drivers.stub import render_scene
 from learning_data import tiny_checkpoint
 
 from bedtask.checkers import CHECKERS, make_checker
 from bedtask.errors import ConfigError
 from bedtask.geometry import look_at
 from bedtask.types import BedGeometry, CameraIntrinsics, Observation, Side
+from bedtask_drivers.stub import render_scene
 
 BED = BedGeometry()
 

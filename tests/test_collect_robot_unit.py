@@ -13,14 +13,14 @@ import json
 import cv2
 import numpy as np
 import pytest
-from bedtask_drivers.stub import StubDriver
 
 from bedtask.cli import main
 from bedtask.errors import ConfigError, DriverTimeout
 from bedtask.learning.dataset import Dataset
-from bedtask.learning.verify import verify_dataset
 from bedtask.learning.robot_collect import RobotCollectConfig, collect_robot
+from bedtask.learning.verify import verify_dataset
 from bedtask.manipulator import OPERATOR
+from bedtask_drivers.stub import StubDriver
 
 DRIVER = f"{__name__}:OperatorStub"
 

@@ -14,7 +14,6 @@ import functools
 import cv2
 import numpy as np
 import pytest
-from bedtask_drivers.sim.coverage import coverage_grid, coverage_of_sides, mesh_coverage, side_coverage
 
 from bedtask.coverage import (
     SHEET_HSV,
@@ -26,6 +25,7 @@ from bedtask.coverage import (
 )
 from bedtask.geometry import look_at, project
 from bedtask.types import BedGeometry, CameraIntrinsics, Observation, Pose, Side
+from bedtask_drivers.sim.coverage import coverage_grid, coverage_of_sides, mesh_coverage, side_coverage
 
 BED = BedGeometry()
 L, W, H = BED.length, BED.width, BED.height

@@ -357,10 +357,9 @@ def test_verify_finds_an_empty_image_without_deep(tmp_path, capsys):
 
 
 def test_a_run_refuses_a_camera_the_shipped_networks_were_not_trained_on_before_anything_moves(tmp_path):
-    from bedtask_drivers.stub import StubDriver
-
     from bedtask.run import resolve, run_task
     from bedtask.trees import load
+    from bedtask_drivers.stub import StubDriver
 
     task = load(Path(__file__).resolve().parent.parent / "trees" / "bed_making_learned.yaml")
     spec = resolve(task)

@@ -4,12 +4,12 @@ import time
 
 import numpy as np
 import pytest
-from bedtask_drivers.stub import StubDriver
 
 from bedtask.errors import DriverConformanceError, DriverFault, DriverTimeout, GraspSlipped
 from bedtask.manipulator import ActionHandle, wait
 from bedtask.testing import check_driver
 from bedtask.types import ActionState
+from bedtask_drivers.stub import StubDriver
 
 
 class Spy:

@@ -4,13 +4,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from bedtask_drivers.stub import view_step
 
 from bedtask.coverage import segment_sheet
 from bedtask.errors import ConfigError
 from bedtask.geometry import half_top_corners, project
 from bedtask.pickpoints import STRATEGIES, PickPointResult, PickPointStrategy, make_strategy
 from bedtask.types import PickPoint, Side
+from bedtask_drivers.stub import view_step
 
 
 def test_registry_has_the_simple_strategies_and_suggests_names():

@@ -1,10 +1,10 @@
 """Name -> factory registries: lazy imports, "did you mean", parameter errors."""
 
 import pytest
-from bedtask_drivers.stub import StubDriver
 
 from bedtask.errors import ConfigError
 from bedtask.registry import DRIVERS, Registry, make_driver
+from bedtask_drivers.stub import StubDriver
 
 
 def test_known_drivers():

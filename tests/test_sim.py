@@ -8,7 +8,6 @@ import textwrap
 
 import numpy as np
 import pytest
-from bedtask_drivers.sim import FETCH, HSR, BedWorld, GraspModel, SimFetch, SimHSR, TimeModel, get_blanket
 
 from bedtask import (
     ActionState,
@@ -22,6 +21,7 @@ from bedtask import (
     wait,
 )
 from bedtask.errors import ConfigError
+from bedtask_drivers.sim import FETCH, HSR, BedWorld, GraspModel, SimFetch, SimHSR, TimeModel, get_blanket
 
 NO_FAILURES = GraspModel(miss_prob=0.0, slip_prob=0.0)
 
@@ -370,6 +370,7 @@ def test_the_mujoco_version_is_the_calibrated_one_pinned_and_checked():
     from pathlib import Path
 
     import mujoco
+
     from bedtask_drivers.sim.world import CALIBRATED_MUJOCO, check_mujoco_version
 
     root = Path(__file__).resolve().parents[1]

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from bedtask_drivers.sim import BedWorld, GraspModel
 
 from bedtask.coverage import image_coverage
 from bedtask.types import Observation
+from bedtask_drivers.sim import BedWorld, GraspModel
 
 
 def top_observation(world: BedWorld) -> Observation:

@@ -5,13 +5,13 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from bedtask_drivers.sim import BedWorld, get_blanket
-from bedtask_drivers.sim.cameras import head_camera_pose
-from bedtask_drivers.sim.scene import UNDERSIDE_MATERIAL, scene_assets, scene_xml
 
 from bedtask.coverage import image_coverage
 from bedtask.errors import ConfigError
 from bedtask.types import Observation, Side
+from bedtask_drivers.sim import BedWorld, get_blanket
+from bedtask_drivers.sim.cameras import head_camera_pose
+from bedtask_drivers.sim.scene import UNDERSIDE_MATERIAL, scene_assets, scene_xml
 
 #: a toss that leaves the teal blanket folded over, its underside facing both sides' cameras
 FOLDED_SEED = 1
@@ -72,9 +72,8 @@ def test_presets_only_teal_has_a_sheet_and_it_can_be_turned_off():
 
 def test_white_and_yb_models_are_untouched():
     """No sheet for white and yb: the model and its textures are what they were (so are physics and images)."""
-    from bedtask_drivers.sim.config import PhysicsConfig
-
     from bedtask.types import BedGeometry
+    from bedtask_drivers.sim.config import PhysicsConfig
 
     for name in ("white", "yb"):
         b = get_blanket(name)

@@ -5,12 +5,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bedtask_drivers.stub import BED_SIDE_RGB, BLANKET_RGB, FLOOR_RGB, SHEET_RGB, StubDriver
 
 from bedtask.errors import ConfigError, DriverFault, GraspMissed, GraspSlipped, InvalidTarget, TargetUnreachable
 from bedtask.geometry import deproject_image, project
 from bedtask.manipulator import wait
 from bedtask.types import ActionState, GraspResult, Side
+from bedtask_drivers.stub import BED_SIDE_RGB, BLANKET_RGB, FLOOR_RGB, SHEET_RGB, StubDriver
 
 BED_H = 0.45
 PICK = np.array([0.0, -0.15, 0.46])

@@ -87,8 +87,8 @@ def evaluate(data, model_dir: str | Path, out: str | Path, cfg: EvalConfig | Non
     network is scored only on frames with the simulator's coverage (not on recorded ones)."""
     import torch
 
-    from .model import load_model
     from .dataset import data_text, truth_mask
+    from .model import load_model
 
     cfg = cfg or EvalConfig()
     if cfg.frames not in FRAMES:

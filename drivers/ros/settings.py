@@ -96,7 +96,7 @@ def bed_pose_matrix(value, robot: str) -> np.ndarray:
         raise ConfigError(
             f"driver {robot!r}: the bed's pose in the map frame is not configured: set run.drivers.{robot}.bed_pose "
             "[x, y, yaw] (m, m, rad: the floor point under the bed's centre, x towards the foot) or the "
-            "/bedtask/bed_pose parameter (docs/robots.md)")
+            "/bedtask/bed_pose parameter (docs/reference/robots.md)")
     try:
         x, y, yaw = (float(v) for v in value)
     except (TypeError, ValueError):

@@ -10,9 +10,10 @@ robot stands.
 from __future__ import annotations
 
 import pytest
+from test_ros_drivers import REPO, driver_script, result, simulator
+
 from bedtask_drivers.ros.bridge.fk import RobotModel
 from bedtask_drivers.ros.bridge.strict import POSITION_SLACK, BedContact, check_trajectory
-from test_ros_drivers import REPO, driver_script, result, simulator
 
 ARM = ("arm_lift_joint", "arm_flex_joint", "arm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
 

@@ -19,14 +19,13 @@ sys.path.insert(0, str(REPO))
 
 pytest.importorskip("pinocchio")
 
+from bedtask.errors import UnsafeMotion  # noqa: E402
+from bedtask.types import BedGeometry, Side  # noqa: E402
 from bedtask_drivers.ros.bodies import ROBOT_KINEMATICS  # noqa: E402
 from bedtask_drivers.ros.collision import CollisionChecker  # noqa: E402
 from bedtask_drivers.ros.driver import HSR, Fetch, Motion  # noqa: E402
 from bedtask_drivers.ros.motion import check_path, limits_from_urdf, parameterise  # noqa: E402
 from bedtask_drivers.ros.planning import VIAS, FreeSpacePlanner  # noqa: E402
-
-from bedtask.errors import UnsafeMotion  # noqa: E402
-from bedtask.types import BedGeometry, Side  # noqa: E402
 
 
 def offline(cls):

@@ -7,9 +7,9 @@ from __future__ import annotations
 from types import SimpleNamespace as NS  # noqa: N814 - short, as the messages nest deeply
 
 import pytest
-from bedtask_drivers.ros.following import Following, expected, prismatic_joints
 
 from bedtask.errors import DriverFault
+from bedtask_drivers.ros.following import Following, expected, prismatic_joints
 
 
 def goal(stamp: float, times, positions, joints=("arm_flex_joint", "arm_lift_joint")):

@@ -12,11 +12,10 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
+from bedtask.errors import TargetUnreachable  # noqa: E402
 from bedtask_drivers.ros.bodies import ROBOT_KINEMATICS, bed_to_stand, stand_to_bed  # noqa: E402
 from bedtask_drivers.ros.bridge.fk import RobotModel  # noqa: E402
 from bedtask_drivers.ros.kinematics import Kinematics  # noqa: E402
-
-from bedtask.errors import TargetUnreachable  # noqa: E402
 
 ROBOTS = ("hsr", "fetch")
 HALF_W, HALF_L, TOP = 0.335, 0.455, 0.45

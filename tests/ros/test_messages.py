@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from bedtask_drivers.ros.genmsgs import MSG_ROOT, PACKAGES, STAMP, action_to_msgs
 
 GENACTION = Path("/usr/lib/actionlib_msgs/genaction.py")

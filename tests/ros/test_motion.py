@@ -9,6 +9,7 @@ import pytest
 
 pytest.importorskip("ruckig")
 
+from bedtask.errors import ConfigError, TargetUnreachable  # noqa: E402
 from bedtask_drivers.ros.motion import (  # noqa: E402
     DEFAULT_SPEED_SCALE,
     check_path,
@@ -18,8 +19,6 @@ from bedtask_drivers.ros.motion import (  # noqa: E402
     point_to_point,
 )
 from bedtask_drivers.ros.robots import FETCH_INTERFACE, HSR_INTERFACE  # noqa: E402
-
-from bedtask.errors import ConfigError, TargetUnreachable  # noqa: E402
 
 URDF = {"hsr": "drivers/ros/urdf/hsrb.urdf", "fetch": "drivers/ros/urdf/fetch.urdf"}
 

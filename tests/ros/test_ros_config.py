@@ -11,12 +11,12 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+
+from bedtask.errors import ConfigError, DriverFault
 from bedtask_drivers.ros.grasp import smoothstep_inverse
 from bedtask_drivers.ros.perception import decode_image, intrinsics_from_info
 from bedtask_drivers.ros.robots import FETCH_INTERFACE, HSR_INTERFACE
 from bedtask_drivers.ros.settings import Motion, bed_pose_matrix
-
-from bedtask.errors import ConfigError, DriverFault
 
 REPO = Path(__file__).resolve().parents[2]
 BEDTASK = str(Path(sys.executable).with_name("bedtask"))

@@ -12,8 +12,9 @@ import re
 from pathlib import Path
 
 import pytest
-from bedtask_drivers.sim.config import GraspModel
 from test_ros_drivers import driver_script, result, simulator
+
+from bedtask_drivers.sim.config import GraspModel
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400), pytest.mark.usefixtures("cores_to_ourselves")]
 
