@@ -18,6 +18,7 @@ from bedtask.run.summary import format_summary, summarise
 from bedtask.trees import TreeError, load
 from bedtask.types import Side
 from bedtask_drivers.stub import StubDriver, move_step, view_step
+from bedtask_drivers.stub.script import check_outcomes, check_script
 
 ROOT = Path(__file__).resolve().parents[1]
 STUB = ROOT / "tests" / "data" / "trees" / "stub_truth.yaml"
@@ -46,11 +47,10 @@ class FaultyStub(StubDriver):
             self.log.append(("reset", seed, "fault"))
             raise DriverFault("scripted: the base did not answer the reset")
         faulty = seed in self.at
-        self.outcome_script = self._check_outcomes(self.scripts.get("outcomes") if faulty else None)
-        self.move_script = self._check_script(self.scripts.get("moves") if faulty else None, "moves", ["ok"],
-                                              move_step)
-        self.view_script = self._check_script(self.scripts.get("observations") if faulty else None,
-                                              "observations", ["synthetic"], view_step)
+        self.outcome_script = check_outcomes(self.scripts.get("outcomes") if faulty else None)
+        self.move_script = check_script(self.scripts.get("moves") if faulty else None, "moves", ["ok"], move_step)
+        self.view_script = check_script(self.scripts.get("observations") if faulty else None, "observations",
+                                        ["synthetic"], view_step)
         super().reset(seed, side)
 
 

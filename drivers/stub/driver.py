@@ -110,7 +110,7 @@ class StubDriver(Manipulator):
         self.outcome_script = check_outcomes(outcomes)
         self.move_script = check_script(moves, "moves", ["ok"], move_step)
         self.view_script = check_script(observations, "observations", ["synthetic"],
-                                              lambda raw: view_step(raw, files_base))
+                                        lambda raw: view_step(raw, files_base))
         self.action_timeout = check_seconds(action_timeout, "action_timeout")
         self.coverage_script = check_coverage(coverage)
         self.grasp_polls = check_polls(grasp_polls, "grasp_polls")
