@@ -1,11 +1,14 @@
-"""Shared fixtures: a reset stub driver, one torch thread, the machine's cores for a module alone."""
+"""Shared fixtures: a reset stub driver, one torch thread, the machine's cores for a module alone; and, under
+``pytest -n N --dist loadfile``, the modules that take those cores handed to one worker back to back."""
 
 import fcntl
+import functools
+from pathlib import Path
 
 import pytest
-from bedtask_drivers.stub import StubDriver
 
 from bedtask.types import Side
+from bedtask_drivers.stub import StubDriver
 
 
 @pytest.fixture
@@ -39,3 +42,40 @@ def cores_to_ourselves(tmp_path_factory):
             yield
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+#: the xdist work unit of every test module that takes :func:`cores_to_ourselves`
+CORES_UNIT = "the modules taking cores_to_ourselves"
+
+
+@functools.cache
+def takes_the_cores(path: Path) -> bool:
+    """Whether the test module at ``path`` takes :func:`cores_to_ourselves` (its text names the fixture)."""
+    try:
+        return "cores_to_ourselves" in path.read_text(encoding="utf-8")
+    except OSError:
+        return False
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """``--dist loadfile`` with the modules that take :func:`cores_to_ourselves` as one work unit, handed out first.
+
+    They take turns on the cores anyway; as one unit they run back to back on one worker while the other workers
+    run every other file, instead of a worker sitting on the lock until another one's module ends (plain loadfile
+    hands out the files with the most tests first, so these few-test, long modules came last, side by side)."""
+    if config.getvalue("dist") != "loadfile":
+        return None
+    from xdist.scheduler import LoadFileScheduling
+
+    class CoresFirst(LoadFileScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            file = super()._split_scope(nodeid)
+            return CORES_UNIT if takes_the_cores(config.rootpath / file) else file
+
+        def _assign_work_unit(self, node) -> None:
+            if CORES_UNIT in self.workqueue:
+                self.workqueue.move_to_end(CORES_UNIT, last=False)
+            super()._assign_work_unit(node)
+
+    return CoresFirst(config, log)

@@ -19,10 +19,32 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import pytest
+import yaml
 
 REPO = Path(__file__).resolve().parents[2]
 #: run first by ros_python for code given as a string: Debian's ROS and the generated messages importable
 PRELUDE = "from bedtask_drivers.ros.rosenv import require_ros; require_ros('the ROS tests')\n"
+
+
+#: grasp attempts per side in the ROS tests' rollouts of the paper's tree: a retry on each side (the paper's 4 add
+#: nothing a driver does differently, and each grasp through ROS costs tens of seconds of real time)
+ATTEMPTS = 2
+
+
+def paper_tree(folder: Path, attempts: int = ATTEMPTS, drivers: dict | None = None) -> Path:
+    """``trees/bed_making.yaml`` with at most ``attempts`` grasp attempts per side (and ``run: drivers:`` set to
+    ``drivers`` where given), written to ``folder/bed_making.yaml``: the same tree, every node type of it, run
+    through ROS in a fraction of the paper's 8 grasps."""
+    doc = yaml.safe_load((REPO / "trees/bed_making.yaml").read_text())
+    for child in doc["tree"]["children"]:
+        if child.get("use") == "make_side":
+            child["args"]["attempts"] = attempts
+    if drivers is not None:
+        doc["run"]["drivers"] = drivers
+    path = Path(folder) / "bed_making.yaml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
 
 
 def _run_group(cmd: Sequence[str], env: dict | None, timeout: float) -> subprocess.CompletedProcess:

@@ -16,6 +16,7 @@ import sys
 import time
 
 import pytest
+from conftest import paper_tree
 from test_ros_drivers import BEDTASK, REPO, simulator  # tests/ros is on sys.path (pytest's rootdir-less import)
 
 PRELUDE = "from bedtask_drivers.ros.rosenv import require_ros; require_ros('the ROS tests')\n"
@@ -59,7 +60,7 @@ def test_a_dry_run_of_the_paper_tree_sends_no_goal_and_writes_each_plan(roscore,
         try:
             assert counter.stdout.readline().strip() == "counting"
             time.sleep(1.0)  # the subscriptions connect
-            proc = subprocess.run([BEDTASK, "run", "trees/bed_making.yaml", "--driver", robot, "--strategy",
+            proc = subprocess.run([BEDTASK, "run", str(paper_tree(tmp_path)), "--driver", robot, "--strategy",
                                    "analytic", "--rollouts", "1", "--seed", "1", "--out", str(out), "--quiet",
                                    "--dry-run"], cwd=REPO, env={**roscore, "MUJOCO_GL": "egl"},
                                   capture_output=True, text=True, timeout=400)

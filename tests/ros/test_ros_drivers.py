@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import paper_tree
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600), pytest.mark.usefixtures("cores_to_ourselves")]
@@ -91,22 +92,29 @@ def test_check_driver_through_ros(roscore, ros_python, robot):
     assert result(proc)["passed"] > 25
 
 
-@pytest.mark.parametrize("robot,strategy", [("hsr", "analytic"), ("hsr", "learned"), ("fetch", "analytic"),
-                                            ("fetch", "learned")])
+# the analytic strategy's rollout on each robot is test_ros_limits' (which checks this test's rollout too)
+@pytest.mark.parametrize("robot,strategy", [("hsr", "learned"), ("fetch", "learned")])
 def test_the_paper_tree_through_ros(roscore, tmp_path, robot, strategy):
     """trees/bed_making.yaml on the robot's real interfaces: a rollout with grasps, coverage measured by the
     simulator's top-down camera, robot time from the simulator's clock."""
     out = tmp_path / "run"
     with simulator(roscore, robot):
-        proc = subprocess.run([BEDTASK, "run", "trees/bed_making.yaml", "--driver", robot, "--strategy", strategy,
+        proc = subprocess.run([BEDTASK, "run", str(paper_tree(tmp_path)), "--driver", robot, "--strategy", strategy,
                                "--rollouts", "1", "--seed", "1", "--out", str(out), "--quiet"], cwd=REPO,
                               env={**roscore, "MUJOCO_GL": "egl"}, capture_output=True, text=True, timeout=500)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    assert_a_true_rollout(out, proc, robot)
+
+
+def assert_a_true_rollout(out: Path, proc: subprocess.CompletedProcess, robot: str) -> dict:
+    """``bedtask run``'s one row in ``out``: a successful rollout of ``robot`` with grasps, coverage measured at
+    both ends and robot time from the simulator's clock; no robot failure or traceback on stderr."""
     (rec,) = [json.loads(x) for x in (out / "results.jsonl").read_text().splitlines()]
-    assert rec["robot"] == robot and rec["driver"] == robot and rec["status"] == "success"
-    assert rec["grasps"] >= 1 and rec["coverage_start"] is not None and rec["coverage_end"] is not None
+    assert rec["robot"] == robot and rec["driver"] == robot and rec["status"] == "success", rec
+    assert rec["grasps"] >= 1 and rec["coverage_start"] is not None and rec["coverage_end"] is not None, rec
     assert rec["robot_time"] > 10  # the simulator's clock, not the wall clock
     assert "the robot failed" not in proc.stderr and "Traceback" not in proc.stderr
+    return rec
 
 
 def test_a_controller_that_stops_is_a_fault_and_leaves_the_robot_safe(roscore, ros_python):
@@ -197,8 +205,8 @@ except Exception as exc:
 def test_roscore_killed_mid_run_ends_it_clearly_and_keeps_only_true_records(roscore, tmp_path):
     out = tmp_path / "run"
     with simulator(roscore, "hsr"):
-        run = subprocess.Popen([BEDTASK, "run", "trees/bed_making.yaml", "--driver", "hsr", "--strategy", "analytic",
-                                "--rollouts", "4", "--out", str(out), "--quiet"],
+        run = subprocess.Popen([BEDTASK, "run", str(paper_tree(tmp_path)), "--driver", "hsr", "--strategy",
+                                "analytic", "--rollouts", "3", "--out", str(out), "--quiet"],
                                cwd=REPO, env={**roscore, "MUJOCO_GL": "egl"}, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True, start_new_session=True)
         try:
@@ -218,7 +226,7 @@ def test_roscore_killed_mid_run_ends_it_clearly_and_keeps_only_true_records(rosc
     assert "ROS master" in err and "does not answer" in err, err[-2000:]
     assert "Traceback" not in err
     rows = [json.loads(x) for x in results.read_text().splitlines()]
-    assert 1 <= len(rows) < 4
+    assert 1 <= len(rows) < 3
     assert rows[0]["status"] == "success" and rows[0]["coverage_end"] is not None
     # the rollout the master died in ends as a fault, saying why, and nothing after it is recorded (what had
     # already connected, topics and actions, goes on working without a master, so a rollout may still end

@@ -20,7 +20,8 @@ import time
 
 import numpy as np
 import pytest
-from test_ros_drivers import BEDTASK, REPO, simulator  # tests/ros is on sys.path (pytest's rootdir-less import)
+from conftest import paper_tree  # tests/ros is on sys.path (pytest's rootdir-less import)
+from test_ros_drivers import BEDTASK, REPO, assert_a_true_rollout, simulator
 
 PRELUDE = "from bedtask_drivers.ros.rosenv import require_ros; require_ros('the ROS tests')\n"
 
@@ -129,7 +130,7 @@ def test_every_trajectory_of_a_rollout_is_within_the_urdf_limits_at_the_speed_sc
         try:
             assert rec.stdout.readline().strip() == "recording"
             time.sleep(1.0)  # the subscriptions connect
-            proc = subprocess.run([BEDTASK, "run", "trees/bed_making.yaml", "--driver", robot, "--strategy",
+            proc = subprocess.run([BEDTASK, "run", str(paper_tree(tmp_path)), "--driver", robot, "--strategy",
                                    "analytic", "--rollouts", "1", "--seed", "1", "--out", str(out), "--quiet"],
                                   cwd=REPO, env={**roscore, "MUJOCO_GL": "egl"}, capture_output=True, text=True,
                                   timeout=800)
@@ -141,8 +142,7 @@ def test_every_trajectory_of_a_rollout_is_within_the_urdf_limits_at_the_speed_sc
             except subprocess.TimeoutExpired:
                 os.killpg(rec.pid, signal.SIGKILL)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    (row,) = [json.loads(x) for x in (out / "results.jsonl").read_text().splitlines()]
-    assert row["status"] == "success" and row["grasps"] >= 1, row
+    assert_a_true_rollout(out, proc, robot)  # test_ros_drivers' paper tree, the analytic strategy's rollout
     goals = [json.loads(x) for x in record.read_text().splitlines()]
     actions = {g["action"] for g in goals}
     assert any("arm" in a for a in actions) and any("head" in a for a in actions), actions

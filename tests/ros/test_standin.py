@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 import pytest
-import yaml
+from conftest import paper_tree
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
@@ -42,12 +42,9 @@ BED_POSE, START, MAP_ODOM = [0.0, 0.0, 0.0], [0.0, -1.3, 1.5708], [0.05, -0.03, 
 
 
 def task_file(tmp: Path, robot: str) -> Path:
-    """trees/bed_making.yaml with the driver's short timeouts (``run: drivers: ROBOT: timeouts``)."""
-    doc = yaml.safe_load((REPO / "trees/bed_making.yaml").read_text())
-    doc["run"]["drivers"] = {robot: {"timeouts": FAST}}
-    path = tmp / "bed_making.yaml"
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
+    """trees/bed_making.yaml (conftest's ``paper_tree``) with the driver's short timeouts (``run: drivers: ROBOT:
+    timeouts``)."""
+    return paper_tree(tmp, drivers={robot: {"timeouts": FAST}})
 
 
 @contextlib.contextmanager
