@@ -3,6 +3,8 @@
 
 import fcntl
 import functools
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -28,6 +30,22 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="session")
+def ray_engine():
+    """One local Ray of two workers (:class:`bedtask.run.parallel.Engine`) for every test of the session that runs
+    tasks on Ray in this process: starting one costs seconds.  Started by the first such test, stopped at the
+    session's end (idle in between)."""
+    pytest.importorskip("ray")
+    from bedtask.run.parallel import Engine
+
+    temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths live under it
+    try:
+        with Engine(workers=2, temp_dir=temp) as engine:
+            yield engine
+    finally:
+        shutil.rmtree(temp, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")

@@ -34,7 +34,7 @@ from bedtask.learning.collect import (  # noqa: E402
     useful_workers,
 )
 from bedtask.learning.dataset import MANIFEST, Dataset  # noqa: E402
-from bedtask.run.parallel import Engine, WorkerLost  # noqa: E402
+from bedtask.run.parallel import WorkerLost  # noqa: E402
 from bedtask.types import BedGeometry, CameraIntrinsics, Observation, Side  # noqa: E402
 
 W, H = 160, 120
@@ -130,12 +130,11 @@ class Fakes:
 
 
 @pytest.fixture(scope="module")
-def engine(tmp_path_factory, cores_to_ourselves):
+def engine(cores_to_ourselves, ray_engine):
     import ray.cloudpickle
 
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the fakes, for the workers
-    with Engine(workers=2, temp_dir=str(tmp_path_factory.mktemp("ray"))) as e:
-        yield e
+    return ray_engine
 
 
 @pytest.fixture

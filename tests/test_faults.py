@@ -185,21 +185,15 @@ def test_ordinary_failures_are_no_faults(tmp_path):
     assert [a["failure_reason"] for a in rows[0]["attempts"][:3]] == ["grasp_missed", "grasp_slipped", "unreachable"]
 
 
-def test_a_workers_fault_stops_the_run_in_order(tmp_path, cores_to_ourselves):
-    pytest.importorskip("ray")
-    import tempfile
-
-    from bedtask.run.parallel import Engine
-
+def test_a_workers_fault_stops_the_run_in_order(tmp_path, cores_to_ourselves, ray_engine):
     path = _task(tmp_path, outcomes=["success", "fault"])
     task = load(path)
-    with Engine(workers=2, temp_dir=tempfile.mkdtemp(prefix="ray", dir="/tmp")) as engine:
-        res = run_task(task, resolve(task, Overrides(rollouts=6)), engine=engine)
-        rows = read_results(tmp_path / "out")
-        assert [(r["rollout"], r["status"]) for r in rows] == [(0, "fault")]  # nothing after it, though others ran
-        assert res.fault["rollout"] == 0 and res.fault["node"] == "GraspPull"
-        assert [a["outcome"] for a in rows[0]["attempts"]] == ["success", "fault"]
-        res = run_task(task, resolve(task, Overrides(rollouts=6, on_fault="next")), engine=engine,
-                       existing="overwrite")
-        assert [r["status"] for r in read_results(tmp_path / "out")] == ["fault"] * 6 and res.fault is None
-        assert "| 6 | 6 |" in res.summary
+    res = run_task(task, resolve(task, Overrides(rollouts=6)), engine=ray_engine)
+    rows = read_results(tmp_path / "out")
+    assert [(r["rollout"], r["status"]) for r in rows] == [(0, "fault")]  # nothing after it, though others ran
+    assert res.fault["rollout"] == 0 and res.fault["node"] == "GraspPull"
+    assert [a["outcome"] for a in rows[0]["attempts"]] == ["success", "fault"]
+    res = run_task(task, resolve(task, Overrides(rollouts=6, on_fault="next")), engine=ray_engine,
+                   existing="overwrite")
+    assert [r["status"] for r in read_results(tmp_path / "out")] == ["fault"] * 6 and res.fault is None
+    assert "| 6 | 6 |" in res.summary

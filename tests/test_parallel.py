@@ -36,9 +36,8 @@ def _run(path, out, engine=None, **over):
 
 
 @pytest.fixture(scope="module")
-def engine(tmp_path_factory, cores_to_ourselves):
-    with Engine(workers=2, temp_dir=tempfile.mkdtemp(prefix="ray", dir="/tmp")) as e:
-        yield e
+def engine(cores_to_ourselves, ray_engine):
+    return ray_engine
 
 
 def _files(out: Path) -> dict[str, bytes]:

@@ -34,12 +34,11 @@ BEDTASK = str(Path(sys.executable).with_name("bedtask"))
 
 
 @pytest.fixture(scope="module")
-def engine(tmp_path_factory, cores_to_ourselves):
+def engine(cores_to_ourselves, ray_engine):
     import ray.cloudpickle
 
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # _square, for the workers
-    with Engine(workers=2, temp_dir=str(tmp_path_factory.mktemp("ray"))) as e:
-        yield e
+    return ray_engine
 
 
 @pytest.fixture
