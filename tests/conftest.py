@@ -8,6 +8,7 @@ import tempfile
 from pathlib import Path
 
 import pytest
+import yaml
 
 from bedtask.types import Side
 from bedtask_drivers.stub import StubDriver
@@ -30,6 +31,25 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def short_trees(tmp_path_factory) -> Path:
+    """A copy of the repository's ``trees/`` whose paper tree makes each side in at most one grasp attempt (its
+    ``make_side`` default; 4 in ``trees/``), which ``bed_making_learned.yaml`` uses too: for the tests of what
+    runs the trees (Ray's workers, a reproduction), not of how well the bed is made."""
+    folder = tmp_path_factory.mktemp("trees")
+    shutil.copytree(REPO / "trees", folder, dirs_exist_ok=True)
+    paper = folder / "bed_making.yaml"
+    doc = yaml.safe_load(paper.read_text())
+    for arg in doc["subtrees"]["make_side"]["args"]:
+        if isinstance(arg, dict) and "attempts" in arg:
+            arg["attempts"] = 1
+    paper.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return folder
 
 
 @pytest.fixture(scope="session")

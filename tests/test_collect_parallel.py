@@ -330,7 +330,9 @@ def test_collect_options_for_workers(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------- the simulated robots: slow
 
-SIM = dict(robots=("hsr", "fetch"), per_robot=4, pulls=1)
+#: one simulated rollout a robot (a toss and a pull), one per worker: the real thing in worker processes; more
+#: rollouts, windows, order and resumption between rollouts are the fakes' tests above
+SIM = dict(robots=("hsr", "fetch"), per_robot=2, pulls=1)
 
 
 @pytest.fixture(scope="module")
@@ -344,7 +346,7 @@ def sim_reference(tmp_path_factory):
 @pytest.mark.slow
 def test_simulated_collection_is_the_same_in_this_process_and_on_two_workers(tmp_path, engine, sim_reference):
     out = collect(tmp_path / "two", CollectConfig(**SIM), quiet=True, engine=engine)
-    assert out["per_robot"] == {"hsr": 4, "fetch": 4}
+    assert out["per_robot"] == {"hsr": 2, "fetch": 2}
     assert _snapshot(tmp_path / "two") == _snapshot(sim_reference)
 
 
@@ -353,7 +355,7 @@ def test_simulated_collection_resumed_on_ray_gives_the_same_samples(tmp_path, en
     root = tmp_path / "r"
     collect(root, CollectConfig(**{**SIM, "per_robot": 1}), quiet=True, engine=engine)  # inside the first rollouts
     out = collect(root, CollectConfig(**SIM), quiet=True, engine=engine)
-    assert out["new"] == 6
+    assert out["new"] == 2
     ref, got = _ids(sim_reference), _ids(root)
     for robot in ("hsr", "fetch"):
         assert [i for i in got if i.startswith(robot)] == [i for i in ref if i.startswith(robot)]

@@ -150,10 +150,11 @@ def test_one_robot_and_one_person_refuse_workers():
 
 
 @pytest.mark.slow
-def test_simulated_learned_rollouts_are_the_same_bytes_on_one_and_two_workers(tmp_path, engine):
-    """The real thing: MuJoCo, rendering and both networks in worker processes."""
-    _run(LEARNED, tmp_path / "one", rollouts=2, driver="sim-hsr")
-    _run(LEARNED, tmp_path / "two", engine=engine, rollouts=2, driver="sim-hsr")
+def test_simulated_learned_rollouts_are_the_same_bytes_on_one_and_two_workers(tmp_path, engine, short_trees):
+    """The real thing: MuJoCo, rendering and both networks in worker processes (a grasp a side)."""
+    learned = short_trees / LEARNED.name
+    _run(learned, tmp_path / "one", rollouts=2, driver="sim-hsr")
+    _run(learned, tmp_path / "two", engine=engine, rollouts=2, driver="sim-hsr")
     assert _files(tmp_path / "one") == _files(tmp_path / "two")
 
 

@@ -129,6 +129,7 @@ def test_bad_parameters_are_config_errors(params, message):
 # -- simulated observations --------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # four tosses of the simulated blanket, as the analytic strategy's test
 def test_on_simulated_tosses_corners_lie_on_the_bed_surface(record_property):
     def check(r, obs):
         x, y, z = chosen_point(r, obs)
@@ -137,6 +138,7 @@ def test_on_simulated_tosses_corners_lie_on_the_bed_surface(record_property):
     check_on_sim_tosses(make_strategy("harris"), check, record_property)
 
 
+@pytest.mark.slow  # the simulated tosses' observations (shared, computed once per process)
 def test_no_corner_on_the_simulated_empty_bed():
     empty = empty_bed_observation()
     r = make_strategy("harris").select(empty, empty.side)

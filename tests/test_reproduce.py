@@ -37,11 +37,12 @@ def test_the_plan_has_every_experiment_at_the_papers_sizes():
 
 
 @pytest.mark.slow
-def test_every_experiment_runs_small_and_a_rerun_reruns_nothing(tmp_path):
+def test_every_experiment_runs_small_and_a_rerun_reruns_nothing(tmp_path, short_trees):
     out = tmp_path / "repro"
     messages: list[str] = []
     with Engine(workers=2, temp_dir=tempfile.mkdtemp(prefix="ray", dir="/tmp")) as engine:
-        Reproduction(out, TINY, EXPERIMENTS, engine, size_name="test", say=messages.append, quiet=True).run()
+        Reproduction(out, TINY, EXPERIMENTS, engine, size_name="test", say=messages.append, quiet=True,
+                     trees=short_trees).run()
         plan = json.loads((out / "plan.json").read_text())
         assert set(plan["runs"]) == {r.key for e in EXPERIMENTS for r in runs_of(e, TINY, "m")}
         for key, run in plan["runs"].items():
@@ -52,7 +53,8 @@ def test_every_experiment_runs_small_and_a_rerun_reruns_nothing(tmp_path):
         assert rgb["attempts"][0]["strategy_info"].get("input") == "rgb"
         before = {p: p.stat().st_mtime_ns for p in out.rglob("results.jsonl")}
         messages.clear()
-        Reproduction(out, TINY, EXPERIMENTS, engine, size_name="test", say=messages.append, quiet=True).run()
+        Reproduction(out, TINY, EXPERIMENTS, engine, size_name="test", say=messages.append, quiet=True,
+                     trees=short_trees).run()
         assert all("done" in m for m in messages if m.startswith(("main/", "transfer/", "rgb/"))), messages
         assert {p: p.stat().st_mtime_ns for p in out.rglob("results.jsonl")} == before
     doc = tmp_path / "docs" / "reproduction.md"
