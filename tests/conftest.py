@@ -3,8 +3,10 @@
 
 import fcntl
 import functools
+import re
 import shutil
 import tempfile
+from collections import OrderedDict
 from pathlib import Path
 
 import pytest
@@ -87,33 +89,53 @@ CORES_UNIT = "the modules taking cores_to_ourselves"
 
 
 @functools.cache
+def _text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError:
+        return ""
+
+
 def takes_the_cores(path: Path) -> bool:
     """Whether the test module at ``path`` takes :func:`cores_to_ourselves` (its text names the fixture)."""
-    try:
-        return "cores_to_ourselves" in path.read_text(encoding="utf-8")
-    except OSError:
-        return False
+    return "cores_to_ourselves" in _text(path)
+
+
+def slowness(path: Path) -> int:
+    """How slow the test module at ``path`` is likely to be, from its text alone (the xdist controller collects
+    nothing): a module marked slow as a whole first, then by its number of slow marks."""
+    text = _text(path)
+    whole = re.search(r"^pytestmark\s*=.*\bslow\b", text, re.MULTILINE) is not None
+    return 1000 * whole + text.count("mark.slow")
 
 
 @pytest.hookimpl(optionalhook=True)
 def pytest_xdist_make_scheduler(config, log):
-    """``--dist loadfile`` with the modules that take :func:`cores_to_ourselves` as one work unit, handed out first.
+    """``--dist loadfile`` with the modules that take :func:`cores_to_ourselves` as one work unit, handed out first,
+    and the other files from the slowest (by :func:`slowness`) down.
 
-    They take turns on the cores anyway; as one unit they run back to back on one worker while the other workers
-    run every other file, instead of a worker sitting on the lock until another one's module ends (plain loadfile
-    hands out the files with the most tests first, so these few-test, long modules came last, side by side)."""
+    The modules taking the lock take turns on the cores anyway; as one unit they run back to back on one worker
+    while the other workers run every other file, instead of a worker sitting on the lock until another one's
+    module ends.  Plain loadfile hands out the files with the most tests first, so the long modules of a few
+    tests came last and the run ended on one of them alone."""
     if config.getvalue("dist") != "loadfile":
         return None
     from xdist.scheduler import LoadFileScheduling
 
-    class CoresFirst(LoadFileScheduling):
+    def rank(unit: str) -> tuple[bool, int]:
+        return unit != CORES_UNIT, -slowness(config.rootpath / unit)
+
+    class SlowFirst(LoadFileScheduling):
+        ordered = False
+
         def _split_scope(self, nodeid: str) -> str:
             file = super()._split_scope(nodeid)
             return CORES_UNIT if takes_the_cores(config.rootpath / file) else file
 
         def _assign_work_unit(self, node) -> None:
-            if CORES_UNIT in self.workqueue:
-                self.workqueue.move_to_end(CORES_UNIT, last=False)
+            if not self.ordered:  # once, the whole queue (sorted is stable: loadfile's order among equals)
+                self.workqueue = OrderedDict((u, self.workqueue[u]) for u in sorted(self.workqueue, key=rank))
+                self.ordered = True
             super()._assign_work_unit(node)
 
-    return CoresFirst(config, log)
+    return SlowFirst(config, log)
