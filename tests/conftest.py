@@ -1,8 +1,16 @@
-"""Shared fixtures: a reset stub driver, one torch thread, the machine's cores for a module alone."""
+"""Shared fixtures: a reset stub driver, one torch thread, the machine's cores for a module alone; and, under
+``pytest -n N --dist loadfile``, the modules that take those cores handed to one worker back to back."""
 
 import fcntl
+import functools
+import re
+import shutil
+import tempfile
+from collections import OrderedDict
+from pathlib import Path
 
 import pytest
+import yaml
 
 from bedtask.types import Side
 from bedtask_drivers.stub import StubDriver
@@ -27,6 +35,41 @@ def one_torch_thread():
     torch.set_num_threads(n)
 
 
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def short_trees(tmp_path_factory) -> Path:
+    """A copy of the repository's ``trees/`` whose paper tree makes each side in at most one grasp attempt (its
+    ``make_side`` default; 4 in ``trees/``), which ``bed_making_learned.yaml`` uses too: for the tests of what
+    runs the trees (Ray's workers, a reproduction), not of how well the bed is made."""
+    folder = tmp_path_factory.mktemp("trees")
+    shutil.copytree(REPO / "trees", folder, dirs_exist_ok=True)
+    paper = folder / "bed_making.yaml"
+    doc = yaml.safe_load(paper.read_text())
+    for arg in doc["subtrees"]["make_side"]["args"]:
+        if isinstance(arg, dict) and "attempts" in arg:
+            arg["attempts"] = 1
+    paper.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return folder
+
+
+@pytest.fixture(scope="session")
+def ray_engine():
+    """One local Ray of two workers (:class:`bedtask.run.parallel.Engine`) for every test of the session that runs
+    tasks on Ray in this process: starting one costs seconds.  Started by the first such test, stopped at the
+    session's end (idle in between)."""
+    pytest.importorskip("ray")
+    from bedtask.run.parallel import Engine
+
+    temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths live under it
+    try:
+        with Engine(workers=2, temp_dir=temp) as engine:
+            yield engine
+    finally:
+        shutil.rmtree(temp, ignore_errors=True)
+
+
 @pytest.fixture(scope="module")
 def cores_to_ourselves(tmp_path_factory):
     """Hold the suite's lock on the CPU for a whole module: modules that keep both cores busy (rollouts on
@@ -39,3 +82,60 @@ def cores_to_ourselves(tmp_path_factory):
             yield
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+#: the xdist work unit of every test module that takes :func:`cores_to_ourselves`
+CORES_UNIT = "the modules taking cores_to_ourselves"
+
+
+@functools.cache
+def _text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError:
+        return ""
+
+
+def takes_the_cores(path: Path) -> bool:
+    """Whether the test module at ``path`` takes :func:`cores_to_ourselves` (its text names the fixture)."""
+    return "cores_to_ourselves" in _text(path)
+
+
+def slowness(path: Path) -> int:
+    """How slow the test module at ``path`` is likely to be, from its text alone (the xdist controller collects
+    nothing): a module marked slow as a whole first, then by its number of slow marks."""
+    text = _text(path)
+    whole = re.search(r"^pytestmark\s*=.*\bslow\b", text, re.MULTILINE) is not None
+    return 1000 * whole + text.count("mark.slow")
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """``--dist loadfile`` with the modules that take :func:`cores_to_ourselves` as one work unit, handed out first,
+    and the other files from the slowest (by :func:`slowness`) down.
+
+    The modules taking the lock take turns on the cores anyway; as one unit they run back to back on one worker
+    while the other workers run every other file, instead of a worker sitting on the lock until another one's
+    module ends.  Plain loadfile hands out the files with the most tests first, so the long modules of a few
+    tests came last and the run ended on one of them alone."""
+    if config.getvalue("dist") != "loadfile":
+        return None
+    from xdist.scheduler import LoadFileScheduling
+
+    def rank(unit: str) -> tuple[bool, int]:
+        return unit != CORES_UNIT, -slowness(config.rootpath / unit)
+
+    class SlowFirst(LoadFileScheduling):
+        ordered = False
+
+        def _split_scope(self, nodeid: str) -> str:
+            file = super()._split_scope(nodeid)
+            return CORES_UNIT if takes_the_cores(config.rootpath / file) else file
+
+        def _assign_work_unit(self, node) -> None:
+            if not self.ordered:  # once, the whole queue (sorted is stable: loadfile's order among equals)
+                self.workqueue = OrderedDict((u, self.workqueue[u]) for u in sorted(self.workqueue, key=rank))
+                self.ordered = True
+            super()._assign_work_unit(node)
+
+    return SlowFirst(config, log)
