@@ -74,6 +74,7 @@ def core_python(tmp_path_factory) -> Path:
                 (site / src.name).symlink_to(src)
     # bedtask from the checkout, and its metadata so that its entry points (the drivers) are found
     (site / "bedtask-checkout.pth").write_text(str(ROOT) + "\n")
+    (site / "bedtask_drivers").symlink_to(ROOT / "drivers")  # the checkout's drivers/, by its installed name
     bedtask = importlib.metadata.distribution("bedtask")
     (site / Path(bedtask._path).name).symlink_to(bedtask._path)  # noqa: SLF001 - the dist-info folder
     return py
