@@ -54,11 +54,11 @@ def short_trees(tmp_path_factory) -> Path:
     return folder
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def ray_engine():
-    """One local Ray of two workers (:class:`bedtask.run.parallel.Engine`) for every test of the session that runs
-    tasks on Ray in this process: starting one costs seconds.  Started by the first such test, stopped at the
-    session's end (idle in between)."""
+    """One local Ray of two workers (:class:`bedtask.run.parallel.Engine`) for every test of a module that runs
+    tasks on Ray in this process: starting one costs seconds.  One per module, not per session: a module whose
+    tests kill Ray's workers cannot leave a broken Ray (whose loss aborts the process) to the next."""
     pytest.importorskip("ray")
     from bedtask.run.parallel import Engine
 
