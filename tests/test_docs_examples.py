@@ -209,7 +209,12 @@ def _runnable(cmd: list[str]) -> bool:
                     and not {"hsr", "fetch", "human"} & set(args))
         return True
     if exe.startswith("python") and args[:2] == ["-m", "pytest"]:  # the reader's tests, not the project's suite
-        paths = [a for a in args[2:] if not a.startswith("-") and a != "not slow"]
+        paths, rest = [], iter(args[2:])
+        for a in rest:
+            if a in ("-n", "--dist", "-m", "-k", "-p"):  # an option and its value
+                next(rest, None)
+            elif not a.startswith("-"):
+                paths.append(a)
         return bool(paths) and not any(a.startswith("tests") for a in paths)
     return exe == "pip" and args[:2] == ["install", "-e"]
 
