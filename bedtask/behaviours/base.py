@@ -10,10 +10,11 @@ import numpy as np
 import py_trees
 from py_trees.common import Access, Status
 
-from ..errors import ConfigError, DriverFault
+from ..errors import ConfigError, DriverError, DriverFault
 from ..manipulator import Manipulator
 from ..media import ImageSink
 from ..nodespec import Param
+from ..types import Observation
 
 #: The blackboard namespace of the task.
 NAMESPACE = "/bed"
@@ -161,6 +162,21 @@ class BedBehaviour(BlackboardNode, py_trees.behaviour.Behaviour):
         """Latch ``exc`` as the rollout's fault (:func:`latch_fault`), record it as the failure, fail."""
         latch_fault(exc, self.name)
         return self.fail(exc.reason, " ".join(str(exc).split()))
+
+    def observe(self) -> Observation | Status:
+        """The head camera's observation, validated; or, when there is none, the status to end with: a fault
+        latched (:meth:`fault`), the driver's failure reason, or ``driver_fault`` for a malformed observation
+        (a camera that returns garbage)."""
+        try:
+            obs = self.driver.observe()
+            obs.validate()
+        except DriverFault as exc:
+            return self.fault(exc)
+        except DriverError as exc:
+            return self.fail(exc.reason, str(exc))
+        except (ValueError, AttributeError) as exc:
+            return self.fail("driver_fault", f"malformed observation: {exc}")
+        return obs
 
     def held(self) -> bool:
         """Whether the rollout has faulted: then the behaviour touches the robot no more (see :meth:`halt`)."""

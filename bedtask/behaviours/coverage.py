@@ -56,15 +56,9 @@ class CheckCoverage(BedBehaviour):
         side = self.driver.side
         if side is None:
             return self.fail("driver_fault", "the robot is at no side of the bed")
-        try:
-            obs = self.driver.observe()
-            obs.validate()
-        except DriverFault as exc:
-            return self.fault(exc)
-        except DriverError as exc:
-            return self.fail(exc.reason, str(exc))
-        except (ValueError, AttributeError) as exc:  # a camera that returns garbage
-            return self.fail("driver_fault", f"malformed observation: {exc}")
+        obs = self.observe()
+        if isinstance(obs, Status):
+            return obs
         result = self.checker.check(obs, side, self.driver.bed)
         record = {"checker": self.checker_name, **result.to_dict()}
         if result.value is not None:

@@ -7,7 +7,6 @@ from typing import Any
 
 from py_trees.common import Status
 
-from ..errors import DriverError, DriverFault
 from ..manipulator import ActionHandle
 from ..nodespec import Param
 from ..types import Side
@@ -52,15 +51,9 @@ class Perceive(BedBehaviour):
     def update(self) -> Status:
         if self.held():
             return self.halt()
-        try:
-            obs = self.driver.observe()
-            obs.validate()
-        except DriverFault as exc:
-            return self.fault(exc)
-        except DriverError as exc:
-            return self.fail(exc.reason, str(exc))
-        except (ValueError, AttributeError) as exc:
-            return self.fail("driver_fault", f"malformed observation: {exc}")
+        obs = self.observe()
+        if isinstance(obs, Status):
+            return obs
         self.write("observation", obs)
         self.feedback_message = f"observed from the {obs.side.value if obs.side else '?'} side"
         return Status.SUCCESS
