@@ -297,8 +297,11 @@ for ns, role, goal_type, result_type in actions:
     rospy.Subscriber(ns + "/result", result_type, on_result(ns), queue_size=50)
 rospy.Subscriber("/bedtask_sim/contact", std.String,
                  lambda m: write(type="contact", t=rospy.get_time(), what=m.data), queue_size=10)
-rospy.Subscriber("/bedtask_sim/fault_active", std.String,
-                 lambda m: write(type="fault", kind=m.data, t=rospy.get_time()), queue_size=10)
+def on_fault(msg):  # "KIND" or "KIND goal=ID" (the goal that carries the fault)
+    kind, _, goal_id = msg.data.partition(" goal=")
+    write(type="fault", kind=kind, t=rospy.get_time(), **({"goal_id": goal_id} if goal_id else {}))
+
+rospy.Subscriber("/bedtask_sim/fault_active", std.String, on_fault, queue_size=10)
 print("recording", flush=True)
 master = xmlrpc.client.ServerProxy(__import__("os").environ["ROS_MASTER_URI"])
 while True:  # the master's death, once (the peer-to-peer topics above go on without it)

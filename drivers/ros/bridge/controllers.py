@@ -156,7 +156,8 @@ class Controllers:
             server.set_succeeded(self.m.FollowJointTrajectoryResult(error_code=0))
             return
         if key == "arm" and fault == "arm_silent":
-            self._fault_active("arm_silent", ": the arm goal is accepted and never moves nor ends")
+            self._fault_active("arm_silent", ": the arm goal is accepted and never moves nor ends",
+                               goal_id=server.current_goal.get_goal_id().id)
         points = np.array([list(p.positions) for p in traj.points], float)
         self.rospy.logdebug(f"bedtask_sim: {key} goal: start {start - self.clock:+.3f} s from now, "
                             f"{len(points)} points over {times[-1]:.2f} s, first point "

@@ -41,7 +41,8 @@ reset, and the nearest free corner's pixel and visibility in that frame), and fa
 ``tf_stale``, ``none``) for testing a driver's failure paths.  A fault named ``KIND@grasp`` waits for the hand's
 next closing: the arm's faults then take effect on the next arm goal (the pull), the camera and tf stop when the
 next head goal ends (the robot looks at the bed again, the first moment a driver needs them).
-Each fault is published (latched) on ``/bedtask_sim/fault_active`` the moment it takes effect, and logged.  A lost
+Each fault is published (latched) on ``/bedtask_sim/fault_active`` the moment it takes effect (``KIND``, or
+``KIND goal=ID`` for an arm fault: the goal that carries it), and logged.  A lost
 master is not the bridge's to inject: a test kills its roscore (the bridge logs ``the hand closed`` at each
 grasp for it to time the kill).
 
@@ -252,10 +253,11 @@ class SimBridge(Controllers, SimHand, Publishing):
         if fault not in ("none", "arm_abort", "arm_silent"):
             self._fault_active(fault)
 
-    def _fault_active(self, kind: str, detail: str = "") -> None:
-        """An injected fault takes effect now: log it and publish it (latched)."""
+    def _fault_active(self, kind: str, detail: str = "", goal_id: str = "") -> None:
+        """An injected fault takes effect now: log it and publish it (latched), as ``KIND``, or ``KIND goal=ID``
+        for a fault that a goal carries (the goal ``ID`` took it: a recorder may see that goal after the fault)."""
         self.rospy.logwarn(f"bedtask_sim: fault {kind} takes effect{detail}")
-        self.pub_fault_active.publish(self.m.String(data=kind))
+        self.pub_fault_active.publish(self.m.String(data=f"{kind} goal={goal_id}" if goal_id else kind))
 
     def _on_reset(self, req):
         """The reset service (runs in a ROS thread): hand the request to the loop and wait for it."""

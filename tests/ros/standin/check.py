@@ -11,7 +11,8 @@ JSON) ``{"position": [...], "velocity": [...], "velocity_field": [...], "unknown
 - stamp: a non-zero ``header.stamp`` more than ``stamp_tolerance`` s before the goal arrived;
 - fingertip: the closed fingertips more than ``tip_tolerance`` below the bed top, over the bed;
 - after_fault: any goal received after the fault took effect, except a gripper opening (cancels are not goals),
-  and except those received within ``fault_grace`` s of it (a fault the driver cannot see at once, such as a
+  the goal that carries the fault (the fault's ``goal_id``: a recorder may see it after the fault it caused),
+  and those received within ``fault_grace`` s of it (a fault the driver cannot see at once, such as a
   killed master: goals already on their way);
 - reaction_s: from the fault taking effect to the driver's first cancel (``None``: no cancel);
 - running_at_fault / not_cancelled: the goals still running when the driver reacted (its first cancel after the
@@ -54,7 +55,8 @@ def check(record, robot: str, scale: float = 1.0, stamp_tolerance: float = 0.02,
     out["goals"] = len(goals)
     for g in goals:
         where = {"action": g["action"], "receipt": round(g["receipt"], 3)}
-        if fault is not None and g["receipt"] > fault["t"] + fault_grace and not _is_opening(g, robot):
+        if fault is not None and g["receipt"] > fault["t"] + fault_grace and not _is_opening(g, robot) \
+                and g.get("id") != fault.get("goal_id", object()):
             out["after_fault"].append({**where, "role": g["role"], "after_s": round(g["receipt"] - fault["t"], 3)})
         if "points" not in g:
             continue
