@@ -133,6 +133,31 @@ def test_the_pinched_cloth_follows_the_fingers_to_the_target():
     assert max(gaps) < 0.005, f"the pinched cloth ended {max(gaps):.3f} m from the target"
 
 
+def test_the_wrist_force_is_the_pinch_constraints_force_over_all_constraint_rows(monkeypatch):
+    """The wrist force reads only MuJoCo's equality rows (they come first); it equals the sum over every
+    constraint row that belongs to the pinch, at each step of a pull."""
+    import mujoco
+
+    robot = SimHSR(grasp=NO_FAILURES)
+    world, forces = robot.world, []
+    fast = world._pinch_force
+
+    def checked():
+        d = world.data
+        rows = (d.efc_type == int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)) & np.isin(d.efc_id, world.pinch_eq)
+        full = float(np.linalg.norm(d.efc_force[rows].reshape(-1, 3).sum(axis=0))) if np.any(rows) else 0.0
+        got = fast()
+        forces.append((got, full))
+        return got
+
+    monkeypatch.setattr(world, "_pinch_force", checked)
+    robot.reset(seed=101)
+    wait(robot.start_grasp_pull(*near_corner_pull(robot)))
+    robot.close()
+    assert len(forces) > 50 and max(f for f, _ in forces) > 1.0, forces[:5]  # a pull, with the cloth held
+    assert all(got == full for got, full in forces), [x for x in forces if x[0] != x[1]][:5]
+
+
 @pytest.mark.slow
 def test_same_seed_bit_identical_observations_and_state():
     a, b = SimHSR(), SimFetch()

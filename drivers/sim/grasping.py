@@ -61,11 +61,11 @@ class Grasping:
     def _pinch_force(self) -> float:
         """Magnitude of the net force the gripper exerts on the cloth (the 'wrist force')."""
         d = self.data
-        rows = (d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
-        if not np.any(rows):
+        ne = int(d.ne)  # MuJoCo puts the equality rows first, before friction, limit and contact rows
+        if ne == 0:
             return 0.0
-        ids = d.efc_id[rows]
-        f = d.efc_force[rows]
+        ids = d.efc_id[:ne]
+        f = d.efc_force[:ne]
         sel = np.isin(ids, self.pinch_eq)
         if not np.any(sel):
             return 0.0
