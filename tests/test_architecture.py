@@ -10,6 +10,7 @@ every violation.
 from __future__ import annotations
 
 import ast
+import functools
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -210,69 +211,73 @@ def function_sizes(mods: dict[str, Module]) -> list[tuple[int, str]]:
     return sorted(out, reverse=True)
 
 
-MODULES = load_modules()
+@functools.cache
+def modules() -> dict[str, Module]:
+    """Every module of bedtask and its drivers, parsed once, when a test first asks (not at collection: each
+    of the suite's workers collects this file)."""
+    return load_modules()
 
 
 def test_every_module_has_a_layer():
-    for name in MODULES:
+    for name in modules():
         layer_of(name)
 
 
 def test_no_import_runs_up_the_layers():
-    assert upward_imports(MODULES) == []
+    assert upward_imports(modules()) == []
 
 
 def test_no_circle_between_modules():
-    assert circles(MODULES) == []
+    assert circles(modules()) == []
 
 
 def test_bedtask_never_imports_the_drivers():
-    bad = [f"{m.name} -> {t}" for m in MODULES.values() if m.name.split(".")[0] == "bedtask"
+    bad = [f"{m.name} -> {t}" for m in modules().values() if m.name.split(".")[0] == "bedtask"
            for t in m.imports if t.split(".")[0] == "bedtask_drivers"]
     assert bad == []
 
 
 def test_no_private_name_is_used_outside_its_module():
-    assert private_uses(MODULES) == []
+    assert private_uses(modules()) == []
 
 
 def test_modules_are_rooms_of_one_concept():
-    big = sorted((m.lines, str(m.path.relative_to(REPO))) for m in MODULES.values() if m.lines > MAX_MODULE_LINES)
+    big = sorted((m.lines, str(m.path.relative_to(REPO))) for m in modules().values() if m.lines > MAX_MODULE_LINES)
     assert big == []
 
 
 def test_functions_are_short():
-    assert [f for f in function_sizes(MODULES) if f[0] > MAX_FUNCTION_LINES] == []
+    assert [f for f in function_sizes(modules()) if f[0] > MAX_FUNCTION_LINES] == []
 
 
 def test_the_checker_sees_what_it_must():
     """The analysis itself: a relative import, a function-level import and a private name are all seen."""
-    runner = MODULES["bedtask.run.runner"]
+    runner = modules()["bedtask.run.runner"]
     assert "bedtask.version" in runner.imports or "bedtask" in runner.imports
-    assert any(t.startswith("bedtask.pickpoints") for t in MODULES["bedtask.checkers"].imports)
+    assert any(t.startswith("bedtask.pickpoints") for t in modules()["bedtask.checkers"].imports)
     fake = ast.parse("from bedtask.run import runner as r\nx = r._private\nfrom bedtask.geometry import _hidden\n"
                      "def f():\n    import bedtask.cli\n")
     m = Module("bedtask.errors", REPO / "bedtask" / "errors.py", False, fake, 5)
-    _read_imports(m, MODULES)
+    _read_imports(m, modules())
     assert {"bedtask.run.runner", "bedtask.geometry", "bedtask.cli"} <= set(m.imports)
     assert {w for _, w in m.private_uses} == {"bedtask.run.runner._private", "bedtask.geometry._hidden"}
-    assert upward_imports({"bedtask.errors": m, **{k: v for k, v in MODULES.items() if k != "bedtask.errors"}})
+    assert upward_imports({"bedtask.errors": m, **{k: v for k, v in modules().items() if k != "bedtask.errors"}})
 
 
 def main() -> None:
-    lines = sum(m.lines for m in MODULES.values())
-    fns = function_sizes(MODULES)
-    big_mod = max(MODULES.values(), key=lambda m: m.lines)
-    print(f"{len(MODULES)} modules, {lines} lines; largest module {big_mod.path.relative_to(REPO)} "
+    lines = sum(m.lines for m in modules().values())
+    fns = function_sizes(modules())
+    big_mod = max(modules().values(), key=lambda m: m.lines)
+    print(f"{len(modules())} modules, {lines} lines; largest module {big_mod.path.relative_to(REPO)} "
           f"({big_mod.lines} lines); largest function {fns[0][1]} ({fns[0][0]} lines)")
-    print(f"modules over {MAX_MODULE_LINES} lines: {sum(m.lines > MAX_MODULE_LINES for m in MODULES.values())}; "
-          f"over 400: {sum(m.lines > 400 for m in MODULES.values())}")
+    print(f"modules over {MAX_MODULE_LINES} lines: {sum(m.lines > MAX_MODULE_LINES for m in modules().values())}; "
+          f"over 400: {sum(m.lines > 400 for m in modules().values())}")
     print(f"functions over {MAX_FUNCTION_LINES} lines: {sum(n > MAX_FUNCTION_LINES for n, _ in fns)}")
-    ups, circ, priv = upward_imports(MODULES), circles(MODULES), private_uses(MODULES)
+    ups, circ, priv = upward_imports(modules()), circles(modules()), private_uses(modules())
     print(f"upward imports: {len(ups)}; circles: {len(circ)}; private names used outside their module: {len(priv)}")
     for line in [*ups, *(" <-> ".join(c) for c in circ), *priv]:
         print("  ", line)
-    for m in sorted(MODULES.values(), key=lambda m: -m.lines):
+    for m in sorted(modules().values(), key=lambda m: -m.lines):
         if m.lines > MAX_MODULE_LINES:
             print(f"   {m.lines:5d} {m.path.relative_to(REPO)}")
     for n, where in fns:
