@@ -25,6 +25,30 @@ STATE_NAMES = {PREEMPTED: "preempted", ABORTED: "aborted", REJECTED: "rejected",
                LOST: "lost"}
 
 
+class Deadline:
+    """When a goal that should take ``duration`` s is overdue: ``duration + slack`` s of ROS time after it was
+    sent, counted on the robot's clock (a simulator that runs slower than real time, as one does on a busy
+    machine, is not a silent controller), or a ROS clock that stands still for ``slack`` s of wall time (a
+    simulator that stopped: under ``/use_sim_time`` its clock stops with it).  On a robot ROS time is the wall
+    clock, and this is the wall-clock limit."""
+
+    def __init__(self, duration: float, slack: float, ros_now: float, wall_now: float) -> None:
+        self.limit, self.slack = duration + slack, slack
+        self.t0 = ros_now
+        self._last_ros, self._last_moved = ros_now, wall_now
+
+    def overdue(self, ros_now: float, wall_now: float) -> str | None:
+        """Why the goal is overdue now (the end of a DriverTimeout's message), or ``None``."""
+        if ros_now > self._last_ros:
+            self._last_ros, self._last_moved = ros_now, wall_now
+        if ros_now - self.t0 > self.limit:
+            return f"no result within {self.limit:.0f} s"
+        if wall_now - self._last_moved > self.slack:
+            return (f"no result, and the ROS clock has stood still for {wall_now - self._last_moved:.0f} s "
+                    "(the simulator stopped?)")
+        return None
+
+
 def error_text(result) -> str:
     """`` (error_code N, text)`` of an action's result, for a fault's message; ``""`` when it says nothing."""
     if result is None:
@@ -65,7 +89,7 @@ class Goals:
         if self._dry is not None:  # the planned goals end now, the virtual state at their end
             return (yield from self._dry.await_(clients, names, duration, phase))
         t0_wall, t0 = time.monotonic(), self.t.now()
-        limit = duration + self.iface.timeouts.action_slack
+        deadline = Deadline(duration, self.iface.timeouts.action_slack, t0, t0_wall)
         next_check = t0_wall + 1.0
         lo, hi = progress
         mo = self.motion
@@ -93,10 +117,11 @@ class Goals:
                 self._mark_state()
                 return [c.get_result() for c in clients]
             now = time.monotonic()
-            if now - t0_wall > limit:
+            late = deadline.overdue(self.t.now(), now)
+            if late is not None:
                 for c in clients:
                     c.cancel_goal()
-                raise DriverTimeout(f"{', '.join(names)}: no result within {limit:.0f} s")
+                raise DriverTimeout(f"{', '.join(names)}: {late}")
             if now >= next_check:
                 self.t.check_master()
                 next_check = now + 1.0
