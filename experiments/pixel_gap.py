@@ -1,0 +1,322 @@
+"""The grasp network's pick-point error on held-out rollouts against rollouts of unseen seeds, and the gap
+between them broken down by what differs between the frames.
+
+Two steps, each reproducible from nothing but the repository::
+
+    # 1. the frames
+    bedtask collect --out data/pix-unseen --per-robot 120 --seed 5000 --workers 1      # seeds no dataset used
+    python experiments/pixel_gap.py remake --models bedtask/models --out data/pix-held-out --below 200
+    bedtask evaluate --data data/pix-unseen --models bedtask/models --out runs/pix/unseen --frames unseen
+    bedtask evaluate --data data/pix-held-out --models bedtask/models --out runs/pix/held-out --no-ablations
+    # 2. the breakdown (a figures file as docs/reference/figures/ holds them)
+    python experiments/pixel_gap.py breakdown --held-out runs/pix/held-out --unseen runs/pix/unseen \\
+        --models bedtask/models --out docs/reference/figures/pixel_gap.json
+
+``remake`` runs the checkpoint's held-out rollouts (its ``split``'s ``test``; those of seed below ``--below``)
+again with ``bedtask collect``'s protocol and default settings (a rollout depends on its robot and seed
+only), into a dataset folder of their frames alone: the held-out frames without collecting the whole
+training dataset again.
+
+``breakdown`` joins each evaluation's ``per_image.csv`` to its dataset's manifest and reports, for both sets,
+the mean ± sd, median and 95 % bootstrap interval of the error (over frames, as the docs give it, and over
+rollouts, whose frames a few pulls of one toss apart are not independent); the tail (over 50 px: the share,
+what it adds to the mean, the frames); the Mann-Whitney test of the two distributions; and the error by
+each factor that can differ between the sets -- the robot, the corner's visibility, whether the label is the
+true corner (labeller error over 20 px), the pull, the side, the side's coverage, the label's distance from
+the image centre, and for a held-out rollout whether the other robot's rollout of the same seed (the same
+toss) was a training rollout.  For each factor the gap is split into the part its different mix of frames
+explains (the held-out strata's errors at the unseen set's mix) and the part within its strata.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bedtask.reproduce.figures import write_figures
+from bedtask.reproduce.stats import counts_estimate, estimate, mann_whitney
+
+#: a frame's error counts as the tail beyond this many pixels (as ``bedtask evaluate``'s "over 50 px")
+TAIL_PX = 50.0
+#: a label further than this from the simulator's true corner is not that corner (the labeller's error)
+WRONG_LABEL_PX = 20.0
+#: the image's centre at 640 x 480
+CENTRE = (320.0, 240.0)
+#: the bootstrap over rollouts: resamples and seed
+N_RESAMPLES = 10_000
+
+#: each factor: (name, what it is, the stratum of a frame)
+FACTORS = (
+    ("robot", "robot", lambda f: f["robot"]),
+    ("visible", "the true nearest corner visible in the frame", lambda f: "visible" if f["visible"] else "hidden"),
+    ("label", "the label within 20 px of the true corner", lambda f: "none" if f["label_error"] is None else
+     ("true corner" if f["label_error"] <= WRONG_LABEL_PX else "off the corner")),
+    ("pull", "pull (0: right after the toss)", lambda f: str(min(f["pull"], 3)) if f["pull"] < 3 else "3+"),
+    ("side", "side", lambda f: f["side"]),
+    ("coverage", "the side's coverage at the frame", lambda f: _bin(f["coverage"], (0.5, 0.8), "{:.0%}")),
+    ("centre", "label distance from the image centre (px)", lambda f: _bin(f["centre_px"], (150, 250), "{:.0f}")),
+    ("twin", "the other robot's rollout of the same seed (the same tosses)",
+     lambda f: "trained on" if f["twin"] == "train" else "not trained on"),
+)
+
+
+def _bin(x: float | None, edges: tuple[float, float], fmt: str) -> str:
+    """The stratum of ``x`` among ``< a``, ``a–b``, ``>= b`` (``edges = (a, b)``)."""
+    if x is None:
+        return "unknown"
+    a, b = (fmt.format(e) for e in edges)
+    return f"< {a}" if x < edges[0] else (f"{a}–{b}" if x < edges[1] else f">= {b}")
+
+
+# -- step 1: the held-out frames again -------------------------------------------------------------------------
+
+def held_out_rollouts(record: dict, below: int | None) -> list[tuple[str, int]]:
+    """``(robot, seed)`` of the checkpoint ``record``'s held-out rollouts (its split's ``test``), those of seed
+    below ``below`` (all with ``None``), robot by robot and in seed order."""
+    test = (record.get("split") or {}).get("test") or []
+    if not test:
+        raise SystemExit("the checkpoint records no held-out rollouts (its split has no 'test')")
+    pairs = [(r.rsplit("-", 1)[0], int(r.rsplit("-", 1)[1])) for r in test]
+    return sorted(p for p in pairs if below is None or p[1] < below)
+
+
+def remake(models: Path, out: Path, below: int | None, command: str) -> dict:
+    """Run the held-out rollouts of ``models/grasp.pt`` again into the dataset folder ``out`` (a new one)."""
+    import torch
+
+    from bedtask.fileio import write_json
+    from bedtask.learning.collect import ROBOT_DRIVERS, CollectConfig, label_report, run_rollout
+    from bedtask.learning.dataset import META, Dataset
+    from bedtask.learning.dataset_writer import ManifestWriter
+    from bedtask.learning.labels import LABELLER
+    from bedtask.registry import DRIVERS
+
+    if (out / "manifest.csv").exists():
+        raise SystemExit(f"{out} holds a dataset already: give a new folder")
+    record = torch.load(models / "grasp.pt", map_location="cpu", weights_only=False)
+    todo = held_out_rollouts(record, below)
+    cfg = CollectConfig(robots=tuple(sorted({r for r, _ in todo})))
+    out.mkdir(parents=True)
+    write_json(out / META, {"config": cfg.to_dict(), "command": command, "format": "bedtask-dataset/1",
+                            "labeller": dict(LABELLER)})
+    t0, drivers = time.perf_counter(), {}
+    with ManifestWriter(out) as writer:
+        for robot, seed in todo:
+            if robot not in drivers:
+                drivers[robot] = DRIVERS.create(ROBOT_DRIVERS[robot], blanket=cfg.blanket)
+            run_rollout(drivers[robot], robot, seed, cfg, set(), out, writer.append)
+    for d in drivers.values():
+        d.close()
+    ds = Dataset.open(out)
+    write_json(out / "labels.json", label_report(ds))
+    return {"rollouts": len(todo), "frames": len(ds), "labelled": len(ds.filter(labelled=True)),
+            "wall_s": round(time.perf_counter() - t0, 1)}
+
+
+# -- step 2: the breakdown ------------------------------------------------------------------------------------
+
+def _read_csv(path: Path) -> list[dict]:
+    if not path.is_file():
+        raise SystemExit(f"{path}: no such file")
+    with path.open(newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+def _num(s: str | None) -> float | None:
+    return None if s in (None, "") else float(s)
+
+
+def load_frames(eval_dir: Path, twins: dict[str, str]) -> list[dict]:
+    """The labelled frames ``bedtask evaluate`` scored in ``eval_dir`` (its ``per_image.csv``), each joined to
+    its dataset's manifest row (the dataset named in ``evaluation.json``): error, robot, rollout, seed, pull,
+    side, corner visibility, labeller error, coverage, the label's distance from the centre and the twin's
+    status (``twins``: rollout id -> where the checkpoint used it; ``"unseen"`` when not there)."""
+    report = json.loads((eval_dir / "evaluation.json").read_text(encoding="utf-8"))
+    data = Path(report["data"])
+    manifest = {r["sample"]: r for r in _read_csv(data / "manifest.csv")}
+    frames = []
+    for r in _read_csv(eval_dir / "per_image.csv"):
+        m = manifest.get(r["sample"])
+        if m is None:
+            raise SystemExit(f"{eval_dir / 'per_image.csv'}: sample {r['sample']} is not in {data / 'manifest.csv'}")
+        lu, lv = float(r["label_u"]), float(r["label_v"])
+        robot, seed = m["robot"], int(m["seed"])
+        other = next(o for o in ("hsr", "fetch") if o != robot)
+        frames.append({"sample": r["sample"], "error": float(r["error_px"]), "robot": robot,
+                       "rollout": m["rollout"], "seed": seed, "pull": int(m["pull"]), "side": m["side"],
+                       "visible": m["true_visible"] == "1", "label_error": _num(m["label_error_px"]),
+                       "coverage": _num(m["side_coverage"]), "centre_px": math.hypot(lu - CENTRE[0], lv - CENTRE[1]),
+                       "twin": twins.get(f"{other}-{seed:05d}", "unseen")})
+    return frames
+
+
+def twin_status(record: dict) -> dict[str, str]:
+    """Rollout id -> ``"train"``, ``"validation"`` or ``"held-out"``: how the checkpoint ``record`` used it."""
+    split = record.get("split") or {}
+    out = {r: "held-out" for r in split.get("test") or []}
+    out.update({r: "validation" for r in record.get("validation") or []})
+    out.update({r: "train" for r in split.get("train") or []})
+    return out
+
+
+def rollout_ci(errors: list[float], rollouts: list[str], seed: int = 0) -> tuple[float, float] | None:
+    """The 95 % percentile bootstrap interval of the mean error over frames, the rollouts resampled (each
+    with all its frames); ``None`` with fewer than two rollouts."""
+    by: dict[str, list[float]] = {}
+    for e, r in zip(errors, rollouts, strict=True):
+        by.setdefault(r, []).append(e)
+    if len(by) < 2:
+        return None
+    sums = np.array([sum(v) for v in by.values()])
+    counts = np.array([len(v) for v in by.values()])
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(by), size=(N_RESAMPLES, len(by)))
+    means = sums[idx].sum(1) / counts[idx].sum(1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+def summary(frames: list[dict]) -> dict:
+    """The error of ``frames``: n, rollouts, mean, sd, median, the intervals over frames and over rollouts;
+    the tail (share over 50 px with its interval, what the tail adds to the mean, the mean without it)."""
+    e = [f["error"] for f in frames]
+    est = estimate(e)
+    tail = [x for x in e if x > TAIL_PX]
+    share = counts_estimate(len(tail), len(e))
+    rci = rollout_ci(e, [f["rollout"] for f in frames])
+    return {"n": est.n, "rollouts": len({f["rollout"] for f in frames}), "mean": est.mean, "sd": est.std,
+            "median": est.median, "ci_frames": [est.low, est.high], "ci_rollouts": list(rci) if rci else None,
+            "over_50px": len(tail), "over_50px_share": share.mean, "over_50px_ci": [share.low, share.high],
+            "tail_adds_px": sum(tail) / len(e) if e else None,
+            "mean_without_tail": float(np.mean([x for x in e if x <= TAIL_PX])) if len(tail) < len(e) else None}
+
+
+def decompose(held: list[dict], unseen: list[dict], stratum) -> dict:
+    """Per stratum of ``stratum(frame)``: each set's share of frames, mean error and tail count; and the gap
+    ``mean(unseen) - mean(held)`` split into ``mix`` (sum over strata of the difference in shares times the
+    held-out stratum's mean: what the different mix of frames alone explains) and ``within`` (the rest:
+    the unseen set's shares times the difference in the strata's means).  A stratum the held-out set lacks
+    has no held-out mean: its frames go to ``within`` (at the held-out set's overall mean)."""
+    keys = sorted({stratum(f) for f in held} | {stratum(f) for f in unseen})
+    mh = float(np.mean([f["error"] for f in held]))
+    rows, mix, within = {}, 0.0, 0.0
+    for k in keys:
+        h = [f["error"] for f in held if stratum(f) == k]
+        u = [f["error"] for f in unseen if stratum(f) == k]
+        ph, pu = len(h) / len(held), len(u) / len(unseen)
+        hm = float(np.mean(h)) if h else None
+        um = float(np.mean(u)) if u else None
+        rows[k] = {"held_out": {"n": len(h), "share": ph, "mean": hm, "over_50px": sum(x > TAIL_PX for x in h)},
+                   "unseen": {"n": len(u), "share": pu, "mean": um, "over_50px": sum(x > TAIL_PX for x in u)}}
+        base = hm if hm is not None else mh
+        mix += (pu - ph) * (base - mh)  # the shares sum to 1 on both sides, so centring changes nothing
+        within += pu * ((um if um is not None else base) - base)
+    return {"strata": rows, "gap": float(np.mean([f["error"] for f in unseen])) - mh, "mix": mix, "within": within}
+
+
+def _pixels(s: dict) -> str:
+    return f"{s['mean']:.1f} ± {s['sd']:.1f} px (median {s['median']:.1f})"
+
+
+def _ci(pair) -> str:
+    return "—" if not pair or pair[0] is None else f"[{pair[0]:.1f}, {pair[1]:.1f}]"
+
+
+def _tail_frames(frames: list[dict]) -> list[dict]:
+    """The frames over 50 px, worst first, with what may explain each."""
+    keep = ("sample", "error", "pull", "visible", "label_error", "coverage", "centre_px", "twin")
+    tail = sorted((f for f in frames if f["error"] > TAIL_PX), key=lambda f: -f["error"])
+    return [{k: (round(f[k], 1) if isinstance(f[k], float) else f[k]) for k in keep} for f in tail]
+
+
+def factor_table(held: list[dict], unseen: list[dict]) -> tuple[str, dict]:
+    """The breakdown as a Markdown table (one row per factor's stratum), and each factor's decomposition."""
+    lines = ["| factor | stratum | held-out frames (share) | held-out mean px (> 50 px) | unseen frames (share) | "
+             "unseen mean px (> 50 px) |", "|---|---|---|---|---|---|"]
+    out = {}
+    for name, what, stratum in FACTORS:
+        d = decompose(held, unseen, stratum)
+        out[name] = {"what": what, **d}
+        for k, r in d["strata"].items():
+            h, u = r["held_out"], r["unseen"]
+            cell = [f"{x['n']} ({100 * x['share']:.0f} %)" for x in (h, u)]
+            mean = ["—" if x["mean"] is None else f"{x['mean']:.1f} ({x['over_50px']})" for x in (h, u)]
+            lines.append(f"| {what} | {k} | {cell[0]} | {mean[0]} | {cell[1]} | {mean[1]} |")
+        lines.append(f"| {what} | *gap split* | mix of frames {d['mix']:+.1f} px | | within strata "
+                     f"{d['within']:+.1f} px | |")
+    return "\n" + "\n".join(lines) + "\n", out
+
+
+def breakdown(held_dir: Path, unseen_dir: Path, models: Path) -> dict:
+    """The figures of both evaluations and the gap's breakdown (a figures file's ``figures``)."""
+    import torch
+
+    record = torch.load(models / "grasp.pt", map_location="cpu", weights_only=False)
+    twins = twin_status(record)
+    held, unseen = load_frames(held_dir, twins), load_frames(unseen_dir, twins)
+    if not held or not unseen:
+        raise SystemExit("an evaluation has no labelled frame")
+    sh, su = summary(held), summary(unseen)
+    mw = mann_whitney([f["error"] for f in unseen], [f["error"] for f in held])
+    table, factors = factor_table(held, unseen)
+    figs = {}
+    for key, s in (("unseen", su), ("held_out", sh)):
+        figs[key] = {"text": _pixels(s), "ci": _ci(s["ci_frames"]), "ci_rollouts": _ci(s["ci_rollouts"]),
+                     "n": str(s["n"]), "rollouts": str(s["rollouts"]),
+                     "over_50px": f"{100 * s['over_50px_share']:.1f} % ({s['over_50px']}/{s['n']}) "
+                                  f"{_ci(tuple(100 * x for x in s['over_50px_ci']))}",
+                     "without_tail": f"{s['mean_without_tail']:.1f} px", "tail_adds": f"{s['tail_adds_px']:.1f} px",
+                     "summary": s}
+        for robot in ("hsr", "fetch"):
+            rs = summary([f for f in (unseen if key == "unseen" else held) if f["robot"] == robot])
+            figs[f"{key}.{robot}"] = {"text": _pixels(rs), "ci": _ci(rs["ci_frames"]), "n": str(rs["n"])}
+    figs["gap"] = {"text": f"{su['mean'] - sh['mean']:+.1f} px (unseen − held-out means)",
+                   "without_tail": f"{su['mean_without_tail'] - sh['mean_without_tail']:+.1f} px",
+                   "tail_adds": f"{su['tail_adds_px'] - sh['tail_adds_px']:+.1f} px"}
+    figs["mann_whitney"] = {"text": f"p = {mw.p:.3g}", "p": mw.p, "u": mw.statistic, "n_unseen": mw.n_a,
+                            "n_held_out": mw.n_b}
+    figs["table"] = {"text": table}
+    figs["factors"] = {"text": "; ".join(f"{n}: mix {d['mix']:+.1f} px, within {d['within']:+.1f} px"
+                                         for n, d in factors.items()), "detail": factors}
+    figs["tail_frames"] = {"text": f"{len(_tail_frames(held))} held-out, {len(_tail_frames(unseen))} unseen",
+                           "held_out": _tail_frames(held), "unseen": _tail_frames(unseen)}
+    return figs
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="step", required=True)
+    r = sub.add_parser("remake", help="run the checkpoint's held-out rollouts again into a dataset folder")
+    r.add_argument("--models", type=Path, default=Path("bedtask/models"))
+    r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--below", type=int, default=None, help="only the rollouts of seed below this (default: all)")
+    b = sub.add_parser("breakdown", help="the two evaluations' figures and the gap's breakdown, as a figures file")
+    b.add_argument("--held-out", type=Path, required=True, help="OUT folder of `bedtask evaluate` (held-out)")
+    b.add_argument("--unseen", type=Path, required=True, help="OUT folder of `bedtask evaluate --frames unseen`")
+    b.add_argument("--models", type=Path, default=Path("bedtask/models"))
+    b.add_argument("--out", type=Path, required=True, help="the figures file to write (JSON)")
+    args = ap.parse_args(argv)
+    command = "python experiments/pixel_gap.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    if args.step == "remake":
+        print(json.dumps(remake(args.models, args.out, args.below, command)))
+        return 0
+    figs = breakdown(args.held_out, args.unseen, args.models)
+    write_figures(args.out, figs, {"made_by": f"`{command}`", "held_out": str(args.held_out),
+                                   "unseen": str(args.unseen)})
+    print(figs["table"]["text"])
+    for k in ("unseen", "held_out", "gap", "mann_whitney", "factors", "tail_frames"):
+        f = figs[k]
+        print(f"{k}: {f['text']}" + (f" {f['ci']} (rollouts {f['ci_rollouts']}), n {f['n']}, over 50 px "
+                                     f"{f['over_50px']}, without the tail {f['without_tail']}"
+                                     if "ci" in f else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,106 @@
+"""``experiments/pixel_gap.py``: the held-out rollouts it remakes, the join of an evaluation to its dataset, and
+the breakdown of the gap between two sets of pixel errors."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+_PATH = Path(__file__).resolve().parents[1] / "experiments" / "pixel_gap.py"
+_spec = importlib.util.spec_from_file_location("pixel_gap", _PATH)
+pg = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(pg)
+
+RECORD = {"split": {"train": ["hsr-00001", "fetch-00002"], "test": ["hsr-00002", "fetch-00010", "hsr-00300"]},
+          "validation": ["fetch-00001"]}
+
+
+def _frame(error, robot="hsr", rollout="r0", **kw):
+    f = {"error": float(error), "robot": robot, "rollout": rollout, "seed": 0, "pull": 0, "side": "bottom",
+         "visible": True, "label_error": 5.0, "coverage": 0.6, "centre_px": 100.0, "twin": "unseen",
+         "sample": f"{rollout}_{error}"}
+    f.update(kw)
+    return f
+
+
+def test_held_out_rollouts_are_the_checkpoints_test_split_below_the_seed():
+    assert pg.held_out_rollouts(RECORD, None) == [("fetch", 10), ("hsr", 2), ("hsr", 300)]
+    assert pg.held_out_rollouts(RECORD, 200) == [("fetch", 10), ("hsr", 2)]
+    with pytest.raises(SystemExit):
+        pg.held_out_rollouts({"split": {"train": ["hsr-00001"]}}, None)
+
+
+def test_twin_status_names_how_the_checkpoint_used_each_rollout():
+    t = pg.twin_status(RECORD)
+    assert t["hsr-00001"] == "train" and t["fetch-00001"] == "validation" and t["hsr-00002"] == "held-out"
+    assert "hsr-00999" not in t
+
+
+def test_decompose_splits_the_gap_into_mix_and_within():
+    # held-out: 3 easy frames (10 px) and 1 hard (100 px); unseen: 1 easy (10 px), 3 hard (100 px)
+    held = [_frame(10, visible=True)] * 3 + [_frame(100, visible=False)]
+    unseen = [_frame(10, visible=True)] + [_frame(100, visible=False)] * 3
+    d = pg.decompose(held, unseen, lambda f: f["visible"])
+    assert d["gap"] == pytest.approx(45.0)  # 77.5 - 32.5
+    assert d["mix"] == pytest.approx(45.0) and d["within"] == pytest.approx(0.0)  # the mix explains it all
+    # the same mix, but every unseen frame 20 px worse: all of that is within the strata
+    worse = [dict(f, error=f["error"] + 20) for f in held]
+    d = pg.decompose(held, worse, lambda f: f["visible"])
+    assert d["mix"] == pytest.approx(0.0) and d["within"] == pytest.approx(20.0)
+    assert d["strata"][True]["held_out"]["share"] == pytest.approx(0.75)
+    assert d["strata"][False]["unseen"]["over_50px"] == 1
+
+
+def test_decompose_adds_up_with_a_stratum_one_set_lacks():
+    rng = np.random.default_rng(0)
+    held = [_frame(x, twin=t) for x, t in zip(rng.gamma(1, 20, 40), ["train", "held-out"] * 20, strict=True)]
+    unseen = [_frame(x, twin="unseen") for x in rng.gamma(1, 30, 30)]
+    for _name, _what, stratum in pg.FACTORS:
+        d = pg.decompose(held, unseen, stratum)
+        assert d["mix"] + d["within"] == pytest.approx(d["gap"])
+    d = pg.decompose(held, unseen, dict((n, s) for n, _, s in pg.FACTORS)["twin"])
+    assert set(d["strata"]) == {"trained on", "not trained on"}
+    assert d["strata"]["not trained on"]["unseen"]["share"] == 1.0
+
+
+def test_summary_tail_and_the_interval_over_rollouts():
+    frames = [_frame(e, rollout=f"r{i // 3}") for i, e in enumerate([5, 6, 7, 8, 9, 10, 200, 210, 220])]
+    s = pg.summary(frames)
+    assert (s["n"], s["rollouts"], s["over_50px"]) == (9, 3, 3)
+    assert s["tail_adds_px"] == pytest.approx(630 / 9) and s["mean_without_tail"] == pytest.approx(7.5)
+    lo, hi = s["ci_rollouts"]
+    # resampling whole rollouts: a resample of the bad rollout alone has mean 210, of the good ones 6 or 9
+    assert lo < s["mean"] < hi and hi == pytest.approx(210.0) and lo == pytest.approx(6.0)
+    assert pg.rollout_ci([1.0, 2.0], ["r", "r"]) is None
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    with path.open("w", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def test_load_frames_joins_the_evaluation_to_its_manifest(tmp_path):
+    data, ev = tmp_path / "data", tmp_path / "eval"
+    data.mkdir()
+    ev.mkdir()
+    man = {"sample": "hsr-00002_p01", "robot": "hsr", "seed": "2", "rollout": "hsr-00002", "pull": "1",
+           "side": "top", "true_visible": "0", "label_error_px": "31.5", "side_coverage": "0.42"}
+    _write_csv(data / "manifest.csv", [man, dict(man, sample="hsr-00002_p02", pull="2")])
+    _write_csv(ev / "per_image.csv", [{"sample": "hsr-00002_p01", "error_px": "12.5", "label_u": "323",
+                                       "label_v": "244"}])
+    (ev / "evaluation.json").write_text(json.dumps({"data": str(data)}), encoding="utf-8")
+    (f,) = pg.load_frames(ev, pg.twin_status(RECORD))
+    assert f["error"] == 12.5 and f["pull"] == 1 and f["side"] == "top" and not f["visible"]
+    assert f["label_error"] == 31.5 and f["coverage"] == 0.42 and f["centre_px"] == pytest.approx(5.0)
+    assert f["twin"] == "train"  # the Fetch's rollout of seed 2 is a training rollout
+    man2 = dict(man, sample="hsr-00007_p00", seed="7", rollout="hsr-00007")
+    _write_csv(data / "manifest.csv", [man, man2])
+    _write_csv(ev / "per_image.csv", [{"sample": "hsr-00007_p00", "error_px": "1", "label_u": "0", "label_v": "0"}])
+    assert pg.load_frames(ev, pg.twin_status(RECORD))[0]["twin"] == "unseen"
