@@ -77,17 +77,27 @@ def _bin(x: float | None, edges: tuple[float, float], fmt: str) -> str:
 
 # -- step 1: the held-out frames again -------------------------------------------------------------------------
 
-def held_out_rollouts(record: dict, below: int | None) -> list[tuple[str, int]]:
+def held_out_rollouts(record: dict, below: int | None, start: int = 0,
+                      untrained_twins: bool = False) -> list[tuple[str, int]]:
     """``(robot, seed)`` of the checkpoint ``record``'s held-out rollouts (its split's ``test``), those of seed
-    below ``below`` (all with ``None``), robot by robot and in seed order."""
+    from ``start`` and below ``below`` (no bound with ``None``), with ``untrained_twins`` only those whose
+    other robot's rollout of the same seed is no training rollout; robot by robot and in seed order."""
     test = (record.get("split") or {}).get("test") or []
     if not test:
         raise SystemExit("the checkpoint records no held-out rollouts (its split has no 'test')")
+    status = twin_status(record)
     pairs = [(r.rsplit("-", 1)[0], int(r.rsplit("-", 1)[1])) for r in test]
-    return sorted(p for p in pairs if below is None or p[1] < below)
+    return sorted(p for p in pairs if start <= p[1] and (below is None or p[1] < below)
+                  and not (untrained_twins and status.get(_twin(*p)) == "train"))
 
 
-def remake(models: Path, out: Path, below: int | None, command: str) -> dict:
+def _twin(robot: str, seed: int) -> str:
+    """The id of the other robot's rollout of ``seed``."""
+    return f"{'fetch' if robot == 'hsr' else 'hsr'}-{seed:05d}"
+
+
+def remake(models: Path, out: Path, below: int | None, command: str, start: int = 0,
+           untrained_twins: bool = False) -> dict:
     """Run the held-out rollouts of ``models/grasp.pt`` again into the dataset folder ``out`` (a new one)."""
     import torch
 
@@ -101,7 +111,7 @@ def remake(models: Path, out: Path, below: int | None, command: str) -> dict:
     if (out / "manifest.csv").exists():
         raise SystemExit(f"{out} holds a dataset already: give a new folder")
     record = torch.load(models / "grasp.pt", map_location="cpu", weights_only=False)
-    todo = held_out_rollouts(record, below)
+    todo = held_out_rollouts(record, below, start, untrained_twins)
     cfg = CollectConfig(robots=tuple(sorted({r for r, _ in todo})))
     out.mkdir(parents=True)
     write_json(out / META, {"config": cfg.to_dict(), "command": command, "format": "bedtask-dataset/1",
@@ -148,12 +158,11 @@ def load_frames(eval_dir: Path, twins: dict[str, str]) -> list[dict]:
             raise SystemExit(f"{eval_dir / 'per_image.csv'}: sample {r['sample']} is not in {data / 'manifest.csv'}")
         lu, lv = float(r["label_u"]), float(r["label_v"])
         robot, seed = m["robot"], int(m["seed"])
-        other = next(o for o in ("hsr", "fetch") if o != robot)
         frames.append({"sample": r["sample"], "error": float(r["error_px"]), "robot": robot,
                        "rollout": m["rollout"], "seed": seed, "pull": int(m["pull"]), "side": m["side"],
                        "visible": m["true_visible"] == "1", "label_error": _num(m["label_error_px"]),
                        "coverage": _num(m["side_coverage"]), "centre_px": math.hypot(lu - CENTRE[0], lv - CENTRE[1]),
-                       "twin": twins.get(f"{other}-{seed:05d}", "unseen")})
+                       "twin": twins.get(_twin(robot, seed), "unseen")})
     return frames
 
 
@@ -220,6 +229,23 @@ def decompose(held: list[dict], unseen: list[dict], stratum) -> dict:
     return {"strata": rows, "gap": float(np.mean([f["error"] for f in unseen])) - mh, "mix": mix, "within": within}
 
 
+def twin_agreement(manifest: list[dict]) -> dict:
+    """How alike the two robots' rollouts of one seed are, from a dataset's manifest rows holding both: per
+    pull, the seeds both robots have a frame of, and of those, how many have the same side coverage (within
+    0.01: the same toss and pulls), with the median absolute difference."""
+    cov: dict[tuple[int, int], dict[str, float]] = {}
+    for m in manifest:
+        if m["side_coverage"] not in ("", None):
+            cov.setdefault((int(m["seed"]), int(m["pull"])), {})[m["robot"]] = float(m["side_coverage"])
+    out = {}
+    for pull in sorted({p for _, p in cov}):
+        d = [abs(c["hsr"] - c["fetch"]) for (_, p), c in cov.items() if p == pull and len(c) == 2]
+        if d:
+            out[str(pull)] = {"seeds": len(d), "same_coverage": sum(x <= 0.01 for x in d),
+                              "median_abs_diff": float(np.median(d))}
+    return out
+
+
 def _pixels(s: dict) -> str:
     return f"{s['mean']:.1f} ± {s['sd']:.1f} px (median {s['median']:.1f})"
 
@@ -253,8 +279,23 @@ def factor_table(held: list[dict], unseen: list[dict]) -> tuple[str, dict]:
     return "\n" + "\n".join(lines) + "\n", out
 
 
-def breakdown(held_dir: Path, unseen_dir: Path, models: Path) -> dict:
-    """The figures of both evaluations and the gap's breakdown (a figures file's ``figures``)."""
+def twin_comparison(held: list[dict], unseen: list[dict]) -> dict:
+    """The held-out frames whose rollout's twin (the other robot's rollout of the same seed: the same tosses
+    and pulls) was a training rollout against those whose twin was not, and the unseen frames beside: each
+    one's summary, and the Mann-Whitney p of each pair."""
+    groups = {"twin trained on": [f for f in held if f["twin"] == "train"],
+              "twin not trained on": [f for f in held if f["twin"] != "train"], "unseen": unseen}
+    out = {k: summary(v) for k, v in groups.items() if v}
+    names = [k for k in groups if groups[k]]
+    out["mann_whitney"] = {f"{a} vs {b}": mann_whitney([f["error"] for f in groups[a]],
+                                                       [f["error"] for f in groups[b]]).p
+                           for i, a in enumerate(names) for b in names[i + 1:]}
+    return out
+
+
+def breakdown(held_dir: Path, unseen_dir: Path, models: Path, more: list[Path] = ()) -> dict:
+    """The figures of both evaluations and the gap's breakdown (a figures file's ``figures``); ``more``: other
+    evaluations of held-out rollouts, added to the held-out frames in the twin comparison only."""
     import torch
 
     record = torch.load(models / "grasp.pt", map_location="cpu", weights_only=False)
@@ -284,6 +325,19 @@ def breakdown(held_dir: Path, unseen_dir: Path, models: Path) -> dict:
     figs["table"] = {"text": table}
     figs["factors"] = {"text": "; ".join(f"{n}: mix {d['mix']:+.1f} px, within {d['within']:+.1f} px"
                                          for n, d in factors.items()), "detail": factors}
+    report = json.loads((unseen_dir / "evaluation.json").read_text(encoding="utf-8"))
+    agree = twin_agreement(_read_csv(Path(report["data"]) / "manifest.csv"))
+    if agree:
+        a = agree["0"] if "0" in agree else next(iter(agree.values()))
+        figs["twins_same_toss"] = {"text": f"{a['same_coverage']} of {a['seeds']} seeds: the same side coverage "
+                                           f"(within 0.01) on both robots after the toss", "per_pull": agree}
+    extra = [f for d in more for f in load_frames(d, twins)]
+    tw = twin_comparison(held + extra, unseen)
+    figs["twins"] = {"text": "; ".join(f"{k}: {_pixels(v)} {_ci(v['ci_rollouts'])} over rollouts, n {v['n']} "
+                                       f"({v['rollouts']} rollouts)" for k, v in tw.items() if k != "mann_whitney")
+                     + "; Mann-Whitney " + ", ".join(f"{k} p = {p:.3g}" for k, p in tw["mann_whitney"].items()
+                                                     if p is not None),
+                     "detail": tw, "held_out_evaluations": [str(held_dir), *map(str, more)]}
     figs["tail_frames"] = {"text": f"{len(_tail_frames(held))} held-out, {len(_tail_frames(unseen))} unseen",
                            "held_out": _tail_frames(held), "unseen": _tail_frames(unseen)}
     return figs
@@ -296,22 +350,27 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--models", type=Path, default=Path("bedtask/models"))
     r.add_argument("--out", type=Path, required=True)
     r.add_argument("--below", type=int, default=None, help="only the rollouts of seed below this (default: all)")
+    r.add_argument("--from", dest="start", type=int, default=0, help="only the rollouts of seed from this on")
+    r.add_argument("--untrained-twins", action="store_true",
+                   help="only the rollouts whose other robot's rollout of the same seed is no training rollout")
     b = sub.add_parser("breakdown", help="the two evaluations' figures and the gap's breakdown, as a figures file")
     b.add_argument("--held-out", type=Path, required=True, help="OUT folder of `bedtask evaluate` (held-out)")
     b.add_argument("--unseen", type=Path, required=True, help="OUT folder of `bedtask evaluate --frames unseen`")
     b.add_argument("--models", type=Path, default=Path("bedtask/models"))
+    b.add_argument("--more-held-out", type=Path, nargs="*", default=[],
+                   help="OUT folders of other held-out evaluations, for the twin comparison only")
     b.add_argument("--out", type=Path, required=True, help="the figures file to write (JSON)")
     args = ap.parse_args(argv)
     command = "python experiments/pixel_gap.py " + " ".join(sys.argv[1:] if argv is None else argv)
     if args.step == "remake":
-        print(json.dumps(remake(args.models, args.out, args.below, command)))
+        print(json.dumps(remake(args.models, args.out, args.below, command, args.start, args.untrained_twins)))
         return 0
-    figs = breakdown(args.held_out, args.unseen, args.models)
+    figs = breakdown(args.held_out, args.unseen, args.models, args.more_held_out)
     write_figures(args.out, figs, {"made_by": f"`{command}`", "held_out": str(args.held_out),
                                    "unseen": str(args.unseen)})
     print(figs["table"]["text"])
-    for k in ("unseen", "held_out", "gap", "mann_whitney", "factors", "tail_frames"):
-        f = figs[k]
+    for k in ("unseen", "held_out", "gap", "mann_whitney", "factors", "twins", "twins_same_toss", "tail_frames"):
+        f = figs.get(k, {"text": "—"})
         print(f"{k}: {f['text']}" + (f" {f['ci']} (rollouts {f['ci_rollouts']}), n {f['n']}, over 50 px "
                                      f"{f['over_50px']}, without the tail {f['without_tail']}"
                                      if "ci" in f else ""))

@@ -104,3 +104,30 @@ def test_load_frames_joins_the_evaluation_to_its_manifest(tmp_path):
     _write_csv(data / "manifest.csv", [man, man2])
     _write_csv(ev / "per_image.csv", [{"sample": "hsr-00007_p00", "error_px": "1", "label_u": "0", "label_v": "0"}])
     assert pg.load_frames(ev, pg.twin_status(RECORD))[0]["twin"] == "unseen"
+
+
+def test_twin_agreement_counts_the_seeds_whose_robots_saw_the_same_coverage():
+    rows = [{"seed": "1", "pull": "0", "robot": "hsr", "side_coverage": "0.50"},
+            {"seed": "1", "pull": "0", "robot": "fetch", "side_coverage": "0.505"},
+            {"seed": "2", "pull": "0", "robot": "hsr", "side_coverage": "0.30"},
+            {"seed": "2", "pull": "0", "robot": "fetch", "side_coverage": "0.60"},
+            {"seed": "3", "pull": "0", "robot": "hsr", "side_coverage": "0.70"},  # the Fetch has none
+            {"seed": "1", "pull": "1", "robot": "hsr", "side_coverage": ""}]
+    a = pg.twin_agreement(rows)
+    assert a == {"0": {"seeds": 2, "same_coverage": 1, "median_abs_diff": pytest.approx((0.005 + 0.3) / 2)}}
+
+
+def test_held_out_rollouts_with_untrained_twins_only():
+    # hsr-00002's twin fetch-00002 is a training rollout; fetch-00010's and hsr-00300's twins are not
+    assert pg.held_out_rollouts(RECORD, None, untrained_twins=True) == [("fetch", 10), ("hsr", 300)]
+    assert pg.held_out_rollouts(RECORD, None, start=100) == [("hsr", 300)]
+
+
+def test_twin_comparison_groups_the_held_out_frames_by_their_twin():
+    held = [_frame(5, twin="train", rollout="a"), _frame(7, twin="train", rollout="b"),
+            _frame(60, twin="held-out", rollout="c"), _frame(80, twin="validation", rollout="d")]
+    t = pg.twin_comparison(held, [_frame(70, rollout="u1"), _frame(90, rollout="u2")])
+    assert t["twin trained on"]["mean"] == pytest.approx(6.0)
+    assert t["twin not trained on"]["mean"] == pytest.approx(70.0) and t["unseen"]["n"] == 2
+    assert set(t["mann_whitney"]) == {"twin trained on vs twin not trained on", "twin trained on vs unseen",
+                                      "twin not trained on vs unseen"}
