@@ -18,14 +18,16 @@ only), into a dataset folder of their frames alone: the held-out frames without 
 training dataset again.
 
 ``breakdown`` joins each evaluation's ``per_image.csv`` to its dataset's manifest and reports, for both sets,
-the mean ± sd, median and 95 % bootstrap interval of the error (over frames, as the docs give it, and over
-rollouts, whose frames a few pulls of one toss apart are not independent); the tail (over 50 px: the share,
-what it adds to the mean, the frames); the Mann-Whitney test of the two distributions; and the error by
-each factor that can differ between the sets -- the robot, the corner's visibility, whether the label is the
-true corner (labeller error over 20 px), the pull, the side, the side's coverage, the label's distance from
-the image centre, and for a held-out rollout whether the other robot's rollout of the same seed (the same
-toss) was a training rollout.  For each factor the gap is split into the part its different mix of frames
-explains (the held-out strata's errors at the unseen set's mix) and the part within its strata.
+the mean ± sd, median and 95 % bootstrap interval of the error (over frames, as the docs give it; over
+rollouts, whose frames a few pulls of one toss apart are not independent; and over seeds, since the two
+robots' rollouts of one seed toss and pull the blanket the same way and see it from nearby); the tail
+(over 50 px: the share, what it adds to the mean, the frames); the Mann-Whitney test of the two
+distributions; and the error by each factor that can differ between the sets -- the robot, the corner's
+visibility, whether the label is the true corner (labeller error over 20 px), the pull, the side, the side's
+coverage, the label's distance from the image centre, and for a held-out rollout whether the other robot's
+rollout of the same seed (the same tosses) was a training rollout.  For each factor the gap is split into
+the part its different mix of frames explains (the held-out strata's errors at the unseen set's mix) and
+the part within its strata.  ``--more-held-out`` adds held-out frames to the comparison of twins alone.
 """
 
 from __future__ import annotations
@@ -175,9 +177,9 @@ def twin_status(record: dict) -> dict[str, str]:
     return out
 
 
-def rollout_ci(errors: list[float], rollouts: list[str], seed: int = 0) -> tuple[float, float] | None:
-    """The 95 % percentile bootstrap interval of the mean error over frames, the rollouts resampled (each
-    with all its frames); ``None`` with fewer than two rollouts."""
+def cluster_ci(errors: list[float], rollouts: list, seed: int = 0) -> tuple[float, float] | None:
+    """The 95 % percentile bootstrap interval of the mean error over frames, the clusters (``rollouts``: each
+    frame's rollout, or its seed) resampled, each with all its frames; ``None`` with fewer than two."""
     by: dict[str, list[float]] = {}
     for e, r in zip(errors, rollouts, strict=True):
         by.setdefault(r, []).append(e)
@@ -198,9 +200,11 @@ def summary(frames: list[dict]) -> dict:
     est = estimate(e)
     tail = [x for x in e if x > TAIL_PX]
     share = counts_estimate(len(tail), len(e))
-    rci = rollout_ci(e, [f["rollout"] for f in frames])
+    rci = cluster_ci(e, [f["rollout"] for f in frames])
+    sci = cluster_ci(e, [f["seed"] for f in frames])
     return {"n": est.n, "rollouts": len({f["rollout"] for f in frames}), "mean": est.mean, "sd": est.std,
             "median": est.median, "ci_frames": [est.low, est.high], "ci_rollouts": list(rci) if rci else None,
+            "seeds": len({f["seed"] for f in frames}), "ci_seeds": list(sci) if sci else None,
             "over_50px": len(tail), "over_50px_share": share.mean, "over_50px_ci": [share.low, share.high],
             "tail_adds_px": sum(tail) / len(e) if e else None,
             "mean_without_tail": float(np.mean([x for x in e if x <= TAIL_PX])) if len(tail) < len(e) else None}
@@ -309,7 +313,8 @@ def breakdown(held_dir: Path, unseen_dir: Path, models: Path, more: list[Path] =
     figs = {}
     for key, s in (("unseen", su), ("held_out", sh)):
         figs[key] = {"text": _pixels(s), "ci": _ci(s["ci_frames"]), "ci_rollouts": _ci(s["ci_rollouts"]),
-                     "n": str(s["n"]), "rollouts": str(s["rollouts"]),
+                     "ci_seeds": _ci(s["ci_seeds"]), "n": str(s["n"]), "rollouts": str(s["rollouts"]),
+                     "seeds": str(s["seeds"]),
                      "over_50px": f"{100 * s['over_50px_share']:.1f} % ({s['over_50px']}/{s['n']}) "
                                   f"{_ci(tuple(100 * x for x in s['over_50px_ci']))}",
                      "without_tail": f"{s['mean_without_tail']:.1f} px", "tail_adds": f"{s['tail_adds_px']:.1f} px",
@@ -333,8 +338,9 @@ def breakdown(held_dir: Path, unseen_dir: Path, models: Path, more: list[Path] =
                                            f"(within 0.01) on both robots after the toss", "per_pull": agree}
     extra = [f for d in more for f in load_frames(d, twins)]
     tw = twin_comparison(held + extra, unseen)
-    figs["twins"] = {"text": "; ".join(f"{k}: {_pixels(v)} {_ci(v['ci_rollouts'])} over rollouts, n {v['n']} "
-                                       f"({v['rollouts']} rollouts)" for k, v in tw.items() if k != "mann_whitney")
+    groups = [f"{k}: {_pixels(v)} {_ci(v['ci_seeds'])} over seeds, n {v['n']} ({v['rollouts']} rollouts, "
+              f"{v['seeds']} seeds)" for k, v in tw.items() if k != "mann_whitney"]
+    figs["twins"] = {"text": "; ".join(groups)
                      + "; Mann-Whitney " + ", ".join(f"{k} p = {p:.3g}" for k, p in tw["mann_whitney"].items()
                                                      if p is not None),
                      "detail": tw, "held_out_evaluations": [str(held_dir), *map(str, more)]}
@@ -371,7 +377,8 @@ def main(argv: list[str] | None = None) -> int:
     print(figs["table"]["text"])
     for k in ("unseen", "held_out", "gap", "mann_whitney", "factors", "twins", "twins_same_toss", "tail_frames"):
         f = figs.get(k, {"text": "—"})
-        print(f"{k}: {f['text']}" + (f" {f['ci']} (rollouts {f['ci_rollouts']}), n {f['n']}, over 50 px "
+        print(f"{k}: {f['text']}" + (f" {f['ci']} (rollouts {f['ci_rollouts']}, seeds {f['ci_seeds']}), n {f['n']}, "
+                                     f"{f['rollouts']} rollouts, {f['seeds']} seeds, over 50 px "
                                      f"{f['over_50px']}, without the tail {f['without_tail']}"
                                      if "ci" in f else ""))
     return 0

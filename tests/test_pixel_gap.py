@@ -69,14 +69,17 @@ def test_decompose_adds_up_with_a_stratum_one_set_lacks():
 
 
 def test_summary_tail_and_the_interval_over_rollouts():
-    frames = [_frame(e, rollout=f"r{i // 3}") for i, e in enumerate([5, 6, 7, 8, 9, 10, 200, 210, 220])]
+    # rollouts r0 and r1: the two robots' rollouts of seed 0; r2 seed 1
+    frames = [_frame(e, rollout=f"r{i // 3}", seed=i // 6) for i, e in enumerate([5, 6, 7, 8, 9, 10, 200, 210, 220])]
     s = pg.summary(frames)
     assert (s["n"], s["rollouts"], s["over_50px"]) == (9, 3, 3)
     assert s["tail_adds_px"] == pytest.approx(630 / 9) and s["mean_without_tail"] == pytest.approx(7.5)
     lo, hi = s["ci_rollouts"]
     # resampling whole rollouts: a resample of the bad rollout alone has mean 210, of the good ones 6 or 9
     assert lo < s["mean"] < hi and hi == pytest.approx(210.0) and lo == pytest.approx(6.0)
-    assert pg.rollout_ci([1.0, 2.0], ["r", "r"]) is None
+    # resampling whole seeds (both robots' rollouts of a seed together): the good seed alone has mean 7.5
+    assert s["seeds"] == 2 and s["ci_seeds"] == [pytest.approx(7.5), pytest.approx(210.0)]
+    assert pg.cluster_ci([1.0, 2.0], ["r", "r"]) is None
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
