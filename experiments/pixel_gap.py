@@ -349,6 +349,16 @@ def breakdown(held_dir: Path, unseen_dir: Path, models: Path, more: list[Path] =
     return figs
 
 
+def provenance(eval_dir: Path) -> dict:
+    """The commands that made the evaluation in ``eval_dir``: ``bedtask evaluate``'s and its dataset's (from
+    the dataset's ``meta.json``)."""
+    from bedtask.learning.dataset import read_meta
+
+    report = json.loads((eval_dir / "evaluation.json").read_text(encoding="utf-8"))
+    return {"evaluation": str(eval_dir), "evaluate": report.get("command", ""), "data": report["data"],
+            "collect": read_meta(report["data"]).get("command", "")}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="step", required=True)
@@ -372,8 +382,9 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(remake(args.models, args.out, args.below, command, args.start, args.untrained_twins)))
         return 0
     figs = breakdown(args.held_out, args.unseen, args.models, args.more_held_out)
-    write_figures(args.out, figs, {"made_by": f"`{command}`", "held_out": str(args.held_out),
-                                   "unseen": str(args.unseen)})
+    write_figures(args.out, figs, {"made_by": f"`{command}`",
+                                   "evaluations": [provenance(d) for d in (args.held_out, args.unseen,
+                                                                           *args.more_held_out)]})
     print(figs["table"]["text"])
     for k in ("unseen", "held_out", "gap", "mann_whitney", "factors", "twins", "twins_same_toss", "tail_frames"):
         f = figs.get(k, {"text": "—"})

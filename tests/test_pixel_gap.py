@@ -98,7 +98,11 @@ def test_load_frames_joins_the_evaluation_to_its_manifest(tmp_path):
     _write_csv(data / "manifest.csv", [man, dict(man, sample="hsr-00002_p02", pull="2")])
     _write_csv(ev / "per_image.csv", [{"sample": "hsr-00002_p01", "error_px": "12.5", "label_u": "323",
                                        "label_v": "244"}])
-    (ev / "evaluation.json").write_text(json.dumps({"data": str(data)}), encoding="utf-8")
+    (ev / "evaluation.json").write_text(json.dumps({"data": str(data), "command": "bedtask evaluate X"}),
+                                        encoding="utf-8")
+    (data / "meta.json").write_text(json.dumps({"command": "bedtask collect --seed 5000"}), encoding="utf-8")
+    assert pg.provenance(ev) == {"evaluation": str(ev), "evaluate": "bedtask evaluate X", "data": str(data),
+                                 "collect": "bedtask collect --seed 5000"}
     (f,) = pg.load_frames(ev, pg.twin_status(RECORD))
     assert f["error"] == 12.5 and f["pull"] == 1 and f["side"] == "top" and not f["visible"]
     assert f["label_error"] == 31.5 and f["coverage"] == 0.42 and f["centre_px"] == pytest.approx(5.0)
