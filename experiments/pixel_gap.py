@@ -6,11 +6,15 @@ Two steps, each reproducible from nothing but the repository::
     # 1. the frames
     bedtask collect --out data/pix-unseen --per-robot 120 --seed 5000 --workers 1      # seeds no dataset used
     python experiments/pixel_gap.py remake --models bedtask/models --out data/pix-held-out --below 200
+    python experiments/pixel_gap.py remake --models bedtask/models --out data/pix-held-out-twins --from 200 \\
+        --untrained-twins
     bedtask evaluate --data data/pix-unseen --models bedtask/models --out runs/pix/unseen --frames unseen
     bedtask evaluate --data data/pix-held-out --models bedtask/models --out runs/pix/held-out --no-ablations
+    bedtask evaluate --data data/pix-held-out-twins --models bedtask/models --out runs/pix/held-out-twins \\
+        --no-ablations
     # 2. the breakdown (a figures file as docs/reference/figures/ holds them)
     python experiments/pixel_gap.py breakdown --held-out runs/pix/held-out --unseen runs/pix/unseen \\
-        --models bedtask/models --out docs/reference/figures/pixel_gap.json
+        --more-held-out runs/pix/held-out-twins --models bedtask/models --out docs/reference/figures/pixel_gap.json
 
 ``remake`` runs the checkpoint's held-out rollouts (its ``split``'s ``test``; those of seed below ``--below``)
 again with ``bedtask collect``'s protocol and default settings (a rollout depends on its robot and seed
@@ -42,8 +46,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bedtask.reproduce import paper
 from bedtask.reproduce.figures import write_figures
-from bedtask.reproduce.stats import counts_estimate, estimate, mann_whitney
+from bedtask.reproduce.stats import counts_estimate, estimate, mann_whitney, verdict
 
 #: a frame's error counts as the tail beyond this many pixels (as ``bedtask evaluate``'s "over 50 px")
 TAIL_PX = 50.0
@@ -193,6 +198,38 @@ def cluster_ci(errors: list[float], rollouts: list, seed: int = 0) -> tuple[floa
     return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
+def _seed_means(frames: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """Per seed: the sum of the frames' errors and their count."""
+    by: dict[int, list[float]] = {}
+    for f in frames:
+        by.setdefault(f["seed"], []).append(f["error"])
+    return np.array([sum(v) for v in by.values()]), np.array([len(v) for v in by.values()])
+
+
+def gap_by_seed(held: list[dict], unseen: list[dict], seed: int = 0) -> dict:
+    """The gap ``mean(unseen) - mean(held)`` with its 95 % percentile bootstrap interval, each set's seeds
+    resampled (a seed with all its frames, both robots'); and the two-sided Mann-Whitney p of the seeds' mean
+    errors (one value per seed: the frames of a seed are not independent)."""
+    (sh, nh), (su, nu) = _seed_means(held), _seed_means(unseen)
+    rng = np.random.default_rng(seed)
+    ih = rng.integers(0, len(sh), size=(N_RESAMPLES, len(sh)))
+    iu = rng.integers(0, len(su), size=(N_RESAMPLES, len(su)))
+    d = su[iu].sum(1) / nu[iu].sum(1) - sh[ih].sum(1) / nh[ih].sum(1)
+    gap = su.sum() / nu.sum() - sh.sum() / nh.sum()
+    return {"gap": float(gap), "ci": [float(np.percentile(d, 2.5)), float(np.percentile(d, 97.5))],
+            "mann_whitney_seeds_p": mann_whitney(su / nu, sh / nh).p, "seeds": [len(sh), len(su)]}
+
+
+def tail_seeds(frames: list[dict]) -> dict:
+    """How the frames over 50 px gather in seeds: the seeds with any, of all, and the frames of the worst 5."""
+    per: dict[int, int] = {}
+    for f in frames:
+        per[f["seed"]] = per.get(f["seed"], 0) + (f["error"] > TAIL_PX)
+    counts = sorted(per.values(), reverse=True)
+    return {"seeds_with_tail": sum(c > 0 for c in counts), "seeds": len(counts), "tail_frames": sum(counts),
+            "worst_5_seeds_frames": sum(counts[:5])}
+
+
 def summary(frames: list[dict]) -> dict:
     """The error of ``frames``: n, rollouts, mean, sd, median, the intervals over frames and over rollouts;
     the tail (share over 50 px with its interval, what the tail adds to the mean, the mean without it)."""
@@ -318,11 +355,17 @@ def breakdown(held_dir: Path, unseen_dir: Path, models: Path, more: list[Path] =
                      "over_50px": f"{100 * s['over_50px_share']:.1f} % ({s['over_50px']}/{s['n']}) "
                                   f"{_ci(tuple(100 * x for x in s['over_50px_ci']))}",
                      "without_tail": f"{s['mean_without_tail']:.1f} px", "tail_adds": f"{s['tail_adds_px']:.1f} px",
+                     "paper": f"{paper.PIXEL_HELD_OUT.mean:.0f} px",
+                     "verdict": verdict(estimate([f["error"] for f in (unseen if key == "unseen" else held)]),
+                                        paper.PIXEL_HELD_OUT.mean, paper.PIXEL_HELD_OUT.std, unit=" px").text,
                      "summary": s}
         for robot in ("hsr", "fetch"):
             rs = summary([f for f in (unseen if key == "unseen" else held) if f["robot"] == robot])
             figs[f"{key}.{robot}"] = {"text": _pixels(rs), "ci": _ci(rs["ci_frames"]), "n": str(rs["n"])}
+    g = gap_by_seed(held, unseen)
     figs["gap"] = {"text": f"{su['mean'] - sh['mean']:+.1f} px (unseen − held-out means)",
+                   "ci_seeds": _ci(g["ci"]), "mann_whitney_seeds_p": g["mann_whitney_seeds_p"],
+                   "seeds": g["seeds"],
                    "without_tail": f"{su['mean_without_tail'] - sh['mean_without_tail']:+.1f} px",
                    "tail_adds": f"{su['tail_adds_px'] - sh['tail_adds_px']:+.1f} px"}
     figs["mann_whitney"] = {"text": f"p = {mw.p:.3g}", "p": mw.p, "u": mw.statistic, "n_unseen": mw.n_a,
@@ -344,6 +387,10 @@ def breakdown(held_dir: Path, unseen_dir: Path, models: Path, more: list[Path] =
                      + "; Mann-Whitney " + ", ".join(f"{k} p = {p:.3g}" for k, p in tw["mann_whitney"].items()
                                                      if p is not None),
                      "detail": tw, "held_out_evaluations": [str(held_dir), *map(str, more)]}
+    ts = {k: tail_seeds(v) for k, v in (("held_out", held), ("unseen", unseen))}
+    figs["tail_seeds"] = {"text": "; ".join(f"{k}: {t['tail_frames']} frames over 50 px in {t['seeds_with_tail']} of "
+                                            f"{t['seeds']} seeds ({t['worst_5_seeds_frames']} in the worst 5)"
+                                            for k, t in ts.items()), **ts}
     figs["tail_frames"] = {"text": f"{len(_tail_frames(held))} held-out, {len(_tail_frames(unseen))} unseen",
                            "held_out": _tail_frames(held), "unseen": _tail_frames(unseen)}
     return figs
@@ -386,8 +433,12 @@ def main(argv: list[str] | None = None) -> int:
                                    "evaluations": [provenance(d) for d in (args.held_out, args.unseen,
                                                                            *args.more_held_out)]})
     print(figs["table"]["text"])
-    for k in ("unseen", "held_out", "gap", "mann_whitney", "factors", "twins", "twins_same_toss", "tail_frames"):
+    for k in ("unseen", "held_out", "gap", "mann_whitney", "factors", "twins", "twins_same_toss", "tail_seeds",
+              "tail_frames"):
         f = figs.get(k, {"text": "—"})
+        if k == "gap":
+            print(f"gap over seeds: {f['ci_seeds']}, Mann-Whitney of the seeds' means p = "
+                  f"{f['mann_whitney_seeds_p']:.3g} ({f['seeds']} seeds)")
         print(f"{k}: {f['text']}" + (f" {f['ci']} (rollouts {f['ci_rollouts']}, seeds {f['ci_seeds']}), n {f['n']}, "
                                      f"{f['rollouts']} rollouts, {f['seeds']} seeds, over 50 px "
                                      f"{f['over_50px']}, without the tail {f['without_tail']}"

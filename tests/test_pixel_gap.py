@@ -138,3 +138,14 @@ def test_twin_comparison_groups_the_held_out_frames_by_their_twin():
     assert t["twin not trained on"]["mean"] == pytest.approx(70.0) and t["unseen"]["n"] == 2
     assert set(t["mann_whitney"]) == {"twin trained on vs twin not trained on", "twin trained on vs unseen",
                                       "twin not trained on vs unseen"}
+
+
+def test_gap_by_seed_and_the_tail_by_seed():
+    held = [_frame(e, seed=s) for s, e in [(0, 5), (0, 7), (1, 6), (2, 8)]]
+    unseen = [_frame(e, seed=s) for s, e in [(10, 5), (10, 200), (11, 6), (12, 90), (12, 80)]]
+    g = pg.gap_by_seed(held, unseen)
+    assert g["gap"] == pytest.approx(381 / 5 - 6.5) and g["seeds"] == [3, 3]
+    lo, hi = g["ci"]
+    assert lo < g["gap"] < hi and hi <= 200 - 5
+    assert 0 < g["mann_whitney_seeds_p"] <= 1
+    assert pg.tail_seeds(unseen) == {"seeds_with_tail": 2, "seeds": 3, "tail_frames": 3, "worst_5_seeds_frames": 3}
