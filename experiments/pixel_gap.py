@@ -220,6 +220,24 @@ def gap_by_seed(held: list[dict], unseen: list[dict], seed: int = 0) -> dict:
             "mann_whitney_seeds_p": mann_whitney(su / nu, sh / nh).p, "seeds": [len(sh), len(su)]}
 
 
+def robots_agree(frames: list[dict]) -> dict:
+    """How alike the two robots' errors on one seed are: over the seeds both robots have frames of, the
+    Spearman correlation of their per-seed mean errors, and the seeds where both or one robot has a frame
+    over 50 px."""
+    from scipy import stats
+
+    per: dict[int, dict[str, list[float]]] = {}
+    for f in frames:
+        per.setdefault(f["seed"], {}).setdefault(f["robot"], []).append(f["error"])
+    both = [v for v in per.values() if len(v) == 2]
+    if len(both) < 3:
+        return {"seeds": len(both), "spearman": None}
+    h, g = (np.array([np.mean(v[r]) for v in both]) for r in ("hsr", "fetch"))
+    tails = [(max(v["hsr"]) > TAIL_PX, max(v["fetch"]) > TAIL_PX) for v in both]
+    return {"seeds": len(both), "spearman": float(stats.spearmanr(h, g).statistic),
+            "both_tail": sum(a and b for a, b in tails), "one_tail": sum(a != b for a, b in tails)}
+
+
 def tail_seeds(frames: list[dict]) -> dict:
     """How the frames over 50 px gather in seeds: the seeds with any, of all, and the frames of the worst 5."""
     per: dict[int, int] = {}
@@ -391,6 +409,11 @@ def breakdown(held_dir: Path, unseen_dir: Path, models: Path, more: list[Path] =
     figs["tail_seeds"] = {"text": "; ".join(f"{k}: {t['tail_frames']} frames over 50 px in {t['seeds_with_tail']} of "
                                             f"{t['seeds']} seeds ({t['worst_5_seeds_frames']} in the worst 5)"
                                             for k, t in ts.items()), **ts}
+    ra = robots_agree(unseen)
+    if ra["spearman"] is not None:
+        figs["robots_agree"] = {"text": f"Spearman {ra['spearman']:.2f} between the robots' per-seed mean errors on "
+                                        f"{ra['seeds']} unseen seeds; a frame over 50 px on both robots on "
+                                        f"{ra['both_tail']} seeds, on one on {ra['one_tail']}", **ra}
     figs["tail_frames"] = {"text": f"{len(_tail_frames(held))} held-out, {len(_tail_frames(unseen))} unseen",
                            "held_out": _tail_frames(held), "unseen": _tail_frames(unseen)}
     return figs
@@ -433,8 +456,8 @@ def main(argv: list[str] | None = None) -> int:
                                    "evaluations": [provenance(d) for d in (args.held_out, args.unseen,
                                                                            *args.more_held_out)]})
     print(figs["table"]["text"])
-    for k in ("unseen", "held_out", "gap", "mann_whitney", "factors", "twins", "twins_same_toss", "tail_seeds",
-              "tail_frames"):
+    for k in ("unseen", "held_out", "gap", "mann_whitney", "factors", "twins", "twins_same_toss", "robots_agree",
+              "tail_seeds", "tail_frames"):
         f = figs.get(k, {"text": "—"})
         if k == "gap":
             print(f"gap over seeds: {f['ci_seeds']}, Mann-Whitney of the seeds' means p = "

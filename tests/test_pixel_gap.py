@@ -149,3 +149,10 @@ def test_gap_by_seed_and_the_tail_by_seed():
     assert lo < g["gap"] < hi and hi <= 200 - 5
     assert 0 < g["mann_whitney_seeds_p"] <= 1
     assert pg.tail_seeds(unseen) == {"seeds_with_tail": 2, "seeds": 3, "tail_frames": 3, "worst_5_seeds_frames": 3}
+
+
+def test_robots_agree_on_a_seed():
+    fr = [_frame(e, robot=r, seed=s) for s, r, e in [(0, "hsr", 5), (0, "fetch", 6), (1, "hsr", 300), (1, "fetch", 250),
+                                                     (2, "hsr", 60), (2, "fetch", 10), (3, "hsr", 20)]]
+    a = pg.robots_agree(fr)
+    assert a["seeds"] == 3 and a["spearman"] == pytest.approx(1.0) and (a["both_tail"], a["one_tail"]) == (1, 1)
