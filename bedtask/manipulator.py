@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import abc
 import time
-from collections.abc import Callable, Generator
+from collections.abc import Callable, Generator, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -187,13 +189,56 @@ SEEDED_RESET = "seeded_reset"
 #: The driver has an operator beside the robot: :meth:`Manipulator.wait_for_operator` asks them to do something
 #: and returns once they confirm it (``bedtask collect --driver``: the operator's short pulls).
 OPERATOR = "operator"
+#: The driver can try grasp-pulls from its current state on copies of it, leaving that state as it was (a
+#: simulation): it implements :class:`TrialPulls` (the ``lookahead`` strategy's trials).
+TRIAL_PULLS = "trial_pulls"
 #: Every capability a driver may declare, with what it means.
 CAPABILITIES = {
     SIMULATED_TRUTH: "observations carry simulator truth",
     BLANKET_PRESETS: "takes a blanket= preset",
     SEEDED_RESET: "the same seed gives the same initial state",
     OPERATOR: "wait_for_operator(prompt) asks the operator and waits for the confirmation",
+    TRIAL_PULLS: "trial_grasp_pulls(pulls) tries grasp-pulls on copies of the current state",
 }
+
+
+@dataclass(frozen=True)
+class TrialOutcome:
+    """What one trial grasp-pull of :meth:`TrialPulls.trial_grasp_pulls` left behind, on its copy of the state.
+
+    ``outcome`` is ``"ok"`` or the :class:`~bedtask.errors.DriverError` reason the real grasp-pull would end
+    with (``grasp_missed``, ``grasp_slipped``, ``unreachable``, ``invalid_target``, ...); ``coverage`` is the
+    ground-truth coverage afterwards, ``{"total", "bottom", "top"}`` (0-1; the state before, for a pull
+    refused before anything moved); ``detail`` is the error's message.
+    """
+
+    outcome: str
+    coverage: dict[str, float] = field(default_factory=dict)
+    detail: str = ""
+
+    @property
+    def ok(self) -> bool:
+        """True when the trial grasp-pull succeeded."""
+        return self.outcome == "ok"
+
+
+@runtime_checkable
+class TrialPulls(Protocol):
+    """What a driver that declares :data:`TRIAL_PULLS` implements: trial grasp-pulls from the current state.
+
+    Each trial starts from a copy of the driver's current state (the cloth, the simulated time) and does what
+    :meth:`Manipulator.start_grasp_pull` would do with the same ``(grasp point, target)``; the real state,
+    its random streams, robot time and counters are left exactly as they were, so the robot then acts on the
+    real state.  ``workers`` > 0 runs the trials on that many Ray workers (``0``: one after another in this
+    process; the outcomes are the same).  ``dice`` is ``"off"`` (the grasp model's chance misses and slips
+    never happen in a trial: only the physics decides) or ``"real"`` (each trial draws the dice the real
+    grasp-pull will draw next, so a trial foretells the real outcome exactly).
+    """
+
+    def trial_grasp_pulls(self, pulls: Sequence[tuple[np.ndarray, np.ndarray]], workers: int = 0,
+                          dice: str = "off") -> list[TrialOutcome]:
+        """One :class:`TrialOutcome` per ``(grasp point, target)`` of ``pulls``, in their order."""
+        ...
 
 
 class Manipulator(abc.ABC):

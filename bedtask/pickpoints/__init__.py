@@ -9,6 +9,7 @@ analytic   the highest reachable blanket point, from depth (paper's baseline)
 harris     the Harris corner on the bed nearest the image's bottom right
 human      a person's click on the depth image in a web page (asynchronous)
 learned    the paper's grasp network: a pick point found in the depth image
+lookahead  the best of k candidates, each grasp-pull tried on a copy of the simulation (sim only)
 =========  ===================================================================
 
 Each strategy is one module with one :class:`PickPointStrategy` subclass,
@@ -46,6 +47,7 @@ STRATEGIES.register("analytic", "bedtask.pickpoints.analytic:AnalyticStrategy")
 STRATEGIES.register("harris", "bedtask.pickpoints.harris:HarrisStrategy")
 STRATEGIES.register("human", "bedtask.pickpoints.human:HumanStrategy")
 STRATEGIES.register("learned", "bedtask.pickpoints.learned:LearnedStrategy")
+STRATEGIES.register("lookahead", "bedtask.pickpoints.lookahead:LookaheadStrategy")
 
 
 def make_strategy(name: str, params: dict[str, Any] | None = None, bed: BedGeometry | None = None,

@@ -11,19 +11,29 @@ paper notes for its real robots.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from bedtask.errors import DriverFault
+from bedtask.errors import DriverError, DriverFault
 from bedtask.geometry import project
-from bedtask.manipulator import BLANKET_PRESETS, SEEDED_RESET, SIMULATED_TRUTH, ActionHandle, Manipulator
+from bedtask.manipulator import (
+    BLANKET_PRESETS,
+    SEEDED_RESET,
+    SIMULATED_TRUTH,
+    TRIAL_PULLS,
+    ActionHandle,
+    Manipulator,
+    TrialOutcome,
+)
 from bedtask.types import BedGeometry, GraspResult, Observation, Pose, Side
 
 from .blankets import BlanketPreset
 from .sensor import DepthSensorModel
+from .trials import DICE, Trial, WorldRecipe, run_trials
 from .world import BedWorld, GraspModel, PhysicsConfig, head_camera_pose
 
 
@@ -84,7 +94,7 @@ class SimRobot(Manipulator):
         how many ``poll()`` calls a move to a side takes (robot time passes regardless).
     """
 
-    capabilities = frozenset({SIMULATED_TRUTH, BLANKET_PRESETS, SEEDED_RESET})
+    capabilities = frozenset({SIMULATED_TRUTH, BLANKET_PRESETS, SEEDED_RESET, TRIAL_PULLS})
     parallel_rollouts = True  # each instance is a world of its own
     default_workers = "cores"
 
@@ -109,6 +119,7 @@ class SimRobot(Manipulator):
         self._seed = seed
         self.toss_count = 0
         self.last_trace = None
+        self._trial_engine = None
 
     #: a cloth point counts as visible when the rendered surface at its pixel lies at most the cloth's half
     #: thickness seen along the ray (r / cos of the ray's angle from vertical) plus this margin (m) in
@@ -261,9 +272,8 @@ class SimRobot(Manipulator):
         ws = self.workspace()
         p = ws.check(grasp_point, "grasp point")
         t = ws.check(target, "pull target")
-        duration = self.spec.grasp_time.sample(self._rng)
+        duration, pull_rng = self._pull_dice(self._rng)
         start_time, wall0 = self._robot_time, time.perf_counter()
-        pull_rng = np.random.default_rng(self._rng.integers(2**63))
 
         def steps():
             # approach: the arm moves over the point (robot time only; the gripper does not touch the cloth)
@@ -292,8 +302,54 @@ class SimRobot(Manipulator):
 
         return ActionHandle("grasp_pull", steps(), on_cancel=self.release)
 
+    def _pull_dice(self, rng: np.random.Generator) -> tuple[float, np.random.Generator]:
+        """What a grasp-pull draws from ``rng``: its robot duration and the generator of its pull's dice."""
+        duration = self.spec.grasp_time.sample(rng)
+        return duration, np.random.default_rng(rng.integers(2**63))
+
     def release(self) -> None:
         self.world.abort_grasp()
+
+    # -- trials (bedtask.manipulator.TrialPulls) ----------------------------------------------------------
+    def trial_grasp_pulls(self, pulls, workers: int = 0, dice: str = "off") -> list[TrialOutcome]:
+        """Each ``(grasp point, target)`` of ``pulls`` tried from the current state on a copy of the world
+        (:mod:`bedtask_drivers.sim.trials`); the real world, the random streams, robot time and the counters
+        are only read.  See :class:`bedtask.manipulator.TrialPulls` for ``workers`` and ``dice``."""
+        if dice not in DICE:
+            raise ValueError(f"dice must be one of {', '.join(DICE)}, got {dice!r}")
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
+            raise ValueError(f"workers must be an integer >= 0, got {workers!r}")
+        ws = self.workspace()
+        before = {k: float(v) for k, v in self.world.coverages().items()}
+        checked: list[tuple[np.ndarray, np.ndarray] | TrialOutcome] = []
+        for grasp, target in pulls:
+            try:
+                checked.append((ws.check(grasp, "grasp point"), ws.check(target, "pull target")))
+            except DriverError as exc:  # refused before anything moves, as start_grasp_pull refuses it
+                checked.append(TrialOutcome(exc.reason, before, str(exc)))
+        # the dice the real grasp-pull will draw next, from a copy of the robot's stream (not advanced)
+        rng = self._pull_dice(copy.deepcopy(self._rng))[1] if dice == "real" else np.random.default_rng(0)
+        trial = Trial(WorldRecipe.of(self.world, dice), self.world.get_state(), rng)
+        todo = [c for c in checked if not isinstance(c, TrialOutcome)]
+        done = iter(run_trials(trial, todo, self._engine(workers)) if todo else [])
+        return [c if isinstance(c, TrialOutcome) else next(done) for c in checked]
+
+    def _engine(self, workers: int):
+        """The Ray engine of ``workers`` trial workers (``None`` for 0: in process), kept for the next trials."""
+        if workers == 0:
+            return None
+        from bedtask.run.parallel import Engine
+
+        if self._trial_engine is None or self._trial_engine.workers != workers:
+            self.close_trials()
+            self._trial_engine = Engine(workers=workers)
+        return self._trial_engine
+
+    def close_trials(self) -> None:
+        """Stop the trials' Ray engine, if one was started (a Ray this process did not start is left alone)."""
+        if self._trial_engine is not None:
+            self._trial_engine.close()
+            self._trial_engine = None
 
     # -- sensing ----------------------------------------------------------
     def _sensor_rng(self) -> np.random.Generator:
@@ -326,6 +382,7 @@ class SimRobot(Manipulator):
                            timestamp=self._robot_time, info={"camera": "top", "sim_time": self.world.time})
 
     def close(self) -> None:
+        self.close_trials()
         self.world.close()
 
 
