@@ -115,7 +115,7 @@ class LookaheadStrategy(PickPointStrategy):
                      lo=1),
         "candidates": Param("list", list(DEFAULT_CANDIDATES), "strategies whose answers are the first candidates, "
                             "in order (ties go to the earlier)",
-                            check=described(candidates_problem, "strategy names (not lookahead, human)")),
+                            check=described(candidates_problem, "of strategy names, not lookahead or human")),
         "seed": integer(0, "mixed with the rollout's seed for the random samples"),
         "tie": number(0.005, "near-side coverages within this of the best tie: the earliest candidate wins",
                       lo=0.0, hi=1.0),
