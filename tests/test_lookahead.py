@@ -4,6 +4,7 @@ state exactly as it was, keeps the best candidate, and the robot then acts on th
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -175,13 +176,21 @@ def test_a_driver_that_cannot_try_pulls_is_refused_at_setup():
 
 def test_the_pull_target_is_the_one_grasp_pull_makes(scene):
     from bedtask.behaviours import GraspPull
+    from bedtask_drivers.sim.scene import SHEET_RGB
 
     robot, obs, _, _, _ = scene
     node = GraspPull()
     node.driver = robot
-    for grasp in (np.array([0.3, -0.3, 0.6]), np.array([-0.4, -0.1, 0.6]), np.array([0.0, -0.4, 0.62])):
-        want, _, _ = node.choose_target(obs, Side.BOTTOM, grasp)
-        assert np.array_equal(pull_target(obs, Side.BOTTOM, grasp, robot.bed), want)
+    sheet = np.empty_like(obs.rgb)
+    sheet[:] = np.asarray(SHEET_RGB, np.uint8)
+    views = {"tossed": obs, "all sheet": replace(obs, rgb=sheet), "no sheet": replace(obs, rgb=0 * obs.rgb)}
+    corners = set()
+    for view in views.values():
+        for grasp in (np.array([0.3, -0.3, 0.6]), np.array([-0.4, -0.1, 0.6]), np.array([0.0, -0.4, 0.62])):
+            want, corner, _ = node.choose_target(view, Side.BOTTOM, grasp)
+            corners.add(corner)
+            assert np.array_equal(pull_target(view, Side.BOTTOM, grasp, robot.bed), want)
+    assert corners == {"head", "foot"}
 
 
 @pytest.mark.slow
