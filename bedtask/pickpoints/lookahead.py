@@ -33,8 +33,6 @@ from ..types import BedGeometry, Observation, Side
 from .base import PickPointResult, PickPointStrategy
 from .params import check_choice, check_int, check_number, choice, integer, number
 
-#: The strategies whose answers are the first candidates by default (``analytic``: the highest reachable point).
-DEFAULT_CANDIDATES = ("oracle", "analytic")
 #: Strategies that cannot be candidates: the lookahead itself, and a person's clicks (asynchronous).
 NOT_CANDIDATES = ("lookahead", "human")
 
@@ -113,7 +111,7 @@ class LookaheadStrategy(PickPointStrategy):
     PARAMS = {
         "k": integer(6, "candidate pick points per attempt: the strategies' answers, then random blanket pixels",
                      lo=1),
-        "candidates": Param("list", list(DEFAULT_CANDIDATES), "strategies whose answers are the first candidates, "
+        "candidates": Param("list", ["oracle", "analytic"], "strategies whose answers are the first candidates, "
                             "in order (ties go to the earlier)",
                             check=described(candidates_problem, "of strategy names, not lookahead or human")),
         "seed": integer(0, "mixed with the rollout's seed for the random samples"),
@@ -124,11 +122,11 @@ class LookaheadStrategy(PickPointStrategy):
         "workers": integer(0, "Ray workers the trials run on; 0: one after another in this process"),
     }
 
-    def __init__(self, k: int = 6, candidates: list[str] | tuple[str, ...] = DEFAULT_CANDIDATES, seed: int = 0,
+    def __init__(self, k: int = 6, candidates: list[str] = ["oracle", "analytic"], seed: int = 0,  # noqa: B006 - copied
                  tie: float = 0.005, dice: str = "off", workers: int = 0) -> None:
         super().__init__()
         self.k = check_int("lookahead", "k", k, 1)
-        problem = candidates_problem(list(candidates) if isinstance(candidates, tuple) else candidates)
+        problem = candidates_problem(candidates)
         if problem:
             raise ValueError(f"lookahead: candidates {problem}")
         self.candidates = list(candidates)
