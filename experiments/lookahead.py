@@ -114,6 +114,17 @@ def rank_test(a: list[float], b: list[float]) -> dict | None:
     return {"U": float(res.statistic), "p": float(res.pvalue)}
 
 
+def chosen_sources(recs: list[dict]) -> dict[str, int]:
+    """How often the lookahead took each source's candidate (oracle, analytic, sample), over its attempts."""
+    out: dict[str, int] = {}
+    for rec in recs:
+        for a in rec["attempts"]:
+            source = (a.get("strategy_info") or {}).get("source")
+            if source:
+                out[source] = out.get(source, 0) + 1
+    return out
+
+
 def analyse(root: Path, k: int) -> dict:
     figures: dict = {}
     for robot in ROBOTS:
@@ -130,6 +141,7 @@ def analyse(root: Path, k: int) -> dict:
                       "grasps": statistics.fmean(grasps) if grasps else None, "grasps_ci": interval(grasps),
                       "wall_s_per_rollout": statistics.fmean(walls) if walls else None,
                       "values": {"coverage_end": cov, "grasps": grasps}}
+        fig["lookahead"]["chosen_source"] = chosen_sources([cells["lookahead"][x] for x in seeds])
         for other in ("oracle", "analytic"):
             fig[f"lookahead_vs_{other}"] = {
                 "coverage_mann_whitney": rank_test(fig["lookahead"]["values"]["coverage_end"],
