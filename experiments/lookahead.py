@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
@@ -200,8 +199,10 @@ def main(argv: list[str] | None = None) -> int:
     if not args.analyse_only:
         measure(args.root, task, args.seed, args.rollouts, args.chunk, args.stop_at)
     result = analyse(args.root, args.k)
-    result["meta"]["made_by"] = ("nice -n 19 python experiments/lookahead.py " + " ".join(sys.argv[1:] if argv is None
-                                                                                         else argv))
+    result["meta"]["made_by"] = (f"nice -n 19 python experiments/lookahead.py {args.root} --rollouts {args.rollouts} "
+                                 f"--seed {args.seed} --k {args.k} --chunk {args.chunk}"
+                                 + (" --stop-at T (no round started after T)" if args.stop_at else "")
+                                 + "; each robot's n: the seeds all three strategies finished")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
     print(table(result), end="")
