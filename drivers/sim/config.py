@@ -4,6 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from bedtask.errors import ConfigError
+
+#: how the blanket's head end may be held (:attr:`PhysicsConfig.head_pin`)
+HEAD_PINS = ("row", "corners")
+
 
 @dataclass(frozen=True)
 class PhysicsConfig:
@@ -38,6 +43,13 @@ class PhysicsConfig:
     #: the fixed top-down coverage camera: height above the bed top (m) and vertical field of view (deg)
     top_camera_height: float = 2.6
     top_camera_fovy: float = 19.0
+    #: how the blanket's head end is held: ``row`` pins its whole head row just behind the bed's head edge (as
+    #: if tucked under the mattress), ``corners`` only the row's two end vertices (two tucked corners)
+    head_pin: str = "row"
+
+    def __post_init__(self) -> None:
+        if self.head_pin not in HEAD_PINS:
+            raise ConfigError(f"physics head_pin must be one of {', '.join(HEAD_PINS)}, got {self.head_pin!r}")
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from bedtask.manipulator import BLANKET_PRESETS, SEEDED_RESET, SIMULATED_TRUTH, 
 from bedtask.types import BedGeometry, GraspResult, Observation, Pose, Side
 
 from .blankets import BlanketPreset
+from .overrides import coerce, robot_spec
 from .sensor import DepthSensorModel
 from .world import BedWorld, GraspModel, PhysicsConfig, head_camera_pose
 
@@ -334,8 +335,9 @@ class SimHSR(SimRobot):
 
     reach_beyond_centre = HSR.reach_beyond_centre  # known before one is built (the dataset's labeller)
 
-    def __init__(self, **kwargs) -> None:
-        super().__init__(HSR, **kwargs)
+    def __init__(self, robot: dict | None = None, **kwargs) -> None:
+        # robot: RobotSpec field changes; physics/grasp/sensor/material may be mappings (bedtask_drivers.sim.overrides)
+        super().__init__(robot_spec(HSR, robot), **coerce(kwargs))
 
 
 class SimFetch(SimRobot):
@@ -343,5 +345,6 @@ class SimFetch(SimRobot):
 
     reach_beyond_centre = FETCH.reach_beyond_centre
 
-    def __init__(self, **kwargs) -> None:
-        super().__init__(FETCH, **kwargs)
+    def __init__(self, robot: dict | None = None, **kwargs) -> None:
+        # robot: RobotSpec field changes; physics/grasp/sensor/material may be mappings (bedtask_drivers.sim.overrides)
+        super().__init__(robot_spec(FETCH, robot), **coerce(kwargs))

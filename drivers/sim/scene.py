@@ -127,6 +127,14 @@ _GRIPPER_XML = """    <body name="gripper" mocap="true" pos="0 -3 1.5">
 """
 
 
+def _pin_xml(ny: int, physics: PhysicsConfig) -> str:
+    """The blanket's pinned head end (:attr:`~bedtask_drivers.sim.config.PhysicsConfig.head_pin`): its whole head row,
+    or its two head corners only."""
+    if physics.head_pin == "corners":
+        return f'<pin id="0 {ny - 1}"/>'
+    return f'<pin gridrange="0 0 0 {ny - 1}"/>'
+
+
 def _cloth_xml(blanket: BlanketPreset, bed: BedGeometry, physics: PhysicsConfig) -> str:
     """The blanket: a flex grid lying flat on the bed, its head row pinned (tucked) just behind the head edge."""
     b = blanket
@@ -139,7 +147,7 @@ def _cloth_xml(blanket: BlanketPreset, bed: BedGeometry, physics: PhysicsConfig)
       <contact selfcollide="auto" condim="3" solref="0.01 1" friction="{b.friction}"/>
       <elasticity young="{b.young}" poisson="{b.poisson}" thickness="{b.thickness}" elastic2d="both"
                   damping="{b.damping}"/>
-      <pin gridrange="0 0 0 {ny - 1}"/>
+      {_pin_xml(ny, physics)}
     </flexcomp>
 """
 
