@@ -46,9 +46,9 @@ if [ ! -x .venv/bin/python ]; then
   echo "[setup] creating .venv with $($PY --version)"
   "$PY" -m venv .venv
 fi
-# everything: the simulation, the networks, Ray, the statistics and bag reading ([sim], [learning], [dist], [stats], [bags]);
-# --ros adds the robots' kinematics ([ros]), --test the test tools ([test])
-extras="sim,learning,dist,stats,bags"
+# everything: the simulation, the networks, Ray, the statistics, bag reading and the calibration ([sim], [learning],
+# [dist], [stats], [bags], [research]); --ros adds the robots' kinematics ([ros]), --test the test tools ([test])
+extras="sim,learning,dist,stats,bags,research"
 [ "$WITH_ROS" = 1 ] && extras+=",ros"
 [ "$WITH_TEST" = 1 ] && extras+=",test"
 extras="[$extras]"

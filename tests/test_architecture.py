@@ -35,7 +35,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("the testing kit and the learning pipelines that drive runs or write datasets",
      ("bedtask.testing", "bedtask.learning.collect", "bedtask.learning.robot_collect", "bedtask.learning.evaluate",
       "bedtask.learning.bags")),
-    ("commands and the facade", ("bedtask.cli", "bedtask.reproduce", "=bedtask")),
+    ("commands and the facade", ("bedtask.cli", "bedtask.reproduce", "bedtask.calibrate", "=bedtask")),
     ("drivers", ("bedtask_drivers.stub", "bedtask_drivers.sim", "=bedtask_drivers")),
     ("ROS drivers", ("bedtask_drivers.ros",)),
 ]

@@ -17,6 +17,10 @@
     bedtask import-bag BAG... --out DATASET --robot hsr|fetch --bed-pose X Y YAW [--fixed-frame F] [--rgb-topic T] ...
     bedtask train [--data DIR] [--out DIR] [--kinds grasp,success] [--folds K] [--lrs ...] [--regs ...] ...
     bedtask evaluate [--data DIR] [--models DIR] [--out DIR] [--no-ablations] [--frames held-out|unseen]
+    bedtask causes [--factor NAME[=L1,L2]]... [--robots hsr,fetch] [--methods oracle,analytic,learned] [--rollouts N]
+                   [--seed S] [--blanket NAME] [--check net|image] [--tree FILE] [--out DIR] [--workers N] ...
+    bedtask calibrate --param NAME[=LOW:HIGH|=A,B]... [--trials N] [--sampler-seed S] [--held-out LIST]
+                      [--rgb-model FILE] [--methods ...] [--rollouts N] [--seed S] [--out DIR] [--workers N] ...
 
 Exit status: 0 on success, 2 for a user error (bad file, option or name; one
 line on stderr, never a traceback), 1 when the robot faulted (``run``: the faulted
@@ -29,13 +33,14 @@ from __future__ import annotations
 
 import sys
 
+from ..calibrate import cli as studies
 from ..errors import BedtaskError, ConfigError, DriverError
 from . import learning, tasks
 from .messages import fail
 from .parser import build_parser, plugin_commands
 
 #: Every command of bedtask's own, by name (plug-ins add theirs: :func:`plugin_commands`).
-COMMANDS = {**tasks.COMMANDS, **learning.COMMANDS}
+COMMANDS = {**tasks.COMMANDS, **learning.COMMANDS, **studies.COMMANDS}
 
 
 def main(argv: list[str] | None = None) -> int:

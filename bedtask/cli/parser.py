@@ -43,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     _train_arguments(sub)
     _finetune_arguments(sub)
     _evaluate_arguments(sub)
+    _study_arguments(sub)
     for name, command in plugin_commands().items():
         command.add_arguments(sub.add_parser(name, help=command.HELP, description=command.DESCRIPTION))
     return p
@@ -321,6 +322,15 @@ def _evaluate_arguments(sub) -> None:
                    help="Adam steps of each fit of the data-size ablation (default: the checkpoint's own training "
                         "steps)")
     e.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+
+
+def _study_arguments(sub) -> None:
+    """The arguments of ``bedtask causes`` and ``bedtask calibrate`` (:mod:`bedtask.calibrate.cli`)."""
+    from ..calibrate import cli
+
+    cli.add_causes_arguments(sub.add_parser("causes", help=cli.CAUSES_HELP, description=cli.CAUSES_DESCRIPTION))
+    cli.add_calibrate_arguments(sub.add_parser("calibrate", help=cli.CALIBRATE_HELP,
+                                               description=cli.CALIBRATE_DESCRIPTION))
 
 
 def plugin_commands() -> dict:

@@ -1,0 +1,121 @@
+"""One calibration into a folder: the Optuna study (kept in ``OUT/study.db``), the defaults and the best values
+measured on the fitted and the held-out figures, the decision, and the report (``calibration.md``, ``.json``)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from ..errors import ConfigError
+from ..fileio import write_atomic
+from .arms import Runner
+from .factors import Factor
+from .fit import Target, decide, distance, measure, optimise
+
+STUDY_NAME = "calibrate"
+
+
+class Calibration:
+    """Fit ``params`` (factors with their ranges or levels) on ``fitted`` targets over seeds ``seed .. seed +
+    rollouts - 1`` with ``trials`` trials of a TPE sampler seeded with ``sampler_seed``; judge on ``held_out``."""
+
+    def __init__(self, out: Path, params: list[tuple[Factor, tuple]], fitted: list[Target], held_out: list[Target],
+                 runner: Runner, seed: int, rollouts: int, trials: int, sampler_seed: int = 0,
+                 command: str = "", say: Callable[[str], None] = lambda _: None) -> None:
+        self.out, self.params, self.fitted, self.held_out = Path(out), params, fitted, held_out
+        self.runner, self.seed, self.rollouts, self.trials = runner, seed, rollouts, trials
+        self.sampler_seed, self.command, self.say = sampler_seed, command, say
+
+    def config(self) -> dict:
+        """What a resumed calibration must match."""
+        return {"params": {f.path: [f.low, f.high, f.log, list(lv)] for f, lv in self.params},
+                "fitted": [t.name for t in self.fitted], "seed": self.seed, "rollouts": self.rollouts,
+                "sampler_seed": self.sampler_seed}
+
+    def study(self):
+        """The Optuna study in ``OUT/study.db``, new or resumed (refused if made with another configuration)."""
+        import optuna
+
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        self.out.mkdir(parents=True, exist_ok=True)
+        storage = f"sqlite:///{(self.out / 'study.db').resolve()}"
+        study = optuna.create_study(storage=storage, study_name=STUDY_NAME, load_if_exists=True, direction="minimize",
+                                    sampler=optuna.samplers.TPESampler(seed=self.sampler_seed))
+        old = study.user_attrs.get("config")
+        if old is None:
+            study.set_user_attr("config", json.loads(json.dumps(self.config())))
+        elif old != json.loads(json.dumps(self.config())):
+            diff = next(k for k in self.config() if old.get(k) != json.loads(json.dumps(self.config()))[k])
+            raise ConfigError(f"{self.out} holds a calibration made with another {diff} ({json.dumps(old.get(diff))}): "
+                              "rerun it with its options, or give another --out")
+        return study
+
+    def run(self) -> dict:
+        """Fit, measure before and after, decide, and write the report; the report's JSON."""
+        study = self.study()
+
+        def objective(values: dict) -> float | None:
+            return distance(self.fitted, measure(self.fitted, self.runner, values, self.seed, self.rollouts))
+
+        optimise(study, self.params, objective, self.trials, self.say)
+        best = study.best_trial
+        values = {f.path: best.params[f.name] for f, _ in self.params}
+        rows = {}
+        for when, vals in (("before", {}), ("after", values)):
+            self.say(f"measuring the {'defaults' if when == 'before' else 'best values'} on every figure")
+            rows[when] = {"fitted": measure(self.fitted, self.runner, vals, self.seed, self.rollouts),
+                          "held_out": measure(self.held_out, self.runner, vals, self.seed, self.rollouts)}
+        d = {w: {k: distance(self.fitted if k == "fitted" else self.held_out, rows[w][k]) for k in rows[w]}
+             for w in rows}
+        decision = decide((d["before"]["fitted"], d["after"]["fitted"]), (d["before"]["held_out"],
+                                                                          d["after"]["held_out"]))
+        report = {"command": self.command, **self.config(), "trials": len(study.trials),
+                  "best_trial": best.number, "best_values": values, "distance": d,
+                  "figures": {k: [self._row(t, rows) for t in ts] for k, ts in (("fitted", self.fitted),
+                                                                                  ("held_out", self.held_out))},
+                  "recommend": decision.recommend, "decision": decision.text}
+        write_atomic(self.out / "calibration.json", json.dumps(report, indent=2) + "\n")
+        write_atomic(self.out / "calibration.md", markdown(report))
+        return report
+
+    @staticmethod
+    def _row(t: Target, rows: dict) -> dict:
+        group = "fitted" if t.name in rows["before"]["fitted"] else "held_out"
+        before, after = rows["before"][group][t.name], rows["after"][group][t.name]
+        closer = None if before is None or after is None else abs(after - t.paper) < abs(before - t.paper)
+        return {"figure": t.name, "paper": t.paper, "scale": t.scale, "where": t.where, "before": before,
+                "after": after, "closer": closer}
+
+
+def _fmt(figure: str, v: Any) -> str:
+    if v is None:
+        return "not measured"
+    return f"{100 * v:.1f} %" if "coverage" in figure or " on " in figure else f"{v:.2f}"
+
+
+def markdown(report: dict) -> str:
+    """The calibration report: the command, what was fitted, the figures before and after, the decision."""
+    d = report["distance"]
+    lines = ["# Calibration of the simulation to the paper's HSR white-blanket main result", "",
+             f"Command: `{report['command']}`", "",
+             f"Fitted: {', '.join(f'`{p}`' for p in report['params'])}; {report['trials']} trials (TPE sampler, seed "
+             f"{report['sampler_seed']}), each on seeds {report['seed']}..{report['seed'] + report['rollouts'] - 1}. "
+             f"Best trial {report['best_trial']}: "
+             + ", ".join(f"`{k}` = {v:.4g}" if isinstance(v, float) else f"`{k}` = {v}"
+                         for k, v in report["best_values"].items()) + ".", "",
+             "Distance: the root mean square of (ours − paper) / scale over a group's figures; the scale is the "
+             "paper's standard deviation for a coverage (or a time) and 1 grasp for grasps per rollout.", ""]
+    for group, title in (("fitted", "Fitted figures"), ("held_out", "Held-out figures (not fitted to)")):
+        lines += [f"## {title}", "", "| figure | paper | defaults | fitted values | closer |", "|---|---|---|---|---|"]
+        for r in report["figures"][group]:
+            closer = "—" if r["closer"] is None else "yes" if r["closer"] else "no"
+            lines.append(f"| {r['figure']} | {_fmt(r['figure'], r['paper'])} | {_fmt(r['figure'], r['before'])} | "
+                         f"{_fmt(r['figure'], r['after'])} | {closer} |")
+        b, a = d["before"][group], d["after"][group]
+        lines += ["", f"Distance: {'—' if b is None else f'{b:.3f}'} with the defaults, "
+                      f"{'—' if a is None else f'{a:.3f}'} with the fitted values.", ""]
+    lines += ["## Decision", "", ("**Recommended as new defaults** — " if report["recommend"] else
+                                  "**Defaults kept** — ") + report["decision"] + ".", ""]
+    return "\n".join(lines)
