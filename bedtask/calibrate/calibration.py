@@ -15,6 +15,8 @@ from .factors import Factor
 from .fit import Target, decide, distance, measure, optimise
 
 STUDY_NAME = "calibrate"
+#: the paper's rollouts per method on the HSR; a calibration on fewer says so in its report
+PAPER_ROLLOUTS = 24
 
 
 class Calibration:
@@ -84,9 +86,12 @@ class Calibration:
     def _row(t: Target, rows: dict) -> dict:
         group = "fitted" if t.name in rows["before"]["fitted"] else "held_out"
         before, after = rows["before"][group][t.name], rows["after"][group][t.name]
-        closer = None if before is None or after is None else abs(after - t.paper) < abs(before - t.paper)
+        change = None
+        if before is not None and after is not None:
+            gap_before, gap_after = abs(before - t.paper), abs(after - t.paper)
+            change = "closer" if gap_after < gap_before else "further" if gap_after > gap_before else "same"
         return {"figure": t.name, "paper": t.paper, "scale": t.scale, "where": t.where, "before": before,
-                "after": after, "closer": closer}
+                "after": after, "change": change}
 
 
 def _fmt(figure: str, v: Any) -> str:
@@ -108,14 +113,18 @@ def markdown(report: dict) -> str:
              "Distance: the root mean square of (ours − paper) / scale over a group's figures; the scale is the "
              "paper's standard deviation for a coverage (or a time) and 1 grasp for grasps per rollout.", ""]
     for group, title in (("fitted", "Fitted figures"), ("held_out", "Held-out figures (not fitted to)")):
-        lines += [f"## {title}", "", "| figure | paper | defaults | fitted values | closer |", "|---|---|---|---|---|"]
+        lines += [f"## {title}", "", "| figure | paper | defaults | fitted values | to the paper |",
+                  "|---|---|---|---|---|"]
         for r in report["figures"][group]:
-            closer = "—" if r["closer"] is None else "yes" if r["closer"] else "no"
             lines.append(f"| {r['figure']} | {_fmt(r['figure'], r['paper'])} | {_fmt(r['figure'], r['before'])} | "
-                         f"{_fmt(r['figure'], r['after'])} | {closer} |")
+                         f"{_fmt(r['figure'], r['after'])} | {r['change'] or '—'} |")
         b, a = d["before"][group], d["after"][group]
         lines += ["", f"Distance: {'—' if b is None else f'{b:.3f}'} with the defaults, "
                       f"{'—' if a is None else f'{a:.3f}'} with the fitted values.", ""]
     lines += ["## Decision", "", ("**Recommended as new defaults** — " if report["recommend"] else
                                   "**Defaults kept** — ") + report["decision"] + ".", ""]
+    if report["rollouts"] < PAPER_ROLLOUTS:
+        lines += [f"Each figure here is a mean over {report['rollouts']} rollout(s), fewer than the paper's "
+                  f"{PAPER_ROLLOUTS}: its sampling error can exceed the differences above, so this decision is a "
+                  "trial of the command, not a finding.", ""]
     return "\n".join(lines)
