@@ -154,10 +154,10 @@ def test_a_small_real_study_pairs_seeds_and_records_its_settings(tmp_path, short
     doc = json.loads((out / "causes.json").read_text())
     assert doc["seeds"] == [4] and doc["effects"][0]["coverage_end"]["n"] == 1
     runs = out / "runs" / "hsr" / "oracle" / "white"
-    default, varied = (json.loads((runs / d / "run.json").read_text()) for d in ("default", "grasp.slip_prob=0.0"))
+    default, varied = (json.loads((runs / d / "run.json").read_text()) for d in ("default", "grasp.slip_prob=0"))
     assert default["driver_params"] == {} and varied["driver_params"] == {"grasp": {"slip_prob": 0.0}}
     seeds = [[json.loads(line)["seed"] for line in (runs / d / "results.jsonl").read_text().splitlines()]
-             for d in ("default", "grasp.slip_prob=0.0")]
+             for d in ("default", "grasp.slip_prob=0")]
     assert seeds == [[4], [4]]
     before = (runs / "default" / "results.jsonl").stat().st_mtime_ns
     assert main(argv) == 0  # resumed: nothing runs again
