@@ -86,6 +86,23 @@ def test_causes_command_refuses_bad_input_in_one_line(capsys, tmp_path):
     assert len(err) == 1 and "--robots: unknown 'pr2'" in err[0]
 
 
+def test_a_tree_factor_sets_the_parameter_of_every_node_of_its_type():
+    from bedtask.calibrate.factors import set_tree_params
+    from bedtask.testing import PAPER_TREE
+    from bedtask.trees import load
+
+    task = load(PAPER_TREE)
+    assert driver_params({"tree.GraspPull.beyond": 0.08, "grasp.stop_force": 6}) == {"grasp": {"stop_force": 6}}
+    set_tree_params(task, {factor("pull_beyond").path: 0.08})
+    pulls = [n for n in task.tree.walk() if n.type.name == "GraspPull"]
+    assert len(pulls) == 2 and all(n.params["beyond"] == 0.08 for n in pulls)  # both sides' sub-trees
+    assert task.build() is not None
+    with pytest.raises(ConfigError, match="has no Teleport node"):
+        set_tree_params(task, {"tree.Teleport.x": 1})
+    with pytest.raises(ConfigError, match="tree.GraspPull.beyond: 5"):
+        set_tree_params(task, {"tree.GraspPull.beyond": 5})
+
+
 # -- the simulation's side (needs MuJoCo) --------------------------------------------------------------------
 
 def test_mappings_reach_the_simulated_robot():

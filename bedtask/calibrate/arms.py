@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
-from .factors import driver_params, label
+from .factors import driver_params, label, set_tree_params
 
 #: the check a study's tree makes, and its task file (the paper's: the success network; or the image check)
 CHECK_TREES = {"net": "bed_making_learned.yaml", "image": "bed_making.yaml"}
@@ -69,6 +69,7 @@ def run_arm(arm: Arm, tree: Path, out: Path, seed: int, rollouts: int, engine=No
     from ..trees import load
 
     task = load(tree)
+    set_tree_params(task, arm.values)
     params = {"model": arm.model} if arm.model else None
     spec = resolve(task, Overrides(driver=f"sim-{arm.robot}", strategy=arm.method, blanket=arm.blanket,
                                    rollouts=rollouts, seed=seed, out=str(out), params=params, on_fault="next"))

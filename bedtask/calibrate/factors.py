@@ -15,8 +15,9 @@ from typing import Any
 
 from ..errors import ConfigError
 
-#: the mappings a path's first part may name (``bedtask_drivers.sim.overrides``)
-SECTIONS = ("physics", "grasp", "sensor", "robot", "material")
+#: the mappings a path's first part may name (``bedtask_drivers.sim.overrides``); ``tree.TYPE.PARAM`` is a parameter
+#: of every node of that type in the task file instead (:func:`set_tree_params`)
+SECTIONS = ("physics", "grasp", "sensor", "robot", "material", "tree")
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,8 @@ FACTORS: dict[str, Factor] = {f.name: f for f in (
     Factor("lift_height", "grasp.lift_height", 0.07, (0.04, 0.12), 0.02, 0.15,
            text="lift above the grasp point during a pull (m)"),
     Factor("pull_speed", "grasp.pull_speed", 0.45, (0.3, 0.6), 0.2, 0.8, text="pull speed (m/s)"),
+    Factor("pull_beyond", "tree.GraspPull.beyond", 0.03, (0.0, 0.08), 0.0, 0.15,
+           text="the pull's length: its target lies this far past the bed's corner (m; the tree's GraspPull)"),
     Factor("blanket_young", "material.young", None, (1.5e4, 6e4), 1e4, 1.2e5, log=True,
            text="the blanket's Young modulus (Pa): stretch and bending stiffness"),
     Factor("blanket_mass", "material.mass", None, (0.25, 0.45), 0.15, 0.6, text="the blanket's mass (kg)"),
@@ -82,7 +85,8 @@ def factor(name: str) -> Factor:
     if name in FACTORS:
         return FACTORS[name]
     section, dot, field = name.partition(".")
-    if dot and section in SECTIONS and field.isidentifier():
+    if dot and section in SECTIONS and all(part.isidentifier() for part in field.split(".")) \
+            and field.count(".") == (1 if section == "tree" else 0):
         return Factor(name, name, None)
     if not dot and name in ("max_tosses",):
         return Factor(name, name, None)
@@ -124,10 +128,12 @@ def parse_factors(items: list[str]) -> list[tuple[Factor, tuple]]:
 
 
 def driver_params(values: Mapping[str, Any], base: Mapping[str, Any] | None = None) -> dict:
-    """The driver parameters that set ``values`` (``{path: value}``), over ``base`` (a task file's entry):
-    ``{"physics.sheet_friction": 0.7}`` is ``{"physics": {"sheet_friction": 0.7}}``."""
+    """The driver parameters that set ``values`` (``{path: value}``; ``tree.`` paths left out), over ``base`` (a
+    task file's entry): ``{"physics.sheet_friction": 0.7}`` is ``{"physics": {"sheet_friction": 0.7}}``."""
     out: dict[str, Any] = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in (base or {}).items()}
     for path, value in values.items():
+        if path.startswith("tree."):
+            continue
         section, dot, field = path.partition(".")
         if dot:
             out.setdefault(section, {})
@@ -147,3 +153,24 @@ def label(values: Mapping[str, Any]) -> str:
         bits.append(f"{path}={v}")
     text = ",".join(bits)
     return "".join(c if c.isalnum() or c in "=.,_-+" else "_" for c in text)
+
+
+def set_tree_params(task, values: Mapping[str, Any]) -> None:
+    """Set the ``tree.TYPE.PARAM`` values of ``values`` on every node of that type in ``task``'s tree (sub-trees
+    included), each checked as the task file's would be; a ConfigError for a type the tree lacks."""
+    for path, value in values.items():
+        if not path.startswith("tree."):
+            continue
+        _, type_name, param = path.split(".")
+        nodes = [n for n in task.tree.walk() if n.type.name == type_name]
+        if not nodes:
+            raise ConfigError(f"factor {path}: the tree {task.path} has no {type_name} node")
+        spec = nodes[0].type.params.get(param)
+        if spec is None:
+            raise ConfigError(f"factor {path}: {type_name} has no parameter {param!r} (it has: "
+                              f"{', '.join(nodes[0].type.params)})")
+        problem = spec.problem(value)
+        if problem:
+            raise ConfigError(f"factor {path}: {value!r} {problem}")
+        for n in nodes:
+            n.params[param] = value
