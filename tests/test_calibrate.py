@@ -36,7 +36,8 @@ class FakeRunner:
 def _calibration(out, runner, trials=4, sampler_seed=0, groups=("fetch",)):
     params = parse_params(["stop_force=4:15"])
     return Calibration(out, params, fitted_targets(["oracle"]), held_out_targets(groups, ["oracle"], None), runner,
-                       seed=0, rollouts=2, trials=trials, sampler_seed=sampler_seed, command="bedtask calibrate")
+                       seed=0, rollouts=2, trials=trials, sampler_seed=sampler_seed, command="bedtask calibrate",
+                       fresh_seed=2)
 
 
 def test_the_decision_keeps_the_defaults_unless_the_held_out_figures_get_closer_too():
@@ -45,6 +46,9 @@ def test_the_decision_keeps_the_defaults_unless_the_held_out_figures_get_closer_
     assert not kept.recommend and "held-out ones did not" in kept.text
     assert not decide((2.0, 2.1), (1.5, 1.0)).recommend  # the fit itself did no better
     assert not decide((2.0, 1.0), (None, None)).recommend  # nothing to judge it on
+    fresh = decide((2.0, 1.0), (1.5, 1.2), (1.9, 2.0))  # better on the fit's own seeds only
+    assert not fresh.recommend and "not on fresh seeds" in fresh.text
+    assert decide((2.0, 1.0), (1.5, 1.2), (1.9, 1.5)).recommend
 
 
 def test_the_distance_is_the_rms_of_the_standardised_differences():
@@ -66,6 +70,7 @@ def test_a_fit_that_only_suits_the_fitted_figures_keeps_the_defaults_and_reports
     text = (tmp_path / "cal" / "calibration.md").read_text()
     assert "## Fitted figures" in text and "## Held-out figures" in text and "**Defaults kept**" in text
     assert "| fetch oracle end coverage | 93.0 % | 89.0 % |" in text and "not a finding" in text
+    assert "## Fitted figures on fresh seeds (2..3" in text
     assert json.loads((tmp_path / "cal" / "calibration.json").read_text())["recommend"] is False
 
 
@@ -107,6 +112,7 @@ def test_a_second_run_goes_on_where_the_first_stopped_and_refuses_other_options(
     (["--param", "stop_force", "--held-out", "rgb"], "--held-out rgb needs the RGB network"),
     (["--param", "stop_force", "--trials", "0"], "--trials must be at least 1"),
     (["--param", "stop_force", "--held-out", "fetch,moon"], "--held-out: unknown 'moon'"),
+    (["--param", "stop_force", "--rollouts", "4", "--fresh-seed", "2"], "overlap the fit's (0..3)"),
 ])
 def test_bad_input_is_one_line(argv, words, capsys, tmp_path):
     assert main(["calibrate", *argv, "--out", str(tmp_path / "cal")]) == 2
@@ -126,5 +132,6 @@ def test_a_tiny_real_calibration_writes_its_report(tmp_path, short_trees):
     report = json.loads((out / "calibration.json").read_text())
     assert report["trials"] == 2 and report["command"].startswith("bedtask calibrate")
     assert [r["figure"] for r in report["figures"]["held_out"]] == ["fetch oracle end coverage", "fetch oracle grasps"]
+    assert report["fresh_seed"] == 1 and len(report["figures"]["fresh"]) == 2  # seed 1: no trial ran it
     assert all(r["before"] is not None and r["after"] is not None for g in report["figures"].values() for r in g)
     assert (out / "study.db").is_file() and (out / "calibration.md").is_file()

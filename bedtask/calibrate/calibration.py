@@ -21,14 +21,16 @@ PAPER_ROLLOUTS = 24
 
 class Calibration:
     """Fit ``params`` (factors with their ranges or levels) on ``fitted`` targets over seeds ``seed .. seed +
-    rollouts - 1`` with ``trials`` trials of a TPE sampler seeded with ``sampler_seed``; judge on ``held_out``."""
+    rollouts - 1`` with ``trials`` trials of a TPE sampler seeded with ``sampler_seed``; judge on ``held_out`` and,
+    with ``fresh_seed``, on the fitted figures over seeds ``fresh_seed ..`` that no trial ran."""
 
     def __init__(self, out: Path, params: list[tuple[Factor, tuple]], fitted: list[Target], held_out: list[Target],
                  runner: Runner, seed: int, rollouts: int, trials: int, sampler_seed: int = 0,
-                 command: str = "", say: Callable[[str], None] = lambda _: None) -> None:
+                 command: str = "", say: Callable[[str], None] = lambda _: None, fresh_seed: int | None = None
+                 ) -> None:
         self.out, self.params, self.fitted, self.held_out = Path(out), params, fitted, held_out
         self.runner, self.seed, self.rollouts, self.trials = runner, seed, rollouts, trials
-        self.sampler_seed, self.command, self.say = sampler_seed, command, say
+        self.sampler_seed, self.command, self.say, self.fresh_seed = sampler_seed, command, say, fresh_seed
 
     def config(self) -> dict:
         """What a resumed calibration must match."""
@@ -54,6 +56,15 @@ class Calibration:
                               "rerun it with its options, or give another --out")
         return study
 
+    def groups(self) -> dict[str, tuple[list[Target], int]]:
+        """The figures measured before and after, by group: the fitted ones on the fit's seeds and, with
+        ``fresh_seed``, on as many seeds from there (seeds the fit never ran), and the held-out ones."""
+        out = {"fitted": (self.fitted, self.seed)}
+        if self.fresh_seed is not None:
+            out["fresh"] = (self.fitted, self.fresh_seed)
+        out["held_out"] = (self.held_out, self.seed)
+        return out
+
     def run(self) -> dict:
         """Fit, measure before and after, decide, and write the report; the report's JSON."""
         study = self.study()
@@ -64,27 +75,24 @@ class Calibration:
         optimise(study, self.params, objective, self.trials, self.say)
         best = study.best_trial
         values = {f.path: best.params[f.name] for f, _ in self.params}
-        rows = {}
+        groups = self.groups()
+        rows: dict[str, dict] = {}
         for when, vals in (("before", {}), ("after", values)):
             self.say(f"measuring the {'defaults' if when == 'before' else 'best values'} on every figure")
-            rows[when] = {"fitted": measure(self.fitted, self.runner, vals, self.seed, self.rollouts),
-                          "held_out": measure(self.held_out, self.runner, vals, self.seed, self.rollouts)}
-        d = {w: {k: distance(self.fitted if k == "fitted" else self.held_out, rows[w][k]) for k in rows[w]}
-             for w in rows}
-        decision = decide((d["before"]["fitted"], d["after"]["fitted"]), (d["before"]["held_out"],
-                                                                          d["after"]["held_out"]))
-        report = {"command": self.command, **self.config(), "trials": len(study.trials),
-                  "best_trial": best.number, "best_values": values, "distance": d,
-                  "figures": {k: [self._row(t, rows) for t in ts] for k, ts in (("fitted", self.fitted),
-                                                                                  ("held_out", self.held_out))},
+            rows[when] = {g: measure(ts, self.runner, vals, seed, self.rollouts) for g, (ts, seed) in groups.items()}
+        d = {w: {g: distance(groups[g][0], rows[w][g]) for g in groups} for w in rows}
+        pairs = {g: (d["before"][g], d["after"][g]) for g in groups}
+        decision = decide(pairs["fitted"], pairs["held_out"], pairs.get("fresh"))
+        report = {"command": self.command, **self.config(), "fresh_seed": self.fresh_seed,
+                  "trials": len(study.trials), "best_trial": best.number, "best_values": values, "distance": d,
+                  "figures": {g: [self._row(t, rows, g) for t in ts] for g, (ts, _) in groups.items()},
                   "recommend": decision.recommend, "decision": decision.text}
         write_atomic(self.out / "calibration.json", json.dumps(report, indent=2) + "\n")
         write_atomic(self.out / "calibration.md", markdown(report))
         return report
 
     @staticmethod
-    def _row(t: Target, rows: dict) -> dict:
-        group = "fitted" if t.name in rows["before"]["fitted"] else "held_out"
+    def _row(t: Target, rows: dict, group: str) -> dict:
         before, after = rows["before"][group][t.name], rows["after"][group][t.name]
         change = None
         if before is not None and after is not None:
@@ -112,7 +120,12 @@ def markdown(report: dict) -> str:
                          for k, v in report["best_values"].items()) + ".", "",
              "Distance: the root mean square of (ours − paper) / scale over a group's figures; the scale is the "
              "paper's standard deviation for a coverage (or a time) and 1 grasp for grasps per rollout.", ""]
-    for group, title in (("fitted", "Fitted figures"), ("held_out", "Held-out figures (not fitted to)")):
+    titles = {"fitted": "Fitted figures",
+              "fresh": f"Fitted figures on fresh seeds ({report.get('fresh_seed')}.."
+                       f"{(report.get('fresh_seed') or 0) + report['rollouts'] - 1}, never run by a trial)",
+              "held_out": "Held-out figures (not fitted to)"}
+    for group in report["figures"]:
+        title = titles[group]
         lines += [f"## {title}", "", "| figure | paper | defaults | fitted values | to the paper |",
                   "|---|---|---|---|---|"]
         for r in report["figures"][group]:

@@ -63,6 +63,9 @@ def add_calibrate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--held-out", default="fetch,yb,teal,timing", metavar="LIST",
                    help="the figures not fitted to, some of fetch, yb, teal, rgb, timing (default: all but rgb)")
     p.add_argument("--rgb-model", metavar="FILE", help="the RGB grasp network, for --held-out rgb")
+    p.add_argument("--fresh-seed", type=int, metavar="S",
+                   help="also measure the fitted figures, before and after, on --rollouts seeds from S, which no trial "
+                        "ran (default: right after the fit's seeds; -1: not at all)")
     _common(p, "runs/calibrate")
 
 
@@ -159,10 +162,15 @@ def run_calibrate(args) -> int:
     fitted, held = fitted_targets(methods), held_out_targets(groups, methods, args.rgb_model)
     tree = Path(args.tree) if args.tree else default_tree(args.check)
     out = Path(args.out)
+    fresh = args.seed + args.rollouts if args.fresh_seed is None else None if args.fresh_seed == -1 else args.fresh_seed
+    if fresh is not None and fresh < args.seed + args.rollouts and fresh + args.rollouts > args.seed:
+        raise ConfigError(f"--fresh-seed {fresh}: its seeds overlap the fit's ({args.seed}.."
+                          f"{args.seed + args.rollouts - 1}); give one from {args.seed + args.rollouts}")
     say = (lambda _: None) if args.quiet else (lambda line: print(line, file=sys.stderr))
     with _engine(args) as engine:
         report = Calibration(out, params, fitted, held, folder_runner(out / "runs", tree, engine), args.seed,
-                             args.rollouts, args.trials, args.sampler_seed, _command("calibrate"), say).run()
+                             args.rollouts, args.trials, args.sampler_seed, _command("calibrate"), say,
+                             fresh).run()
     print(report["decision"])
     print(f"wrote {out / 'calibration.md'}, {out / 'calibration.json'}")
     return 0

@@ -12,9 +12,10 @@ for grasps per rollout (the paper gives no spread of those).  Optuna's TPE sampl
 distance over ``--trials`` trials, each running the fitted arms with its values on the same seeds; the study is
 kept in ``OUT/study.db`` so that a second run goes on where the first stopped.
 
-**Decision** (:func:`decide`): new defaults are recommended only when the best values bring the fitted figures
-*and* the held-out figures closer to the paper than the defaults do; otherwise the report says which got
-further and the defaults stay.  Nothing here changes a default: it writes ``OUT/calibration.md`` and ``.json``.
+**Decision** (:func:`decide`): new defaults are recommended only when the best values bring the fitted figures,
+the held-out figures and (with ``--fresh-seed``, by default) the fitted figures on seeds no trial ran closer to
+the paper than the defaults do; otherwise the report says which did not and the defaults stay.  Nothing here
+changes a default: it writes ``OUT/calibration.md`` and ``.json``.
 """
 
 from __future__ import annotations
@@ -116,9 +117,11 @@ class Decision:
     text: str
 
 
-def decide(fitted: tuple[float | None, float | None], held: tuple[float | None, float | None]) -> Decision:
-    """The decision rule: recommend the fitted values only when both the fitted distance and the held-out
-    distance (each ``(before, after)``) get smaller; else keep the defaults."""
+def decide(fitted: tuple[float | None, float | None], held: tuple[float | None, float | None],
+           fresh: tuple[float | None, float | None] | None = None) -> Decision:
+    """The decision rule: recommend the fitted values only when the fitted distance, the held-out distance and
+    (where measured) the fitted figures' distance on fresh seeds, each ``(before, after)``, all get smaller; else
+    keep the defaults."""
     (fb, fa), (hb, ha) = fitted, held
     if fb is None or fa is None:
         return Decision(False, "the fitted figures were not measured: the defaults stay")
@@ -130,9 +133,16 @@ def decide(fitted: tuple[float | None, float | None], held: tuple[float | None, 
     if ha >= hb:
         return Decision(False, f"the fitted figures got closer ({fb:.3f} -> {fa:.3f}) but the held-out ones did not "
                                f"({hb:.3f} -> {ha:.3f}): the fit is to the fitted figures only, the defaults stay")
+    if fresh is not None and None not in fresh and fresh[1] >= fresh[0]:
+        return Decision(False, f"the fitted figures got closer on the fit's own seeds ({fb:.3f} -> {fa:.3f}) but not "
+                               f"on fresh seeds ({fresh[0]:.3f} -> {fresh[1]:.3f}): the fit is to those seeds' "
+                               "tosses, the defaults stay")
     return Decision(True, f"the fitted figures ({fb:.3f} -> {fa:.3f}) and the held-out ones ({hb:.3f} -> {ha:.3f}) "
-                          "both got closer: the fitted values are recommended as new defaults (a change of the "
-                          "simulation's defaults is a separate, reviewed step)")
+                          "both got closer" + ("" if fresh is None or None in fresh else
+                                               f", and so did the fitted ones on fresh seeds ({fresh[0]:.3f} -> "
+                                               f"{fresh[1]:.3f})")
+                          + ": the fitted values are recommended as new defaults (a change of the simulation's "
+                            "defaults is a separate, reviewed step)")
 
 
 def suggest(trial, f: Factor, levels: tuple) -> Any:
