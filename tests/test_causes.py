@@ -80,10 +80,19 @@ def test_driver_params_are_plain_nested_mappings_over_the_files():
     assert factor("blanket_mass").path == "material.mass"
 
 
-def test_causes_command_refuses_bad_input_in_one_line(capsys, tmp_path):
-    assert main(["causes", "--factor", "stop_force=6", "--robots", "hsr,pr2", "--out", str(tmp_path)]) == 2
+@pytest.mark.parametrize("argv, words", [
+    (["--factor", "stop_force=6", "--robots", "hsr,pr2"], "--robots: unknown 'pr2'"),
+    ([], "give the factors to vary"),
+    (["--factor", "stop_force=6", "--factor", "stop_force=7"], "given twice"),
+    (["--factor", "stop_force=6,", "--rollouts", "2"], "has an empty level"),
+    (["--factor", "stop_force=6", "--rollouts", "0"], "--rollouts must be at least 1"),
+    (["--factor", "stop_force=6", "--tree", "nowhere.yaml"], "--tree nowhere.yaml: no such file"),
+])
+def test_causes_command_refuses_bad_input_in_one_line(argv, words, capsys, tmp_path):
+    assert main(["causes", *argv, "--out", str(tmp_path / "causes")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--robots: unknown 'pr2'" in err[0]
+    assert len(err) == 1 and words in err[0], err
+    assert not (tmp_path / "causes").exists()
 
 
 def test_a_tree_factor_sets_the_parameter_of_every_node_of_its_type():

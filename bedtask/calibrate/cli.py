@@ -101,6 +101,8 @@ def run_causes(args) -> int:
 
     _check_sizes(args)
     factors = parse_factors(args.factor)
+    if not factors:
+        raise ConfigError("give the factors to vary: --factor NAME[=L1,L2] (e.g. --factor stop_force=6,12)")
     robots = parse_list("--robots", args.robots, ROBOTS)
     methods = parse_list("--methods", args.methods, METHODS)
     tree = Path(args.tree) if args.tree else default_tree(args.check)

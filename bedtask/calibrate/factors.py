@@ -116,9 +116,9 @@ def parse_factors(items: list[str]) -> list[tuple[Factor, tuple]]:
         f = factor(name.strip())
         if any(g.name == f.name for g, _ in out):
             raise ConfigError(f"--factor {f.name} is given twice")
-        levels = tuple(parse_level(t.strip()) for t in text.split(",")) if eq else f.levels
         if eq and not all(t.strip() for t in text.split(",")):
             raise ConfigError(f"--factor {item!r} has an empty level")
+        levels = tuple(parse_level(t.strip()) for t in text.split(",")) if eq else f.levels
         if not levels:
             raise ConfigError(f"--factor {f.name} has no default levels: give them (--factor {f.name}=A,B)")
         if f.default is not None and any(lv == f.default for lv in levels):
