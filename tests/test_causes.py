@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from bedtask.calibrate import Arm, Causes, driver_params, factor, paired_interval
+from bedtask.calibrate import FACTORS, Arm, Causes, driver_params, factor, paired_interval
 from bedtask.calibrate.causes import markdown
 from bedtask.calibrate.factors import parse_factors
 from bedtask.cli import main
@@ -72,6 +72,9 @@ def test_bad_factors_are_one_line_errors():
     with pytest.raises(ConfigError, match="no default levels"):
         parse_factors(["grasp.miss_prob"])
     assert parse_factors(["grasp.miss_prob=0,0.1"])[0][1] == (0, 0.1)
+    every = parse_factors(["stop_force=5", "all"])
+    assert [f.name for f, _ in every][0] == "stop_force" and every[0][1] == (5,)
+    assert {f.name for f, _ in every} == set(FACTORS) and all(levels for _, levels in every)
 
 
 def test_driver_params_are_plain_nested_mappings_over_the_files():

@@ -48,7 +48,8 @@ def _common(p: argparse.ArgumentParser, out: str) -> None:
 
 def add_causes_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--factor", action="append", default=[], metavar="NAME[=L1,L2]",
-                   help="a factor and the levels to try (default: its own levels); repeatable")
+                   help="a factor and the levels to try (default: its own levels); repeatable; 'all': every "
+                        "listed factor at its own levels")
     p.add_argument("--robots", default=",".join(ROBOTS), help="comma-separated: hsr, fetch (default: both)")
     p.add_argument("--blanket", default="white", help="the blanket preset (default white)")
     _common(p, "runs/causes")

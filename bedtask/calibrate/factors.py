@@ -109,8 +109,12 @@ def parse_level(text: str) -> Any:
 
 def parse_factors(items: list[str]) -> list[tuple[Factor, tuple]]:
     """``--factor NAME[=L1,L2,...]`` options as (factor, levels); without levels the factor's own (a ConfigError
-    for a factor without any, a level equal to the default, or a factor given twice)."""
+    for a factor without any, a level equal to the default, or a factor given twice).  ``all`` adds every factor
+    of :data:`FACTORS` not given otherwise, at its own levels."""
     out: list[tuple[Factor, tuple]] = []
+    if "all" in items:  # every factor of FACTORS at its own levels
+        items = [i for i in items if i != "all"] + [n for n in FACTORS if not any(
+            i.partition("=")[0].strip() == n for i in items)]
     for item in items:
         name, eq, text = item.partition("=")
         f = factor(name.strip())
