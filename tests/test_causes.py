@@ -133,6 +133,24 @@ def test_mappings_reach_the_simulated_robot():
         robot.close()
 
 
+def test_every_listed_factor_reaches_the_simulation_at_its_levels():
+    pytest.importorskip("mujoco")
+    from bedtask.registry import make_driver
+
+    for f in FACTORS.values():
+        if f.path.startswith("tree."):
+            continue
+        level = f.levels[-1]
+        robot = make_driver("sim-fetch", **driver_params({f.path: level}))
+        try:
+            section, _, field = f.path.rpartition(".")
+            where = {"physics": robot.world.physics, "grasp": robot.world.grasp, "material": robot.world.blanket,
+                     "robot": robot.spec, "": robot}[section]
+            assert getattr(where, field) == level, f.name
+        finally:
+            robot.close()
+
+
 @pytest.mark.parametrize("params, words", [
     ({"physics": {"sheet_fricton": 0.7}}, "PhysicsConfig has no field 'sheet_fricton'"),
     ({"grasp": {"stop_force": "high"}}, "grasp.stop_force: 'high' is not of the kind"),
