@@ -168,26 +168,40 @@ def test_an_unknown_field_is_one_line(params, words):
     assert "\n" not in str(info.value)
 
 
-def test_no_mapping_and_empty_mappings_are_the_default_simulation_bit_for_bit():
-    pytest.importorskip("mujoco")
+def _default_and_empty(reset: bool):
     import numpy as np
 
     from bedtask.registry import make_driver
     from bedtask_drivers.sim.scene import scene_xml
 
     states = []
-    for params in ({}, {"physics": {}, "grasp": {}, "material": {}, "robot": {}}):
+    for params in ({}, {"physics": {}, "grasp": {}, "sensor": {}, "material": {}, "robot": {}}):
         robot = make_driver("sim-hsr", **params)
         try:
-            robot.reset(seed=3)
             w = robot.world
-            states.append((w.vertices(), scene_xml(w.blanket, w.bed, w.physics, w.width, w.height),
-                           robot.camera_pose.position))
+            state = [scene_xml(w.blanket, w.bed, w.physics, w.width, w.height), w.physics, w.grasp, w.blanket,
+                     robot.spec, robot.sensor]
+            if reset:
+                robot.reset(seed=3)
+                state += [w.vertices(), robot.camera_pose.position]
+            states.append(state)
         finally:
             robot.close()
-    (v0, x0, c0), (v1, x1, c1) = states
-    assert x0 == x1 and np.array_equal(v0, v1) and np.array_equal(c0, c1)
-    assert '<pin gridrange="0 0 0 18"/>' in x0  # the head row, as before head_pin
+    a, b = states
+    assert a[:6] == b[:6] and all(np.array_equal(x, y) for x, y in zip(a[6:], b[6:], strict=True))
+    return a
+
+
+def test_empty_mappings_build_the_default_simulation():
+    pytest.importorskip("mujoco")
+    xml = _default_and_empty(reset=False)[0]
+    assert '<pin gridrange="0 0 0 18"/>' in xml  # the head row, as before head_pin
+
+
+@pytest.mark.slow
+def test_empty_mappings_toss_the_default_blanket_bit_for_bit():
+    pytest.importorskip("mujoco")
+    _default_and_empty(reset=True)
 
 
 @pytest.mark.slow
@@ -200,6 +214,8 @@ def test_a_small_real_study_pairs_seeds_and_records_its_settings(tmp_path, short
     assert main(argv) == 0
     doc = json.loads((out / "causes.json").read_text())
     assert doc["seeds"] == [4] and doc["effects"][0]["coverage_end"]["n"] == 1
+    assert doc["command"].startswith("bedtask causes --factor slip_prob=0.0 --robots hsr --blanket white --out ")
+    assert "--rollouts 1 --seed 4 --methods oracle --check net --tree " in doc["command"]
     runs = out / "runs" / "hsr" / "oracle" / "white"
     default, varied = (json.loads((runs / d / "run.json").read_text()) for d in ("default", "grasp.slip_prob=0"))
     assert default["driver_params"] == {} and varied["driver_params"] == {"grasp": {"slip_prob": 0.0}}
