@@ -93,8 +93,22 @@ def _engine(args):
         yield engine
 
 
-def _command(name: str) -> str:
-    return f"bedtask {name} " + shlex.join(sys.argv[2:]) if len(sys.argv) > 2 else f"bedtask {name}"
+def command_line(name: str, args: argparse.Namespace) -> str:
+    """The whole command that reruns ``args`` (every option written out, defaults included): the report's
+    record of what made it."""
+    words = ["bedtask", name]
+    for key, value in vars(args).items():
+        option = "--" + key.replace("_", "-")
+        if key == "command" or value is None or value is False:
+            continue
+        if value is True:
+            words.append(option)
+        elif isinstance(value, list):
+            for v in value:
+                words += [option, str(v)]
+        else:
+            words += [option, str(value)]
+    return shlex.join(words)
 
 
 def run_causes(args) -> int:
@@ -107,7 +121,7 @@ def run_causes(args) -> int:
     robots = parse_list("--robots", args.robots, ROBOTS)
     methods = parse_list("--methods", args.methods, METHODS)
     tree = Path(args.tree) if args.tree else default_tree(args.check)
-    out, command = Path(args.out), _command("causes")
+    out, command = Path(args.out), command_line("causes", args)
     say = (lambda _: None) if args.quiet else (lambda line: print(line, file=sys.stderr))
     with _engine(args) as engine:
         study = Causes(factors, robots, methods, args.seed, args.rollouts, folder_runner(out / "runs", tree, engine),
@@ -172,7 +186,7 @@ def run_calibrate(args) -> int:
     say = (lambda _: None) if args.quiet else (lambda line: print(line, file=sys.stderr))
     with _engine(args) as engine:
         report = Calibration(out, params, fitted, held, folder_runner(out / "runs", tree, engine), args.seed,
-                             args.rollouts, args.trials, args.sampler_seed, _command("calibrate"), say,
+                             args.rollouts, args.trials, args.sampler_seed, command_line("calibrate", args), say,
                              fresh).run()
     print(report["decision"])
     print(f"wrote {out / 'calibration.md'}, {out / 'calibration.json'}")
