@@ -42,7 +42,8 @@ def _common(p: argparse.ArgumentParser, out: str) -> None:
     p.add_argument("--tree", metavar="FILE", help="the task file (default: the paper's for --check)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     w = p.add_mutually_exclusive_group()
-    w.add_argument("--workers", type=int, metavar="N", help="rollouts in N worker processes on a local Ray")
+    w.add_argument("--workers", type=int, metavar="N",
+                   help="rollouts in N worker processes on a local Ray (default: one per core; 1: in this process)")
     w.add_argument("--ray-address", metavar="ADDRESS", help="rollouts on the Ray cluster at ADDRESS")
 
 
@@ -84,11 +85,17 @@ def _check_sizes(args) -> None:
 
 @contextlib.contextmanager
 def _engine(args):
+    import importlib.util
+
     from ..run.parallel import Engine, local_workers
 
     workers = local_workers(args.workers, lambda line: print(line, file=sys.stderr))
-    engine = (Engine(address=args.ray_address) if args.ray_address is not None
-              else None if workers in (None, 1) else Engine(workers=workers))
+    if args.ray_address is not None:
+        engine = Engine(address=args.ray_address)
+    elif workers == 1 or (workers is None and importlib.util.find_spec("ray") is None):
+        engine = None  # here, one rollout after another
+    else:
+        engine = Engine(workers=workers)  # default: one per core
     with engine or contextlib.nullcontext():
         yield engine
 
