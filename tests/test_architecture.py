@@ -27,7 +27,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("foundations", ("bedtask.errors", "bedtask.types", "bedtask.fileio", "bedtask.imageio", "bedtask.registry",
                      "bedtask.nodespec", "bedtask.version")),
     ("geometry, coverage and the robot interface", ("bedtask.geometry", "bedtask.coverage", "bedtask.media",
-                                                    "bedtask.manipulator")),
+                                                    "bedtask.manipulator", "bedtask.pulltarget")),
     ("networks and datasets", ("bedtask.learning",)),
     ("strategies and checkers", ("bedtask.pickpoints", "bedtask.checkers")),
     ("behaviours", ("bedtask.behaviours",)),
@@ -248,6 +248,15 @@ def test_modules_are_rooms_of_one_concept():
 
 def test_functions_are_short():
     assert [f for f in function_sizes(modules()) if f[0] > MAX_FUNCTION_LINES] == []
+
+
+def test_every_package_is_in_the_wheel():
+    """pyproject.toml lists its packages one by one (drivers/ installs as bedtask_drivers): a new package left
+    out of the list would be missing from an installed bedtask, though an editable install finds it."""
+    import tomllib
+
+    listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    assert listed == {m.name for m in modules().values() if m.is_package}
 
 
 def test_the_checker_sees_what_it_must():

@@ -13,7 +13,7 @@ import pytest
 from bedtask.errors import ConfigError, DriverError
 from bedtask.manipulator import TRIAL_PULLS, TrialPulls, wait
 from bedtask.pickpoints import make_strategy
-from bedtask.pickpoints.lookahead import choose, pull_target
+from bedtask.pickpoints.lookahead import PULL, choose
 from bedtask.types import Side
 
 sim = pytest.importorskip("bedtask_drivers.sim")
@@ -67,7 +67,7 @@ def _pull(robot, obs, u: float, v: float) -> tuple[str, dict]:
     """The task's grasp-pull at pixel ``(u, v)`` on ``robot``: its outcome and the coverages afterwards."""
     grasp = robot.deproject(obs, u, v)
     try:
-        wait(robot.start_grasp_pull(grasp, pull_target(obs, robot.side, grasp, robot.bed)))
+        wait(robot.start_grasp_pull(grasp, PULL.choose(obs, robot.side, grasp, robot.bed)[0]))
         outcome = "ok"
     except DriverError as exc:
         outcome = exc.reason
@@ -189,7 +189,7 @@ def test_the_pull_target_is_the_one_grasp_pull_makes(scene):
         for grasp in (np.array([0.3, -0.3, 0.6]), np.array([-0.4, -0.1, 0.6]), np.array([0.0, -0.4, 0.62])):
             want, corner, _ = node.choose_target(view, Side.BOTTOM, grasp)
             corners.add(corner)
-            assert np.array_equal(pull_target(view, Side.BOTTOM, grasp, robot.bed), want)
+            assert np.array_equal(PULL.choose(view, Side.BOTTOM, grasp, robot.bed)[0], want)
     assert corners == {"head", "foot"}
 
 

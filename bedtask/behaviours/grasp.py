@@ -8,15 +8,17 @@ from typing import Any
 import numpy as np
 from py_trees.common import Status
 
-from ..coverage import SHEET_HSV, segment_sheet
 from ..errors import ConfigError, DriverError, InvalidTarget, TargetUnreachable
-from ..geometry import project
 from ..manipulator import ActionHandle
 from ..nodespec import Param, at_least, between
 from ..pickpoints import PickPointResult
+from ..pulltarget import CORNERS, PullTarget
 from ..types import GraspResult, Observation, Side
 from .action import DriverAction
 from .base import NAMESPACE, jsonable
+
+#: the pull-target rule's defaults, GraspPull's
+RULE = PullTarget()
 
 
 class GraspPull(DriverAction):
@@ -30,7 +32,7 @@ class GraspPull(DriverAction):
     ``inset`` m inside the bed from it; the uncovered corner nearest the grasp
     point wins, else the ``default_corner``.  The target lies ``beyond`` m past
     that corner (outwards along the bed's length and width) and ``above`` m
-    over the bed top.
+    over the bed top (:class:`~bedtask.pulltarget.PullTarget`, the rule).
 
     Writes ``grasp`` = a record with ``grasp_point``, ``target``, ``corner``,
     ``uncovered`` (per corner), ``outcome`` and, on success, the driver's
@@ -40,22 +42,23 @@ class GraspPull(DriverAction):
     """
 
     PARAMS = {
-        "beyond": Param("float", 0.03, "pull this far past the corner (m)", check=between(0.0, 0.2)),
-        "above": Param("float", 0.01, "release this high above the bed top (m)", check=between(0.0, 0.3)),
-        "inset": Param("float", 0.05, "probe coverage this far inside the corner (m)", check=between(0.0, 0.3)),
-        "window_px": Param("int", 6, "half size of the probe window (px)", check=at_least(1)),
-        "uncovered_fraction": Param("float", 0.5, "sheet fraction of the window that means uncovered",
-                                    check=between(0.0, 1.0)),
-        "default_corner": Param("str", "foot", "the corner to pull to when none looks uncovered",
+        "beyond": Param("float", RULE.beyond, "pull this far past the corner (m)", check=between(0.0, 0.2)),
+        "above": Param("float", RULE.above, "release this high above the bed top (m)", check=between(0.0, 0.3)),
+        "inset": Param("float", RULE.inset, "probe coverage this far inside the corner (m)", check=between(0.0, 0.3)),
+        "window_px": Param("int", RULE.window_px, "half size of the probe window (px)", check=at_least(1)),
+        "uncovered_fraction": Param("float", RULE.uncovered_fraction,
+                                    "sheet fraction of the window that means uncovered", check=between(0.0, 1.0)),
+        "default_corner": Param("str", RULE.default_corner, "the corner to pull to when none looks uncovered",
                                 choices=("head", "foot")),
     }
     READS = {"observation": f"{NAMESPACE}/observation", "pick": f"{NAMESPACE}/pick"}
     WRITES = {"grasp": f"{NAMESPACE}/grasp"}
 
-    CORNERS = ("head", "foot")
+    CORNERS = CORNERS
 
-    def __init__(self, name: str = "GraspPull", beyond: float = 0.03, above: float = 0.01, inset: float = 0.05,
-                 window_px: int = 6, uncovered_fraction: float = 0.5, default_corner: str = "foot",
+    def __init__(self, name: str = "GraspPull", beyond: float = RULE.beyond, above: float = RULE.above,
+                 inset: float = RULE.inset, window_px: int = RULE.window_px,
+                 uncovered_fraction: float = RULE.uncovered_fraction, default_corner: str = RULE.default_corner,
                  keys: dict[str, str] | None = None) -> None:
         super().__init__(name, keys)
         if default_corner not in self.CORNERS:
@@ -66,43 +69,19 @@ class GraspPull(DriverAction):
         self.record: dict = {}
 
     # -- the target ---------------------------------------------------------------
+    @property
+    def rule(self) -> PullTarget:
+        """The pull-target rule with this node's parameters."""
+        return PullTarget(self.beyond, self.above, self.inset, self.window_px, self.uncovered_fraction,
+                          self.default_corner)
+
     def corner_uncovered(self, obs: Observation, side: Side) -> dict[str, float | None]:
         """Per corner (head, foot) on ``side``: the sheet fraction seen just inside it, or ``None`` if not in view."""
-        bed = self.driver.bed
-        corners = bed.side_corners(side)
-        out: dict[str, float | None] = {}
-        h, w = obs.rgb.shape[:2]
-        for name, corner in zip(self.CORNERS, corners, strict=True):
-            probe = corner - np.array([np.sign(corner[0]) * self.inset, side.sign * self.inset, 0.0])
-            (u, v), z = project(probe, obs.intrinsics, obs.camera_pose)
-            if not (z > 0 and np.isfinite(u) and np.isfinite(v)):
-                out[name] = None
-                continue
-            iu, iv, r = int(round(u)), int(round(v)), self.window_px
-            pad = r + 4
-            x0, y0, x1, y1 = max(0, iu - pad), max(0, iv - pad), min(w, iu + pad + 1), min(h, iv + pad + 1)
-            if not (0 <= iu < w and 0 <= iv < h) or x1 - x0 < 3 or y1 - y0 < 3:
-                out[name] = None
-                continue
-            sheet = segment_sheet(np.ascontiguousarray(obs.rgb[y0:y1, x0:x1]), SHEET_HSV)
-            win = sheet[max(0, iv - r) - y0: iv + r + 1 - y0, max(0, iu - r) - x0: iu + r + 1 - x0]
-            out[name] = float(win.mean()) if win.size else None
-        return out
+        return self.rule.corner_uncovered(obs, side, self.driver.bed)
 
     def choose_target(self, obs: Observation, side: Side, grasp: np.ndarray) -> tuple[np.ndarray, str, dict]:
         """``(target, corner name, sheet fraction per corner)`` for a grasp at ``grasp`` from ``side``."""
-        bed = self.driver.bed
-        corners = dict(zip(self.CORNERS, bed.side_corners(side), strict=True))
-        fractions = self.corner_uncovered(obs, side)
-        uncovered = [c for c in self.CORNERS
-                     if fractions[c] is not None and fractions[c] > self.uncovered_fraction]
-        if uncovered:
-            name = min(uncovered, key=lambda c: float(np.linalg.norm(corners[c][:2] - grasp[:2])))
-        else:
-            name = self.default_corner
-        c = corners[name]
-        target = c + np.array([np.sign(c[0]) * self.beyond, side.sign * self.beyond, self.above])
-        return target, name, fractions
+        return self.rule.choose(obs, side, grasp, self.driver.bed)
 
     # -- the action ---------------------------------------------------------------
     def start(self) -> ActionHandle | None:

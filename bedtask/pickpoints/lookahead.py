@@ -4,9 +4,9 @@ Simulation only.  At each attempt the strategy gathers ``k`` candidate pick poin
 strategies named in ``candidates`` (in order; by default ``oracle`` and ``analytic``, the highest reachable
 point), then random blanket pixels on the robot's half of the bed (``random``'s rule) until there are ``k``.
 For each it makes the grasp-pull the task's :class:`~bedtask.behaviours.GraspPull` would make (the grasp point
-by the driver's :meth:`~bedtask.manipulator.Manipulator.deproject`, the target by :func:`pull_target`, the
-rule of ``GraspPull`` with its default parameters) and asks the driver to try them all from its current state
-on copies of it (:class:`bedtask.manipulator.TrialPulls`, capability
+by the driver's :meth:`~bedtask.manipulator.Manipulator.deproject`, the target by
+:class:`~bedtask.pulltarget.PullTarget`, GraspPull's rule, at its default parameters) and asks the driver to
+try them all from its current state on copies of it (:class:`bedtask.manipulator.TrialPulls`, capability
 :data:`~bedtask.manipulator.TRIAL_PULLS`); the real state is left exactly as it was, and the robot then makes
 the chosen grasp-pull for real.
 
@@ -24,12 +24,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..coverage import SHEET_HSV, segment_sheet
 from ..errors import ConfigError, InvalidTarget
-from ..geometry import project
 from ..manipulator import TRIAL_PULLS, TrialOutcome, TrialPulls
 from ..nodespec import Param, described
-from ..types import BedGeometry, Observation, Side
+from ..pulltarget import PullTarget
+from ..types import Observation, Side
 from .base import PickPointResult, PickPointStrategy
 from .params import check_choice, check_int, check_number, choice, integer, number
 
@@ -54,34 +53,8 @@ def candidates_problem(value) -> str | None:
     return None
 
 
-def pull_target(obs: Observation, side: Side, grasp: np.ndarray, bed: BedGeometry, beyond: float = 0.03,
-                above: float = 0.01, inset: float = 0.05, window_px: int = 6, uncovered_fraction: float = 0.5,
-                default_corner: str = "foot") -> np.ndarray:
-    """Where :class:`~bedtask.behaviours.GraspPull` (with these parameters, its defaults) pulls a grasp at
-    ``grasp`` from ``side``: ``beyond`` m past the uncovered bed corner of that side nearest the grasp (a
-    corner whose probe window ``inset`` m inside it shows more than ``uncovered_fraction`` sheet), else past
-    the ``default_corner``, ``above`` m over the bed top."""
-    corners = dict(zip(("head", "foot"), bed.side_corners(side), strict=True))
-    h, w = obs.rgb.shape[:2]
-    uncovered = []
-    for name, corner in corners.items():
-        probe = corner - np.array([np.sign(corner[0]) * inset, side.sign * inset, 0.0])
-        (u, v), z = project(probe, obs.intrinsics, obs.camera_pose)
-        if not (z > 0 and np.isfinite(u) and np.isfinite(v)):
-            continue
-        iu, iv, r = int(round(u)), int(round(v)), window_px
-        pad = r + 4
-        x0, y0, x1, y1 = max(0, iu - pad), max(0, iv - pad), min(w, iu + pad + 1), min(h, iv + pad + 1)
-        if not (0 <= iu < w and 0 <= iv < h) or x1 - x0 < 3 or y1 - y0 < 3:
-            continue
-        sheet = segment_sheet(np.ascontiguousarray(obs.rgb[y0:y1, x0:x1]), SHEET_HSV)
-        win = sheet[max(0, iv - r) - y0: iv + r + 1 - y0, max(0, iu - r) - x0: iu + r + 1 - x0]
-        if win.size and float(win.mean()) > uncovered_fraction:
-            uncovered.append(name)
-    name = (min(uncovered, key=lambda c: float(np.linalg.norm(corners[c][:2] - grasp[:2]))) if uncovered
-            else default_corner)
-    c = corners[name]
-    return c + np.array([np.sign(c[0]) * beyond, side.sign * beyond, above])
+#: the pull each candidate is trialled with: :class:`~bedtask.behaviours.GraspPull`'s rule at its defaults
+PULL = PullTarget()
 
 
 class LookaheadStrategy(PickPointStrategy):
@@ -231,7 +204,7 @@ class LookaheadStrategy(PickPointStrategy):
                 continue
             slots.append(len(outcomes))
             outcomes.append(None)
-            pulls.append((grasp, pull_target(obs, side, grasp, self.bed)))
+            pulls.append((grasp, PULL.choose(obs, side, grasp, self.bed)[0]))
         for slot, outcome in zip(slots, self.driver.trial_grasp_pulls(pulls, workers=self.workers, dice=self.dice),
                                  strict=True):
             outcomes[slot] = outcome
