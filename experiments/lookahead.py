@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from bedtask.reproduce.figures import write_figures
+
 REPO = Path(__file__).resolve().parents[1]
 TASK = REPO / "trees" / "bed_making.yaml"
 ROBOTS = ("hsr", "fetch")
@@ -183,6 +185,18 @@ def table(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def page_figures(result: dict) -> dict[str, dict]:
+    """The figures docs/reference/ includes (``docs/reference/figures/lookahead.json``): the table, and per robot
+    and strategy its end coverage and grasps."""
+    out = {"table": {"text": "\n" + table(result)}}
+    for robot, fig in result["figures"].items():
+        for s in STRATEGIES:
+            c = fig[s]
+            out[f"{robot}.{s}"] = {"text": f"{pct(c['coverage_end'], c['coverage_ci'])} with "
+                                           f"{num(c['grasps'], c['grasps_ci'])} grasps", "n": str(fig["n"])}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("root", type=Path, help="folder of the runs")
@@ -193,7 +207,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stop-at", type=float, default=None, help="start no round after this Unix time")
     ap.add_argument("--analyse-only", action="store_true", help="only read the runs there and write the figures")
     ap.add_argument("--out", type=Path, default=REPO / "experiments" / "results" / "lookahead.json")
+    ap.add_argument("--figures", type=Path, default=REPO / "docs" / "reference" / "figures" / "lookahead.json",
+                    help="the figures file the docs include (written beside --out)")
+    ap.add_argument("--from-results", action="store_true",
+                    help="only rewrite --figures from the results file --out (no runs needed)")
     args = ap.parse_args(argv)
+    if args.from_results:
+        result = json.loads(args.out.read_text())
+        write_figures(args.figures, page_figures(result), {"made_by": result["meta"]["made_by"],
+                                                            "results": str(args.out.relative_to(REPO))})
+        print(table(result), end="")
+        print(f"figures: {args.figures}")
+        return 0
     args.root.mkdir(parents=True, exist_ok=True)
     task = task_file(args.root, args.k)
     if not args.analyse_only:
@@ -205,8 +230,10 @@ def main(argv: list[str] | None = None) -> int:
                                  + "; each robot's n: the seeds all three strategies finished")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
+    write_figures(args.figures, page_figures(result), {"made_by": result["meta"]["made_by"],
+                                                        "results": str(args.out.relative_to(REPO))})
     print(table(result), end="")
-    print(f"figures: {args.out}")
+    print(f"figures: {args.out}, {args.figures}")
     return 0
 
 
