@@ -270,11 +270,12 @@ def test_another_rollouts_is_refused_before_the_first_stage_with_options_that_ex
 
 
 @pytest.mark.parametrize("argv", [["--frames", "20"], ["--train-args", "--steps 31"],
-                                  ["--evaluate-args", "--size-steps 9"]])
+                                  ["--evaluate-args", "--size-steps 9"], ["--unseen-frames", "8"]])
 def test_other_learning_sizes_are_refused_where_its_outputs_were_made(tmp_path, monkeypatch, capsys, no_stages,
                                                                        argv):
-    """The learning experiment's finished outputs are kept, never made again: other frames or train/evaluate
-    options for them are refused (the report would cite sizes they were not made with)."""
+    """The learning experiment's finished outputs are kept, never made again: other frames (of the dataset or
+    of the test set from unseen seeds) or train/evaluate options for them are refused (the report would cite
+    sizes they were not made with)."""
     out = tmp_path / "out"
     base = ["--quick", "--experiments", "learning", "--workers", "1", "--quiet", "--out", str(out),
             "--report", str(tmp_path / "r.md")]

@@ -395,3 +395,59 @@ def test_the_report_writes_its_figures_and_opens_with_the_headline(made):
     table = headline_table(figs)
     assert "\n".join(table) in head and len(head.splitlines()) <= 30
     assert any(line.startswith("| HSR, learned | 93 ± 7 % (n 24) |") for line in table)
+
+
+# -------------------------------------------------------------------------- the pick-point error on unseen seeds
+
+HELD_OUT_HEAD = "| grasp network, pixel error on held-out rollouts of its own collection |"
+UNSEEN_HEAD = "| grasp network, pixel error on unseen seeds |"
+
+
+def test_a_folder_without_the_unseen_evaluation_says_so_and_the_headline_leaves_its_row_out(made):
+    """A reproduction made before the learning stage evaluated on unseen seeds (no ``unseen`` in its plan): the
+    networks' section says that evaluation was not run, and the headline keeps the held-out row alone."""
+    out, doc, _, md = made
+    assert ("The evaluation on a test set from seeds no dataset of the networks used (`bedtask evaluate --frames "
+            f"unseen`, the headline's pick-point error) was {NOT_RUN}:") in md.split("## The networks")[1]
+    figs = json.loads((doc.parent / "figures" / "reproduction.json").read_text(encoding="utf-8"))["figures"]
+    assert "pixel_error_unseen" not in figs and "pixel_error" in figs
+    head = md[:md.index("## How it was made")]
+    assert UNSEEN_HEAD not in head and "unseen" not in head
+    assert any(line.startswith(HELD_OUT_HEAD) for line in head.splitlines())
+    assert "error on unseen seeds" not in md
+
+
+def test_the_unseen_evaluation_heads_the_pixel_errors(tmp_path):
+    """With the evaluation on unseen seeds: its figure (judged against the paper's held-out 30 px), its row in
+    the networks' table, and the headline's pick-point row, with the held-out one right after it; a plan whose
+    unseen evaluation folder is missing says which file it lacks."""
+    write_evaluation(tmp_path / "evaluate", [10.0, 20.0, 30.0, 40.0], [150.0, None, 180.0, 170.0])
+    errors = [8.0, 12.0, 30.0, 90.0, 10.0]
+    write_evaluation(tmp_path / "evaluate-unseen", errors, [None, None, None, None, 100.0])
+    ev = json.loads((tmp_path / "evaluate-unseen/evaluation.json").read_text())
+    ev.update(frames="unseen", command="bedtask evaluate --data du --models m --out eu --frames unseen",
+              test_rollouts=2, test_frames=7)
+    (tmp_path / "evaluate-unseen/evaluation.json").write_text(json.dumps(ev))
+    unseen = {"data": "du", "frames": 6, "seed": 5000, "evaluate": "evaluate-unseen"}
+    (tmp_path / "plan.json").write_text(json.dumps({"command": "c", "runs": {}, "learning": {
+        "evaluate": "evaluate", "unseen": unseen}}))
+    md = write_report(tmp_path, tmp_path / "doc.md", tmp_path / "img")
+    figs = json.loads((tmp_path / "figures/doc.json").read_text(encoding="utf-8"))["figures"]
+    fig = figs["pixel_error_unseen"]
+    lo, hi = bootstrap_ci(np.array(errors))
+    assert fig["text"] == "30.0 ± 31.0 px (median 12.0)" and fig["n"] == "5" and fig["paper"] == "30 px"
+    assert fig["ci"] == f"[{lo:.1f}, {hi:.1f}]" and fig["verdict"].startswith("the paper gives no spread: ours − "
+                                                                              "paper = 0.0 px")
+    row = _row(md, "| grasp network, error on unseen seeds |")
+    assert "30 px (Sec. 5.1, Fig. 7;" in row and "**" not in row and fig["text"] in row and fig["ci"] in row
+    assert "7 frames of 2 rollouts collected from seed 5000 on" in md
+    assert "`bedtask evaluate --data du --models m --out eu --frames unseen`" in md
+    assert "test set from unseen seeds `du` (6 frames per robot, seeds from 5000)" in md
+    head = [line for line in md[:md.index("## How it was made")].splitlines() if "grasp network, pixel error" in line]
+    assert len(head) == 2 and head[0].startswith(UNSEEN_HEAD) and head[1].startswith(HELD_OUT_HEAD)
+    assert f"**{fig['text']} {fig['ci']}**" in head[0]
+    # the plan names the unseen evaluation but its folder is gone: the report says which file it lacks
+    (tmp_path / "evaluate-unseen/evaluation.json").unlink()
+    md = write_report(tmp_path, tmp_path / "doc.md", tmp_path / "img")
+    assert f"unseen`, the headline's pick-point error) was {NOT_RUN} (no `evaluate-unseen/evaluation.json`)" in md
+    assert UNSEEN_HEAD not in md

@@ -23,7 +23,7 @@ DESCRIPTION = ("Run the paper's experiments (main result on the HSR and the Fetc
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from .plan import EXPERIMENTS
+    from .plan import EXPERIMENTS, UNSEEN_SEED, Sizes
 
     p.add_argument("--out", default="runs/reproduce", metavar="DIR",
                    help="where the experiments' runs, dataset and networks go (default: runs/reproduce)")
@@ -38,6 +38,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, metavar="N",
                    help="frames per robot of the dataset for the evaluation and the RGB network (default 1000, the "
                         "first half of the shipped networks' dataset; 2000 is all of it)")
+    p.add_argument("--unseen-frames", type=int, metavar="N",
+                   help=f"frames per robot of the test set collected from seeds no dataset used ({UNSEEN_SEED} on), "
+                        f"for the headline pick-point error (default {Sizes().unseen})")
     p.add_argument("--data", metavar="DIR", help="the dataset folder (default: OUT/data; an existing dataset of the "
                                                  "same recipe is continued, not collected again)")
     p.add_argument("--train-args", default="", metavar="ARGS",
@@ -63,12 +66,12 @@ def run(args) -> int:
     # every check comes before the first stage (and before any worker starts): a mistake is one line, not a
     # traceback after hours of stages, and plan.json keeps the command of the invocation whose stages ran
     experiments = parse_experiments(args.experiments)
-    sizes = (Sizes.quick() if args.quick else Sizes()).scaled(args.rollouts, args.frames)
+    sizes = (Sizes.quick() if args.quick else Sizes()).scaled(args.rollouts, args.frames, args.unseen_frames)
     sizes.train += _split("--train-args", args.train_args)
     sizes.evaluate += _split("--evaluate-args", args.evaluate_args)
     _check_options("--train-args", ["train", "--data", "D", "--out", "O", "--input", "rgb", *sizes.train])
     _check_options("--evaluate-args", ["evaluate", "--data", "D", "--models", "M", "--out", "O", *sizes.evaluate])
-    custom = args.rollouts or args.frames or args.train_args or args.evaluate_args
+    custom = args.rollouts or args.frames or args.unseen_frames or args.train_args or args.evaluate_args
     size_name = "quick" if args.quick else "custom" if custom else "default"
     command = "bedtask reproduce " + shlex.join(sys.argv[2:]) if len(sys.argv) > 2 else "bedtask reproduce"
     out, report = Path(args.out), Path(args.report)

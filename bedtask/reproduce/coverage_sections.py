@@ -46,17 +46,7 @@ def section_method(rep: Report) -> None:
                          "grasp network"], rows), "")
     else:
         rep.add("No rollouts were planned.", "")
-    learn = plan.get("learning") or {}
-    if any(learn.get(k) for k in ("data", "evaluate", "rgb_model", "rgb_train")):
-        bits = []
-        if learn.get("data"):
-            bits.append(f"dataset `{learn['data']}`" + (f" ({learn['frames']} frames)" if learn.get("frames") else ""))
-        if learn.get("evaluate"):
-            bits.append(f"evaluation in `{learn['evaluate']}`")
-        if learn.get("rgb_model"):
-            bits.append(f"RGB grasp network `{learn['rgb_model']}`"
-                        + (f" (trained in `{learn['rgb_train']}`)" if learn.get("rgb_train") else ""))
-        rep.add("Learning: " + "; ".join(bits) + ".", "")
+    _learning_line(rep, plan.get("learning") or {})
     wall = plan.get("wall_s") or {}
     if wall:
         for k, v in wall.items():
@@ -86,6 +76,24 @@ def section_method(rep: Report) -> None:
             "`--quick` (a small, fast version), `--workers N` (rollouts in parallel on this machine), "
             "`--ray-address ADDRESS` (spread over a Ray cluster).", "")
 
+
+def _learning_line(rep: Report, learn: dict) -> None:
+    """The learning stages' line of how the reproduction was made: the dataset, the evaluations, the RGB
+    network."""
+    if any(learn.get(k) for k in ("data", "evaluate", "rgb_model", "rgb_train")):
+        bits = []
+        if learn.get("data"):
+            bits.append(f"dataset `{learn['data']}`" + (f" ({learn['frames']} frames)" if learn.get("frames") else ""))
+        if learn.get("evaluate"):
+            bits.append(f"evaluation in `{learn['evaluate']}`")
+        unseen = learn.get("unseen") if isinstance(learn.get("unseen"), dict) else {}
+        if unseen.get("evaluate"):
+            bits.append(f"test set from unseen seeds `{unseen.get('data')}` ({unseen.get('frames')} frames per robot, "
+                        f"seeds from {unseen.get('seed')}), its evaluation in `{unseen['evaluate']}`")
+        if learn.get("rgb_model"):
+            bits.append(f"RGB grasp network `{learn['rgb_model']}`"
+                        + (f" (trained in `{learn['rgb_train']}`)" if learn.get("rgb_train") else ""))
+        rep.add("Learning: " + "; ".join(bits) + ".", "")
 
 
 def section_main(rep: Report) -> dict:

@@ -39,7 +39,8 @@ HEADLINE = [
     ("HSR, depth network, teal blanket", "transfer.teal"),
     ("HSR, RGB network, Y&B blanket", "rgb.yb"),
     ("HSR, RGB network, teal blanket", "rgb.teal"),
-    ("grasp network, held-out pixel error", "pixel_error"),
+    ("grasp network, pixel error on unseen seeds", "pixel_error_unseen"),
+    ("grasp network, pixel error on held-out rollouts of its own collection", "pixel_error"),
     ("Harris corners, pixel error when found", "harris_error"),
 ]
 

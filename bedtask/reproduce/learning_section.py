@@ -1,5 +1,6 @@
-"""The report's section on the networks: ``bedtask evaluate``'s pixel errors, Harris corners, the ablations
-and the success network, beside the paper's."""
+"""The report's section on the networks: ``bedtask evaluate``'s pixel errors (on the test set from unseen
+seeds, the headline's, and on held-out rollouts of the networks' own collection), Harris corners, the
+ablations and the success network, beside the paper's."""
 
 from __future__ import annotations
 
@@ -74,7 +75,8 @@ def section_learning(rep: Report) -> None:
             + (f": the grasp network's and Harris's figures are on the {labelled} frames with a label, the success "
                "network's on all of them" if labelled and labelled != ev.get("test_frames") else "") + ".", "")
     rep.figure("test_frames", str(ev.get("test_frames", "?")))
-    rows = _grasp_rows(rep, ev, g, per) + _harris_rows(rep, g, per) + _frozen_rows(rep, ev) + _success_rows(rep, ev)
+    rows = (_unseen_rows(rep) + _grasp_rows(rep, ev, g, per) + _harris_rows(rep, g, per) + _frozen_rows(rep, ev)
+            + _success_rows(rep, ev))
     rep.add(*table(["figure", "paper", "ours", "frames", "95 % CI", "verdict"], rows), "")
     if per is not None:
         rep.add(f"Intervals: bootstrap over the frames of `{relative_name(ev_dir / 'per_image.csv', rep.out)}`; "
@@ -82,17 +84,63 @@ def section_learning(rep: Report) -> None:
     _data_size(rep, ev.get("ablation_size"))
 
 
-def _grasp_rows(rep: Report, ev: dict, g: dict, per: list[dict] | None) -> list[list[str]]:
-    """The grasp network's pixel error against the paper's two figures, per robot, and against the truth."""
-    rows = []
-    ge = g.get("grasp_error_px") or {}
+def _pixel_error(ge: dict, per: list[dict] | None) -> tuple[Estimate, str, str, str]:
+    """The grasp network's pixel error (``ge``: an evaluation's ``grasp_error_px``), its interval over the frames
+    of ``per`` (its per_image.csv rows) and its sample size: ``(estimate, interval, n, text)``."""
     if per is not None:
         err = estimate([_float(r.get("error_px")) for r in per])
         ci, n = interval(err, 1), sample_size(err)
     else:
         err = Estimate(int(ge.get("n") or 0), 0, ge.get("mean"), ge.get("std"), median=ge.get("median"))
         ci, n = "not available (no per_image.csv)", str(ge.get("n", "—"))
-    ours = pixels(ge.get("mean"), ge.get("std"), ge.get("median"))
+    return err, ci, n, pixels(ge.get("mean"), ge.get("std"), ge.get("median"))
+
+
+def _read_unseen(rep: Report) -> tuple[Path, dict] | None:
+    """The folder and ``evaluation.json`` of the evaluation on unseen seeds; None (said in the report) where
+    there is none (a reproduction made before it was part of the learning stage)."""
+    u = (rep.plan.get("learning") or {}).get("unseen")
+    rel = u.get("evaluate") if isinstance(u, dict) else None
+    ev_file = rep.out / rel / "evaluation.json" if rel else None
+    what = ("The evaluation on a test set from seeds no dataset of the networks used (`bedtask evaluate --frames "
+            "unseen`, the headline's pick-point error)")
+    if ev_file is None or not ev_file.is_file():
+        rep.add(f"{what} was {NOT_RUN}" + (f" (no `{relative_name(ev_file, rep.out)}`)" if ev_file else "")
+                + ": the pick-point error below is on held-out rollouts of the networks' own collection only.", "")
+        return None
+    try:
+        return ev_file.parent, json.loads(ev_file.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        rep.add(f"{what} could not be read ({relative_name(ev_file, rep.out)}: {exc}).", "")
+        return None
+
+
+def _unseen_rows(rep: Report) -> list[list[str]]:
+    """The grasp network's pixel error on the test set from unseen seeds, against the paper's held-out figure
+    (figure ``pixel_error_unseen``); no row (and the report says why) where that evaluation is missing."""
+    found = _read_unseen(rep)
+    if found is None:
+        return []
+    ev_dir, ev = found
+    seed = ((rep.plan.get("learning") or {}).get("unseen") or {}).get("seed")
+    per = _read_per_image(ev_dir / "per_image.csv")
+    err, ci, n, ours = _pixel_error(((ev.get("grasp") or {}).get("all") or {}).get("grasp_error_px") or {}, per)
+    rep.add(f"The headline's pick-point error: `bedtask evaluate --frames unseen` on {ev.get('test_frames', '?')} "
+            f"frames of {ev.get('test_rollouts', '?')} rollouts collected from seed {seed if seed is not None else '?'}"
+            " on, which no dataset of these networks used"
+            + (f" (`{ev['command']}`)" if ev.get("command") else "") + "; its interval is over the frames of `"
+            f"{relative_name(ev_dir / 'per_image.csv', rep.out)}`. The held-out error beside it is on rollouts of "
+            "the networks' own collection.", "")
+    pv, label = paper.PIXEL_HELD_OUT, "grasp network, error on unseen seeds"
+    text = rep.judge(verdict(err, pv.mean, pv.std, unit=" px"), "pixel_error", label, f"{pv.mean:.0f} px", ours)
+    rep.figure("pixel_error_unseen", ours, n=n, ci=ci, paper=f"{pv.mean:.0f} px", verdict=text)
+    return [[label, f"{pv.mean:.0f} px ({pv.where}; {pv.note})", ours, n, ci, text]]
+
+
+def _grasp_rows(rep: Report, ev: dict, g: dict, per: list[dict] | None) -> list[list[str]]:
+    """The grasp network's pixel error against the paper's two figures, per robot, and against the truth."""
+    rows = []
+    err, ci, n, ours = _pixel_error(g.get("grasp_error_px") or {}, per)
     rep.figure("grasp_frames", n)
     for pv, label in ((paper.PIXEL_HELD_OUT, "grasp network, held-out error"),
                       (paper.PIXEL_CONVERGED, "grasp network vs the converged validation error")):

@@ -185,8 +185,10 @@ CAUSES: tuple[Cause, ...] = (
           "simulator's true corner; a few wrong-corner picks set the mean (7 % of frames over 50 px)",
           "docs/reference/learning.md", kind="context"),
     Cause(("pixel_error",),
-          "the held-out frames are rollouts of the training collection; on rollouts collected apart (new seeds) "
-          "the shipped network's error is about 29 px", "docs/reference/history.md", kind="context"),
+          "the held-out frames are rollouts of the training collection; on rollouts collected apart (seeds no "
+          "dataset used) the shipped network's error is higher: the figure `unseen` of "
+          "docs/reference/figures/pixel_gap.json, made by experiments/pixel_gap.py, and this report's error on "
+          "unseen seeds", "docs/reference/figures/pixel_gap.json", kind="context"),
     Cause(("harris_error",),
           "simulated corners are sharper in depth than real ones, so Harris does far better here than on the "
           "paper's real images", "docs/reference/comparison.md"),

@@ -10,7 +10,9 @@ goes on where it stopped and reruns nothing already done):
   blankets (HSR);
 * ``learning`` — the dataset (``bedtask collect``, the shipped networks' recipe), the pick-point error,
   its data-size curve, Harris, frozen vs full and the success network's accuracy (``bedtask evaluate``
-  on the shipped networks), and the RGB-trained grasp network (``bedtask train --input rgb``);
+  on the shipped networks), the pick-point error on a test set collected from seeds no dataset of those
+  networks used (``bedtask collect --seed`` :data:`UNSEEN_SEED`, ``bedtask evaluate --frames unseen``),
+  and the RGB-trained grasp network (``bedtask train --input rgb``);
 * ``rgb`` — Section 5.3.1: the RGB network on the white, Y&B and teal blankets (HSR);
 * the timing table (Table 1) comes from the ``main`` runs' logs.
 
@@ -21,6 +23,7 @@ seeds ``0 .. n-1`` for every method, so that methods are compared on the same to
 from __future__ import annotations
 
 import json
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -36,6 +39,10 @@ ROBOTS = ("hsr", "fetch")
 METHODS = ("oracle", "analytic", "learned")
 CHECKS = {"net": "bed_making_learned.yaml", "image": "bed_making.yaml"}
 BLANKETS = ("white", "yb", "teal")
+#: the first seed of the unseen test set (its rollouts' seeds count up from it): far above the seeds of the
+#: shipped networks' dataset and of this reproduction's, so that the test set holds rollouts of new tosses
+#: only; the learning stage checks it against every rollout those datasets hold before collecting
+UNSEEN_SEED = 5000
 
 
 def parse_experiments(text: str) -> tuple[str, ...]:
@@ -74,17 +81,21 @@ class Sizes:
                                                       "--finetune-lr", "1e-3"])
     #: `bedtask evaluate` options
     evaluate: list[str] = field(default_factory=list)
+    #: frames per robot of the test set from seeds no dataset used (:data:`UNSEEN_SEED` on), the headline
+    #: pick-point error's (`bedtask evaluate --frames unseen`)
+    unseen: int = 120
 
     @classmethod
     def quick(cls) -> Sizes:
         """A small version of every experiment (minutes): for trying the command, not for conclusions."""
-        return cls(main={"hsr": 2, "fetch": 2}, transfer=2, rgb=2, frames=12,
+        return cls(main={"hsr": 2, "fetch": 2}, transfer=2, rgb=2, frames=12, unseen=6,
                    train=["--folds", "2", "--lrs", "1e-3", "--regs", "1e-4", "--cv-steps", "1", "--steps", "30",
                           "--batch", "8", "--finetune", "4", "--finetune-lr", "1e-3"],
                    evaluate=["--frozen-steps", "4", "--frozen-batch", "4", "--size-steps", "10"])
 
-    def scaled(self, rollouts: int | None, frames: int | None) -> Sizes:
-        """Every rollout count set to ``rollouts`` and the frames to ``frames`` (where given)."""
+    def scaled(self, rollouts: int | None, frames: int | None, unseen: int | None = None) -> Sizes:
+        """Every rollout count set to ``rollouts``, the frames to ``frames`` and the unseen test set's to
+        ``unseen`` (where given)."""
         s = Sizes(**asdict(self))
         if rollouts is not None:
             if rollouts < 2:
@@ -96,6 +107,10 @@ class Sizes:
                 raise ConfigError(f"--frames must be at least 12 per robot (a held-out split needs rollouts), "
                                   f"got {frames}")
             s.frames = frames
+        if unseen is not None:
+            if unseen < 2:
+                raise ConfigError(f"--unseen-frames must be at least 2 per robot (a spread needs two), got {unseen}")
+            s.unseen = unseen
         return s
 
 
@@ -157,6 +172,8 @@ class Reproduction:
         self.depth_dir = self.out / "depth-train"
         self.evaluated: str | None = None
         self.eval_dir = self.out / "evaluate"
+        self.unseen_data = self.out / "data-unseen"
+        self.unseen_dir = self.out / "evaluate-unseen"
         self.plan_path = self.out / "plan.json"
         self.wall: dict[str, float] = {}
 
@@ -179,7 +196,9 @@ class Reproduction:
                              "rgb_model": str(self.rgb_dir / "grasp.pt") if learning or "rgb" in self.experiments
                              else None,
                              "rgb_train": "rgb-train" if learning else None,
-                             "evaluated": self.evaluated or (old.get("learning") or {}).get("evaluated")},
+                             "evaluated": self.evaluated or (old.get("learning") or {}).get("evaluated"),
+                             "unseen": {"data": str(self.unseen_data), "frames": self.sizes.unseen, "seed": UNSEEN_SEED,
+                                        "evaluate": "evaluate-unseen"} if learning else None},
                 "wall_s": wall}
 
     def _old_plan(self) -> dict:
@@ -218,18 +237,19 @@ class Reproduction:
                 + "), or give another --out")
 
     def _check_learning(self, prior: dict) -> None:
-        """Refuse sizes of the learning experiment (frames, train and evaluate options) other than those its
-        finished outputs in OUT were made with: they would be kept as they are, and the report would cite
-        sizes they were not made with."""
+        """Refuse sizes of the learning experiment (frames, the unseen test set's frames, train and evaluate
+        options) other than those its finished outputs in OUT were made with: they would be kept as they are,
+        and the report would cite sizes they were not made with."""
         if "learning" not in self.experiments:
             return
-        made = [p for p in (self.eval_dir / "evaluation.json", self.rgb_dir / "grasp.pt", self.depth_dir / "grasp.pt")
-                if p.is_file()]
+        made = [p for p in (self.eval_dir / "evaluation.json", self.unseen_dir / "evaluation.json",
+                            self.rgb_dir / "grasp.pt", self.depth_dir / "grasp.pt") if p.is_file()]
         old = prior.get("sizes")
         if not made or not isinstance(old, dict):
             return
         new = asdict(self.sizes)
-        for key, option in (("frames", "--frames"), ("train", "--train-args"), ("evaluate", "--evaluate-args")):
+        for key, option in (("frames", "--frames"), ("unseen", "--unseen-frames"), ("train", "--train-args"),
+                            ("evaluate", "--evaluate-args")):
             if key in old and old[key] != new[key]:
                 hint = self._rerun_hint(prior, "its sizes")
                 raise ConfigError(f"{self.out} holds the learning experiment's {made[0].relative_to(self.out)} made "
@@ -303,23 +323,11 @@ class Reproduction:
             raise KeyboardInterrupt
 
     def _learning(self) -> None:
-        from ..cli import main
-
-        def bedtask(*argv) -> None:
-            argv = [str(a) for a in argv]
-            saved, sys.argv = sys.argv, ["bedtask", *argv]  # the commands record their own command line
-            try:
-                code = main(argv)
-            finally:
-                sys.argv = saved
-            if code != 0:
-                raise ConfigError(f"`bedtask {' '.join(str(a) for a in argv)}` failed (exit status {code})")
-
         workers = (["--ray-address", self.engine.address] if self.engine is not None and self.engine.address
                    else ["--workers", str(self.engine.size if self.engine is not None else 1)])
+        quiet = ["--quiet"] if self.quiet else []
         self.say(f"learning: the dataset in {self.data} ({self.sizes.frames} frames per robot)")
-        bedtask("collect", "--out", self.data, "--per-robot", self.sizes.frames, *workers,
-                *(["--quiet"] if self.quiet else []))
+        _bedtask("collect", "--out", self.data, "--per-robot", self.sizes.frames, *workers, *quiet)
         models = _shipped_models()
         if not _holds_test_rollouts(self.data, models / "grasp.pt"):
             # a smaller dataset than the shipped networks' holds none of their held-out rollouts: a depth network
@@ -327,19 +335,49 @@ class Reproduction:
             models = self.depth_dir
             if not (models / "grasp.pt").is_file() or not (models / "success.pt").is_file():
                 self.say("learning: a depth network trained on this dataset (bedtask train), for the evaluation")
-                bedtask("train", "--data", self.data, "--out", models, *self.sizes.train)
+                _bedtask("train", "--data", self.data, "--out", models, *self.sizes.train)
         self.evaluated = "shipped" if models == _shipped_models() else "trained"
         if not (self.eval_dir / "evaluation.json").is_file():
             self.say(f"learning: bedtask evaluate on the {self.evaluated} networks")
-            bedtask("evaluate", "--data", self.data, "--models", models, "--out", self.eval_dir, *self.sizes.evaluate)
+            _bedtask("evaluate", "--data", self.data, "--models", models, "--out", self.eval_dir, *self.sizes.evaluate)
         else:
             self.say(f"learning: evaluation done ({self.eval_dir / 'evaluation.json'})")
+        self._unseen(models, [*workers, *quiet])
         if not (self.rgb_dir / "grasp.pt").is_file():
             self.say("learning: the RGB grasp network (bedtask train --input rgb)")
-            bedtask("train", "--data", self.data, "--out", self.rgb_dir, "--input", "rgb",
-                    *self.sizes.train)
+            _bedtask("train", "--data", self.data, "--out", self.rgb_dir, "--input", "rgb", *self.sizes.train)
         else:
             self.say(f"learning: the RGB network is trained ({self.rgb_dir / 'grasp.pt'})")
+
+    def _unseen(self, models: Path, collect_options: list[str]) -> None:
+        """The test set from seeds no dataset of the networks in ``models`` used (:data:`UNSEEN_SEED` on, checked
+        first), and ``bedtask evaluate --frames unseen`` on it; nothing where its evaluation is done."""
+        done = self.unseen_dir / "evaluation.json"
+        if done.is_file():
+            self.say(f"learning: evaluation on unseen seeds done ({done})")
+            return
+        check_unseen_seeds(UNSEEN_SEED, used_rollouts(self.data, models))
+        self.say(f"learning: the test set from unseen seeds in {self.unseen_data} ({self.sizes.unseen} frames per "
+                 f"robot, seeds from {UNSEEN_SEED})")
+        _bedtask("collect", "--out", self.unseen_data, "--per-robot", self.sizes.unseen, "--seed", UNSEEN_SEED,
+                 *collect_options)
+        self.say(f"learning: bedtask evaluate --frames unseen on the {self.evaluated} networks")
+        _bedtask("evaluate", "--data", self.unseen_data, "--models", models, "--out", self.unseen_dir,
+                 *self.sizes.evaluate, "--frames", "unseen")
+
+
+def _bedtask(*argv) -> None:
+    """Run ``bedtask ARGV`` in this process; a ConfigError naming the command where it fails."""
+    from ..cli import main
+
+    argv = [str(a) for a in argv]
+    saved, sys.argv = sys.argv, ["bedtask", *argv]  # the commands record their own command line
+    try:
+        code = main(argv)
+    finally:
+        sys.argv = saved
+    if code != 0:
+        raise ConfigError(f"`bedtask {' '.join(argv)}` failed (exit status {code})")
 
 
 def _finished(out: Path) -> int:
@@ -350,14 +388,45 @@ def _finished(out: Path) -> int:
     return len(read_run(out, warn=lambda _: None)) if results_path(out).is_file() else 0
 
 
-def _holds_test_rollouts(data: Path, checkpoint: Path) -> bool:
-    """Whether dataset ``data`` holds any of the held-out rollouts of ``checkpoint``."""
+def _record(checkpoint: Path) -> dict:
     import torch
 
+    return torch.load(checkpoint, map_location="cpu", weights_only=False)
+
+
+def _holds_test_rollouts(data: Path, checkpoint: Path) -> bool:
+    """Whether dataset ``data`` holds any of the held-out rollouts of ``checkpoint``."""
     from ..learning.dataset import Dataset
 
-    test = set((torch.load(checkpoint, map_location="cpu", weights_only=False).get("split") or {}).get("test", ()))
+    test = set((_record(checkpoint).get("split") or {}).get("test", ()))
     return any(s.rollout in test for s in Dataset.open(data))
+
+
+def used_rollouts(data: Path | None, models: Path) -> dict[str, list[str]]:
+    """The rollouts a dataset of the networks in ``models`` used, by where they are named: every rollout their
+    checkpoints name (trained, validated or held out on) and every rollout of the dataset ``data``."""
+    from ..learning.dataset import Dataset
+
+    used = {str(data): Dataset.open(data).rollouts()} if data is not None else {}
+    for name in ("grasp.pt", "success.pt"):
+        if (models / name).is_file():
+            rec = _record(models / name)
+            split = rec.get("split") or {}
+            used[str(models / name)] = [*(split.get("train") or ()), *(split.get("test") or ()),
+                                        *(rec.get("validation") or ())]
+    return used
+
+
+def check_unseen_seeds(first: int, used: dict[str, list[str]]) -> None:
+    """Refuse (a ConfigError, one line) a test set from seeds ``first`` on where a rollout of ``used``
+    (:func:`used_rollouts`) has such a seed: a rollout id ends in its seed (``ROBOT-SSSSS``)."""
+    seeds = [(int(m.group(1)), r, where) for where, rollouts in used.items() for r in rollouts
+             if (m := re.search(r"-(\d+)$", str(r)))]
+    if seeds and max(seeds)[0] >= first:
+        seed, rollout, where = max(seeds)
+        raise ConfigError(f"the unseen test set's seeds start at {first}, but {where} already uses seed {seed} "
+                          f"(rollout {rollout}): its frames would not be unseen; use a dataset of fewer rollouts "
+                          "(--frames, --data)")
 
 
 def _trees() -> Path:
