@@ -3,6 +3,7 @@
 
 import fcntl
 import functools
+import os
 import re
 import shutil
 import tempfile
@@ -11,6 +12,10 @@ from pathlib import Path
 
 import pytest
 import yaml
+
+# headless rendering, as bedtask_drivers.sim.mujoco_gl sets it: before any test module imports mujoco itself
+# (pytest.importorskip("mujoco") first in a worker picked GLFW, and creating a renderer then aborted)
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 from bedtask.types import Side
 from bedtask_drivers.stub import StubDriver

@@ -225,3 +225,9 @@ def test_a_small_real_study_pairs_seeds_and_records_its_settings(tmp_path, short
     before = (runs / "default" / "results.jsonl").stat().st_mtime_ns
     assert main(argv) == 0  # resumed: nothing runs again
     assert (runs / "default" / "results.jsonl").stat().st_mtime_ns == before
+    figures = tmp_path / "figures" / "causes.json"  # the tables as a figures file the docs include
+    assert main([*argv, "--figures", str(figures)]) == 0
+    doc = json.loads(figures.read_text())
+    assert "| hsr | oracle | `slip_prob` |" in doc["figures"]["effects"]["text"]
+    assert "| hsr | oracle | 1 |" in doc["figures"]["defaults"]["text"]
+    assert doc["meta"]["made_by"].startswith("bedtask causes --factor slip_prob=0.0")

@@ -149,17 +149,28 @@ def markdown(study: Causes, command: str) -> str:
                   f"{'the robot’s or preset’s own' if f.default is None else f.default} | "
                   f"{', '.join(map(str, levels))} |" for f, levels in study.factors]
         lines.append("")
-    lines += ["Default arms:", "", "| robot | method | n | end coverage | grasps / rollout |", "|---|---|---|---|---|"]
+    lines += ["Default arms:", "", *defaults_table(study), "", *effects_table(study)]
+    return "\n".join(lines) + "\n"
+
+
+def defaults_table(study: Causes) -> list[str]:
+    """The default arms' end coverage and grasps, a Markdown table's lines."""
+    lines = ["| robot | method | n | end coverage | grasps / rollout |", "|---|---|---|---|---|"]
     for (robot, method), figs in study.baseline.items():
         cov = [v for v in figs["coverage_end"].values() if v is not None]
         gr = [v for v in figs["grasps"].values() if v is not None]
         lines.append(f"| {robot} | {method} | {len(cov)} | " + (f"{100 * sum(cov) / len(cov):.1f} %" if cov else "—")
                      + " | " + (f"{sum(gr) / len(gr):.2f}" if gr else "—") + " |")
-    lines += ["", "| robot | method | factor | level | n | Δ end coverage (pp) | Δ grasps / rollout | p (coverage) |",
-              "|---|---|---|---|---|---|---|---|"]
+    return lines
+
+
+def effects_table(study: Causes) -> list[str]:
+    """Every level's paired effects on end coverage and grasps, a Markdown table's lines."""
+    lines = ["| robot | method | factor | level | n | Δ end coverage (pp) | Δ grasps / rollout | p (coverage) |",
+             "|---|---|---|---|---|---|---|---|"]
     for lv in study.levels:
         cov, gr = lv.effects["coverage_end"], lv.effects["grasps"]
         p = "—" if cov.p is None else f"{cov.p:.3g}"
         lines.append(f"| {lv.robot} | {lv.method} | `{lv.factor}` | {lv.level} | {cov.n} | {_cell(cov, 1)} | "
                      f"{_cell(gr, 2)} | {p} |")
-    return "\n".join(lines) + "\n"
+    return lines

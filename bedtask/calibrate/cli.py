@@ -53,6 +53,9 @@ def add_causes_arguments(p: argparse.ArgumentParser) -> None:
                         "listed factor at its own levels")
     p.add_argument("--robots", default=",".join(ROBOTS), help="comma-separated: hsr, fetch (default: both)")
     p.add_argument("--blanket", default="white", help="the blanket preset (default white)")
+    p.add_argument("--figures", metavar="FILE",
+                   help="also write the two tables as a figures file that docs pages include "
+                        "(e.g. docs/reference/figures/causes.json)")
     _common(p, "runs/causes")
 
 
@@ -119,7 +122,8 @@ def command_line(name: str, args: argparse.Namespace) -> str:
 
 
 def run_causes(args) -> int:
-    from .causes import Causes, markdown
+    from ..reproduce.figures import write_figures
+    from .causes import Causes, defaults_table, effects_table, markdown
 
     _check_sizes(args)
     factors = parse_factors(args.factor)
@@ -137,6 +141,11 @@ def run_causes(args) -> int:
     write_atomic(out / "causes.json", json.dumps(study.to_json(command), indent=2) + "\n")
     write_atomic(out / "causes.md", markdown(study, command))
     print(f"wrote {out / 'causes.md'}, {out / 'causes.json'}")
+    if args.figures:
+        tables = {"defaults": {"text": "\n" + "\n".join(defaults_table(study)) + "\n"},
+                  "effects": {"text": "\n" + "\n".join(effects_table(study)) + "\n"}}
+        write_figures(Path(args.figures), tables, {"made_by": command})
+        print(f"wrote {args.figures}")
     return 0
 
 
