@@ -186,7 +186,7 @@ def test_entry_points_are_listed_with_their_distribution_and_a_broken_one_is_one
         "a bedtask.behaviours.BedBehaviour subclass",
     ]
     assert any(ln.startswith("  Wait ") for ln in lines) and not any(ln.startswith("  Broken ") for ln in lines)
-    assert "pick-point strategies: analytic, harris, human, learned, oracle, plug-pick, random" in lines
+    assert "pick-point strategies: analytic, harris, human, learned, lookahead, oracle, plug-pick, random" in lines
     # the built-ins and the good plug-ins work; the broken one by name is one line
     (tmp_path / "t.yaml").write_text(_tree(strategy="oracle", checker="plug-check", node="Wait"))
     r = _bedtask(["run", "t.yaml", "--strategy", "plug-pick", "--quiet", "--out", "out"], path, tmp_path)
