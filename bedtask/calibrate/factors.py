@@ -68,8 +68,6 @@ FACTORS: dict[str, Factor] = {f.name: f for f in (
     Factor("blanket_mass", "material.mass", None, (0.25, 0.45), 0.15, 0.6, text="the blanket's mass (kg)"),
     Factor("blanket_thickness", "material.thickness", None, (0.0012, 0.003), 0.001, 0.004, log=True,
            text="the blanket's shell thickness (m): bending rigidity grows with its cube"),
-    Factor("max_tosses", "max_tosses", 30, (5,),
-           text="a toss whose nearest free corner is hidden or out of reach is re-tossed at most this often"),
     Factor("camera_height", "robot.camera_height", None, (1.1, 1.3), 1.0, 1.45,
            text="the head camera's height above the floor (m; HSR 1.20, Fetch 1.30)"),
     Factor("camera_standoff", "robot.camera_standoff", None, (0.5, 0.8), 0.4, 0.9,
