@@ -30,7 +30,7 @@ def _robot(seed: int = SEED):
 
 def _lookahead(robot, **params):
     strategy = make_strategy("lookahead", params, bed=robot.bed, robot_reach=robot.reach_beyond_centre)
-    strategy.check_camera(robot)  # what SelectPickPoint.setup does with the driver
+    strategy.setup(robot)  # what SelectPickPoint.setup does with the driver
     strategy.reset(SEED)
     return strategy
 

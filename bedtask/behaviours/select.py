@@ -11,7 +11,7 @@ from ..errors import ConfigError
 from ..nodespec import Param
 from ..pickpoints import STRATEGIES, PickPointResult, PickPointStrategy, make_strategy
 from ..types import Observation
-from .base import NAMESPACE, BedBehaviour, check_camera
+from .base import NAMESPACE, BedBehaviour
 
 
 class SelectPickPoint(BedBehaviour):
@@ -60,7 +60,7 @@ class SelectPickPoint(BedBehaviour):
                 raise ConfigError(f"{self.name}: setup() needs strategy=<a PickPointStrategy> (or give the node "
                                   f"a 'strategy' parameter), got {type(strategy).__name__}")
             self.strategy = strategy
-        check_camera(self.strategy, self.driver)
+        self.strategy.setup(self.driver)
 
     def initialise(self) -> None:
         self._started, self._error = False, "strategy error"

@@ -175,6 +175,16 @@ class PickPointStrategy(abc.ABC):
         """What the robot can reach from ``side``: the driver's workspace, as far as a strategy knows it."""
         return Workspace(self.bed, side, reach_beyond_centre=self.robot_reach)
 
+    # -- before the robot moves -----------------------------------------------
+    def setup(self, driver) -> None:
+        """Meet the robot's driver before anything moves (:class:`~bedtask.behaviours.SelectPickPoint` calls it
+        at set-up): refuse, with a one-line ``ConfigError``, a driver the strategy cannot work with, or keep
+        what it needs of it.  By default the strategy's ``check_camera(driver)``, where it has one (the
+        ``learned`` strategy: a camera its network was not trained for)."""
+        check = getattr(self, "check_camera", None)
+        if callable(check):
+            check(driver)
+
     # -- per rollout --------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
         """Prepare for a new rollout started from ``seed`` (re-seed random number generators here)."""

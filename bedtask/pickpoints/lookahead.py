@@ -16,8 +16,9 @@ the earliest candidate wins, so a sample must beat the named strategies' answers
 taken.  ``info["lookahead"]`` records every candidate (its source, pixel, trial outcome and near-side coverage)
 and the chosen one.
 
-The strategy meets its driver at set-up (:meth:`LookaheadStrategy.check_camera`, the hook a behaviour calls
-with the driver before the robot moves); a driver without the capability is refused there with one line.
+The strategy meets its driver at set-up (:meth:`LookaheadStrategy.setup`, the hook
+:class:`~bedtask.behaviours.SelectPickPoint` calls with the driver before the robot moves); a driver without
+the capability is refused there with one line.
 """
 
 from __future__ import annotations
@@ -113,7 +114,7 @@ class LookaheadStrategy(PickPointStrategy):
         self._rng = np.random.default_rng([self.seed])
 
     # -- set-up ---------------------------------------------------------------------------------------
-    def check_camera(self, driver) -> None:
+    def setup(self, driver) -> None:
         """Take ``driver`` for the trials (called at set-up, before the robot moves); one line if it cannot
         try grasp-pulls on copies of its state."""
         if TRIAL_PULLS not in getattr(driver, "capabilities", ()) or not isinstance(driver, TrialPulls):
@@ -122,9 +123,7 @@ class LookaheadStrategy(PickPointStrategy):
                               f"{type(driver).__name__} has none")
         self.driver = driver
         for source in self.sources():
-            check = getattr(source, "check_camera", None)
-            if callable(check):
-                check(driver)
+            source.setup(driver)
 
     def sources(self) -> list[PickPointStrategy]:
         """The ``candidates`` strategies, built at first use for this strategy's bed and reach."""
