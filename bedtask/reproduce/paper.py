@@ -137,6 +137,10 @@ class Cause:
 
 
 CAUSES: tuple[Cause, ...] = (
+    Cause(("coverage:analytic",),
+          "two simulation choices measurably move the highest point's HSR coverage towards the paper's, on the "
+          "same seeds: pinning only the blanket's two head corners instead of its whole head row, and a stiffer "
+          "force stop (at more grasps); neither moves the oracle", "docs/reference/reproduction.md"),
     Cause(("coverage:oracle",),
           "about 30 % of the oracle's attempts find the nearest corner folded under, and a diagonal fold often "
           "survives the first side's pull", "docs/reference/comparison.md"),
