@@ -27,26 +27,21 @@ import numpy as np  # noqa: E402
 from bedtask import DriverError, wait  # noqa: E402
 from bedtask.reproduce.figures import write_figures  # noqa: E402
 from bedtask_drivers.sim import GraspModel, SimFetch, SimHSR  # noqa: E402
-from bedtask_drivers.sim.mujoco_gl import mujoco  # noqa: E402
 
 
 class StepClock:
-    """Times every ``mj_step`` of ``world`` while it is installed (the physics inside a grasp-pull)."""
+    """Times every physics step of ``world`` (``mj_step`` and its finiteness check) while it is installed."""
 
     def __init__(self, world) -> None:
         self.world, self.seconds, self.steps = world, 0.0, 0
         self._step = world._step
 
     def __enter__(self) -> StepClock:
-        model, data = self.world.model, self.world.data
-
         def timed(n: int = 1) -> None:
-            for _ in range(n):
-                t = time.perf_counter()
-                mujoco.mj_step(model, data)
-                self.seconds += time.perf_counter() - t
-                self.steps += 1
-            self.world._check_finite("step")
+            t = time.perf_counter()
+            self._step(n)
+            self.seconds += time.perf_counter() - t
+            self.steps += n
 
         self.world._step = timed
         return self

@@ -88,7 +88,10 @@ class SimRobot(Manipulator):
     blanket:
         blanket preset name (``white``, ``yb``, ``teal``) or a :class:`BlanketPreset`.
     physics, grasp, sensor:
-        override the simulation, grasp-failure and depth-sensor models.
+        override the simulation, grasp-failure and depth-sensor models: the dataclasses, or mappings of
+        their field changes (:mod:`bedtask_drivers.sim.overrides`; an unknown field is one line).
+    robot, material:
+        mappings of field changes to ``spec`` and to the ``blanket`` preset.
     max_tosses:
         a toss whose nearest free corner is hidden or out of reach is re-tossed, at most this often.
     polls_per_move:
@@ -100,9 +103,14 @@ class SimRobot(Manipulator):
     default_workers = "cores"
 
     def __init__(self, spec: RobotSpec, blanket: str | BlanketPreset = "white", bed: BedGeometry | None = None,
-                 physics: PhysicsConfig | None = None, grasp: GraspModel | None = None,
-                 sensor: DepthSensorModel | None = None, max_tosses: int = 30, polls_per_move: int = 8,
-                 seed: int | None = None) -> None:
+                 physics: PhysicsConfig | dict | None = None, grasp: GraspModel | dict | None = None,
+                 sensor: DepthSensorModel | dict | None = None, max_tosses: int = 30, polls_per_move: int = 8,
+                 seed: int | None = None, robot: dict | None = None, material: dict | None = None) -> None:
+        # the settings may be mappings of field changes (bedtask_drivers.sim.overrides)
+        given = coerce({"blanket": blanket, "physics": physics, "grasp": grasp, "sensor": sensor,
+                        "material": material})
+        blanket, physics, grasp, sensor = given["blanket"], given["physics"], given["grasp"], given["sensor"]
+        spec = robot_spec(spec, robot)
         super().__init__(bed)
         self.spec = spec
         self.name = spec.name
@@ -392,9 +400,8 @@ class SimHSR(SimRobot):
 
     reach_beyond_centre = HSR.reach_beyond_centre  # known before one is built (the dataset's labeller)
 
-    def __init__(self, robot: dict | None = None, **kwargs) -> None:
-        # robot: RobotSpec field changes; physics/grasp/sensor/material may be mappings (bedtask_drivers.sim.overrides)
-        super().__init__(robot_spec(HSR, robot), **coerce(kwargs))
+    def __init__(self, **kwargs) -> None:
+        super().__init__(HSR, **kwargs)
 
 
 class SimFetch(SimRobot):
@@ -402,6 +409,5 @@ class SimFetch(SimRobot):
 
     reach_beyond_centre = FETCH.reach_beyond_centre
 
-    def __init__(self, robot: dict | None = None, **kwargs) -> None:
-        # robot: RobotSpec field changes; physics/grasp/sensor/material may be mappings (bedtask_drivers.sim.overrides)
-        super().__init__(robot_spec(FETCH, robot), **coerce(kwargs))
+    def __init__(self, **kwargs) -> None:
+        super().__init__(FETCH, **kwargs)
