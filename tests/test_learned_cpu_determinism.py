@@ -49,6 +49,21 @@ def _env(extra: dict) -> dict:
     return {**env, **extra}
 
 
+def _side_by_side(cmds: dict[str, tuple[list[str], dict]], cwd: Path, timeout: float) -> dict[str, tuple]:
+    """Run each ``name: (command, extra environment)`` at once, in processes of their own (the settings are the
+    processes' own); ``name: (exit status, stdout, stderr)``."""
+    procs = {name: subprocess.Popen(cmd, env=_env(env), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                    cwd=cwd) for name, (cmd, env) in cmds.items()}
+    try:
+        outs = {name: p.communicate(timeout=timeout) for name, p in procs.items()}
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    return {name: (procs[name].returncode, *outs[name]) for name in procs}
+
+
 def test_the_two_settings_are_two_instruction_sets():
     """The subprocesses below do run on other kernels: ATen reports the capability it was given."""
     code = "import torch; print(torch.backends.cpu.get_cpu_capability())"
@@ -76,11 +91,11 @@ print(json.dumps({{"points": g.predict_points(d).tolist(), "covered": s.predict_
 @pytest.mark.slow
 def test_the_shipped_networks_predict_the_same_under_both_settings():
     out = {}
-    for name, (env, threads) in _settings().items():
-        r = subprocess.run([sys.executable, "-c", _PREDICT.format(tests=str(TESTS), threads=threads)],
-                           env=_env(env), capture_output=True, text=True, timeout=300, cwd=ROOT)
-        assert r.returncode == 0, r.stderr[-2000:]
-        out[name] = {k: np.asarray(v) for k, v in json.loads(r.stdout.strip().splitlines()[-1]).items()}
+    for name, (code, stdout, stderr) in _side_by_side(
+            {name: ([sys.executable, "-c", _PREDICT.format(tests=str(TESTS), threads=threads)], env)
+             for name, (env, threads) in _settings().items()}, ROOT, 300).items():
+        assert code == 0, stderr[-2000:]
+        out[name] = {k: np.asarray(v) for k, v in json.loads(stdout.strip().splitlines()[-1]).items()}
     a, b = out["best"], out["default"]
     # far below what the task rounds to (0.01 px in the record, the whole pixel acted on, 1e-6 probabilities)
     np.testing.assert_allclose(a["points"], b["points"], rtol=0, atol=1e-9)
@@ -91,16 +106,16 @@ def test_the_shipped_networks_predict_the_same_under_both_settings():
 
 
 @pytest.mark.slow
-def test_a_learned_runs_results_are_byte_identical_under_both_settings(tmp_path, cores_to_ourselves):
+def test_a_learned_runs_results_are_byte_identical_under_both_settings(tmp_path, cores_to_ourselves, short_trees):
+    """The learned tree with one grasp attempt a side (``short_trees``): every decision still by the networks."""
+    cmds = {name: ([sys.executable, "-m", "bedtask.cli", "run", str(short_trees / "bed_making_learned.yaml"),
+                    "--driver", "sim-hsr", "--rollouts", "2", "--workers", "1", "--quiet", "--out",
+                    str(tmp_path / name), "--param", f"threads={threads}"], env)
+            for name, (env, threads) in _settings().items()}
     results = {}
-    for name, (env, threads) in _settings().items():
-        out = tmp_path / name
-        cmd = [sys.executable, "-m", "bedtask.cli", "run", str(ROOT / "trees" / "bed_making_learned.yaml"),
-               "--driver", "sim-hsr", "--rollouts", "2", "--workers", "1", "--quiet", "--out", str(out),
-               "--param", f"threads={threads}"]
-        r = subprocess.run(cmd, env=_env(env), capture_output=True, text=True, timeout=600, cwd=tmp_path)
-        assert r.returncode == 0, r.stderr[-2000:]
-        results[name] = (out / "results.jsonl").read_bytes()
+    for name, (code, _, stderr) in _side_by_side(cmds, tmp_path, 600).items():
+        assert code == 0, stderr[-2000:]
+        results[name] = (tmp_path / name / "results.jsonl").read_bytes()
     rows = [json.loads(line) for line in results["best"].splitlines()]
     assert len(rows) == 2 and all(a["strategy"] == "learned" for r in rows for a in r["attempts"])
     assert any(a["check"] and a["check"]["checker"] == "learned" for r in rows for a in r["attempts"])

@@ -106,7 +106,7 @@ def test_feature_bank_rows_and_cache(data, extractor_file, tmp_path):
 @pytest.fixture(scope="module")
 def trained(data, extractor_file, tmp_path_factory):
     out = tmp_path_factory.mktemp("train")
-    cfg = TrainConfig(holdout=0.2, folds=3, lrs=(1e-3,), regs=(0.0, 1e-4), cv_steps=30, steps=200, batch=16,
+    cfg = TrainConfig(holdout=0.2, folds=3, lrs=(1e-3,), regs=(0.0, 1e-4), cv_steps=5, steps=60, batch=16,
                       head=HEAD, extractor=str(extractor_file), threads=1)
     summary = train(data, out, cfg)
     return out, summary

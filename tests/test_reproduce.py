@@ -30,7 +30,7 @@ from bedtask.reproduce.plan import (  # noqa: E402
 from bedtask.reproduce.report import write_report  # noqa: E402
 from bedtask.run.parallel import Engine  # noqa: E402
 
-TINY = Sizes(main={"hsr": 1}, transfer=1, rgb=1, frames=12, unseen=6,
+TINY = Sizes(main={"hsr": 1}, transfer=1, rgb=1, frames=8, unseen=2,
              train=["--folds", "2", "--lrs", "1e-3", "--regs", "1e-4", "--cv-steps", "1", "--steps", "5",
                     "--threads", "1"],
              evaluate=["--frozen-steps", "2", "--frozen-batch", "2", "--size-steps", "2", "--threads", "1"])

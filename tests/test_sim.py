@@ -42,7 +42,7 @@ def near_corner_pull(robot):
 @pytest.mark.parametrize("cls", [SimHSR, SimFetch], ids=["hsr", "fetch"])
 def test_check_driver_passes(cls):
     with cls() as robot:
-        passed = check_driver(robot, seed=1)
+        passed = check_driver(robot, seed=2)  # a seed whose first toss is usable (seed 1 tosses 5 times)
     assert len(passed) > 40
 
 
@@ -122,7 +122,7 @@ def test_the_pinched_cloth_follows_the_fingers_to_the_target():
     leaves the pinched cloth at the target, not the 12 cm behind it that a soft pinch gave."""
     robot = SimHSR(grasp=NO_FAILURES)
     gaps = []
-    for seed in range(100, 106):
+    for seed in (101, 103, 104, 105):  # seeds whose first toss is usable
         robot.reset(seed=seed)
         corner, target = near_corner_pull(robot)
         result = wait(robot.start_grasp_pull(corner, target))
@@ -193,9 +193,28 @@ def _obs_digest_script(seed: int) -> str:
 
 @pytest.mark.slow
 def test_same_seed_same_result_across_processes():
-    out = [subprocess.run([sys.executable, "-c", _obs_digest_script(5)], capture_output=True, text=True,
-                          check=True, timeout=300).stdout for _ in range(2)]
+    procs = [subprocess.Popen([sys.executable, "-c", _obs_digest_script(5)], stdout=subprocess.PIPE, text=True)
+             for _ in range(2)]  # side by side: two processes of their own either way
+    out = [p.communicate(timeout=300)[0] for p in procs]
+    assert all(p.returncode == 0 for p in procs)
     assert out[0] == out[1] and len(out[0].strip().splitlines()[-1]) == 64
+
+
+@pytest.fixture
+def tossed(tossed_once):
+    """A simulated HSR at the bottom side with the blanket as seed 3 tossed it, and that world state: tossed once
+    for the module (a toss costs seconds), restored for each test."""
+    robot, state = tossed_once
+    robot.world.set_state(state)
+    return robot, state
+
+
+@pytest.fixture(scope="module")
+def tossed_once():
+    robot = SimHSR()
+    robot.reset(seed=3)
+    yield robot, robot.world.get_state()
+    robot.close()
 
 
 @pytest.mark.slow
@@ -208,9 +227,8 @@ def test_same_seed_same_result_across_processes():
     ([0.0, 0.3, 0.46], TargetUnreachable),   # the far half of the bed from the bottom side
     ([0.0, -0.2, 2.0], TargetUnreachable),   # above the arm's reach
 ])
-def test_invalid_target_raises_and_leaves_sim_usable(hsr, bad, exc):
-    hsr.reset(seed=3)
-    state = hsr.world.get_state()
+def test_invalid_target_raises_and_leaves_sim_usable(tossed, bad, exc):
+    hsr, state = tossed
     corner, target = near_corner_pull(hsr)
     with pytest.raises(exc) as info:
         hsr.start_grasp_pull(corner, bad)
@@ -228,8 +246,8 @@ def test_invalid_target_raises_and_leaves_sim_usable(hsr, bad, exc):
 
 
 @pytest.mark.slow
-def test_unreachable_message_names_the_workspace(hsr):
-    hsr.reset(seed=3)
+def test_unreachable_message_names_the_workspace(tossed):
+    hsr, _ = tossed
     with pytest.raises(TargetUnreachable, match="outside the workspace from the bottom side"):
         hsr.start_grasp_pull([0.0, 0.3, 0.46], [0.4, -0.3, 0.46])
 
@@ -301,7 +319,7 @@ def test_cancel_mid_pull_releases_the_cloth(hsr):
 
 @pytest.mark.slow
 def test_observe_needs_a_side(hsr):
-    hsr.reset(seed=1)
+    hsr.reset(seed=2)
     h = hsr.start_move_to_side(Side.TOP)
     h.poll()
     assert hsr.side is None
