@@ -159,7 +159,7 @@ def test_simulated_learned_rollouts_are_the_same_bytes_on_one_and_two_workers(tm
 
 
 @pytest.mark.slow
-def test_a_small_reproduction_on_a_two_node_cluster(tmp_path):
+def test_a_small_reproduction_on_a_two_node_cluster(tmp_path, engine):
     """``ray start --head`` and a second ``ray start --address`` on this machine, each with its own temporary
     folder; the two share nothing but the output folder given on the command line."""
     import subprocess
@@ -185,8 +185,8 @@ def test_a_small_reproduction_on_a_two_node_cluster(tmp_path):
         assert len(read_results(run)) == 2
         nodes |= {json.loads(line)["worker"]["node"] for line in (run / "timing.jsonl").read_text().splitlines()}
     assert len(nodes) == 2, nodes  # both nodes ran rollouts
-    # the same rows as in one process here
-    _run(LEARNED, tmp_path / "here", rollouts=2, driver="sim-hsr", blanket="teal")
+    # the same rows as here (on this module's local Ray: the same bytes as one process, as tested above)
+    _run(LEARNED, tmp_path / "here", engine=engine, rollouts=2, driver="sim-hsr", blanket="teal")
     assert (tmp_path / "here" / "results.jsonl").read_bytes() == \
         (out / "runs" / "transfer" / "hsr" / "teal" / "results.jsonl").read_bytes()
     text = (tmp_path / "doc" / "reproduction.md").read_text()

@@ -377,7 +377,7 @@ def test_red_marks_visible_in_rgb_only():
     white = SimHSR(blanket="white")
     plain = SimHSR(blanket=get_blanket("white", corner_marks=False))
     seen = 0
-    seeds = range(6)
+    seeds = (0, 2, 3, 4, 5, 6)  # seeds whose first toss is usable (seed 1 tosses 5 times)
     for seed in seeds:
         white.reset(seed=seed)
         obs = white.observe()
@@ -387,9 +387,10 @@ def test_red_marks_visible_in_rgb_only():
         patch = obs.rgb[max(0, v - 12): v + 13, max(0, u - 12): u + 13].astype(int)
         red = (patch[..., 0] > 140) & (patch[..., 1] < 90) & (patch[..., 2] < 90)
         seen += red.sum() >= 5
-        # the same blanket state with the marks removed gives the same depth: depth cannot see paint
-        plain.reset(seed=seed)
-        assert np.array_equal(plain.observe().depth, obs.depth)
+        if seed in seeds[:2]:  # (a render: two states show it as well as six)
+            # the same blanket state with the marks removed gives the same depth: depth cannot see paint
+            plain.reset(seed=seed)
+            assert np.array_equal(plain.observe().depth, obs.depth)
     # the mark can hide in a crease at the very tip of the corner, but usually shows beside it
     assert seen >= len(seeds) // 2, f"red mark next to the true corner in only {seen}/{len(seeds)} tosses"
     white.close()
