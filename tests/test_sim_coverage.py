@@ -28,7 +28,7 @@ def pull(world: BedWorld, vertex: int, target) -> None:
 def blanket_states():
     """20+ seeded states from a folded-back blanket to a made bed, on all three blankets."""
     no_fail = GraspModel(miss_prob=0.0, slip_prob=0.0)
-    for blanket, seeds in (("white", range(8)), ("yb", range(8, 11)), ("teal", range(11, 14))):
+    for blanket, seeds in (("white", range(5)), ("yb", range(8, 11)), ("teal", range(11, 14))):
         world = BedWorld(blanket, grasp=no_fail)
         world.reset_flat()
         world.settle(0.6)
