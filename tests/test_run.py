@@ -257,11 +257,23 @@ def test_cli_run_on_the_stub(tmp_path):
     (["run", "trees/bed_making.yaml", "--param", "snap"], "error: --param expects KEY=VALUE, got 'snap'"),
     (["run", "trees/bed_making.yaml", "--param", "hidden=[x"], "error: --param hidden: the value '[x' is not YAML"),
 ])
-def test_cli_user_errors_are_one_line_with_exit_status_2(args, message):
-    p = _cli(*args)
-    assert p.returncode == 2, (p.stdout, p.stderr)
-    lines = p.stderr.splitlines()
-    assert len(lines) == 1 and "Traceback" not in p.stderr and message in lines[0], p.stderr
+def test_cli_user_errors_are_one_line_with_exit_status_2(args, message, capsys, monkeypatch):
+    """In this process (``bedtask.cli.main``, as the console script calls it); the first case also as a command
+    of its own, for what only a fresh process shows (warnings at import, an uncaught exception's traceback)."""
+    monkeypatch.chdir(ROOT)
+    try:
+        code = cli.main(args)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    out, err = capsys.readouterr()
+    assert code == 2, (out, err)
+    lines = err.splitlines()
+    assert len(lines) == 1 and "Traceback" not in err and message in lines[0], err
+    if args == ["run", "trees/bed_making.yaml", "--driver", "stb"]:
+        p = _cli(*args)
+        assert p.returncode == 2, (p.stdout, p.stderr)
+        lines = p.stderr.splitlines()
+        assert len(lines) == 1 and "Traceback" not in p.stderr and message in lines[0], p.stderr
 
 
 def test_cli_show_validate_nodes_summary(tmp_path, capsys):
