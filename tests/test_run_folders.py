@@ -189,7 +189,7 @@ def test_a_run_in_this_process_locks_its_folder_too(tmp_path):
     is refused while the first runs; the lock goes with the run."""
     out = tmp_path / "run"
     task = load(STUB)
-    spec = resolve(task, Overrides(out=str(out), rollouts=3, tick_period=0.05))
+    spec = resolve(task, Overrides(out=str(out), rollouts=2, tick_period=0.05))  # a second or so a rollout
     done: dict = {}
     first = threading.Thread(target=lambda: done.setdefault("result", run_task(task, spec)))
     first.start()
@@ -202,8 +202,8 @@ def test_a_run_in_this_process_locks_its_folder_too(tmp_path):
             run_task(task, spec, existing="resume")
     finally:
         first.join(60)
-    assert [r["rollout"] for r in done["result"].records] == [0, 1, 2]
-    assert len(run_task(task, spec, existing="overwrite").records) == 3  # free again
+    assert [r["rollout"] for r in done["result"].records] == [0, 1]
+    assert len(run_task(task, spec, existing="overwrite").records) == 2  # free again
 
 
 # ---------------------------------------------------------------- 7. one validation for every reader
