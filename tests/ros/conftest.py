@@ -26,9 +26,11 @@ REPO = Path(__file__).resolve().parents[2]
 PRELUDE = "from bedtask_drivers.ros.rosenv import require_ros; require_ros('the ROS tests')\n"
 
 
-#: grasp attempts per side in the ROS tests' rollouts of the paper's tree: a retry on each side (the paper's 4 add
-#: nothing a driver does differently, and each grasp through ROS costs tens of seconds of real time)
-ATTEMPTS = 2
+#: grasp attempts per side in the ROS tests' rollouts of the paper's tree: one.  A retry adds nothing a driver does
+#: differently: after a grasp that slipped or missed the driver looks at the bed and grasps again, as it does on the
+#: other side after the first side's grasp, which every rollout still has (and the slip itself is in the first
+#: attempt); each grasp through ROS costs tens of seconds of real time
+ATTEMPTS = 1
 
 
 def paper_tree(folder: Path, attempts: int = ATTEMPTS, drivers: dict | None = None) -> Path:
@@ -232,14 +234,21 @@ def roscore_module(ros_env, tmp_path_factory) -> Iterator[RosMaster]:
 #: and injected faults (``/bedtask_sim/contact``, ``/bedtask_sim/fault_active``) and the moment the master stops
 #: answering, all on the ROS clock; argv: robot, record path.  It prints ``recording`` once subscribed.
 GOAL_RECORDER = """
-import json, sys, threading, time, xmlrpc.client
+import json, os, signal, sys, threading, time, xmlrpc.client
 import rospy
 import actionlib_msgs.msg as am, control_msgs.msg as control, move_base_msgs.msg as mb, sensor_msgs.msg as sensor
 import std_msgs.msg as std, tmc_control_msgs.msg as tmc
 from bedtask_drivers.ros.robots import INTERFACES
 iface = INTERFACES[sys.argv[1]]
-out, lock, state = open(sys.argv[2], "a"), threading.Lock(), {}
+out, lock, state = open(sys.argv[2], "a"), threading.RLock(), {}
 rospy.init_node("goal_recorder", anonymous=True, disable_signals=True)
+
+def on_sigint(*_):  # every line is written whole and flushed under the lock: stop at once (rospy's threads can
+    with lock:      # keep an exiting interpreter waiting for seconds)
+        out.flush()
+        os._exit(0)
+
+signal.signal(signal.SIGINT, on_sigint)
 STATES = {2: "canceled", 8: "canceled", 3: "succeeded", 4: "aborted", 5: "rejected"}
 
 def write(**ev):

@@ -52,7 +52,7 @@ print(json.dumps(counts), flush=True)
 
 @pytest.mark.parametrize("robot", ["hsr", "fetch"])
 def test_a_dry_run_of_the_paper_tree_sends_no_goal_and_writes_each_plan(roscore, tmp_path, robot):
-    out = tmp_path / "run"
+    out = tmp_path / "run"  # seed 2: ros-sim's toss lands at the first try (seed 1's takes five)
     with simulator(roscore, robot):
         counter = subprocess.Popen([sys.executable, "-c", PRELUDE + COUNTER, robot], cwd=REPO, env=dict(roscore),
                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -61,7 +61,7 @@ def test_a_dry_run_of_the_paper_tree_sends_no_goal_and_writes_each_plan(roscore,
             assert counter.stdout.readline().strip() == "counting"
             time.sleep(1.0)  # the subscriptions connect
             proc = subprocess.run([BEDTASK, "run", str(paper_tree(tmp_path)), "--driver", robot, "--strategy",
-                                   "analytic", "--rollouts", "1", "--seed", "1", "--out", str(out), "--quiet",
+                                   "analytic", "--rollouts", "1", "--seed", "2", "--out", str(out), "--quiet",
                                    "--dry-run"], cwd=REPO, env={**roscore, "MUJOCO_GL": "egl"},
                                   capture_output=True, text=True, timeout=400)
             time.sleep(1.0)  # a goal still on its way is counted
@@ -82,7 +82,7 @@ def test_a_dry_run_of_the_paper_tree_sends_no_goal_and_writes_each_plan(roscore,
     assert asked and row["planned"] + sum(row["refused"].values()) == len(asked), row
     assert row["planned"] >= 1 and all(not a["grasp_started"] for a in row["attempts"])
 
-    plans = sorted((out / "plans").glob("seed_1_*_grasp_*.json"))
+    plans = sorted((out / "plans").glob("seed_2_*_grasp_*.json"))
     assert len(plans) == len(asked), [p.name for p in plans]
     for a in asked:
         if a["outcome"] == "planned":
@@ -107,7 +107,7 @@ def test_a_dry_run_of_the_paper_tree_sends_no_goal_and_writes_each_plan(roscore,
         assert plan["tool_path"] and plan["release_point"] and plan["planned_robot_time_s"] > 1
         # the virtual state: the grasp is planned from where the last motion ended, and ends where it began
         assert plan["state_after"]["base_in_map"] == pytest.approx(plan["state_before"]["base_in_map"], abs=1e-3)
-    moves = json.loads((out / "plans" / "seed_1_moves.json").read_text())
+    moves = json.loads((out / "plans" / "seed_2_moves.json").read_text())
     if robot == "fetch":  # the Fetch drives between the sides with move_base: written down, not sent
         assert any(g["type"] == "move_base_msgs/MoveBaseGoal" for g in moves["goals"])
 

@@ -3,7 +3,8 @@ tree, and the faults a real robot has (a silent or aborting controller, a camera
 dying mid-rollout), each ending in a clear failure with the robot safe and only true records written.
 
 Every ROS node runs in a subprocess of its own (rospy.init_node works once per process); each test has its
-own roscore on a free port and its own simulator.
+own roscore on a free port and its own simulator; the runs of the paper's tree are one per robot, shared
+by the tests that inspect them (:data:`PAPER_RUNS`).
 """
 
 from __future__ import annotations
@@ -15,10 +16,14 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from conftest import paper_tree
+from conftest import paper_tree, start_roscore
+from test_ros_limits import urdf_limits, violations
+
+from tests.ros.standin import check as standin_check
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600), pytest.mark.usefixtures("cores_to_ourselves")]
@@ -93,29 +98,108 @@ def test_check_driver_through_ros(roscore, ros_python, robot):
     assert result(proc)["passed"] > 25
 
 
-# the analytic strategy's rollout on each robot is test_ros_limits' (which checks this test's rollout too)
-@pytest.mark.parametrize("robot,strategy", [("hsr", "learned"), ("fetch", "learned")])
-def test_the_paper_tree_through_ros(roscore, tmp_path, robot, strategy):
+#: the one run of the paper's tree per robot through ros-sim, shared by the tests that inspect it (the rollout's row,
+#: every goal's limits, the master killed): the strategy, and whether the ROS master is killed 3 s into the run's
+#: second rollout (of three asked for).  Between them the two strategies that read the simulated camera run on
+#: ROS; the stand-in runs ``random``, test_dry_run ``analytic`` on both robots.
+PAPER_RUNS = {"hsr": ("learned", True), "fetch": ("analytic", False)}
+#: their first rollout's seed: ros-sim's toss of seed 2 lands at the first try (seed 1's takes five, seconds more)
+SEED = 2
+
+
+@dataclass(frozen=True)
+class PaperRun:
+    """A finished ``bedtask run`` of the paper's tree: ``proc`` (its exit and output), ``out`` (its folder),
+    ``record`` (conftest's goal recorder: every goal, cancel and result on the robot's actions)."""
+
+    robot: str
+    strategy: str
+    killed: bool
+    proc: subprocess.CompletedProcess
+    out: Path
+    record: Path
+
+    def rows(self) -> list[dict]:
+        return [json.loads(x) for x in (self.out / "results.jsonl").read_text().splitlines()]
+
+
+def _paper_run(robot: str, tmp: Path, goal_recorder) -> PaperRun:
+    strategy, kill = PAPER_RUNS[robot]
+    out, record = tmp / "run", tmp / "goals.jsonl"
+    cmd = [BEDTASK, "run", str(paper_tree(tmp)), "--driver", robot, "--strategy", strategy,
+           "--rollouts", "3" if kill else "1", "--seed", str(SEED), "--out", str(out), "--quiet"]
+    with start_roscore(tmp / "ros") as master, simulator(master, robot), goal_recorder(master, robot, record):
+        run = subprocess.Popen(cmd, cwd=REPO, env={**master, "MUJOCO_GL": "egl"}, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+        try:
+            if kill:
+                results = out / "results.jsonl"
+                deadline = time.monotonic() + 300
+                while not (results.exists() and results.read_text().count("\n") >= 1):
+                    assert run.poll() is None, run.communicate()[1][-3000:]
+                    assert time.monotonic() < deadline, "no rollout finished"
+                    time.sleep(0.5)
+                time.sleep(3)  # into the next rollout
+                master.kill()
+            stdout, stderr = run.communicate(timeout=500)
+        finally:
+            if run.poll() is None:
+                os.killpg(run.pid, signal.SIGKILL)
+        time.sleep(1.0)  # a goal still on its way is recorded
+    return PaperRun(robot, strategy, kill, subprocess.CompletedProcess(cmd, run.returncode, stdout, stderr), out,
+                    record)
+
+
+@pytest.fixture(scope="module")
+def hsr_run(ros_env, goal_recorder, tmp_path_factory) -> PaperRun:
+    """The HSR's run (:data:`PAPER_RUNS`), its master killed in the second rollout."""
+    return _paper_run("hsr", tmp_path_factory.mktemp("paper-hsr"), goal_recorder)
+
+
+@pytest.fixture(scope="module")
+def fetch_run(ros_env, goal_recorder, tmp_path_factory) -> PaperRun:
+    """The Fetch's run (:data:`PAPER_RUNS`): one rollout, to the end."""
+    return _paper_run("fetch", tmp_path_factory.mktemp("paper-fetch"), goal_recorder)
+
+
+@pytest.fixture(params=sorted(PAPER_RUNS))
+def paper_run(request) -> PaperRun:
+    """Each robot's shared run."""
+    return request.getfixturevalue(f"{request.param}_run")
+
+
+def test_the_paper_tree_through_ros(paper_run):
     """trees/bed_making.yaml on the robot's real interfaces: a rollout with grasps, coverage measured by the
-    simulator's top-down camera, robot time from the simulator's clock."""
-    out = tmp_path / "run"
-    with simulator(roscore, robot):
-        proc = subprocess.run([BEDTASK, "run", str(paper_tree(tmp_path)), "--driver", robot, "--strategy", strategy,
-                               "--rollouts", "1", "--seed", "1", "--out", str(out), "--quiet"], cwd=REPO,
-                              env={**roscore, "MUJOCO_GL": "egl"}, capture_output=True, text=True, timeout=500)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert_a_true_rollout(out, proc, robot)
+    simulator's top-down camera, robot time from the simulator's clock (the HSR's first rollout, before its master
+    is killed; the Fetch's run exits 0 with that one row and no robot failure)."""
+    proc, rows = paper_run.proc, paper_run.rows()
+    if not paper_run.killed:
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        assert len(rows) == 1, rows
+        assert "the robot failed" not in proc.stderr, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert_a_true_rollout(rows[0], paper_run.robot)
 
 
-def assert_a_true_rollout(out: Path, proc: subprocess.CompletedProcess, robot: str) -> dict:
-    """``bedtask run``'s one row in ``out``: a successful rollout of ``robot`` with grasps, coverage measured at
-    both ends and robot time from the simulator's clock; no robot failure or traceback on stderr."""
-    (rec,) = [json.loads(x) for x in (out / "results.jsonl").read_text().splitlines()]
+def assert_a_true_rollout(rec: dict, robot: str) -> None:
+    """``rec``, a row of ``bedtask run``: a successful rollout of ``robot`` with grasps, coverage measured at both
+    ends and robot time from the simulator's clock."""
     assert rec["robot"] == robot and rec["driver"] == robot and rec["status"] == "success", rec
     assert rec["grasps"] >= 1 and rec["coverage_start"] is not None and rec["coverage_end"] is not None, rec
     assert rec["robot_time"] > 10  # the simulator's clock, not the wall clock
-    assert "the robot failed" not in proc.stderr and "Traceback" not in proc.stderr
-    return rec
+
+
+def test_every_trajectory_of_the_paper_tree_is_within_the_urdf_limits_at_the_speed_scale(paper_run):
+    """Issue 33, finding 1 (test_ros_limits): every trajectory goal of the shared run, as its controller received
+    it, within the URDF's position and velocity limits at the driver's speed scale and the accelerations motion
+    allows."""
+    from bedtask_drivers.ros.motion import DEFAULT_SPEED_SCALE
+
+    goals = [e for e in standin_check.load(paper_run.record) if e["type"] == "goal" and "points" in e]
+    actions = {g["action"] for g in goals}
+    assert any("arm" in a for a in actions) and any("head" in a for a in actions), actions
+    bad = violations(goals, urdf_limits(paper_run.robot), DEFAULT_SPEED_SCALE)
+    assert not bad, f"{len(bad)} violation(s) in {len(goals)} goals:\n" + "\n".join(bad[:30])
 
 
 def test_a_controller_that_stops_is_a_fault_and_leaves_the_robot_safe(roscore, ros_python):
@@ -203,30 +287,12 @@ except Exception as exc:
     assert err.startswith("DriverTimeout") and "/no_such_controller/follow_joint_trajectory" in err
 
 
-def test_roscore_killed_mid_run_ends_it_clearly_and_keeps_only_true_records(roscore, tmp_path):
-    out = tmp_path / "run"
-    with simulator(roscore, "hsr"):
-        run = subprocess.Popen([BEDTASK, "run", str(paper_tree(tmp_path)), "--driver", "hsr", "--strategy",
-                                "analytic", "--rollouts", "3", "--out", str(out), "--quiet"],
-                               cwd=REPO, env={**roscore, "MUJOCO_GL": "egl"}, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, start_new_session=True)
-        try:
-            results = out / "results.jsonl"
-            deadline = time.monotonic() + 300
-            while not (results.exists() and results.read_text().count("\n") >= 1):
-                assert run.poll() is None, run.communicate()[1][-3000:]
-                assert time.monotonic() < deadline, "no rollout finished"
-                time.sleep(0.5)
-            time.sleep(3)  # into the next rollout
-            roscore.kill()
-            _, err = run.communicate(timeout=120)
-        finally:
-            if run.poll() is None:
-                os.killpg(run.pid, signal.SIGKILL)
+def test_roscore_killed_mid_run_ends_it_clearly_and_keeps_only_true_records(hsr_run):
+    """The HSR's shared run (:data:`PAPER_RUNS`): its master killed 3 s into the second of three rollouts."""
+    run, err, rows = hsr_run.proc, hsr_run.proc.stderr, hsr_run.rows()
     assert run.returncode == 1, err[-2000:]
     assert "ROS master" in err and "does not answer" in err, err[-2000:]
     assert "Traceback" not in err
-    rows = [json.loads(x) for x in results.read_text().splitlines()]
     assert 1 <= len(rows) < 3
     assert rows[0]["status"] == "success" and rows[0]["coverage_end"] is not None
     # the rollout the master died in ends as a fault, saying why, and nothing after it is recorded (what had

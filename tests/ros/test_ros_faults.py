@@ -24,6 +24,9 @@ from tests.ros.standin import check as standin_check
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600), pytest.mark.usefixtures("cores_to_ourselves")]
 
 GRIPPER_ROLES = ("gripper_command", "hand", "grasp")
+#: the rollout's seed: ros-sim's toss of seed 2 lands at the first try (seed 1's takes five, seconds more of reset
+#: before the first grasp, where every fault here begins)
+SEED = 2
 
 
 def _kill_master_at_grasp(master, log: Path, stop: threading.Event) -> threading.Thread:
@@ -58,7 +61,7 @@ def test_a_fault_at_the_first_grasp_stops_the_run_safely_and_truthfully(roscore,
         if fault == "master":
             _kill_master_at_grasp(roscore, Path(roscore["ROS_HOME"]) / f"ros-sim-{robot}.log", stop)
         try:
-            proc = run_task(roscore, tmp_path, robot, max_wall=200)
+            proc = run_task(roscore, tmp_path, robot, max_wall=200, seed=SEED)
         finally:
             stop.set()
     v = standin_check.check(record, robot, fault_grace=MASTER_GRACE if fault == "master" else 0.0)

@@ -77,10 +77,10 @@ def standin(env: dict, tmp: Path, robot: str, fault: dict | None = None, **extra
             os.killpg(proc.pid, signal.SIGKILL)
 
 
-def run_task(env: dict, tmp: Path, robot: str, max_wall: float) -> subprocess.CompletedProcess:
+def run_task(env: dict, tmp: Path, robot: str, max_wall: float, seed: int = 1) -> subprocess.CompletedProcess:
     out = tmp / "run"
     return subprocess.run([BEDTASK, "run", str(task_file(tmp, robot)), "--driver", robot, "--strategy", "random",
-                           "--rollouts", "1", "--seed", "1", "--max-wall", str(max_wall), "--out", str(out),
+                           "--rollouts", "1", "--seed", str(seed), "--max-wall", str(max_wall), "--out", str(out),
                            "--quiet", "--overwrite"], cwd=REPO, env={**env, "MUJOCO_GL": "egl"},
                           stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=max_wall + 240)
 
