@@ -77,6 +77,13 @@ def standin(env: dict, tmp: Path, robot: str, fault: dict | None = None, **extra
             os.killpg(proc.pid, signal.SIGKILL)
 
 
+def tucked(robot: str) -> dict[str, float]:
+    """The driver's observe posture of ``robot`` (arm tucked, head on the bed): where a rollout leaves the robot."""
+    from bedtask_drivers.ros.bodies import ROBOT_KINEMATICS
+
+    return dict(ROBOT_KINEMATICS[robot].observe_posture)
+
+
 def run_task(env: dict, tmp: Path, robot: str, max_wall: float, seed: int = 1) -> subprocess.CompletedProcess:
     out = tmp / "run"
     return subprocess.run([BEDTASK, "run", str(task_file(tmp, robot)), "--driver", robot, "--strategy", "random",
@@ -161,8 +168,10 @@ def assert_fault_row(tmp_path: Path) -> None:
 def test_a_fault_mid_grasp_stops_the_run_truthfully(roscore, tmp_path, robot, fault):
     """The fault takes effect at the first grasp (the arm's: on the pull's goal; the camera's: once the robot
     looks at the bed again).  The run exits 1 with one error line; after the fault the driver sends nothing but
-    cancels and a gripper opening, cancels what was running, and the rollout's row says ``fault``."""
-    with standin(roscore, tmp_path, robot, {"kind": fault, "trigger": "grasp"}) as record:
+    cancels and a gripper opening, cancels what was running, and the rollout's row says ``fault``.  The arm starts
+    where a rollout leaves it, tucked out of the camera's view (the clean rollouts start from the all-zero arm and
+    check the tuck's goals; here it would only put seconds before the first grasp)."""
+    with standin(roscore, tmp_path, robot, {"kind": fault, "trigger": "grasp"}, joints=tucked(robot)) as record:
         proc = run_task(roscore, tmp_path, robot, max_wall=200)
     v = standin_check.check(record, robot)
     standin_check.write(v, tmp_path / "violations.json")

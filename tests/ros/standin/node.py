@@ -7,7 +7,8 @@ file every goal, cancel, result, fault and fingertip clearance is appended to), 
 in map), ``bed`` ({width, length, height}), ``start`` ([x, y, yaw] of the base in map), ``map_odom`` ([x, y, yaw]),
 ``fault`` ({kind: arm_abort | arm_silent | base_reject | camera_stop | tf_stop, trigger: now |
 grasp}), ``taut_after`` (m of
-horizontal pull after which the HSR's wrist reads 10 N; 0: never), ``rate`` (joint_states Hz).
+horizontal pull after which the HSR's wrist reads 10 N; 0: never), ``rate`` (joint_states Hz), ``joints`` ({joint:
+position} at the start, where the robot was left; the others start at 0, clamped into their limits).
 
 What it implements, from the interface definitions and the real controllers' documented behaviour
 (ros_controllers' joint_trajectory_controller, hsrb_controllers, fetch_ros), not from ``drivers/ros/bridge``:
@@ -282,6 +283,10 @@ class StandIn:
             self.q[n] = 0.0 if lim.lower is None else min(max(0.0, lim.lower), lim.upper)
         for f in self.spec["fingers"]:
             self.q[f] = self.spec["open"]
+        for j, x in (cfg.get("joints") or {}).items():  # where the robot was left (the last rollout's end)
+            if j not in self.q:
+                raise SystemExit(f"standin: config joints: {j!r} is not a joint of the {self.name}")
+            self.q[j] = float(x)
         f = cfg.get("fault", {}) or {}
         self.fault = Fault(f.get("kind", "none"), f.get("trigger", "now"))
         self.holding = False
