@@ -10,6 +10,9 @@ opening, and only true rows in ``results.jsonl``.
 The stand-in has no top camera (coverage is not measured: the rows' coverage is ``null``), no reset service (the
 operator confirms on ``/bedtask/operator_ready``, which the stand-in publishes once a second) and the ``image``
 checker of the tree reads its head camera.  Strategy ``random``: a blanket pixel of the synthetic image.
+
+The runs (two clean rollouts, four faults) are made by one module fixture, :data:`AT_ONCE` at a time, each on a
+master of its own; the tests inspect them.
 """
 
 from __future__ import annotations
@@ -21,10 +24,12 @@ import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from conftest import paper_tree
+from conftest import paper_tree, start_roscore
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
@@ -97,20 +102,77 @@ def rows(tmp: Path) -> list[dict]:
     return [json.loads(x) for x in path.read_text().splitlines()] if path.exists() else []
 
 
-# the HSR with the pull stopped on force (its pull, its force stop and the lowering: every HSR motion) and the
-# Fetch; a plain HSR rollout adds nothing these two do not check, and each costs about two minutes
-@pytest.fixture(scope="module", params=["hsr-taut", "fetch"])
-def clean_rollout(request, roscore_module, tmp_path_factory):
-    """One rollout of the paper's tree on the stand-in, no fault: ``(robot, run, rows, violations)``; the
-    violations are also written to ``violations.json`` next to the record.  ``hsr-taut``: the HSR's wrist reads
-    10 N once the held cloth has been pulled 12 cm, so that the driver stops the pull and lowers from there."""
-    robot, _, variant = request.param.partition("-")
-    tmp = tmp_path_factory.mktemp(f"standin-{request.param}")
-    with standin(roscore_module, tmp, robot, taut_after=0.12 if variant == "taut" else 0.0) as record:
-        proc = run_task(roscore_module, tmp, robot, max_wall=300)
+#: the clean rollouts: the HSR with the pull stopped on force (its pull, its force stop and the lowering: every HSR
+#: motion) and the Fetch; a plain HSR rollout adds nothing these two do not check, and each costs about two minutes
+CLEAN = ("hsr-taut", "fetch")
+#: the fault runs: ROBOT-FAULT (see test_a_fault_mid_grasp_stops_the_run_truthfully)
+FAULTS = ("hsr-arm_abort", "hsr-arm_silent", "hsr-camera_stop", "fetch-arm_abort")
+#: stand-in runs at once, each on its own master: a run is the robot's real time, mostly waiting (the stand-in and
+#: the driver together keep about half a core busy), so two share the module's cores without slowing each other
+AT_ONCE = 2
+#: the runs from the longest down (so that the two lanes end together)
+LONGEST_FIRST = ("fetch", "hsr-taut", "hsr-camera_stop", "hsr-arm_silent", "fetch-arm_abort", "hsr-arm_abort")
+
+
+@dataclass(frozen=True)
+class StandinRun:
+    """One ``bedtask run`` of the paper's tree against the stand-in: its folder, exit and output, record and
+    violations (:func:`standin_check.check`, also written to ``violations.json`` there)."""
+
+    robot: str
+    tmp: Path
+    proc: subprocess.CompletedProcess
+    record: Path
+    violations: dict
+
+
+def stand_in_run(name: str, tmp: Path) -> StandinRun:
+    """The run ``name`` (of :data:`CLEAN` or :data:`FAULTS`) on a master of its own in ``tmp``.
+
+    ``hsr-taut``: the HSR's wrist reads 10 N once the held cloth has been pulled 12 cm, so that the driver stops the
+    pull and lowers from there.  A fault run starts with the arm tucked (:func:`tucked`) and its fault armed at the
+    first grasp; the camera's fault run has the HSR's wrist taut too (the camera stops once the robot looks at the
+    bed after the grasp: a pull stopped on force gets there sooner than a pull to its end)."""
+    robot, _, what = name.partition("-")
+    with start_roscore(tmp / "ros") as master:
+        if name in FAULTS:
+            ctx = standin(master, tmp, robot, {"kind": what, "trigger": "grasp"}, joints=tucked(robot),
+                          taut_after=0.12 if what == "camera_stop" else 0.0)
+        else:
+            ctx = standin(master, tmp, robot, taut_after=0.12 if what == "taut" else 0.0)
+        with ctx as record:
+            proc = run_task(master, tmp, robot, max_wall=200 if name in FAULTS else 300)
     violations = standin_check.check(record, robot)
     standin_check.write(violations, tmp / "violations.json")
-    return robot, proc, rows(tmp), violations
+    return StandinRun(robot, tmp, proc, record, violations)
+
+
+def _selected_runs(request) -> list[str]:
+    """The runs the module's selected tests inspect, longest first."""
+    names = set()
+    for item in request.session.items:
+        params = getattr(getattr(item, "callspec", None), "params", {})
+        if item.module is request.module and "clean_rollout" in params:
+            names.add(params["clean_rollout"])
+        elif item.module is request.module and "fault" in params:
+            names.add(f"{params['robot']}-{params['fault']}")
+    return sorted(names, key=LONGEST_FIRST.index)
+
+
+@pytest.fixture(scope="module")
+def standin_runs(ros_env, request, tmp_path_factory) -> dict[str, Future]:
+    """Every stand-in run the selected tests inspect, :data:`AT_ONCE` at a time: name -> the future of its
+    :class:`StandinRun` (its ``result()`` raises what the run raised)."""
+    names = _selected_runs(request)
+    with ThreadPoolExecutor(AT_ONCE) as pool:
+        return {n: pool.submit(stand_in_run, n, tmp_path_factory.mktemp(f"standin-{n}")) for n in names}
+
+
+@pytest.fixture(params=CLEAN)
+def clean_rollout(request, standin_runs):
+    """One rollout of the paper's tree on the stand-in, no fault: ``(robot, run, rows, violations)``."""
+    run = standin_runs[request.param].result()
+    return run.robot, run.proc, rows(run.tmp), run.violations
 
 
 def test_the_rollout_runs_through(clean_rollout):
@@ -163,18 +225,15 @@ def assert_fault_row(tmp_path: Path) -> None:
     assert not any(a.get("failure_reason") == "no_pick_point" for a in attempts), attempts
 
 
-@pytest.mark.parametrize("robot,fault", [("hsr", "arm_abort"), ("hsr", "arm_silent"), ("hsr", "camera_stop"),
-                                         ("fetch", "arm_abort")])
-def test_a_fault_mid_grasp_stops_the_run_truthfully(roscore, tmp_path, robot, fault):
+@pytest.mark.parametrize("robot,fault", [x.split("-") for x in FAULTS])
+def test_a_fault_mid_grasp_stops_the_run_truthfully(standin_runs, robot, fault):
     """The fault takes effect at the first grasp (the arm's: on the pull's goal; the camera's: once the robot
     looks at the bed again).  The run exits 1 with one error line; after the fault the driver sends nothing but
     cancels and a gripper opening, cancels what was running, and the rollout's row says ``fault``.  The arm starts
     where a rollout leaves it, tucked out of the camera's view (the clean rollouts start from the all-zero arm and
     check the tuck's goals; here it would only put seconds before the first grasp)."""
-    with standin(roscore, tmp_path, robot, {"kind": fault, "trigger": "grasp"}, joints=tucked(robot)) as record:
-        proc = run_task(roscore, tmp_path, robot, max_wall=200)
-    v = standin_check.check(record, robot)
-    standin_check.write(v, tmp_path / "violations.json")
-    assert v["fault"] is not None, "the fault never took effect (no grasp?)\n" + proc.stderr[-2000:]
-    assert_stopped_truthfully(proc, v)
-    assert_fault_row(tmp_path)
+    run = standin_runs[f"{robot}-{fault}"].result()
+    v = run.violations
+    assert v["fault"] is not None, "the fault never took effect (no grasp?)\n" + run.proc.stderr[-2000:]
+    assert_stopped_truthfully(run.proc, v)
+    assert_fault_row(run.tmp)
