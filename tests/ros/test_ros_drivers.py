@@ -100,9 +100,10 @@ def test_check_driver_through_ros(roscore, ros_python, robot):
 
 #: the one run of the paper's tree per robot through ros-sim, shared by the tests that inspect it (the rollout's row,
 #: every goal's limits, the master killed): the strategy, and whether the ROS master is killed 3 s into the run's
-#: second rollout (of three asked for).  Between them the two strategies that read the simulated camera run on
-#: ROS; the stand-in runs ``random``, test_dry_run ``analytic`` on both robots.
-PAPER_RUNS = {"hsr": ("learned", True), "fetch": ("analytic", False)}
+#: second rollout (of three asked for).  ``learned``: the one strategy that asks the driver for more than an
+#: observation (its network checks the robot's camera); the stand-in runs ``random`` on both robots, test_dry_run
+#: ``analytic`` (which reads the observation as learned does, and plans every grasp through the driver).
+PAPER_RUNS = {"hsr": ("learned", True), "fetch": ("learned", False)}
 #: their first rollout's seed: ros-sim's toss of seed 2 lands at the first try (seed 1's takes five, seconds more)
 SEED = 2
 
