@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -23,6 +24,7 @@ import pytest
 from conftest import paper_tree, start_roscore
 from test_ros_limits import urdf_limits, violations
 
+from bedtask_drivers.sim.config import GraspModel
 from tests.ros.standin import check as standin_check
 
 REPO = Path(__file__).resolve().parents[2]
@@ -123,6 +125,11 @@ class PaperRun:
     def rows(self) -> list[dict]:
         return [json.loads(x) for x in (self.out / "results.jsonl").read_text().splitlines()]
 
+    @property
+    def sim_log(self) -> Path:
+        """ros-sim's output (:func:`simulator`'s log in the master's ROS_HOME)."""
+        return self.out.parent / "ros" / f"ros-sim-{self.robot}.log"
+
 
 def _paper_run(robot: str, tmp: Path, goal_recorder) -> PaperRun:
     strategy, kill = PAPER_RUNS[robot]
@@ -201,6 +208,25 @@ def test_every_trajectory_of_the_paper_tree_is_within_the_urdf_limits_at_the_spe
     assert any("arm" in a for a in actions) and any("head" in a for a in actions), actions
     bad = violations(goals, urdf_limits(paper_run.robot), DEFAULT_SPEED_SCALE)
     assert not bad, f"{len(bad)} violation(s) in {len(goals)} goals:\n" + "\n".join(bad[:30])
+
+
+def test_the_fetch_gripper_holds_the_cloth_through_its_pulls(fetch_run):
+    """Issue 33, finding 6 (moved from test_ros_safety, on the Fetch's shared run): the GripperCommand
+    ``max_effort`` is newtons (the bridge holds the pinched cloth up to what that squeeze holds), and each closing
+    of the run squeezes with the driver's grasp effort; its grasps closed on the cloth and held it through their
+    pulls; none slipped for lack of grip (the simulator's random slips and misses aside)."""
+    events = standin_check.load(fetch_run.record)
+    closings = [e for e in events if e["type"] == "goal" and e["role"] == "gripper_command" and not e["opening"]]
+    assert closings and all(10.0 <= e["max_effort"] <= 60.0 for e in closings), closings
+    log = fetch_run.sim_log.read_text()
+    # a slip for lack of squeeze names a hold below the simulated fingers' own friction limit (GraspModel)
+    limits = [float(h) for h in re.findall(r"slipped out of the hand .*N > ([0-9.]+) N\)", log)]
+    assert all(h >= GraspModel().max_hold_force for h in limits), (limits, log[-2000:])
+    attempts = [a for row in fetch_run.rows() for a in row["attempts"]]
+    # a grasp that closed on cloth and held it through its pull (or some of it: a slip); a lack of squeeze lets
+    # the cloth go at once (a GraspMissed)
+    held = [a for a in attempts if a.get("grasp") or a.get("failure_reason") == "grasp_slipped"]
+    assert "the hand closed (on cloth)" in log and held, attempts
 
 
 def test_a_controller_that_stops_is_a_fault_and_leaves_the_robot_safe(roscore, ros_python):

@@ -3,18 +3,14 @@
 - trajectory goals stamped so that none starts in the past when it reaches the controller (the bridge rejects a
   late start, as strictly as a joint_trajectory_controller drops the points already past);
 - the operator's reset over ROS confirmed by a message that arrives after each prompt, every time;
-- the Fetch gripper's ``max_effort`` in newtons, enough to hold the cloth through a pull.
+- the Fetch gripper's ``max_effort`` in newtons, enough to hold the cloth through a pull: checked on the Fetch's
+  shared run of the paper's tree (test_ros_drivers' ``test_the_fetch_gripper_holds_the_cloth_through_its_pulls``).
 """
 
 from __future__ import annotations
 
-import re
-from pathlib import Path
-
 import pytest
 from test_ros_drivers import driver_script, result, simulator
-
-from bedtask_drivers.sim.config import GraspModel
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400), pytest.mark.usefixtures("cores_to_ourselves")]
 
@@ -107,43 +103,3 @@ out["waited"] = time.monotonic() - t
         assert isinstance(out[name], float) and 0.8 < out[name] < 2.5, out
     assert out["unconfirmed"].startswith("DriverTimeout") and "did not confirm" in out["unconfirmed"], out
     assert 2.5 < out["waited"] < 6, out
-
-
-def test_fetch_gripper_holds_the_cloth_through_a_pull(roscore, ros_python):
-    """The Fetch's GripperCommand ``max_effort`` is newtons (the bridge holds the pinched cloth up to what that
-    squeeze holds): the driver's grasp effort holds the blanket through its pulls; none slips for lack of grip
-    (the simulator's random slips and misses aside)."""
-    with simulator(roscore, "fetch"):
-        body = """
-from bedtask.errors import BedtaskError
-out["max_effort"] = getattr(d, "grasp_effort", d.motion.grasp_effort)
-out["outcomes"] = []
-for seed in (0, 2, 3, 4):  # four grasps; not seed 1, whose toss takes five tries in ros-sim
-    d.reset(seed=seed, side=Side.BOTTOM)
-    obs, ws = d.observe(), d.workspace()
-    # the highest point of the cloth within reach on the bed (a fold: cloth for certain)
-    points = []
-    for u in range(20, obs.intrinsics.width - 20, 16):
-        for v in range(20, obs.intrinsics.height - 20, 16):
-            try:
-                points.append(d.deproject(obs, u, v))
-            except BedtaskError:  # no depth there
-                pass
-    on_bed = [p for p in points if ws.contains(p) and p[2] < d.bed.height + 0.08]  # not the robot's own arm
-    pick = max(on_bed, key=lambda p: p[2])
-    h = d.start_grasp_pull(pick, d.bed.side_corners(Side.BOTTOM)[1] + [0.03, -0.03, 0.01])
-    try:
-        wait(h)
-        out["outcomes"].append("done")
-    except DriverError as exc:
-        out["outcomes"].append(f"{type(exc).__name__}: {exc}")
-"""
-        proc = ros_python(driver_script("fetch", body), env=roscore, timeout=300)
-        log = (Path(roscore["ROS_HOME"]) / "ros-sim-fetch.log").read_text()
-    out = result(proc)
-    # a slip for lack of squeeze names a hold below the simulated fingers' own friction limit (GraspModel)
-    limits = [float(h) for h in re.findall(r"slipped out of the hand .*N > ([0-9.]+) N\)", log)]
-    assert all(h >= GraspModel().max_hold_force for h in limits), (limits, out)
-    held = [o for o in out["outcomes"] if o == "done" or o.startswith("GraspSlipped")]
-    assert held, out  # some grasp closed on cloth (a lack of squeeze lets it go at once: a GraspMissed)
-    assert 10.0 <= out["max_effort"] <= 60.0, out
