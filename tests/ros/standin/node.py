@@ -606,22 +606,29 @@ class StandIn:
     def camera_loop(self) -> None:
         s = self.spec
         w, h, fx = 640, 480, s["fx"]
+        seen, data = None, None  # the scene last rendered (the camera's pose, the blanket) and its image bytes
         while not rospy.is_shutdown():
             t0 = time.monotonic()
             state = getattr(self, "cam_state", None)
             if state is not None and self.fault.camera_on:
                 stamp, T_map_cam = state
-                rgb, depth = self.render(T_map_cam, w, h, fx)
-                img = sensor.Image(height=h, width=w, encoding="rgb8", is_bigendian=0, step=w * 3,
-                                   data=rgb.tobytes())
+                with self.lock:
+                    scene = (T_map_cam.tobytes(), tuple(sorted(self.covered.items())))
+                if scene != seen:  # rendered again only when the camera or the blanket has moved
+                    rgb, depth = self.render(T_map_cam, w, h, fx)
+                    if s["depth_encoding"] == "16UC1":
+                        depth_bytes = np.round(depth * 1000).astype(np.uint16).tobytes()
+                    else:
+                        depth_bytes = depth.astype(np.float32).tobytes()
+                    seen, data = scene, (rgb.tobytes(), depth_bytes)
+                img = sensor.Image(height=h, width=w, encoding="rgb8", is_bigendian=0, step=w * 3, data=data[0])
                 img.header.stamp, img.header.frame_id = stamp, self.camera_frame
                 if s["depth_encoding"] == "16UC1":
-                    dd = np.round(depth * 1000).astype(np.uint16)
                     dimg = sensor.Image(height=h, width=w, encoding="16UC1", is_bigendian=0, step=w * 2,
-                                        data=dd.tobytes())
+                                        data=data[1])
                 else:
                     dimg = sensor.Image(height=h, width=w, encoding="32FC1", is_bigendian=0, step=w * 4,
-                                        data=depth.astype(np.float32).tobytes())
+                                        data=data[1])
                 dimg.header = img.header
                 info = sensor.CameraInfo(height=h, width=w, distortion_model="plumb_bob", D=[0.0] * 5,
                                          K=[fx, 0, w / 2, 0, fx, h / 2, 0, 0, 1], R=[1, 0, 0, 0, 1, 0, 0, 0, 1],
