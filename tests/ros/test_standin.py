@@ -109,8 +109,9 @@ CLEAN = ("hsr-taut", "fetch")
 FAULTS = ("hsr-arm_abort", "hsr-arm_silent", "hsr-camera_stop", "fetch-arm_abort")
 #: stand-in runs at once, each on its own master: a run is the robot's real time, mostly waiting (the stand-in, which
 #: renders its camera again only when the camera or the blanket has moved, and the driver together keep about half a
-#: core busy), so three share the module's two cores without slowing each other much
-AT_ONCE = 3
+#: core busy), so two share the module's two cores without slowing each other, while another xdist worker runs
+#: the suite's other files beside them
+AT_ONCE = 2
 #: the runs from the longest down (so that the lanes end together)
 LONGEST_FIRST = ("fetch", "hsr-taut", "hsr-camera_stop", "hsr-arm_silent", "fetch-arm_abort", "hsr-arm_abort")
 
