@@ -106,6 +106,42 @@ def takes_the_cores(path: Path) -> bool:
     return "cores_to_ourselves" in _text(path)
 
 
+@functools.cache
+def tests_taking_the_cores(path: Path) -> frozenset[str] | None:
+    """The test functions of the module at ``path`` that take :func:`cores_to_ourselves`: by an argument, by
+    ``usefixtures`` or through a fixture of the module that takes it; ``None`` where the whole module takes it (its
+    ``pytestmark``) or where its text cannot be read that way (a class of tests, a syntax error)."""
+    import ast
+
+    try:
+        tree = ast.parse(_text(path))
+    except SyntaxError:
+        return None
+    takers = {"cores_to_ourselves"}
+
+    def named(node) -> set[str]:  # the fixtures a function asks for: its arguments and its usefixtures marks
+        names = {a.arg for a in node.args.args}
+        for dec in node.decorator_list:
+            if "usefixtures" in ast.unparse(dec):
+                names |= {c.value for c in ast.walk(dec) if isinstance(c, ast.Constant) and isinstance(c.value, str)}
+        return names
+
+    functions = [n for n in tree.body if isinstance(n, ast.FunctionDef)]
+    for node in tree.body:
+        if isinstance(node, ast.ClassDef) and node.name.startswith("Test"):
+            return None
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", "") == "pytestmark" for t in node.targets) \
+                and "cores_to_ourselves" in ast.unparse(node.value):
+            return None
+    fixtures = [f for f in functions if any("fixture" in ast.unparse(d) for d in f.decorator_list)]
+    grown = True
+    while grown:  # the module's fixtures that take it, directly or through one another
+        more = {f.name for f in fixtures if named(f) & takers} - takers
+        takers |= more
+        grown = bool(more)
+    return frozenset(f.name for f in functions if f.name.startswith("test") and named(f) & takers)
+
+
 def slowness(path: Path) -> int:
     """How slow the test module at ``path`` is likely to be, from its text alone (the xdist controller collects
     nothing): a module marked slow as a whole first, then by its number of slow marks."""
@@ -116,8 +152,9 @@ def slowness(path: Path) -> int:
 
 @pytest.hookimpl(optionalhook=True)
 def pytest_xdist_make_scheduler(config, log):
-    """``--dist loadfile`` with the modules that take :func:`cores_to_ourselves` as one work unit, handed out first,
-    and the other files from the slowest (by :func:`slowness`) down.
+    """``--dist loadfile`` with the tests that take :func:`cores_to_ourselves` as one work unit, handed out first,
+    and the other files (a module's tests that do not take it among them: :func:`tests_taking_the_cores`) from the
+    slowest (by :func:`slowness`) down.
 
     The modules taking the lock take turns on the cores anyway; as one unit they run back to back on one worker
     while the other workers run every other file, instead of a worker sitting on the lock until another one's
@@ -135,7 +172,12 @@ def pytest_xdist_make_scheduler(config, log):
 
         def _split_scope(self, nodeid: str) -> str:
             file = super()._split_scope(nodeid)
-            return CORES_UNIT if takes_the_cores(config.rootpath / file) else file
+            path = config.rootpath / file
+            if not takes_the_cores(path):
+                return file
+            takers = tests_taking_the_cores(path)
+            test = nodeid.split("::")[1].split("[")[0] if "::" in nodeid else ""
+            return CORES_UNIT if takers is None or test in takers else file
 
         def _assign_work_unit(self, node) -> None:
             if not self.ordered:  # once, the whole queue (sorted is stable: loadfile's order among equals)
