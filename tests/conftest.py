@@ -59,20 +59,107 @@ def short_trees(tmp_path_factory) -> Path:
     return folder
 
 
-@pytest.fixture(scope="module")
-def ray_engine():
-    """One local Ray of two workers (:class:`bedtask.run.parallel.Engine`) for every test of a module that runs
-    tasks on Ray in this process: starting one costs seconds.  One per module, not per session: a module whose
-    tests kill Ray's workers cannot leave a broken Ray (whose loss aborts the process) to the next."""
-    pytest.importorskip("ray")
-    from bedtask.run.parallel import Engine
+RAY_WORKERS = 2  # the workers of the suite's local Ray (:func:`ray_engine`)
 
-    temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths live under it
-    try:
-        with Engine(workers=2, temp_dir=temp) as engine:
-            yield engine
-    finally:
-        shutil.rmtree(temp, ignore_errors=True)
+
+class SharedRay:
+    """The one local Ray of an xdist worker (or of a plain run), kept from one module that asks for
+    :func:`ray_engine` to the next (starting one costs seconds) and stopped before any other module runs, so
+    that no module finds a Ray it did not ask for: :meth:`Engine.start <bedtask.run.parallel.Engine.start>`
+    uses whatever Ray this process runs, whatever its settings."""
+
+    def __init__(self) -> None:
+        self.engine = None
+        self.temp: str | None = None
+
+    def get(self):
+        """The running engine, checked: still this engine's Ray, of :data:`RAY_WORKERS` CPUs, every node alive
+        (a module's tests kill Ray's workers); else stopped and started again."""
+        if self.engine is not None and not self._healthy():
+            self.stop()
+        if self.engine is None:
+            from bedtask.run.parallel import Engine
+
+            self.temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths live under it
+            self.engine = Engine(workers=RAY_WORKERS, temp_dir=self.temp)
+            self.engine.start()
+            assert self._healthy(), "the suite's local Ray did not start as asked"
+        return self.engine
+
+    def _healthy(self) -> bool:
+        import ray
+
+        e = self.engine
+        try:
+            return (e._started and ray.is_initialized() and e.workers == RAY_WORKERS and e.temp_dir == self.temp
+                    and ray.cluster_resources().get("CPU") == RAY_WORKERS
+                    and all(n["Alive"] for n in ray.nodes()))
+        except Exception:
+            return False
+
+    def stop(self) -> None:
+        if self.engine is not None:
+            engine, self.engine = self.engine, None
+            engine.close()
+        if self.temp is not None:
+            shutil.rmtree(self.temp, ignore_errors=True)
+            self.temp = None
+
+
+@pytest.fixture(scope="session")
+def shared_ray():
+    """This process's :class:`SharedRay`, stopped at the end of the session."""
+    ray = SharedRay()
+    yield ray
+    ray.stop()
+
+
+def _uses_ray_engine(module: pytest.Module) -> bool:
+    return any("ray_engine" in getattr(item, "fixturenames", ()) for item in module.session.items
+               if item.getparent(pytest.Module) is module)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _no_ray_left_over(request, shared_ray):
+    """A module that does not ask for :func:`ray_engine` starts with the shared Ray stopped."""
+    if not _uses_ray_engine(request.node):
+        shared_ray.stop()
+
+
+@pytest.fixture(scope="module")
+def ray_engine(shared_ray):
+    """A local Ray of :data:`RAY_WORKERS` workers (:class:`bedtask.run.parallel.Engine`) for every test of a module
+    that runs tasks on Ray in this process.  Shared with the next module that asks for it (:class:`SharedRay`,
+    checked healthy first: a module whose tests kill Ray's workers cannot leave a broken Ray to the next);
+    :func:`pytest_collection_modifyitems` runs those modules one after another."""
+    pytest.importorskip("ray")
+    engine = shared_ray.get()
+    settings = (engine.workers, engine.max_retries, engine.ahead)
+    yield engine
+    assert (engine.workers, engine.max_retries, engine.ahead) == settings, "a test left the shared engine changed"
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """The modules that ask for :func:`ray_engine` run one after another, where the first of them was (each
+    module's tests in their order; every other test keeps its place), so that they share one start of Ray
+    (:class:`SharedRay`)."""
+    order: dict = {}
+    for item in items:
+        module = item.getparent(pytest.Module)
+        if module is not None and module not in order and "ray_engine" in getattr(item, "fixturenames", ()):
+            order[module] = len(order)
+    if len(order) < 2:
+        return
+    grouped = sorted((i for i in items if i.getparent(pytest.Module) in order),
+                     key=lambda i: order[i.getparent(pytest.Module)])  # stable
+    out = []
+    for item in items:
+        if item.getparent(pytest.Module) not in order:
+            out.append(item)
+        elif grouped:
+            out.extend(grouped)
+            grouped = []
+    items[:] = out
 
 
 @pytest.fixture(scope="module")
