@@ -40,6 +40,18 @@ def one_torch_thread():
     torch.set_num_threads(n)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def quick_click_server_stop():
+    """The click servers of the tests (:class:`~bedtask.pickpoints.webclick.ClickServer`, the ``human`` strategy's)
+    look for :meth:`stop` more often than by default: a test's server stops at once, not within its poll."""
+    from bedtask.pickpoints.webclick import ClickServer
+
+    default = ClickServer.poll_interval
+    ClickServer.poll_interval = 0.005
+    yield
+    ClickServer.poll_interval = default
+
+
 REPO = Path(__file__).resolve().parents[1]
 
 

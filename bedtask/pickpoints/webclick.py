@@ -91,6 +91,9 @@ class ClickServer:
     to send each whole request.
     """
 
+    #: how often, in seconds, the serving thread looks whether :meth:`stop` was called (stop waits up to this long)
+    poll_interval: float = 0.05
+
     def __init__(self, host: str = "127.0.0.1", port: int = 0, *, client_timeout: float = CLIENT_TIMEOUT,
                  token: str | None = None) -> None:
         if not (isinstance(client_timeout, int | float) and math.isfinite(client_timeout) and client_timeout > 0):
@@ -124,7 +127,7 @@ class ClickServer:
         self.access = Access.of(httpd.server_address[0], httpd.server_address[1], self.token)
         self._httpd = httpd
         self._closing = False
-        self._thread = threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.05},
+        self._thread = threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": self.poll_interval},
                                         name=f"bedtask-click-{httpd.server_address[1]}", daemon=True)
         self._thread.start()
         return self.url
