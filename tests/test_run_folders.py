@@ -203,7 +203,8 @@ def test_a_run_in_this_process_locks_its_folder_too(tmp_path):
     finally:
         first.join(60)
     assert [r["rollout"] for r in done["result"].records] == [0, 1]
-    assert len(run_task(task, spec, existing="overwrite").records) == 2  # free again
+    again = resolve(task, Overrides(out=str(out), rollouts=2))  # at the tree's own tick period: quick
+    assert len(run_task(task, again, existing="overwrite").records) == 2  # free again
 
 
 # ---------------------------------------------------------------- 7. one validation for every reader
