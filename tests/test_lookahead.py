@@ -76,11 +76,12 @@ def _pull(robot, obs, u: float, v: float) -> tuple[str, dict]:
 
 @pytest.fixture(scope="module")
 def scene():
-    """A robot after its toss, its head observation, and the lookahead's answer (k=4, real dice)."""
+    """A robot after its toss, its head observation, and the lookahead's answer (k=3: the two strategies' answers
+    and a random pixel; real dice)."""
     robot = _robot()
     obs = robot.observe()
     before = _snapshot(robot)
-    strategy = _lookahead(robot, k=4, candidates=["analytic", "oracle"], dice="real")
+    strategy = _lookahead(robot, k=3, candidates=["analytic", "oracle"], dice="real")
     result = strategy.select(obs, "bottom")
     after = _snapshot(robot)
     yield robot, obs, result, before, after
@@ -97,7 +98,7 @@ def test_it_keeps_the_candidate_whose_trial_covered_most(scene):
     _, _, result, _, _ = scene
     look = result.info["lookahead"]
     cov = [c["coverage"] for c in look["candidates"]]
-    assert len(cov) == 4 and len(set(cov)) > 1, look  # the candidates' outcomes differ
+    assert len(cov) == 3 and len(set(cov)) > 1, look  # the candidates' outcomes differ
     assert look["chosen"] == choose(cov, 0.005) and cov[look["chosen"]] >= max(cov) - 0.005
     assert look["chosen"] != 0 and result.info["source"] == "oracle", look  # not the first: the best
     c = look["candidates"][look["chosen"]]
