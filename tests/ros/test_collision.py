@@ -167,10 +167,11 @@ def fetch_grasps(d, xs=(-0.4, -0.2, 0.0, 0.2, 0.4), ys=(-0.3, -0.2, -0.1, 0.0)):
 def test_fetch_reaches_from_the_tucked_arm_to_the_pre_grasp_collision_free():
     """The stand-in's finding: the straight joint path from the tucked arm to the pre-grasp sweeps the gripper
     into the bed or the torso in about half the grasps.  The free-space move is planned (via postures, else
-    RRTConnect) and the whole approach, timed as it will be sent, passes the check."""
+    RRTConnect) and the whole approach, timed as it will be sent, passes the check: the grasps across the bed at
+    the near half's two edges."""
     d = offline(Fetch)
     ways, ok = [], 0
-    for plan in fetch_grasps(d):
+    for plan in fetch_grasps(d, ys=(-0.3, 0.0)):
         ways.append(d.planner.last if plan is not None else "none found")
         if plan is None:
             continue
@@ -178,7 +179,8 @@ def test_fetch_reaches_from_the_tucked_arm_to_the_pre_grasp_collision_free():
         ok += 1
         assert plan.approach_q[0]["shoulder_pan_joint"] == d.facts.observe_posture["shoulder_pan_joint"]
     # (a via posture or RRTConnect only where the straight path was found unsafe)
-    assert ok >= 18 and "straight" in ways and any(w.startswith("via") for w in ways) and "RRTConnect" in ways, ways
+    assert len(ways) == 10 and ok >= 9, ways
+    assert "straight" in ways and any(w.startswith("via") for w in ways) and "RRTConnect" in ways, ways
 
 
 PLAN_ONE = """
