@@ -231,3 +231,24 @@ def test_a_small_real_study_pairs_seeds_and_records_its_settings(tmp_path, short
     assert "| hsr | oracle | `slip_prob` |" in doc["figures"]["effects"]["text"]
     assert "| hsr | oracle | 1 |" in doc["figures"]["defaults"]["text"]
     assert doc["meta"]["made_by"].startswith("bedtask causes --factor slip_prob=0.0")
+
+
+def test_ctrl_c_in_an_arm_stops_the_study_not_just_the_arm(tmp_path, short_trees, monkeypatch, capsys):
+    """run_task takes a Ctrl-C to end its run in order and says so (``interrupted``); the study must end there
+    too (exit 130, no report from a half-run arm) instead of going on with the next arm."""
+    import bedtask.run as run
+
+    calls = []
+
+    def interrupted_run(task, spec, *args, **kwargs):
+        calls.append(spec.out)
+        return run.RunResult(records=[], out=spec.out, interrupted=True)
+
+    monkeypatch.setattr(run, "run_task", interrupted_run)
+    out = tmp_path / "causes"
+    argv = ["causes", "--factor", "slip_prob=0.0", "--robots", "hsr", "--methods", "oracle,analytic",
+            "--rollouts", "2", "--tree", str(short_trees / "bed_making.yaml"), "--workers", "1", "--quiet",
+            "--out", str(out)]
+    assert main(argv) == 130
+    assert len(calls) == 1, calls
+    assert not (out / "causes.json").exists() and "interrupted" in capsys.readouterr().err

@@ -64,7 +64,8 @@ def parse_list(option: str, text: str, valid: tuple[str, ...]) -> tuple[str, ...
 def run_arm(arm: Arm, tree: Path, out: Path, seed: int, rollouts: int, engine=None) -> list[dict]:
     """Run ``arm`` on seeds ``seed .. seed + rollouts - 1`` into ``out`` (resumed if it holds some of them, refused
     if it holds another configuration), and its rows, in seed order.  A rollout the robot faulted in is kept and
-    the run goes on (its figures are missing)."""
+    the run goes on (its figures are missing).  Ctrl-C stops the study, not just this arm: the rollouts finished
+    are kept and the same command resumes from them."""
     from ..run import Overrides, Progress, read_run, resolve, results_path, run_task
     from ..trees import load
 
@@ -76,8 +77,10 @@ def run_arm(arm: Arm, tree: Path, out: Path, seed: int, rollouts: int, engine=No
     spec.drivers = {**spec.drivers, spec.driver: driver_params(arm.values, spec.drivers.get(spec.driver))}
     done = read_run(out, warn=lambda _: None) if results_path(out).is_file() else []
     if len(done) < rollouts:
-        run_task(task, spec, Progress(quiet=True), engine=engine, existing="resume" if out.is_dir() else "refuse",
-                 keep_records=False)
+        result = run_task(task, spec, Progress(quiet=True), engine=engine,
+                          existing="resume" if out.is_dir() else "refuse", keep_records=False)
+        if result.interrupted:  # run_task took the Ctrl-C to end its run in order; the study ends with it
+            raise KeyboardInterrupt
     return sorted(read_run(out, warn=lambda _: None), key=lambda r: r["seed"])
 
 
