@@ -178,26 +178,28 @@ def test_max_ticks_guard(tmp_path):
 
 
 class _InterruptAt(Progress):
-    """Sends SIGINT to this process at the ``n``-th progress update."""
+    """Sends ``sig`` to this process at the ``n``-th progress update."""
 
-    def __init__(self, n):
+    def __init__(self, n, sig=signal.SIGINT):
         super().__init__(quiet=True)
-        self.n, self.k = n, 0
+        self.n, self.k, self.sig = n, 0, sig
 
     def update(self, *a, **k):
         self.k += 1
         if self.k == self.n:
-            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), self.sig)
 
 
-def test_ctrl_c_keeps_finished_rollouts_and_cancels_the_running_action(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_ctrl_c_keeps_finished_rollouts_and_cancels_the_running_action(tmp_path, sig):
+    """Ctrl-C, or SIGTERM (``kill``, a service manager, a cluster's scheduler), between ticks."""
     task = load(STUB)
     spec = resolve(task, Overrides(out=str(tmp_path), rollouts=3))
     driver = StubDriver(grasp_polls=20)
     # rollout 0 takes about 70 updates; interrupt in the middle of rollout 1's first grasp
     res = run_task(task, spec, progress=_InterruptAt(0), driver=driver)  # n=0: never
     per_rollout = len((tmp_path / "ticks.jsonl").read_text().splitlines()) and res.records[0]["ticks"]
-    res = run_task(task, spec, progress=_InterruptAt(per_rollout + 5), driver=driver, existing="overwrite")
+    res = run_task(task, spec, progress=_InterruptAt(per_rollout + 5, sig), driver=driver, existing="overwrite")
     assert res.interrupted and len(res.records) == 1
     assert len(read_results(tmp_path)) == 1
     assert driver.cancelled == 1 and ("cancel", "grasp_pull") in driver.calls

@@ -31,9 +31,10 @@ the same seeds give the same bytes there on any machine), ``ticks.jsonl`` (the s
 ``bedtask replay`` prints them),
 ``summary.md`` and, with ``images``, ``images/*.png``.
 
-Ctrl-C (SIGINT) stops the run cleanly between ticks: the running behaviour is
-pre-empted (its driver action cancelled), the unfinished rollout is dropped,
-and the summary of the finished ones is written.  A second Ctrl-C aborts at once.
+Ctrl-C (SIGINT) or SIGTERM stops the run cleanly between ticks: the running
+behaviour is pre-empted (its driver action cancelled), the unfinished rollout is
+dropped, and the summary of the finished ones is written.  A second signal
+aborts at once.
 
 The package, one concept a module: :mod:`~bedtask.run.options` (the options, the driver, the tick periods, the
 configuration a resumed run must match), :mod:`~bedtask.run.output` (the output files and folder),

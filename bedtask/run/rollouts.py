@@ -27,17 +27,22 @@ from .summary import Summary
 from .ticklog import MemoryLines, TickLog
 
 
+#: the signals that stop a run between ticks: Ctrl-C, and the polite stop of ``kill``, a service manager or a
+#: cluster's scheduler (whose default would end the process at once, with a real robot's goal still running)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
 class Interrupt:
-    """Ctrl-C between ticks, as a context manager: SIGINT sets :attr:`requested` (checked between ticks); a second
-    SIGINT raises KeyboardInterrupt at once.  Outside the main thread it catches nothing."""
+    """Ctrl-C (or SIGTERM) between ticks, as a context manager: either signal sets :attr:`requested` (checked
+    between ticks); a second raises KeyboardInterrupt at once.  Outside the main thread it catches nothing."""
 
     def __init__(self) -> None:
         self.requested = False
-        self._old = None
+        self._old: dict = {}
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGINT, self._handler)
+            self._old = {sig: signal.signal(sig, self._handler) for sig in STOP_SIGNALS}
         return self
 
     def _handler(self, signum, frame) -> None:
@@ -46,8 +51,9 @@ class Interrupt:
         self.requested = True
 
     def __exit__(self, *exc) -> None:
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
 
 
 def clear_blackboard(keys: list[str] | tuple[str, ...] = ()) -> None:
