@@ -26,7 +26,6 @@ from .records import fault_reason, rollout_line, rollout_record, running_attempt
 from .summary import Summary
 from .ticklog import MemoryLines, TickLog
 
-
 #: the signals that stop a run between ticks: Ctrl-C, and the polite stop of ``kill``, a service manager or a
 #: cluster's scheduler (whose default would end the process at once, with a real robot's goal still running)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
