@@ -151,6 +151,7 @@ class RosManipulator(Perception, Episode, Moves, GraspPullAction, Gripper, Goals
         self._motion_start = 0.0
         self._scheduled_open = None
         self._open_due: float | None = None
+        self._released = False  # a release has been sent since the hand last closed (Gripper.release)
         self._goals: list = []
         #: the last goal sent on each client, and the ROS time it was sent at (for the path tolerance)
         self._sent: dict[int, tuple[object, float]] = {}

@@ -82,6 +82,7 @@ class Gripper:
             goal = m.GripperCommandGoal()
             goal.command.position = 0.0
             goal.command.max_effort = self.grasp_effort
+        self._released = False
         self._send(self.grip, goal, self.iface.gripper_action)
         (result,) = yield from self._await([self.grip], [self.iface.gripper_action], 1.0, phase, progress)
         return bool(result.stalled) and self._holding()
@@ -92,12 +93,17 @@ class Gripper:
         self.release()
 
     def release(self) -> None:
-        """Open the gripper now (a goal sent without waiting; safe at any time)."""
+        """Open the gripper now (a goal sent without waiting; safe at any time).  Once per closing of the hand: a
+        second release (a cancelled action's, then the run's own on the way out) would start from the fingers as
+        last heard, while the first opening moves them, and so close them a little again before opening."""
+        if self._released:
+            return
         try:
             client, goal, name = self._open_goal()
             if self._dry is not None:
                 self._dry.send(client, goal, name, now=True)
             else:
                 client.send_goal(goal)
+            self._released = True
         except Exception:  # noqa: BLE001 - releasing must never raise
             pass

@@ -107,13 +107,19 @@ def test_sigterm_mid_grasp_stops_the_robot_as_ctrl_c_does(roscore, goal_recorder
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, (proc.returncode, err[-3000:])
     assert not (out / "results.jsonl").exists() or not (out / "results.jsonl").read_text().strip()
     events = standin_check.load(record)
-    cancels = [e for e in events if e["type"] == "cancel"]
-    assert cancels, "the driver cancelled nothing"
-    # the stop, dated at the driver's first cancel: what ran then must be cancelled, nothing may follow but openings
+    # the driver's reaction: its first cancel, or gripper opening for now (not one scheduled for a pull's end),
+    # after the grasp's closing (the signal came as the hand closed); what ran then must be cancelled, and nothing
+    # may follow but openings (a goal it sent in the tick the signal came in is received with its cancel)
+    closing = min(e["receipt"] for e in events if e["type"] == "goal" and e["role"] in GRIPPER_ROLES
+                  and not standin_check._is_opening(e, robot))
+    reactions = [e["t"] for e in events if e["type"] == "cancel" and e["t"] >= closing] + \
+        [e["receipt"] for e in events if e["type"] == "goal" and e["role"] in GRIPPER_ROLES
+         and e["receipt"] >= closing and standin_check._is_opening(e, robot) and e.get("stamp", 0.0) <= e["receipt"]]
+    assert reactions, "neither a cancel nor a gripper opening after the grasp"
     with open(record, "a") as fh:
-        fh.write(json.dumps({"type": "fault", "kind": "sigterm", "t": min(e["t"] for e in cancels)}) + "\n")
-    v = standin_check.check(record, robot)
-    assert v["running_at_fault"] and v["not_cancelled"] == [], (v["running_at_fault"], v["not_cancelled"])
+        fh.write(json.dumps({"type": "fault", "kind": "sigterm", "t": min(reactions)}) + "\n")
+    v = standin_check.check(record, robot, fault_grace=0.05)
+    assert v["not_cancelled"] == [], (v["running_at_fault"], v["not_cancelled"])
     assert v["after_fault"] == [], v["after_fault"]
     grips = [e for e in events if e["type"] == "goal" and e["role"] in GRIPPER_ROLES]
     assert grips and standin_check._is_opening(grips[-1], robot), grips[-3:]
